@@ -1,0 +1,211 @@
+"""The corruption interface, composition and the text form of a condition.
+
+A corruption is a small frozen object that records its parameters. It turns the policy's
+clean keypoints into what the reward sees. ``start`` binds it to one episode: the returned
+:class:`CorruptionEpisode` owns the episode's random generator and memory (the last value the
+reward saw, for ``hold``), and maps a chunk of consecutive steps ``(N, K, 2)`` to an
+:class:`Observed`. The online wrapper calls it with ``N = 1`` at every step, the alignment code
+with a whole episode at once; both draw the same numbers because every component draws from
+its own child generator, in step order.
+"""
+
+from __future__ import annotations
+
+import math
+from abc import ABC, abstractmethod
+from dataclasses import dataclass, fields
+from typing import ClassVar, NamedTuple
+
+import numpy as np
+
+from posekit.errors import PosekitError
+from posekit.keypoints import KeypointSpec
+
+__all__ = ["Corruption", "CorruptionEpisode", "Observed", "Clean", "Composite", "compose"]
+
+
+class Observed(NamedTuple):
+    """What the reward sees for a chunk of steps.
+
+    :param keypoints: corrupted keypoints, shape ``(N, K, 2)``
+    :param confidence: per-keypoint visibility or confidence in [0, 1], shape ``(N, K)``, or
+        ``None`` when every keypoint counts fully (the sum form of the error)
+    """
+
+    keypoints: np.ndarray
+    confidence: np.ndarray | None
+
+
+class CorruptionEpisode(ABC):
+    """A corruption bound to one episode: a generator, and memory for stateful rules."""
+
+    @abstractmethod
+    def __call__(self, observed: Observed) -> Observed:
+        """Corrupt the next ``N`` consecutive steps of the episode."""
+
+    def corrupt(self, keypoints: np.ndarray) -> Observed:
+        """Corrupt clean keypoints of shape ``(N, K, 2)`` (or ``(K, 2)`` for one step)."""
+        chunk = np.asarray(keypoints, dtype=float)
+        if chunk.ndim == 2:
+            chunk = chunk[None]
+        return self(Observed(chunk, None))
+
+
+class Corruption(ABC):
+    """Base of every corruption model. Subclasses are frozen dataclasses.
+
+    ``name`` is the first word of the text form; the dataclass fields other than those named
+    in ``name_fields`` are written as ``key=value`` after it, in declaration order.
+    """
+
+    #: fields encoded in the name (``dropout-zero``) rather than as ``key=value``
+    name_fields: ClassVar[tuple[str, ...]] = ()
+
+    @property
+    @abstractmethod
+    def name(self) -> str:
+        """First word of the text form, e.g. ``jitter`` or ``dropout-zero``."""
+
+    @abstractmethod
+    def start(
+        self, spec: KeypointSpec, rng: np.random.Generator, initial: np.ndarray
+    ) -> CorruptionEpisode:
+        """Bind to one episode whose reset state has keypoints ``initial`` ``(K, 2)``."""
+
+    def check(self, spec: KeypointSpec) -> None:
+        """Raise :class:`PosekitError` if this corruption cannot apply to ``spec``'s env."""
+
+    @property
+    def parts(self) -> tuple[Corruption, ...]:
+        """The components applied in order (a single corruption is its own only part)."""
+        return (self,)
+
+    def text(self) -> str:
+        """The stable text form, e.g. ``dropout-zero p=0.3``; :func:`parse` reads it back."""
+        params = [
+            f"{f.name}={_format_number(getattr(self, f.name))}"
+            for f in fields(self)  # type: ignore[arg-type]
+            if f.name not in self.name_fields
+        ]
+        return " ".join([self.name, *params])
+
+    def __str__(self) -> str:
+        return self.text()
+
+
+def _format_number(value: float) -> str:
+    return repr(float(value))
+
+
+def check_probability(name: str, value: float, *, below_one: bool = False) -> None:
+    """Raise a clear error unless ``value`` is a probability (strictly below 1 if asked)."""
+    _check_finite(name, value)
+    if not 0.0 <= value <= 1.0 or (below_one and value >= 1.0):
+        allowed = "[0, 1)" if below_one else "[0, 1]"
+        raise PosekitError(f"{name} must be in {allowed}, got {value!r}")
+
+
+def check_non_negative(name: str, value: float) -> None:
+    _check_finite(name, value)
+    if value < 0:
+        raise PosekitError(f"{name} must be >= 0, got {value!r}")
+
+
+def _check_finite(name: str, value: float) -> None:
+    if isinstance(value, bool) or not isinstance(value, int | float):
+        raise PosekitError(f"{name} must be a number, got {value!r}")
+    if not math.isfinite(value):
+        raise PosekitError(f"{name} must be finite, got {value!r}")
+
+
+class _Identity(CorruptionEpisode):
+    def __call__(self, observed: Observed) -> Observed:
+        return observed
+
+
+@dataclass(frozen=True)
+class Clean(Corruption):
+    """No corruption: the reward sees the policy's clean keypoints.
+
+    Example:
+        >>> Clean().text()
+        'clean'
+    """
+
+    @property
+    def name(self) -> str:
+        return "clean"
+
+    @property
+    def parts(self) -> tuple[Corruption, ...]:
+        return ()
+
+    def start(self, spec, rng, initial) -> CorruptionEpisode:  # noqa: D102
+        return _Identity()
+
+
+class _Chain(CorruptionEpisode):
+    def __init__(self, episodes: list[CorruptionEpisode]) -> None:
+        self._episodes = episodes
+
+    def __call__(self, observed: Observed) -> Observed:
+        for episode in self._episodes:
+            observed = episode(observed)
+        return observed
+
+
+@dataclass(frozen=True)
+class Composite(Corruption):
+    """Corruptions applied in a declared order, each with its own child generator.
+
+    Example:
+        >>> from posekit.corruption import Jitter, Dropout
+        >>> compose(Jitter(0.05), Dropout(0.3, "masked")).text()
+        'jitter sigma=0.05 + dropout-masked p=0.3'
+    """
+
+    components: tuple[Corruption, ...]
+
+    def __post_init__(self) -> None:
+        if len(self.components) < 2:
+            raise PosekitError("a Composite needs at least two parts; use compose()")
+        for part in self.components:
+            if isinstance(part, Composite | Clean):
+                raise PosekitError("Composite parts must be single corruptions; use compose()")
+
+    @property
+    def name(self) -> str:
+        return "+".join(part.name for part in self.components)
+
+    @property
+    def parts(self) -> tuple[Corruption, ...]:
+        return self.components
+
+    def check(self, spec: KeypointSpec) -> None:
+        for part in self.components:
+            part.check(spec)
+
+    def text(self) -> str:
+        return " + ".join(part.text() for part in self.components)
+
+    def start(self, spec, rng, initial) -> CorruptionEpisode:
+        children = rng.spawn(len(self.components))
+        return _Chain(
+            [part.start(spec, child, initial) for part, child in zip(self.components, children)]
+        )
+
+
+def compose(*corruptions: Corruption) -> Corruption:
+    """Apply ``corruptions`` in order; flattens nested composites and drops ``clean``."""
+    parts = tuple(p for c in corruptions for p in c.parts)
+    if not parts:
+        return Clean()
+    if len(parts) == 1:
+        return parts[0]
+    return Composite(parts)
+
+
+def merge_confidence(confidence: np.ndarray | None, visible: np.ndarray) -> np.ndarray:
+    """Multiply an existing confidence (or none) by a new visibility or confidence."""
+    visible = visible.astype(float)
+    return visible if confidence is None else confidence * visible

@@ -1,0 +1,60 @@
+"""Bias: a constant offset on a group of keypoints (a camera or labelling bias)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import ClassVar
+
+import numpy as np
+
+from posekit.corruption.base import Corruption, CorruptionEpisode, Observed, _check_finite
+from posekit.errors import PosekitError
+
+__all__ = ["Bias", "GROUPS"]
+
+#: Groups a bias can target; which of them an env has is in its keypoint spec.
+GROUPS = ("feet", "arms")
+
+
+@dataclass(frozen=True)
+class Bias(Corruption):
+    """Every coordinate of every keypoint in ``group`` is shifted by ``b`` (metres).
+
+    :param b: the offset added to both x and z
+    :param group: ``feet`` (all three envs) or ``arms`` (Humanoid only)
+
+    Example:
+        >>> Bias(0.05, "feet").text()
+        'bias-feet b=0.05'
+    """
+
+    b: float
+    group: str = "feet"
+    name_fields: ClassVar[tuple[str, ...]] = ("group",)
+
+    def __post_init__(self) -> None:
+        _check_finite("bias b", self.b)
+        if self.group not in GROUPS:
+            raise PosekitError(
+                f"unknown keypoint group {self.group!r}; groups are {', '.join(GROUPS)}"
+            )
+
+    @property
+    def name(self) -> str:
+        return f"bias-{self.group}"
+
+    def check(self, spec) -> None:
+        spec.group_indices(self.group)
+
+    def start(self, spec, rng, initial) -> CorruptionEpisode:
+        offset = np.zeros((spec.num_keypoints, 2))
+        offset[list(spec.group_indices(self.group))] = self.b
+        return _BiasEpisode(offset)
+
+
+class _BiasEpisode(CorruptionEpisode):
+    def __init__(self, offset: np.ndarray) -> None:
+        self.offset = offset
+
+    def __call__(self, observed: Observed) -> Observed:
+        return Observed(observed.keypoints + self.offset, observed.confidence)

@@ -1,0 +1,93 @@
+"""Burst dropout: occlusions that last several frames (beyond the reference study).
+
+Each keypoint follows its own two-state Markov chain, visible <-> missing. With a stationary
+missing fraction ``p`` and a mean burst length ``length`` (in steps):
+
+- P(missing -> visible) = 1 / length
+- P(visible -> missing) = p / (length * (1 - p))
+
+so the chain spends a fraction ``p`` of steps missing, in bursts of mean length ``length``.
+The first step's state is drawn from the stationary distribution. A missing keypoint is then
+treated by the same ``zero``, ``hold`` or ``masked`` rule as independent dropout.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import ClassVar
+
+import numpy as np
+
+from posekit.corruption.base import Corruption, CorruptionEpisode, Observed, check_probability
+from posekit.corruption.dropout import apply_missing, check_rule
+from posekit.errors import PosekitError
+
+__all__ = ["BurstDropout"]
+
+
+@dataclass(frozen=True)
+class BurstDropout(Corruption):
+    """Markov occlusions per keypoint with missing fraction ``p`` and mean burst ``length``.
+
+    :param p: stationary fraction of steps a keypoint is missing, in [0, 1)
+    :param length: mean number of consecutive missing steps, >= 1
+    :param rule: ``zero``, ``hold`` or ``masked``
+
+    Example:
+        >>> BurstDropout(0.3, 5.0, "masked").text()
+        'burst-masked p=0.3 length=5.0'
+    """
+
+    p: float
+    length: float
+    rule: str = "zero"
+    name_fields: ClassVar[tuple[str, ...]] = ("rule",)
+
+    def __post_init__(self) -> None:
+        check_probability("burst p", self.p, below_one=True)
+        check_rule(self.rule)
+        if isinstance(self.length, bool) or not isinstance(self.length, int | float):
+            raise PosekitError(f"burst length must be a number, got {self.length!r}")
+        if not self.length >= 1.0 or self.length == float("inf"):
+            raise PosekitError(f"burst length must be a finite number >= 1, got {self.length!r}")
+        if self.onset > 1.0:
+            raise PosekitError(
+                f"burst p={self.p!r} with length={self.length!r} needs a visible->missing "
+                f"probability of {self.onset:.3g} > 1; use length >= p / (1 - p) = "
+                f"{self.p / (1 - self.p):.3g}"
+            )
+
+    @property
+    def onset(self) -> float:
+        """P(visible -> missing) per step."""
+        return self.p / (self.length * (1.0 - self.p))
+
+    @property
+    def recovery(self) -> float:
+        """P(missing -> visible) per step."""
+        return 1.0 / self.length
+
+    @property
+    def name(self) -> str:
+        return f"burst-{self.rule}"
+
+    def start(self, spec, rng, initial) -> CorruptionEpisode:
+        missing = rng.random(spec.num_keypoints) < self.p
+        return _BurstEpisode(self, rng, np.array(initial, dtype=float), missing)
+
+
+class _BurstEpisode(CorruptionEpisode):
+    def __init__(self, model, rng, memory, missing) -> None:
+        self.model, self.rng, self.memory, self.state = model, rng, memory, missing
+
+    def __call__(self, observed: Observed) -> Observed:
+        n, k = observed.keypoints.shape[:2]
+        draws = self.rng.random((n, k))
+        missing = np.empty((n, k), dtype=bool)
+        state = self.state
+        for t in range(n):
+            missing[t] = state
+            state = np.where(state, draws[t] >= self.model.recovery, draws[t] < self.model.onset)
+        self.state = state
+        out, self.memory = apply_missing(observed, missing, self.model.rule, self.memory)
+        return out

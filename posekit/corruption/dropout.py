@@ -1,0 +1,99 @@
+"""Dropout: keypoints missing independently per step, and what the reward does about it.
+
+The three rules for a missing keypoint are shared with burst dropout:
+
+- ``zero``: it becomes (0, 0), the root position;
+- ``hold``: it keeps the last value the reward saw for it in this episode (the memory starts
+  from the keypoints of the reset state);
+- ``masked``: it is left out of the error, which becomes a weighted mean over the visible
+  keypoints.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import ClassVar
+
+import numpy as np
+
+from posekit.corruption.base import (
+    Corruption,
+    CorruptionEpisode,
+    Observed,
+    check_probability,
+    merge_confidence,
+)
+from posekit.errors import PosekitError
+
+__all__ = ["Dropout", "RULES", "apply_missing"]
+
+RULES = ("zero", "hold", "masked")
+
+
+def check_rule(rule: str) -> None:
+    if rule not in RULES:
+        raise PosekitError(f"unknown dropout rule {rule!r}; rules are {', '.join(RULES)}")
+
+
+def apply_missing(
+    observed: Observed, missing: np.ndarray, rule: str, memory: np.ndarray
+) -> tuple[Observed, np.ndarray]:
+    """Apply ``rule`` to the keypoints flagged in ``missing`` ``(N, K)``.
+
+    :param memory: the last value the reward saw per keypoint, ``(K, 2)`` (used by ``hold``)
+    :return: what the reward sees, and the updated memory
+    """
+    p, confidence = observed
+    if rule == "zero":
+        p = np.where(missing[..., None], 0.0, p)
+    elif rule == "hold":
+        n, k = missing.shape
+        values = np.concatenate([memory[None], p], axis=0)
+        source = np.where(missing, 0, np.arange(1, n + 1)[:, None])
+        source = np.maximum.accumulate(source, axis=0)
+        p = values[source, np.arange(k)]
+    else:
+        confidence = merge_confidence(confidence, ~missing)
+    return Observed(p, confidence), p[-1].copy()
+
+
+@dataclass(frozen=True)
+class Dropout(Corruption):
+    """Each keypoint is missing with probability ``p``, independently per step.
+
+    :param p: probability that a keypoint is missing at a step
+    :param rule: ``zero``, ``hold`` or ``masked`` (see the module docstring)
+
+    Example:
+        >>> Dropout(0.3, "zero").text()
+        'dropout-zero p=0.3'
+        >>> Dropout(1.5, "zero")
+        Traceback (most recent call last):
+        ...
+        posekit.errors.PosekitError: dropout p must be in [0, 1], got 1.5
+    """
+
+    p: float
+    rule: str = "zero"
+    name_fields: ClassVar[tuple[str, ...]] = ("rule",)
+
+    def __post_init__(self) -> None:
+        check_probability("dropout p", self.p)
+        check_rule(self.rule)
+
+    @property
+    def name(self) -> str:
+        return f"dropout-{self.rule}"
+
+    def start(self, spec, rng, initial) -> CorruptionEpisode:
+        return _DropoutEpisode(self, rng, np.array(initial, dtype=float))
+
+
+class _DropoutEpisode(CorruptionEpisode):
+    def __init__(self, model: Dropout, rng: np.random.Generator, memory: np.ndarray) -> None:
+        self.model, self.rng, self.memory = model, rng, memory
+
+    def __call__(self, observed: Observed) -> Observed:
+        missing = self.rng.random(observed.keypoints.shape[:2]) < self.model.p
+        out, self.memory = apply_missing(observed, missing, self.model.rule, self.memory)
+        return out

@@ -1,0 +1,48 @@
+"""Jitter: independent Gaussian noise on every coordinate at every step."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from posekit.corruption.base import Corruption, CorruptionEpisode, Observed, check_non_negative
+
+__all__ = ["Jitter"]
+
+
+@dataclass(frozen=True)
+class Jitter(Corruption):
+    """``p~ = p + N(0, sigma^2)`` independently per coordinate and step.
+
+    :param sigma: standard deviation of the noise, in metres; ``sigma = 0`` is clean
+
+    Example:
+        >>> Jitter(0.05).text()
+        'jitter sigma=0.05'
+        >>> Jitter(-1.0)
+        Traceback (most recent call last):
+        ...
+        posekit.errors.PosekitError: jitter sigma must be >= 0, got -1.0
+    """
+
+    sigma: float
+
+    def __post_init__(self) -> None:
+        check_non_negative("jitter sigma", self.sigma)
+
+    @property
+    def name(self) -> str:
+        return "jitter"
+
+    def start(self, spec, rng, initial) -> CorruptionEpisode:
+        return _JitterEpisode(self.sigma, rng)
+
+
+class _JitterEpisode(CorruptionEpisode):
+    def __init__(self, sigma: float, rng: np.random.Generator) -> None:
+        self.sigma, self.rng = sigma, rng
+
+    def __call__(self, observed: Observed) -> Observed:
+        noise = self.rng.normal(0.0, 1.0, size=observed.keypoints.shape) * self.sigma
+        return Observed(observed.keypoints + noise, observed.confidence)

@@ -1,0 +1,139 @@
+"""Root-relative x-z keypoints from MuJoCo body centres (SPEC section 2).
+
+For each step the keypoints are the centres of a named body set, taken from ``data.xpos``,
+minus the root body (the first in the set), keeping the x (horizontal) and z (height)
+columns: ``p[t, k] = (x[t, k] - x[t, root])[[0, 2]]``, an array of shape ``(K, 2)``.
+
+Example:
+    >>> import gymnasium as gym
+    >>> env = gym.make("Hopper-v5")
+    >>> _ = env.reset(seed=0)
+    >>> extractor = KeypointExtractor(env)
+    >>> extractor.spec.names
+    ('torso', 'thigh', 'leg', 'foot')
+    >>> extractor(env).shape
+    (4, 2)
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import gymnasium as gym
+import numpy as np
+
+from posekit.errors import PosekitError
+
+__all__ = ["KeypointSpec", "KeypointExtractor", "keypoint_spec", "known_envs", "XZ"]
+
+#: Columns of ``data.xpos`` kept as keypoint coordinates: x (horizontal) and z (height).
+XZ = (0, 2)
+
+
+@dataclass(frozen=True)
+class KeypointSpec:
+    """The body set of one environment: names in order (root first) and named groups.
+
+    :param env_id: gymnasium id, e.g. ``"Walker2d-v5"``
+    :param names: body names; the first is the root that every keypoint is relative to
+    :param groups: named subsets of ``names`` (``feet``, ``arms``) used by bias corruptions
+    """
+
+    env_id: str
+    names: tuple[str, ...]
+    groups: dict[str, tuple[str, ...]] = field(default_factory=dict)
+
+    @property
+    def num_keypoints(self) -> int:
+        return len(self.names)
+
+    @property
+    def root(self) -> str:
+        return self.names[0]
+
+    def index(self, name: str) -> int:
+        """Position of body ``name`` in the keypoint array."""
+        if name not in self.names:
+            raise PosekitError(
+                f"unknown body {name!r} for {self.env_id}; its keypoint bodies are "
+                f"{', '.join(self.names)}"
+            )
+        return self.names.index(name)
+
+    def group_indices(self, group: str) -> tuple[int, ...]:
+        """Keypoint indices of a named group such as ``feet`` or ``arms``."""
+        if group not in self.groups:
+            raise PosekitError(
+                f"unknown keypoint group {group!r} for {self.env_id}; it has "
+                f"{', '.join(sorted(self.groups)) or 'no groups'}"
+            )
+        return tuple(self.index(name) for name in self.groups[group])
+
+
+_WALKER = ("torso", "thigh", "leg", "foot", "thigh_left", "leg_left", "foot_left")
+_HOPPER = ("torso", "thigh", "leg", "foot")
+_HUMANOID_ARMS = ("right_upper_arm", "right_lower_arm", "left_upper_arm", "left_lower_arm")
+_HUMANOID = (
+    "torso", "lwaist", "pelvis",
+    "right_thigh", "right_shin", "right_foot",
+    "left_thigh", "left_shin", "left_foot",
+    *_HUMANOID_ARMS,
+)  # fmt: skip
+
+_SPECS: dict[str, KeypointSpec] = {
+    spec.env_id: spec
+    for spec in (
+        KeypointSpec("Walker2d-v5", _WALKER, {"feet": ("foot", "foot_left")}),
+        KeypointSpec("Hopper-v5", _HOPPER, {"feet": ("foot",)}),
+        KeypointSpec(
+            "Humanoid-v5",
+            _HUMANOID,
+            {"feet": ("right_foot", "left_foot"), "arms": _HUMANOID_ARMS},
+        ),
+    )
+}
+
+
+def known_envs() -> tuple[str, ...]:
+    """Environment ids that have a keypoint body set."""
+    return tuple(_SPECS)
+
+
+def keypoint_spec(env_id: str) -> KeypointSpec:
+    """The keypoint body set of ``env_id`` (SPEC section 2)."""
+    try:
+        return _SPECS[env_id]
+    except KeyError:
+        raise PosekitError(
+            f"no keypoint body set for env {env_id!r}; known envs are {', '.join(_SPECS)}"
+        ) from None
+
+
+class KeypointExtractor:
+    """Reads the keypoints of a live MuJoCo env, with body names resolved once.
+
+    :param env: a gymnasium MuJoCo env (wrapped or not); its state is reached through
+        ``env.unwrapped`` because gymnasium 1.x wrappers no longer forward ``data``
+    :param spec: the body set; by default the one registered for the env's id
+    """
+
+    def __init__(self, env: gym.Env, spec: KeypointSpec | None = None) -> None:
+        base = env.unwrapped
+        if spec is None:
+            env_id = base.spec.id if base.spec is not None else type(base).__name__
+            spec = keypoint_spec(env_id)
+        self.spec = spec
+        model = base.model
+        available = [model.body(i).name for i in range(model.nbody)]
+        missing = [name for name in spec.names if name not in available]
+        if missing:
+            raise PosekitError(
+                f"bodies {', '.join(missing)} are not in the model of {spec.env_id}; "
+                f"it has bodies {', '.join(available)}"
+            )
+        self._ids = np.array([model.body(name).id for name in spec.names])
+
+    def __call__(self, env: gym.Env) -> np.ndarray:
+        """Root-relative x-z keypoints of the env's current state, shape ``(K, 2)``."""
+        xpos = env.unwrapped.data.xpos[self._ids]
+        return (xpos - xpos[0])[:, XZ]
