@@ -1,0 +1,129 @@
+"""The pose-reward wrapper (SPEC section 4): the env's reward becomes ``exp(-alpha E_t)``.
+
+The policy's observation is never touched: only the keypoints that feed the reward pass
+through the corruption. ``info`` carries the env's own reward, the clean and the corrupted
+pose reward (so training logs all three); keypoint arrays stay out of ``info`` (SB3 copies it
+at every step) and are read from the wrapper instead (:attr:`PoseRewardWrapper.keypoints`).
+
+Example:
+    >>> import gymnasium as gym
+    >>> from posekit.policy import ActionReplay
+    >>> from posekit.reference import collect_reference
+    >>> import numpy as np
+    >>> ref = collect_reference(gym.make("Hopper-v5"), ActionReplay(np.zeros((4, 3))), 0, 4)
+    >>> env = PoseRewardWrapper(gym.make("Hopper-v5"), ref)
+    >>> _ = env.reset(seed=0)
+    >>> _, reward, _, truncated, info = env.step(np.zeros(3))
+    >>> float(reward), sorted(info)[:3]
+    (1.0, ['env_reward', 'pose_error', 'pose_error_clean'])
+"""
+
+from __future__ import annotations
+
+from typing import Any, SupportsFloat
+
+import gymnasium as gym
+import numpy as np
+
+from posekit.corruption import Clean, Corruption, Observed
+from posekit.errors import PosekitError
+from posekit.keypoints import KeypointExtractor
+from posekit.reference import Reference
+from posekit.reward import DEFAULT_ALPHA, pose_error, pose_reward
+
+__all__ = ["PoseRewardWrapper", "episode_rng"]
+
+
+def episode_rng(seed: int, episode: int) -> np.random.Generator:
+    """The corruption generator of one episode: seeded by (cell seed, episode index)."""
+    return np.random.default_rng([seed, episode])
+
+
+def check_weights(weights: Any, num_keypoints: int) -> np.ndarray:
+    w = np.ones(num_keypoints) if weights is None else np.asarray(weights, dtype=float)
+    if w.shape != (num_keypoints,) or not np.all(np.isfinite(w)) or np.any(w < 0):
+        raise PosekitError(
+            f"weights must be {num_keypoints} finite non-negative numbers, got {weights!r}"
+        )
+    return w
+
+
+class PoseRewardWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
+    """Replace the env reward with the (optionally corrupted) pose reward against a reference.
+
+    :param env: a MuJoCo env whose id has a keypoint body set
+    :param reference: the reference trajectory; step ``t`` is scored against frame
+        ``min(t, T - 1)``
+    :param corruption: what the reward's keypoints go through (clean by default)
+    :param alpha: reward sharpness in ``exp(-alpha * E)``
+    :param weights: per-keypoint weights ``w_k`` (ones by default)
+    :param seed: the cell seed; episode ``i``'s corruption draws come from ``(seed, i)``
+    :param terminate_on_reference_end: truncate the episode once ``T`` steps have been taken
+    """
+
+    def __init__(
+        self,
+        env: gym.Env,
+        reference: Reference,
+        corruption: Corruption | None = None,
+        alpha: float = DEFAULT_ALPHA,
+        weights: Any = None,
+        seed: int = 0,
+        terminate_on_reference_end: bool = True,
+    ) -> None:
+        gym.utils.RecordConstructorArgs.__init__(
+            self, corruption=corruption, alpha=alpha, weights=weights, seed=seed,
+            terminate_on_reference_end=terminate_on_reference_end,
+        )  # fmt: skip
+        gym.Wrapper.__init__(self, env)
+        self.extract = KeypointExtractor(env)
+        if reference.env_id != self.extract.spec.env_id:
+            raise PosekitError(
+                f"reference is for {reference.env_id} but the env is {self.extract.spec.env_id}"
+            )
+        self.reference = reference
+        self.corruption = corruption if corruption is not None else Clean()
+        self.corruption.check(self.extract.spec)
+        self.alpha = float(alpha)
+        self.weights = check_weights(weights, self.extract.spec.num_keypoints)
+        self.seed = int(seed)
+        self.terminate_on_reference_end = terminate_on_reference_end
+        self.episode = -1
+        self.t = 0
+        #: clean keypoints of the last scored state, ``(K, 2)``
+        self.keypoints: np.ndarray | None = None
+        #: what the reward saw for it
+        self.observed: Observed | None = None
+
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
+        obs, info = self.env.reset(seed=seed, options=options)
+        self.episode += 1
+        self.t = 0
+        self.keypoints = self.extract(self.env)
+        self._corrupt = self.corruption.start(
+            self.extract.spec, episode_rng(self.seed, self.episode), self.keypoints
+        )
+        return obs, info
+
+    def step(self, action) -> tuple[Any, SupportsFloat, bool, bool, dict[str, Any]]:
+        obs, env_reward, terminated, truncated, info = self.env.step(action)
+        target = self.reference.keypoints[min(self.t, self.reference.length - 1)]
+        self.keypoints = self.extract(self.env)
+        self.observed = self._corrupt.corrupt(self.keypoints)
+        clean_error = float(pose_error(self.keypoints, target, self.weights))
+        error = float(
+            pose_error(self.observed.keypoints[0], target, self.weights,
+                       None if self.observed.confidence is None else self.observed.confidence[0])
+        )  # fmt: skip
+        self.t += 1
+        if self.terminate_on_reference_end and self.t >= self.reference.length:
+            truncated = True
+        reward = float(pose_reward(error, self.alpha))
+        info.update(
+            env_reward=float(env_reward),
+            pose_reward=reward,
+            pose_reward_clean=float(pose_reward(clean_error, self.alpha)),
+            pose_error=error,
+            pose_error_clean=clean_error,
+        )
+        return obs, reward, terminated, truncated, info
