@@ -132,8 +132,14 @@ class KeypointExtractor:
                 f"it has bodies {', '.join(available)}"
             )
         self._ids = np.array([model.body(name).id for name in spec.names])
+        # flat positions of the kept (body, column) entries of the (nbody, 3) ``xpos`` array
+        self._flat = self._ids[:, None] * 3 + np.array(XZ)
 
     def __call__(self, env: gym.Env) -> np.ndarray:
         """Root-relative x-z keypoints of the env's current state, shape ``(K, 2)``."""
-        xpos = env.unwrapped.data.xpos[self._ids]
-        return (xpos - xpos[0])[:, XZ]
+        return self.read(env.unwrapped.data)
+
+    def read(self, data) -> np.ndarray:
+        """Keypoints from a MuJoCo ``MjData`` directly (the wrapper's per-step hot path)."""
+        xz = data.xpos.take(self._flat)
+        return xz - xz[0]

@@ -21,7 +21,14 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["pose_error", "pose_reward", "DEFAULT_ALPHA", "MASK_EPS"]
+__all__ = [
+    "pose_error",
+    "pose_reward",
+    "squared_distances",
+    "step_error",
+    "DEFAULT_ALPHA",
+    "MASK_EPS",
+]
 
 DEFAULT_ALPHA = 5.0
 MASK_EPS = 1e-8
@@ -53,3 +60,34 @@ def pose_error(
 def pose_reward(error: np.ndarray | float, alpha: float = DEFAULT_ALPHA) -> np.ndarray:
     """``exp(-alpha * error)``, in (0, 1]."""
     return np.exp(-alpha * np.asarray(error, dtype=float))
+
+
+# One step at a time (the wrapper's hot path). These give exactly the numbers of
+# ``float(pose_error(...))`` for a single ``(K, 2)`` step, with fewer numpy calls: the same
+# ufunc reductions in the same order, without the ``np.sum`` wrappers and without multiplying
+# by unit weights (``1.0 * x == x`` exactly).
+
+
+def squared_distances(keypoints: np.ndarray, reference: np.ndarray) -> np.ndarray:
+    """``||p~_k - p*_k||^2`` per keypoint, shape ``(..., K)``."""
+    d = keypoints - reference
+    return np.add.reduce(d * d, axis=-1)
+
+
+def step_error(
+    sq: np.ndarray,
+    weights: np.ndarray | None = None,
+    mask: np.ndarray | None = None,
+    eps: float = MASK_EPS,
+) -> float:
+    """The pose error of one step from its :func:`squared_distances` ``(K,)``.
+
+    :param weights: ``(K,)`` float weights, or ``None`` for unit weights
+    :param mask: ``(K,)`` visibility or confidence, or ``None`` for the sum form
+    """
+    if mask is None:
+        return float(np.add.reduce(sq if weights is None else weights * sq))
+    cw = np.asarray(mask, dtype=float)
+    if weights is not None:
+        cw = cw * weights
+    return float(np.add.reduce(cw * sq)) / (float(np.add.reduce(cw)) + eps)

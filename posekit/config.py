@@ -1,0 +1,344 @@
+"""The study configuration: one typed, frozen model that is the YAML file, the CLI input and
+the hash input at once.
+
+A study lists its envs, one expert per env (trained by posekit, or a user's SB3 zip), the
+reference, the pose reward, groups of cells (env x condition x seed, each group with its own
+PPO budget), the clean evaluation and the dropout sweep. ``StudyConfig.load`` rejects a bad
+file before anything runs, with the field's path and what is allowed.
+
+Example:
+    >>> cfg = load_profile("smoke")
+    >>> cfg.name, len(cfg.cells()) > 0
+    ('smoke', True)
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from importlib import resources
+from pathlib import Path
+from typing import Any
+
+import yaml
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
+
+from posekit.corruption import Corruption, parse
+from posekit.errors import ConfigError, PosekitError
+from posekit.keypoints import keypoint_spec, known_envs
+
+__all__ = [
+    "StudyConfig",
+    "ExpertConfig",
+    "PPOConfig",
+    "CellGroup",
+    "Cell",
+    "load_config",
+    "load_profile",
+    "profile_names",
+]
+
+
+class _Model(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+
+class PPOConfig(_Model):
+    """SB3 PPO settings (SPEC section 6 defaults)."""
+
+    n_steps: int = Field(1024, gt=0)
+    batch_size: int = Field(64, gt=0)
+    n_epochs: int = Field(10, gt=0)
+    learning_rate: float = Field(3e-4, gt=0)
+    gamma: float = Field(0.99, gt=0, le=1)
+    gae_lambda: float = Field(0.95, ge=0, le=1)
+    clip_range: float = Field(0.2, gt=0)
+    ent_coef: float = Field(0.0, ge=0)
+    vf_coef: float = Field(0.5, ge=0)
+    max_grad_norm: float = Field(0.5, gt=0)
+    policy_kwargs: dict[str, Any] = Field(
+        default_factory=dict,
+        description="net_arch, log_std_init, ortho_init, activation_fn (relu | tanh)",
+    )
+
+    def sb3_kwargs(self) -> dict[str, Any]:
+        """Keyword arguments for ``stable_baselines3.PPO``."""
+        kwargs = self.model_dump()
+        policy_kwargs = dict(kwargs.pop("policy_kwargs"))
+        if "activation_fn" in policy_kwargs:
+            import torch.nn as nn
+
+            policy_kwargs["activation_fn"] = {"relu": nn.ReLU, "tanh": nn.Tanh}[
+                policy_kwargs["activation_fn"]
+            ]
+        if policy_kwargs:
+            kwargs["policy_kwargs"] = policy_kwargs
+        return kwargs
+
+    @field_validator("policy_kwargs")
+    @classmethod
+    def _known_policy_kwargs(cls, value: dict[str, Any]) -> dict[str, Any]:
+        allowed = {"net_arch", "log_std_init", "ortho_init", "activation_fn"}
+        unknown = set(value) - allowed
+        if unknown:
+            raise ValueError(f"unknown policy_kwargs {sorted(unknown)}; allowed {sorted(allowed)}")
+        if value.get("activation_fn", "relu") not in ("relu", "tanh"):
+            raise ValueError("activation_fn must be 'relu' or 'tanh'")
+        return value
+
+
+class ExpertConfig(_Model):
+    """A default-reward expert: trained with PPO, or loaded from a user's SB3 zip."""
+
+    budget: int = Field(1_000_000, gt=0, description="PPO env steps (ignored with path)")
+    seed: int = Field(0, ge=0)
+    ppo: PPOConfig = Field(default_factory=PPOConfig)
+    normalize: bool = Field(False, description="VecNormalize observation normalisation")
+    norm_reward: bool = Field(False, description="also normalise rewards under VecNormalize")
+    path: Path | None = Field(None, description="a user's SB3 PPO zip; replaces training")
+    vecnormalize: Path | None = Field(None, description="VecNormalize statistics for path")
+
+    @model_validator(mode="after")
+    def _files_exist(self) -> ExpertConfig:
+        if self.vecnormalize is not None and self.path is None:
+            raise ValueError("vecnormalize is given without an expert path")
+        for name in ("path", "vecnormalize"):
+            file = getattr(self, name)
+            if file is not None and not Path(file).is_file():
+                raise ValueError(f"{name} {str(file)!r} is not a file")
+        if self.path is not None:
+            import zipfile
+
+            if not zipfile.is_zipfile(self.path):
+                raise ValueError(f"path {str(self.path)!r} is not an SB3 zip")
+        return self
+
+
+class ReferenceConfig(_Model):
+    length: int = Field(1000, gt=0, description="at most this many frames")
+    seed: int = Field(0, ge=0, description="reset seed of the expert's reference rollout")
+
+
+class RewardConfig(_Model):
+    alpha: float = Field(5.0, gt=0, description="sharpness in exp(-alpha E)")
+    weights: dict[str, float] | None = Field(
+        None, description="per-body weights by env id, e.g. {Walker2d-v5: {foot: 2.0}}"
+    )
+    terminate_on_reference_end: bool = True
+
+
+class CellGroup(_Model):
+    """Cells that share a PPO budget: envs x conditions x seeds."""
+
+    name: str = Field(pattern=r"^[A-Za-z0-9_.-]+$")
+    budget: int = Field(gt=0, description="PPO env steps per cell")
+    envs: list[str] | None = Field(None, description="default: every study env")
+    conditions: list[str] = Field(min_length=1, description="conditions in their text form")
+    seeds: list[int] | None = Field(None, description="default: the study's seeds")
+
+    @field_validator("conditions")
+    @classmethod
+    def _parse_conditions(cls, value: list[str]) -> list[str]:
+        texts = []
+        for i, text in enumerate(value):
+            try:
+                texts.append(parse(text).text())
+            except PosekitError as exc:
+                raise ValueError(f"condition {i} ({text!r}): {exc}") from None
+        duplicates = sorted({t for t in texts if texts.count(t) > 1})
+        if duplicates:
+            raise ValueError(f"duplicate conditions {duplicates}")
+        return texts
+
+
+class EvaluationConfig(_Model):
+    seeds: list[int] = Field(
+        default_factory=lambda: [10_000 + i for i in range(5)],
+        min_length=1,
+        description="one deterministic episode per seed; distinct from training seeds",
+    )
+
+
+class SweepConfig(_Model):
+    rules: list[str] = Field(default_factory=lambda: ["zero", "masked", "hold"], min_length=1)
+    rates: list[float] = Field(default_factory=lambda: [0.1, 0.2, 0.3, 0.5, 0.7], min_length=1)
+    seeds: list[int] = Field(default_factory=lambda: [0, 1, 2, 3, 4], min_length=1)
+
+    @field_validator("rules")
+    @classmethod
+    def _rules(cls, value: list[str]) -> list[str]:
+        from posekit.corruption import RULES
+
+        for rule in value:
+            if rule not in RULES:
+                raise ValueError(f"unknown rule {rule!r}; rules are {', '.join(RULES)}")
+        return value
+
+    @field_validator("rates")
+    @classmethod
+    def _rates(cls, value: list[float]) -> list[float]:
+        for p in value:
+            if not 0 <= p <= 1:
+                raise ValueError(f"rate {p!r} is outside [0, 1]")
+        return value
+
+
+class TrainingConfig(_Model):
+    checkpoint_every: int = Field(0, ge=0, description="checkpoint interval in steps (0: off)")
+    log_every: int = Field(10_000, gt=0, description="progress log interval in steps")
+    retries: int = Field(0, ge=0, description="Prefect retries of a failed stage")
+
+
+@dataclass(frozen=True)
+class Cell:
+    """One PPO training cell of the grid."""
+
+    group: str
+    env: str
+    condition: str
+    seed: int
+    budget: int
+
+    @property
+    def corruption(self) -> Corruption:
+        return parse(self.condition)
+
+    @property
+    def label(self) -> str:
+        return f"{self.env} | {self.condition} | seed {self.seed} | {self.group}"
+
+
+class StudyConfig(_Model):
+    """A whole study. Every number is a parameter; the profiles hold the defaults."""
+
+    name: str = Field(pattern=r"^[A-Za-z0-9_.-]+$")
+    envs: list[str] = Field(min_length=1)
+    experts: dict[str, ExpertConfig] = Field(default_factory=dict)
+    reference: ReferenceConfig = Field(default_factory=ReferenceConfig)
+    reward: RewardConfig = Field(default_factory=RewardConfig)
+    seeds: list[int] = Field(min_length=1)
+    ppo: PPOConfig = Field(default_factory=PPOConfig)
+    groups: list[CellGroup] = Field(default_factory=list, description="groups of PPO cells")
+    evaluation: EvaluationConfig = Field(default_factory=EvaluationConfig)
+    sweep: SweepConfig = Field(default_factory=SweepConfig)
+    training: TrainingConfig = Field(default_factory=TrainingConfig)
+
+    @field_validator("envs")
+    @classmethod
+    def _envs(cls, value: list[str]) -> list[str]:
+        for env in value:
+            if env not in known_envs():
+                raise ValueError(f"unknown env {env!r}; known envs are {', '.join(known_envs())}")
+        if len(set(value)) != len(value):
+            raise ValueError("duplicate envs")
+        return value
+
+    @field_validator("seeds")
+    @classmethod
+    def _seeds(cls, value: list[int]) -> list[int]:
+        if len(set(value)) != len(value):
+            raise ValueError(f"duplicate seeds in {value}")
+        if any(s < 0 for s in value):
+            raise ValueError("seeds must be >= 0")
+        return value
+
+    @model_validator(mode="after")
+    def _consistent(self) -> StudyConfig:
+        for env in self.experts:
+            if env not in self.envs:
+                raise ValueError(f"experts.{env}: not one of the study's envs {self.envs}")
+        if self.reward.weights:
+            for env, weights in self.reward.weights.items():
+                spec = keypoint_spec(env)
+                for body in weights:
+                    spec.index(body)
+        names = [g.name for g in self.groups]
+        if len(set(names)) != len(names):
+            raise ValueError(f"duplicate cell group names {names}")
+        for i, group in enumerate(self.groups):
+            for env in group.envs or []:
+                if env not in self.envs:
+                    raise ValueError(f"groups.{i}.envs: {env!r} is not one of {self.envs}")
+            for env in group.envs or self.envs:
+                for text in group.conditions:
+                    try:
+                        parse(text).check(keypoint_spec(env))
+                    except PosekitError as exc:
+                        raise ValueError(f"groups.{i}.conditions {text!r} on {env}: {exc}")
+            seeds = group.seeds or self.seeds
+            if len(set(seeds)) != len(seeds):
+                raise ValueError(f"groups.{i}.seeds: duplicate seeds in {seeds}")
+        train_seeds = {s for g in self.groups for s in (g.seeds or self.seeds)}
+        overlap = sorted(train_seeds & set(self.evaluation.seeds))
+        if overlap:
+            raise ValueError(f"evaluation.seeds {overlap} are also training seeds")
+        return self
+
+    # -- derived values (properties, so the hash stays stable) -------------------------
+    def expert(self, env: str) -> ExpertConfig:
+        return self.experts.get(env, ExpertConfig())
+
+    def weights(self, env: str) -> list[float] | None:
+        """Per-keypoint weights of ``env`` in keypoint order, or None (all ones)."""
+        given = (self.reward.weights or {}).get(env)
+        if not given:
+            return None
+        spec = keypoint_spec(env)
+        return [float(given.get(name, 1.0)) for name in spec.names]
+
+    def cells(self) -> list[Cell]:
+        """Every training cell: group x env x condition x seed, in config order."""
+        out = []
+        for group in self.groups:
+            for env in group.envs or self.envs:
+                for condition in group.conditions:
+                    for seed in group.seeds or self.seeds:
+                        out.append(Cell(group.name, env, condition, seed, group.budget))
+        return out
+
+    def to_yaml(self) -> str:
+        return yaml.safe_dump(self.model_dump(mode="json"), sort_keys=False)
+
+    @classmethod
+    def from_dict(cls, data: Any, source: str = "config") -> StudyConfig:
+        if not isinstance(data, dict):
+            raise ConfigError(f"{source}: a study config is a mapping, got {type(data).__name__}")
+        try:
+            return cls.model_validate(data)
+        except ValidationError as exc:
+            raise ConfigError(format_validation_error(exc, source)) from None
+
+
+def format_validation_error(exc: ValidationError, source: str) -> str:
+    lines = [f"{source} is not a valid study config:"]
+    for error in exc.errors():
+        path = ".".join(str(part) for part in error["loc"]) or "(top level)"
+        message = error["msg"].removeprefix("Value error, ")
+        given = error.get("input")
+        shown = "" if isinstance(given, dict | list) else f" (given: {given!r})"
+        lines.append(f"  {path}: {message}{shown}")
+    return "\n".join(lines)
+
+
+def load_config(path: str | Path) -> StudyConfig:
+    """Read and validate a study YAML (``yaml.safe_load``: data only, nothing evaluated)."""
+    file = Path(path)
+    if not file.is_file():
+        raise ConfigError(f"config file {str(file)!r} does not exist")
+    try:
+        data = yaml.safe_load(file.read_text())
+    except yaml.YAMLError as exc:
+        raise ConfigError(f"{file}: not valid YAML: {exc}") from None
+    return StudyConfig.from_dict(data, str(file))
+
+
+def profile_names() -> list[str]:
+    folder = resources.files("posekit") / "profiles"
+    return sorted(p.name.removesuffix(".yaml") for p in folder.iterdir() if p.name.endswith(".yaml"))
+
+
+def load_profile(name: str) -> StudyConfig:
+    """A profile shipped with the package: ``smoke``, ``quick`` or ``paper``."""
+    if name not in profile_names():
+        raise ConfigError(f"unknown profile {name!r}; profiles are {', '.join(profile_names())}")
+    text = (resources.files("posekit") / "profiles" / f"{name}.yaml").read_text()
+    return StudyConfig.from_dict(yaml.safe_load(text), f"profile {name}")
