@@ -4,11 +4,12 @@ Both loops do the same env work: the same pre-drawn random actions (a fixed seed
 generator), the same reset seeds, reset on ``terminated or truncated``. The wrapper never
 changes the observation or the env's termination, and runs with
 ``terminate_on_reference_end=False`` so its episodes end exactly where the plain env's do.
-The two loops alternate over several rounds (their order flips every round) so machine noise
-hits both; rates are total steps over total time per variant, and the ratio wrapped/plain is
-also reported per round.
+The two loops alternate in many short rounds (their order flips every round) so machine noise
+hits both. Reported: each variant's rate over all its rounds, and the ratio wrapped/plain as
+the median over rounds of each round's paired ratio (robust to bursts of noise from other
+processes on the machine) next to the ratio of the overall rates.
 
-Run:  python bench/bench_wrapper.py [--steps 5000] [--rounds 6] [--profile]
+Run:  python bench/bench_wrapper.py [--steps 2000] [--rounds 30] [--profile]
 Target: ratio >= 0.90 (the wrapper costs at most 10%).
 """
 
@@ -55,10 +56,11 @@ def run(env: gym.Env, actions: np.ndarray, reset_seed: int) -> tuple[float, int]
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--steps", type=int, default=5000, help="env steps per loop")
-    parser.add_argument("--rounds", type=int, default=6, help="alternating rounds")
+    parser.add_argument("--steps", type=int, default=2000, help="env steps per loop")
+    parser.add_argument("--rounds", type=int, default=30, help="alternating rounds")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--profile", action="store_true", help="cProfile one wrapped loop")
+    parser.add_argument("--verbose", action="store_true", help="print every round")
     args = parser.parse_args()
 
     reference = make_reference()
@@ -94,20 +96,23 @@ def main() -> None:
         if this["plain"][1] != this["wrapped"][1]:
             raise SystemExit(f"loops did different env work: resets {this}")
         ratios.append(this["plain"][0] / this["wrapped"][0])
-        print(
-            f"round {r}: plain {args.steps / this['plain'][0]:8.0f} steps/s   "
-            f"wrapped {args.steps / this['wrapped'][0]:8.0f} steps/s   "
-            f"ratio {ratios[-1]:.3f}   (resets {this['plain'][1]})"
-        )
+        if args.verbose:
+            print(
+                f"round {r}: plain {args.steps / this['plain'][0]:8.0f} steps/s   "
+                f"wrapped {args.steps / this['wrapped'][0]:8.0f} steps/s   "
+                f"ratio {ratios[-1]:.3f}   (resets {this['plain'][1]})"
+            )
     total = args.steps * args.rounds
     plain_rate, wrapped_rate = total / times["plain"], total / times["wrapped"]
-    ratio = wrapped_rate / plain_rate
+    quartiles = statistics.quantiles(ratios, n=4)
+    median = quartiles[1]
     print(f"env {ENV_ID}, condition {CONDITION!r}, {args.rounds} rounds x {args.steps} steps")
     print(f"plain   {plain_rate:8.0f} steps/s")
     print(f"wrapped {wrapped_rate:8.0f} steps/s")
-    print(f"ratio wrapped/plain {ratio:.3f} (median per round {statistics.median(ratios):.3f}); "
-          f"target >= 0.90: {'met' if ratio >= 0.90 else 'MISSED'}")  # fmt: skip
-
+    print(f"ratio wrapped/plain: median of paired rounds {median:.3f} "
+          f"(quartiles {quartiles[0]:.3f}-{quartiles[2]:.3f}), of overall rates "
+          f"{wrapped_rate / plain_rate:.3f}")
+    print(f"target ratio >= 0.90: {'met' if median >= 0.90 else 'MISSED'}")  # fmt: skip
 
 if __name__ == "__main__":
     main()

@@ -132,8 +132,11 @@ class KeypointExtractor:
                 f"it has bodies {', '.join(available)}"
             )
         self._ids = np.array([model.body(name).id for name in spec.names])
-        # flat positions of the kept (body, column) entries of the (nbody, 3) ``xpos`` array
+        # flat positions in the (nbody, 3) ``xpos`` array of each keypoint's x and z, and of
+        # the root's x and z repeated for every keypoint (a same-shape subtraction is much
+        # cheaper than a broadcast one for arrays this small)
         self._flat = self._ids[:, None] * 3 + np.array(XZ)
+        self._root_flat = np.broadcast_to(self._flat[0], self._flat.shape).copy()
 
     def __call__(self, env: gym.Env) -> np.ndarray:
         """Root-relative x-z keypoints of the env's current state, shape ``(K, 2)``."""
@@ -141,5 +144,5 @@ class KeypointExtractor:
 
     def read(self, data) -> np.ndarray:
         """Keypoints from a MuJoCo ``MjData`` directly (the wrapper's per-step hot path)."""
-        xz = data.xpos.take(self._flat)
-        return xz - xz[0]
+        xpos = data.xpos
+        return xpos.take(self._flat) - xpos.take(self._root_flat)

@@ -29,7 +29,7 @@ from posekit.corruption import Clean, Corruption, Observed
 from posekit.errors import PosekitError
 from posekit.keypoints import KeypointExtractor
 from posekit.reference import Reference
-from posekit.reward import DEFAULT_ALPHA, pose_error, pose_reward
+from posekit.reward import DEFAULT_ALPHA, squared_distances, step_error
 
 __all__ = ["PoseRewardWrapper", "episode_rng"]
 
@@ -94,12 +94,18 @@ class PoseRewardWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         self.keypoints: np.ndarray | None = None
         #: what the reward saw for it
         self.observed: Observed | None = None
+        # per-step hot path: resolved once
+        self._data = env.unwrapped.data
+        self._targets = reference.keypoints
+        self._last = reference.length - 1
+        self._w = None if np.all(self.weights == 1.0) else self.weights
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
         obs, info = self.env.reset(seed=seed, options=options)
         self.episode += 1
         self.t = 0
-        self.keypoints = self.extract(self.env)
+        self._data = self.env.unwrapped.data
+        self.keypoints = self.extract.read(self._data)
         self._corrupt = self.corruption.start(
             self.extract.spec, episode_rng(self.seed, self.episode), self.keypoints
         )
@@ -107,22 +113,29 @@ class PoseRewardWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
 
     def step(self, action) -> tuple[Any, SupportsFloat, bool, bool, dict[str, Any]]:
         obs, env_reward, terminated, truncated, info = self.env.step(action)
-        target = self.reference.keypoints[min(self.t, self.reference.length - 1)]
-        self.keypoints = self.extract(self.env)
-        self.observed = self._corrupt.corrupt(self.keypoints)
-        clean_error = float(pose_error(self.keypoints, target, self.weights))
-        error = float(
-            pose_error(self.observed.keypoints[0], target, self.weights,
-                       None if self.observed.confidence is None else self.observed.confidence[0])
-        )  # fmt: skip
-        self.t += 1
-        if self.terminate_on_reference_end and self.t >= self.reference.length:
+        t, last = self.t, self._last
+        target = self._targets[t if t < last else last]
+        keypoints = self.extract.read(self._data)
+        chunk = keypoints[None]
+        observed = self._corrupt(Observed(chunk, None))
+        self.keypoints, self.observed = keypoints, observed
+        # the same numbers as float(pose_error(...)), with fewer numpy calls (reward.step_error)
+        sq = squared_distances(keypoints, target)
+        clean_error = step_error(sq, self._w)
+        seen, confidence = observed
+        if seen is chunk and confidence is None:  # positions and weights untouched (clean)
+            error = clean_error
+        else:
+            seen_sq = sq if seen is chunk else squared_distances(seen[0], target)
+            error = step_error(seen_sq, self._w, None if confidence is None else confidence[0])
+        self.t = t = t + 1
+        if self.terminate_on_reference_end and t > last:
             truncated = True
-        reward = float(pose_reward(error, self.alpha))
+        reward = float(np.exp(-self.alpha * error))
         info.update(
             env_reward=float(env_reward),
             pose_reward=reward,
-            pose_reward_clean=float(pose_reward(clean_error, self.alpha)),
+            pose_reward_clean=float(np.exp(-self.alpha * clean_error)),
             pose_error=error,
             pose_error_clean=clean_error,
         )

@@ -94,6 +94,12 @@ class _DropoutEpisode(CorruptionEpisode):
         self.model, self.rng, self.memory = model, rng, memory
 
     def __call__(self, observed: Observed) -> Observed:
-        missing = self.rng.random(observed.keypoints.shape[:2]) < self.model.p
+        draws = self.rng.random(observed.keypoints.shape[:2])
+        if self.model.rule == "masked":
+            # apply_missing's masked branch without the detour through ``missing``: the
+            # same visibility (``not draws < p`` is ``draws >= p``); memory is read only by hold
+            visible = draws >= self.model.p
+            return Observed(observed.keypoints, merge_confidence(observed.confidence, visible))
+        missing = draws < self.model.p
         out, self.memory = apply_missing(observed, missing, self.model.rule, self.memory)
         return out

@@ -1,0 +1,1 @@
+"""Prefect flows: the study DAG, wired from tasks/."""

@@ -1,0 +1,249 @@
+"""The ``posekit`` command line.
+
+    posekit run [CONFIG | --profile NAME] [--store URL] [--workers N]
+    posekit plan [CONFIG | --profile NAME] [--store URL] [--json]
+    posekit config --profile NAME
+    posekit show KEY | ls | verify | gc [CONFIG...] [--dry-run]
+    posekit ui [--stop]
+
+Every command validates its input before doing any work; a bad input prints what is wrong
+(the field's path, the value, what is allowed) and exits with status 2, without a traceback.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import time
+from pathlib import Path
+
+from posekit.config import StudyConfig, load_config, load_profile, profile_names
+from posekit.errors import PosekitError
+from posekit.store import ArtifactStore
+
+DEFAULT_STORE = os.environ.get("POSEKIT_STORE", "./artifacts")
+
+
+def _study_args(p: argparse.ArgumentParser) -> None:
+    p.add_argument("config", nargs="?", help="a study YAML file (see `posekit config`)")
+    p.add_argument("--profile", help=f"a packaged profile: {', '.join(profile_names())}")
+    p.add_argument("--store", default=DEFAULT_STORE,
+                   help="artifact store: a folder or an fsspec URL (default %(default)s, "
+                        "or $POSEKIT_STORE)")  # fmt: skip
+
+
+def _resolve(args) -> StudyConfig:
+    if args.config and args.profile:
+        raise PosekitError("give a CONFIG file or --profile, not both")
+    if args.config:
+        return load_config(args.config)
+    return load_profile(args.profile or "smoke")
+
+
+def _configure_prefect_env(api_url: str | None) -> None:
+    os.environ.setdefault("PREFECT_SERVER_ANALYTICS_ENABLED", "false")
+    os.environ.setdefault("PREFECT_LOGGING_EXTRA_LOGGERS", "posekit")
+    os.environ.setdefault("PREFECT_SERVER_EPHEMERAL_STARTUP_TIMEOUT_SECONDS", "90")
+    os.environ.setdefault("OMP_NUM_THREADS", "1")
+    if api_url:
+        os.environ["PREFECT_API_URL"] = api_url
+
+
+def cmd_run(args) -> int:
+    """Run the study flow; prints where the report is."""
+    from posekit.plan import build_plan
+
+    cfg = _resolve(args)
+    if args.workers is not None and args.workers < 1:
+        raise PosekitError(f"--workers must be >= 1, got {args.workers}")
+    store = ArtifactStore(args.store)
+    store.check_writable()
+    nodes = build_plan(cfg)
+    api_url = os.environ.get("PREFECT_API_URL")
+    if not api_url:
+        from flows.server import ensure_server
+
+        api_url = ensure_server()
+    _configure_prefect_env(api_url)
+    from flows.resources import task_runner
+    from flows.server import wait_for_task_runs
+    from flows.study import study
+
+    t0 = time.perf_counter()
+    flow = study.with_options(task_runner=task_runner(args.workers, args.runner))
+    state = flow(
+        profile=None if args.config else (args.profile or "smoke"),
+        config_path=str(Path(args.config).resolve()) if args.config else None,
+        store_url=args.store,
+        return_state=True,
+    )
+    runs = wait_for_task_runs(state.state_details.flow_run_id, expected=len(nodes) + 1)
+    if not state.is_completed():
+        print(f"study {cfg.name} did not complete: {state.message}", file=sys.stderr)
+        return 1
+    report = state.result()
+    print(f"study {cfg.name} finished in {time.perf_counter() - t0:.1f} s "
+          f"({len(runs)} task runs recorded at {api_url.removesuffix('/api')})")
+    print(f"report: {report}")
+    return 0
+
+
+def cmd_plan(args) -> int:
+    """List every node with its key, and whether it is cached or will run, and why."""
+    from posekit.plan import build_plan, decide
+
+    cfg = _resolve(args)
+    decisions = decide(build_plan(cfg), ArtifactStore(args.store))
+    if args.json:
+        print(json.dumps([d.to_dict() for d in decisions], indent=1))
+        return 0
+    for d in decisions:
+        why = f"  ({'; '.join(d.reasons)})" if d.reasons else ""
+        print(f"{d.status:6} {d.node.stage:9} {d.node.key}  {d.node.cell}{why}")
+    n_run = sum(d.status == "run" for d in decisions)
+    print(f"{len(decisions)} nodes: {n_run} to run, {len(decisions) - n_run} cached")
+    return 0
+
+
+def cmd_config(args) -> int:
+    """Print a profile as the YAML a user edits into their own study."""
+    print(load_profile(args.profile).to_yaml(), end="")
+    return 0
+
+
+def _find(store: ArtifactStore, key: str):
+    hits = [(s, k) for s in store.stages() for k in store.keys(s) if k.startswith(key)]
+    if not hits:
+        raise PosekitError(f"no artifact with key {key!r} in {store.url}")
+    if len(hits) > 1:
+        raise PosekitError(f"key prefix {key!r} is ambiguous: {hits}")
+    return hits[0]
+
+
+def cmd_show(args) -> int:
+    """Print an artifact's manifest."""
+    store = ArtifactStore(args.store)
+    stage, key = _find(store, args.key)
+    print(json.dumps(store.manifest(stage, key).data, indent=2, sort_keys=True))
+    return 0
+
+
+def cmd_ls(args) -> int:
+    """List artifacts by stage."""
+    store = ArtifactStore(args.store)
+    for stage in store.stages():
+        keys = store.keys(stage)
+        print(f"{stage} ({len(keys)})")
+        for key in keys:
+            print(f"  {key}  {store.manifest(stage, key).data.get('cell', '')}")
+    return 0
+
+
+def cmd_verify(args) -> int:
+    """Check every artifact's files against the sha256 in its manifest."""
+    store = ArtifactStore(args.store)
+    damaged = 0
+    for stage in store.stages():
+        for key in store.keys(stage):
+            bad = store.verify(stage, key)
+            if bad:
+                damaged += 1
+                print(f"DAMAGED {stage}/{key}: {', '.join(bad)} at {store.path(stage, key)}")
+    print(f"{damaged} damaged artifact(s)")
+    return 1 if damaged else 0
+
+
+def cmd_gc(args) -> int:
+    """Remove artifacts that no given config reaches (--dry-run lists them)."""
+    from posekit.plan import build_plan
+
+    if not args.configs and not args.profile:
+        raise PosekitError("gc needs the configs to keep: CONFIG files and/or --profile NAMEs")
+    configs = [load_config(c) for c in args.configs] + [load_profile(p) for p in args.profile]
+    keep = {(n.stage, n.key) for cfg in configs for n in build_plan(cfg)}
+    store = ArtifactStore(args.store)
+    removed = 0
+    for stage in store.stages():
+        for key in store.keys(stage):
+            if (stage, key) not in keep:
+                removed += 1
+                print(f"{'would remove' if args.dry_run else 'removing'} {stage}/{key}")
+                if not args.dry_run:
+                    store.remove(stage, key)
+    print(f"{removed} artifact(s) {'unreachable' if args.dry_run else 'removed'}")
+    return 0
+
+
+def cmd_ui(args) -> int:
+    """Start (or find) the local Prefect server that `posekit run` records to; print its URL."""
+    from flows.server import ensure_server, stop_server
+
+    if args.stop:
+        print("stopped" if stop_server() else "no posekit-managed server is running")
+        return 0
+    url = ensure_server()
+    print(f"Prefect UI: {url.removesuffix('/api')}  (stop it with `posekit ui --stop`)")
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="posekit",
+        description="Measure how pose-estimation errors corrupt dense imitation rewards, and "
+        "what PPO learns from them. A study is a Prefect DAG of cached, content-addressed "
+        "stages; reruns recompute only what changed.",
+    )
+    sub = parser.add_subparsers(dest="command", required=True)
+
+    p = sub.add_parser("run", help=cmd_run.__doc__, description=cmd_run.__doc__)
+    _study_args(p)
+    p.add_argument("--workers", type=int, help="worker processes (default: one per core)")
+    p.add_argument("--runner", default="process", choices=["process", "thread"],
+                   help="task runner (default %(default)s)")  # fmt: skip
+    p.set_defaults(func=cmd_run)
+
+    p = sub.add_parser("plan", help=cmd_plan.__doc__, description=cmd_plan.__doc__)
+    _study_args(p)
+    p.add_argument("--json", action="store_true", help="machine-readable output")
+    p.set_defaults(func=cmd_plan)
+
+    p = sub.add_parser("config", help=cmd_config.__doc__, description=cmd_config.__doc__)
+    p.add_argument("--profile", required=True, choices=profile_names())
+    p.set_defaults(func=cmd_config)
+
+    for name, func in (("ls", cmd_ls), ("verify", cmd_verify)):
+        p = sub.add_parser(name, help=func.__doc__, description=func.__doc__)
+        p.add_argument("--store", default=DEFAULT_STORE, help="artifact store")
+        p.set_defaults(func=func)
+
+    p = sub.add_parser("show", help=cmd_show.__doc__, description=cmd_show.__doc__)
+    p.add_argument("key", help="an artifact key (or a unique prefix)")
+    p.add_argument("--store", default=DEFAULT_STORE, help="artifact store")
+    p.set_defaults(func=cmd_show)
+
+    p = sub.add_parser("gc", help=cmd_gc.__doc__, description=cmd_gc.__doc__)
+    p.add_argument("configs", nargs="*", help="study YAML files whose artifacts are kept")
+    p.add_argument("--profile", action="append", default=[], help="a profile to keep")
+    p.add_argument("--store", default=DEFAULT_STORE, help="artifact store")
+    p.add_argument("--dry-run", action="store_true", help="list, remove nothing")
+    p.set_defaults(func=cmd_gc)
+
+    p = sub.add_parser("ui", help=cmd_ui.__doc__, description=cmd_ui.__doc__)
+    p.add_argument("--stop", action="store_true", help="stop the server")
+    p.set_defaults(func=cmd_ui)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        return args.func(args)
+    except PosekitError as exc:
+        print(f"posekit {args.command}: {exc}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

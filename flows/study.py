@@ -1,0 +1,52 @@
+"""The study flow: expert -> reference -> per-cell PPO -> clean evaluation -> alignment
+(and the dropout sweep) -> report, as one DAG of cached Prefect tasks.
+
+The flow reads like the plan it runs: resolve the config, plan every node against the store,
+submit each node with its upstream futures (so the UI draws the DAG), then publish.
+"""
+
+from __future__ import annotations
+
+from prefect import flow, get_run_logger
+
+from flows.resources import resolve_config, task_runner
+from posekit.plan import build_plan, decide
+from posekit.store import ArtifactStore
+from tasks.publish import publish_results
+from tasks.stages import STAGE_TASKS
+
+
+@flow(name="posekit-study", task_runner=task_runner(None), log_prints=True)
+def study(
+    profile: str | None = "smoke",
+    config_path: str | None = None,
+    store_url: str = "./artifacts",
+) -> str:
+    """Run a posekit study; returns the path of its Markdown report.
+
+    :param profile: a packaged profile (smoke, quick, paper), used when config_path is empty
+    :param config_path: a study YAML file
+    :param store_url: the artifact store (a folder or an fsspec URL)
+    """
+    logger = get_run_logger()
+    cfg = resolve_config(profile, config_path)
+    store = ArtifactStore(store_url)
+    store.check_writable()
+    decisions = decide(build_plan(cfg), store)
+    to_run = sum(d.status == "run" for d in decisions)
+    logger.info("study %s: %d nodes, %d to run, %d cached", cfg.name, len(decisions), to_run,
+                len(decisions) - to_run)  # fmt: skip
+    futures = {}
+    for d in decisions:
+        node = d.node
+        runner = STAGE_TASKS[node.stage].with_options(
+            task_run_name=node.name,
+            refresh_cache=d.status == "run",
+            retries=cfg.training.retries,
+        )
+        upstream = {role: futures[id(up)] for role, up in node.inputs.items()}
+        futures[id(node)] = runner.submit(node.spec(), store_url, upstream, d.status == "run")
+    report = futures[id(decisions[-1].node)]
+    path = publish_results.submit(report, store_url, cfg.name).result()
+    logger.info("report: %s", path)
+    return path

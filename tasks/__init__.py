@@ -1,0 +1,1 @@
+"""Prefect tasks over posekit: resolve inputs, call posekit, write through the store."""

@@ -1,0 +1,38 @@
+"""Result artifacts in the Prefect UI, created on every run (cached tasks create none)."""
+
+from __future__ import annotations
+
+import math
+
+from prefect import task
+from prefect.artifacts import create_markdown_artifact, create_table_artifact
+
+from posekit.store import ArtifactStore
+from tasks.stages import ArtifactRef
+
+__all__ = ["publish_results"]
+
+
+def _records(table) -> list[dict]:
+    rows = table.to_dict(orient="records")
+    return [{k: (None if isinstance(v, float) and math.isnan(v) else v) for k, v in r.items()}
+            for r in rows]  # fmt: skip
+
+
+@task(name="publish", cache_policy=None, persist_result=False)
+def publish_results(report: ArtifactRef, store_url: str, study: str) -> str:
+    """Post the per-cell metrics, the sweep table and the report as Prefect artifacts."""
+    store = ArtifactStore(store_url)
+    names = store.manifest("report", report.key).files
+    if "cell_matrix.parquet" in names:
+        create_table_artifact(
+            _records(store.read_table("report", report.key, "cell_matrix")),
+            key=f"{study}-cells", description=f"Per-cell metrics of study {study}",
+        )  # fmt: skip
+    create_table_artifact(
+        _records(store.read_table("report", report.key, "table2_sweep")),
+        key=f"{study}-sweep", description=f"Dropout sweep of study {study}",
+    )  # fmt: skip
+    markdown = store.read_bytes("report", report.key, "report.md").decode()
+    create_markdown_artifact(markdown, key=f"{study}-report", description=f"Report of {study}")
+    return store.path("report", report.key, "report.md")

@@ -1,0 +1,70 @@
+"""One Prefect task per study stage, each a thin shell around :func:`posekit.stages.execute`.
+
+Each task checks the store first and returns a small :class:`ArtifactRef`. Prefect's cache
+is keyed by the same content key as the store (``{stage}-{key}``), so the UI shows reused
+work as Cached; the flow passes ``refresh_cache=True`` for nodes the plan says must run.
+"""
+
+from __future__ import annotations
+
+import logging
+from dataclasses import dataclass, field
+from typing import Any
+
+from prefect import task
+from prefect.context import TaskRunContext
+
+from posekit.stages import NodeSpec, execute
+from posekit.store import ArtifactStore
+
+__all__ = ["ArtifactRef", "STAGE_TASKS", "content_cache_key"]
+
+
+@dataclass(frozen=True)
+class ArtifactRef:
+    """A committed artifact: where it is and what its stage summarised."""
+
+    stage: str
+    key: str
+    cell: str
+    computed: bool
+    summary: dict[str, Any] = field(default_factory=dict)
+
+
+def content_cache_key(context: TaskRunContext, parameters: dict[str, Any]) -> str:
+    """Prefect's cache key: the node's content key, nothing of the run."""
+    spec: NodeSpec = parameters["spec"]
+    return f"posekit-{spec.stage}-{spec.key}"
+
+
+def run_node(
+    spec: NodeSpec, store_url: str, upstream: dict[str, ArtifactRef], force: bool = False
+) -> ArtifactRef:
+    """Reuse the node's artifact if the store has it (and ``force`` is off), else compute it.
+
+    ``upstream`` carries the input artifacts so Prefect draws the DAG's edges; their keys
+    are already in ``spec.inputs``.
+    """
+    store = ArtifactStore(store_url)
+    manifest = None if force else store.manifest(spec.stage, spec.key)
+    if manifest is not None:
+        return ArtifactRef(spec.stage, spec.key, spec.cell, False, manifest.summary)
+    logging.getLogger("posekit").info("computing %s (%s)", spec.name, spec.key)
+    summary = execute(spec, store)
+    return ArtifactRef(spec.stage, spec.key, spec.cell, True, summary)
+
+
+def _stage_task(stage: str):
+    return task(
+        run_node,
+        name=stage,
+        cache_key_fn=content_cache_key,
+        persist_result=True,
+        task_run_name=stage,
+    )
+
+
+STAGE_TASKS = {
+    stage: _stage_task(stage)
+    for stage in ("expert", "reference", "train", "evaluate", "align", "sweep", "report")
+}
