@@ -36,17 +36,18 @@ def study(
     to_run = sum(d.status == "run" for d in decisions)
     logger.info("study %s: %d nodes, %d to run, %d cached", cfg.name, len(decisions), to_run,
                 len(decisions) - to_run)  # fmt: skip
-    futures = {}
+    results = {}
     for d in decisions:
-        node = d.node
+        node, force = d.node, d.status == "run"
         runner = STAGE_TASKS[node.stage].with_options(
-            task_run_name=node.name,
-            refresh_cache=d.status == "run",
-            retries=cfg.training.retries,
+            task_run_name=node.name, refresh_cache=force, retries=cfg.training.retries
         )
-        upstream = {role: futures[id(up)] for role, up in node.inputs.items()}
-        futures[id(node)] = runner.submit(node.spec(), store_url, upstream, d.status == "run")
-    report = futures[id(decisions[-1].node)]
-    path = publish_results.submit(report, store_url, cfg.name).result()
+        upstream = {role: results[id(up)] for role, up in node.inputs.items()}
+        if force:  # computed on a worker
+            results[id(node)] = runner.submit(node.spec(), store_url, upstream, True)
+        else:  # a cache hit: answered in this process, no worker start-up
+            results[id(node)] = runner(node.spec(), store_url, upstream, False)
+    report = results[id(decisions[-1].node)]
+    path = publish_results(report, store_url, cfg.name)
     logger.info("report: %s", path)
     return path

@@ -264,6 +264,7 @@ class ArtifactWriter:
         data = {
             "stage": self.stage,
             "key": self.key,
+            "id": uuid.uuid4().hex,
             **fields,
             "versions": library_versions(),
             "created": datetime.now(UTC).isoformat(timespec="seconds"),
