@@ -1,15 +1,20 @@
 """Cost of the pose-reward wrapper: env steps per second, plain Walker2d-v5 vs wrapped.
 
-Both loops do the same env work: the same pre-drawn random actions (a fixed seeded
-generator), the same reset seeds, reset on ``terminated or truncated``. The wrapper never
-changes the observation or the env's termination, and runs with
-``terminate_on_reference_end=False`` so its episodes end exactly where the plain env's do.
-The two loops alternate in many short rounds (their order flips every round) so machine noise
-hits both. Reported: each variant's rate over all its rounds, and the ratio wrapped/plain as
-the median over rounds of each round's paired ratio (robust to bursts of noise from other
-processes on the machine) next to the ratio of the overall rates.
+Both loops do the same env work, on the same env instance: the plain loop steps the
+``gymnasium.make`` env, the wrapped loop steps a :class:`PoseRewardWrapper` around that same
+env (``dropout-masked p=0.3``, reference from 1000 steps of small random actions). Both play
+the same pre-drawn random actions (a fixed seeded generator) from the same reset seed and reset
+on ``terminated or truncated``. The wrapper never changes the observation or the env's
+termination, and runs with ``terminate_on_reference_end=False``, so its episodes end exactly
+where the plain env's do (checked: both loops must count the same resets).
 
-Run:  python bench/bench_wrapper.py [--steps 2000] [--rounds 30] [--profile]
+The two loops alternate in many short rounds (their order flips every round) so machine noise
+hits both. Each loop is timed in wall-clock time and in this process's CPU time (which leaves
+out the time other processes on a shared machine take from it). Reported per clock: each
+variant's rate over all its rounds, and the ratio wrapped/plain as the median over rounds of
+each round's paired ratio (robust to bursts of noise), with its quartiles.
+
+Run:  python bench/bench_wrapper.py [--steps 500] [--rounds 60] [--profile] [--verbose]
 Target: ratio >= 0.90 (the wrapper costs at most 10%).
 """
 
@@ -31,9 +36,11 @@ from posekit.wrappers import PoseRewardWrapper
 
 ENV_ID = "Walker2d-v5"
 CONDITION = "dropout-masked p=0.3"
+CLOCKS = {"cpu": time.process_time, "wall": time.perf_counter}
 
 
 def make_reference(length: int = 1000, seed: int = 0):
+    """Reference from ``length`` steps of small random actions (shorter if the walker falls)."""
     env = gym.make(ENV_ID)
     actions = np.random.default_rng(seed).uniform(-0.05, 0.05, (length, env.action_space.shape[0]))
     ref = collect_reference(env, ActionReplay(actions), seed=seed, length=length)
@@ -41,23 +48,24 @@ def make_reference(length: int = 1000, seed: int = 0):
     return ref
 
 
-def run(env: gym.Env, actions: np.ndarray, reset_seed: int) -> tuple[float, int]:
-    """Step ``env`` through ``actions``; return (seconds, number of resets)."""
+def run(env: gym.Env, actions: np.ndarray, reset_seed: int) -> tuple[dict[str, float], int]:
+    """Step ``env`` through ``actions``; return (seconds per clock, number of resets)."""
     env.reset(seed=reset_seed)
     resets = 0
-    start = time.perf_counter()
+    wall, cpu = time.perf_counter(), time.process_time()
     for action in actions:
         _, _, terminated, truncated, _ = env.step(action)
         if terminated or truncated:
             env.reset()
             resets += 1
-    return time.perf_counter() - start, resets
+    seconds = {"cpu": time.process_time() - cpu, "wall": time.perf_counter() - wall}
+    return seconds, resets
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--steps", type=int, default=2000, help="env steps per loop")
-    parser.add_argument("--rounds", type=int, default=30, help="alternating rounds")
+    parser.add_argument("--steps", type=int, default=500, help="env steps per loop and round")
+    parser.add_argument("--rounds", type=int, default=60, help="alternating rounds")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--profile", action="store_true", help="cProfile one wrapped loop")
     parser.add_argument("--verbose", action="store_true", help="print every round")
@@ -66,53 +74,62 @@ def main() -> None:
     reference = make_reference()
     plain = gym.make(ENV_ID)
     wrapped = PoseRewardWrapper(
-        gym.make(ENV_ID), reference, corruption=parse(CONDITION), seed=args.seed,
+        plain, reference, corruption=parse(CONDITION), seed=args.seed,
         terminate_on_reference_end=False,
     )  # fmt: skip
     rng = np.random.default_rng(args.seed)
     actions = rng.uniform(-1.0, 1.0, (args.steps, plain.action_space.shape[0]))
 
     # warm-up (first-call costs, caches)
-    run(plain, actions[:500], args.seed)
-    run(wrapped, actions[:500], args.seed)
+    run(plain, actions, args.seed)
+    run(wrapped, actions, args.seed)
 
     if args.profile:
         profiler = cProfile.Profile()
         profiler.enable()
-        run(wrapped, actions, args.seed)
+        for _ in range(10):
+            run(wrapped, actions, args.seed)
         profiler.disable()
-        pstats.Stats(profiler).sort_stats("cumulative").print_stats(25)
+        pstats.Stats(profiler).sort_stats("tottime").print_stats(25)
         return
 
-    times = {"plain": 0.0, "wrapped": 0.0}
-    ratios = []
+    totals = {(v, c): 0.0 for v in ("plain", "wrapped") for c in CLOCKS}
+    ratios: dict[str, list[float]] = {c: [] for c in CLOCKS}
+    resets = 0
     for r in range(args.rounds):
         order = ("plain", "wrapped") if r % 2 == 0 else ("wrapped", "plain")
         this = {}
         for name in order:
-            seconds, resets = run(plain if name == "plain" else wrapped, actions, args.seed)
-            this[name] = (seconds, resets)
-            times[name] += seconds
-        if this["plain"][1] != this["wrapped"][1]:
-            raise SystemExit(f"loops did different env work: resets {this}")
-        ratios.append(this["plain"][0] / this["wrapped"][0])
+            this[name] = run(plain if name == "plain" else wrapped, actions, args.seed)
+        (plain_s, plain_resets), (wrapped_s, wrapped_resets) = this["plain"], this["wrapped"]
+        if plain_resets != wrapped_resets:
+            raise SystemExit(f"loops did different env work: resets {plain_resets} vs {wrapped_resets}")
+        resets = plain_resets
+        for c in CLOCKS:
+            totals["plain", c] += plain_s[c]
+            totals["wrapped", c] += wrapped_s[c]
+            ratios[c].append(plain_s[c] / wrapped_s[c])
         if args.verbose:
             print(
-                f"round {r}: plain {args.steps / this['plain'][0]:8.0f} steps/s   "
-                f"wrapped {args.steps / this['wrapped'][0]:8.0f} steps/s   "
-                f"ratio {ratios[-1]:.3f}   (resets {this['plain'][1]})"
+                f"round {r:3d}: wall plain {args.steps / plain_s['wall']:7.0f}/s wrapped "
+                f"{args.steps / wrapped_s['wall']:7.0f}/s ratio {ratios['wall'][-1]:.3f}   "
+                f"cpu ratio {ratios['cpu'][-1]:.3f}"
             )
+
     total = args.steps * args.rounds
-    plain_rate, wrapped_rate = total / times["plain"], total / times["wrapped"]
-    quartiles = statistics.quantiles(ratios, n=4)
-    median = quartiles[1]
-    print(f"env {ENV_ID}, condition {CONDITION!r}, {args.rounds} rounds x {args.steps} steps")
-    print(f"plain   {plain_rate:8.0f} steps/s")
-    print(f"wrapped {wrapped_rate:8.0f} steps/s")
-    print(f"ratio wrapped/plain: median of paired rounds {median:.3f} "
-          f"(quartiles {quartiles[0]:.3f}-{quartiles[2]:.3f}), of overall rates "
-          f"{wrapped_rate / plain_rate:.3f}")
-    print(f"target ratio >= 0.90: {'met' if median >= 0.90 else 'MISSED'}")  # fmt: skip
+    print(f"env {ENV_ID}, condition {CONDITION!r}, reference T={reference.length}, "
+          f"{args.rounds} rounds x {args.steps} steps per variant ({resets} resets per round)")  # fmt: skip
+    medians = {}
+    for c in CLOCKS:
+        q1, med, q3 = statistics.quantiles(ratios[c], n=4)
+        medians[c] = med
+        plain_rate, wrapped_rate = total / totals["plain", c], total / totals["wrapped", c]
+        print(f"[{c:4s}] plain {plain_rate:7.0f} steps/s  wrapped {wrapped_rate:7.0f} steps/s  "
+              f"ratio wrapped/plain: median {med:.3f} (quartiles {q1:.3f}-{q3:.3f}), "
+              f"overall {wrapped_rate / plain_rate:.3f}")  # fmt: skip
+    verdict = "met" if medians["cpu"] >= 0.90 else "MISSED"
+    print(f"target ratio >= 0.90 (median paired ratio, CPU time): {verdict}")
+
 
 if __name__ == "__main__":
     main()

@@ -8,12 +8,26 @@ submit each node with its upstream futures (so the UI draws the DAG), then publi
 from __future__ import annotations
 
 from prefect import flow, get_run_logger
+from prefect.context import FlowRunContext
+from prefect.utilities.engine import collect_task_run_inputs_sync
 
 from flows.resources import resolve_config, task_runner
 from posekit.plan import build_plan, decide
 from posekit.store import ArtifactStore
 from tasks.publish import publish_results
 from tasks.stages import STAGE_TASKS
+
+
+def submit(task, parameters: dict):
+    """``task.submit`` that also records the upstream edges.
+
+    Process-pool runners resolve futures to values before the task run is created, so the
+    edges Prefect would infer from future arguments are lost; passing them explicitly as
+    ``dependencies`` keeps the run graph equal to the DAG.
+    """
+    dependencies = {"upstream": collect_task_run_inputs_sync(parameters["upstream"])}
+    runner = FlowRunContext.get().task_runner
+    return runner.submit(task, parameters, wait_for=None, dependencies=dependencies)
 
 
 @flow(name="posekit-study", task_runner=task_runner(None), log_prints=True)
@@ -44,7 +58,8 @@ def study(
         )
         upstream = {role: results[id(up)] for role, up in node.inputs.items()}
         if force:  # computed on a worker
-            results[id(node)] = runner.submit(node.spec(), store_url, upstream, True)
+            results[id(node)] = submit(runner, dict(spec=node.spec(), store_url=store_url,
+                                                    upstream=upstream, force=True))
         else:  # a cache hit: answered in this process, no worker start-up
             results[id(node)] = runner(node.spec(), store_url, upstream, False)
     report = results[id(decisions[-1].node)]

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import math
 from abc import ABC, abstractmethod
+from collections.abc import Callable
 from dataclasses import dataclass, fields
 from typing import ClassVar, NamedTuple
 
@@ -21,7 +22,15 @@ import numpy as np
 from posekit.errors import PosekitError
 from posekit.keypoints import KeypointSpec
 
-__all__ = ["Corruption", "CorruptionEpisode", "Observed", "Clean", "Composite", "compose"]
+__all__ = [
+    "Corruption",
+    "CorruptionEpisode",
+    "DrawBuffer",
+    "Observed",
+    "Clean",
+    "Composite",
+    "compose",
+]
 
 
 class Observed(NamedTuple):
@@ -209,3 +218,35 @@ def merge_confidence(confidence: np.ndarray | None, visible: np.ndarray) -> np.n
     """Multiply an existing confidence (or none) by a new visibility or confidence."""
     visible = visible.astype(float)
     return visible if confidence is None else confidence * visible
+
+
+class DrawBuffer:
+    """One episode's per-step random values, drawn a block of steps ahead, handed out in order.
+
+    ``draw(m)`` makes the values of the next ``m`` steps, an array ``(m, ...)`` computed
+    elementwise from ``m`` steps' worth of draws of the episode's generator. :meth:`take`
+    returns the next ``n`` steps of them. numpy's generators fill arrays from one sequential
+    stream, so the values are the same whatever the chunking: taking one step at a time (the
+    online wrapper) gives exactly what one call for the whole episode gives (the alignment
+    code), while sparing the generator call at every step. The blocks are read-only, so the
+    views handed out cannot be changed under later steps.
+    """
+
+    #: steps drawn ahead at once (more if a single take asks for more)
+    block = 64
+
+    def __init__(self, draw: Callable[[int], np.ndarray]) -> None:
+        self._draw = draw
+        self._values: np.ndarray | None = None
+        self._next = 0
+
+    def take(self, n: int) -> np.ndarray:
+        values, start = self._values, self._next
+        if values is None or start + n > len(values):
+            left = 0 if values is None else len(values) - start
+            fresh = self._draw(max(n - left, self.block))
+            values = fresh if left == 0 else np.concatenate([values[start:], fresh])
+            values.flags.writeable = False
+            self._values, start = values, 0
+        self._next = start + n
+        return values[start : start + n]

@@ -19,6 +19,7 @@ import numpy as np
 from posekit.corruption.base import (
     Corruption,
     CorruptionEpisode,
+    DrawBuffer,
     Observed,
     check_probability,
     merge_confidence,
@@ -92,14 +93,17 @@ class Dropout(Corruption):
 class _DropoutEpisode(CorruptionEpisode):
     def __init__(self, model: Dropout, rng: np.random.Generator, memory: np.ndarray) -> None:
         self.model, self.rng, self.memory = model, rng, memory
+        k, p = memory.shape[0], model.p
+        if model.rule == "masked":
+            # the visibility as the confidence it becomes (``not draw < p`` is ``draw >= p``)
+            self._draws = DrawBuffer(lambda n: (rng.random((n, k)) >= p).astype(float))
+        else:
+            self._draws = DrawBuffer(lambda n: rng.random((n, k)) < p)
 
     def __call__(self, observed: Observed) -> Observed:
-        draws = self.rng.random(observed.keypoints.shape[:2])
-        if self.model.rule == "masked":
-            # apply_missing's masked branch without the detour through ``missing``: the
-            # same visibility (``not draws < p`` is ``draws >= p``); memory is read only by hold
-            visible = draws >= self.model.p
-            return Observed(observed.keypoints, merge_confidence(observed.confidence, visible))
-        missing = draws < self.model.p
-        out, self.memory = apply_missing(observed, missing, self.model.rule, self.memory)
+        flags = self._draws.take(observed.keypoints.shape[0])
+        if self.model.rule == "masked":  # memory is read only by hold
+            confidence = observed.confidence
+            return Observed(observed.keypoints, flags if confidence is None else confidence * flags)
+        out, self.memory = apply_missing(observed, flags, self.model.rule, self.memory)
         return out

@@ -6,7 +6,13 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from posekit.corruption.base import Corruption, CorruptionEpisode, Observed, check_non_negative
+from posekit.corruption.base import (
+    Corruption,
+    CorruptionEpisode,
+    DrawBuffer,
+    Observed,
+    check_non_negative,
+)
 
 __all__ = ["Jitter"]
 
@@ -36,13 +42,14 @@ class Jitter(Corruption):
         return "jitter"
 
     def start(self, spec, rng, initial) -> CorruptionEpisode:
-        return _JitterEpisode(self.sigma, rng)
+        return _JitterEpisode(self.sigma, rng, np.shape(initial))
 
 
 class _JitterEpisode(CorruptionEpisode):
-    def __init__(self, sigma: float, rng: np.random.Generator) -> None:
+    def __init__(self, sigma: float, rng: np.random.Generator, shape: tuple[int, ...]) -> None:
         self.sigma, self.rng = sigma, rng
+        self._noise = DrawBuffer(lambda n: rng.normal(0.0, 1.0, size=(n, *shape)) * sigma)
 
     def __call__(self, observed: Observed) -> Observed:
-        noise = self.rng.normal(0.0, 1.0, size=observed.keypoints.shape) * self.sigma
+        noise = self._noise.take(observed.keypoints.shape[0])
         return Observed(observed.keypoints + noise, observed.confidence)

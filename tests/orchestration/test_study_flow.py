@@ -1,0 +1,185 @@
+"""The study flow end to end on a real local Prefect server: the graph, caching and reruns.
+
+Each scenario asserts the exact set of nodes that will run (from `posekit plan --json`) and
+the exact set that did run (from the manifests' ids), which must agree.
+"""
+
+from __future__ import annotations
+
+import copy
+import shutil
+from pathlib import Path
+
+import pytest
+
+from tests.orchestration.conftest import (
+    TINY,
+    manifest_ids,
+    plan_json,
+    posekit,
+    ran_between,
+    to_run,
+    write_config,
+)
+
+pytestmark = pytest.mark.slow
+ROOT = Path(__file__).resolve().parents[2]
+
+
+def run(env, config, store, **kw):
+    out = posekit(env, "run", str(config), "--store", str(store), "--workers", "2", **kw)
+    assert out.returncode == 0, out.stdout[-3000:] + out.stderr[-3000:]
+    return out
+
+
+def cell_nodes(env_id, condition, seed, group="main"):
+    label = f"{env_id} | {condition} | seed {seed} | {group}"
+    return {("train", label), ("evaluate", label), ("align", label)}
+
+
+@pytest.fixture(scope="module")
+def study(prefect_env, tmp_path_factory):
+    """The tiny study, run once into a fresh store."""
+    folder = tmp_path_factory.mktemp("study")
+    config = write_config(folder / "tiny.yaml", TINY)
+    store = folder / "store"
+    plan = plan_json(prefect_env, config, store)
+    out = run(prefect_env, config, store)
+    return {"env": prefect_env, "config": config, "store": store, "plan": plan, "out": out,
+            "folder": folder}  # fmt: skip
+
+
+def test_first_run_runs_every_stage_and_records_the_whole_graph(study):
+    plan = study["plan"]
+    assert {d["stage"] for d in plan} == {"expert", "reference", "evaluate", "sweep", "train",
+                                          "align", "report"}
+    assert all(d["status"] == "run" and d["reasons"] == ["new"] for d in plan)
+    after = manifest_ids(study["store"])
+    assert {(s, k) for s, k in after} == {(d["stage"], d["key"]) for d in plan}
+    report = study["out"].stdout.split("report: ")[-1].strip()
+    assert Path(report).is_file() and Path(report).read_text().startswith("# posekit study")
+
+    # the API holds every task run of the flow run, in a final state, with the DAG's edges
+    from prefect.client.orchestration import get_client
+    from prefect.client.schemas.filters import FlowRunFilter, FlowRunFilterName
+    from prefect.client.schemas.sorting import FlowRunSort
+
+    import os
+
+    os.environ["PREFECT_API_URL"] = study["env"]["PREFECT_API_URL"]
+    with get_client(sync_client=True) as client:
+        flow_run = client.read_flow_runs(sort=FlowRunSort.START_TIME_DESC, limit=1)[0]
+        runs = client.read_task_runs(
+            flow_run_filter=FlowRunFilter(id={"any_": [flow_run.id]}), limit=200
+        )
+    by_id = {r.id: r for r in runs}
+    names = {r.name for r in runs}
+    assert names == {d["name"] for d in plan} | {next(n for n in names if n.startswith("publish"))}
+    assert all(r.state.is_final() and r.state.is_completed() for r in runs)
+    expected_edges = _expected_edges(study["config"])
+    for r in runs:
+        if r.name.startswith("publish"):
+            continue
+        upstream = {by_id[i.id].name for i in r.task_inputs.get("upstream", [])}
+        assert upstream == expected_edges[r.name], r.name
+
+
+def _expected_edges(config) -> dict[str, set[str]]:
+    from posekit.config import load_config
+    from posekit.plan import build_plan
+
+    return {n.name: {up.name for up in n.inputs.values()} for n in build_plan(load_config(config))}
+
+
+def test_rerun_with_nothing_changed_is_all_cached_and_byte_identical(study):
+    store = study["store"]
+    before = manifest_ids(store)
+    tables = {p: p.read_bytes() for p in store.glob("report/*/*.parquet")}
+    plan = plan_json(study["env"], study["config"], store)
+    assert to_run(plan) == set()
+    out = run(study["env"], study["config"], store)
+    assert "Cached" in out.stdout + out.stderr
+    assert ran_between(before, manifest_ids(store)) == set()
+    assert {p: p.read_bytes() for p in store.glob("report/*/*.parquet")} == tables
+
+
+def test_adding_a_seed_runs_exactly_that_seeds_cells(study):
+    cfg = copy.deepcopy(TINY)
+    cfg["seeds"] = [0, 1]
+    config = write_config(study["folder"] / "seed.yaml", cfg)
+    expected = {("report", "tiny")}
+    for condition in ("clean", "dropout-zero p=0.3"):
+        expected |= cell_nodes("Hopper-v5", condition, 1)
+    _assert_plan_and_run(study, config, expected)
+
+
+def test_changing_one_condition_runs_exactly_that_conditions_cells(study):
+    cfg = copy.deepcopy(TINY)
+    cfg["seeds"] = [0, 1]
+    cfg["groups"][0]["conditions"] = ["clean", "dropout-zero p=0.5"]
+    config = write_config(study["folder"] / "condition.yaml", cfg)
+    expected = {("report", "tiny")}
+    for seed in (0, 1):
+        expected |= cell_nodes("Hopper-v5", "dropout-zero p=0.5", seed)
+    _assert_plan_and_run(study, config, expected)
+
+
+def test_changing_alpha_reruns_every_pose_reward_node_but_no_expert_or_reference(study):
+    cfg = copy.deepcopy(TINY)
+    cfg["reward"]["alpha"] = 3.0
+    config = write_config(study["folder"] / "alpha.yaml", cfg)
+    expected = {("report", "tiny"), ("evaluate", "Hopper-v5 | expert"), ("sweep", "Hopper-v5")}
+    for condition in ("clean", "dropout-zero p=0.3"):
+        expected |= cell_nodes("Hopper-v5", condition, 0)
+    plan = plan_json(study["env"], config, study["store"])
+    assert to_run(plan) == expected
+    reasons = {d["stage"]: d["reasons"] for d in plan if d["status"] == "run"}
+    assert "parameters changed: alpha" in reasons["train"]
+
+
+def test_editing_a_stages_code_reruns_that_stage_and_its_descendants_only(study, tmp_path):
+    source = tmp_path / "src"
+    for package in ("posekit", "tasks", "flows"):
+        shutil.copytree(ROOT / package, source / package)
+    shutil.copytree(ROOT / "tests", source / "tests", ignore=shutil.ignore_patterns("*.pyc"))
+    report = source / "posekit" / "report.py"
+    report.write_text(report.read_text() + "\n# an edit\n")
+    plan = plan_json(study["env"], study["config"], study["store"], pythonpath=source)
+    assert to_run(plan) == {("report", "tiny")}
+    assert [d["reasons"] for d in plan if d["status"] == "run"] == [["code changed"]]
+
+    evaluation = source / "posekit" / "evaluation.py"
+    evaluation.write_text(evaluation.read_text() + "\n# an edit\n")
+    plan = plan_json(study["env"], study["config"], study["store"], pythonpath=source)
+    labels = [f"Hopper-v5 | {c} | seed 0 | main" for c in ("clean", "dropout-zero p=0.3")]
+    expected = {("report", "tiny"), ("evaluate", "Hopper-v5 | expert"), ("sweep", "Hopper-v5")}
+    expected |= {(stage, label) for label in labels for stage in ("evaluate", "align")}
+    assert to_run(plan) == expected  # evaluation's code is in `evaluate` and `report`
+
+    before = manifest_ids(study["store"])
+    out = posekit(study["env"], "run", str(study["config"]), "--store", str(study["store"]),
+                  pythonpath=source)  # fmt: skip
+    assert out.returncode == 0, out.stderr[-3000:]
+    assert ran_between(before, manifest_ids(study["store"])) == expected
+
+
+def test_deleting_a_manifest_reruns_that_artifact_and_its_descendants(study):
+    store, config = study["store"], study["config"]
+    plan = plan_json(study["env"], config, store)
+    label = "Hopper-v5 | clean | seed 0 | main"
+    target = next(d for d in plan if (d["stage"], d["cell"]) == ("evaluate", label))
+    (store / "evaluate" / target["key"] / "manifest.json").unlink()
+    expected = {("evaluate", label), ("align", label), ("report", "tiny")}
+    plan = plan_json(study["env"], config, store)
+    assert to_run(plan) == expected
+    before = manifest_ids(store)
+    run(study["env"], config, store)
+    assert ran_between(before, manifest_ids(store)) == expected
+
+
+def _assert_plan_and_run(study, config, expected):
+    plan = plan_json(study["env"], config, study["store"])
+    assert to_run(plan) == expected
+    before = manifest_ids(study["store"])
+    run(study["env"], config, study["store"])
+    assert ran_between(before, manifest_ids(study["store"])) == expected
