@@ -112,31 +112,36 @@ class PoseRewardWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         return obs, info
 
     def step(self, action) -> tuple[Any, SupportsFloat, bool, bool, dict[str, Any]]:
+        # The hot path of training: it gives exactly the numbers of ``pose_error`` and
+        # ``pose_reward`` (see reward.step_error), with as few numpy calls as it can.
         obs, env_reward, terminated, truncated, info = self.env.step(action)
         t, last = self.t, self._last
         target = self._targets[t if t < last else last]
         keypoints = self.extract.read(self._data)
         chunk = keypoints[None]
-        observed = self._corrupt(Observed(chunk, None))
-        self.keypoints, self.observed = keypoints, observed
-        # the same numbers as float(pose_error(...)), with fewer numpy calls (reward.step_error)
-        sq = squared_distances(keypoints, target)
-        clean_error = step_error(sq, self._w)
+        self.keypoints = keypoints
+        self.observed = observed = self._corrupt(Observed(chunk, None))
         seen, confidence = observed
-        if seen is chunk and confidence is None:  # positions and weights untouched (clean)
-            error = clean_error
-        else:
-            seen_sq = sq if seen is chunk else squared_distances(seen[0], target)
-            error = step_error(seen_sq, self._w, None if confidence is None else confidence[0])
+        weights = self._w
+        sq = squared_distances(keypoints, target)
+        clean_error = step_error(sq, weights)
+        if seen is not chunk:  # the corruption moved keypoints
+            sq = squared_distances(seen[0], target)
+        elif confidence is None:  # nothing changed (clean)
+            sq = None
+        error = clean_error if sq is None else step_error(
+            sq, weights, None if confidence is None else confidence[0]
+        )  # fmt: skip
         self.t = t = t + 1
-        if self.terminate_on_reference_end and t > last:
+        if t > last and self.terminate_on_reference_end:
             truncated = True
-        reward = float(np.exp(-self.alpha * error))
-        info.update(
-            env_reward=float(env_reward),
-            pose_reward=reward,
-            pose_reward_clean=float(np.exp(-self.alpha * clean_error)),
-            pose_error=error,
-            pose_error_clean=clean_error,
+        alpha = self.alpha
+        reward = float(np.exp(-alpha * error))
+        info["env_reward"] = float(env_reward)
+        info["pose_reward"] = reward
+        info["pose_reward_clean"] = (
+            reward if error == clean_error else float(np.exp(-alpha * clean_error))
         )
+        info["pose_error"] = error
+        info["pose_error_clean"] = clean_error
         return obs, reward, terminated, truncated, info

@@ -232,19 +232,24 @@ class DrawBuffer:
     views handed out cannot be changed under later steps.
     """
 
-    #: steps drawn ahead at once (more if a single take asks for more)
-    block = 64
+    #: steps drawn ahead by the first draw; each further draw doubles it, up to ``max_block``
+    #: (short episodes draw little they do not use, long ones call the generator rarely)
+    block = 16
+    max_block = 256
 
     def __init__(self, draw: Callable[[int], np.ndarray]) -> None:
         self._draw = draw
         self._values: np.ndarray | None = None
         self._next = 0
+        self._block = self.block
 
     def take(self, n: int) -> np.ndarray:
+        """The values of the next ``n`` steps, ``(n, ...)`` (a read-only view)."""
         values, start = self._values, self._next
         if values is None or start + n > len(values):
             left = 0 if values is None else len(values) - start
-            fresh = self._draw(max(n - left, self.block))
+            fresh = self._draw(max(n - left, self._block))
+            self._block = min(2 * self._block, self.max_block)
             values = fresh if left == 0 else np.concatenate([values[start:], fresh])
             values.flags.writeable = False
             self._values, start = values, 0

@@ -94,7 +94,8 @@ class _DropoutEpisode(CorruptionEpisode):
     def __init__(self, model: Dropout, rng: np.random.Generator, memory: np.ndarray) -> None:
         self.model, self.rng, self.memory = model, rng, memory
         k, p = memory.shape[0], model.p
-        if model.rule == "masked":
+        self._masked = model.rule == "masked"
+        if self._masked:
             # the visibility as the confidence it becomes (``not draw < p`` is ``draw >= p``)
             self._draws = DrawBuffer(lambda n: (rng.random((n, k)) >= p).astype(float))
         else:
@@ -102,7 +103,7 @@ class _DropoutEpisode(CorruptionEpisode):
 
     def __call__(self, observed: Observed) -> Observed:
         flags = self._draws.take(observed.keypoints.shape[0])
-        if self.model.rule == "masked":  # memory is read only by hold
+        if self._masked:  # memory is read only by hold
             confidence = observed.confidence
             return Observed(observed.keypoints, flags if confidence is None else confidence * flags)
         out, self.memory = apply_missing(observed, flags, self.model.rule, self.memory)

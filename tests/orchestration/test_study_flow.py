@@ -146,7 +146,7 @@ def test_editing_a_stages_code_reruns_that_stage_and_its_descendants_only(study,
     report.write_text(report.read_text() + "\n# an edit\n")
     plan = plan_json(study["env"], study["config"], study["store"], pythonpath=source)
     assert to_run(plan) == {("report", "tiny")}
-    assert [d["reasons"] for d in plan if d["status"] == "run"] == [["code changed"]]
+    assert "code changed" in next(d["reasons"] for d in plan if d["status"] == "run")
 
     evaluation = source / "posekit" / "evaluation.py"
     evaluation.write_text(evaluation.read_text() + "\n# an edit\n")

@@ -1,0 +1,79 @@
+"""Study configs: profiles load, bad configs are rejected with the field's path."""
+
+from __future__ import annotations
+
+import pytest
+import yaml
+
+from posekit.config import StudyConfig, load_config, load_profile, profile_names
+from posekit.errors import ConfigError
+
+BASE = yaml.safe_load(load_profile("smoke").to_yaml())
+
+
+def bad(**changes):
+    data = yaml.safe_load(yaml.safe_dump(BASE))
+    for path, value in changes.items():
+        target = data
+        *parents, last = path.split("__")
+        for p in parents:
+            target = target[int(p)] if p.isdigit() else target[p]
+        target[last] = value
+    with pytest.raises(ConfigError) as info:
+        StudyConfig.from_dict(data)
+    return str(info.value)
+
+
+def test_profiles_ship_and_round_trip_through_yaml():
+    assert set(profile_names()) >= {"smoke", "quick", "paper"}
+    for name in profile_names():
+        cfg = load_profile(name)
+        assert StudyConfig.from_dict(yaml.safe_load(cfg.to_yaml())) == cfg
+
+
+def test_paper_profile_is_the_spec_grid():
+    cfg = load_profile("paper")
+    assert cfg.envs == ["Walker2d-v5", "Hopper-v5", "Humanoid-v5"]
+    by_group = {}
+    for cell in cfg.cells():
+        by_group.setdefault(cell.group, set()).add((cell.env, cell.condition, cell.seed))
+    assert len(by_group["main"]) == 3 * 9 * 3
+    assert {c for _, c, _ in by_group["arms"]} == {"bias-arms b=0.05", "bias-arms b=0.1"}
+    assert {(e, c) for e, c, _ in by_group["followup"]} == {
+        ("Walker2d-v5", "clean"), ("Walker2d-v5", "dropout-zero p=0.3"),
+        ("Walker2d-v5", "dropout-masked p=0.3")}
+    assert {g.name: g.budget for g in cfg.groups} == {"main": 200_000, "arms": 200_000,
+                                                      "followup": 500_000}
+
+
+@pytest.mark.parametrize(
+    "changes, expected",
+    [
+        ({"envs": ["Walker3d-v5"]}, "envs: unknown env 'Walker3d-v5'; known envs are"),
+        ({"seeds": [0, 0]}, "seeds: duplicate seeds"),
+        ({"groups__0__conditions": ["dropout-zero p=1.5"]}, "dropout p must be in [0, 1]"),
+        ({"groups__0__conditions": ["jitter sigma=-1"]}, "jitter sigma must be >= 0"),
+        ({"groups__0__conditions": ["wobble x=1"]}, "unknown corruption 'wobble'"),
+        ({"groups__0__conditions": ["clean", "clean"]}, "duplicate conditions"),
+        ({"groups__0__conditions": ["bias-arms b=0.1"]}, "unknown keypoint group 'arms'"),
+        ({"groups__0__budget": -5}, "groups.0.budget"),
+        ({"reference__length": 0}, "reference.length"),
+        ({"sweep__rules": ["smear"]}, "unknown rule 'smear'"),
+        ({"evaluation__seeds": [0]}, "evaluation.seeds [0] are also training seeds"),
+        ({"experts__Hopper-v5__path": "/nope/expert.zip"}, "is not a file"),
+        ({"bogus": 1}, "bogus: Extra inputs are not permitted"),
+    ],
+)
+def test_bad_config_names_the_field(changes, expected):
+    assert expected in bad(**changes)
+
+
+def test_config_file_errors(tmp_path):
+    with pytest.raises(ConfigError, match="does not exist"):
+        load_config(tmp_path / "missing.yaml")
+    broken = tmp_path / "broken.yaml"
+    broken.write_text("name: [unclosed")
+    with pytest.raises(ConfigError, match="not valid YAML"):
+        load_config(broken)
+    with pytest.raises(ConfigError, match="unknown profile 'nope'; profiles are"):
+        load_profile("nope")
