@@ -263,7 +263,8 @@ class StudyConfig(_Model):
                     try:
                         parse(text).check(keypoint_spec(env))
                     except PosekitError as exc:
-                        raise ValueError(f"groups.{i}.conditions {text!r} on {env}: {exc}")
+                        message = f"groups.{i}.conditions {text!r} on {env}: {exc}"
+                        raise ValueError(message) from None
             seeds = group.seeds or self.seeds
             if len(set(seeds)) != len(seeds):
                 raise ValueError(f"groups.{i}.seeds: duplicate seeds in {seeds}")
@@ -333,7 +334,8 @@ def load_config(path: str | Path) -> StudyConfig:
 
 def profile_names() -> list[str]:
     folder = resources.files("posekit") / "profiles"
-    return sorted(p.name.removesuffix(".yaml") for p in folder.iterdir() if p.name.endswith(".yaml"))
+    names = (p.name for p in folder.iterdir())
+    return sorted(n.removesuffix(".yaml") for n in names if n.endswith(".yaml"))
 
 
 def load_profile(name: str) -> StudyConfig:

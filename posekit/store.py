@@ -154,7 +154,8 @@ class ArtifactStore:
         except FileNotFoundError:
             return None
         except (json.JSONDecodeError, UnicodeDecodeError) as exc:
-            raise DamagedArtifact(f"manifest of {stage}/{key} at {path} is not JSON: {exc}")
+            message = f"manifest of {stage}/{key} at {path} is not JSON: {exc}"
+            raise DamagedArtifact(message) from exc
         return Manifest(stage, key, data)
 
     def read_bytes(self, stage: str, key: str, name: str) -> bytes:
@@ -184,7 +185,9 @@ class ArtifactStore:
         if not self.fs.exists(self.root):
             return []
         names = [p.rstrip("/").rsplit("/", 1)[-1] for p in self.fs.ls(self.root, detail=False)]
-        return sorted(n for n in names if not n.startswith(".") and self.fs.isdir(f"{self.root}/{n}"))
+        return sorted(
+            n for n in names if not n.startswith(".") and self.fs.isdir(f"{self.root}/{n}")
+        )
 
     def keys(self, stage: str) -> list[str]:
         """Committed keys of ``stage``."""

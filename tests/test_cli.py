@@ -10,9 +10,8 @@ import pytest
 import yaml
 
 from flows.cli import build_parser, main
-from posekit.config import StudyConfig
+from posekit.config import StudyConfig, load_profile
 from posekit.plan import build_plan
-from posekit.config import load_profile
 from posekit.stages import execute
 from posekit.store import ArtifactStore
 

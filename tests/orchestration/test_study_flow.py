@@ -60,11 +60,11 @@ def test_first_run_runs_every_stage_and_records_the_whole_graph(study):
     assert Path(report).is_file() and Path(report).read_text().startswith("# posekit study")
 
     # the API holds every task run of the flow run, in a final state, with the DAG's edges
-    from prefect.client.orchestration import get_client
-    from prefect.client.schemas.filters import FlowRunFilter, FlowRunFilterName
-    from prefect.client.schemas.sorting import FlowRunSort
-
     import os
+
+    from prefect.client.orchestration import get_client
+    from prefect.client.schemas.filters import FlowRunFilter
+    from prefect.client.schemas.sorting import FlowRunSort
 
     os.environ["PREFECT_API_URL"] = study["env"]["PREFECT_API_URL"]
     with get_client(sync_client=True) as client:
