@@ -44,7 +44,6 @@ def _resolve(args) -> StudyConfig:
 
 def _configure_prefect_env(api_url: str | None) -> None:
     os.environ.setdefault("PREFECT_SERVER_ANALYTICS_ENABLED", "false")
-    os.environ.setdefault("PREFECT_LOGGING_EXTRA_LOGGERS", "posekit")
     os.environ.setdefault("PREFECT_SERVER_EPHEMERAL_STARTUP_TIMEOUT_SECONDS", "90")
     os.environ.setdefault("OMP_NUM_THREADS", "1")
     if api_url:

@@ -143,6 +143,13 @@ class KeypointExtractor:
         return self.read(env.unwrapped.data)
 
     def read(self, data) -> np.ndarray:
-        """Keypoints from a MuJoCo ``MjData`` directly (the wrapper's per-step hot path)."""
-        xpos = data.xpos
+        """Keypoints from a MuJoCo ``MjData`` directly."""
+        return self.from_xpos(data.xpos)
+
+    def from_xpos(self, xpos: np.ndarray) -> np.ndarray:
+        """Keypoints from a model's body centres ``xpos`` ``(nbody, 3)``.
+
+        The wrapper's per-step hot path: it keeps ``data.xpos``, a view of the MuJoCo buffer
+        that every step updates in place, and reads it here.
+        """
         return xpos.take(self._flat) - xpos.take(self._root_flat)

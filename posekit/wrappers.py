@@ -35,7 +35,15 @@ __all__ = ["PoseRewardWrapper", "episode_rng"]
 
 
 def episode_rng(seed: int, episode: int) -> np.random.Generator:
-    """The corruption generator of one episode: seeded by (cell seed, episode index)."""
+    """The corruption generator of one episode: seeded by (cell seed, episode index).
+
+    It is ``np.random.default_rng([seed, episode])``. For the usual values (both in
+    ``[0, 2**32)``) it is built from the uint32 words that ``SeedSequence`` makes of that list
+    anyway, which skips the list coercion (this runs at every reset).
+    """
+    if 0 <= seed < 2**32 and 0 <= episode < 2**32:
+        words = np.array([seed, episode], dtype=np.uint32)
+        return np.random.Generator(np.random.PCG64(np.random.SeedSequence(words)))
     return np.random.default_rng([seed, episode])
 
 
@@ -94,8 +102,9 @@ class PoseRewardWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         self.keypoints: np.ndarray | None = None
         #: what the reward saw for it
         self.observed: Observed | None = None
-        # per-step hot path: resolved once
-        self._data = env.unwrapped.data
+        # per-step hot path: resolved once (``xpos`` again at every reset)
+        self._base = env.unwrapped
+        self._xpos = self._base.data.xpos
         self._targets = reference.keypoints
         self._last = reference.length - 1
         self._w = None if np.all(self.weights == 1.0) else self.weights
@@ -104,8 +113,8 @@ class PoseRewardWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         obs, info = self.env.reset(seed=seed, options=options)
         self.episode += 1
         self.t = 0
-        self._data = self.env.unwrapped.data
-        self.keypoints = self.extract.read(self._data)
+        self._xpos = self._base.data.xpos
+        self.keypoints = self.extract.from_xpos(self._xpos)
         self._corrupt = self.corruption.start(
             self.extract.spec, episode_rng(self.seed, self.episode), self.keypoints
         )
@@ -117,7 +126,7 @@ class PoseRewardWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         obs, env_reward, terminated, truncated, info = self.env.step(action)
         t, last = self.t, self._last
         target = self._targets[t if t < last else last]
-        keypoints = self.extract.read(self._data)
+        keypoints = self.extract.from_xpos(self._xpos)
         chunk = keypoints[None]
         self.keypoints = keypoints
         self.observed = observed = self._corrupt(Observed(chunk, None))

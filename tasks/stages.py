@@ -8,10 +8,11 @@ work as Cached; the flow passes ``refresh_cache=True`` for nodes the plan says m
 from __future__ import annotations
 
 import logging
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from typing import Any
 
-from prefect import task
+from prefect import get_run_logger, task
 from prefect.context import TaskRunContext
 
 from posekit.stages import NodeSpec, execute
@@ -49,9 +50,35 @@ def run_node(
     manifest = None if force else store.manifest(spec.stage, spec.key)
     if manifest is not None:
         return ArtifactRef(spec.stage, spec.key, spec.cell, False, manifest.summary)
-    logging.getLogger("posekit").info("computing %s (%s)", spec.name, spec.key)
-    summary = execute(spec, store)
+    with _posekit_logs_to(get_run_logger()) as logger:
+        logger.info("computing %s (%s)", spec.name, spec.key)
+        summary = execute(spec, store)
     return ArtifactRef(spec.stage, spec.key, spec.cell, True, summary)
+
+
+class _Forward(logging.Handler):
+    def __init__(self, target: logging.LoggerAdapter) -> None:
+        super().__init__(logging.INFO)
+        self.target = target
+
+    def emit(self, record: logging.LogRecord) -> None:
+        self.target.log(record.levelno, record.getMessage())
+
+
+@contextmanager
+def _posekit_logs_to(run_logger: logging.LoggerAdapter):
+    """Route posekit's own log lines (training progress) to the task run's logger, so they
+    reach the terminal and the Prefect UI from worker processes too."""
+    logger = logging.getLogger("posekit")
+    handler, old = _Forward(run_logger), (logger.level, logger.propagate)
+    logger.addHandler(handler)
+    logger.setLevel(logging.INFO)
+    logger.propagate = False
+    try:
+        yield logger
+    finally:
+        logger.removeHandler(handler)
+        logger.level, logger.propagate = old
 
 
 def _stage_task(stage: str):
