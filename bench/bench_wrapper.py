@@ -95,6 +95,7 @@ def main() -> None:
 
     totals = {(v, c): 0.0 for v in ("plain", "wrapped") for c in CLOCKS}
     ratios: dict[str, list[float]] = {c: [] for c in CLOCKS}
+    per_round = []
     resets = 0
     for r in range(args.rounds):
         order = ("plain", "wrapped") if r % 2 == 0 else ("wrapped", "plain")
@@ -105,6 +106,7 @@ def main() -> None:
         if plain_resets != wrapped_resets:
             raise SystemExit(f"loops did different env work: resets {plain_resets} vs {wrapped_resets}")
         resets = plain_resets
+        per_round.append({"plain": plain_s, "wrapped": wrapped_s})
         for c in CLOCKS:
             totals["plain", c] += plain_s[c]
             totals["wrapped", c] += wrapped_s[c]
@@ -121,12 +123,14 @@ def main() -> None:
           f"{args.rounds} rounds x {args.steps} steps per variant ({resets} resets per round)")  # fmt: skip
     medians = {}
     for c in CLOCKS:
+        best = {v: min(t[v][c] for t in per_round) for v in ("plain", "wrapped")}
         q1, med, q3 = statistics.quantiles(ratios[c], n=4)
         medians[c] = med
         plain_rate, wrapped_rate = total / totals["plain", c], total / totals["wrapped", c]
         print(f"[{c:4s}] plain {plain_rate:7.0f} steps/s  wrapped {wrapped_rate:7.0f} steps/s  "
               f"ratio wrapped/plain: median {med:.3f} (quartiles {q1:.3f}-{q3:.3f}), "
-              f"overall {wrapped_rate / plain_rate:.3f}")  # fmt: skip
+              f"overall {wrapped_rate / plain_rate:.3f}, fastest rounds "
+              f"{best['plain'] / best['wrapped']:.3f}")  # fmt: skip
     verdict = "met" if medians["cpu"] >= 0.90 else "MISSED"
     print(f"target ratio >= 0.90 (median paired ratio, CPU time): {verdict}")
 

@@ -19,7 +19,15 @@ import sys
 import time
 from pathlib import Path
 
-from posekit.config import StudyConfig, load_config, load_profile, profile_names
+from pydantic import ValidationError
+
+from posekit.config import (
+    StudyConfig,
+    format_validation_error,
+    load_config,
+    load_profile,
+    profile_names,
+)
 from posekit.errors import PosekitError
 from posekit.store import ArtifactStore
 
@@ -175,6 +183,48 @@ def cmd_gc(args) -> int:
     return 0
 
 
+def cmd_sweep(args) -> int:
+    """Audit a pose reward without training: the dropout sweep on an expert's own rollouts."""
+    from posekit.audit import audit_reward, load_sb3_expert
+    from posekit.config import SweepConfig
+    from posekit.reference import Reference
+
+    sweep = SweepConfig(rules=args.rules, rates=args.rates, seeds=list(range(args.seeds)))
+    if args.episodes < 1:
+        raise PosekitError(f"--episodes must be >= 1, got {args.episodes}")
+    expert = load_sb3_expert(Path(args.expert), args.env,
+                             Path(args.vecnormalize) if args.vecnormalize else None)
+    reference = None
+    if args.reference:
+        import pandas as pd
+
+        folder = Path(args.reference)
+        reference = Reference.from_tables(args.env, 0, pd.read_parquet(folder / "keypoints.parquet"),
+                                          pd.read_parquet(folder / "frames.parquet"))
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    t0 = time.perf_counter()
+    reference, table = audit_reward(
+        args.env, expert, reference, reference_length=args.reference_length,
+        eval_seeds=[10_000 + i for i in range(args.episodes)], rules=sweep.rules,
+        rates=sweep.rates, seeds=sweep.seeds, alpha=args.alpha,
+    )  # fmt: skip
+    table.to_parquet(out / "sweep.parquet", index=False)
+    table.to_csv(out / "sweep.csv", index=False)
+    reference.keypoint_table().to_parquet(out / "reference_keypoints.parquet", index=False)
+    from posekit import report
+
+    figure = report.sweep_figure(table, args.env)
+    figure.savefig(out / "sweep.png", dpi=120, bbox_inches="tight")
+    summary = table.groupby(["rule", "p"])["spearman"].mean().unstack("p")
+    print(f"reference: {reference.length} frames (return {reference.env_return:.1f})")
+    print(f"Spearman (mean over {len(sweep.seeds)} seeds), rows: rule, columns: p")
+    print(summary.round(3).to_string())
+    print(f"wrote {out / 'sweep.parquet'} and {out / 'sweep.png'} in "
+          f"{time.perf_counter() - t0:.1f} s")
+    return 0
+
+
 def cmd_ui(args) -> int:
     """Start (or find) the local Prefect server that `posekit run` records to; print its URL."""
     from flows.server import ensure_server, stop_server
@@ -229,6 +279,22 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--dry-run", action="store_true", help="list, remove nothing")
     p.set_defaults(func=cmd_gc)
 
+    p = sub.add_parser("sweep", help=cmd_sweep.__doc__, description=cmd_sweep.__doc__ + (
+        " Writes sweep.parquet/.csv (one row per rule x rate x seed) and sweep.png."))
+    p.add_argument("--env", required=True, help="gymnasium id, e.g. Walker2d-v5")
+    p.add_argument("--expert", required=True, help="an SB3 PPO zip (posekit's or your own)")
+    p.add_argument("--vecnormalize", help="the expert's VecNormalize statistics (.pkl)")
+    p.add_argument("--reference", help="a folder with keypoints.parquet and frames.parquet "
+                   "(a posekit reference artifact); default: collect one from the expert")
+    p.add_argument("--reference-length", type=int, default=1000, help="default %(default)s")
+    p.add_argument("--episodes", type=int, default=5, help="expert episodes (default 5)")
+    p.add_argument("--rules", nargs="+", default=["zero", "masked", "hold"])
+    p.add_argument("--rates", nargs="+", type=float, default=[0.1, 0.2, 0.3, 0.5, 0.7])
+    p.add_argument("--seeds", type=int, default=5, help="corruption seeds (default 5)")
+    p.add_argument("--alpha", type=float, default=5.0, help="reward sharpness")
+    p.add_argument("--out", default="sweep-out", help="output folder (default %(default)s)")
+    p.set_defaults(func=cmd_sweep)
+
     p = sub.add_parser("ui", help=cmd_ui.__doc__, description=cmd_ui.__doc__)
     p.add_argument("--stop", action="store_true", help="stop the server")
     p.set_defaults(func=cmd_ui)
@@ -241,6 +307,10 @@ def main(argv: list[str] | None = None) -> int:
         return args.func(args)
     except PosekitError as exc:
         print(f"posekit {args.command}: {exc}", file=sys.stderr)
+        return 2
+    except ValidationError as exc:
+        print(f"posekit {args.command}: {format_validation_error(exc, 'arguments')}",
+              file=sys.stderr)  # fmt: skip
         return 2
 
 

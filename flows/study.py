@@ -7,7 +7,7 @@ submit each node with its upstream futures (so the UI draws the DAG), then publi
 
 from __future__ import annotations
 
-from prefect import flow, get_run_logger
+from prefect import allow_failure, flow, get_run_logger
 from prefect.context import FlowRunContext
 from prefect.utilities.engine import collect_task_run_inputs_sync
 
@@ -57,6 +57,8 @@ def study(
             task_run_name=node.name, refresh_cache=force, retries=cfg.training.retries
         )
         upstream = {role: results[id(up)] for role, up in node.inputs.items()}
+        if node.stage == "report":  # the report shows failed cells as missing, with why
+            upstream = {role: allow_failure(up) for role, up in upstream.items()}
         if force:  # computed on a worker
             results[id(node)] = submit(runner, dict(spec=node.spec(), store_url=store_url,
                                                     upstream=upstream, force=True))

@@ -106,10 +106,12 @@ class ExpertConfig(_Model):
             if file is not None and not Path(file).is_file():
                 raise ValueError(f"{name} {str(file)!r} is not a file")
         if self.path is not None:
-            import zipfile
+            from posekit.audit import check_sb3_zip
 
-            if not zipfile.is_zipfile(self.path):
-                raise ValueError(f"path {str(self.path)!r} is not an SB3 zip")
+            try:
+                check_sb3_zip(self.path)
+            except PosekitError as exc:
+                raise ValueError(str(exc)) from None
         return self
 
 
@@ -243,9 +245,16 @@ class StudyConfig(_Model):
 
     @model_validator(mode="after")
     def _consistent(self) -> StudyConfig:
-        for env in self.experts:
+        for env, expert in self.experts.items():
             if env not in self.envs:
                 raise ValueError(f"experts.{env}: not one of the study's envs {self.envs}")
+            if expert.path is not None:
+                from posekit.audit import load_sb3_expert
+
+                try:
+                    load_sb3_expert(expert.path, env, expert.vecnormalize)
+                except PosekitError as exc:
+                    raise ValueError(f"experts.{env}: {exc}") from None
         if self.reward.weights:
             for env, weights in self.reward.weights.items():
                 spec = keypoint_spec(env)

@@ -63,15 +63,17 @@ def pose_reward(error: np.ndarray | float, alpha: float = DEFAULT_ALPHA) -> np.n
 
 
 # One step at a time (the wrapper's hot path). These give exactly the numbers of
-# ``float(pose_error(...))`` for a single ``(K, 2)`` step, with fewer numpy calls: the same
-# ufunc reductions in the same order, without the ``np.sum`` wrappers and without multiplying
-# by unit weights (``1.0 * x == x`` exactly).
+# ``pose_error`` for a single ``(K, 2)`` step, with fewer and cheaper numpy calls: numpy sums a
+# length-2 axis as ``a0 + a1`` (its pairwise sum starts from -0.0, and -0.0 + a0 == a0), the
+# keypoint sums are the same ``np.add.reduce`` calls ``np.sum`` makes, and unit weights are
+# skipped (``1.0 * x == x``). tests/test_reward.py checks the equality bit for bit.
 
 
 def squared_distances(keypoints: np.ndarray, reference: np.ndarray) -> np.ndarray:
-    """``||p~_k - p*_k||^2`` per keypoint, shape ``(..., K)``."""
+    """``||p~_k - p*_k||^2`` per keypoint of x-z keypoints ``(..., K, 2)``, shape ``(..., K)``."""
     d = keypoints - reference
-    return np.add.reduce(d * d, axis=-1)
+    d *= d
+    return d[..., 0] + d[..., 1]
 
 
 def step_error(
@@ -83,11 +85,13 @@ def step_error(
     """The pose error of one step from its :func:`squared_distances` ``(K,)``.
 
     :param weights: ``(K,)`` float weights, or ``None`` for unit weights
-    :param mask: ``(K,)`` visibility or confidence, or ``None`` for the sum form
+    :param mask: ``(K,)`` float visibility or confidence, or ``None`` for the sum form
+    :return: ``float(pose_error(...))`` of the same step, exactly
     """
     if mask is None:
-        return float(np.add.reduce(sq if weights is None else weights * sq))
-    cw = np.asarray(mask, dtype=float)
-    if weights is not None:
-        cw = cw * weights
-    return float(np.add.reduce(cw * sq)) / (float(np.add.reduce(cw)) + eps)
+        return float(_sum(sq if weights is None else weights * sq))
+    cw = mask if weights is None else mask * weights
+    return float(_sum(cw * sq)) / (float(_sum(cw)) + eps)
+
+
+_sum = np.add.reduce

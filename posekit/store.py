@@ -205,6 +205,28 @@ class ArtifactStore:
         if self.fs.exists(self.path(stage, key)):
             self.fs.rm(self.path(stage, key), recursive=True)
 
+    # -- failures --------------------------------------------------------------
+    def record_failure(self, stage: str, key: str, name: str, error: str) -> None:
+        """Note why a node failed (read by the report); cleared when the artifact commits."""
+        path = f"{self.root}/.failures/{stage}/{key}.json"
+        self.fs.makedirs(f"{self.root}/.failures/{stage}", exist_ok=True)
+        with self.fs.open(path, "w") as f:
+            f.write(json.dumps({"stage": stage, "key": key, "name": name, "error": error}))
+
+    def failure(self, stage: str, key: str) -> dict[str, str] | None:
+        """The recorded failure of a node that has no artifact, if any."""
+        path = f"{self.root}/.failures/{stage}/{key}.json"
+        try:
+            with self.fs.open(path, "r") as f:
+                return json.loads(f.read())
+        except (FileNotFoundError, ValueError):
+            return None
+
+    def clear_failure(self, stage: str, key: str) -> None:
+        path = f"{self.root}/.failures/{stage}/{key}.json"
+        if self.fs.exists(path):
+            self.fs.rm(path)
+
     # -- writing ---------------------------------------------------------------
     def check_writable(self) -> None:
         """Raise a clear error now if the store cannot be written."""
@@ -279,6 +301,7 @@ class ArtifactWriter:
         manifest_local.write_text(json.dumps(data, indent=2, sort_keys=True, default=str))
         self.store._put_file(manifest_local, self.store.path(self.stage, self.key, MANIFEST))
         manifest_local.unlink()
+        self.store.clear_failure(self.stage, self.key)
         self.committed = True
         return Manifest(self.stage, self.key, data)
 

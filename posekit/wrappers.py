@@ -121,7 +121,7 @@ class PoseRewardWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         return obs, info
 
     def step(self, action) -> tuple[Any, SupportsFloat, bool, bool, dict[str, Any]]:
-        # The hot path of training: it gives exactly the numbers of ``pose_error`` and
+        # The hot path of training. It gives exactly the numbers of ``pose_error`` and
         # ``pose_reward`` (see reward.step_error), with as few numpy calls as it can.
         obs, env_reward, terminated, truncated, info = self.env.step(action)
         t, last = self.t, self._last
@@ -135,12 +135,14 @@ class PoseRewardWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         sq = squared_distances(keypoints, target)
         clean_error = step_error(sq, weights)
         if seen is not chunk:  # the corruption moved keypoints
-            sq = squared_distances(seen[0], target)
-        elif confidence is None:  # nothing changed (clean)
-            sq = None
-        error = clean_error if sq is None else step_error(
-            sq, weights, None if confidence is None else confidence[0]
-        )  # fmt: skip
+            error = step_error(
+                squared_distances(seen[0], target), weights,
+                None if confidence is None else confidence[0],
+            )  # fmt: skip
+        elif confidence is not None:  # same keypoints, weighted by visibility or confidence
+            error = step_error(sq, weights, confidence[0])
+        else:  # nothing changed (clean)
+            error = clean_error
         self.t = t = t + 1
         if t > last and self.terminate_on_reference_end:
             truncated = True

@@ -52,7 +52,11 @@ def run_node(
         return ArtifactRef(spec.stage, spec.key, spec.cell, False, manifest.summary)
     with _posekit_logs_to(get_run_logger()) as logger:
         logger.info("computing %s (%s)", spec.name, spec.key)
-        summary = execute(spec, store)
+        try:
+            summary = execute(spec, store)
+        except Exception as exc:
+            store.record_failure(spec.stage, spec.key, spec.name, f"{type(exc).__name__}: {exc}")
+            raise
     return ArtifactRef(spec.stage, spec.key, spec.cell, True, summary)
 
 
