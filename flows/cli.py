@@ -94,6 +94,13 @@ def cmd_run(args) -> int:
     print(f"study {cfg.name} finished in {time.perf_counter() - t0:.1f} s "
           f"({len(runs)} task runs recorded at {api_url.removesuffix('/api')})")
     print(f"report: {report}")
+    failed = sorted(r.name for r in runs if r.state is not None and not r.state.is_completed())
+    if failed:
+        print(f"{len(failed)} task run(s) did not complete (shown as missing in the report):",
+              file=sys.stderr)  # fmt: skip
+        for name in failed:
+            print(f"  {name}", file=sys.stderr)
+        return 1
     return 0
 
 
@@ -102,7 +109,7 @@ def cmd_plan(args) -> int:
     from posekit.plan import build_plan, decide
 
     cfg = _resolve(args)
-    decisions = decide(build_plan(cfg), ArtifactStore(args.store))
+    decisions = decide(build_plan(cfg), ArtifactStore(args.store), verify=args.verify)
     if args.json:
         print(json.dumps([d.to_dict() for d in decisions], indent=1))
         return 0
@@ -256,6 +263,8 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("plan", help=cmd_plan.__doc__, description=cmd_plan.__doc__)
     _study_args(p)
     p.add_argument("--json", action="store_true", help="machine-readable output")
+    p.add_argument("--verify", action="store_true",
+                   help="also check cached artifacts' sha256 (a damaged one will run)")
     p.set_defaults(func=cmd_plan)
 
     p = sub.add_parser("config", help=cmd_config.__doc__, description=cmd_config.__doc__)

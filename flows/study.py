@@ -46,7 +46,11 @@ def study(
     cfg = resolve_config(profile, config_path)
     store = ArtifactStore(store_url)
     store.check_writable()
-    decisions = decide(build_plan(cfg), store)
+    decisions = decide(build_plan(cfg), store, verify=True)
+    for d in decisions:
+        if any(r.startswith("damaged") for r in d.reasons):
+            logger.warning("%s %s is damaged, recomputing: %s", d.node.stage, d.node.key,
+                           "; ".join(d.reasons))  # fmt: skip
     to_run = sum(d.status == "run" for d in decisions)
     logger.info("study %s: %d nodes, %d to run, %d cached", cfg.name, len(decisions), to_run,
                 len(decisions) - to_run)  # fmt: skip

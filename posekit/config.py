@@ -136,6 +136,7 @@ class CellGroup(_Model):
     envs: list[str] | None = Field(None, description="default: every study env")
     conditions: list[str] = Field(min_length=1, description="conditions in their text form")
     seeds: list[int] | None = Field(None, description="default: the study's seeds")
+    ppo: PPOConfig | None = Field(None, description="default: the study's ppo settings")
 
     @field_validator("conditions")
     @classmethod
@@ -199,6 +200,7 @@ class Cell:
     condition: str
     seed: int
     budget: int
+    ppo: PPOConfig
 
     @property
     def corruption(self) -> Corruption:
@@ -302,7 +304,8 @@ class StudyConfig(_Model):
             for env in group.envs or self.envs:
                 for condition in group.conditions:
                     for seed in group.seeds or self.seeds:
-                        out.append(Cell(group.name, env, condition, seed, group.budget))
+                        out.append(Cell(group.name, env, condition, seed, group.budget,
+                                        group.ppo or self.ppo))
         return out
 
     def to_yaml(self) -> str:

@@ -131,13 +131,12 @@ def build_plan(cfg: StudyConfig) -> list[Node]:
         report_entries.append({"kind": "expert", "env": env, "source": params["source"],
                                "budget": params.get("budget")})  # fmt: skip
 
-    ppo = cfg.ppo.model_dump()
     for cell in cfg.cells():
         ref = per_env[cell.env]["reference"]
         weights = cfg.weights(cell.env)
         train = Node("train", cell.label, f"train {cell.label}",
                      {"env": cell.env, "condition": cell.condition, "seed": cell.seed,
-                      "budget": cell.budget, "ppo": ppo, "weights": weights, **reward},
+                      "budget": cell.budget, "ppo": cell.ppo.model_dump(), "weights": weights, **reward},
                      {"reference": ref}, {**run_opts, "label": cell.label})  # fmt: skip
         ev = Node("evaluate", cell.label, f"evaluate {cell.label}",
                   {"env": cell.env, "eval_seeds": list(cfg.evaluation.seeds),
@@ -190,21 +189,29 @@ def _previous(store: ArtifactStore, stages: set[str]) -> dict[tuple[str, str], M
     return newest
 
 
-def decide(nodes: list[Node], store: ArtifactStore) -> list[Decision]:
-    """Whether each node is cached in ``store`` or will run, and the reasons it will run."""
+def decide(nodes: list[Node], store: ArtifactStore, verify: bool = False) -> list[Decision]:
+    """Whether each node is cached in ``store`` or will run, and the reasons it will run.
+
+    :param verify: check every present artifact's files against its manifest's sha256; a
+        damaged artifact runs again (reason ``damaged: FILES at PATH``)
+    """
     present = {stage: set(store.keys(stage)) for stage in {n.stage for n in nodes}}
     previous: dict[tuple[str, str], Manifest] | None = None
     runs: set[int] = set()
     out = []
     for node in nodes:
         rerun_inputs = sorted(role for role, up in node.inputs.items() if id(up) in runs)
-        if node.key in present[node.stage] and not rerun_inputs:
+        have = node.key in present[node.stage]
+        damaged = store.verify(node.stage, node.key) if have and verify else []
+        if have and not rerun_inputs and not damaged:
             out.append(Decision(node, "cached"))
             continue
         reasons: list[str] = []
-        if node.key in present[node.stage]:
+        if damaged:
+            reasons.append(f"damaged: {', '.join(damaged)} at {store.path(node.stage, node.key)}")
+        if have and rerun_inputs:
             reasons.append(f"inputs rerun: {', '.join(rerun_inputs)}")
-        else:
+        elif not have:
             if previous is None:
                 previous = _previous(store, {n.stage for n in nodes})
             old = previous.get((node.stage, node.cell))
