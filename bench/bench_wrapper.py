@@ -104,7 +104,9 @@ def main() -> None:
             this[name] = run(plain if name == "plain" else wrapped, actions, args.seed)
         (plain_s, plain_resets), (wrapped_s, wrapped_resets) = this["plain"], this["wrapped"]
         if plain_resets != wrapped_resets:
-            raise SystemExit(f"loops did different env work: resets {plain_resets} vs {wrapped_resets}")
+            raise SystemExit(
+                f"loops did different env work: resets {plain_resets} vs {wrapped_resets}"
+            )
         resets = plain_resets
         per_round.append({"plain": plain_s, "wrapped": wrapped_s})
         for c in CLOCKS:
@@ -120,7 +122,8 @@ def main() -> None:
 
     total = args.steps * args.rounds
     print(f"env {ENV_ID}, condition {CONDITION!r}, reference T={reference.length}, "
-          f"{args.rounds} rounds x {args.steps} steps per variant ({resets} resets per round)")  # fmt: skip
+          f"{args.rounds} rounds x {args.steps} steps per variant "
+          f"({resets} resets per round)")  # fmt: skip
     medians = {}
     for c in CLOCKS:
         best = {v: min(t[v][c] for t in per_round) for v in ("plain", "wrapped")}

@@ -206,8 +206,10 @@ def cmd_sweep(args) -> int:
         import pandas as pd
 
         folder = Path(args.reference)
-        reference = Reference.from_tables(args.env, 0, pd.read_parquet(folder / "keypoints.parquet"),
-                                          pd.read_parquet(folder / "frames.parquet"))
+        reference = Reference.from_tables(
+            args.env, 0, pd.read_parquet(folder / "keypoints.parquet"),
+            pd.read_parquet(folder / "frames.parquet"),
+        )  # fmt: skip
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()

@@ -7,8 +7,9 @@ submit each node with its upstream futures (so the UI draws the DAG), then publi
 
 from __future__ import annotations
 
-from prefect import allow_failure, flow, get_run_logger
+from prefect import flow, get_run_logger
 from prefect.context import FlowRunContext
+from prefect.futures import PrefectFuture
 from prefect.utilities.engine import collect_task_run_inputs_sync
 
 from flows.resources import resolve_config, task_runner
@@ -18,16 +19,34 @@ from tasks.publish import publish_results
 from tasks.stages import STAGE_TASKS
 
 
-def submit(task, parameters: dict):
+def submit(task, parameters: dict, edges: dict | None = None):
     """``task.submit`` that also records the upstream edges.
 
     Process-pool runners resolve futures to values before the task run is created, so the
     edges Prefect would infer from future arguments are lost; passing them explicitly as
     ``dependencies`` keeps the run graph equal to the DAG.
+
+    :param edges: the upstream futures to draw edges from (``parameters["upstream"]`` by
+        default)
     """
-    dependencies = {"upstream": collect_task_run_inputs_sync(parameters["upstream"])}
+    upstream = parameters["upstream"] if edges is None else edges
+    dependencies = {"upstream": collect_task_run_inputs_sync(upstream)}
     runner = FlowRunContext.get().task_runner
     return runner.submit(task, parameters, wait_for=None, dependencies=dependencies)
+
+
+def settled(upstream: dict) -> dict:
+    """Wait for every upstream run and keep the completed ones' results (``None`` for the
+    rest): the report runs whatever failed, and lists failed cells as missing with why."""
+    done = {}
+    for role, value in upstream.items():
+        if isinstance(value, PrefectFuture):
+            try:  # a run whose own upstream failed raises UpstreamTaskError here
+                value = value.result()
+            except Exception:  # noqa: BLE001 - the report says why from the store's records
+                value = None
+        done[role] = value
+    return done
 
 
 @flow(name="posekit-study", task_runner=task_runner(None), log_prints=True)
@@ -60,12 +79,12 @@ def study(
         runner = STAGE_TASKS[node.stage].with_options(
             task_run_name=node.name, refresh_cache=force, retries=cfg.training.retries
         )
-        upstream = {role: results[id(up)] for role, up in node.inputs.items()}
-        if node.stage == "report":  # the report shows failed cells as missing, with why
-            upstream = {role: allow_failure(up) for role, up in upstream.items()}
+        upstream = edges = {role: results[id(up)] for role, up in node.inputs.items()}
+        if node.stage == "report":  # runs whatever failed: it shows failed cells with why
+            upstream = settled(edges)
         if force:  # computed on a worker
             results[id(node)] = submit(runner, dict(spec=node.spec(), store_url=store_url,
-                                                    upstream=upstream, force=True))
+                                                    upstream=upstream, force=True), edges)
         else:  # a cache hit: answered in this process, no worker start-up
             results[id(node)] = runner(node.spec(), store_url, upstream, False)
     report = results[id(decisions[-1].node)]

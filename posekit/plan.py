@@ -136,7 +136,8 @@ def build_plan(cfg: StudyConfig) -> list[Node]:
         weights = cfg.weights(cell.env)
         train = Node("train", cell.label, f"train {cell.label}",
                      {"env": cell.env, "condition": cell.condition, "seed": cell.seed,
-                      "budget": cell.budget, "ppo": cell.ppo.model_dump(), "weights": weights, **reward},
+                      "budget": cell.budget, "ppo": cell.ppo.model_dump(), "weights": weights,
+                      **reward},
                      {"reference": ref}, {**run_opts, "label": cell.label})  # fmt: skip
         ev = Node("evaluate", cell.label, f"evaluate {cell.label}",
                   {"env": cell.env, "eval_seeds": list(cfg.evaluation.seeds),

@@ -265,8 +265,9 @@ def _load_experts(params, inputs, store) -> tuple[list[dict], pd.DataFrame, list
         if store.exists("sweep", sweep_key):
             sweeps.append(store.read_table("sweep", sweep_key, "sweep"))
         else:
+            expert_eval = inputs[f"evaluate/{env} | expert"]
             reason = (_failure_text(store.failure("sweep", sweep_key))
-                      or _failure_text(store.failure("evaluate", inputs[f"evaluate/{env} | expert"]))
+                      or _failure_text(store.failure("evaluate", expert_eval))
                       or _upstream_reason(inputs, store, env) or "no sweep artifact")  # fmt: skip
             problems.append({"what": f"sweep {env}", "reason": reason})
     columns = ["env", "rule", "p", "seed", "spearman"]
@@ -708,7 +709,8 @@ def to_markdown(built: BuiltReport) -> str:
         elif b.kind == "text":
             lines += [b.text, ""]
         elif b.kind == "table":
-            lines += [b.table.to_markdown(index=False, disable_numparse=True), ""]
+            cells = b.table.astype(str).replace({r"\|": r"\\|"}, regex=True)  # labels hold |
+            lines += [cells.to_markdown(index=False, disable_numparse=True), ""]
         elif b.kind == "figure":
             lines += [f"![{b.text.split(':')[0]}]({b.figure}.png)", "", f"*{b.text}*", ""]
     return "\n".join(lines)

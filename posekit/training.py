@@ -25,6 +25,8 @@ from stable_baselines3 import PPO
 from stable_baselines3.common.callbacks import BaseCallback, CallbackList, CheckpointCallback
 from stable_baselines3.common.vec_env import DummyVecEnv, VecEnv, VecMonitor, VecNormalize
 
+from posekit.errors import PosekitError
+
 __all__ = ["TrainResult", "train_ppo", "latest_checkpoint", "ProgressCallback"]
 
 log = logging.getLogger(__name__)
@@ -142,7 +144,16 @@ def train_ppo(
     chain.extend(callbacks or [])
     remaining = max(0, total_timesteps - model.num_timesteps)
     if remaining > 0:
-        model.learn(remaining, callback=CallbackList(chain), reset_num_timesteps=found is None)
+        try:
+            model.learn(remaining, callback=CallbackList(chain), reset_num_timesteps=found is None)
+        except ValueError as exc:  # torch refuses a Normal whose mean became NaN or inf
+            if "invalid values" not in str(exc):
+                raise
+            first = str(exc).splitlines()[0]
+            raise PosekitError(
+                f"PPO diverged at step {model.num_timesteps}: the policy's outputs are not "
+                f"finite (ValueError: {first})"
+            ) from None
     vecnormalize = model.get_vec_normalize_env()
     if vecnormalize is not None:
         vecnormalize.training = False

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import re
 
 from prefect import task
 from prefect.artifacts import create_markdown_artifact, create_table_artifact
@@ -19,20 +20,26 @@ def _records(table) -> list[dict]:
             for r in rows]  # fmt: skip
 
 
+def artifact_key(study: str) -> str:
+    """A Prefect artifact key from a study name (lowercase letters, digits and dashes only)."""
+    return re.sub(r"[^a-z0-9-]+", "-", study.lower()).strip("-") or "study"
+
+
 @task(name="publish", cache_policy=None, persist_result=False)
 def publish_results(report: ArtifactRef, store_url: str, study: str) -> str:
     """Post the per-cell metrics, the sweep table and the report as Prefect artifacts."""
     store = ArtifactStore(store_url)
     names = store.manifest("report", report.key).files
-    if "cell_matrix.parquet" in names:
+    slug = artifact_key(study)
+    if "cells.parquet" in names:
         create_table_artifact(
-            _records(store.read_table("report", report.key, "cell_matrix")),
-            key=f"{study}-cells", description=f"Per-cell metrics of study {study}",
+            _records(store.read_table("report", report.key, "cells")),
+            key=f"{slug}-cells", description=f"Per-cell metrics of study {study}",
         )  # fmt: skip
     create_table_artifact(
         _records(store.read_table("report", report.key, "table2_sweep")),
-        key=f"{study}-sweep", description=f"Dropout sweep of study {study}",
+        key=f"{slug}-sweep", description=f"Dropout sweep of study {study}",
     )  # fmt: skip
     markdown = store.read_bytes("report", report.key, "report.md").decode()
-    create_markdown_artifact(markdown, key=f"{study}-report", description=f"Report of {study}")
+    create_markdown_artifact(markdown, key=f"{slug}-report", description=f"Report of {study}")
     return store.path("report", report.key, "report.md")

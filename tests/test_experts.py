@@ -8,7 +8,6 @@ import signal
 import subprocess
 import sys
 import time
-from pathlib import Path
 
 import gymnasium as gym
 import numpy as np
@@ -67,7 +66,8 @@ def test_a_users_zip_replaces_expert_training(tmp_path, user_expert, with_stats)
 
     # the reference is exactly what the user's model does (on normalised obs if stats given)
     model = PPO.load(user_expert / "expert.zip", device="cpu")
-    stats = VecNormalize.load(str(user_expert / "vecnormalize.pkl"), DummyVecEnv([lambda: gym.make("Hopper-v5")]))
+    venv = DummyVecEnv([lambda: gym.make("Hopper-v5")])
+    stats = VecNormalize.load(str(user_expert / "vecnormalize.pkl"), venv)
     env = gym.make("Hopper-v5")
     obs, _ = env.reset(seed=0)
     for t in range(3):

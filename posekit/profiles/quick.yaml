@@ -1,11 +1,14 @@
-# quick: the paper grid with budgets cut (skeleton; the reference-study issue sets and measures them).
+# quick: the paper grid (SPEC section 9) with budgets cut so the whole study fits in 45 minutes
+# of wall time on a 2-core machine (measured wall time: docs/results/quick/README.md).
+# Every env, condition, seed count of 2 (paper: 3), the sweep and the Walker2d follow-up keep
+# their shape; experts train 5-25x shorter than SPEC section 6 and cells 10x shorter.
 # Humanoid's expert uses RL Baselines3 Zoo's PPO hyperparameters for Humanoid-v4 (the zoo has
 # no v5 entry) with VecNormalize observation normalisation.
 name: quick
 envs: [Walker2d-v5, Hopper-v5, Humanoid-v5]
 experts:
-  Walker2d-v5: {budget: 100000}
-  Hopper-v5: {budget: 50000}
+  Walker2d-v5: {budget: 200000}
+  Hopper-v5: {budget: 100000}
   Humanoid-v5:
     budget: 200000
     normalize: true
@@ -38,7 +41,7 @@ groups:
     envs: [Humanoid-v5]
     conditions: [bias-arms b=0.05, bias-arms b=0.1]
   - name: followup
-    budget: 50000
+    budget: 100000
     envs: [Walker2d-v5]
     conditions: [clean, dropout-zero p=0.3, dropout-masked p=0.3]
 evaluation: {seeds: [10000, 10001, 10002, 10003, 10004]}

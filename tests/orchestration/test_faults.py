@@ -1,0 +1,104 @@
+"""Faults through the real CLI: a killed run, a failing cell, a damaged artifact."""
+
+from __future__ import annotations
+
+import copy
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import pandas as pd
+import pytest
+
+from tests.orchestration.conftest import (
+    TINY,
+    manifest_ids,
+    plan_json,
+    posekit,
+    ran_between,
+    to_run,
+    write_config,
+)
+
+pytestmark = pytest.mark.slow
+
+
+def test_a_run_killed_mid_cell_resumes_it_and_reuses_everything_finished(prefect_env, tmp_path):
+    cfg = copy.deepcopy(TINY)
+    cfg["groups"] = [
+        {"name": "main", "budget": 256, "conditions": ["clean"]},
+        {"name": "long", "budget": 8192, "conditions": ["dropout-zero p=0.3"]},
+    ]
+    cfg["training"] = {"checkpoint_every": 1024, "log_every": 1024}
+    config = write_config(tmp_path / "kill.yaml", cfg)
+    store = tmp_path / "store"
+    plan = plan_json(prefect_env, config, store)
+    long_train = next(d for d in plan if d["stage"] == "train" and "long" in d["cell"])
+    checkpoints = store / ".checkpoints" / "train" / long_train["key"]
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "flows.cli", "run", str(config), "--store", str(store)],
+        env=prefect_env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+        start_new_session=True,
+    )  # fmt: skip
+    deadline = time.monotonic() + 300
+    while not list(checkpoints.glob("ppo_2048_steps.zip")) and time.monotonic() < deadline:
+        time.sleep(0.1)
+    os.killpg(proc.pid, signal.SIGKILL)  # the CLI and its worker processes
+    proc.wait()
+    finished = manifest_ids(store)
+    assert ("train", long_train["key"]) not in finished
+    assert finished, "some stages had finished before the kill"
+
+    plan = plan_json(prefect_env, config, store)
+    assert to_run(plan) >= {("train", long_train["cell"])}
+    assert not any((d["stage"], d["key"]) in finished for d in plan if d["status"] == "run")
+    out = posekit(prefect_env, "run", str(config), "--store", str(store))
+    assert out.returncode == 0, out.stderr[-2000:]
+    after = manifest_ids(store)
+    assert {k: v for k, v in after.items() if k in finished} == finished  # reused untouched
+    manifest = json.loads((store / "train" / long_train["key"] / "manifest.json").read_text())
+    assert manifest["summary"]["resumed_from"] >= 2048
+    assert manifest["summary"]["num_timesteps"] >= 8192
+
+
+def test_a_failing_cell_does_not_stop_the_study_and_the_report_shows_it(prefect_env, tmp_path):
+    cfg = copy.deepcopy(TINY)
+    cfg["groups"].append({"name": "diverge", "budget": 512, "conditions": ["clean"],
+                          "ppo": {"n_steps": 128, "n_epochs": 4, "learning_rate": 1e6,
+                                  "max_grad_norm": 1e9}})  # fmt: skip
+    config = write_config(tmp_path / "fail.yaml", cfg)
+    store = tmp_path / "store"
+    out = posekit(prefect_env, "run", str(config), "--store", str(store))
+    assert out.returncode == 1, out.stdout[-2000:] + out.stderr[-2000:]
+    assert "train Hopper-v5 | clean | seed 0 | diverge" in out.stderr
+    ran = {stage for stage, _ in manifest_ids(store)}
+    assert ran == {"expert", "reference", "evaluate", "sweep", "train", "align", "report"}
+    report = next(store.glob("report/*/report.md")).read_text()
+    assert "train failed: PosekitError: PPO diverged at step" in report
+    assert "ValueError" in report  # the original error is kept
+    cells = pd.read_parquet(next(store.glob("report/*/cells.parquet"))).set_index("label")
+    assert cells.loc["Hopper-v5 | clean | seed 0 | diverge", "status"] == "failed"
+    assert (cells.drop("Hopper-v5 | clean | seed 0 | diverge")["status"] == "ok").all()
+
+
+def test_verify_lists_a_damaged_artifact_and_the_next_run_recomputes_it(prefect_env, tmp_path):
+    config = write_config(tmp_path / "tiny.yaml", TINY)
+    store = tmp_path / "store"
+    assert posekit(prefect_env, "run", str(config), "--store", str(store)).returncode == 0
+    assert posekit(prefect_env, "verify", "--store", str(store)).returncode == 0
+    target = next(store.glob("reference/*/frames.parquet"))
+    target.write_bytes(target.read_bytes()[:-10])
+    out = posekit(prefect_env, "verify", "--store", str(store))
+    assert out.returncode == 1
+    key = target.parent.name
+    assert f"DAMAGED reference/{key}: frames.parquet at {target.parent}" in out.stdout
+    before = manifest_ids(store)
+    out = posekit(prefect_env, "run", str(config), "--store", str(store))
+    assert out.returncode == 0
+    assert f"reference {key} is damaged" in out.stdout + out.stderr
+    ran = ran_between(before, manifest_ids(store))
+    assert ("reference", "Hopper-v5") in ran
+    assert posekit(prefect_env, "verify", "--store", str(store)).returncode == 0
