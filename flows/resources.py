@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+from concurrent.futures import ThreadPoolExecutor
 
 from prefect.task_runners import ProcessPoolTaskRunner, ThreadPoolTaskRunner
 
@@ -23,6 +24,30 @@ def _one_torch_thread() -> None:
     torch.set_num_threads(1)
 
 
+#: threads that wait for a submission's upstream futures (created only when needed)
+RESOLVER_THREADS = 4096
+
+
+class DagProcessPoolTaskRunner(ProcessPoolTaskRunner):
+    """Prefect's process-pool runner, able to take a whole DAG submitted up front.
+
+    Prefect 3.9's ``ProcessPoolTaskRunner`` waits for each submission's upstream futures on a
+    thread pool as large as the process pool. The study flow submits every node at once, so
+    the first nodes that wait for their inputs hold every one of those threads and nodes that
+    are ready queue behind them: a 2-worker run of the quick study kept one worker busy while
+    the second expert waited. Here the waiting threads are not bounded; the process pool still
+    is, so at most ``max_workers`` tasks run at a time.
+    """
+
+    def __enter__(self):
+        super().__enter__()
+        self._resolver_executor.shutdown(wait=False)
+        self._resolver_executor = ThreadPoolExecutor(
+            max_workers=RESOLVER_THREADS, thread_name_prefix="posekit-upstream"
+        )
+        return self
+
+
 def default_workers() -> int:
     return os.cpu_count() or 1
 
@@ -33,5 +58,5 @@ def task_runner(workers: int | None, kind: str = "process"):
     if kind == "thread":
         return ThreadPoolTaskRunner(max_workers=n)
     if kind == "process":
-        return ProcessPoolTaskRunner(max_workers=n, initializer=_one_torch_thread)
+        return DagProcessPoolTaskRunner(max_workers=n, initializer=_one_torch_thread)
     raise ValueError(f"unknown task runner {kind!r}; use process or thread")
