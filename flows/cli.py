@@ -76,14 +76,18 @@ def cmd_run(args) -> int:
     _configure_prefect_env(api_url)
     from flows.resources import task_runner
     from flows.server import wait_for_task_runs
+
+    task_runner(args.workers, args.runner, args.dask_address)  # a bad choice fails here
     from flows.study import study
 
     t0 = time.perf_counter()
-    flow = study.with_options(task_runner=task_runner(args.workers, args.runner))
-    state = flow(
+    state = study(
         profile=None if args.config else (args.profile or "smoke"),
         config_path=str(Path(args.config).resolve()) if args.config else None,
         store_url=args.store,
+        workers=args.workers,
+        runner=args.runner,
+        dask_address=args.dask_address,
         return_state=True,
     )
     runs = wait_for_task_runs(state.state_details.flow_run_id, expected=len(nodes) + 1)
@@ -258,8 +262,12 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("run", help=cmd_run.__doc__, description=cmd_run.__doc__)
     _study_args(p)
     p.add_argument("--workers", type=int, help="worker processes (default: one per core)")
-    p.add_argument("--runner", default="process", choices=["process", "thread"],
-                   help="task runner (default %(default)s)")  # fmt: skip
+    p.add_argument("--runner", default="process", choices=["process", "thread", "dask"],
+                   help="task runner: local worker processes (default), threads, or a Dask "
+                   "cluster through prefect-dask")  # fmt: skip
+    p.add_argument("--dask-address", metavar="ADDR",
+                   help="Dask scheduler to run on, e.g. tcp://10.0.0.5:8786 (--runner dask); "
+                   "a local cluster of --workers processes if not given")  # fmt: skip
     p.set_defaults(func=cmd_run)
 
     p = sub.add_parser("plan", help=cmd_plan.__doc__, description=cmd_plan.__doc__)
@@ -323,6 +331,9 @@ def main(argv: list[str] | None = None) -> int:
         print(f"posekit {args.command}: {format_validation_error(exc, 'arguments')}",
               file=sys.stderr)  # fmt: skip
         return 2
+    except BrokenPipeError:  # `posekit plan | head`: the reader left; not an error
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 0
 
 
 if __name__ == "__main__":

@@ -8,6 +8,7 @@ from concurrent.futures import ThreadPoolExecutor
 from prefect.task_runners import ProcessPoolTaskRunner, ThreadPoolTaskRunner
 
 from posekit.config import StudyConfig, load_config, load_profile
+from posekit.errors import PosekitError
 
 
 def resolve_config(profile: str | None, config_path: str | None) -> StudyConfig:
@@ -52,11 +53,34 @@ def default_workers() -> int:
     return os.cpu_count() or 1
 
 
-def task_runner(workers: int | None, kind: str = "process"):
-    """The task runner: local worker processes by default (one per core)."""
+RUNNERS = ("process", "thread", "dask")
+
+
+def task_runner(workers: int | None, kind: str = "process", address: str | None = None):
+    """The task runner that computes a study's nodes.
+
+    :param workers: worker processes (threads for ``thread``); one per core by default
+    :param kind: ``process`` (local worker processes, the default), ``thread``, or ``dask``
+        (``prefect-dask``'s ``DaskTaskRunner``: the cluster at ``address``, or a local cluster
+        of ``workers`` single-threaded worker processes)
+    :param address: a Dask scheduler address such as ``tcp://10.0.0.5:8786`` (``dask`` only)
+    """
     n = workers or default_workers()
+    if address and kind != "dask":
+        raise PosekitError(f"a scheduler address is for the dask runner, not {kind!r}")
     if kind == "thread":
         return ThreadPoolTaskRunner(max_workers=n)
     if kind == "process":
         return DagProcessPoolTaskRunner(max_workers=n, initializer=_one_torch_thread)
-    raise ValueError(f"unknown task runner {kind!r}; use process or thread")
+    if kind == "dask":
+        try:
+            from prefect_dask import DaskTaskRunner
+        except ImportError:
+            raise PosekitError(
+                "the dask runner needs prefect-dask: pip install -c constraints.txt "
+                "-e '.[dask]'") from None  # fmt: skip
+        if address:
+            return DaskTaskRunner(address=address)
+        return DaskTaskRunner(cluster_kwargs={"n_workers": n, "threads_per_worker": 1,
+                                              "processes": True, "dashboard_address": None})
+    raise PosekitError(f"unknown task runner {kind!r}; use one of {', '.join(RUNNERS)}")

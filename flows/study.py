@@ -8,18 +8,17 @@ submit each node with its upstream futures (so the UI draws the DAG), then publi
 from __future__ import annotations
 
 from prefect import flow, get_run_logger
-from prefect.context import FlowRunContext
 from prefect.futures import PrefectFuture
 from prefect.utilities.engine import collect_task_run_inputs_sync
 
 from flows.resources import resolve_config, task_runner
 from posekit.plan import build_plan, decide
-from posekit.store import ArtifactStore
+from posekit.store import ArtifactStore, DamagedArtifact
 from tasks.publish import publish_results
 from tasks.stages import STAGE_TASKS
 
 
-def submit(task, parameters: dict, edges: dict | None = None):
+def submit(runner, task, parameters: dict, edges: dict | None = None):
     """``task.submit`` that also records the upstream edges.
 
     Process-pool runners resolve futures to values before the task run is created, so the
@@ -31,7 +30,6 @@ def submit(task, parameters: dict, edges: dict | None = None):
     """
     upstream = parameters["upstream"] if edges is None else edges
     dependencies = {"upstream": collect_task_run_inputs_sync(upstream)}
-    runner = FlowRunContext.get().task_runner
     return runner.submit(task, parameters, wait_for=None, dependencies=dependencies)
 
 
@@ -49,17 +47,34 @@ def settled(upstream: dict) -> dict:
     return done
 
 
-@flow(name="posekit-study", task_runner=task_runner(None), log_prints=True)
+def manifest_id(store: ArtifactStore, decision) -> str | None:
+    """The id of the manifest a node to run has now (a damaged or rerun one), if any."""
+    if decision.reasons == ["new"]:
+        return None
+    try:
+        manifest = store.manifest(decision.node.stage, decision.node.key)
+    except DamagedArtifact:
+        return None
+    return None if manifest is None else manifest.data.get("id")
+
+
+@flow(name="posekit-study", log_prints=True)
 def study(
     profile: str | None = "smoke",
     config_path: str | None = None,
     store_url: str = "./artifacts",
+    workers: int | None = None,
+    runner: str = "process",
+    dask_address: str | None = None,
 ) -> str:
     """Run a posekit study; returns the path of its Markdown report.
 
     :param profile: a packaged profile (smoke, quick, paper), used when config_path is empty
     :param config_path: a study YAML file
-    :param store_url: the artifact store (a folder or an fsspec URL)
+    :param store_url: the artifact store (a folder or an fsspec URL such as s3://bucket/study)
+    :param workers: worker processes; one per core by default
+    :param runner: process (local worker processes), thread, or dask
+    :param dask_address: a Dask scheduler to run on (dask only); a local cluster if empty
     """
     logger = get_run_logger()
     cfg = resolve_config(profile, config_path)
@@ -73,21 +88,30 @@ def study(
     to_run = sum(d.status == "run" for d in decisions)
     logger.info("study %s: %d nodes, %d to run, %d cached", cfg.name, len(decisions), to_run,
                 len(decisions) - to_run)  # fmt: skip
+    with task_runner(workers, runner, dask_address) as pool:
+        report = _run(pool, decisions, store, store_url, cfg)
+        if isinstance(report, PrefectFuture):  # wait before the pool shuts down
+            report = report.result()
+    path = publish_results(report, store_url, cfg.name)
+    logger.info("report: %s", path)
+    return path
+
+
+def _run(pool, decisions, store, store_url, cfg):
+    """Submit every node to ``pool`` (cached ones answered here); the report's result."""
     results = {}
     for d in decisions:
         node, force = d.node, d.status == "run"
-        runner = STAGE_TASKS[node.stage].with_options(
+        task = STAGE_TASKS[node.stage].with_options(
             task_run_name=node.name, refresh_cache=force, retries=cfg.training.retries
         )
         upstream = edges = {role: results[id(up)] for role, up in node.inputs.items()}
         if node.stage == "report":  # runs whatever failed: it shows failed cells with why
             upstream = settled(edges)
         if force:  # computed on a worker
-            results[id(node)] = submit(runner, dict(spec=node.spec(), store_url=store_url,
-                                                    upstream=upstream, force=True), edges)
+            params = dict(spec=node.spec(), store_url=store_url, upstream=upstream, force=True,
+                          planned_id=manifest_id(store, d))  # fmt: skip
+            results[id(node)] = submit(pool, task, params, edges)
         else:  # a cache hit: answered in this process, no worker start-up
-            results[id(node)] = runner(node.spec(), store_url, upstream, False)
-    report = results[id(decisions[-1].node)]
-    path = publish_results(report, store_url, cfg.name)
-    logger.info("report: %s", path)
-    return path
+            results[id(node)] = task(node.spec(), store_url, upstream, False)
+    return results[id(decisions[-1].node)]

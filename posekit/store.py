@@ -44,6 +44,7 @@ import fsspec
 import pandas as pd
 
 from posekit.errors import PosekitError
+from posekit.lock import DEFAULT_LEASE, LeaseLock
 
 __all__ = ["ArtifactStore", "ArtifactWriter", "Manifest", "DamagedArtifact", "library_versions"]
 
@@ -221,6 +222,14 @@ class ArtifactStore:
                 return json.loads(f.read())
         except (FileNotFoundError, ValueError):
             return None
+
+    def lease(self, stage: str, key: str, lease: float | None = None, on_wait=None) -> LeaseLock:
+        """The lock that makes one run at a time compute artifact ``stage/key``
+        (:mod:`posekit.lock`); ``lease`` seconds default to ``$POSEKIT_LEASE_SECONDS`` or 60."""
+        seconds = lease if lease is not None else float(
+            os.environ.get("POSEKIT_LEASE_SECONDS", DEFAULT_LEASE))  # fmt: skip
+        path = f"{self.root}/.locks/{stage}/{key}.json"
+        return LeaseLock(self.fs, path, lease=seconds, on_wait=on_wait)
 
     def clear_failure(self, stage: str, key: str) -> None:
         path = f"{self.root}/.failures/{stage}/{key}.json"

@@ -16,7 +16,7 @@ from prefect import get_run_logger, task
 from prefect.context import TaskRunContext
 
 from posekit.stages import NodeSpec, execute
-from posekit.store import ArtifactStore
+from posekit.store import ArtifactStore, DamagedArtifact
 
 __all__ = ["ArtifactRef", "STAGE_TASKS", "content_cache_key"]
 
@@ -39,9 +39,18 @@ def content_cache_key(context: TaskRunContext, parameters: dict[str, Any]) -> st
 
 
 def run_node(
-    spec: NodeSpec, store_url: str, upstream: dict[str, ArtifactRef], force: bool = False
+    spec: NodeSpec,
+    store_url: str,
+    upstream: dict[str, ArtifactRef | None],
+    force: bool = False,
+    planned_id: str | None = None,
 ) -> ArtifactRef:
     """Reuse the node's artifact if the store has it (and ``force`` is off), else compute it.
+
+    Computing holds the artifact's lease (:meth:`ArtifactStore.lease`), so of two runs that
+    want the same artifact at the same time one computes it and the other waits, then reuses
+    it: after the wait, an artifact whose manifest is not the one seen when this run planned
+    (``planned_id``) was committed by the other run.
 
     ``upstream`` carries the input artifacts so Prefect draws the DAG's edges; their keys
     are already in ``spec.inputs``.
@@ -51,12 +60,27 @@ def run_node(
     if manifest is not None:
         return ArtifactRef(spec.stage, spec.key, spec.cell, False, manifest.summary)
     with _posekit_logs_to(get_run_logger()) as logger:
-        logger.info("computing %s (%s)", spec.name, spec.key)
-        try:
-            summary = execute(spec, store)
-        except Exception as exc:
-            store.record_failure(spec.stage, spec.key, spec.name, f"{type(exc).__name__}: {exc}")
-            raise
+
+        def waiting(holder: dict) -> None:
+            logger.info("waiting for %s: another run (%s pid %s) is computing it", spec.name,
+                        holder.get("host"), holder.get("pid"))  # fmt: skip
+
+        with store.lease(spec.stage, spec.key, on_wait=waiting):
+            store.fs.invalidate_cache()  # listings cached before the wait may be stale
+            try:
+                manifest = store.manifest(spec.stage, spec.key)
+            except DamagedArtifact:  # planned as damaged: recompute it
+                manifest = None
+            if manifest is not None and manifest.data.get("id") != planned_id:
+                logger.info("reusing %s: computed by another run meanwhile", spec.name)
+                return ArtifactRef(spec.stage, spec.key, spec.cell, False, manifest.summary)
+            logger.info("computing %s (%s)", spec.name, spec.key)
+            try:
+                summary = execute(spec, store)
+            except Exception as exc:
+                message = f"{type(exc).__name__}: {exc}"
+                store.record_failure(spec.stage, spec.key, spec.name, message)
+                raise
     return ArtifactRef(spec.stage, spec.key, spec.cell, True, summary)
 
 

@@ -1,0 +1,172 @@
+"""Leases on artifact keys, so concurrent runs compute each artifact once.
+
+A :class:`LeaseLock` is a small JSON file in the store (``{root}/.locks/{stage}/{key}.json``)
+that names its holder and when its lease expires. It is created with an exclusive write (an
+``O_EXCL`` create on a local folder, ``If-None-Match: *`` on S3), so of two runs that want the
+same artifact exactly one holds it; the other waits, then finds the artifact committed and
+reuses it. The holder renews the lease from a background thread every third of its length,
+so a cell that trains for hours keeps it; a holder that was killed stops renewing, and its
+lease is broken by the next run once it has expired. Nothing waits forever on a dead holder.
+
+Expiry compares the holder's wall clock with the waiter's: on several machines their clocks
+must agree to well within one lease (NTP does this); the default lease is 60 s.
+
+Example:
+    >>> import fsspec, tempfile
+    >>> fs = fsspec.filesystem("file")
+    >>> path = tempfile.mkdtemp() + "/a.json"
+    >>> with LeaseLock(fs, path, lease=5):
+    ...     fs.exists(path)
+    True
+    >>> fs.exists(path)
+    False
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import os
+import socket
+import threading
+import time
+import uuid
+from collections.abc import Callable
+from typing import Any
+
+from posekit.errors import PosekitError
+
+__all__ = ["LeaseLock", "LockTimeout", "DEFAULT_LEASE"]
+
+log = logging.getLogger(__name__)
+
+#: seconds a lease lasts without renewal
+DEFAULT_LEASE = 60.0
+
+
+class LockTimeout(PosekitError):
+    """The lock stayed held by a live holder for longer than the caller would wait."""
+
+
+class LeaseLock:
+    """An exclusive lease on ``path`` in the fsspec filesystem ``fs``.
+
+    :param lease: seconds the lease lasts unless renewed (renewed every ``lease / 3``)
+    :param poll: seconds between attempts while another holder has it
+    :param on_wait: called with the holder's record when a wait starts (for a log line)
+    """
+
+    def __init__(
+        self,
+        fs,
+        path: str,
+        lease: float = DEFAULT_LEASE,
+        poll: float | None = None,
+        on_wait: Callable[[dict[str, Any]], None] | None = None,
+    ) -> None:
+        if lease <= 0:
+            raise PosekitError(f"a lease must be positive, got {lease}")
+        self.fs, self.path, self.lease = fs, path, float(lease)
+        self.poll = min(1.0, lease / 4) if poll is None else poll
+        self.on_wait = on_wait
+        self.owner = uuid.uuid4().hex
+        self._stop = threading.Event()
+        self._renewer: threading.Thread | None = None
+        #: set if a renewal found the lock taken by someone else (the lease was lost)
+        self.lost = False
+
+    # -- records ---------------------------------------------------------------------------
+    def _record(self) -> bytes:
+        now = time.time()
+        return json.dumps({"owner": self.owner, "host": socket.gethostname(),
+                           "pid": os.getpid(), "renewed": now,
+                           "expires": now + self.lease}).encode()  # fmt: skip
+
+    def _read(self, path: str) -> dict[str, Any] | None:
+        try:
+            return json.loads(self.fs.cat_file(path))
+        except FileNotFoundError:
+            return None
+        except (ValueError, OSError):  # caught mid-write: treat as held, look again
+            return {"owner": "?", "expires": time.time() + self.poll}
+
+    def _create(self, path: str, data: bytes) -> bool:
+        try:
+            self.fs.pipe_file(path, data, mode="create")
+            return True
+        except FileExistsError:
+            return False
+
+    # -- acquire and release ---------------------------------------------------------------
+    def acquire(self, timeout: float | None = None) -> None:
+        """Hold the lock, waiting while a live holder has it; break it once it has expired.
+
+        :raises LockTimeout: if ``timeout`` seconds pass first
+        """
+        self.fs.makedirs(self.path.rsplit("/", 1)[0], exist_ok=True)
+        start, waited_for = time.monotonic(), None
+        while True:
+            if self._create(self.path, self._record()):
+                break
+            held = self._read(self.path)
+            if held is None:  # released in between
+                continue
+            if time.time() > held["expires"]:
+                log.warning("breaking the expired lease on %s (holder %s pid %s)", self.path,
+                            held.get("host"), held.get("pid"))  # fmt: skip
+                self._break(held)
+                continue
+            if held.get("owner") != waited_for:
+                waited_for = held.get("owner")
+                if self.on_wait is not None:
+                    self.on_wait(held)
+            if timeout is not None and time.monotonic() - start > timeout:
+                raise LockTimeout(
+                    f"{self.path} is held by {held.get('host')} pid {held.get('pid')} "
+                    f"(lease renewed until {time.ctime(held['expires'])}); waited {timeout:g} s"
+                )
+            time.sleep(self.poll)
+        self._stop.clear()
+        self._renewer = threading.Thread(target=self._renew, name="posekit-lease", daemon=True)
+        self._renewer.start()
+
+    def _break(self, seen: dict[str, Any]) -> None:
+        """Remove an expired lock, one breaker at a time (so no breaker removes a new lock)."""
+        token = self.path + ".break"
+        if not self._create(token, self._record()):
+            other = self._read(token)
+            if other is not None and time.time() > other["expires"]:  # a breaker that died
+                self.fs.rm_file(token)
+            time.sleep(self.poll)
+            return
+        try:
+            if self._read(self.path) == seen:
+                self.fs.rm_file(self.path)
+        finally:
+            self.fs.rm_file(token)
+
+    def _renew(self) -> None:
+        while not self._stop.wait(self.lease / 3):
+            held = self._read(self.path)
+            if held is None or held.get("owner") != self.owner:
+                self.lost = True
+                log.error("lost the lease on %s (now held by %s)", self.path,
+                          None if held is None else held.get("host"))  # fmt: skip
+                return
+            self.fs.pipe_file(self.path, self._record())
+
+    def release(self) -> None:
+        self._stop.set()
+        if self._renewer is not None:
+            self._renewer.join()
+            self._renewer = None
+        held = self._read(self.path)
+        if held is not None and held.get("owner") == self.owner:
+            self.fs.rm_file(self.path)
+
+    def __enter__(self) -> LeaseLock:
+        self.acquire()
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.release()

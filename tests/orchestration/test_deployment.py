@@ -1,0 +1,157 @@
+"""The smoke study deployed from deployments/prefect.yaml onto a process work pool, run by a
+real worker, against a real Prefect server backed by PostgreSQL, all on loopback."""
+
+from __future__ import annotations
+
+import glob
+import json
+import os
+import shutil
+import socket
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from tests.orchestration.conftest import manifest_ids
+
+pytestmark = pytest.mark.slow
+ROOT = Path(__file__).resolve().parents[2]
+POOL = "posekit-process"
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def _pg_bin(name: str) -> str:
+    found = sorted(glob.glob(f"/usr/lib/postgresql/*/bin/{name}")) or [shutil.which(name)]
+    if not found[-1]:
+        pytest.fail(f"PostgreSQL's {name} is not installed (.ci/run installs postgresql)")
+    return found[-1]
+
+
+def _as_postgres(cmd: list[str]) -> list[str]:
+    """PostgreSQL refuses to run as root: run its tools as the postgres user when we are."""
+    return ["runuser", "-u", "postgres", "--", *cmd] if os.geteuid() == 0 else cmd
+
+
+@pytest.fixture(scope="module")
+def postgres(tmp_path_factory):
+    """A throwaway PostgreSQL cluster on a free loopback port; yields its SQLAlchemy URL."""
+    data = tmp_path_factory.mktemp("pg") / "data"
+    data.mkdir()
+    if os.geteuid() == 0:
+        shutil.chown(data, "postgres", "postgres")
+        data.parent.chmod(0o755)
+    port = _free_port()
+    subprocess.run(_as_postgres([_pg_bin("initdb"), "-D", str(data), "-A", "trust", "-U",
+                                 "postgres"]), check=True, capture_output=True)  # fmt: skip
+    subprocess.run(_as_postgres([_pg_bin("pg_ctl"), "-D", str(data), "-l", str(data / "log"),
+                                 "-w", "-o", f"-p {port} -c listen_addresses=127.0.0.1 "
+                                 f"-k {data}", "start"]), check=True, capture_output=True)  # fmt: skip
+    try:
+        subprocess.run([_pg_bin("createdb"), "-h", "127.0.0.1", "-p", str(port), "-U",
+                        "postgres", "prefect"], check=True, capture_output=True)  # fmt: skip
+        yield f"postgresql+asyncpg://postgres@127.0.0.1:{port}/prefect"
+    finally:
+        subprocess.run(_as_postgres([_pg_bin("pg_ctl"), "-D", str(data), "-m", "fast",
+                                     "stop"]), capture_output=True)  # fmt: skip
+
+
+@pytest.fixture(scope="module")
+def server(postgres, tmp_path_factory):
+    """`prefect server start` on PostgreSQL; yields the environment that points at it."""
+    home = tmp_path_factory.mktemp("prefect-home-pg")
+    old = dict(os.environ)
+    os.environ.update({"PREFECT_HOME": str(home), "PREFECT_SERVER_ANALYTICS_ENABLED": "false",
+                       "PREFECT_API_DATABASE_CONNECTION_URL": postgres})  # fmt: skip
+    os.environ.pop("PREFECT_API_URL", None)
+    from flows.server import ensure_server, stop_server
+
+    api_url = ensure_server(echo=lambda *_: None)
+    env = {**os.environ, "PREFECT_API_URL": api_url, "PWD": str(ROOT)}
+    yield env
+    stop_server()
+    os.environ.clear()
+    os.environ.update(old)
+
+
+def prefect(env, *args, check=True, timeout=300):
+    out = subprocess.run([sys.executable, "-m", "prefect", *args], capture_output=True,
+                         text=True, env=env, cwd=ROOT, timeout=timeout)  # fmt: skip
+    if check:
+        assert out.returncode == 0, out.stdout[-3000:] + out.stderr[-3000:]
+    return out
+
+
+def wait_for(client, flow_run_id, timeout=600):
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        run = client.read_flow_run(flow_run_id)
+        if run.state is not None and run.state.is_final():
+            return run
+        time.sleep(2)
+    pytest.fail(f"flow run {flow_run_id} did not finish in {timeout} s")
+
+
+def test_deploy_the_smoke_study_and_run_it_twice_on_a_worker(server, tmp_path):
+    from prefect.client.orchestration import get_client
+    from prefect.client.schemas.filters import ArtifactFilter, FlowRunFilter
+
+    store = tmp_path / "store"
+    prefect(server, "work-pool", "create", POOL, "--type", "process")
+    prefect(server, "--no-prompt", "deploy", "--prefect-file", "deployments/prefect.yaml", "--all")
+    log = open(tmp_path / "worker.log", "w")  # noqa: SIM115 - closed below
+    worker = subprocess.Popen([sys.executable, "-m", "prefect", "worker", "start", "--pool", POOL],
+                              stdout=log, stderr=subprocess.STDOUT, env=server, cwd=ROOT)  # fmt: skip
+    os.environ["PREFECT_API_URL"] = server["PREFECT_API_URL"]
+    try:
+        with get_client(sync_client=True) as client:
+            deployments = {d.name: d for d in client.read_deployments()}
+            assert {"quick-weekly", "paper", "smoke"} <= set(deployments)
+            weekly = deployments["quick-weekly"]
+            assert weekly.parameters["profile"] == "quick"
+            assert weekly.schedules and weekly.schedules[0].schedule.cron == "0 3 * * 1"
+            assert deployments["paper"].parameters["profile"] == "paper"
+            assert all(d.work_pool_name == POOL for d in deployments.values())
+
+            runs = []
+            for _ in range(2):
+                out = prefect(server, "deployment", "run", "posekit-study/smoke",
+                              "--param", f"store_url={store}", "--param", "workers=2")  # fmt: skip
+                flow_run_id = next(line.split()[-1] for line in out.stdout.splitlines()
+                                   if "UUID" in line)  # fmt: skip
+                before = manifest_ids(store) if store.exists() else {}
+                run = wait_for(client, flow_run_id)
+                assert run.state.is_completed(), (run.state, (tmp_path / "worker.log").read_text()[-3000:])
+                runs.append((run, before, manifest_ids(store)))
+
+            (first, _, after_first), (second, before_second, after_second) = runs
+            stages = {stage for stage, _ in after_first}
+            assert stages == {"expert", "reference", "evaluate", "sweep", "train", "align",
+                              "report"}  # fmt: skip
+            assert after_second == before_second == after_first  # nothing recomputed
+
+            second_runs = client.read_task_runs(
+                flow_run_filter=FlowRunFilter(id={"any_": [second.id]}), limit=200)
+            stage_runs = [r for r in second_runs if not r.name.startswith("publish")]
+            assert len(stage_runs) == len(after_first)
+            assert all(r.state.name == "Cached" for r in stage_runs), sorted(
+                {r.state.name for r in stage_runs})
+
+            artifacts = client.read_artifacts(
+                artifact_filter=ArtifactFilter(flow_run_id={"any_": [second.id]}))
+            by_key = {a.key: a for a in artifacts}
+            assert {"smoke-cells", "smoke-sweep", "smoke-report"} <= set(by_key)
+            assert by_key["smoke-report"].data.startswith("# posekit study: smoke")
+            cells = json.loads(by_key["smoke-cells"].data)
+            assert len(cells) == 12 and {c["status"] for c in cells} == {"ok"}
+    finally:
+        worker.terminate()
+        worker.wait(timeout=30)
+        log.close()

@@ -1,0 +1,112 @@
+"""Leases on artifact keys: exclusive, renewed while the holder lives, broken after it dies."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import textwrap
+import threading
+import time
+
+import fsspec
+import pytest
+
+from posekit.lock import LeaseLock, LockTimeout
+from posekit.store import ArtifactStore
+
+LEASE = 1.5
+
+HOLDER = textwrap.dedent("""
+    import sys, time, fsspec
+    from posekit.lock import LeaseLock
+    lock = LeaseLock(fsspec.filesystem("file"), sys.argv[1], lease=float(sys.argv[2]))
+    lock.acquire()
+    print("held", flush=True)
+    time.sleep(float(sys.argv[3]))
+    lock.release()
+    print("released", flush=True)
+""")
+
+
+def holder(path: str, hold: float) -> subprocess.Popen:
+    """A separate process that takes the lock, holds it ``hold`` seconds, and releases it."""
+    proc = subprocess.Popen([sys.executable, "-c", HOLDER, path, str(LEASE), str(hold)],
+                            stdout=subprocess.PIPE, text=True)  # fmt: skip
+    assert proc.stdout.readline().strip() == "held"
+    return proc
+
+
+@pytest.fixture
+def fs():
+    return fsspec.filesystem("file")
+
+
+def test_only_one_holder_at_a_time_among_threads(fs, tmp_path):
+    path = str(tmp_path / "k.json")
+    inside, overlaps, entries = [0], [], []
+
+    def work(i):
+        with LeaseLock(fs, path, lease=LEASE, poll=0.01):
+            inside[0] += 1
+            overlaps.append(inside[0])
+            entries.append(i)
+            time.sleep(0.02)
+            inside[0] -= 1
+
+    threads = [threading.Thread(target=work, args=(i,)) for i in range(8)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    assert sorted(entries) == list(range(8))
+    assert max(overlaps) == 1
+    assert not fs.exists(path)  # released
+
+
+def test_a_killed_holders_lock_is_recovered_within_its_lease(fs, tmp_path):
+    path = str(tmp_path / "k.json")
+    proc = holder(path, hold=60)
+    os.kill(proc.pid, signal.SIGKILL)
+    proc.wait()
+    assert fs.exists(path)  # the dead holder left its lock behind
+    t0 = time.monotonic()
+    lock = LeaseLock(fs, path, lease=LEASE)
+    lock.acquire(timeout=10 * LEASE)
+    waited = time.monotonic() - t0
+    assert waited <= LEASE + 1.0, waited  # at most one lease (plus a poll) after the last renewal
+    assert json.loads(fs.cat_file(path))["owner"] == lock.owner
+    lock.release()
+
+
+def test_a_live_holder_keeps_its_lock_past_one_lease(fs, tmp_path):
+    path = str(tmp_path / "k.json")
+    proc = holder(path, hold=4 * LEASE)
+    with pytest.raises(LockTimeout, match="is held by"):
+        LeaseLock(fs, path, lease=LEASE).acquire(timeout=2.5 * LEASE)  # two renewals at least
+    assert proc.poll() is None  # still holding, never broken
+    lock = LeaseLock(fs, path, lease=LEASE)
+    lock.acquire(timeout=10 * LEASE)  # after it releases
+    assert proc.wait(timeout=10) == 0 and proc.stdout.read().strip() == "released"
+    assert not lock.lost
+    lock.release()
+
+
+def test_the_store_lease_lives_under_locks_and_waits_are_reported(tmp_path):
+    store = ArtifactStore(tmp_path / "store")
+    seen = []
+    first = store.lease("train", "abc", lease=LEASE)
+    first.acquire()
+    assert (tmp_path / "store" / ".locks" / "train" / "abc.json").is_file()
+    threading.Timer(0.5, first.release).start()
+    with store.lease("train", "abc", lease=LEASE, on_wait=seen.append):
+        pass
+    assert len(seen) == 1 and seen[0]["pid"] == os.getpid()
+    assert store.stages() == []  # locks are not artifacts
+
+
+def test_a_bad_lease_is_refused(fs, tmp_path):
+    with pytest.raises(ValueError, match="lease must be positive"):
+        LeaseLock(fs, str(tmp_path / "k.json"), lease=0)
