@@ -247,6 +247,7 @@ def cmd_ui(args) -> int:
         return 0
     url = ensure_server()
     print(f"Prefect UI: {url.removesuffix('/api')}  (stop it with `posekit ui --stop`)")
+    print(f"api: {url}")
     return 0
 
 
