@@ -14,6 +14,8 @@ Example:
 
 from __future__ import annotations
 
+import math
+
 from dataclasses import dataclass
 from importlib import resources
 from pathlib import Path
@@ -122,7 +124,7 @@ class ReferenceConfig(_Model):
 
 class RewardConfig(_Model):
     alpha: float = Field(5.0, gt=0, description="sharpness in exp(-alpha E)")
-    weights: dict[str, float] | None = Field(
+    weights: dict[str, dict[str, float]] | None = Field(
         None, description="per-body weights by env id, e.g. {Walker2d-v5: {foot: 2.0}}"
     )
     terminate_on_reference_end: bool = True
@@ -260,8 +262,11 @@ class StudyConfig(_Model):
         if self.reward.weights:
             for env, weights in self.reward.weights.items():
                 spec = keypoint_spec(env)
-                for body in weights:
+                for body, w in weights.items():
                     spec.index(body)
+                    if not (w >= 0 and math.isfinite(w)):
+                        raise ValueError(f"reward.weights.{env}.{body} must be a finite "
+                                         f"number >= 0, got {w}")  # fmt: skip
         names = [g.name for g in self.groups]
         if len(set(names)) != len(names):
             raise ValueError(f"duplicate cell group names {names}")

@@ -62,6 +62,11 @@ def test_paper_profile_is_the_spec_grid():
         ({"evaluation__seeds": [0]}, "evaluation.seeds [0] are also training seeds"),
         ({"experts__Hopper-v5__path": "/nope/expert.zip"}, "is not a file"),
         ({"bogus": 1}, "bogus: Extra inputs are not permitted"),
+        ({"reward__weights": {"Hopper-v5": {"toe": 2.0}}}, "'toe'"),
+        ({"reward__weights": {"Hopper-v5": {"foot": -1.0}}}, "reward.weights.Hopper-v5.foot"),
+        ({"evaluation__seeds": []}, "evaluation.seeds"),
+        ({"experts__Hopper-v5__budget": -1}, "experts.Hopper-v5.budget"),
+        ({"groups__0__envs": ["Humanoid-v5"]}, "Humanoid-v5"),
     ],
 )
 def test_bad_config_names_the_field(changes, expected):
