@@ -140,6 +140,29 @@ def _find(store: ArtifactStore, key: str):
     return hits[0]
 
 
+def cmd_report(args) -> int:
+    """Copy a study's report (Markdown, HTML, figures, tables as CSV and Parquet) to a folder."""
+    from posekit.plan import build_plan
+
+    cfg = _resolve(args)
+    store = ArtifactStore(args.store)
+    node = build_plan(cfg)[-1]
+    manifest = store.manifest(node.stage, node.key)
+    if manifest is None:
+        raise PosekitError(
+            f"study {cfg.name} has no report in {args.store} for its current config and code "
+            f"(key {node.key}); run `posekit run` first"
+        )
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    for name in sorted(manifest.files):
+        if args.only and not name.endswith(tuple(args.only)):
+            continue
+        (out / name).write_bytes(store.read_bytes(node.stage, node.key, name))
+    print(f"report of {cfg.name} ({node.key}) copied to {out}")
+    return 0
+
+
 def cmd_show(args) -> int:
     """Print an artifact's manifest."""
     store = ArtifactStore(args.store)
@@ -277,6 +300,13 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--verify", action="store_true",
                    help="also check cached artifacts' sha256 (a damaged one will run)")
     p.set_defaults(func=cmd_plan)
+
+    p = sub.add_parser("report", help=cmd_report.__doc__, description=cmd_report.__doc__)
+    _study_args(p)
+    p.add_argument("--out", required=True, help="folder to copy the report files to")
+    p.add_argument("--only", nargs="+", metavar="EXT",
+                   help="only files ending so, e.g. --only .md .png .csv")  # fmt: skip
+    p.set_defaults(func=cmd_report)
 
     p = sub.add_parser("config", help=cmd_config.__doc__, description=cmd_config.__doc__)
     p.add_argument("--profile", required=True, choices=profile_names())

@@ -15,7 +15,6 @@ Example:
 from __future__ import annotations
 
 import math
-
 from dataclasses import dataclass
 from importlib import resources
 from pathlib import Path

@@ -15,7 +15,7 @@ from posekit.plan import build_plan
 from posekit.stages import execute
 from posekit.store import ArtifactStore
 
-COMMANDS = ["run", "plan", "config", "show", "ls", "verify", "gc", "sweep", "ui"]
+COMMANDS = ["run", "plan", "config", "show", "ls", "verify", "gc", "sweep", "ui", "report"]
 
 
 @pytest.mark.parametrize("command", COMMANDS)

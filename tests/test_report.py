@@ -160,3 +160,18 @@ def test_colours_are_consistent_per_rule_and_family():
     # a family's strongest level has the family colour, a weaker one a lighter shade of it
     assert colours["jitter sigma=0.1"] == report.FAMILY_COLOURS["jitter"]
     assert colours["jitter sigma=0.05"] != colours["jitter sigma=0.1"]
+
+
+def test_posekit_report_copies_the_report_files(smoke, tmp_path, capsys):
+    from flows.cli import main
+
+    _, store, _, node = smoke
+    out = tmp_path / "out"
+    assert main(["report", "--profile", "smoke", "--store", store.url, "--out", str(out),
+                 "--only", ".md", ".png", ".csv"]) == 0  # fmt: skip
+    names = {p.name for p in out.iterdir()}
+    assert {"report.md", *(f"{f}.png" for f in FIGURES), *(f"{t}.csv" for t in TABLES)} == names
+    assert (out / "report.md").read_bytes() == store.read_bytes("report", node.key, "report.md")
+    assert main(["report", "--profile", "smoke", "--store", str(tmp_path / "empty"),
+                 "--out", str(out)]) == 2  # fmt: skip
+    assert "has no report" in capsys.readouterr().err

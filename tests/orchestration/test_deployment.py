@@ -51,9 +51,10 @@ def postgres(tmp_path_factory):
     port = _free_port()
     subprocess.run(_as_postgres([_pg_bin("initdb"), "-D", str(data), "-A", "trust", "-U",
                                  "postgres"]), check=True, capture_output=True)  # fmt: skip
+    options = f"-p {port} -c listen_addresses=127.0.0.1 -k {data}"
     subprocess.run(_as_postgres([_pg_bin("pg_ctl"), "-D", str(data), "-l", str(data / "log"),
-                                 "-w", "-o", f"-p {port} -c listen_addresses=127.0.0.1 "
-                                 f"-k {data}", "start"]), check=True, capture_output=True)  # fmt: skip
+                                 "-w", "-o", options, "start"]),
+                   check=True, capture_output=True)  # fmt: skip
     try:
         subprocess.run([_pg_bin("createdb"), "-h", "127.0.0.1", "-p", str(port), "-U",
                         "postgres", "prefect"], check=True, capture_output=True)  # fmt: skip
@@ -107,8 +108,10 @@ def test_deploy_the_smoke_study_and_run_it_twice_on_a_worker(server, tmp_path):
     prefect(server, "work-pool", "create", POOL, "--type", "process")
     prefect(server, "--no-prompt", "deploy", "--prefect-file", "deployments/prefect.yaml", "--all")
     log = open(tmp_path / "worker.log", "w")  # noqa: SIM115 - closed below
-    worker = subprocess.Popen([sys.executable, "-m", "prefect", "worker", "start", "--pool", POOL],
-                              stdout=log, stderr=subprocess.STDOUT, env=server, cwd=ROOT)  # fmt: skip
+    worker = subprocess.Popen(
+        [sys.executable, "-m", "prefect", "worker", "start", "--pool", POOL],
+        stdout=log, stderr=subprocess.STDOUT, env=server, cwd=ROOT,
+    )  # fmt: skip
     os.environ["PREFECT_API_URL"] = server["PREFECT_API_URL"]
     try:
         with get_client(sync_client=True) as client:
@@ -128,7 +131,8 @@ def test_deploy_the_smoke_study_and_run_it_twice_on_a_worker(server, tmp_path):
                                    if "UUID" in line)  # fmt: skip
                 before = manifest_ids(store) if store.exists() else {}
                 run = wait_for(client, flow_run_id)
-                assert run.state.is_completed(), (run.state, (tmp_path / "worker.log").read_text()[-3000:])
+                worker_log = (tmp_path / "worker.log").read_text()[-3000:]
+                assert run.state.is_completed(), (run.state, worker_log)
                 runs.append((run, before, manifest_ids(store)))
 
             (first, _, after_first), (second, before_second, after_second) = runs
