@@ -85,3 +85,13 @@ def ran_between(before: dict, after: dict) -> set[tuple[str, str]]:
     """(stage, cell) of artifacts that are new or were rewritten."""
     return {(stage, cell) for (stage, key), (cell, mid) in after.items()
             if before.get((stage, key), (None, None))[1] != mid}  # fmt: skip
+
+
+@pytest.fixture(scope="session")
+def smoke_run(prefect_env, tmp_path_factory):
+    """`posekit run --profile smoke --workers 2` into a fresh store, once per session."""
+    store = tmp_path_factory.mktemp("smoke") / "store"
+    out = posekit(prefect_env, "run", "--profile", "smoke", "--store", str(store),
+                  "--workers", "2")  # fmt: skip
+    assert out.returncode == 0, out.stdout[-3000:] + out.stderr[-3000:]
+    return store, out

@@ -62,13 +62,14 @@ def test_two_concurrent_runs_compute_every_node_once(prefect_env, tmp_path):
     assert not list(store.glob(".locks/*/*.json"))  # every lease released
 
 
-def test_the_dask_runner_gives_the_same_artifacts_as_the_default(prefect_env, tmp_path):
-    default, dask = tmp_path / "default", tmp_path / "dask"
-    for store, extra in ((default, []), (dask, ["--runner", "dask"])):
-        out = posekit(prefect_env, "run", "--profile", "smoke", "--store", str(store),
-                      "--workers", "2", *extra)  # fmt: skip
-        assert out.returncode == 0, out.stdout[-3000:] + out.stderr[-3000:]
-    assert "DaskTaskRunner" in out.stdout + out.stderr or "dask" in (out.stdout + out.stderr)
+def test_the_dask_runner_gives_the_same_artifacts_as_the_default(prefect_env, smoke_run,
+                                                                  tmp_path):  # fmt: skip
+    default, _ = smoke_run
+    dask = tmp_path / "dask"
+    out = posekit(prefect_env, "run", "--profile", "smoke", "--store", str(dask),
+                  "--workers", "2", "--runner", "dask")  # fmt: skip
+    assert out.returncode == 0, out.stdout[-3000:] + out.stderr[-3000:]
+    assert "DaskTaskRunner" in out.stdout + out.stderr  # Prefect logs the runner it starts
     assert set(manifest_ids(default)) == set(manifest_ids(dask))  # same keys
     hashes = parquet_hashes(default)
     assert len(hashes) > 40 and parquet_hashes(dask) == hashes  # same tables, byte for byte

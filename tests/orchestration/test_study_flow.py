@@ -185,7 +185,7 @@ def _assert_plan_and_run(study, config, expected):
     assert ran_between(before, manifest_ids(study["store"])) == expected
 
 
-def test_the_smoke_profile_end_to_end_with_independent_nodes_in_parallel(prefect_env, tmp_path):
+def test_the_smoke_profile_end_to_end_with_independent_nodes_in_parallel(prefect_env, smoke_run):
     """`posekit run --profile smoke`: every stage, every task run recorded, and the two experts
     (independent nodes) running at the same time on the two worker processes."""
     import os
@@ -194,17 +194,15 @@ def test_the_smoke_profile_end_to_end_with_independent_nodes_in_parallel(prefect
     from prefect.client.schemas.filters import FlowRunFilter
     from prefect.client.schemas.sorting import FlowRunSort
 
-    store = tmp_path / "store"
-    out = posekit(prefect_env, "run", "--profile", "smoke", "--store", str(store),
-                  "--workers", "2")  # fmt: skip
-    assert out.returncode == 0, out.stdout[-3000:] + out.stderr[-3000:]
+    store, out = smoke_run
     stages = {stage for stage, _ in manifest_ids(store)}
     assert stages == {"expert", "reference", "evaluate", "sweep", "train", "align", "report"}
     assert Path(out.stdout.split("report: ")[-1].strip()).is_file()
 
     os.environ["PREFECT_API_URL"] = prefect_env["PREFECT_API_URL"]
     with get_client(sync_client=True) as client:
-        flow_run = client.read_flow_runs(sort=FlowRunSort.START_TIME_DESC, limit=1)[0]
+        flow_run = next(r for r in client.read_flow_runs(sort=FlowRunSort.START_TIME_DESC)
+                        if r.parameters.get("store_url") == str(store))  # fmt: skip
         runs = client.read_task_runs(
             flow_run_filter=FlowRunFilter(id={"any_": [flow_run.id]}), limit=200
         )
