@@ -10,8 +10,11 @@ invalidates exactly the stages whose modules contain it.
 from __future__ import annotations
 
 import hashlib
+import importlib.util
 import inspect
 import shutil
+import sys
+import threading
 import zipfile
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -24,46 +27,82 @@ import gymnasium as gym
 import numpy as np
 import pandas as pd
 
+import posekit
+from posekit import corruption as corruption_pkg
 from posekit import (
-    alignment,
     evaluation,
-    keypoints,
     policy,
     reference,
-    report,
-    reward,
     rollout,
-    training,
     wrappers,
 )
-from posekit import corruption as corruption_pkg
-from posekit.corruption import base as corruption_base
-from posekit.corruption import bias, burst, confidence, dropout, jitter, text
 from posekit.errors import PosekitError
 from posekit.store import ArtifactStore, ArtifactWriter
 
 __all__ = ["Stage", "STAGES", "load_reference", "load_policy", "load_rollout"]
 
+
+def _lazy(name: str) -> ModuleType:
+    """``import name``, deferred to the first use of the module (importlib's LazyLoader).
+
+    Planning a study and answering cached nodes needs each stage's code version, which is
+    read from source files, not torch, scipy or matplotlib: the modules that import them are
+    loaded only when a stage computes.
+    """
+    if name in sys.modules:
+        return sys.modules[name]
+    spec = importlib.util.find_spec(name)
+    spec.loader = importlib.util.LazyLoader(spec.loader)
+    module = importlib.util.module_from_spec(spec)
+    sys.modules[name] = module
+    spec.loader.exec_module(module)
+    return module
+
+
+training = _lazy("posekit.training")  # torch, stable-baselines3
+alignment = _lazy("posekit.alignment")  # scipy
+report = _lazy("posekit.report")  # matplotlib
+_loading = threading.Lock()
+
+
+def _load_lazy_modules() -> None:
+    """Finish the deferred imports, one thread at a time (a first use from two threads at
+    once is not safe with LazyLoader)."""
+    with _loading:
+        for module in (training, alignment, report):
+            module.__name__  # noqa: B018 - the attribute access loads the module
+
 StageFn = Callable[[dict[str, Any], dict[str, str], ArtifactStore, ArtifactWriter], dict[str, Any]]
 
-_CORRUPTION = (corruption_base, jitter, dropout, burst, bias, confidence, text)
+_CORRUPTION = tuple(f"posekit.corruption.{m}"
+                    for m in ("base", "jitter", "dropout", "burst", "bias", "confidence", "text"))
 
 
 @dataclass(frozen=True)
 class Stage:
-    """A kind of node: its function and the posekit modules whose source is its code version."""
+    """A kind of node: its function and the posekit modules whose source is its code version.
+
+    :param modules: dotted names of posekit modules (``posekit.training``)
+    """
 
     name: str
     run: StageFn
-    modules: tuple[ModuleType, ...] = field(default=())
+    modules: tuple[str, ...] = field(default=())
 
     @cached_property
     def code_version(self) -> str:
         digest = hashlib.sha256(inspect.getsource(self.run).encode())
-        for module in sorted(self.modules, key=lambda m: m.__name__):
-            digest.update(module.__name__.encode())
-            digest.update(inspect.getsource(module).encode())
+        for name in sorted(self.modules):
+            digest.update(name.encode())
+            digest.update(_source(name).encode())
         return digest.hexdigest()[:16]
+
+
+def _source(module: str) -> str:
+    """The source file of posekit module ``module``, read without importing it."""
+    root = Path(posekit.__file__).parent
+    path = root.joinpath(*module.split(".")[1:]).with_suffix(".py")
+    return path.read_text(encoding="utf-8")
 
 
 def _make_env(env_id: str) -> gym.Env:
@@ -246,6 +285,10 @@ def run_report(params, inputs, store, out):
     return {"tables": sorted(built.tables), "figures": sorted(built.figures)}
 
 
+def _names(*modules: str) -> tuple[str, ...]:
+    return tuple(f"posekit.{m}" for m in modules)
+
+
 def _sb3_kwargs(ppo: dict[str, Any]) -> dict[str, Any]:
     from posekit.config import PPOConfig
 
@@ -255,13 +298,15 @@ def _sb3_kwargs(ppo: dict[str, Any]) -> dict[str, Any]:
 STAGES: dict[str, Stage] = {
     s.name: s
     for s in (
-        Stage("expert", run_expert, (training,)),
-        Stage("reference", run_reference, (reference, keypoints, policy)),
-        Stage("train", run_train, (training, wrappers, reward, keypoints, *_CORRUPTION)),
-        Stage("evaluate", run_evaluate, (rollout, evaluation, wrappers, reward, keypoints, policy)),
-        Stage("align", run_align, (alignment, reward, keypoints, *_CORRUPTION)),
-        Stage("sweep", run_sweep, (alignment, reward, keypoints, *_CORRUPTION)),
-        Stage("report", run_report, (report, evaluation)),
+        Stage("expert", run_expert, _names("training")),
+        Stage("reference", run_reference, _names("reference", "keypoints", "policy")),
+        Stage("train", run_train,
+              _names("training", "wrappers", "reward", "keypoints") + _CORRUPTION),
+        Stage("evaluate", run_evaluate,
+              _names("rollout", "evaluation", "wrappers", "reward", "keypoints", "policy")),
+        Stage("align", run_align, _names("alignment", "reward", "keypoints") + _CORRUPTION),
+        Stage("sweep", run_sweep, _names("alignment", "reward", "keypoints") + _CORRUPTION),
+        Stage("report", run_report, _names("report", "evaluation")),
     )
 }
 
@@ -295,6 +340,7 @@ def execute(spec: NodeSpec, store: ArtifactStore) -> dict[str, Any]:
     on different code would store results under a key that does not describe them).
     """
     stage = STAGES[spec.stage]
+    _load_lazy_modules()
     if stage.code_version != spec.code_version:
         raise PosekitError(
             f"{spec.name}: planned with {spec.stage} code {spec.code_version}, but this worker "

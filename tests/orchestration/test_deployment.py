@@ -10,6 +10,7 @@ import shutil
 import socket
 import subprocess
 import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -41,13 +42,12 @@ def _as_postgres(cmd: list[str]) -> list[str]:
 
 
 @pytest.fixture(scope="module")
-def postgres(tmp_path_factory):
+def postgres():
     """A throwaway PostgreSQL cluster on a free loopback port; yields its SQLAlchemy URL."""
-    data = tmp_path_factory.mktemp("pg") / "data"
-    data.mkdir()
+    # not under pytest's temp root: it is private to root, and the server runs as postgres
+    data = Path(tempfile.mkdtemp(prefix="posekit-pg-"))
     if os.geteuid() == 0:
         shutil.chown(data, "postgres", "postgres")
-        data.parent.chmod(0o755)
     port = _free_port()
     subprocess.run(_as_postgres([_pg_bin("initdb"), "-D", str(data), "-A", "trust", "-U",
                                  "postgres"]), check=True, capture_output=True)  # fmt: skip
@@ -62,6 +62,7 @@ def postgres(tmp_path_factory):
     finally:
         subprocess.run(_as_postgres([_pg_bin("pg_ctl"), "-D", str(data), "-m", "fast",
                                      "stop"]), capture_output=True)  # fmt: skip
+        shutil.rmtree(data, ignore_errors=True)
 
 
 @pytest.fixture(scope="module")
