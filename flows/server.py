@@ -122,4 +122,4 @@ def wait_for_task_runs(flow_run_id, expected: int, timeout: float = 60.0) -> lis
             done = [r for r in runs if r.state is not None and r.state.is_final()]
             if len(done) >= expected or time.monotonic() > deadline:
                 return runs
-            time.sleep(0.5)
+            time.sleep(0.2)
