@@ -1,12 +1,13 @@
 """Leases on artifact keys, so concurrent runs compute each artifact once.
 
 A :class:`LeaseLock` is a small JSON file in the store (``{root}/.locks/{stage}/{key}.json``)
-that names its holder and when its lease expires. It is created with an exclusive write (an
-``O_EXCL`` create on a local folder, ``If-None-Match: *`` on S3), so of two runs that want the
-same artifact exactly one holds it; the other waits, then finds the artifact committed and
-reuses it. The holder renews the lease from a background thread every third of its length,
-so a cell that trains for hours keeps it; a holder that was killed stops renewing, and its
-lease is broken by the next run once it has expired. Nothing waits forever on a dead holder.
+that names its holder and when its lease expires. It is created with an atomic exclusive
+write (``O_EXCL`` on a local folder, a PUT with ``If-None-Match: *`` on S3), so of two runs
+that want the same artifact exactly one holds it; the other waits, then finds the artifact
+committed and reuses it. The holder renews the lease from a background thread every third
+of its length, so a cell that trains for hours keeps it; a holder that was killed stops
+renewing, and its lease is broken by the next run once it has expired. Nothing waits
+forever on a dead holder.
 
 Expiry compares the holder's wall clock with the waiter's: on several machines their clocks
 must agree to well within one lease (NTP does this); the default lease is 60 s.
@@ -70,6 +71,8 @@ class LeaseLock:
         self.poll = min(1.0, lease / 4) if poll is None else poll
         self.on_wait = on_wait
         self.owner = uuid.uuid4().hex
+        protocol = fs.protocol if isinstance(fs.protocol, tuple) else (fs.protocol,)
+        self._local = "file" in protocol
         self._stop = threading.Event()
         self._renewer: threading.Thread | None = None
         #: set if a renewal found the lock taken by someone else (the lease was lost)
@@ -91,11 +94,27 @@ class LeaseLock:
             return {"owner": "?", "expires": time.time() + self.poll}
 
     def _create(self, path: str, data: bytes) -> bool:
+        """Write ``path`` only if it does not exist, atomically; whether it was written."""
         try:
-            self.fs.pipe_file(path, data, mode="create")
+            if self._local:  # fsspec's local "create" checks, then writes: not atomic
+                fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o644)
+                with os.fdopen(fd, "wb") as f:
+                    f.write(data)
+            else:  # s3fs: a PUT with If-None-Match: *
+                self.fs.pipe_file(path, data, mode="create")
             return True
         except FileExistsError:
             return False
+
+    def _overwrite(self, path: str, data: bytes) -> None:
+        """Replace ``path`` so that a reader sees the old or the new record, never a part."""
+        if self._local:
+            tmp = f"{path}.{self.owner}.tmp"
+            with open(tmp, "wb") as f:
+                f.write(data)
+            os.replace(tmp, path)
+        else:  # an object PUT is atomic
+            self.fs.pipe_file(path, data)
 
     # -- acquire and release ---------------------------------------------------------------
     def acquire(self, timeout: float | None = None) -> None:
@@ -153,7 +172,7 @@ class LeaseLock:
                 log.error("lost the lease on %s (now held by %s)", self.path,
                           None if held is None else held.get("host"))  # fmt: skip
                 return
-            self.fs.pipe_file(self.path, self._record())
+            self._overwrite(self.path, self._record())
 
     def release(self) -> None:
         self._stop.set()
