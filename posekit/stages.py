@@ -10,17 +10,14 @@ invalidates exactly the stages whose modules contain it.
 from __future__ import annotations
 
 import hashlib
-import importlib.util
+import importlib
 import inspect
 import shutil
-import sys
-import threading
 import zipfile
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from functools import cached_property
 from pathlib import Path
-from types import ModuleType
 from typing import Any
 
 import gymnasium as gym
@@ -42,35 +39,24 @@ from posekit.store import ArtifactStore, ArtifactWriter
 __all__ = ["Stage", "STAGES", "load_reference", "load_policy", "load_rollout"]
 
 
-def _lazy(name: str) -> ModuleType:
-    """``import name``, deferred to the first use of the module (importlib's LazyLoader).
+class _Deferred:
+    """A module imported on first use: ``training.train_ppo`` imports ``posekit.training``.
 
-    Planning a study and answering cached nodes needs each stage's code version, which is
+    Planning a study and answering cached nodes need each stage's code version, which is
     read from source files, not torch, scipy or matplotlib: the modules that import them are
-    loaded only when a stage computes.
+    imported (thread-safely, by importlib) only when a stage computes.
     """
-    if name in sys.modules:
-        return sys.modules[name]
-    spec = importlib.util.find_spec(name)
-    spec.loader = importlib.util.LazyLoader(spec.loader)
-    module = importlib.util.module_from_spec(spec)
-    sys.modules[name] = module
-    spec.loader.exec_module(module)
-    return module
+
+    def __init__(self, name: str) -> None:
+        self._name = name
+
+    def __getattr__(self, attr: str) -> Any:
+        return getattr(importlib.import_module(self._name), attr)
 
 
-training = _lazy("posekit.training")  # torch, stable-baselines3
-alignment = _lazy("posekit.alignment")  # scipy
-report = _lazy("posekit.report")  # matplotlib
-_loading = threading.Lock()
-
-
-def _load_lazy_modules() -> None:
-    """Finish the deferred imports, one thread at a time (a first use from two threads at
-    once is not safe with LazyLoader)."""
-    with _loading:
-        for module in (training, alignment, report):
-            module.__name__  # noqa: B018 - the attribute access loads the module
+training = _Deferred("posekit.training")  # torch, stable-baselines3
+alignment = _Deferred("posekit.alignment")  # scipy
+report = _Deferred("posekit.report")  # matplotlib
 
 StageFn = Callable[[dict[str, Any], dict[str, str], ArtifactStore, ArtifactWriter], dict[str, Any]]
 
@@ -340,7 +326,6 @@ def execute(spec: NodeSpec, store: ArtifactStore) -> dict[str, Any]:
     on different code would store results under a key that does not describe them).
     """
     stage = STAGES[spec.stage]
-    _load_lazy_modules()
     if stage.code_version != spec.code_version:
         raise PosekitError(
             f"{spec.name}: planned with {spec.stage} code {spec.code_version}, but this worker "
