@@ -88,8 +88,12 @@ def study(
     to_run = sum(d.status == "run" for d in decisions)
     logger.info("study %s: %d nodes, %d to run, %d cached", cfg.name, len(decisions), to_run,
                 len(decisions) - to_run)  # fmt: skip
+    # what each node to run has now, read before anything runs: an artifact that differs
+    # when its turn comes was committed meanwhile by a concurrent run of the same study
+    planned = {id(d.node): manifest_id(store, d) for d in decisions if d.status == "run"}
     with task_runner(workers, runner, dask_address) as pool:
-        report = _run(pool, decisions, store, store_url, cfg)
+        logger.info("task runner: %s", type(pool).__name__)
+        report = _run(pool, decisions, planned, store_url, cfg)
         if isinstance(report, PrefectFuture):  # wait before the pool shuts down
             report = report.result()
     path = publish_results(report, store_url, cfg.name)
@@ -97,7 +101,7 @@ def study(
     return path
 
 
-def _run(pool, decisions, store, store_url, cfg):
+def _run(pool, decisions, planned, store_url, cfg):
     """Submit every node to ``pool`` (cached ones answered here); the report's result."""
     results = {}
     for d in decisions:
@@ -110,7 +114,7 @@ def _run(pool, decisions, store, store_url, cfg):
             upstream = settled(edges)
         if force:  # computed on a worker
             params = dict(spec=node.spec(), store_url=store_url, upstream=upstream, force=True,
-                          planned_id=manifest_id(store, d))  # fmt: skip
+                          planned_id=planned[id(node)])  # fmt: skip
             results[id(node)] = submit(pool, task, params, edges)
         else:  # a cache hit: answered in this process, no worker start-up
             results[id(node)] = task(node.spec(), store_url, upstream, False)

@@ -103,7 +103,7 @@ def wait_for(client, flow_run_id, timeout=600):
 
 def test_deploy_the_smoke_study_and_run_it_twice_on_a_worker(server, tmp_path):
     from prefect.client.orchestration import get_client
-    from prefect.client.schemas.filters import ArtifactFilter, FlowRunFilter
+    from prefect.client.schemas.filters import ArtifactFilter
 
     store = tmp_path / "store"
     prefect(server, "work-pool", "create", POOL, "--type", "process")
@@ -142,8 +142,10 @@ def test_deploy_the_smoke_study_and_run_it_twice_on_a_worker(server, tmp_path):
                               "report"}  # fmt: skip
             assert after_second == before_second == after_first  # nothing recomputed
 
-            second_runs = client.read_task_runs(
-                flow_run_filter=FlowRunFilter(id={"any_": [second.id]}), limit=200)
+            from flows.server import wait_for_task_runs
+
+            # task-run states reach the server as events, after the flow run's own state
+            second_runs = wait_for_task_runs(second.id, expected=len(after_first) + 1)
             stage_runs = [r for r in second_runs if not r.name.startswith("publish")]
             assert len(stage_runs) == len(after_first)
             assert all(r.state.name == "Cached" for r in stage_runs), sorted(

@@ -69,7 +69,7 @@ def test_the_dask_runner_gives_the_same_artifacts_as_the_default(prefect_env, sm
     out = posekit(prefect_env, "run", "--profile", "smoke", "--store", str(dask),
                   "--workers", "2", "--runner", "dask")  # fmt: skip
     assert out.returncode == 0, out.stdout[-3000:] + out.stderr[-3000:]
-    assert "DaskTaskRunner" in out.stdout + out.stderr  # Prefect logs the runner it starts
+    assert "task runner: DaskTaskRunner" in out.stdout + out.stderr
     assert set(manifest_ids(default)) == set(manifest_ids(dask))  # same keys
     hashes = parquet_hashes(default)
     assert len(hashes) > 40 and parquet_hashes(dask) == hashes  # same tables, byte for byte
