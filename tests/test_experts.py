@@ -8,6 +8,7 @@ import signal
 import subprocess
 import sys
 import time
+import zipfile
 
 import gymnasium as gym
 import numpy as np
@@ -134,6 +135,15 @@ print(json.dumps(execute(train.spec(), store)), flush=True)
 """
 
 
+def complete(path) -> bool:
+    """Whether ``path`` is a whole SB3 zip (a save cut short by the kill is not)."""
+    try:
+        with zipfile.ZipFile(path) as z:
+            return {"data", "policy.pth"} <= set(z.namelist()) and z.testzip() is None
+    except (FileNotFoundError, zipfile.BadZipFile, EOFError):
+        return False
+
+
 def test_a_cell_killed_during_training_resumes_from_its_checkpoint(tmp_path):
     data = yaml.safe_load(load_profile("smoke").to_yaml())
     data.update(envs=["Hopper-v5"], seeds=[0])
@@ -147,13 +157,14 @@ def test_a_cell_killed_during_training_resumes_from_its_checkpoint(tmp_path):
     key = proc.stdout.readline().split()[1]
     checkpoints = store_dir / ".checkpoints" / "train" / key
     deadline = time.monotonic() + 120
-    while not list(checkpoints.glob("ppo_1024_steps.zip")) and time.monotonic() < deadline:
+    while not complete(checkpoints / "ppo_1024_steps.zip") and time.monotonic() < deadline:
         time.sleep(0.05)
-    proc.send_signal(signal.SIGKILL)
+    proc.send_signal(signal.SIGKILL)  # training on, perhaps in the middle of a later save
     proc.wait()
     store = ArtifactStore(store_dir)
     assert not store.exists("train", key), "the killed cell must not read as complete"
-    saved = sorted(int(p.stem.split("_")[1]) for p in checkpoints.glob("ppo_*_steps.zip"))
+    saved = sorted(int(p.stem.split("_")[1]) for p in checkpoints.glob("ppo_*_steps.zip")
+                   if complete(p))  # fmt: skip
     assert saved and saved[-1] >= 1024
 
     train = next(n for n in build_plan(StudyConfig.from_dict(data)) if n.stage == "train")
