@@ -2,10 +2,14 @@
 
 from __future__ import annotations
 
+import glob
 import json
 import os
+import shutil
+import socket
 import subprocess
 import sys
+import tempfile
 from pathlib import Path
 
 import pytest
@@ -32,13 +36,57 @@ def write_config(path: Path, data: dict) -> Path:
     return path
 
 
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def _pg_bin(name: str) -> str:
+    found = sorted(glob.glob(f"/usr/lib/postgresql/*/bin/{name}")) or [shutil.which(name)]
+    if not found[-1]:
+        pytest.fail(f"PostgreSQL's {name} is not installed (.ci/run installs postgresql)")
+    return found[-1]
+
+
+def _as_postgres(cmd: list[str]) -> list[str]:
+    """PostgreSQL refuses to run as root: run its tools as the postgres user when we are."""
+    return ["runuser", "-u", "postgres", "--", *cmd] if os.geteuid() == 0 else cmd
+
+
 @pytest.fixture(scope="session")
-def prefect_env(tmp_path_factory):
-    """A real `prefect server start` on loopback (SQLite), as `posekit run` uses it."""
+def postgres_url():
+    """A throwaway PostgreSQL cluster on a free loopback port; yields its SQLAlchemy URL."""
+    # not under pytest's temp root: it is private to root, and the server runs as postgres
+    data = Path(tempfile.mkdtemp(prefix="posekit-pg-"))
+    if os.geteuid() == 0:
+        shutil.chown(data, "postgres", "postgres")
+    port = _free_port()
+    subprocess.run(_as_postgres([_pg_bin("initdb"), "-D", str(data), "-A", "trust", "-U",
+                                 "postgres"]), check=True, capture_output=True)  # fmt: skip
+    options = f"-p {port} -c listen_addresses=127.0.0.1 -k {data}"
+    subprocess.run(_as_postgres([_pg_bin("pg_ctl"), "-D", str(data), "-l", str(data / "log"),
+                                 "-w", "-o", options, "start"]),
+                   check=True, capture_output=True)  # fmt: skip
+    try:
+        subprocess.run([_pg_bin("createdb"), "-h", "127.0.0.1", "-p", str(port), "-U",
+                        "postgres", "prefect"], check=True, capture_output=True)  # fmt: skip
+        yield f"postgresql+asyncpg://postgres@127.0.0.1:{port}/prefect"
+    finally:
+        subprocess.run(_as_postgres([_pg_bin("pg_ctl"), "-D", str(data), "-m", "fast",
+                                     "stop"]), capture_output=True)  # fmt: skip
+        shutil.rmtree(data, ignore_errors=True)
+
+
+@pytest.fixture(scope="session")
+def prefect_env(postgres_url, tmp_path_factory):
+    """A real `prefect server start` on loopback, on PostgreSQL: Prefect's recommendation once
+    several runs write to one server (the tests run two flows at once; SQLite answered 503
+    under that load). `smoke_run` covers the SQLite default that `posekit run` starts."""
     home = tmp_path_factory.mktemp("prefect-home")
     old = dict(os.environ)
-    os.environ["PREFECT_HOME"] = str(home)
-    os.environ["PREFECT_SERVER_ANALYTICS_ENABLED"] = "false"
+    os.environ.update({"PREFECT_HOME": str(home), "PREFECT_SERVER_ANALYTICS_ENABLED": "false",
+                       "PREFECT_API_DATABASE_CONNECTION_URL": postgres_url})  # fmt: skip
     os.environ.pop("PREFECT_API_URL", None)
     from flows.server import ensure_server, stop_server
 
@@ -88,10 +136,22 @@ def ran_between(before: dict, after: dict) -> set[tuple[str, str]]:
 
 
 @pytest.fixture(scope="session")
-def smoke_run(prefect_env, tmp_path_factory):
-    """`posekit run --profile smoke --workers 2` into a fresh store, once per session."""
-    store = tmp_path_factory.mktemp("smoke") / "store"
-    out = posekit(prefect_env, "run", "--profile", "smoke", "--store", str(store),
-                  "--workers", "2")  # fmt: skip
-    assert out.returncode == 0, out.stdout[-3000:] + out.stderr[-3000:]
-    return store, out
+def smoke_run(tmp_path_factory):
+    """`posekit run --profile smoke --workers 2` with no Prefect server configured, as a new
+    user runs it: it starts its own local server (SQLite) in a fresh PREFECT_HOME.
+
+    Yields the store, the CLI's output and that server's API URL; stops the server after.
+    """
+    folder = tmp_path_factory.mktemp("smoke")
+    env = {k: v for k, v in os.environ.items()
+           if not k.startswith(("PREFECT_API", "PREFECT_HOME"))}  # fmt: skip
+    env |= {"PREFECT_HOME": str(folder / "prefect-home"),
+            "PREFECT_SERVER_ANALYTICS_ENABLED": "false"}  # fmt: skip
+    store = folder / "store"
+    out = posekit(env, "run", "--profile", "smoke", "--store", str(store), "--workers", "2")
+    state = json.loads((folder / "prefect-home" / "posekit-server.json").read_text())
+    try:
+        assert out.returncode == 0, out.stdout[-3000:] + out.stderr[-3000:]
+        yield store, out, state["api_url"]
+    finally:
+        posekit(env, "ui", "--stop")

@@ -1,16 +1,13 @@
 """The smoke study deployed from deployments/prefect.yaml onto a process work pool, run by a
-real worker, against a real Prefect server backed by PostgreSQL, all on loopback."""
+real worker, against a real Prefect server backed by PostgreSQL (the session's server, see
+conftest.py), all on loopback."""
 
 from __future__ import annotations
 
-import glob
 import json
 import os
-import shutil
-import socket
 import subprocess
 import sys
-import tempfile
 import time
 from pathlib import Path
 
@@ -23,64 +20,10 @@ ROOT = Path(__file__).resolve().parents[2]
 POOL = "posekit-process"
 
 
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
-def _pg_bin(name: str) -> str:
-    found = sorted(glob.glob(f"/usr/lib/postgresql/*/bin/{name}")) or [shutil.which(name)]
-    if not found[-1]:
-        pytest.fail(f"PostgreSQL's {name} is not installed (.ci/run installs postgresql)")
-    return found[-1]
-
-
-def _as_postgres(cmd: list[str]) -> list[str]:
-    """PostgreSQL refuses to run as root: run its tools as the postgres user when we are."""
-    return ["runuser", "-u", "postgres", "--", *cmd] if os.geteuid() == 0 else cmd
-
-
 @pytest.fixture(scope="module")
-def postgres():
-    """A throwaway PostgreSQL cluster on a free loopback port; yields its SQLAlchemy URL."""
-    # not under pytest's temp root: it is private to root, and the server runs as postgres
-    data = Path(tempfile.mkdtemp(prefix="posekit-pg-"))
-    if os.geteuid() == 0:
-        shutil.chown(data, "postgres", "postgres")
-    port = _free_port()
-    subprocess.run(_as_postgres([_pg_bin("initdb"), "-D", str(data), "-A", "trust", "-U",
-                                 "postgres"]), check=True, capture_output=True)  # fmt: skip
-    options = f"-p {port} -c listen_addresses=127.0.0.1 -k {data}"
-    subprocess.run(_as_postgres([_pg_bin("pg_ctl"), "-D", str(data), "-l", str(data / "log"),
-                                 "-w", "-o", options, "start"]),
-                   check=True, capture_output=True)  # fmt: skip
-    try:
-        subprocess.run([_pg_bin("createdb"), "-h", "127.0.0.1", "-p", str(port), "-U",
-                        "postgres", "prefect"], check=True, capture_output=True)  # fmt: skip
-        yield f"postgresql+asyncpg://postgres@127.0.0.1:{port}/prefect"
-    finally:
-        subprocess.run(_as_postgres([_pg_bin("pg_ctl"), "-D", str(data), "-m", "fast",
-                                     "stop"]), capture_output=True)  # fmt: skip
-        shutil.rmtree(data, ignore_errors=True)
-
-
-@pytest.fixture(scope="module")
-def server(postgres, tmp_path_factory):
-    """`prefect server start` on PostgreSQL; yields the environment that points at it."""
-    home = tmp_path_factory.mktemp("prefect-home-pg")
-    old = dict(os.environ)
-    os.environ.update({"PREFECT_HOME": str(home), "PREFECT_SERVER_ANALYTICS_ENABLED": "false",
-                       "PREFECT_API_DATABASE_CONNECTION_URL": postgres})  # fmt: skip
-    os.environ.pop("PREFECT_API_URL", None)
-    from flows.server import ensure_server, stop_server
-
-    api_url = ensure_server(echo=lambda *_: None)
-    env = {**os.environ, "PREFECT_API_URL": api_url, "PWD": str(ROOT)}
-    yield env
-    stop_server()
-    os.environ.clear()
-    os.environ.update(old)
+def server(prefect_env):
+    """The session's Prefect server (on PostgreSQL), seen from the repository root."""
+    return {**prefect_env, "PWD": str(ROOT)}
 
 
 def prefect(env, *args, check=True, timeout=300):

@@ -64,7 +64,7 @@ def test_two_concurrent_runs_compute_every_node_once(prefect_env, tmp_path):
 
 def test_the_dask_runner_gives_the_same_artifacts_as_the_default(prefect_env, smoke_run,
                                                                   tmp_path):  # fmt: skip
-    default, _ = smoke_run
+    default, _, _ = smoke_run
     dask = tmp_path / "dask"
     out = posekit(prefect_env, "run", "--profile", "smoke", "--store", str(dask),
                   "--workers", "2", "--runner", "dask")  # fmt: skip

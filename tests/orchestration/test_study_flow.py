@@ -185,7 +185,7 @@ def _assert_plan_and_run(study, config, expected):
     assert ran_between(before, manifest_ids(study["store"])) == expected
 
 
-def test_the_smoke_profile_end_to_end_with_independent_nodes_in_parallel(prefect_env, smoke_run):
+def test_the_smoke_profile_end_to_end_with_independent_nodes_in_parallel(smoke_run):
     """`posekit run --profile smoke`: every stage, every task run recorded, and the two experts
     (independent nodes) running at the same time on the two worker processes."""
     import os
@@ -194,18 +194,24 @@ def test_the_smoke_profile_end_to_end_with_independent_nodes_in_parallel(prefect
     from prefect.client.schemas.filters import FlowRunFilter
     from prefect.client.schemas.sorting import FlowRunSort
 
-    store, out = smoke_run
+    store, out, api_url = smoke_run
     stages = {stage for stage, _ in manifest_ids(store)}
     assert stages == {"expert", "reference", "evaluate", "sweep", "train", "align", "report"}
     assert Path(out.stdout.split("report: ")[-1].strip()).is_file()
 
-    os.environ["PREFECT_API_URL"] = prefect_env["PREFECT_API_URL"]
-    with get_client(sync_client=True) as client:
-        flow_run = next(r for r in client.read_flow_runs(sort=FlowRunSort.START_TIME_DESC)
-                        if r.parameters.get("store_url") == str(store))  # fmt: skip
-        runs = client.read_task_runs(
-            flow_run_filter=FlowRunFilter(id={"any_": [flow_run.id]}), limit=200
-        )
+    old = os.environ.get("PREFECT_API_URL")
+    os.environ["PREFECT_API_URL"] = api_url  # the server `posekit run` started for itself
+    try:
+        with get_client(sync_client=True) as client:
+            flow_run = client.read_flow_runs(sort=FlowRunSort.START_TIME_DESC, limit=1)[0]
+            runs = client.read_task_runs(
+                flow_run_filter=FlowRunFilter(id={"any_": [flow_run.id]}), limit=200
+            )
+    finally:
+        if old is None:
+            os.environ.pop("PREFECT_API_URL")
+        else:
+            os.environ["PREFECT_API_URL"] = old
     from posekit.config import load_profile
     from posekit.plan import build_plan
 
