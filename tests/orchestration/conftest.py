@@ -5,6 +5,7 @@ from __future__ import annotations
 import glob
 import json
 import os
+import re
 import shutil
 import socket
 import subprocess
@@ -155,3 +156,23 @@ def smoke_run(tmp_path_factory):
         yield store, out, state["api_url"]
     finally:
         posekit(env, "ui", "--stop")
+
+
+def flow_run_id(out) -> str:
+    """The id of the flow run a `posekit run` printed (Prefect logs its UI address)."""
+    found = re.search(r"/runs/flow-run/([0-9a-f-]{36})", out.stdout + out.stderr)
+    assert found, "no flow-run address in the output"
+    return found.group(1)
+
+
+def task_runs_of(api_url: str, run_id: str) -> list:
+    """Every task run of flow run ``run_id`` on the server at ``api_url``."""
+    from prefect.client.orchestration import get_client
+    from prefect.client.schemas.filters import FlowRunFilter
+    from prefect.settings import PREFECT_API_URL, temporary_settings
+
+    with temporary_settings({PREFECT_API_URL: api_url}):
+        with get_client(sync_client=True) as client:
+            return client.read_task_runs(
+                flow_run_filter=FlowRunFilter(id={"any_": [run_id]}), limit=200
+            )

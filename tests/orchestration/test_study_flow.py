@@ -14,10 +14,12 @@ import pytest
 
 from tests.orchestration.conftest import (
     TINY,
+    flow_run_id,
     manifest_ids,
     plan_json,
     posekit,
     ran_between,
+    task_runs_of,
     to_run,
     write_config,
 )
@@ -60,18 +62,7 @@ def test_first_run_runs_every_stage_and_records_the_whole_graph(study):
     assert Path(report).is_file() and Path(report).read_text().startswith("# posekit study")
 
     # the API holds every task run of the flow run, in a final state, with the DAG's edges
-    import os
-
-    from prefect.client.orchestration import get_client
-    from prefect.client.schemas.filters import FlowRunFilter
-    from prefect.client.schemas.sorting import FlowRunSort
-
-    os.environ["PREFECT_API_URL"] = study["env"]["PREFECT_API_URL"]
-    with get_client(sync_client=True) as client:
-        flow_run = client.read_flow_runs(sort=FlowRunSort.START_TIME_DESC, limit=1)[0]
-        runs = client.read_task_runs(
-            flow_run_filter=FlowRunFilter(id={"any_": [flow_run.id]}), limit=200
-        )
+    runs = task_runs_of(study["env"]["PREFECT_API_URL"], flow_run_id(study["out"]))
     by_id = {r.id: r for r in runs}
     names = {r.name for r in runs}
     assert names == {d["name"] for d in plan} | {next(n for n in names if n.startswith("publish"))}
@@ -188,30 +179,12 @@ def _assert_plan_and_run(study, config, expected):
 def test_the_smoke_profile_end_to_end_with_independent_nodes_in_parallel(smoke_run):
     """`posekit run --profile smoke`: every stage, every task run recorded, and the two experts
     (independent nodes) running at the same time on the two worker processes."""
-    import os
-
-    from prefect.client.orchestration import get_client
-    from prefect.client.schemas.filters import FlowRunFilter
-    from prefect.client.schemas.sorting import FlowRunSort
-
     store, out, api_url = smoke_run
     stages = {stage for stage, _ in manifest_ids(store)}
     assert stages == {"expert", "reference", "evaluate", "sweep", "train", "align", "report"}
     assert Path(out.stdout.split("report: ")[-1].strip()).is_file()
-
-    old = os.environ.get("PREFECT_API_URL")
-    os.environ["PREFECT_API_URL"] = api_url  # the server `posekit run` started for itself
-    try:
-        with get_client(sync_client=True) as client:
-            flow_run = client.read_flow_runs(sort=FlowRunSort.START_TIME_DESC, limit=1)[0]
-            runs = client.read_task_runs(
-                flow_run_filter=FlowRunFilter(id={"any_": [flow_run.id]}), limit=200
-            )
-    finally:
-        if old is None:
-            os.environ.pop("PREFECT_API_URL")
-        else:
-            os.environ["PREFECT_API_URL"] = old
+    # on the server `posekit run` started for itself
+    runs = task_runs_of(api_url, flow_run_id(out))
     from posekit.config import load_profile
     from posekit.plan import build_plan
 
