@@ -4,13 +4,15 @@ Both variants train SB3 PPO with the study's settings (SPEC section 6) on Walker
 :func:`posekit.training.train_ppo` (one DummyVecEnv in VecMonitor, one torch thread), for the
 same number of steps and seed. The plain variant learns from the env's own reward; the
 pose-reward variant wraps the same env in :class:`PoseRewardWrapper` with
-``dropout-masked p=0.3`` against a 1000-frame reference, with
+``dropout-masked p=0.3`` against a reference of at most 1000 frames, with
 ``terminate_on_reference_end=False`` so that both variants reset only when the env
-terminates. The variants alternate over rounds (order flipped every round) so machine noise
-hits both; the ratio is the median over rounds of pose/plain steps per second (CPU time of
-this process, which leaves out time other processes take from it; wall time is printed too).
+terminates (the reference is collected from small random actions; its length does not
+matter here). One untimed warm-up run of each comes first. The variants alternate over
+rounds (order flipped every round) so machine noise hits both; the ratio is the median over
+rounds of pose/plain steps per second (CPU time of this process, which leaves out time
+other processes take from it; wall time is printed too).
 
-Run:  python bench/bench_ppo_overhead.py [--steps 8192] [--rounds 3]
+Run:  python bench/bench_ppo_overhead.py [--steps 8192] [--rounds 5]
 Target: ratio >= 0.95.
 """
 
@@ -37,7 +39,7 @@ CONDITION = "dropout-masked p=0.3"
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--steps", type=int, default=8192, help="PPO steps per variant and round")
-    ap.add_argument("--rounds", type=int, default=3)
+    ap.add_argument("--rounds", type=int, default=5)
     args = ap.parse_args()
 
     actions = np.random.default_rng(0).uniform(-0.05, 0.05, (1000, 6))
@@ -49,6 +51,9 @@ def main() -> None:
                                           seed=0, terminate_on_reference_end=False),
     }  # fmt: skip
     rates: dict[str, list[tuple[float, float]]] = {name: [] for name in variants}
+    for name in variants:  # warm-up, not timed: torch's first updates, env construction
+        train_ppo(variants[name], 2048, seed=99, hyperparameters=hyper, log_every=10**9,
+                  label="warm-up")  # fmt: skip
     for r in range(args.rounds):
         order = list(variants) if r % 2 == 0 else list(reversed(variants))
         for name in order:
