@@ -77,7 +77,7 @@ def cmd_run(args) -> int:
     from flows.resources import task_runner
     from flows.server import wait_for_task_runs
 
-    task_runner(args.workers, args.runner, args.dask_address)  # a bad choice fails here
+    task_runner(args.workers, args.runner, args.address)  # a bad choice fails here
     from flows.study import study
 
     t0 = time.perf_counter()
@@ -87,7 +87,7 @@ def cmd_run(args) -> int:
         store_url=args.store,
         workers=args.workers,
         runner=args.runner,
-        dask_address=args.dask_address,
+        address=args.address,
         return_state=True,
     )
     runs = wait_for_task_runs(state.state_details.flow_run_id, expected=len(nodes) + 1)
@@ -286,12 +286,13 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("run", help=cmd_run.__doc__, description=cmd_run.__doc__)
     _study_args(p)
     p.add_argument("--workers", type=int, help="worker processes (default: one per core)")
-    p.add_argument("--runner", default="process", choices=["process", "thread", "dask"],
-                   help="task runner: local worker processes (default), threads, or a Dask "
-                   "cluster through prefect-dask")  # fmt: skip
-    p.add_argument("--dask-address", metavar="ADDR",
-                   help="Dask scheduler to run on, e.g. tcp://10.0.0.5:8786 (--runner dask); "
-                   "a local cluster of --workers processes if not given")  # fmt: skip
+    p.add_argument("--runner", default="process", choices=["process", "thread", "dask", "ray"],
+                   help="task runner: local worker processes (default), threads, a Dask "
+                   "cluster (prefect-dask) or a Ray cluster (prefect-ray)")  # fmt: skip
+    p.add_argument("--address", metavar="ADDR",
+                   help="the cluster to run on with --runner dask (a scheduler, e.g. "
+                   "tcp://10.0.0.5:8786) or ray (e.g. ray://10.0.0.5:10001); a local cluster "
+                   "of --workers processes if not given")  # fmt: skip
     p.set_defaults(func=cmd_run)
 
     p = sub.add_parser("plan", help=cmd_plan.__doc__, description=cmd_plan.__doc__)

@@ -53,21 +53,23 @@ def default_workers() -> int:
     return os.cpu_count() or 1
 
 
-RUNNERS = ("process", "thread", "dask")
+RUNNERS = ("process", "thread", "dask", "ray")
 
 
 def task_runner(workers: int | None, kind: str = "process", address: str | None = None):
     """The task runner that computes a study's nodes.
 
     :param workers: worker processes (threads for ``thread``); one per core by default
-    :param kind: ``process`` (local worker processes, the default), ``thread``, or ``dask``
+    :param kind: ``process`` (local worker processes, the default), ``thread``, ``dask``
         (``prefect-dask``'s ``DaskTaskRunner``: the cluster at ``address``, or a local cluster
-        of ``workers`` single-threaded worker processes)
-    :param address: a Dask scheduler address such as ``tcp://10.0.0.5:8786`` (``dask`` only)
+        of ``workers`` single-threaded worker processes) or ``ray`` (``prefect-ray``'s
+        ``RayTaskRunner``: the cluster at ``address``, or a local one of ``workers`` CPUs)
+    :param address: a Dask scheduler (``tcp://10.0.0.5:8786``) or Ray cluster
+        (``ray://10.0.0.5:10001``) address
     """
     n = workers or default_workers()
-    if address and kind != "dask":
-        raise PosekitError(f"a scheduler address is for the dask runner, not {kind!r}")
+    if address and kind not in ("dask", "ray"):
+        raise PosekitError(f"a cluster address is for the dask and ray runners, not {kind!r}")
     if kind == "thread":
         return ThreadPoolTaskRunner(max_workers=n)
     if kind == "process":
@@ -83,4 +85,14 @@ def task_runner(workers: int | None, kind: str = "process", address: str | None 
             return DaskTaskRunner(address=address)
         return DaskTaskRunner(cluster_kwargs={"n_workers": n, "threads_per_worker": 1,
                                               "processes": True, "dashboard_address": None})
+    if kind == "ray":
+        try:
+            from prefect_ray import RayTaskRunner
+        except ImportError:
+            raise PosekitError(
+                "the ray runner needs prefect-ray: pip install -c constraints.txt "
+                "-e '.[ray]'") from None  # fmt: skip
+        if address:
+            return RayTaskRunner(address=address)
+        return RayTaskRunner(init_kwargs={"num_cpus": n, "include_dashboard": False})
     raise PosekitError(f"unknown task runner {kind!r}; use one of {', '.join(RUNNERS)}")

@@ -65,7 +65,7 @@ def study(
     store_url: str = "./artifacts",
     workers: int | None = None,
     runner: str = "process",
-    dask_address: str | None = None,
+    address: str | None = None,
 ) -> str:
     """Run a posekit study; returns the path of its Markdown report.
 
@@ -73,8 +73,8 @@ def study(
     :param config_path: a study YAML file
     :param store_url: the artifact store (a folder or an fsspec URL such as s3://bucket/study)
     :param workers: worker processes; one per core by default
-    :param runner: process (local worker processes), thread, or dask
-    :param dask_address: a Dask scheduler to run on (dask only); a local cluster if empty
+    :param runner: process (local worker processes), thread, dask or ray
+    :param address: the Dask or Ray cluster to run on; a local cluster if empty
     """
     logger = get_run_logger()
     cfg = resolve_config(profile, config_path)
@@ -91,7 +91,7 @@ def study(
     # what each node to run has now, read before anything runs: an artifact that differs
     # when its turn comes was committed meanwhile by a concurrent run of the same study
     planned = {id(d.node): manifest_id(store, d) for d in decisions if d.status == "run"}
-    with task_runner(workers, runner, dask_address) as pool:
+    with task_runner(workers, runner, address) as pool:
         logger.info("task runner: %s", type(pool).__name__)
         report = _run(pool, decisions, planned, store_url, cfg)
         if isinstance(report, PrefectFuture):  # wait before the pool shuts down
