@@ -103,5 +103,9 @@ def test_deploy_the_smoke_study_and_run_it_twice_on_a_worker(server, tmp_path):
             assert len(cells) == 12 and {c["status"] for c in cells} == {"ok"}
     finally:
         worker.terminate()
-        worker.wait(timeout=30)
+        try:
+            worker.wait(timeout=30)
+        except subprocess.TimeoutExpired:  # a loaded machine: stop it for good
+            worker.kill()
+            worker.wait()
         log.close()
