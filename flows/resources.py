@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import importlib
 import os
 from concurrent.futures import ThreadPoolExecutor
 
@@ -56,6 +57,17 @@ def default_workers() -> int:
 RUNNERS = ("process", "thread", "dask", "ray")
 
 
+def _optional_runner(module: str, name: str, extra: str):
+    """A task runner class from an optional Prefect integration, or a clear error."""
+    try:
+        return getattr(importlib.import_module(module), name)
+    except ImportError:
+        raise PosekitError(
+            f"the {extra} runner needs {module.replace('_', '-')}: "
+            f"pip install -c constraints.txt -e '.[{extra}]'"
+        ) from None
+
+
 def task_runner(workers: int | None, kind: str = "process", address: str | None = None):
     """The task runner that computes a study's nodes.
 
@@ -75,23 +87,13 @@ def task_runner(workers: int | None, kind: str = "process", address: str | None 
     if kind == "process":
         return DagProcessPoolTaskRunner(max_workers=n, initializer=_one_torch_thread)
     if kind == "dask":
-        try:
-            from prefect_dask import DaskTaskRunner
-        except ImportError:
-            raise PosekitError(
-                "the dask runner needs prefect-dask: pip install -c constraints.txt "
-                "-e '.[dask]'") from None  # fmt: skip
+        DaskTaskRunner = _optional_runner("prefect_dask", "DaskTaskRunner", "dask")
         if address:
             return DaskTaskRunner(address=address)
         return DaskTaskRunner(cluster_kwargs={"n_workers": n, "threads_per_worker": 1,
                                               "processes": True, "dashboard_address": None})
     if kind == "ray":
-        try:
-            from prefect_ray import RayTaskRunner
-        except ImportError:
-            raise PosekitError(
-                "the ray runner needs prefect-ray: pip install -c constraints.txt "
-                "-e '.[ray]'") from None  # fmt: skip
+        RayTaskRunner = _optional_runner("prefect_ray", "RayTaskRunner", "ray")
         if address:
             return RayTaskRunner(address=address)
         return RayTaskRunner(init_kwargs={"num_cpus": n, "include_dashboard": False})
