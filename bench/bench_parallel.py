@@ -5,11 +5,18 @@ reference, computed first (a warm-up run, not timed). Then, from copies of that 
 
 - one process computes each cell's nodes (train, evaluate, align) in turn; their times sum
   to ``T_seq``;
+- a bare ``concurrent.futures.ProcessPoolExecutor`` of one single-thread worker per core,
+  no Prefect, computes the same cells, one job per cell (its train, evaluate and align in
+  turn); its wall time from creating the pool to the last cell is ``T_pool``. It is what
+  this machine gives when the same work runs in as many processes as cores: the floor under
+  any orchestration here;
 - ``posekit run`` (the Prefect flow on the default process pool, one worker per core)
   computes the same cells; its flow time is ``T_par`` (from the CLI's "finished in" line)
   and its whole command's wall time is printed too.
 
-Efficiency ratio = ``T_par / (T_seq / cores)``: 1.0 is perfect scaling.
+Efficiency ratio = ``T_par / (T_seq / cores)``: 1.0 is perfect scaling. The bare pool's
+ratio ``T_pool / (T_seq / cores)`` and ``T_par / T_pool`` (what the orchestration adds) are
+printed beside it.
 
 Run:  python bench/bench_parallel.py [--cells 4] [--budget 8192]
 Target: ratio <= 1.15.
@@ -25,6 +32,8 @@ import subprocess
 import sys
 import tempfile
 import time
+from concurrent.futures import ProcessPoolExecutor
+from multiprocessing import get_context
 from pathlib import Path
 
 import yaml
@@ -58,6 +67,28 @@ def posekit(*args: str) -> subprocess.CompletedProcess:
                           text=True, env=env, check=True)  # fmt: skip
 
 
+def _one_thread() -> None:
+    import torch
+
+    torch.set_num_threads(1)
+
+
+def _compute(specs: list, store_url: str) -> None:
+    store = ArtifactStore(store_url)
+    for spec in specs:
+        execute(spec, store)
+
+
+def bare_pool(cells: list[list], store_url: str, workers: int) -> float:
+    """Wall time of computing ``cells`` (lists of node specs) on a bare process pool."""
+    t0 = time.perf_counter()
+    with ProcessPoolExecutor(workers, mp_context=get_context("spawn"),
+                             initializer=_one_thread) as pool:  # fmt: skip
+        for future in [pool.submit(_compute, specs, store_url) for specs in cells]:
+            future.result()
+    return time.perf_counter() - t0
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--cells", type=int, default=4)
@@ -71,6 +102,7 @@ def main() -> None:
     seeds = list(range(args.cells))
     study = config(folder, seeds, args.budget)
     shutil.copytree(warm, folder / "seq")
+    shutil.copytree(warm, folder / "pool")
     shutil.copytree(warm, folder / "par")
 
     store = ArtifactStore(folder / "seq")
@@ -84,17 +116,23 @@ def main() -> None:
         t_seq += time.perf_counter() - t0
     print(f"one process: {len(todo)} nodes of {args.cells} cells in {t_seq:.1f} s")
 
+    cells: dict[str, list] = {}
+    for node in todo:
+        cells.setdefault(node.cell, []).append(node.spec())
+    t_pool = bare_pool(list(cells.values()), str(folder / "pool"), cores)
+    print(f"bare process pool of {cores} workers: {t_pool:.1f} s")
+
     t0 = time.perf_counter()
     out = posekit("run", str(study), "--store", str(folder / "par"))
     wall = time.perf_counter() - t0
     t_par = float(re.search(r"finished in ([0-9.]+) s", out.stdout).group(1))
-    ran = out.stdout.count("") and len(re.findall(r"computing (train|evaluate|align) ",
-                                                 out.stdout + out.stderr))  # fmt: skip
+    ran = len(re.findall(r"computing (train|evaluate|align) ", out.stdout + out.stderr))
     print(f"posekit run on {cores} workers: flow {t_par:.1f} s, command {wall:.1f} s, "
           f"{ran} nodes computed")  # fmt: skip
     ratio = t_par / (t_seq / cores)
     print(f"efficiency ratio T_par / (T_seq / {cores} cores) = {ratio:.3f} "
-          f"(command wall time: {wall / (t_seq / cores):.3f})")  # fmt: skip
+          f"(command wall time: {wall / (t_seq / cores):.3f}); the bare pool's: "
+          f"{t_pool / (t_seq / cores):.3f}; T_par / T_pool = {t_par / t_pool:.3f}")  # fmt: skip
     print(f"target ratio <= 1.15: {'MET' if ratio <= 1.15 else 'MISSED'}")
     shutil.rmtree(folder, ignore_errors=True)
 

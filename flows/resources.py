@@ -18,12 +18,24 @@ def resolve_config(profile: str | None, config_path: str | None) -> StudyConfig:
     return load_profile(profile or "smoke")
 
 
-def _one_torch_thread() -> None:
+def _init_worker() -> None:
     """Worker initialiser: one torch thread per process (two per process on 2 cores was
-    measured to slow SB3 PPO more than tenfold)."""
+    measured to slow SB3 PPO more than tenfold), and a quick exit.
+
+    A worker that has run PPO holds millions of Python objects (torch, SB3, Prefect's
+    pydantic models); the interpreter's last garbage collections at exit took about 3 s,
+    during which the flow waited for the pool to shut down. The exit handler registered here
+    runs before the interpreter's shutdown and freezes the heap, so those collections skip it;
+    every other exit handler still runs (the worker's results and log lines have gone back
+    to the flow process by then), and the operating system frees the memory.
+    """
+    import atexit
+    import gc
+
     import torch
 
     torch.set_num_threads(1)
+    atexit.register(gc.freeze)
 
 
 #: threads that wait for a submission's upstream futures (created only when needed)
@@ -85,7 +97,7 @@ def task_runner(workers: int | None, kind: str = "process", address: str | None 
     if kind == "thread":
         return ThreadPoolTaskRunner(max_workers=n)
     if kind == "process":
-        return DagProcessPoolTaskRunner(max_workers=n, initializer=_one_torch_thread)
+        return DagProcessPoolTaskRunner(max_workers=n, initializer=_init_worker)
     if kind == "dask":
         DaskTaskRunner = _optional_runner("prefect_dask", "DaskTaskRunner", "dask")
         if address:
