@@ -160,3 +160,34 @@ def test_bad_arguments(short_reference):
         PoseRewardWrapper(gym.make("Walker2d-v5"), walker_ref, weights=[-1.0] + [1.0] * 6)
     with pytest.raises(PosekitError, match="'InvertedPendulum-v5'; known envs are"):
         PoseRewardWrapper(gym.make("InvertedPendulum-v5"), walker_ref)
+
+
+@pytest.mark.parametrize("env_id", ENVS)
+@pytest.mark.parametrize("weighted", [False, True])
+def test_each_steps_numbers_are_the_batch_formulas_bit_for_bit(env_id, weighted, short_reference):
+    """The wrapper's per-step arithmetic (few numpy calls) against ``pose_error`` and
+    ``pose_reward`` on what the corruption let the reward see, for every kind of corruption."""
+    from tests.test_corruption import CONDITIONS
+
+    ref = short_reference(env_id)
+    k = NUM_KEYPOINTS[env_id]
+    w = np.linspace(0.5, 2.0, k) if weighted else None
+    # the reference's own actions (error 0 at first), then small random ones past its end
+    rng = np.random.default_rng(0)
+    actions = np.concatenate([ref.actions, rng.uniform(-0.3, 0.3, (10, ref.actions.shape[1]))])
+    for condition in CONDITIONS:
+        env = PoseRewardWrapper(gym.make(env_id), ref, parse(condition), weights=w, seed=5,
+                                terminate_on_reference_end=False)  # fmt: skip
+        env.reset(seed=ref.seed)
+        for t, action in enumerate(actions):
+            _, reward, terminated, truncated, info = env.step(action)
+            frame = ref.keypoints[min(t, ref.length - 1)]
+            seen = env.observed
+            assert info["pose_error_clean"] == float(pose_error(env.keypoints, frame, w))
+            assert info["pose_error"] == float(pose_error(seen.keypoints[0], frame, w,
+                                                          None if seen.confidence is None
+                                                          else seen.confidence[0]))  # fmt: skip
+            assert reward == info["pose_reward"] == float(pose_reward(info["pose_error"]))
+            assert info["pose_reward_clean"] == float(pose_reward(info["pose_error_clean"]))
+            if terminated or truncated:
+                break
