@@ -13,6 +13,8 @@ Every command validates its input before doing any work; a bad input prints what
 from __future__ import annotations
 
 import argparse
+import atexit
+import gc
 import json
 import os
 import sys
@@ -353,6 +355,10 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
+    # Freeze the heap at exit so the interpreter's last full collections skip it (Prefect's
+    # and pydantic's objects: 0.7 to 0.8 s of every `posekit run` here, docs/performance.md);
+    # every exit handler still runs and the operating system frees the memory.
+    atexit.register(gc.freeze)
     args = build_parser().parse_args(argv)
     try:
         return args.func(args)

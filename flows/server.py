@@ -23,6 +23,19 @@ from pathlib import Path
 __all__ = ["ensure_server", "server_status", "stop_server", "wait_for_task_runs"]
 
 
+#: The server's task-run recorder writes the task-run states it receives as events. By
+#: default it writes them one at a time (batch size 1), about 60 a second here, so a study of
+#: 206 nodes (some 600 state events) took 7 to 9 s after its flow returned before the UI
+#: showed every task run. Batches of up to 200, flushed at least every half second, take the
+#: same events in well under a second (docs/performance.md). Only servers that posekit starts
+#: get these, and an environment variable of the same name takes precedence.
+RECORDER_SETTINGS = {
+    "PREFECT_SERVER_SERVICES_TASK_RUN_RECORDER_READ_BATCH_SIZE": "200",
+    "PREFECT_SERVER_SERVICES_TASK_RUN_RECORDER_BATCH_SIZE": "200",
+    "PREFECT_SERVER_SERVICES_TASK_RUN_RECORDER_FLUSH_INTERVAL": "0.5",
+}
+
+
 def _home() -> Path:
     return Path(os.environ.get("PREFECT_HOME", Path.home() / ".prefect")).expanduser()
 
@@ -65,6 +78,8 @@ def ensure_server(timeout: float = 120.0, echo=print) -> str:
     api_url = f"http://127.0.0.1:{port}/api"
     env = {**os.environ, "PREFECT_SERVER_ANALYTICS_ENABLED": "false"}
     env.pop("PREFECT_API_URL", None)
+    for name, value in RECORDER_SETTINGS.items():
+        env.setdefault(name, value)  # a setting of the user's own wins
     log = open(home / "posekit-server.log", "ab")  # noqa: SIM115 - handed to the child
     proc = subprocess.Popen(
         [sys.executable, "-m", "prefect", "server", "start", "--host", "127.0.0.1",
