@@ -195,3 +195,24 @@ def test_the_smoke_profile_end_to_end_with_independent_nodes_in_parallel(smoke_r
     assert len(experts) == 2
     a, b = sorted(experts, key=lambda r: r.start_time)
     assert b.start_time < a.end_time, "the two experts did not overlap: the runner serialised them"
+
+
+def test_the_server_posekit_starts_is_idle_between_runs(study, prefect_env):
+    """The local server gets batched task-run recording (flows/server.py). A flush interval
+    below one second once made its recorder loop spin on a core between runs; an idle server
+    must use next to no CPU (a spinning loop uses all of the 3 s measured here)."""
+    import json
+    import os
+    import time
+
+    state = json.loads((Path(prefect_env["PREFECT_HOME"]) / "posekit-server.json").read_text())
+    ticks = os.sysconf("SC_CLK_TCK")
+
+    def cpu_seconds() -> float:
+        fields = Path(f"/proc/{state['pid']}/stat").read_text().rsplit(")", 1)[1].split()
+        return (int(fields[11]) + int(fields[12])) / ticks
+
+    time.sleep(2)  # let the last run's events settle
+    before = cpu_seconds()
+    time.sleep(3)
+    assert cpu_seconds() - before < 1.0
