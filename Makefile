@@ -13,3 +13,4 @@ bench:
 	$(PY) bench/bench_sweep.py
 	$(PY) bench/bench_training_cost.py
 	$(PY) bench/bench_rerun.py
+	$(PY) bench/bench_pool_exit.py
