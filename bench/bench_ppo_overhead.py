@@ -10,8 +10,8 @@ thread):
   ``terminate_on_reference_end=False`` so that every variant resets only when the env
   terminates;
 - ``wrapper``: the same wrapper computing the same pose reward, but PPO is handed the env's
-  own reward (``info["env_reward"]``): it learns what ``plain`` learns, so it separates the
-  wrapper's own work from what learning from the pose reward changes;
+  own reward (``info["env_reward"]``): it learns from the same reward as ``plain``, so it
+  separates the wrapper's own work from what learning from the pose reward changes;
 - ``plain-again``: a second plain model, the control. Its ratio to ``plain`` is this
   measurement's own noise.
 

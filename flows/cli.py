@@ -356,7 +356,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     # Freeze the heap at exit so the interpreter's last full collections skip it (Prefect's
-    # and pydantic's objects: 0.7 to 0.8 s of every `posekit run` here, docs/performance.md);
+    # and pydantic's objects: about 0.8 s of every `posekit run` here, docs/performance.md);
     # every exit handler still runs and the operating system frees the memory.
     atexit.register(gc.freeze)
     args = build_parser().parse_args(argv)

@@ -26,7 +26,7 @@ __all__ = ["ensure_server", "server_status", "stop_server", "wait_for_task_runs"
 #: The server's task-run recorder writes the task-run states it receives as events. By
 #: default it writes them one at a time (batch size 1), so a study of 206 nodes (some 600
 #: state events) took 7 to 9 s after its flow returned before the UI showed every task run.
-#: Batches of up to 200, flushed at least every second, take the same events in under half a
+#: Batches of up to 200, flushed at least every second, record the same events within about a
 #: second (docs/performance.md). The flush interval must be a whole number of seconds: Prefect
 #: 3.9 truncates it to an int, and 0 makes the recorder's flush loop spin on a core. Only
 #: servers that posekit starts get these, and an environment variable of the same name wins.
