@@ -175,11 +175,19 @@ class Decision:
                 "key": self.node.key, "status": self.status, "reasons": list(self.reasons)}
 
 
-def _previous(store: ArtifactStore, stages: set[str]) -> dict[tuple[str, str], Manifest]:
-    """The newest manifest of every (stage, cell) in the store."""
+def _previous(
+    store: ArtifactStore, present: dict[str, set[str]], current: dict[str, set[str]]
+) -> dict[tuple[str, str], Manifest]:
+    """The newest manifest of every (stage, cell) among the store's artifacts (``present``,
+    by stage) that are not the plan's own (``current``).
+
+    A node that runs for want of its artifact has no artifact of its own key, and the
+    plan's other nodes are other cells, so only the rest can be its previous version; a
+    mostly cached store is then hardly read at all.
+    """
     newest: dict[tuple[str, str], Manifest] = {}
-    for stage in stages & set(store.stages()):
-        for key in store.keys(stage):
+    for stage, keys in present.items():
+        for key in keys - current.get(stage, set()):
             manifest = store.manifest(stage, key)
             if manifest is None:
                 continue
@@ -214,7 +222,10 @@ def decide(nodes: list[Node], store: ArtifactStore, verify: bool = False) -> lis
             reasons.append(f"inputs rerun: {', '.join(rerun_inputs)}")
         elif not have:
             if previous is None:
-                previous = _previous(store, {n.stage for n in nodes})
+                current: dict[str, set[str]] = {}
+                for n in nodes:
+                    current.setdefault(n.stage, set()).add(n.key)
+                previous = _previous(store, present, current)
             old = previous.get((node.stage, node.cell))
             if old is None:
                 reasons.append("new")
