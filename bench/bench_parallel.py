@@ -11,8 +11,9 @@ reference, computed first (a warm-up run, not timed). Then, from copies of that 
   this machine gives when the same work runs in as many processes as cores: the floor under
   any orchestration here;
 - ``posekit run`` (the Prefect flow on the default process pool, one worker per core)
-  computes the same cells; its flow time is ``T_par`` (from the CLI's "finished in" line)
-  and its whole command's wall time is printed too.
+  computes the same cells; ``T_par`` is the CLI's "finished in" time (the flow, including
+  planning and the report, and the wait until the server has recorded its task runs), and
+  the whole command's wall time is printed too.
 
 Efficiency ratio = ``T_par / (T_seq / cores)``: 1.0 is perfect scaling. The bare pool's
 ratio ``T_pool / (T_seq / cores)`` and ``T_par / T_pool`` (what the orchestration adds) are
