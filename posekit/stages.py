@@ -34,7 +34,7 @@ from posekit import (
     wrappers,
 )
 from posekit.errors import PosekitError
-from posekit.store import ArtifactStore, ArtifactWriter
+from posekit.store import ArtifactStore, ArtifactWriter, drop_partial_checkpoints
 
 __all__ = ["Stage", "STAGES", "load_reference", "load_policy", "load_rollout"]
 
@@ -331,6 +331,8 @@ def execute(spec: NodeSpec, store: ArtifactStore) -> dict[str, Any]:
             f"{spec.name}: planned with {spec.stage} code {spec.code_version}, but this worker "
             f"runs {stage.code_version}; run the same posekit version everywhere"
         )
+    # a run killed while saving a checkpoint left it half-written: never resume from that
+    drop_partial_checkpoints(store.checkpoint_dir(spec.stage, spec.key))
     with store.writer(spec.stage, spec.key) as out:
         summary = stage.run(spec.params | spec.options, spec.inputs, store, out)
         out.commit(

@@ -143,11 +143,8 @@ class ArtifactStore:
         remote-store cell resumes only on the machine that started it.
         """
         if self._local:
-            folder = Path(self.root) / ".checkpoints" / stage / key
-        else:
-            folder = Path(tempfile.gettempdir()) / "posekit-checkpoints" / stage / key
-        drop_partial_checkpoints(folder)
-        return folder
+            return Path(self.root) / ".checkpoints" / stage / key
+        return Path(tempfile.gettempdir()) / "posekit-checkpoints" / stage / key
 
     # -- reading ---------------------------------------------------------------
     def exists(self, stage: str, key: str) -> bool:

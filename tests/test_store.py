@@ -8,7 +8,7 @@ import pandas as pd
 import pytest
 
 from posekit.errors import PosekitError
-from posekit.store import ArtifactStore
+from posekit.store import ArtifactStore, drop_partial_checkpoints
 
 
 def commit(store, stage="demo", key="k1", rows=3):
@@ -99,12 +99,13 @@ def test_partial_checkpoints_left_by_a_killed_run_are_dropped(tmp_path):
     good = (folder / "ppo_64_steps.zip").read_bytes()
     (folder / "ppo_128_steps.zip").write_bytes(good[: len(good) // 2])  # killed mid-save
     (folder / "ppo_192_steps.zip").write_bytes(b"")
-    assert store.checkpoint_dir("train", "k") == folder
+    assert drop_partial_checkpoints(folder) == [folder / "ppo_128_steps.zip",
+                                                folder / "ppo_192_steps.zip"]
     assert sorted(p.name for p in folder.iterdir()) == ["ppo_64_steps.zip"]
 
     # under VecNormalize a zip whose statistics were never written is incomplete too
     (folder / "ppo_vecnormalize_64_steps.pkl").write_bytes(b"stats")
     (folder / "ppo_256_steps.zip").write_bytes(good)
-    store.checkpoint_dir("train", "k")
+    drop_partial_checkpoints(folder)
     assert sorted(p.name for p in folder.iterdir()) == ["ppo_64_steps.zip",
                                                         "ppo_vecnormalize_64_steps.pkl"]
