@@ -1,11 +1,13 @@
 """The study as a DAG of content-addressed nodes, and what a run would do with a given store.
 
-Each node's key is the sha256 of its stage name, the stage's code version, its canonical
-parameters and the keys of its inputs. Run-only options (log interval, checkpoint interval,
-a user file's path) are kept out of the key. A node is *cached* when its artifact is in the
+Each node's key is the sha256 of its stage name, the stage's code version
+(:mod:`posekit.codeversion`), the versions of the libraries that change its numbers, its
+canonical parameters and the keys of its inputs. Run-only options (log interval, checkpoint
+interval, a user file's path) are kept out of the key. A node is *cached* when its artifact is in the
 store and none of its inputs will run; otherwise it *runs*, for one or more reasons:
-``new``, ``parameters changed``, ``code changed``, ``input changed`` (compared with the
-newest artifact of the same cell in the store), or ``inputs rerun``.
+``new``, ``code changed``, ``library changed``, ``parameters changed``, ``input changed``
+(compared with the newest artifact of the same cell in the store), ``code version scheme
+changed`` (that artifact's key was made by an older derivation), or ``inputs rerun``.
 
 Example:
     >>> from posekit.config import load_profile
@@ -22,45 +24,78 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from posekit.codeversion import SCHEME
 from posekit.config import StudyConfig
+from posekit.params import (
+    AlignParams,
+    CellEntry,
+    EvaluateParams,
+    ExpertEntry,
+    ExpertParams,
+    ReferenceParams,
+    ReportParams,
+    RunOptions,
+    StageParams,
+    SweepParams,
+    TrainParams,
+)
 from posekit.stages import STAGES, NodeSpec
 from posekit.store import ArtifactStore, Manifest
 
-__all__ = ["Node", "Decision", "build_plan", "decide", "canonical_json"]
+__all__ = ["Node", "Decision", "build_plan", "decide", "canonical_json", "content_key"]
 
 
 def canonical_json(value: Any) -> str:
     return json.dumps(value, sort_keys=True, separators=(",", ":"), default=str)
 
 
-def content_key(stage: str, code_version: str, params: dict, inputs: dict[str, str]) -> str:
-    payload = canonical_json(
-        {"stage": stage, "code": code_version, "params": params, "inputs": inputs}
-    )
-    return hashlib.sha256(payload.encode()).hexdigest()[:24]
+def content_key(
+    stage: str,
+    code_version: str,
+    params: dict[str, Any],
+    inputs: dict[str, str],
+    libraries: dict[str, str],
+) -> str:
+    """The sha256 (24 hex digits) of everything that decides an artifact's content."""
+    payload = {
+        "stage": stage,
+        "scheme": SCHEME,
+        "code": code_version,
+        "libraries": libraries,
+        "params": params,
+        "inputs": inputs,
+    }
+    return hashlib.sha256(canonical_json(payload).encode()).hexdigest()[:24]
 
 
 @dataclass(frozen=True, eq=False)
 class Node:
-    """One stage applied to one cell.
+    """One stage applied to one cell; its parameters and input roles are checked on creation.
 
     :param cell: the node's stable identity within its stage (same across parameter changes)
     :param name: the task-run name shown in the Prefect UI
-    :param params: canonical parameters (hashed into the key)
-    :param options: run-only options (not hashed)
+    :param params: the stage's typed parameters (hashed into the key)
     :param inputs: upstream nodes by role
+    :param options: run-only options (not hashed)
     """
 
     stage: str
     cell: str
     name: str
-    params: dict[str, Any]
+    params: StageParams
     inputs: dict[str, Node] = field(default_factory=dict)
-    options: dict[str, Any] = field(default_factory=dict)
+    options: RunOptions = field(default_factory=RunOptions)
+
+    def __post_init__(self) -> None:
+        STAGES[self.stage].check(self.name, self.params, set(self.inputs))
 
     @property
     def code_version(self) -> str:
         return STAGES[self.stage].code_version
+
+    @property
+    def libraries(self) -> dict[str, str]:
+        return STAGES[self.stage].library_versions
 
     @property
     def input_keys(self) -> dict[str, str]:
@@ -70,14 +105,29 @@ class Node:
     def key(self) -> str:
         cached = self.__dict__.get("_key")
         if cached is None:
-            cached = content_key(self.stage, self.code_version, self.params, self.input_keys)
+            cached = content_key(
+                self.stage,
+                self.code_version,
+                self.params.model_dump(mode="json"),
+                self.input_keys,
+                self.libraries,
+            )
             object.__setattr__(self, "_key", cached)
         return cached
 
     def spec(self) -> NodeSpec:
         """The node without its upstream graph: what a worker needs to compute it."""
-        return NodeSpec(self.stage, self.cell, self.name, self.key, self.code_version,
-                        self.params, self.options, self.input_keys)  # fmt: skip
+        return NodeSpec(
+            self.stage,
+            self.cell,
+            self.name,
+            self.key,
+            self.code_version,
+            self.params,
+            self.options,
+            self.input_keys,
+            self.libraries,
+        )
 
 
 def _file_sha256(path: Path) -> str:
@@ -87,78 +137,152 @@ def _file_sha256(path: Path) -> str:
 def build_plan(cfg: StudyConfig) -> list[Node]:
     """Every node of the study, in an order where inputs come before their users."""
     nodes: list[Node] = []
-    reward = {"alpha": cfg.reward.alpha, "terminate_on_reference_end":
-              cfg.reward.terminate_on_reference_end}  # fmt: skip
-    run_opts = {"checkpoint_every": cfg.training.checkpoint_every,
-                "log_every": cfg.training.log_every}  # fmt: skip
-    report_entries: list[dict[str, Any]] = []
+    alpha, until_end = cfg.reward.alpha, cfg.reward.terminate_on_reference_end
+    run_opts = RunOptions(
+        checkpoint_every=cfg.training.checkpoint_every, log_every=cfg.training.log_every
+    )
+    experts: list[ExpertEntry] = []
+    cells: list[CellEntry] = []
     report_inputs: dict[str, Node] = {}
-    per_env: dict[str, dict[str, Node]] = {}
+    references: dict[str, Node] = {}
+    eval_seeds = list(cfg.evaluation.seeds)
 
     for env in cfg.envs:
         ex = cfg.expert(env)
         if ex.path is not None:
-            params = {"env": env, "source": "file", "sha256": _file_sha256(ex.path),
-                      "vecnormalize_sha256": _file_sha256(ex.vecnormalize)
-                      if ex.vecnormalize else None}  # fmt: skip
-            options = {"path": str(ex.path),
-                       "vecnormalize": str(ex.vecnormalize) if ex.vecnormalize else None}
+            params = ExpertParams(
+                env=env,
+                source="file",
+                sha256=_file_sha256(ex.path),
+                vecnormalize_sha256=_file_sha256(ex.vecnormalize) if ex.vecnormalize else None,
+            )
+            options = RunOptions(
+                path=str(ex.path), vecnormalize=str(ex.vecnormalize) if ex.vecnormalize else None
+            )
         else:
-            params = {"env": env, "source": "train", "budget": ex.budget, "seed": ex.seed,
-                      "ppo": ex.ppo.model_dump(), "normalize": ex.normalize,
-                      "norm_reward": ex.norm_reward}  # fmt: skip
-            options = dict(run_opts)
+            params = ExpertParams(
+                env=env,
+                source="train",
+                budget=ex.budget,
+                seed=ex.seed,
+                ppo=ex.ppo,
+                normalize=ex.normalize,
+                norm_reward=ex.norm_reward,
+            )
+            options = run_opts
         expert = Node("expert", env, f"expert {env}", params, {}, options)
-        ref = Node("reference", env, f"reference {env}",
-                   {"env": env, "seed": cfg.reference.seed, "length": cfg.reference.length},
-                   {"expert": expert})  # fmt: skip
+        ref = Node(
+            "reference",
+            env,
+            f"reference {env}",
+            ReferenceParams(env=env, seed=cfg.reference.seed, length=cfg.reference.length),
+            {"expert": expert},
+        )
         weights = cfg.weights(env)
-        eval_params = {"env": env, "eval_seeds": list(cfg.evaluation.seeds),
-                       "alpha": reward["alpha"], "weights": weights,
-                       "terminate_on_reference_end": reward["terminate_on_reference_end"]}
-        expert_eval = Node("evaluate", f"{env} | expert", f"evaluate {env} | expert",
-                           eval_params, {"expert": expert, "reference": ref})  # fmt: skip
-        sweep = Node("sweep", env, f"sweep {env}",
-                     {"env": env, "rules": list(cfg.sweep.rules),
-                      "rates": [float(p) for p in cfg.sweep.rates],
-                      "seeds": list(cfg.sweep.seeds), "alpha": reward["alpha"],
-                      "weights": weights},
-                     {"evaluation": expert_eval, "reference": ref})  # fmt: skip
+        expert_eval = Node(
+            "evaluate",
+            f"{env} | expert",
+            f"evaluate {env} | expert",
+            EvaluateParams(
+                env=env,
+                eval_seeds=eval_seeds,
+                alpha=alpha,
+                weights=weights,
+                terminate_on_reference_end=until_end,
+            ),
+            {"expert": expert, "reference": ref},
+        )
+        sweep = Node(
+            "sweep",
+            env,
+            f"sweep {env}",
+            SweepParams(
+                env=env,
+                rules=list(cfg.sweep.rules),
+                rates=[float(p) for p in cfg.sweep.rates],
+                seeds=list(cfg.sweep.seeds),
+                alpha=alpha,
+                weights=weights,
+            ),
+            {"evaluation": expert_eval, "reference": ref},
+        )
         nodes += [expert, ref, expert_eval, sweep]
-        per_env[env] = {"expert": expert, "reference": ref}
-        report_inputs.update({f"expert/{env}": expert, f"reference/{env}": ref,
-                              f"evaluate/{env} | expert": expert_eval, f"sweep/{env}": sweep})
-        report_entries.append({"kind": "expert", "env": env, "source": params["source"],
-                               "budget": params.get("budget")})  # fmt: skip
+        references[env] = ref
+        report_inputs |= {
+            f"expert/{env}": expert,
+            f"reference/{env}": ref,
+            f"evaluate/{env} | expert": expert_eval,
+            f"sweep/{env}": sweep,
+        }
+        experts.append(ExpertEntry(env=env, source=params.source, budget=params.budget))
 
     for cell in cfg.cells():
-        ref = per_env[cell.env]["reference"]
+        ref = references[cell.env]
         weights = cfg.weights(cell.env)
-        train = Node("train", cell.label, f"train {cell.label}",
-                     {"env": cell.env, "condition": cell.condition, "seed": cell.seed,
-                      "budget": cell.budget, "ppo": cell.ppo.model_dump(), "weights": weights,
-                      **reward},
-                     {"reference": ref}, {**run_opts, "label": cell.label})  # fmt: skip
-        ev = Node("evaluate", cell.label, f"evaluate {cell.label}",
-                  {"env": cell.env, "eval_seeds": list(cfg.evaluation.seeds),
-                   "alpha": reward["alpha"], "weights": weights,
-                   "terminate_on_reference_end": reward["terminate_on_reference_end"]},
-                  {"train": train, "reference": ref})  # fmt: skip
-        al = Node("align", cell.label, f"align {cell.label}",
-                  {"env": cell.env, "condition": cell.condition, "seed": cell.seed,
-                   "alpha": reward["alpha"], "weights": weights},
-                  {"evaluation": ev, "reference": ref})  # fmt: skip
+        train = Node(
+            "train",
+            cell.label,
+            f"train {cell.label}",
+            TrainParams(
+                env=cell.env,
+                condition=cell.condition,
+                seed=cell.seed,
+                budget=cell.budget,
+                ppo=cell.ppo,
+                weights=weights,
+                alpha=alpha,
+                terminate_on_reference_end=until_end,
+            ),
+            {"reference": ref},
+            run_opts.model_copy(update={"label": cell.label}),
+        )
+        ev = Node(
+            "evaluate",
+            cell.label,
+            f"evaluate {cell.label}",
+            EvaluateParams(
+                env=cell.env,
+                eval_seeds=eval_seeds,
+                alpha=alpha,
+                weights=weights,
+                terminate_on_reference_end=until_end,
+            ),
+            {"train": train, "reference": ref},
+        )
+        al = Node(
+            "align",
+            cell.label,
+            f"align {cell.label}",
+            AlignParams(
+                env=cell.env,
+                condition=cell.condition,
+                seed=cell.seed,
+                alpha=alpha,
+                weights=weights,
+            ),
+            {"evaluation": ev, "reference": ref},
+        )
         nodes += [train, ev, al]
-        report_inputs.update({f"evaluate/{cell.label}": ev, f"align/{cell.label}": al})
-        report_entries.append({"kind": "cell", "label": cell.label, "group": cell.group,
-                               "env": cell.env, "condition": cell.condition,
-                               "seed": cell.seed, "budget": cell.budget})  # fmt: skip
+        report_inputs |= {f"evaluate/{cell.label}": ev, f"align/{cell.label}": al}
+        cells.append(
+            CellEntry(
+                label=cell.label,
+                group=cell.group,
+                env=cell.env,
+                condition=cell.condition,
+                seed=cell.seed,
+                budget=cell.budget,
+            )
+        )
 
-    nodes.append(Node("report", cfg.name, f"report {cfg.name}",
-                      {"study": cfg.name, "entries": report_entries,
-                       "reference_length": cfg.reference.length,
-                       "eval_episodes": len(cfg.evaluation.seeds)},
-                      report_inputs))  # fmt: skip
+    report = ReportParams(
+        study=cfg.name,
+        experts=experts,
+        cells=cells,
+        reference_length=cfg.reference.length,
+        eval_episodes=len(cfg.evaluation.seeds),
+    )
+    nodes.append(Node("report", cfg.name, f"report {cfg.name}", report, report_inputs))
     return nodes
 
 
@@ -171,8 +295,14 @@ class Decision:
     reasons: tuple[str, ...] = ()
 
     def to_dict(self) -> dict[str, Any]:
-        return {"stage": self.node.stage, "cell": self.node.cell, "name": self.node.name,
-                "key": self.node.key, "status": self.status, "reasons": list(self.reasons)}
+        return {
+            "stage": self.node.stage,
+            "cell": self.node.cell,
+            "name": self.node.name,
+            "key": self.node.key,
+            "status": self.status,
+            "reasons": list(self.reasons),
+        }
 
 
 def _previous(
@@ -196,6 +326,27 @@ def _previous(
             if old is None or manifest.data.get("created", "") > old.data.get("created", ""):
                 newest[ident] = manifest
     return newest
+
+
+def _changes(old: Manifest, node: Node) -> list[str]:
+    """Why ``node`` differs from ``old``, the newest artifact of its cell."""
+    if old.data.get("code_scheme") != SCHEME:  # every key of the older scheme differs
+        return ["code version scheme changed"]
+    reasons = []
+    if old.data.get("code_version") != node.code_version:
+        reasons.append("code changed")
+    was = old.data.get("libraries", {})
+    for name, version in sorted(node.libraries.items()):
+        if was.get(name) != version:
+            reasons.append(f"library changed: {name} {was.get(name)} -> {version}")
+    params = node.params.model_dump(mode="json")
+    changed = sorted(k for k in old.params.keys() | params if old.params.get(k) != params.get(k))
+    if changed:
+        reasons.append(f"parameters changed: {', '.join(changed)}")
+    moved = sorted(r for r, k in node.input_keys.items() if old.inputs.get(r) != k)
+    if moved:
+        reasons.append(f"input changed: {', '.join(moved)}")
+    return reasons
 
 
 def decide(nodes: list[Node], store: ArtifactStore, verify: bool = False) -> list[Decision]:
@@ -230,17 +381,7 @@ def decide(nodes: list[Node], store: ArtifactStore, verify: bool = False) -> lis
             if old is None:
                 reasons.append("new")
             else:
-                if old.data.get("code_version") != node.code_version:
-                    reasons.append("code changed")
-                changed = sorted(k for k in {**old.params, **node.params}
-                                 if old.params.get(k) != node.params.get(k))  # fmt: skip
-                if changed:
-                    reasons.append(f"parameters changed: {', '.join(changed)}")
-                moved = sorted(r for r, k in node.input_keys.items() if old.inputs.get(r) != k)
-                if moved:
-                    reasons.append(f"input changed: {', '.join(moved)}")
-                if not reasons:
-                    reasons.append("new")
+                reasons += _changes(old, node) or ["new"]
         runs.add(id(node))
         out.append(Decision(node, "run", tuple(reasons)))
     return out

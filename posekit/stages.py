@@ -1,94 +1,117 @@
-"""The study's stages: what each node of the DAG computes, and the code version of each.
+"""The study's stages: what each node of the DAG computes, declared once in :data:`STAGES`.
 
-A stage function takes the node's parameters, its resolved inputs (artifact keys by role)
-and the store, and writes one artifact. It knows nothing of Prefect: ``tasks/`` wraps each
-in a Prefect task. A stage's code version is the sha256 of its own function's source and of
-the source files of the posekit modules it declares, so editing a posekit function
-invalidates exactly the stages whose modules contain it.
+A stage function takes the node's typed parameters (:mod:`posekit.params`), its resolved
+inputs (artifact keys by role), the store, a writer for its artifact and the run-only
+options, and returns a small summary. It knows nothing of Prefect: ``tasks/`` builds one
+Prefect task per entry of :data:`STAGES`. A stage's code version is derived from the code
+its function can reach (:mod:`posekit.codeversion`); the versions of the libraries that
+change its numbers are part of its nodes' keys too (:attr:`Stage.libraries`).
+
+Heavy libraries (torch, stable-baselines3, scipy, matplotlib) are imported inside the stage
+functions, so planning a study and answering cached nodes never import them.
 """
 
 from __future__ import annotations
 
-import hashlib
-import importlib
-import inspect
 import shutil
-import zipfile
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from functools import cached_property
-from pathlib import Path
+from functools import cache, cached_property
+from importlib import metadata
 from typing import Any
 
 import gymnasium as gym
 import numpy as np
 import pandas as pd
 
-import posekit
-from posekit import corruption as corruption_pkg
-from posekit import (
-    evaluation,
-    policy,
-    reference,
-    rollout,
-    wrappers,
-)
+from posekit import corruption, evaluation, policy, reference, rollout, wrappers
+from posekit.codeversion import SCHEME, code_version
 from posekit.errors import PosekitError
+from posekit.params import (
+    AlignParams,
+    EvaluateParams,
+    ExpertParams,
+    ReferenceParams,
+    ReportParams,
+    RunOptions,
+    StageParams,
+    SweepParams,
+    TrainParams,
+)
 from posekit.store import ArtifactStore, ArtifactWriter, drop_partial_checkpoints
 
-__all__ = ["Stage", "STAGES", "load_reference", "load_policy", "load_rollout"]
+__all__ = [
+    "Stage",
+    "STAGES",
+    "NodeSpec",
+    "execute",
+    "load_reference",
+    "load_policy",
+    "load_rollout",
+    "library_versions",
+]
+
+StageFn = Callable[[Any, dict[str, str], ArtifactStore, ArtifactWriter, RunOptions], dict]
+
+#: libraries whose versions change what the simulator, PPO and the rollouts give
+SIMULATION = ("mujoco", "gymnasium", "stable-baselines3", "torch", "numpy")
 
 
-class _Deferred:
-    """A module imported on first use: ``training.train_ppo`` imports ``posekit.training``.
-
-    Planning a study and answering cached nodes need each stage's code version, which is
-    read from source files, not torch, scipy or matplotlib: the modules that import them are
-    imported (thread-safely, by importlib) only when a stage computes.
-    """
-
-    def __init__(self, name: str) -> None:
-        self._name = name
-
-    def __getattr__(self, attr: str) -> Any:
-        return getattr(importlib.import_module(self._name), attr)
+@cache
+def _installed(distribution: str) -> str:
+    return metadata.version(distribution)
 
 
-training = _Deferred("posekit.training")  # torch, stable-baselines3
-alignment = _Deferred("posekit.alignment")  # scipy
-report = _Deferred("posekit.report")  # matplotlib
-
-StageFn = Callable[[dict[str, Any], dict[str, str], ArtifactStore, ArtifactWriter], dict[str, Any]]
-
-_CORRUPTION = tuple(f"posekit.corruption.{m}"
-                    for m in ("base", "jitter", "dropout", "burst", "bias", "confidence", "text"))
+def library_versions(libraries: tuple[str, ...]) -> dict[str, str]:
+    """Installed versions of ``libraries`` (distribution names), read without importing them."""
+    return {name: _installed(name) for name in libraries}
 
 
 @dataclass(frozen=True)
 class Stage:
-    """A kind of node: its function and the posekit modules whose source is its code version.
+    """A kind of node.
 
-    :param modules: dotted names of posekit modules (``posekit.training``)
+    :param run: computes one node's artifact
+    :param params: the model of its parameters (what its keys hash)
+    :param inputs: its input roles; ``a|b`` is one of the two. Empty for the report, whose
+        roles follow from its parameters (``ReportParams.input_roles``)
+    :param libraries: distributions whose versions change its numbers (in its keys)
     """
 
     name: str
     run: StageFn
-    modules: tuple[str, ...] = field(default=())
+    params: type[StageParams]
+    inputs: tuple[str, ...] = ()
+    libraries: tuple[str, ...] = field(default=())
 
     @cached_property
     def code_version(self) -> str:
-        digest = hashlib.sha256(inspect.getsource(self.run).encode())
-        for name in sorted(self.modules):
-            digest.update(name.encode())
-            digest.update(_source(name).encode())
-        return digest.hexdigest()[:16]
+        return code_version(self.run.__module__, self.run.__name__)
 
+    @property
+    def library_versions(self) -> dict[str, str]:
+        return library_versions(self.libraries)
 
-def _source(module: str) -> str:
-    """The source file of posekit module ``module``, read without importing it."""
-    root = Path(posekit.__file__).parent
-    path = root.joinpath(*module.split(".")[1:]).with_suffix(".py")
-    return path.read_text(encoding="utf-8")
+    def check(self, name: str, params: StageParams, roles: set[str]) -> None:
+        """Raise :class:`PosekitError` unless ``params`` and the input ``roles`` fit."""
+        if not isinstance(params, self.params):
+            raise PosekitError(
+                f"{name}: {self.name} takes {self.params.__name__}, got {type(params).__name__}"
+            )
+        if isinstance(params, ReportParams):
+            expected = params.input_roles()
+            if roles != expected:
+                missing, extra = sorted(expected - roles), sorted(roles - expected)
+                raise PosekitError(f"{name}: inputs missing {missing}, unexpected {extra}")
+            return
+        wanted = [role.split("|") for role in self.inputs]
+        unknown = roles - {r for options in wanted for r in options}
+        bad = [options for options in wanted if len(set(options) & roles) != 1]
+        if unknown or bad:
+            raise PosekitError(
+                f"{name}: {self.name} takes inputs {', '.join(self.inputs)}; "
+                f"got {', '.join(sorted(roles)) or 'none'}"
+            )
 
 
 def _make_env(env_id: str) -> gym.Env:
@@ -141,189 +164,243 @@ def load_rollout(store: ArtifactStore, key: str) -> rollout.Rollout:
 
 
 # -- stage functions ---------------------------------------------------------------------
-def run_expert(params, inputs, store, out):
+Inputs = dict[str, str]
+
+
+def run_expert(
+    params: ExpertParams,
+    inputs: Inputs,
+    store: ArtifactStore,
+    out: ArtifactWriter,
+    options: RunOptions,
+) -> dict[str, Any]:
     """Train a default-reward PPO expert, or import a user's SB3 zip."""
-    env_id = params["env"]
-    if params["source"] == "file":
-        shutil.copyfile(params["path"], out.file("model.zip"))
-        if params.get("vecnormalize"):
-            shutil.copyfile(params["vecnormalize"], out.file("vecnormalize.pkl"))
+    if params.source == "file":
+        if options.path is None:
+            raise PosekitError(f"expert {params.env}: a file expert needs its path")
+        shutil.copyfile(options.path, out.file("model.zip"))
+        if options.vecnormalize:
+            shutil.copyfile(options.vecnormalize, out.file("vecnormalize.pkl"))
         return {"source": "file", "budget": None}
+    from posekit import training
+
+    assert params.budget is not None and params.seed is not None and params.ppo is not None
+    env_id = params.env
     result = training.train_ppo(
         lambda: _make_env(env_id),
-        params["budget"],
-        params["seed"],
-        _sb3_kwargs(params["ppo"]),
-        normalize=params["normalize"],
-        norm_reward=params["norm_reward"],
+        params.budget,
+        params.seed,
+        params.ppo.sb3_kwargs(),
+        normalize=params.normalize,
+        norm_reward=params.norm_reward,
         checkpoint_dir=store.checkpoint_dir("expert", out.key),
-        checkpoint_every=params["checkpoint_every"],
-        log_every=params["log_every"],
+        checkpoint_every=options.checkpoint_every,
+        log_every=options.log_every,
         label=f"expert {env_id}",
     )
     result.model.save(out.file("model.zip"))
     if result.vecnormalize is not None:
         result.vecnormalize.save(str(out.file("vecnormalize.pkl")))
-    return {"source": "trained", "budget": params["budget"], "resumed_from": result.resumed_from,
-            "num_timesteps": int(result.model.num_timesteps)}  # fmt: skip
+    return {
+        "source": "trained",
+        "budget": params.budget,
+        "resumed_from": result.resumed_from,
+        "num_timesteps": int(result.model.num_timesteps),
+    }
 
 
-def run_reference(params, inputs, store, out):
+def run_reference(
+    params: ReferenceParams,
+    inputs: Inputs,
+    store: ArtifactStore,
+    out: ArtifactWriter,
+    options: RunOptions,
+) -> dict[str, Any]:
     """Roll the expert out deterministically and record the reference frames."""
     expert = load_policy(store, "expert", inputs["expert"])
-    ref = reference.collect_reference(
-        _make_env(params["env"]), expert, params["seed"], params["length"]
-    )
+    ref = reference.collect_reference(_make_env(params.env), expert, params.seed, params.length)
     out.write_table("keypoints", ref.keypoint_table())
     out.write_table("frames", ref.frame_table())
-    return {"length": ref.length, "requested_length": params["length"],
-            "env_return": ref.env_return, "terminated": ref.terminated}  # fmt: skip
+    return {
+        "length": ref.length,
+        "requested_length": params.length,
+        "env_return": ref.env_return,
+        "terminated": ref.terminated,
+    }
 
 
-def run_train(params, inputs, store, out):
+def run_train(
+    params: TrainParams,
+    inputs: Inputs,
+    store: ArtifactStore,
+    out: ArtifactWriter,
+    options: RunOptions,
+) -> dict[str, Any]:
     """Train PPO on the (corrupted) pose reward of one cell."""
+    from posekit import training
+
     ref = load_reference(store, inputs["reference"])
-    condition = corruption_pkg.parse(params["condition"])
+    condition = corruption.parse(params.condition)
 
     def make_env() -> gym.Env:
         return wrappers.PoseRewardWrapper(
-            _make_env(params["env"]), ref, condition, alpha=params["alpha"],
-            weights=params["weights"], seed=params["seed"],
-            terminate_on_reference_end=params["terminate_on_reference_end"],
-        )  # fmt: skip
+            _make_env(params.env),
+            ref,
+            condition,
+            alpha=params.alpha,
+            weights=params.weights,
+            seed=params.seed,
+            terminate_on_reference_end=params.terminate_on_reference_end,
+        )
 
     result = training.train_ppo(
         make_env,
-        params["budget"],
-        params["seed"],
-        _sb3_kwargs(params["ppo"]),
+        params.budget,
+        params.seed,
+        params.ppo.sb3_kwargs(),
         checkpoint_dir=store.checkpoint_dir("train", out.key),
-        checkpoint_every=params["checkpoint_every"],
-        log_every=params["log_every"],
-        label=params["label"],
+        checkpoint_every=options.checkpoint_every,
+        log_every=options.log_every,
+        label=options.label,
     )
-    params_ok = all(np.isfinite(p.detach().numpy()).all() for p in result.model.policy.parameters())
-    if not params_ok:
-        raise PosekitError(f"training of {params['label']} diverged: NaN in policy parameters")
+    finite = all(np.isfinite(p.detach().numpy()).all() for p in result.model.policy.parameters())
+    if not finite:
+        raise PosekitError(f"training of {options.label} diverged: NaN in policy parameters")
     result.model.save(out.file("model.zip"))
     return {"resumed_from": result.resumed_from, "num_timesteps": int(result.model.num_timesteps)}
 
 
-def run_evaluate(params, inputs, store, out):
+def run_evaluate(
+    params: EvaluateParams,
+    inputs: Inputs,
+    store: ArtifactStore,
+    out: ArtifactWriter,
+    options: RunOptions,
+) -> dict[str, Any]:
     """Deterministic clean episodes of a policy; per-episode metrics and per-step keypoints."""
     ref = load_reference(store, inputs["reference"])
     stage = "expert" if "expert" in inputs else "train"
     pol = load_policy(store, stage, inputs[stage])
-    env_id = params["env"]
+    env_id = params.env
     played = rollout.rollout(
-        lambda: _make_env(env_id), pol, ref, params["eval_seeds"],
-        params["terminate_on_reference_end"],
-    )  # fmt: skip
-    metrics = evaluation.episode_metrics(played, ref, params["alpha"], params["weights"])
+        lambda: _make_env(env_id), pol, ref, params.eval_seeds, params.terminate_on_reference_end
+    )
+    metrics = evaluation.episode_metrics(played, ref, params.alpha, params.weights)
     out.write_table("episodes", metrics)
     out.write_table("keypoints", played.to_table())
     out.write_table("steps", played.step_table())
     k = played.initial.shape[1]
     initial = pd.DataFrame(
-        {"episode": np.repeat(np.arange(played.num_episodes), k),
-         "x": played.initial[:, :, 0].ravel(), "z": played.initial[:, :, 1].ravel()}
-    )  # fmt: skip
+        {
+            "episode": np.repeat(np.arange(played.num_episodes), k),
+            "x": played.initial[:, :, 0].ravel(),
+            "z": played.initial[:, :, 1].ravel(),
+        }
+    )
     out.write_table("initial", initial)
     return {m: float(metrics[m].mean()) for m in evaluation.METRICS}
 
 
-def run_align(params, inputs, store, out):
+def run_align(
+    params: AlignParams,
+    inputs: Inputs,
+    store: ArtifactStore,
+    out: ArtifactWriter,
+    options: RunOptions,
+) -> dict[str, Any]:
     """Clean vs corrupted reward on the policy's own clean evaluation states."""
+    from posekit import alignment
+
     ref = load_reference(store, inputs["reference"])
     played = load_rollout(store, inputs["evaluation"])
-    metrics = alignment.alignment(
-        played, ref, corruption_pkg.parse(params["condition"]), params["seed"],
-        params["alpha"], params["weights"],
-    )  # fmt: skip
+    condition = corruption.parse(params.condition)
+    metrics = alignment.alignment(played, ref, condition, params.seed, params.alpha, params.weights)
     out.write_table("alignment", pd.DataFrame([metrics]))
     return metrics
 
 
-def run_sweep(params, inputs, store, out):
+def run_sweep(
+    params: SweepParams,
+    inputs: Inputs,
+    store: ArtifactStore,
+    out: ArtifactWriter,
+    options: RunOptions,
+) -> dict[str, Any]:
     """The dropout sweep on the expert's own clean evaluation states."""
+    from posekit import alignment
+
     ref = load_reference(store, inputs["reference"])
     played = load_rollout(store, inputs["evaluation"])
     table = alignment.dropout_sweep(
-        played, ref, params["rules"], params["rates"], params["seeds"],
-        params["alpha"], params["weights"],
-    )  # fmt: skip
+        played, ref, params.rules, params.rates, params.seeds, params.alpha, params.weights
+    )
     out.write_table("sweep", table)
     return {"rows": len(table)}
 
 
-def run_report(params, inputs, store, out):
+def run_report(
+    params: ReportParams,
+    inputs: Inputs,
+    store: ArtifactStore,
+    out: ArtifactWriter,
+    options: RunOptions,
+) -> dict[str, Any]:
     """Tables, figures, Markdown and HTML of the whole study."""
+    from posekit import report
+
     built = report.build_report(params, inputs, store)
     for name, table in built.tables.items():
         out.write_table(name, table)
         table.to_csv(out.file(f"{name}.csv"), index=False)
     for name, figure in built.figures.items():
-        figure.savefig(out.file(f"{name}.png"), dpi=120, bbox_inches="tight",
-                       metadata={"Software": None})  # fmt: skip
+        figure.savefig(
+            out.file(f"{name}.png"), dpi=120, bbox_inches="tight", metadata={"Software": None}
+        )
     out.file("report.md").write_text(built.markdown)
     out.file("report.html").write_text(report.to_html(built, out.folder))
     report.close_figures(built)
     return {"tables": sorted(built.tables), "figures": sorted(built.figures)}
 
 
-def _names(*modules: str) -> tuple[str, ...]:
-    return tuple(f"posekit.{m}" for m in modules)
-
-
-def _sb3_kwargs(ppo: dict[str, Any]) -> dict[str, Any]:
-    from posekit.config import PPOConfig
-
-    return PPOConfig(**ppo).sb3_kwargs()
-
-
+#: every stage, declared once: the plan, the Prefect tasks and the docs derive from this
 STAGES: dict[str, Stage] = {
     s.name: s
     for s in (
-        Stage("expert", run_expert, _names("training")),
-        Stage("reference", run_reference, _names("reference", "keypoints", "policy")),
-        Stage("train", run_train,
-              _names("training", "wrappers", "reward", "keypoints") + _CORRUPTION),
-        Stage("evaluate", run_evaluate,
-              _names("rollout", "evaluation", "wrappers", "reward", "keypoints", "policy")),
-        Stage("align", run_align, _names("alignment", "reward", "keypoints") + _CORRUPTION),
-        Stage("sweep", run_sweep, _names("alignment", "reward", "keypoints") + _CORRUPTION),
-        Stage("report", run_report, _names("report", "evaluation")),
+        Stage("expert", run_expert, ExpertParams, (), SIMULATION),
+        Stage("reference", run_reference, ReferenceParams, ("expert",), SIMULATION),
+        Stage("train", run_train, TrainParams, ("reference",), SIMULATION),
+        Stage("evaluate", run_evaluate, EvaluateParams, ("expert|train", "reference"), SIMULATION),
+        Stage("align", run_align, AlignParams, ("evaluation", "reference"), ("numpy", "scipy")),
+        Stage("sweep", run_sweep, SweepParams, ("evaluation", "reference"), ("numpy", "scipy")),
+        Stage("report", run_report, ReportParams, (), ("numpy", "pandas", "scipy", "matplotlib")),
     )
 }
 
 
-def is_sb3_zip(path: Path) -> bool:
-    """Whether ``path`` looks like an SB3 save (a zip with ``data`` and ``policy.pth``)."""
-    if not zipfile.is_zipfile(path):
-        return False
-    with zipfile.ZipFile(path) as z:
-        return {"data", "policy.pth"} <= set(z.namelist())
-
-
 @dataclass(frozen=True)
 class NodeSpec:
-    """Everything a worker needs to compute one node (a plan node without its upstream graph)."""
+    """Everything a worker needs to compute one node (a plan node without its upstream graph).
+
+    :param libraries: the library versions its key was made with
+    """
 
     stage: str
     cell: str
     name: str
     key: str
     code_version: str
-    params: dict[str, Any]
-    options: dict[str, Any]
+    params: StageParams
+    options: RunOptions
     inputs: dict[str, str]
+    libraries: dict[str, str]
 
 
 def execute(spec: NodeSpec, store: ArtifactStore) -> dict[str, Any]:
     """Compute one node and commit its artifact; returns the stage's summary.
 
-    Refuses to run on a code version other than the one the node was planned with (a worker
-    on different code would store results under a key that does not describe them).
+    Refuses to run on a code version or library versions other than the ones the node was
+    planned with (a worker on different code would store results under a key that does not
+    describe them).
     """
     stage = STAGES[spec.stage]
     if stage.code_version != spec.code_version:
@@ -331,17 +408,24 @@ def execute(spec: NodeSpec, store: ArtifactStore) -> dict[str, Any]:
             f"{spec.name}: planned with {spec.stage} code {spec.code_version}, but this worker "
             f"runs {stage.code_version}; run the same posekit version everywhere"
         )
+    if stage.library_versions != spec.libraries:
+        raise PosekitError(
+            f"{spec.name}: planned with {spec.libraries}, but this worker has "
+            f"{stage.library_versions}; install the same versions everywhere"
+        )
     # a run killed while saving a checkpoint left it half-written: never resume from that
     drop_partial_checkpoints(store.checkpoint_dir(spec.stage, spec.key))
     with store.writer(spec.stage, spec.key) as out:
-        summary = stage.run(spec.params | spec.options, spec.inputs, store, out)
+        summary = stage.run(spec.params, spec.inputs, store, out, spec.options)
         out.commit(
             cell=spec.cell,
             name=spec.name,
-            params=spec.params,
+            params=spec.params.model_dump(mode="json"),
             inputs=spec.inputs,
             code_version=spec.code_version,
-            seed=spec.params.get("seed"),
+            code_scheme=SCHEME,
+            libraries=spec.libraries,
+            seed=getattr(spec.params, "seed", None),
             summary=summary,
         )
     shutil.rmtree(store.checkpoint_dir(spec.stage, spec.key), ignore_errors=True)

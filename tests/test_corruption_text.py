@@ -82,8 +82,9 @@ def test_text_forms():
     [
         ("", r"empty condition; write 'clean'"),
         ("   ", r"empty condition"),
-        ("dropout-mean p=0.3", r"unknown corruption 'dropout-mean'.*known: clean, jitter, "
-                               r"confidence, dropout-zero, dropout-hold, dropout-masked, burst"),
+        ("dropout-mean p=0.3", r"unknown corruption 'dropout-mean'.*known: clean, bias-feet, "
+                               r"bias-arms, burst-zero, burst-hold, burst-masked, confidence, "
+                               r"dropout-zero, dropout-hold, dropout-masked, jitter$"),
         ("bias-hands b=0.1", r"unknown corruption 'bias-hands'.*bias-feet, bias-arms"),
         ("clean + jitter sigma=0.1", r"unknown corruption 'clean'"),
         ("jitter", r"jitter in 'jitter' needs sigma=NUMBER"),

@@ -5,9 +5,17 @@ Example:
     >>> c = parse("jitter sigma=0.05 + dropout-masked p=0.3")
     >>> [part.name for part in c.parts]
     ['jitter', 'dropout-masked']
+
+A family is registered by defining it: a module of this package that defines a subclass of
+:class:`Corruption` with a ``family`` is imported here by discovery, and the class registers
+itself in :data:`FAMILIES`, which the parser looks names up in.
 """
 
+import importlib
+import pkgutil
+
 from posekit.corruption.base import (
+    FAMILIES,
     Clean,
     Composite,
     Corruption,
@@ -20,7 +28,10 @@ from posekit.corruption.burst import BurstDropout
 from posekit.corruption.confidence import ConfidenceWeighting
 from posekit.corruption.dropout import RULES, Dropout
 from posekit.corruption.jitter import Jitter
-from posekit.corruption.text import parse
+from posekit.corruption.text import known_names, parse
+
+for _module in pkgutil.iter_modules(__path__):
+    importlib.import_module(f"{__name__}.{_module.name}")
 
 __all__ = [
     "Bias",
@@ -31,10 +42,12 @@ __all__ = [
     "Corruption",
     "CorruptionEpisode",
     "Dropout",
+    "FAMILIES",
     "GROUPS",
     "Jitter",
     "Observed",
     "RULES",
     "compose",
+    "known_names",
     "parse",
 ]

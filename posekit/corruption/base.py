@@ -23,6 +23,7 @@ from posekit.errors import PosekitError
 from posekit.keypoints import KeypointSpec
 
 __all__ = [
+    "FAMILIES",
     "Corruption",
     "CorruptionEpisode",
     "DrawBuffer",
@@ -30,6 +31,8 @@ __all__ = [
     "Clean",
     "Composite",
     "compose",
+    "rng_state",
+    "set_rng_state",
 ]
 
 
@@ -59,21 +62,66 @@ class CorruptionEpisode(ABC):
             chunk = chunk[None]
         return self(Observed(chunk, None))
 
+    def get_state(self) -> dict:
+        """Everything that decides the episode's next outputs (generators, memory), copied.
+
+        :meth:`set_state` on an episode started from the same corruption and spec (with any
+        generator and initial keypoints) makes it continue exactly as this one would. A
+        training checkpoint stores it (:mod:`posekit.checkpoint`).
+        """
+        raise PosekitError(
+            f"{type(self).__name__} has no get_state(): a run using it cannot be checkpointed"
+        )
+
+    def set_state(self, state: dict) -> None:
+        """Continue from a state :meth:`get_state` returned (see there)."""
+        raise PosekitError(
+            f"{type(self).__name__} has no set_state(): a run using it cannot be resumed"
+        )
+
+
+def rng_state(rng: np.random.Generator) -> dict:
+    """A generator's full state (bit generator and buffered bits), for a checkpoint."""
+    return rng.bit_generator.state
+
+
+def set_rng_state(rng: np.random.Generator, state: dict) -> None:
+    """Put ``rng`` back in a state :func:`rng_state` returned."""
+    rng.bit_generator.state = state
+
+
+#: every corruption family by its text name; a subclass of :class:`Corruption` that sets
+#: ``family`` registers itself here on definition, and :func:`posekit.corruption.parse` reads it
+FAMILIES: dict[str, type[Corruption]] = {}
+
 
 class Corruption(ABC):
     """Base of every corruption model. Subclasses are frozen dataclasses.
 
-    ``name`` is the first word of the text form; the dataclass fields other than those named
-    in ``name_fields`` are written as ``key=value`` after it, in declaration order.
+    A family sets ``family``, the first word of its text form, and registers itself by being
+    defined; a field named in ``variants`` is written into that word (``dropout-zero``), the
+    other fields are numbers written as ``key=value`` after it, in declaration order.
     """
 
-    #: fields encoded in the name (``dropout-zero``) rather than as ``key=value``
-    name_fields: ClassVar[tuple[str, ...]] = ()
+    #: the family's name in text forms (empty: not a family of its own)
+    family: ClassVar[str] = ""
+    #: at most one field encoded in the name, with its allowed values
+    variants: ClassVar[dict[str, tuple[str, ...]]] = {}
+
+    def __init_subclass__(cls, **kwargs: object) -> None:
+        super().__init_subclass__(**kwargs)
+        if "family" not in cls.__dict__:
+            return
+        if cls.family in FAMILIES:
+            raise TypeError(f"corruption family {cls.family!r} is defined twice")
+        if len(cls.variants) > 1:
+            raise TypeError(f"{cls.__name__}: at most one field may be encoded in the name")
+        FAMILIES[cls.family] = cls
 
     @property
-    @abstractmethod
     def name(self) -> str:
         """First word of the text form, e.g. ``jitter`` or ``dropout-zero``."""
+        return "-".join([self.family, *(str(getattr(self, f)) for f in self.variants)])
 
     @abstractmethod
     def start(
@@ -94,7 +142,7 @@ class Corruption(ABC):
         params = [
             f"{f.name}={_format_number(getattr(self, f.name))}"
             for f in fields(self)  # type: ignore[arg-type]
-            if f.name not in self.name_fields
+            if f.name not in self.variants
         ]
         return " ".join([self.name, *params])
 
@@ -131,6 +179,12 @@ class _Identity(CorruptionEpisode):
     def __call__(self, observed: Observed) -> Observed:
         return observed
 
+    def get_state(self) -> dict:
+        return {}
+
+    def set_state(self, state: dict) -> None:
+        pass
+
 
 @dataclass(frozen=True)
 class Clean(Corruption):
@@ -161,6 +215,13 @@ class _Chain(CorruptionEpisode):
         for episode in self._episodes:
             observed = episode(observed)
         return observed
+
+    def get_state(self) -> dict:
+        return {"parts": [episode.get_state() for episode in self._episodes]}
+
+    def set_state(self, state: dict) -> None:
+        for episode, part in zip(self._episodes, state["parts"], strict=True):
+            episode.set_state(part)
 
 
 @dataclass(frozen=True)
@@ -255,3 +316,15 @@ class DrawBuffer:
             self._values, start = values, 0
         self._next = start + n
         return values[start : start + n]
+
+    def get_state(self) -> dict:
+        """The values drawn ahead and the position in them (the generator is its owner's)."""
+        values = None if self._values is None else self._values.copy()
+        return {"values": values, "next": self._next, "block": self._block}
+
+    def set_state(self, state: dict) -> None:
+        values = state["values"]
+        if values is not None:
+            values = np.array(values)
+            values.flags.writeable = False
+        self._values, self._next, self._block = values, int(state["next"]), int(state["block"])

@@ -28,9 +28,11 @@ class Bias(Corruption):
         'bias-feet b=0.05'
     """
 
+    family: ClassVar[str] = "bias"
+    variants: ClassVar[dict[str, tuple[str, ...]]] = {"group": GROUPS}
+
     b: float
     group: str = "feet"
-    name_fields: ClassVar[tuple[str, ...]] = ("group",)
 
     def __post_init__(self) -> None:
         _check_finite("bias b", self.b)
@@ -38,10 +40,6 @@ class Bias(Corruption):
             raise PosekitError(
                 f"unknown keypoint group {self.group!r}; groups are {', '.join(GROUPS)}"
             )
-
-    @property
-    def name(self) -> str:
-        return f"bias-{self.group}"
 
     def check(self, spec) -> None:
         spec.group_indices(self.group)
@@ -58,3 +56,9 @@ class _BiasEpisode(CorruptionEpisode):
 
     def __call__(self, observed: Observed) -> Observed:
         return Observed(observed.keypoints + self.offset, observed.confidence)
+
+    def get_state(self) -> dict:
+        return {"offset": self.offset.copy()}
+
+    def set_state(self, state: dict) -> None:
+        self.offset = np.array(state["offset"], dtype=float)

@@ -18,8 +18,15 @@ from typing import ClassVar
 
 import numpy as np
 
-from posekit.corruption.base import Corruption, CorruptionEpisode, Observed, check_probability
-from posekit.corruption.dropout import apply_missing, check_rule
+from posekit.corruption.base import (
+    Corruption,
+    CorruptionEpisode,
+    Observed,
+    check_probability,
+    rng_state,
+    set_rng_state,
+)
+from posekit.corruption.dropout import RULES, apply_missing, check_rule
 from posekit.errors import PosekitError
 
 __all__ = ["BurstDropout"]
@@ -38,10 +45,12 @@ class BurstDropout(Corruption):
         'burst-masked p=0.3 length=5.0'
     """
 
+    family: ClassVar[str] = "burst"
+    variants: ClassVar[dict[str, tuple[str, ...]]] = {"rule": RULES}
+
     p: float
     length: float
     rule: str = "zero"
-    name_fields: ClassVar[tuple[str, ...]] = ("rule",)
 
     def __post_init__(self) -> None:
         check_probability("burst p", self.p, below_one=True)
@@ -67,10 +76,6 @@ class BurstDropout(Corruption):
         """P(missing -> visible) per step."""
         return 1.0 / self.length
 
-    @property
-    def name(self) -> str:
-        return f"burst-{self.rule}"
-
     def start(self, spec, rng, initial) -> CorruptionEpisode:
         missing = rng.random(spec.num_keypoints) < self.p
         return _BurstEpisode(self, rng, np.array(initial, dtype=float), missing)
@@ -91,3 +96,12 @@ class _BurstEpisode(CorruptionEpisode):
         self.state = state
         out, self.memory = apply_missing(observed, missing, self.model.rule, self.memory)
         return out
+
+    def get_state(self) -> dict:
+        return {"rng": rng_state(self.rng), "memory": self.memory.copy(),
+                "missing": np.array(self.state, dtype=bool)}  # fmt: skip
+
+    def set_state(self, state: dict) -> None:
+        set_rng_state(self.rng, state["rng"])
+        self.memory = np.array(state["memory"], dtype=float)
+        self.state = np.array(state["missing"], dtype=bool)

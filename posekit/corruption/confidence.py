@@ -9,6 +9,7 @@ Model (our choice; SPEC leaves it open): at every step each keypoint draws a con
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import ClassVar
 
 from posekit.corruption.base import (
     Corruption,
@@ -16,6 +17,8 @@ from posekit.corruption.base import (
     Observed,
     check_non_negative,
     merge_confidence,
+    rng_state,
+    set_rng_state,
 )
 
 __all__ = ["ConfidenceWeighting"]
@@ -32,14 +35,12 @@ class ConfidenceWeighting(Corruption):
         'confidence sigma=0.1'
     """
 
+    family: ClassVar[str] = "confidence"
+
     sigma: float
 
     def __post_init__(self) -> None:
         check_non_negative("confidence sigma", self.sigma)
-
-    @property
-    def name(self) -> str:
-        return "confidence"
 
     def start(self, spec, rng, initial) -> CorruptionEpisode:
         conf_rng, noise_rng = rng.spawn(2)
@@ -55,3 +56,10 @@ class _ConfidenceEpisode(CorruptionEpisode):
         c = self.conf_rng.random(p.shape[:2])
         noise = self.noise_rng.normal(0.0, 1.0, size=p.shape) * (self.sigma * (1.0 - c))[..., None]
         return Observed(p + noise, merge_confidence(observed.confidence, c))
+
+    def get_state(self) -> dict:
+        return {"conf_rng": rng_state(self.conf_rng), "noise_rng": rng_state(self.noise_rng)}
+
+    def set_state(self, state: dict) -> None:
+        set_rng_state(self.conf_rng, state["conf_rng"])
+        set_rng_state(self.noise_rng, state["noise_rng"])

@@ -23,6 +23,8 @@ from posekit.corruption.base import (
     Observed,
     check_probability,
     merge_confidence,
+    rng_state,
+    set_rng_state,
 )
 from posekit.errors import PosekitError
 
@@ -74,17 +76,15 @@ class Dropout(Corruption):
         posekit.errors.PosekitError: dropout p must be in [0, 1], got 1.5
     """
 
+    family: ClassVar[str] = "dropout"
+    variants: ClassVar[dict[str, tuple[str, ...]]] = {"rule": RULES}
+
     p: float
     rule: str = "zero"
-    name_fields: ClassVar[tuple[str, ...]] = ("rule",)
 
     def __post_init__(self) -> None:
         check_probability("dropout p", self.p)
         check_rule(self.rule)
-
-    @property
-    def name(self) -> str:
-        return f"dropout-{self.rule}"
 
     def start(self, spec, rng, initial) -> CorruptionEpisode:
         return _DropoutEpisode(self, rng, np.array(initial, dtype=float))
@@ -108,3 +108,12 @@ class _DropoutEpisode(CorruptionEpisode):
             return Observed(observed.keypoints, flags if confidence is None else confidence * flags)
         out, self.memory = apply_missing(observed, flags, self.model.rule, self.memory)
         return out
+
+    def get_state(self) -> dict:
+        return {"rng": rng_state(self.rng), "memory": self.memory.copy(),
+                "draws": self._draws.get_state()}  # fmt: skip
+
+    def set_state(self, state: dict) -> None:
+        set_rng_state(self.rng, state["rng"])  # the draw buffer draws from this same generator
+        self.memory = np.array(state["memory"], dtype=float)
+        self._draws.set_state(state["draws"])

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import ClassVar
 
 import numpy as np
 
@@ -12,6 +13,8 @@ from posekit.corruption.base import (
     DrawBuffer,
     Observed,
     check_non_negative,
+    rng_state,
+    set_rng_state,
 )
 
 __all__ = ["Jitter"]
@@ -32,14 +35,12 @@ class Jitter(Corruption):
         posekit.errors.PosekitError: jitter sigma must be >= 0, got -1.0
     """
 
+    family: ClassVar[str] = "jitter"
+
     sigma: float
 
     def __post_init__(self) -> None:
         check_non_negative("jitter sigma", self.sigma)
-
-    @property
-    def name(self) -> str:
-        return "jitter"
 
     def start(self, spec, rng, initial) -> CorruptionEpisode:
         return _JitterEpisode(self.sigma, rng, np.shape(initial))
@@ -53,3 +54,10 @@ class _JitterEpisode(CorruptionEpisode):
     def __call__(self, observed: Observed) -> Observed:
         noise = self._noise.take(observed.keypoints.shape[0])
         return Observed(observed.keypoints + noise, observed.confidence)
+
+    def get_state(self) -> dict:
+        return {"rng": rng_state(self.rng), "noise": self._noise.get_state()}
+
+    def set_state(self, state: dict) -> None:
+        set_rng_state(self.rng, state["rng"])  # the draw buffer draws from this same generator
+        self._noise.set_state(state["noise"])

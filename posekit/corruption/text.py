@@ -1,8 +1,9 @@
 """Parse the text form of a condition back into a corruption object.
 
 Grammar: ``clean``, or one or more parts joined by `` + ``, each part a name followed by
-``key=value`` parameters, e.g. ``jitter sigma=0.05 + dropout-masked p=0.3``. Names:
-``jitter``, ``dropout-{zero,hold,masked}``, ``burst-{zero,hold,masked}``,
+``key=value`` parameters, e.g. ``jitter sigma=0.05 + dropout-masked p=0.3``. The names are
+those of the registered families (:data:`posekit.corruption.base.FAMILIES`, listed by
+:func:`known_names`): ``jitter``, ``dropout-{zero,hold,masked}``, ``burst-{zero,hold,masked}``,
 ``bias-{feet,arms}``, ``confidence``. ``parse(c.text()) == c`` for every corruption ``c``.
 
 Example:
@@ -15,30 +16,40 @@ Example:
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
+from dataclasses import fields
 
-from posekit.corruption.base import Clean, Corruption, compose
-from posekit.corruption.bias import GROUPS, Bias
-from posekit.corruption.burst import BurstDropout
-from posekit.corruption.confidence import ConfidenceWeighting
-from posekit.corruption.dropout import RULES, Dropout
-from posekit.corruption.jitter import Jitter
+from posekit.corruption.base import FAMILIES, Clean, Corruption, compose
 from posekit.errors import PosekitError
 
-__all__ = ["parse", "FAMILIES"]
+__all__ = ["parse", "known_names"]
 
-# name -> (constructor taking the parsed numbers, the parameter names it requires)
-_Factory = tuple[Callable[..., Corruption], tuple[str, ...]]
-FAMILIES: dict[str, _Factory] = {
-    "jitter": (lambda sigma: Jitter(sigma), ("sigma",)),
-    "confidence": (lambda sigma: ConfidenceWeighting(sigma), ("sigma",)),
-    **{f"dropout-{r}": ((lambda p, r=r: Dropout(p, r)), ("p",)) for r in RULES},
-    **{
-        f"burst-{r}": ((lambda p, length, r=r: BurstDropout(p, length, r)), ("p", "length"))
-        for r in RULES
-    },
-    **{f"bias-{g}": ((lambda b, g=g: Bias(b, g)), ("b",)) for g in GROUPS},
-}
+
+def known_names() -> list[str]:
+    """Every first word a condition's part may have, from the registered families."""
+    names = []
+    for family, cls in sorted(FAMILIES.items()):
+        if not cls.variants:
+            names.append(family)
+        for values in cls.variants.values():
+            names += [f"{family}-{value}" for value in values]
+    return names
+
+
+def _family(name: str) -> tuple[type[Corruption], dict[str, str]] | None:
+    """The registered family that writes its first word as ``name``, with its variant."""
+    for family, cls in FAMILIES.items():
+        if not cls.variants and name == family:
+            return cls, {}
+        for field, values in cls.variants.items():
+            for value in values:
+                if name == f"{family}-{value}":
+                    return cls, {field: value}
+    return None
+
+
+def _numbers(cls: type[Corruption]) -> tuple[str, ...]:
+    """The fields a family's text form gives as ``key=NUMBER``, in declaration order."""
+    return tuple(f.name for f in fields(cls) if f.name not in cls.variants)  # type: ignore[arg-type]
 
 
 def parse(text: str) -> Corruption:
@@ -63,11 +74,13 @@ def _parse_part(tokens: list[str], text: str) -> Corruption:
     if not tokens:
         raise PosekitError(f"empty part in condition {text!r} (a '+' with nothing on one side)")
     name, *assignments = tokens
-    if name not in FAMILIES:
+    found = _family(name)
+    if found is None:
         raise PosekitError(
-            f"unknown corruption {name!r} in {text!r}; known: clean, {', '.join(FAMILIES)}"
+            f"unknown corruption {name!r} in {text!r}; known: clean, {', '.join(known_names())}"
         )
-    factory, required = FAMILIES[name]
+    cls, variant = found
+    required = _numbers(cls)
     values: dict[str, float] = {}
     for assignment in assignments:
         key, sep, raw = assignment.partition("=")
@@ -88,4 +101,4 @@ def _parse_part(tokens: list[str], text: str) -> Corruption:
     absent = [k for k in required if k not in values]
     if absent:
         raise PosekitError(f"{name} in {text!r} needs {' '.join(k + '=NUMBER' for k in absent)}")
-    return factory(**values)
+    return cls(**values, **variant)  # type: ignore[call-arg]

@@ -1,0 +1,426 @@
+"""Code versions: the hash of the posekit definitions a stage can execute.
+
+A stage's code version is derived from its source, not declared: starting from the stage's
+run function, :func:`reach` follows every name it uses into the posekit definitions that
+name resolves to (functions, classes, methods, module-level constants, through ``import`` and
+``from ... import`` statements and attribute chains such as ``corruption.parse``), then the
+names those use, to a fixed point. Each definition reached is hashed as its AST with
+docstrings removed, so comments, docstrings and formatting never change a version, and a
+definition that nothing reaches (a new helper) never enters one. Library code is not
+followed: the library versions that matter are part of a node's key on their own
+(:mod:`posekit.stages`).
+
+Calls through objects (``store.read_table(...)``, ``self.corruption.start(...)``) are
+resolved by name, since the static type of ``store`` is unknown: a reached class contributes
+the methods whose names the reached code accesses as attributes anywhere, every dunder
+method (Python calls those implicitly), and its header (bases, decorators, class-level
+assignments). A class with a base outside posekit (a gymnasium wrapper, an SB3 callback, a
+pydantic model) is included whole, because the library calls its methods by names that
+posekit code never spells.
+
+Example:
+    >>> from posekit.codeversion import reach
+    >>> covered = reach("posekit.reward", "pose_reward")
+    >>> ("posekit.reward", "pose_error") in covered.definitions
+    True
+    >>> ("posekit.reward", "DEFAULT_ALPHA") in covered.definitions
+    True
+"""
+
+from __future__ import annotations
+
+import ast
+import hashlib
+from collections.abc import Iterable, Iterator
+from dataclasses import dataclass, field
+from functools import lru_cache
+from pathlib import Path
+
+__all__ = ["Covered", "code_version", "reach", "SCHEME"]
+
+#: the version of this derivation; a key made by another scheme is reported as such
+SCHEME = 2
+
+#: bases that call no method of their subclasses by name (a class with only these, or
+#: posekit classes, as bases contributes only the methods posekit code reaches)
+INERT_BASES = frozenset(
+    ("ABC", "object", "NamedTuple", "Generic", "Protocol", "Exception", "ValueError")
+)
+
+#: Registries looked up by name, which static reach cannot follow: reaching the registry
+#: reaches every class of the package that registers itself in it. The corruption parser
+#: looks families up by their text name in ``FAMILIES``, filled by defining a subclass of
+#: ``Corruption`` with a ``family`` (``posekit.corruption.base``); so every such class is
+#: covered, and an unregistered helper in those modules is not.
+REGISTRIES: dict[tuple[str, str], tuple[str, str]] = {
+    ("posekit.corruption.base", "FAMILIES"): ("posekit.corruption", "family"),
+}
+
+
+@dataclass
+class _Module:
+    """One posekit module's top level: what each name is bound to."""
+
+    name: str
+    is_package: bool
+    defs: dict[str, list[ast.stmt]] = field(default_factory=dict)
+    #: local name -> ("module", dotted) or ("from", module, attribute)
+    imports: dict[str, tuple[str, ...]] = field(default_factory=dict)
+    #: statements that run on import and bind no name (``matplotlib.use("Agg")``)
+    other: list[ast.stmt] = field(default_factory=list)
+
+
+def _strip_docstrings(tree: ast.AST) -> ast.AST:
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Module | ast.ClassDef | ast.FunctionDef | ast.AsyncFunctionDef):
+            body = node.body
+            if (
+                body
+                and isinstance(body[0], ast.Expr)
+                and isinstance(body[0].value, ast.Constant)
+                and isinstance(body[0].value.value, str)
+            ):
+                node.body = body[1:] or [ast.Pass()]
+    return tree
+
+
+def _absolute(module: _Module, node: ast.ImportFrom) -> str:
+    if not node.level:
+        return node.module or ""
+    parts = module.name.split(".")
+    base = parts if module.is_package else parts[:-1]
+    base = base[: len(base) - (node.level - 1)]
+    return ".".join(base + ([node.module] if node.module else []))
+
+
+def _bind_imports(module: _Module, node: ast.stmt, into: dict[str, tuple[str, ...]]) -> None:
+    if isinstance(node, ast.Import):
+        for alias in node.names:
+            if alias.name.split(".")[0] != "posekit":
+                continue
+            if alias.asname:
+                into[alias.asname] = ("module", alias.name)
+            else:
+                into["posekit"] = ("module", "posekit")
+    elif isinstance(node, ast.ImportFrom):
+        source = _absolute(module, node)
+        if source.split(".")[0] != "posekit":
+            return
+        for alias in node.names:
+            into[alias.asname or alias.name] = ("from", source, alias.name)
+
+
+def _index_body(module: _Module, body: Iterable[ast.stmt]) -> None:
+    for stmt in body:
+        if isinstance(stmt, ast.FunctionDef | ast.AsyncFunctionDef | ast.ClassDef):
+            module.defs.setdefault(stmt.name, []).append(stmt)
+        elif isinstance(stmt, ast.Import | ast.ImportFrom):
+            _bind_imports(module, stmt, module.imports)
+        elif isinstance(stmt, ast.Assign | ast.AnnAssign | ast.AugAssign):
+            targets = stmt.targets if isinstance(stmt, ast.Assign) else [stmt.target]
+            names = [n.id for t in targets for n in ast.walk(t) if isinstance(n, ast.Name)]
+            for name in names:
+                module.defs.setdefault(name, []).append(stmt)
+            if not names:
+                module.other.append(stmt)
+        elif isinstance(stmt, ast.If | ast.Try):
+            # ``if TYPE_CHECKING:`` / ``try: import x``: the bodies bind names; the test runs
+            module.other.append(stmt)
+            _index_body(module, stmt.body)
+            _index_body(module, stmt.orelse)
+            for handler in getattr(stmt, "handlers", []):
+                _index_body(module, handler.body)
+            _index_body(module, getattr(stmt, "finalbody", []))
+        else:
+            module.other.append(stmt)
+
+
+class Package:
+    """The posekit source under ``root`` (the folder that holds ``posekit/``), parsed once."""
+
+    def __init__(self, root: Path) -> None:
+        self.root = Path(root)
+        self.modules: dict[str, _Module] = {}
+        for path in sorted((self.root / "posekit").rglob("*.py")):
+            rel = path.relative_to(self.root).with_suffix("")
+            parts = list(rel.parts)
+            is_package = parts[-1] == "__init__"
+            if is_package:
+                parts = parts[:-1]
+            module = _Module(".".join(parts), is_package)
+            tree = _strip_docstrings(ast.parse(path.read_text(encoding="utf-8"), str(path)))
+            _index_body(module, tree.body)  # type: ignore[attr-defined]
+            self.modules[module.name] = module
+
+    def resolve(self, module: str, name: str, depth: int = 0) -> tuple[str, ...] | None:
+        """What ``name`` means at the top level of ``module``: ``("def", module, name)``,
+        ``("module", dotted)``, or None (a builtin or a library name)."""
+        mod = self.modules.get(module)
+        if mod is None or depth > 20:
+            return None
+        if name in mod.defs:
+            return ("def", module, name)
+        bound = mod.imports.get(name)
+        if bound is None:
+            if f"{module}.{name}" in self.modules:  # a submodule, bound by being imported
+                return ("module", f"{module}.{name}")
+            return None
+        return self._follow(bound, depth)
+
+    def _follow(self, bound: tuple[str, ...], depth: int) -> tuple[str, ...] | None:
+        if bound[0] == "module":
+            return bound if bound[1] in self.modules else None
+        _, source, attr = bound
+        if f"{source}.{attr}" in self.modules:
+            return ("module", f"{source}.{attr}")
+        return self.resolve(source, attr, depth + 1)
+
+
+@dataclass
+class Covered:
+    """What a stage's code version covers.
+
+    :param definitions: (module, top-level name) of every definition reached
+    :param methods: (module, class) -> the method names included of a class reached by name
+    :param whole: (module, class) of classes included whole (a base outside posekit)
+    :param modules: every module a reached definition lives in
+    """
+
+    definitions: set[tuple[str, str]] = field(default_factory=set)
+    methods: dict[tuple[str, str], set[str]] = field(default_factory=dict)
+    whole: set[tuple[str, str]] = field(default_factory=set)
+    modules: set[str] = field(default_factory=set)
+    digest: str = ""
+
+    def covers(self, module: str, qualname: str) -> bool:
+        """Whether code named ``qualname`` in ``module`` is covered (``Class.method``,
+        ``function.<locals>.inner``, ``<module>``)."""
+        if qualname == "<module>":
+            return module in self.modules
+        top, _, rest = qualname.partition(".")
+        if (module, top) not in self.definitions:
+            return False
+        if (module, top) in self.whole or not rest or (module, top) not in self.methods:
+            return True
+        method = rest.split(".")[0]
+        return method in self.methods[(module, top)] or method == "<locals>"
+
+
+class _Walker(ast.NodeVisitor):
+    """Names and attribute chains one definition uses."""
+
+    def __init__(self) -> None:
+        self.names: set[str] = set()
+        self.chains: set[tuple[str, ...]] = set()
+        self.attributes: set[str] = set()
+        self.local_imports: list[ast.stmt] = []
+
+    def visit_Attribute(self, node: ast.Attribute) -> None:
+        self.attributes.add(node.attr)
+        chain: list[str] = [node.attr]
+        value = node.value
+        while isinstance(value, ast.Attribute):
+            self.attributes.add(value.attr)
+            chain.append(value.attr)
+            value = value.value
+        if isinstance(value, ast.Name):
+            self.chains.add((value.id, *reversed(chain)))
+        else:
+            self.visit(value)
+
+    def visit_Name(self, node: ast.Name) -> None:
+        self.names.add(node.id)
+
+    def visit_Import(self, node: ast.Import) -> None:
+        self.local_imports.append(node)
+
+    def visit_ImportFrom(self, node: ast.ImportFrom) -> None:
+        self.local_imports.append(node)
+
+
+def _is_method(stmt: ast.stmt) -> bool:
+    return isinstance(stmt, ast.FunctionDef | ast.AsyncFunctionDef)
+
+
+def _base_name(node: ast.expr) -> str | None:
+    """The last name of a base class expression (``abc.ABC`` -> ``ABC``)."""
+    if isinstance(node, ast.Name):
+        return node.id
+    if isinstance(node, ast.Attribute):
+        return node.attr
+    return None
+
+
+class _Reach:
+    def __init__(self, package: Package) -> None:
+        self.package = package
+        self.covered = Covered()
+        self.attributes: set[str] = set()
+        self.by_name: dict[tuple[str, str], ast.ClassDef] = {}
+        self.queue: list[tuple[str, ast.AST]] = []
+        self.parts: dict[str, str] = {}
+
+    # -- entering definitions --------------------------------------------------------------
+    def add_definition(self, module: str, name: str) -> None:
+        if (module, name) in self.covered.definitions:
+            return
+        self.covered.definitions.add((module, name))
+        if module not in self.covered.modules:
+            self.covered.modules.add(module)
+            for stmt in self.package.modules[module].other:
+                self.enqueue(module, f"{module}:<module>:{ast.dump(stmt)}", stmt)
+        for index, stmt in enumerate(self.package.modules[module].defs[name]):
+            if isinstance(stmt, ast.ClassDef) and not self._external(module, stmt):
+                self.by_name[(module, name)] = stmt
+                self.covered.methods[(module, name)] = set()
+                header = [s for s in stmt.body if not _is_method(s)]
+                for part in (*stmt.bases, *stmt.keywords, *stmt.decorator_list, *header):
+                    self.queue.append((module, part))
+                shell = ast.ClassDef(
+                    name=stmt.name,
+                    bases=stmt.bases,
+                    keywords=stmt.keywords,
+                    body=header,
+                    decorator_list=stmt.decorator_list,
+                )
+                self.parts[f"{module}:{name}:header"] = ast.dump(shell)
+                self.add_methods(module, name)
+            else:
+                if isinstance(stmt, ast.ClassDef):
+                    self.covered.whole.add((module, name))
+                self.enqueue(module, f"{module}:{name}:{index}", stmt)
+            for registry, (package, marker) in REGISTRIES.items():
+                if registry == (module, name):
+                    self.add_registered(package, marker)
+
+    def enqueue(self, module: str, label: str, node: ast.AST) -> None:
+        self.parts[label] = ast.dump(node)
+        self.queue.append((module, node))
+
+    def add_methods(self, module: str, name: str) -> None:
+        stmt, included = self.by_name[(module, name)], self.covered.methods[(module, name)]
+        for method in stmt.body:
+            if not _is_method(method) or method.name in included:  # type: ignore[attr-defined]
+                continue
+            mname = method.name  # type: ignore[attr-defined]
+            if (mname.startswith("__") and mname.endswith("__")) or mname in self.attributes:
+                included.add(mname)
+                self.enqueue(module, f"{module}:{name}.{mname}", method)
+
+    def add_registered(self, package: str, marker: str) -> None:
+        for mod_name, mod in self.package.modules.items():
+            if mod_name != package and not mod_name.startswith(package + "."):
+                continue
+            for name, stmts in mod.defs.items():
+                for stmt in stmts:
+                    if isinstance(stmt, ast.ClassDef) and any(
+                        isinstance(s, ast.Assign | ast.AnnAssign)
+                        and any(
+                            isinstance(t, ast.Name) and t.id == marker
+                            for t in (s.targets if isinstance(s, ast.Assign) else [s.target])
+                        )
+                        for s in stmt.body
+                    ):
+                        self.add_definition(mod_name, name)
+
+    def _external(self, module: str, cls: ast.ClassDef) -> bool:
+        """Whether ``cls`` has, through posekit bases, a base outside posekit that is not inert."""
+        for base in cls.bases:
+            node = base.value if isinstance(base, ast.Subscript) else base
+            target = self._resolve_expr(module, node, {})
+            if target is not None and target[0] == "def":
+                _, bmod, bname = target
+                for stmt in self.package.modules[bmod].defs[bname]:
+                    if isinstance(stmt, ast.ClassDef) and self._external(bmod, stmt):
+                        return True
+                continue
+            if _base_name(node) not in INERT_BASES:
+                return True
+        return False
+
+    # -- following names -------------------------------------------------------------------
+    def _resolve_expr(
+        self, module: str, node: ast.AST, local: dict[str, tuple[str, ...]]
+    ) -> tuple[str, ...] | None:
+        if isinstance(node, ast.Name):
+            return self._resolve_name(module, node.id, local)
+        if isinstance(node, ast.Attribute):
+            base = self._resolve_expr(module, node.value, local)
+            if base is not None and base[0] == "module":
+                return self.package.resolve(base[1], node.attr)
+        return None
+
+    def _resolve_name(
+        self, module: str, name: str, local: dict[str, tuple[str, ...]]
+    ) -> tuple[str, ...] | None:
+        if name in local:
+            return self.package._follow(local[name], 0)
+        return self.package.resolve(module, name)
+
+    def _use(self, target: tuple[str, ...] | None) -> None:
+        if target is None:
+            return
+        if target[0] == "def":
+            self.add_definition(target[1], target[2])
+        else:  # a module used as a value: everything it defines may be used
+            for name in self.package.modules[target[1]].defs:
+                self.add_definition(target[1], name)
+
+    def run(self) -> None:
+        while self.queue:
+            module, node = self.queue.pop()
+            walker = _Walker()
+            walker.visit(node)
+            local: dict[str, tuple[str, ...]] = {}
+            for stmt in walker.local_imports:
+                _bind_imports(self.package.modules[module], stmt, local)
+            for name in walker.names:
+                self._use(self._resolve_name(module, name, local))
+            for head, *attrs in walker.chains:
+                target = self._resolve_name(module, head, local)
+                while attrs and target is not None and target[0] == "module":
+                    target = self.package.resolve(target[1], attrs.pop(0))
+                self._use(target)
+            new = walker.attributes - self.attributes
+            if new:
+                self.attributes |= new
+                for module_name, name in list(self.by_name):
+                    self.add_methods(module_name, name)
+
+
+def reach(module: str, name: str, root: Path | None = None) -> Covered:
+    """Every posekit definition that ``module.name`` can execute, and their hash.
+
+    :param root: the folder holding ``posekit/`` (this installation's by default)
+    """
+    walk = _Reach(_package(_root(root)))
+    walk.add_definition(module, name)
+    walk.run()
+    digest = hashlib.sha256()
+    for label in sorted(walk.parts):
+        digest.update(label.encode())
+        digest.update(walk.parts[label].encode())
+    walk.covered.digest = digest.hexdigest()[:16]
+    return walk.covered
+
+
+def code_version(module: str, name: str, root: Path | None = None) -> str:
+    """The code version of the function ``module.name``: 16 hex digits."""
+    return reach(module, name, root).digest
+
+
+def _root(root: Path | None) -> Path:
+    if root is not None:
+        return Path(root)
+    return Path(__file__).resolve().parent.parent
+
+
+@lru_cache(maxsize=4)
+def _package(root: Path) -> Package:
+    return Package(root)
+
+
+def iter_labels(covered: Covered) -> Iterator[str]:
+    """``module:name`` of every definition covered, sorted (for ``posekit show``-like output)."""
+    for module, name in sorted(covered.definitions):
+        yield f"{module}:{name}"

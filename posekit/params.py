@@ -1,0 +1,157 @@
+"""Typed parameters of each stage: one frozen model per stage, hashed into its nodes' keys.
+
+A node's key hashes ``params.model_dump(mode="json")`` (:func:`posekit.plan.content_key`), so
+a parameter is either in the model, and changes the key, or among the run-only
+:class:`RunOptions`, and does not. :mod:`posekit.plan` builds these from the study config;
+:mod:`posekit.stages` and :mod:`posekit.report` read them as attributes.
+
+Example:
+    >>> p = ReferenceParams(env="Hopper-v5", seed=0, length=30)
+    >>> p.model_dump()
+    {'env': 'Hopper-v5', 'seed': 0, 'length': 30}
+    >>> ReferenceParams(env="Hopper-v5", seed=0, length=0)  # doctest: +ELLIPSIS
+    Traceback (most recent call last):
+    ...
+    pydantic_core._pydantic_core.ValidationError: 1 validation error for ReferenceParams
+    length
+      Input should be greater than 0 ...
+"""
+
+from __future__ import annotations
+
+from typing import Literal
+
+from pydantic import BaseModel, ConfigDict, Field
+
+from posekit.config import PPOConfig
+
+__all__ = [
+    "StageParams",
+    "ExpertParams",
+    "ReferenceParams",
+    "TrainParams",
+    "EvaluateParams",
+    "AlignParams",
+    "SweepParams",
+    "ExpertEntry",
+    "CellEntry",
+    "ReportParams",
+    "RunOptions",
+]
+
+
+class StageParams(BaseModel):
+    """The parameters of one node: frozen, no unknown fields."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+
+class _Scored(StageParams):
+    """Parameters of the pose reward that a stage scores with."""
+
+    alpha: float = Field(gt=0)
+    weights: list[float] | None = None
+
+
+class ExpertParams(StageParams):
+    """A default-reward expert: trained by PPO (``source="train"``) or a user's SB3 zip."""
+
+    env: str
+    source: Literal["train", "file"]
+    budget: int | None = Field(None, gt=0)
+    seed: int | None = None
+    ppo: PPOConfig | None = None
+    normalize: bool = False
+    norm_reward: bool = False
+    #: the user's files, by content (their paths are run options)
+    sha256: str | None = None
+    vecnormalize_sha256: str | None = None
+
+
+class ReferenceParams(StageParams):
+    env: str
+    seed: int
+    length: int = Field(gt=0)
+
+
+class TrainParams(_Scored):
+    """One PPO cell on the (corrupted) pose reward."""
+
+    env: str
+    condition: str
+    seed: int
+    budget: int = Field(gt=0)
+    ppo: PPOConfig
+    terminate_on_reference_end: bool = True
+
+
+class EvaluateParams(_Scored):
+    env: str
+    eval_seeds: list[int] = Field(min_length=1)
+    terminate_on_reference_end: bool = True
+
+
+class AlignParams(_Scored):
+    env: str
+    condition: str
+    seed: int
+
+
+class SweepParams(_Scored):
+    env: str
+    rules: list[str] = Field(min_length=1)
+    rates: list[float] = Field(min_length=1)
+    seeds: list[int] = Field(min_length=1)
+
+
+class ExpertEntry(StageParams):
+    """An expert as the report lists it."""
+
+    env: str
+    source: Literal["train", "file"]
+    budget: int | None = None
+
+
+class CellEntry(StageParams):
+    """A training cell as the report lists it."""
+
+    label: str
+    group: str
+    env: str
+    condition: str
+    seed: int
+    budget: int
+
+
+class ReportParams(StageParams):
+    """The whole study as its report sees it; input roles follow from the entries."""
+
+    study: str
+    experts: list[ExpertEntry]
+    cells: list[CellEntry]
+    reference_length: int
+    eval_episodes: int
+
+    def input_roles(self) -> set[str]:
+        """The report's input roles: per env and per cell, named by what they are."""
+        roles = set()
+        for e in self.experts:
+            roles |= {f"{stage}/{e.env}" for stage in ("expert", "reference", "sweep")}
+            roles.add(f"evaluate/{e.env} | expert")
+        for c in self.cells:
+            roles |= {f"evaluate/{c.label}", f"align/{c.label}"}
+        return roles
+
+
+class RunOptions(StageParams):
+    """How a node runs, not what it computes: never part of a key."""
+
+    checkpoint_every: int = Field(0, ge=0)
+    log_every: int = Field(10_000, gt=0)
+    #: the cell's name in logs and progress records
+    label: str = ""
+    #: a user's expert zip and VecNormalize statistics (their sha256 is in the params)
+    path: str | None = None
+    vecnormalize: str | None = None
+    #: a folder for SB3's TensorBoard logs (one run per training node)
+    tensorboard: str | None = None

@@ -1,0 +1,252 @@
+"""Code versions follow the code a stage runs (posekit.codeversion), and library versions are
+in the keys.
+
+The edit tests copy the real posekit package to a temporary folder, edit the copy, and
+recompute the smoke plan's keys in a subprocess that imports the copy.
+"""
+
+from __future__ import annotations
+
+import ast
+import json
+import os
+import shutil
+import subprocess
+import sys
+from collections.abc import Callable
+from pathlib import Path
+
+import pytest
+
+import posekit
+from posekit import codeversion
+from posekit.config import load_profile
+from posekit.plan import build_plan, decide
+from posekit.stages import STAGES
+from posekit.store import ArtifactStore
+
+PACKAGE = Path(posekit.__file__).resolve().parent
+
+_KEYS = """
+import json, posekit
+from posekit.config import load_profile
+from posekit.plan import build_plan
+from posekit.stages import STAGES
+assert posekit.__file__.startswith({root!r}), posekit.__file__
+print(json.dumps({{
+    "keys": {{f"{{n.stage}}|{{n.cell}}": n.key for n in build_plan(load_profile("smoke"))}},
+    "code": {{name: s.code_version for name, s in STAGES.items()}},
+}}))
+"""
+
+
+def plan_of(root: Path) -> dict:
+    """The smoke plan's keys and the stages' code versions, computed from ``root/posekit``."""
+    env = {**os.environ, "PYTHONPATH": str(root)}
+    out = subprocess.run(
+        [sys.executable, "-c", _KEYS.format(root=str(root))],
+        capture_output=True,
+        text=True,
+        env=env,
+        cwd=root,
+        check=False,
+    )
+    assert out.returncode == 0, out.stderr
+    return json.loads(out.stdout)
+
+
+@pytest.fixture(scope="module")
+def baseline(tmp_path_factory) -> dict:
+    root = tmp_path_factory.mktemp("baseline")
+    shutil.copytree(PACKAGE, root / "posekit", ignore=shutil.ignore_patterns("__pycache__"))
+    return plan_of(root)
+
+
+def edited(tmp_path: Path, module: str, edit: Callable[[str], str]) -> dict:
+    """The plan of a copy of posekit in which ``module``'s source went through ``edit``."""
+    shutil.copytree(PACKAGE, tmp_path / "posekit", ignore=shutil.ignore_patterns("__pycache__"))
+    path = tmp_path / "posekit" / module
+    before = path.read_text()
+    after = edit(before)
+    assert after != before, "the edit changed nothing"
+    path.write_text(after)
+    return plan_of(tmp_path)
+
+
+def rekeyed(baseline: dict, other: dict) -> set[str]:
+    return {stage for stage, code in other["code"].items() if code != baseline["code"][stage]}
+
+
+def changed_stages(baseline: dict, other: dict) -> set[str]:
+    return {n.split("|")[0] for n, k in other["keys"].items() if baseline["keys"][n] != k}
+
+
+def test_the_copy_gives_this_installation_s_keys(baseline):
+    keys = {f"{n.stage}|{n.cell}": n.key for n in build_plan(load_profile("smoke"))}
+    assert baseline["keys"] == keys
+
+
+def test_a_semantic_edit_rekeys_its_stage_and_downstream_only(baseline, tmp_path):
+    # the rollout function runs in evaluate only; align, sweep and report follow by input
+    other = edited(tmp_path, "rollout.py", lambda s: _append_statement(s, "rollout", "n = 1"))
+    assert rekeyed(baseline, other) == {"evaluate"}
+    assert changed_stages(baseline, other) == {"evaluate", "align", "sweep", "report"}
+
+
+def test_an_edit_in_sb3_kwargs_rekeys_expert_and_train(baseline, tmp_path):
+    other = edited(
+        tmp_path,
+        "config.py",
+        lambda s: s.replace(
+            "        kwargs = self.model_dump()\n",
+            "        kwargs = self.model_dump()\n        kwargs['seed'] = 1\n",
+            1,
+        ),
+    )
+    assert rekeyed(baseline, other) == {"expert", "train"}
+    assert changed_stages(baseline, other) == set(STAGES)  # everything is downstream of expert
+
+
+def _append_statement(source: str, function: str, statement: str) -> str:
+    """``source`` with ``statement`` added as the first line of top-level ``function``."""
+    tree = ast.parse(source)
+    node = next(n for n in tree.body if getattr(n, "name", None) == function)
+    first = node.body[1] if ast.get_docstring(node) else node.body[0]
+    lines = source.splitlines(keepends=True)
+    indent = " " * first.col_offset
+    lines.insert(first.lineno - 1, f"{indent}{statement}\n")
+    return "".join(lines)
+
+
+def _reformat(source: str) -> str:
+    """The same module as ``ast.unparse`` writes it: new layout, quotes and no comments."""
+    return ast.unparse(ast.parse(source))
+
+
+@pytest.mark.parametrize(
+    ("module", "edit"),
+    [
+        ("reward.py", lambda s: s.replace('"""', '"""Edited. ', 1)),
+        ("reward.py", lambda s: s.replace("\ndef ", "\n# a comment\ndef ", 1)),
+        ("reward.py", _reformat),
+        ("corruption/base.py", lambda s: s + "\n\ndef unused_helper(x):\n    return x + 1\n"),
+        ("reward.py", lambda s: s + "\n\nclass Unused:\n    def f(self):\n        return 2\n"),
+    ],
+    ids=["docstring", "comment", "reformatting", "new-helper", "new-class"],
+)
+def test_edits_that_cannot_change_a_number_rekey_nothing(baseline, tmp_path, module, edit):
+    other = edited(tmp_path, module, edit)
+    assert other["keys"] == baseline["keys"]
+
+
+def test_a_function_docstring_edit_rekeys_nothing(baseline, tmp_path):
+    def edit(source: str) -> str:
+        tree = ast.parse(source)
+        fn = next(n for n in tree.body if isinstance(n, ast.FunctionDef) and ast.get_docstring(n))
+        doc = fn.body[0]
+        lines = source.splitlines(keepends=True)
+        lines[doc.lineno - 1] = lines[doc.lineno - 1].replace('"""', '"""Reworded: ', 1)
+        return "".join(lines)
+
+    other = edited(tmp_path, "reward.py", edit)
+    assert other["keys"] == baseline["keys"]
+
+
+# -- library versions --------------------------------------------------------------------------
+def _commit(store: ArtifactStore, node, **fields) -> None:
+    with store.writer(node.stage, node.key) as out:
+        out.file("x").write_bytes(b"x")
+        out.commit(
+            cell=node.cell,
+            params=node.params.model_dump(mode="json"),
+            inputs=node.input_keys,
+            code_version=node.code_version,
+            **fields,
+        )
+
+
+def test_a_library_upgrade_rekeys_the_stages_it_counts_for(tmp_path, monkeypatch):
+    from posekit import stages
+
+    store = ArtifactStore(tmp_path / "store")
+    before = build_plan(load_profile("smoke"))
+    for node in before:
+        _commit(store, node, code_scheme=codeversion.SCHEME, libraries=node.libraries)
+    installed = stages._installed
+    mujoco = installed("mujoco")
+    monkeypatch.setattr(stages, "_installed", lambda d: "99.0.0" if d == "mujoco" else installed(d))
+    after = build_plan(load_profile("smoke"))
+    reasons = {(d.node.stage, d.node.cell): d.reasons for d in decide(after, store)}
+    assert reasons[("expert", "Hopper-v5")] == (f"library changed: mujoco {mujoco} -> 99.0.0",)
+    assert reasons[("sweep", "Hopper-v5")] == ("input changed: evaluation, reference",)
+    assert all("mujoco" not in STAGES[s].libraries for s in ("align", "sweep", "report"))
+
+
+def test_a_store_of_the_older_scheme_says_so(tmp_path):
+    store = ArtifactStore(tmp_path / "store")
+    nodes = build_plan(load_profile("smoke"))
+    old = nodes[0]
+    # the same cell under another key, committed without the scheme field (as before)
+    with store.writer(old.stage, "0" * 24) as out:
+        out.file("x").write_bytes(b"x")
+        out.commit(cell=old.cell, params={}, inputs={}, code_version="abc")
+    decision = decide(nodes, store)[0]
+    assert decision.reasons == ("code version scheme changed",)
+
+
+# -- what a stage runs is what its version covers ------------------------------------------
+TINY = {
+    "name": "tiny",
+    "envs": ["Hopper-v5"],
+    "experts": {"Hopper-v5": {"budget": 256, "ppo": {"n_steps": 128, "n_epochs": 1}}},
+    "reference": {"length": 20, "seed": 0},
+    "seeds": [0],
+    "ppo": {"n_steps": 64, "batch_size": 32, "n_epochs": 1},
+    "groups": [{"name": "main", "budget": 128, "conditions": ["dropout-hold p=0.3"]}],
+    "evaluation": {"seeds": [10000]},
+    "sweep": {"rules": ["zero"], "rates": [0.3], "seeds": [0]},
+}
+
+
+def _executed(run: Callable[[], object]) -> set[tuple[str, str]]:
+    """(module, qualname) of every posekit function that runs while ``run()`` does."""
+    seen: set[tuple[str, str]] = set()
+    root = str(PACKAGE)
+
+    def profile(frame, event, arg):
+        if event == "call":
+            filename = frame.f_code.co_filename
+            if filename.startswith(root):
+                rel = Path(filename).relative_to(PACKAGE.parent).with_suffix("")
+                parts = [p for p in rel.parts if p != "__init__"]
+                seen.add((".".join(parts), frame.f_code.co_qualname))
+
+    sys.setprofile(profile)
+    try:
+        run()
+    finally:
+        sys.setprofile(None)
+    return seen
+
+
+@pytest.mark.slow
+def test_every_posekit_function_a_stage_runs_is_in_its_code_version(tmp_path):
+    from posekit.config import StudyConfig
+
+    store = ArtifactStore(tmp_path / "store")
+    executed: dict[str, set[tuple[str, str]]] = {}
+    for node in build_plan(StudyConfig.from_dict(TINY)):
+        spec, stage = node.spec(), STAGES[node.stage]
+        with store.writer(spec.stage, spec.key) as out:
+            executed.setdefault(spec.stage, set()).update(
+                _executed(lambda: stage.run(spec.params, spec.inputs, store, out, spec.options))
+            )
+            out.commit(params=spec.params.model_dump(mode="json"), inputs=spec.inputs)
+    for name, ran in executed.items():
+        fn = STAGES[name].run
+        covered = codeversion.reach(fn.__module__, fn.__name__)
+        outside = sorted(f"{m}:{q}" for m, q in ran if not covered.covers(m, q))
+        assert not outside, f"{name} ran code its version does not cover: {outside}"
+    # the check has teeth: another stage's version does not cover what train runs
+    reference = codeversion.reach("posekit.stages", "run_reference")
+    assert any(not reference.covers(m, q) for m, q in executed["train"])
