@@ -13,10 +13,11 @@ report run (reason ``new``).
 Then it times, ``--repeats`` times each:
 
 * the whole command, end to end, in a subprocess (wall time):
-  ``python -m flows.cli plan CONFIG --store STORE --json``; its JSON is checked (node count,
+  ``python -m posekit.flows.cli plan CONFIG --store STORE --json``; its JSON is checked (node count,
   exactly the expected nodes cached, about half);
-* the interpreter start-up and imports alone (``python -c "import flows.cli, posekit.plan"``),
-  to show how much of the command is fixed cost;
+* the interpreter start-up and imports alone
+  (``python -c "import posekit.flows.cli, posekit.plan"``), to show how much of the command
+  is fixed cost;
 * in this process: loading and validating the YAML (``load_config``), ``build_plan`` and
   ``decide`` on a fresh store object;
 
@@ -41,6 +42,7 @@ from pathlib import Path
 
 from posekit.config import StudyConfig, load_config
 from posekit.plan import build_plan, decide
+from posekit.stages import manifest_fields
 from posekit.store import ArtifactStore
 
 ENV_ID = "Hopper-v5"
@@ -75,15 +77,7 @@ def commit_fake(store: ArtifactStore, node) -> None:
     """A committed artifact at the node's (stage, key) with the manifest ``execute`` writes."""
     with store.writer(node.stage, node.key) as out:
         out.file("fake.json").write_text('{"bench": true}')
-        out.commit(
-            cell=node.cell,
-            name=node.name,
-            params=node.params,
-            inputs=node.input_keys,
-            code_version=node.code_version,
-            seed=node.params.get("seed"),
-            summary={"fake": True},
-        )
+        out.commit(**manifest_fields(node.spec()), summary={"fake": True})
 
 
 def is_env_node(node) -> bool:
@@ -158,9 +152,9 @@ def main() -> None:
             f"filled in {t_fill:.1f} s, at {store_path}"
         )
 
-        cli = [sys.executable, "-m", "flows.cli", "plan", str(config_path),
+        cli = [sys.executable, "-m", "posekit.flows.cli", "plan", str(config_path),
                "--store", str(store_path), "--json"]  # fmt: skip
-        statement = "import flows.cli, posekit.plan"
+        statement = "import posekit.flows.cli, posekit.plan"
         imports = [sys.executable, "-c", statement]
         t_cli, t_imports, t_load, t_build, t_decide = [], [], [], [], []
         output = ""

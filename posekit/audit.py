@@ -8,6 +8,7 @@ rewards rank the expert's states like the clean reward. No PPO training: seconds
 
 from __future__ import annotations
 
+import json
 import pickle
 import zipfile
 from collections.abc import Sequence
@@ -24,7 +25,13 @@ from posekit.policy import NormalizedPolicy, Policy
 from posekit.reference import Reference, collect_reference
 from posekit.rollout import rollout
 
-__all__ = ["load_sb3_expert", "audit_reward", "check_vecnormalize"]
+__all__ = [
+    "load_sb3_expert",
+    "audit_reward",
+    "check_vecnormalize",
+    "check_expert_files",
+    "read_statistics",
+]
 
 
 def check_sb3_zip(path: Path) -> None:
@@ -36,6 +43,65 @@ def check_sb3_zip(path: Path) -> None:
         missing = {"data", "policy.pth"} - set(z.namelist())
     if missing:
         raise PosekitError(f"expert {str(path)!r} is not an SB3 zip (no {', '.join(missing)})")
+
+
+def _zip_observation_shape(path: Path) -> tuple[int, ...] | None:
+    """The observation shape an SB3 zip records in its JSON ``data`` (no unpickling)."""
+    with zipfile.ZipFile(path) as z:
+        try:
+            data = json.loads(z.read("data"))
+        except ValueError:
+            return None
+    shape = data.get("observation_space", {}).get("_shape")
+    return None if shape is None else tuple(shape)
+
+
+class _Statistics:
+    """Stands in for any stable-baselines3 class while reading VecNormalize statistics."""
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        self.__dict__.update(state)
+
+
+class _StatisticsUnpickler(pickle.Unpickler):
+    """Reads a VecNormalize pickle without importing stable-baselines3 (or torch): its
+    classes become :class:`_Statistics` records; numpy's arrays load as arrays."""
+
+    def find_class(self, module: str, name: str) -> Any:
+        if module.split(".")[0] == "stable_baselines3":
+            return _Statistics
+        return super().find_class(module, name)
+
+
+def read_statistics(path: Path) -> Any:
+    """VecNormalize statistics as plain records (``obs_rms.mean`` ...), for checking them.
+
+    Still a pickle: numpy's reconstructors run, so only read files you trust.
+    """
+    with open(path, "rb") as f:
+        return _StatisticsUnpickler(f).load()  # noqa: S301 - a file the user named
+
+
+def check_expert_files(path: Path, env_id: str, vecnormalize: Path | None = None) -> None:
+    """Raise unless ``path`` is an SB3 zip for ``env_id``'s observations and ``vecnormalize``
+    (if given) holds statistics of that shape; imports neither torch nor stable-baselines3."""
+    check_sb3_zip(path)
+    keypoint_spec(env_id)
+    expected = gym.make(env_id).observation_space.shape
+    shape = _zip_observation_shape(path)
+    if shape is not None and shape != tuple(expected):
+        raise PosekitError(
+            f"expert {str(path)!r} observes shape {list(shape)}, but {env_id} observes {expected}"
+        )
+    if vecnormalize is not None:
+        if not Path(vecnormalize).is_file():
+            raise PosekitError(f"VecNormalize statistics {str(vecnormalize)!r} do not exist")
+        try:
+            stats = read_statistics(vecnormalize)
+        except (pickle.UnpicklingError, EOFError, AttributeError, ImportError) as exc:
+            message = f"{str(vecnormalize)!r} is not VecNormalize statistics: {exc}"
+            raise PosekitError(message) from None
+        check_vecnormalize(stats, env_id)
 
 
 def check_vecnormalize(stats: Any, env_id: str) -> None:

@@ -23,7 +23,7 @@ from typing import Any
 import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
-from posekit.corruption import Corruption, parse
+from posekit.corruption import parse
 from posekit.errors import ConfigError, PosekitError
 from posekit.keypoints import keypoint_spec, known_envs
 
@@ -204,10 +204,6 @@ class Cell:
     ppo: PPOConfig
 
     @property
-    def corruption(self) -> Corruption:
-        return parse(self.condition)
-
-    @property
     def label(self) -> str:
         return f"{self.env} | {self.condition} | seed {self.seed} | {self.group}"
 
@@ -252,10 +248,10 @@ class StudyConfig(_Model):
             if env not in self.envs:
                 raise ValueError(f"experts.{env}: not one of the study's envs {self.envs}")
             if expert.path is not None:
-                from posekit.audit import load_sb3_expert
+                from posekit.audit import check_expert_files
 
                 try:
-                    load_sb3_expert(expert.path, env, expert.vecnormalize)
+                    check_expert_files(expert.path, env, expert.vecnormalize)
                 except PosekitError as exc:
                     raise ValueError(f"experts.{env}: {exc}") from None
         if self.reward.weights:
@@ -308,8 +304,16 @@ class StudyConfig(_Model):
             for env in group.envs or self.envs:
                 for condition in group.conditions:
                     for seed in group.seeds or self.seeds:
-                        out.append(Cell(group.name, env, condition, seed, group.budget,
-                                        group.ppo or self.ppo))
+                        out.append(
+                            Cell(
+                                group.name,
+                                env,
+                                condition,
+                                seed,
+                                group.budget,
+                                group.ppo or self.ppo,
+                            )
+                        )
         return out
 
     def to_yaml(self) -> str:

@@ -45,6 +45,7 @@ __all__ = [
     "STAGES",
     "NodeSpec",
     "execute",
+    "manifest_fields",
     "load_reference",
     "load_policy",
     "load_rollout",
@@ -395,6 +396,20 @@ class NodeSpec:
     libraries: dict[str, str]
 
 
+def manifest_fields(spec: NodeSpec) -> dict[str, Any]:
+    """What a node's manifest records of how it was made (besides its summary and files)."""
+    return {
+        "cell": spec.cell,
+        "name": spec.name,
+        "params": spec.params.model_dump(mode="json"),
+        "inputs": spec.inputs,
+        "code_version": spec.code_version,
+        "code_scheme": SCHEME,
+        "libraries": spec.libraries,
+        "seed": getattr(spec.params, "seed", None),
+    }
+
+
 def execute(spec: NodeSpec, store: ArtifactStore) -> dict[str, Any]:
     """Compute one node and commit its artifact; returns the stage's summary.
 
@@ -417,16 +432,6 @@ def execute(spec: NodeSpec, store: ArtifactStore) -> dict[str, Any]:
     drop_partial_checkpoints(store.checkpoint_dir(spec.stage, spec.key))
     with store.writer(spec.stage, spec.key) as out:
         summary = stage.run(spec.params, spec.inputs, store, out, spec.options)
-        out.commit(
-            cell=spec.cell,
-            name=spec.name,
-            params=spec.params.model_dump(mode="json"),
-            inputs=spec.inputs,
-            code_version=spec.code_version,
-            code_scheme=SCHEME,
-            libraries=spec.libraries,
-            seed=getattr(spec.params, "seed", None),
-            summary=summary,
-        )
+        out.commit(**manifest_fields(spec), summary=summary)
     shutil.rmtree(store.checkpoint_dir(spec.stage, spec.key), ignore_errors=True)
     return summary

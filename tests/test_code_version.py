@@ -22,7 +22,7 @@ import posekit
 from posekit import codeversion
 from posekit.config import load_profile
 from posekit.plan import build_plan, decide
-from posekit.stages import STAGES
+from posekit.stages import STAGES, manifest_fields
 from posekit.store import ArtifactStore
 
 PACKAGE = Path(posekit.__file__).resolve().parent
@@ -31,7 +31,7 @@ _KEYS = """
 import json, posekit
 from posekit.config import load_profile
 from posekit.plan import build_plan
-from posekit.stages import STAGES
+from posekit.stages import STAGES, manifest_fields
 assert posekit.__file__.startswith({root!r}), posekit.__file__
 print(json.dumps({{
     "keys": {{f"{{n.stage}}|{{n.cell}}": n.key for n in build_plan(load_profile("smoke"))}},
@@ -153,16 +153,10 @@ def test_a_function_docstring_edit_rekeys_nothing(baseline, tmp_path):
 
 
 # -- library versions --------------------------------------------------------------------------
-def _commit(store: ArtifactStore, node, **fields) -> None:
+def _commit(store: ArtifactStore, node) -> None:
     with store.writer(node.stage, node.key) as out:
         out.file("x").write_bytes(b"x")
-        out.commit(
-            cell=node.cell,
-            params=node.params.model_dump(mode="json"),
-            inputs=node.input_keys,
-            code_version=node.code_version,
-            **fields,
-        )
+        out.commit(**manifest_fields(node.spec()))
 
 
 def test_a_library_upgrade_rekeys_the_stages_it_counts_for(tmp_path, monkeypatch):
@@ -171,7 +165,7 @@ def test_a_library_upgrade_rekeys_the_stages_it_counts_for(tmp_path, monkeypatch
     store = ArtifactStore(tmp_path / "store")
     before = build_plan(load_profile("smoke"))
     for node in before:
-        _commit(store, node, code_scheme=codeversion.SCHEME, libraries=node.libraries)
+        _commit(store, node)
     installed = stages._installed
     mujoco = installed("mujoco")
     monkeypatch.setattr(stages, "_installed", lambda d: "99.0.0" if d == "mujoco" else installed(d))
