@@ -18,7 +18,7 @@ import math
 from dataclasses import dataclass
 from importlib import resources
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal
 
 import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
@@ -33,6 +33,9 @@ __all__ = [
     "PPOConfig",
     "CellGroup",
     "Cell",
+    "ReportConfig",
+    "MitigationTable",
+    "TrajectoryFigure",
     "load_config",
     "load_profile",
     "profile_names",
@@ -192,6 +195,146 @@ class TrainingConfig(_Model):
     retries: int = Field(0, ge=0, description="Prefect retries of a failed stage")
 
 
+def _known_env(env: str) -> str:
+    if env not in known_envs():
+        raise ValueError(f"unknown env {env!r}; known envs are {', '.join(known_envs())}")
+    return env
+
+
+def _condition_or_family(text: str) -> str:
+    """A condition in its text form, or a family name (``bias-arms``: every level of it)."""
+    from posekit.corruption.text import known_names
+
+    parts = [p.strip() for p in text.split("+")]
+    if all(p == "clean" or p in known_names() for p in parts):
+        return " + ".join(parts)
+    try:
+        return parse(text).text()
+    except PosekitError as exc:
+        raise ValueError(f"{text!r} is neither a condition nor a family: {exc}") from None
+
+
+class MitigationTable(_Model):
+    """Table 3: one env's clean evaluation under a few conditions of one group."""
+
+    group: str = Field("followup", description="the cell group the table reads")
+    env: str = Field("Walker2d-v5", description="the env whose cells it shows")
+    conditions: list[str] = Field(
+        default_factory=lambda: ["clean", "dropout-zero p=0.3", "dropout-masked p=0.3"],
+        min_length=1,
+        description="the table's rows, in this order",
+    )
+
+    @field_validator("env")
+    @classmethod
+    def _env(cls, value: str) -> str:
+        return _known_env(value)
+
+    @field_validator("conditions")
+    @classmethod
+    def _conditions(cls, value: list[str]) -> list[str]:
+        texts = []
+        for text in value:
+            try:
+                texts.append(parse(text).text())
+            except PosekitError as exc:
+                raise ValueError(f"condition {text!r}: {exc}") from None
+        return texts
+
+
+class TrajectoryFigure(_Model):
+    """A figure of one keypoint's x and z against step in the first evaluation episode: the
+    expert's reference and one trained cell per condition."""
+
+    name: str = Field(pattern=r"^[A-Za-z0-9_.-]+$", description="figure name (its file stem)")
+    number: int = Field(gt=0, description="shown as 'Figure N'")
+    env: str
+    keypoint: str = Field(description="a body of the env's keypoint set")
+    conditions: list[str] = Field(
+        min_length=1, description="conditions or families (bias-arms: every bias-arms level)"
+    )
+    groups: list[str] = Field(
+        default_factory=list, description="groups to take each cell from first, then any group"
+    )
+    after: Literal["experts", "sweep", "mitigation", "conditions", "matrices"] = Field(
+        "conditions", description="the report section the figure follows"
+    )
+    title: str | None = Field(
+        None, description="heading after 'Figure N: ENV' (default: 'KEYPOINT trajectories')"
+    )
+    shows: str | None = Field(
+        None, description="the caption's account of what is drawn (default: from conditions)"
+    )
+
+    @field_validator("conditions")
+    @classmethod
+    def _conditions(cls, value: list[str]) -> list[str]:
+        return [_condition_or_family(text) for text in value]
+
+    @model_validator(mode="after")
+    def _keypoint(self) -> TrajectoryFigure:
+        _known_env(self.env)
+        try:
+            keypoint_spec(self.env).index(self.keypoint)
+        except PosekitError as exc:
+            raise ValueError(str(exc)) from None
+        return self
+
+
+def _default_trajectories() -> list[TrajectoryFigure]:
+    walker = TrajectoryFigure(
+        name="fig5_walker_feet",
+        number=5,
+        env="Walker2d-v5",
+        keypoint="foot",
+        conditions=["dropout-zero p=0.3", "dropout-masked p=0.3"],
+        groups=["followup", "main"],
+        after="mitigation",
+    )
+    humanoid = TrajectoryFigure(
+        name="fig6_humanoid_arm",
+        number=6,
+        env="Humanoid-v5",
+        keypoint="right_lower_arm",
+        conditions=["clean", "bias-arms"],
+        groups=["main", "arms"],
+        title="arm trajectories",
+        shows="clean vs arm-bias training, with the reference",
+    )
+    return [walker, humanoid]
+
+
+class ReportConfig(_Model):
+    """The report's optional sections. A section whose group, env or conditions the study
+    does not have is left out of the report; the defaults give the SPEC's report."""
+
+    sweep_env: str = Field("Walker2d-v5", description="Figure 2's env (else the study's first)")
+    mitigation: MitigationTable | None = Field(
+        default_factory=MitigationTable, description="Table 3 (null: none)"
+    )
+    exclude_groups: list[str] | None = Field(
+        None,
+        description="groups left out of Table 4 and Figures 3 and 4 (default: the mitigation "
+        "group, which repeats conditions at another budget)",
+    )
+    trajectories: list[TrajectoryFigure] = Field(
+        default_factory=_default_trajectories, description="keypoint trajectory figures"
+    )
+
+    @field_validator("sweep_env")
+    @classmethod
+    def _env(cls, value: str) -> str:
+        return _known_env(value)
+
+    @model_validator(mode="after")
+    def _distinct_figures(self) -> ReportConfig:
+        names = [t.name for t in self.trajectories]
+        numbers = [t.number for t in self.trajectories]
+        if len(set(names)) != len(names) or len(set(numbers)) != len(numbers):
+            raise ValueError(f"trajectory figures need distinct names and numbers: {names}")
+        return self
+
+
 @dataclass(frozen=True)
 class Cell:
     """One PPO training cell of the grid."""
@@ -222,6 +365,7 @@ class StudyConfig(_Model):
     evaluation: EvaluationConfig = Field(default_factory=EvaluationConfig)
     sweep: SweepConfig = Field(default_factory=SweepConfig)
     training: TrainingConfig = Field(default_factory=TrainingConfig)
+    report: ReportConfig = Field(default_factory=ReportConfig)
 
     @field_validator("envs")
     @classmethod

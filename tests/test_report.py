@@ -1,25 +1,53 @@
 """The report of the smoke study: every table and figure file, columns, one row per cell,
-failed and missing cells shown with their reason, and the formatting of numbers."""
+failed and missing cells shown with their reason (read through the store's API), sections
+driven by the report config, and the formatting of numbers."""
 
 from __future__ import annotations
 
 import base64
 import re
+import subprocess
+import sys
 
 import pandas as pd
 import pytest
 
 from posekit import report
-from posekit.config import load_profile
+from posekit.config import MitigationTable, ReportConfig, TrajectoryFigure, load_profile
 from posekit.plan import build_plan, decide
 from posekit.stages import execute
 from posekit.store import ArtifactStore
 
-TABLES = ["cells", "episodes", "table1_experts", "sweep_raw", "table2_sweep",
-          "table3_mitigation", "table4_spearman", "table5_matrix_Hopper-v5",
-          "table5_matrix_Walker2d-v5", "cell_matrix"]  # fmt: skip
-#: smoke has Walker2d dropout cells but no follow-up group and no Humanoid
+#: smoke has Walker2d dropout cells but no follow-up group (so no Table 3) and no Humanoid
+#: (so no Figure 6)
+TABLES = [
+    "cells",
+    "episodes",
+    "table1_experts",
+    "sweep_raw",
+    "table2_sweep",
+    "table4_spearman",
+    "table5_matrix_Hopper-v5",
+    "table5_matrix_Walker2d-v5",
+    "cell_matrix",
+]
 FIGURES = ["fig2_sweep", "fig3_spearman", "fig4_keypoint_mse", "fig5_walker_feet"]
+DIVERGED = "ValueError: PPO diverged: parameters became NaN at step 256"
+
+
+class PublicStore:
+    """A store that offers only the :class:`ArtifactStore` methods a reader calls: the
+    report must not reach the filesystem behind the store (``fs``, ``root``, paths)."""
+
+    ALLOWED = {"exists", "manifest", "read_table", "read_bytes", "failure", "failures"}
+
+    def __init__(self, store: ArtifactStore) -> None:
+        self._store = store
+
+    def __getattr__(self, name: str):
+        if name not in self.ALLOWED:
+            raise AssertionError(f"the report used store.{name}, outside the store's reading API")
+        return getattr(self._store, name)
 
 
 @pytest.fixture(scope="module")
@@ -33,6 +61,17 @@ def smoke(tmp_path_factory):
     return cfg, store, nodes, node
 
 
+def _build(node, store, config: ReportConfig | None = None) -> report.BuiltReport:
+    spec = node.spec()
+    built = report.build_report(spec.params, spec.inputs, store, config)
+    report.close_figures(built)
+    return built
+
+
+def _headings(built: report.BuiltReport) -> list[str]:
+    return [b.text for b in built.blocks if b.kind == "heading"]
+
+
 def test_every_table_and_figure_file_is_written(smoke):
     _, store, _, node = smoke
     files = store.manifest("report", node.key).files
@@ -42,6 +81,9 @@ def test_every_table_and_figure_file_is_written(smoke):
         assert f"{name}.png" in files, name
         assert store.read_bytes("report", node.key, f"{name}.png")[:8] == b"\x89PNG\r\n\x1a\n"
     assert {"report.md", "report.html"} <= set(files)
+    # and nothing else: no table or figure of a section the study lacks
+    names = {f.rsplit(".", 1)[0] for f in files} - {"report", "manifest"}
+    assert names == set(TABLES) | set(FIGURES)
 
 
 def test_one_row_per_cell_with_the_right_columns(smoke):
@@ -50,8 +92,8 @@ def test_one_row_per_cell_with_the_right_columns(smoke):
     expected = {(c.env, c.condition, c.seed) for c in cfg.cells()}
     assert len(cells) == len(expected) == 2 * 3 * 2
     assert set(zip(cells["env"], cells["condition"], cells["seed"])) == expected
-    assert {"label", "group", "status", "reason", "pose_return", "env_return", "length",
-            "keypoint_mse", "spearman", "pearson", "kendall"} <= set(cells.columns)  # fmt: skip
+    columns = {"label", "group", "status", "reason", "pose_return", "env_return", "length"}
+    assert columns | {"keypoint_mse", "spearman", "pearson", "kendall"} <= set(cells.columns)
     assert (cells["status"] == "ok").all()
 
     for env in cfg.envs:
@@ -79,11 +121,10 @@ def test_one_row_per_cell_with_the_right_columns(smoke):
 def test_markdown_and_html_show_every_section_and_embed_the_figures(smoke):
     _, store, _, node = smoke
     md = store.read_bytes("report", node.key, "report.md").decode()
-    for heading in ("Table 1", "Table 2", "Table 3", "Table 4", "Table 5", "Figure 2",
-                    "Figure 6", "Missing or failed cells"):  # fmt: skip
+    headings = ["Table 1", "Table 2", "Table 4", "Table 5", "Figure 2", "Figure 5"]
+    for heading in [*headings, "Figure 3", "Figure 4", "Missing or failed cells"]:
         assert heading in md, heading
     assert "(n=2)" in md and "±" in md
-    assert "Table 3 is not part of this study" in md  # smoke has no follow-up group
     page = store.read_bytes("report", node.key, "report.html").decode()
     images = re.findall(r'src="data:image/png;base64,([A-Za-z0-9+/=]+)"', page)
     assert len(images) == len(FIGURES)
@@ -91,13 +132,69 @@ def test_markdown_and_html_show_every_section_and_embed_the_figures(smoke):
     assert "http://" not in page and "https://" not in page  # self-contained
 
 
+def test_sections_the_study_lacks_are_left_out_without_a_placeholder(smoke):
+    """smoke has no follow-up (mitigation) group and no Humanoid: no Table 3, no Figure 6,
+    and no word of either."""
+    _, store, _, node = smoke
+    md = store.read_bytes("report", node.key, "report.md").decode()
+    for absent in ("Table 3", "Figure 6", "followup", "Humanoid", "not part of this study"):
+        assert absent not in md, absent
+    built = _build(node, store)
+    assert "table3_mitigation" not in built.tables and "fig6_humanoid_arm" not in built.figures
+    assert built.markdown == md
+
+
+def test_the_report_config_drives_the_sections(smoke):
+    _, store, _, node = smoke
+    config = ReportConfig(
+        sweep_env="Hopper-v5",
+        mitigation=MitigationTable(group="main", env="Hopper-v5"),
+        exclude_groups=[],
+        trajectories=[
+            TrajectoryFigure(
+                name="fig7_hopper_foot",
+                number=7,
+                env="Hopper-v5",
+                keypoint="foot",
+                conditions=["clean", "dropout-masked"],  # a family: every dropout-masked level
+                after="sweep",
+            )
+        ],
+    )
+    built = _build(node, store, config)
+    headings = _headings(built)
+    mitigation = "Table 3: Hopper-v5 mitigation at p = 0.3 (main group)"
+    assert mitigation in headings
+    assert list(built.tables["table3_mitigation"]["condition"]) == [
+        "clean",
+        "dropout-zero p=0.3",
+        "dropout-masked p=0.3",
+    ]
+    assert "Figure 2: dropout sweep on Hopper-v5" in built.markdown
+    # the new figure follows the sweep; Walker2d's Figure 5 is not configured, so not drawn
+    assert headings.index("Figure 7: Hopper-v5 foot trajectories") < headings.index(mitigation)
+    assert set(built.figures) == {
+        "fig2_sweep",
+        "fig3_spearman",
+        "fig4_keypoint_mse",
+        "fig7_hopper_foot",
+    }
+    assert "Figure 5" not in built.markdown
+    caption = next(b.text for b in built.blocks if b.figure == "fig7_hopper_foot")
+    assert "trained with clean and dropout-masked rewards" in caption
+
+    # by default the mitigation group is left out of Table 4: here that is every cell
+    built = _build(node, store, config.model_copy(update={"exclude_groups": None}))
+    assert "table4_spearman" not in built.tables and "fig3_spearman" not in built.figures
+    assert not any(h.startswith("Table 4") for h in _headings(built))
+
+    built = _build(node, store, ReportConfig(mitigation=None, trajectories=[]))
+    assert not any(h.startswith(("Table 3", "Figure 5")) for h in _headings(built))
+
+
 def test_the_same_store_gives_the_same_tables_and_markdown(smoke):
     _, store, _, node = smoke
-    spec = node.spec()
-    a = report.build_report(spec.params, spec.inputs, store)
-    b = report.build_report(spec.params, spec.inputs, store)
-    report.close_figures(a)
-    report.close_figures(b)
+    a, b = _build(node, store), _build(node, store)
     assert a.markdown == b.markdown
     for name in a.tables:
         pd.testing.assert_frame_equal(a.tables[name], b.tables[name])
@@ -114,18 +211,15 @@ def test_failed_and_missing_cells_are_shown_with_their_reason(smoke, tmp_path):
     for n in (failed, never):
         copy.remove("evaluate", n.key)
     copy.remove("train", train.key)
-    copy.record_failure("train", train.key, train.name,
-                        "ValueError: PPO diverged: parameters became NaN at step 256")
+    copy.record_failure("train", train.key, train.name, DIVERGED)
 
-    spec = node.spec()
-    built = report.build_report(spec.params, spec.inputs, copy)
-    report.close_figures(built)
+    built = _build(node, PublicStore(copy))  # failures are read through the store's API
     cells = built.tables["cells"]
     assert len(cells) == 12  # nothing dropped
     by_label = cells.set_index("label")
     bad = by_label.loc[failed.cell]
     assert bad["status"] == "failed"
-    assert "diverged" in bad["reason"] and "ValueError" in bad["reason"]
+    assert bad["reason"] == f"train failed: {DIVERGED}"
     missing = by_label.loc[never.cell]
     assert missing["status"] == "missing" and "not run" in missing["reason"]
     assert (cells["status"] == "ok").sum() == 10
@@ -134,8 +228,18 @@ def test_failed_and_missing_cells_are_shown_with_their_reason(smoke, tmp_path):
     matrix = built.tables[f"table5_matrix_{env}"]
     row = matrix[matrix["condition"] == condition].iloc[0]
     assert row["n_seeds"] + row["n_missing"] == 2 and row["n_missing"] >= 1
-    assert "Missing or failed cells" in built.markdown
-    assert "diverged" in built.markdown
+    # the missing-cells list shows the recorded train failure
+    start = next(i for i, b in enumerate(built.blocks) if b.text == "Missing or failed cells")
+    listed = [b.table for b in built.blocks[start:] if b.kind == "table"]
+    shown = pd.concat(listed).set_index("cell")
+    assert shown.loc[failed.cell, "reason"] == f"train failed: {DIVERGED}"
+    assert shown.loc[never.cell, "status"] == "missing"
+
+
+def test_importing_the_report_does_not_import_matplotlib():
+    code = "import posekit.report, sys; print('matplotlib' in sys.modules)"
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == "False"
 
 
 @pytest.mark.parametrize(
@@ -153,8 +257,8 @@ def test_mean_std_format(mean, std, n, digits, text):
 
 
 def test_colours_are_consistent_per_rule_and_family():
-    colours = report.condition_colours(["clean", "dropout-zero p=0.3", "dropout-masked p=0.3",
-                                        "jitter sigma=0.05", "jitter sigma=0.1"])  # fmt: skip
+    conditions = ["clean", "dropout-zero p=0.3", "dropout-masked p=0.3"]
+    colours = report.condition_colours([*conditions, "jitter sigma=0.05", "jitter sigma=0.1"])
     assert colours["dropout-zero p=0.3"] == report.RULE_COLOURS["zero"]
     assert colours["dropout-masked p=0.3"] == report.RULE_COLOURS["masked"]
     # a family's strongest level has the family colour, a weaker one a lighter shade of it
@@ -163,15 +267,15 @@ def test_colours_are_consistent_per_rule_and_family():
 
 
 def test_posekit_report_copies_the_report_files(smoke, tmp_path, capsys):
-    from flows.cli import main
+    from posekit.flows.cli import main
 
     _, store, _, node = smoke
     out = tmp_path / "out"
-    assert main(["report", "--profile", "smoke", "--store", store.url, "--out", str(out),
-                 "--only", ".md", ".png", ".csv"]) == 0  # fmt: skip
+    args = ["report", "--profile", "smoke", "--store", store.url, "--out", str(out)]
+    assert main([*args, "--only", ".md", ".png", ".csv"]) == 0
     names = {p.name for p in out.iterdir()}
     assert {"report.md", *(f"{f}.png" for f in FIGURES), *(f"{t}.csv" for t in TABLES)} == names
     assert (out / "report.md").read_bytes() == store.read_bytes("report", node.key, "report.md")
-    assert main(["report", "--profile", "smoke", "--store", str(tmp_path / "empty"),
-                 "--out", str(out)]) == 2  # fmt: skip
+    empty = ["report", "--profile", "smoke", "--store", str(tmp_path / "empty")]
+    assert main([*empty, "--out", str(out)]) == 2
     assert "has no report" in capsys.readouterr().err

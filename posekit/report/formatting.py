@@ -1,0 +1,96 @@
+"""How the report writes numbers and conditions.
+
+Numbers are the mean and std over seeds, with the seed count: ``12.3 ± 1.2 (n=3)``; a group
+with missing cells says how many (``(n=1, 1 missing)``).
+"""
+
+from __future__ import annotations
+
+import math
+import re
+
+import pandas as pd
+
+__all__ = ["mean_std", "cell_text", "display", "LABELS", "family", "level", "words", "setting"]
+
+#: column headings of the metrics in display tables
+LABELS = {
+    "pose_return": "pose return",
+    "env_return": "env return",
+    "keypoint_mse": "keypoint MSE (m²)",
+    "length": "episode length (steps)",
+    "spearman": "Spearman ρ",
+}
+
+
+def _decimals(value: float) -> int:
+    """Decimals that show three significant figures of ``value``."""
+    if value == 0 or not math.isfinite(value):
+        return 2
+    return int(min(6, max(0, 2 - math.floor(math.log10(abs(value))))))
+
+
+def mean_std(mean: float, std: float, n: int, digits: int | None = None) -> str:
+    """``"12.3 ± 1.2 (n=3)"``: three significant figures of the mean unless ``digits``.
+
+    The std is left out for one seed; no seeds (every cell missing) gives ``"— (n=0)"``.
+
+    :param n: the number of seeds the mean is over
+    :param digits: fixed decimals for mean and std (default: three significant figures)
+    """
+    if n == 0 or mean is None or not math.isfinite(mean):
+        return f"— (n={n})"
+    if digits is None and 0 < abs(mean) < 1e-3:
+        text = f"{mean:.2e}" + (f" ± {std:.1e}" if n > 1 and math.isfinite(std) else "")
+        return f"{text} (n={n})"
+    d = _decimals(mean) if digits is None else digits
+    text = f"{mean:.{d}f}" + (f" ± {std:.{d}f}" if n > 1 and math.isfinite(std) else "")
+    return f"{text} (n={n})"
+
+
+def cell_text(row: pd.Series, metric: str) -> str:
+    """One aggregated row's ``metric`` as text, with its missing cells if it has any.
+
+    :param row: a row of :func:`posekit.report.aggregate.aggregate`
+    """
+    digits = 3 if metric == "spearman" else None
+    n = int(row["n_seeds"])
+    text = mean_std(row[f"{metric}_mean"], row[f"{metric}_std"], n, digits)
+    missing = int(row.get("n_missing", 0) or 0)
+    return text[:-1] + f", {missing} missing)" if missing else text
+
+
+def display(aggregated: pd.DataFrame, keys: list[str], metrics: tuple[str, ...]) -> pd.DataFrame:
+    """The display table of an aggregated table: ``keys`` columns, then one text per metric."""
+    shown = aggregated[keys].copy()
+    for m in metrics:
+        shown[LABELS[m]] = [cell_text(row, m) for _, row in aggregated.iterrows()]
+    return shown
+
+
+def family(condition: str) -> str:
+    """A condition without its numbers: ``dropout-zero p=0.3`` -> ``dropout-zero``."""
+    if condition == "clean":
+        return "clean"
+    return " ".join(t for t in condition.split() if "=" not in t)
+
+
+def level(condition: str) -> tuple[float, ...]:
+    """A condition's numbers, in order: ``burst-masked p=0.3 length=10`` -> ``(0.3, 10.0)``."""
+    return tuple(float(v) for v in re.findall(r"=([-+0-9.eE]+)", condition))
+
+
+def words(items: list[str]) -> str:
+    """``a``, ``a and b``, ``a, b and c``."""
+    if len(items) < 2:
+        return "".join(items)
+    return f"{', '.join(items[:-1])} and {items[-1]}"
+
+
+def setting(conditions: list[str]) -> str:
+    """``" at p = 0.3"`` when every corrupted condition has that one setting, else ``""``."""
+    found = {tuple(re.findall(r"(\w+)=(\S+)", c)) for c in conditions if c != "clean"}
+    if len(found) != 1:
+        return ""
+    (only,) = found
+    return " at " + ", ".join(f"{k} = {v}" for k, v in only) if only else ""

@@ -1,0 +1,23 @@
+"""The report as Markdown: one line group per block, figures as links to their PNG files."""
+
+from __future__ import annotations
+
+from posekit.report.blocks import BuiltReport
+
+__all__ = ["to_markdown"]
+
+
+def to_markdown(built: BuiltReport) -> str:
+    """The blocks of ``built`` as Markdown; a figure links ``{name}.png`` beside it."""
+    lines: list[str] = []
+    for b in built.blocks:
+        if b.kind == "heading":
+            lines += ["#" * b.level + " " + b.text, ""]
+        elif b.kind == "text":
+            lines += [b.text, ""]
+        elif b.kind == "table" and b.table is not None:
+            cells = b.table.astype(str).replace({r"\|": r"\\|"}, regex=True)  # labels hold |
+            lines += [cells.to_markdown(index=False, disable_numparse=True), ""]
+        elif b.kind == "figure":
+            lines += [f"![{b.text.split(':')[0]}]({b.figure}.png)", "", f"*{b.text}*", ""]
+    return "\n".join(lines)

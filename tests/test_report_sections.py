@@ -1,0 +1,148 @@
+"""Which sections a report has, from the study's report config and its cells (no store:
+these read only the plan), and the sentences that name them."""
+
+from __future__ import annotations
+
+import pytest
+
+from posekit.config import MitigationTable, ReportConfig, StudyConfig, load_profile
+from posekit.errors import ConfigError
+from posekit.plan import build_plan
+from posekit.report import prose
+from posekit.report.formatting import family, setting, words
+from posekit.report.sections import derive_sections, report_config
+
+FOLLOWUP = ("clean", "dropout-zero p=0.3", "dropout-masked p=0.3")
+
+
+def _params(cfg: StudyConfig):
+    (node,) = [n for n in build_plan(cfg) if n.stage == "report"]
+    return node.params
+
+
+@pytest.fixture(scope="module")
+def quick():
+    return _params(load_profile("quick"))
+
+
+@pytest.mark.parametrize("profile", ["quick", "paper"])
+def test_the_default_config_gives_the_papers_sections(profile):
+    s = derive_sections(_params(load_profile(profile)))
+    assert s.sweep_env == "Walker2d-v5"
+    assert (s.mitigation.group, s.mitigation.env, s.mitigation.conditions) == (
+        "followup",
+        "Walker2d-v5",
+        FOLLOWUP,
+    )
+    assert s.excluded == ("followup",) and s.conditions
+    assert s.matrix_envs == ("Walker2d-v5", "Hopper-v5", "Humanoid-v5")
+    fig5, fig6 = s.trajectories
+    assert (fig5.name, fig5.env, fig5.keypoint, fig5.after) == (
+        "fig5_walker_feet",
+        "Walker2d-v5",
+        "foot",
+        "mitigation",
+    )
+    assert fig5.conditions == FOLLOWUP[1:] and fig5.groups == ("followup", "main", "arms")
+    # a family stands for each of its levels the env has
+    assert fig6.conditions == ("clean", "bias-arms b=0.05", "bias-arms b=0.1")
+    assert (fig6.name, fig6.keypoint, fig6.groups[:2]) == (
+        "fig6_humanoid_arm",
+        "right_lower_arm",
+        ("main", "arms"),
+    )
+    assert s.following("mitigation") == (fig5,) and s.following("conditions") == (fig6,)
+
+
+def test_a_study_without_a_mitigation_group_or_humanoid_has_neither_section():
+    s = derive_sections(_params(load_profile("smoke")))
+    assert s.mitigation is None
+    assert s.excluded == ()  # the mitigation group would be left out of Table 4; none here
+    assert [t.name for t in s.trajectories] == ["fig5_walker_feet"]
+
+
+def test_figure_2_shows_the_configured_env_or_the_studys_first():
+    cfg = load_profile("smoke").model_dump(mode="json")
+    hopper = StudyConfig.from_dict(cfg | {"envs": ["Hopper-v5"], "experts": {}})
+    assert derive_sections(_params(hopper)).sweep_env == "Hopper-v5"
+    assert derive_sections(_params(load_profile("smoke"))).sweep_env == "Walker2d-v5"
+
+
+def test_a_config_without_optional_sections_gives_none(quick):
+    s = derive_sections(quick, ReportConfig(mitigation=None, trajectories=[]))
+    assert s.mitigation is None and s.trajectories == ()
+    assert s.excluded == () and s.conditions  # no mitigation group: Table 4 has every group
+
+
+def test_a_section_needs_the_cells_it_shows(quick):
+    # a mitigation table of a group the env is not in, a figure of a condition not trained
+    config = ReportConfig(
+        mitigation=MitigationTable(group="arms", env="Walker2d-v5"),
+        trajectories=[
+            {
+                "name": "fig7",
+                "number": 7,
+                "env": "Hopper-v5",
+                "keypoint": "foot",
+                "conditions": ["clean", "burst-masked"],
+            }
+        ],
+    )
+    s = derive_sections(quick, config)
+    assert s.mitigation is None and s.trajectories == ()
+    assert s.excluded == ("arms",)  # still left out of Table 4, as the config says
+
+
+def test_the_report_node_carries_its_config_or_the_defaults(quick):
+    assert report_config(quick) == (getattr(quick, "report", None) or ReportConfig())
+    given = {"sweep_env": "Hopper-v5", "mitigation": None, "trajectories": []}
+
+    class WithConfig:
+        cells, experts, report = quick.cells, quick.experts, given
+
+    s = derive_sections(WithConfig())
+    assert s.sweep_env == "Hopper-v5" and s.mitigation is None and s.trajectories == ()
+
+
+def test_the_study_config_checks_the_report_section():
+    data = load_profile("smoke").model_dump(mode="json")
+    figure = {"name": "f", "number": 7, "env": "Hopper-v5", "conditions": ["clean"]}
+    bad = [
+        ({"trajectories": [figure | {"keypoint": "hand"}]}, "unknown body 'hand'"),
+        ({"trajectories": [figure | {"keypoint": "foot", "conditions": ["dropout"]}]}, "family"),
+        ({"mitigation": {"env": "Ant-v5"}}, "unknown env"),
+        ({"mitigation": {"conditions": ["dropout-zero p=2"]}}, "dropout-zero p=2"),
+        ({"trajectories": [figure | {"keypoint": "foot"}] * 2}, "distinct"),
+    ]
+    for report, message in bad:
+        with pytest.raises(ConfigError, match=message):
+            StudyConfig.from_dict(data | {"report": report})
+    cfg = StudyConfig.from_dict(data | {"report": {"mitigation": {"conditions": ["clean"]}}})
+    assert cfg.report.mitigation.group == "followup"  # defaults fill what is not given
+
+
+def test_sentences_name_what_the_sections_show(quick):
+    s = derive_sections(quick)
+    assert prose.mitigation_heading(s.mitigation) == (
+        "Table 3: Walker2d-v5 mitigation at p = 0.3 (followup group)"
+    )
+    assert prose.mitigation_text(s.mitigation) == (
+        "Clean evaluation of Walker2d-v5 policies trained in the 'followup' group with clean, "
+        "dropout-zero and dropout-masked rewards."
+    )
+    fig5, fig6 = s.trajectories
+    assert prose.trajectory_heading(fig5) == "Figure 5: Walker2d-v5 foot trajectories"
+    assert prose.trajectory_caption(fig6, ["bias-arms b=0.1"]) == (
+        "Figure 6: Humanoid-v5 right lower arm keypoint (x and z relative to the torso) against "
+        "step in the first evaluation episode, clean vs arm-bias training, with the reference. "
+        "Not drawn (no complete cell): bias-arms b=0.1."
+    )
+    assert prose.conditions_text(("a", "b")).endswith("(groups other than 'a' and 'b').")
+    assert prose.conditions_text(()).endswith("own clean states.")
+
+
+def test_condition_words():
+    assert family("jitter sigma=0.05 + dropout-hold p=0.3") == "jitter + dropout-hold"
+    assert words(["a"]) == "a" and words(["a", "b", "c"]) == "a, b and c"
+    assert setting(["clean", "dropout-zero p=0.3", "dropout-masked p=0.3"]) == " at p = 0.3"
+    assert setting(["dropout-zero p=0.3", "dropout-zero p=0.5"]) == ""
