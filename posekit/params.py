@@ -23,7 +23,7 @@ from typing import Literal
 
 from pydantic import BaseModel, ConfigDict, Field
 
-from posekit.config import PPOConfig
+from posekit.config import PPOConfig, ReportConfig
 
 __all__ = [
     "StageParams",
@@ -131,6 +131,8 @@ class ReportParams(StageParams):
     cells: list[CellEntry]
     reference_length: int
     eval_episodes: int
+    #: which sections the report has (a mitigation table, trajectory figures...)
+    report: ReportConfig = Field(default_factory=ReportConfig)
 
     def input_roles(self) -> set[str]:
         """The report's input roles: per env and per cell, named by what they are."""
@@ -139,7 +141,7 @@ class ReportParams(StageParams):
             roles |= {f"{stage}/{e.env}" for stage in ("expert", "reference", "sweep")}
             roles.add(f"evaluate/{e.env} | expert")
         for c in self.cells:
-            roles |= {f"evaluate/{c.label}", f"align/{c.label}"}
+            roles |= {f"train/{c.label}", f"evaluate/{c.label}", f"align/{c.label}"}
         return roles
 
 

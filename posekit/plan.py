@@ -3,8 +3,8 @@
 Each node's key is the sha256 of its stage name, the stage's code version
 (:mod:`posekit.codeversion`), the versions of the libraries that change its numbers, its
 canonical parameters and the keys of its inputs. Run-only options (log interval, checkpoint
-interval, a user file's path) are kept out of the key. A node is *cached* when its artifact is in the
-store and none of its inputs will run; otherwise it *runs*, for one or more reasons:
+interval, a user file's path) are kept out of the key. A node is *cached* when its artifact is
+in the store and none of its inputs will run; otherwise it *runs*, for one or more reasons:
 ``new``, ``code changed``, ``library changed``, ``parameters changed``, ``input changed``
 (compared with the newest artifact of the same cell in the store), ``code version scheme
 changed`` (that artifact's key was made by an older derivation), or ``inputs rerun``.
@@ -263,7 +263,11 @@ def build_plan(cfg: StudyConfig) -> list[Node]:
             {"evaluation": ev, "reference": ref},
         )
         nodes += [train, ev, al]
-        report_inputs |= {f"evaluate/{cell.label}": ev, f"align/{cell.label}": al}
+        report_inputs |= {
+            f"train/{cell.label}": train,
+            f"evaluate/{cell.label}": ev,
+            f"align/{cell.label}": al,
+        }
         cells.append(
             CellEntry(
                 label=cell.label,
@@ -281,6 +285,7 @@ def build_plan(cfg: StudyConfig) -> list[Node]:
         cells=cells,
         reference_length=cfg.reference.length,
         eval_episodes=len(cfg.evaluation.seeds),
+        report=cfg.report,
     )
     nodes.append(Node("report", cfg.name, f"report {cfg.name}", report, report_inputs))
     return nodes

@@ -71,15 +71,6 @@ def _failure_text(record: Record | None) -> str | None:
     return None if record is None else f"{record['stage']} failed: {record['error']}"
 
 
-def _train_failures(store: ArtifactStore) -> dict[str, Record]:
-    """Recorded failures of training nodes without an artifact, by node name
-    (``train {label}``): the report's inputs are the cells' evaluations, not their training."""
-    found: dict[str, Record] = {}
-    for record in store.failures("train").values():
-        found.setdefault(record.get("name", ""), record)
-    return found
-
-
 def _upstream_reason(inputs: dict[str, str], store: ArtifactStore, env: str) -> str | None:
     for stage, role in (("reference", f"reference/{env}"), ("expert", f"expert/{env}")):
         key = inputs.get(role)
@@ -90,7 +81,7 @@ def _upstream_reason(inputs: dict[str, str], store: ArtifactStore, env: str) -> 
 
 
 def _cell_status(
-    label: str, env: str, inputs: dict[str, str], store: ArtifactStore, trained: dict[str, Record]
+    label: str, env: str, inputs: dict[str, str], store: ArtifactStore
 ) -> tuple[str, str]:
     """``ok``, ``failed`` or ``missing``, and why."""
     ev_key, al_key = inputs[f"evaluate/{label}"], inputs[f"align/{label}"]
@@ -101,7 +92,10 @@ def _cell_status(
     if not have_al:
         recorded.append(store.failure("align", al_key))
     if not have_ev:
-        recorded += [store.failure("evaluate", ev_key), trained.get(f"train {label}")]
+        train_key = inputs[f"train/{label}"]
+        recorded.append(store.failure("evaluate", ev_key))
+        if not store.exists("train", train_key):
+            recorded.append(store.failure("train", train_key))
     for record in recorded:
         if record is not None:
             return "failed", _failure_text(record) or ""
@@ -115,11 +109,10 @@ def _cell_status(
 def _load_cells(
     params: ReportParams, inputs: dict[str, str], store: ArtifactStore
 ) -> tuple[pd.DataFrame, pd.DataFrame]:
-    trained = _train_failures(store)
     rows, episodes = [], []
     for entry in params.cells:
         fields = {k: getattr(entry, k) for k in ("label", *KEY, "seed", "budget")}
-        status, reason = _cell_status(entry.label, entry.env, inputs, store, trained)
+        status, reason = _cell_status(entry.label, entry.env, inputs, store)
         row: dict[str, Any] = fields | {"status": status, "reason": reason, "n_episodes": 0}
         row |= {m: float("nan") for m in (*METRICS, *ALIGN_COLUMNS)}
         ev_key, al_key = inputs[f"evaluate/{entry.label}"], inputs[f"align/{entry.label}"]
