@@ -120,6 +120,41 @@ class PoseRewardWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         )
         return obs, info
 
+    def get_state(self) -> dict[str, Any]:
+        """The wrapper's own state, copied: episode index, step index, the last keypoints and
+        what the reward saw of them, and the corruption episode's generators and memory.
+
+        Not the env's (that is :func:`posekit.checkpoint.env_state`'s). :meth:`set_state` on a
+        wrapper built the same way continues exactly as this one would.
+        """
+        observed = self.observed
+        return {
+            "episode": self.episode,
+            "t": self.t,
+            "keypoints": None if self.keypoints is None else self.keypoints.copy(),
+            "observed": None if observed is None else (
+                np.array(observed.keypoints),
+                None if observed.confidence is None else np.array(observed.confidence),
+            ),
+            "corruption": self._corrupt.get_state() if self.episode >= 0 else None,
+        }  # fmt: skip
+
+    def set_state(self, state: dict[str, Any]) -> None:
+        """Continue from a state :meth:`get_state` returned (after the env's own is restored)."""
+        self.episode, self.t = int(state["episode"]), int(state["t"])
+        keypoints, observed = state["keypoints"], state["observed"]
+        self.keypoints = None if keypoints is None else np.array(keypoints, dtype=float)
+        self.observed = None if observed is None else Observed(*observed)
+        self._xpos = self._base.data.xpos
+        if self.episode >= 0:
+            initial = self.keypoints if self.keypoints is not None else self.extract.from_xpos(
+                self._xpos)  # fmt: skip
+            # a fresh episode of the same corruption, then its generators and memory set back
+            self._corrupt = self.corruption.start(
+                self.extract.spec, episode_rng(self.seed, self.episode), initial
+            )
+            self._corrupt.set_state(state["corruption"])
+
     def step(self, action) -> tuple[Any, SupportsFloat, bool, bool, dict[str, Any]]:
         # The hot path of training. It gives exactly the numbers of ``pose_error`` and
         # ``pose_reward`` (see reward.step_error), with as few numpy calls as it can.
