@@ -1,4 +1,4 @@
-"""Experts from a user's SB3 zip, the standalone sweep, and checkpoint resume after a kill."""
+"""Experts from a user's SB3 zip, the standalone sweep, and exact resume of a killed node."""
 
 from __future__ import annotations
 
@@ -8,19 +8,20 @@ import signal
 import subprocess
 import sys
 import time
-import zipfile
 
 import gymnasium as gym
 import numpy as np
 import pandas as pd
 import pytest
+import torch
 import yaml
 from stable_baselines3 import PPO
 from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
 
-from flows.cli import main
+from posekit import checkpoint
 from posekit.config import StudyConfig, load_profile
 from posekit.errors import ConfigError
+from posekit.flows.cli import main
 from posekit.plan import build_plan
 from posekit.stages import execute, load_reference
 from posekit.store import ArtifactStore
@@ -56,7 +57,7 @@ def test_a_users_zip_replaces_expert_training(tmp_path, user_expert, with_stats)
         expert["vecnormalize"] = str(user_expert / "vecnormalize.pkl")
     nodes = build_plan(study_with_expert(tmp_path, expert))
     expert_node, ref_node = nodes[0], nodes[1]
-    assert expert_node.params["source"] == "file" and "budget" not in expert_node.params
+    assert expert_node.params.source == "file" and expert_node.params.budget is None
     store = ArtifactStore(tmp_path / "store")
     summary = execute(expert_node.spec(), store)
     assert summary == {"source": "file", "budget": None}
@@ -135,41 +136,47 @@ print(json.dumps(execute(train.spec(), store)), flush=True)
 """
 
 
-def complete(path) -> bool:
-    """Whether ``path`` is a whole SB3 zip (a save cut short by the kill is not)."""
-    try:
-        with zipfile.ZipFile(path) as z:
-            return {"data", "policy.pth"} <= set(z.namelist()) and z.testzip() is None
-    except (FileNotFoundError, zipfile.BadZipFile, EOFError):
-        return False
-
-
-def test_a_cell_killed_during_training_resumes_from_its_checkpoint(tmp_path):
+def test_a_cell_killed_during_training_resumes_exactly_from_its_checkpoint(tmp_path):
+    """The train node killed with SIGKILL the moment a checkpoint is on disk, then computed
+    again by ``execute``: it resumes from that checkpoint and ends with exactly the
+    parameters of the same node computed without interruption."""
     data = yaml.safe_load(load_profile("smoke").to_yaml())
     data.update(envs=["Hopper-v5"], seeds=[0])
     data["experts"] = {"Hopper-v5": {"budget": 256, "ppo": {"n_steps": 128, "n_epochs": 1}}}
-    data["groups"] = [{"name": "main", "budget": 4096, "conditions": ["clean"]}]
+    data["groups"] = [{"name": "main", "budget": 2048, "conditions": ["dropout-hold p=0.3"]}]
     data["ppo"] = {"n_steps": 128, "batch_size": 64, "n_epochs": 1}
-    data["training"] = {"checkpoint_every": 512, "log_every": 1000}
+    data["training"] = {"checkpoint_every": 256, "log_every": 1000}
     store_dir = tmp_path / "store"
     cmd = [sys.executable, "-c", KILLABLE, json.dumps(data), str(store_dir)]
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, text=True, env=os.environ.copy())
     key = proc.stdout.readline().split()[1]
     checkpoints = store_dir / ".checkpoints" / "train" / key
     deadline = time.monotonic() + 120
-    while not complete(checkpoints / "ppo_1024_steps.zip") and time.monotonic() < deadline:
-        time.sleep(0.05)
+    while not (checkpoints / "checkpoint_000000001024.pt").exists():
+        assert proc.poll() is None and time.monotonic() < deadline, "no checkpoint at 1024"
+        time.sleep(0.01)
     proc.send_signal(signal.SIGKILL)  # training on, perhaps in the middle of a later save
     proc.wait()
     store = ArtifactStore(store_dir)
     assert not store.exists("train", key), "the killed cell must not read as complete"
-    saved = sorted(int(p.stem.split("_")[1]) for p in checkpoints.glob("ppo_*_steps.zip")
-                   if complete(p))  # fmt: skip
-    assert saved and saved[-1] >= 1024
+    steps, _ = checkpoint.latest(checkpoints)
+    assert 1024 <= steps < 2048
 
     train = next(n for n in build_plan(StudyConfig.from_dict(data)) if n.stage == "train")
     assert train.key == key
     summary = execute(train.spec(), store)
-    assert summary["resumed_from"] == saved[-1]
-    assert summary["num_timesteps"] >= 4096
+    assert summary["resumed_from"] == steps
+    assert summary["num_timesteps"] == 2048
     assert store.exists("train", key) and not checkpoints.exists()
+
+    # the same node, never interrupted, in a store of its own
+    fresh = ArtifactStore(tmp_path / "fresh")
+    for node in build_plan(StudyConfig.from_dict(data)):
+        if node.stage in ("expert", "reference", "train"):
+            execute(node.spec(), fresh)
+    assert fresh.exists("train", key)
+    resumed = PPO.load(store.local_path("train", key, "model.zip"), device="cpu")
+    uncut = PPO.load(fresh.local_path("train", key, "model.zip"), device="cpu")
+    resumed = resumed.policy.state_dict()
+    for name, tensor in uncut.policy.state_dict().items():
+        assert torch.equal(tensor, resumed[name]), name
