@@ -434,7 +434,11 @@ def train_ppo(
                 f"PPO diverged at step {model.num_timesteps}: the policy's outputs are not "
                 f"finite (ValueError: {first})"
             ) from None
-    logger.dump(step=model.num_timesteps)  # the last update's losses, which SB3 never dumps
+    # the last update's losses, which SB3 never dumps: into the learning curve only
+    # (TensorBoard keeps SB3's own convention, update i's values at rollout i + 1's step)
+    for key in logger.name_to_value:
+        logger.name_to_excluded[key] = ("tensorboard",)
+    logger.dump(step=model.num_timesteps)
     curve.finish()
     logger.close()
     vecnormalize = model.get_vec_normalize_env()

@@ -367,8 +367,12 @@ def test_tensorboard_logs(tmp_path):
         with pytest.raises(PosekitError, match="pip install tensorboard"):
             train_ppo(make_env_fn("expert"), 64, 0, HYPER, tensorboard_log=str(tmp_path))
         return
-    train_ppo(make_env_fn("expert"), 128, 0, HYPER, tensorboard_log=str(tmp_path),
-              tb_log_name="expert Hopper-v5")  # fmt: skip
-    runs = [p.name for p in tmp_path.iterdir()]
-    assert runs == ["expert Hopper-v5_1"]
-    assert any((tmp_path / runs[0]).glob("events.out.tfevents.*"))
+    logs, folder = tmp_path / "tb", tmp_path / "ckpt"
+    kwargs = {"tensorboard_log": str(logs), "tb_log_name": "expert Hopper-v5",
+              "checkpoint_dir": folder, "checkpoint_every": 64, "checkpoint_keep": 0}  # fmt: skip
+    train_ppo(make_env_fn("expert"), 192, 0, HYPER, **kwargs)
+    assert [p.name for p in logs.iterdir()] == ["expert Hopper-v5_1"]
+    checkpoint.checkpoint_path(folder, 128).unlink()  # as if killed before the one at 128
+    assert train_ppo(make_env_fn("expert"), 192, 0, HYPER, **kwargs).resumed_from == 64
+    assert [p.name for p in logs.iterdir()] == ["expert Hopper-v5_1"]  # the same run goes on
+    assert len(list((logs / "expert Hopper-v5_1").glob("events.out.tfevents.*"))) == 2
