@@ -330,6 +330,23 @@ def test_an_unreadable_newest_checkpoint_falls_back_to_the_one_before(tmp_path):
     assert checkpoint.latest(tmp_path) == (64, older)
 
 
+def test_reward_normalisation_resumes_exactly_too(tmp_path):
+    """VecNormalize with rewards (its discounted returns are state too), resumed in-process."""
+    make, kwargs = make_env_fn("expert"), {"normalize": True, "norm_reward": True}
+    whole = train_ppo(make, 256, 2, HYPER, checkpoint_dir=tmp_path / "a", checkpoint_every=64,
+                      checkpoint_keep=0, **kwargs)  # fmt: skip
+    (tmp_path / "b").mkdir()
+    cut = checkpoint.checkpoint_path(tmp_path / "a", 128)
+    cut.rename(tmp_path / "b" / cut.name)
+    resumed = train_ppo(make, 256, 2, HYPER, checkpoint_dir=tmp_path / "b", **kwargs)
+    assert resumed.resumed_from == 128
+    assert_same(whole.model.policy.state_dict(), resumed.model.policy.state_dict())
+    assert np.array_equal(whole.vecnormalize.ret_rms.var, resumed.vecnormalize.ret_rms.var)
+    wall = list(WALL_CLOCK_COLUMNS)
+    pd.testing.assert_frame_equal(whole.learning_curve.drop(columns=wall),
+                                  resumed.learning_curve.drop(columns=wall))  # fmt: skip
+
+
 def test_a_checkpoint_of_another_run_is_refused(tmp_path):
     from posekit.errors import PosekitError
 
