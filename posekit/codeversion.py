@@ -265,10 +265,7 @@ class _Reach:
         if (module, name) in self.covered.definitions:
             return
         self.covered.definitions.add((module, name))
-        if module not in self.covered.modules:
-            self.covered.modules.add(module)
-            for stmt in self.package.modules[module].other:
-                self.enqueue(module, f"{module}:<module>:{ast.dump(stmt)}", stmt)
+        self.touch(module)
         for index, stmt in enumerate(self.package.modules[module].defs[name]):
             if isinstance(stmt, ast.ClassDef) and not self._external(module, stmt):
                 self.by_name[(module, name)] = stmt
@@ -292,6 +289,20 @@ class _Reach:
             for registry, (package, marker) in REGISTRIES.items():
                 if registry == (module, name):
                     self.add_registered(package, marker)
+
+    def touch(self, module: str) -> None:
+        """A module whose code runs: what it runs on import, and its module-level dunder
+        functions (``__getattr__`` of a lazy package), which Python calls implicitly."""
+        if module in self.covered.modules:
+            return
+        self.covered.modules.add(module)
+        mod = self.package.modules[module]
+        for stmt in mod.other:
+            self.enqueue(module, f"{module}:<module>:{ast.dump(stmt)}", stmt)
+        for name, stmts in mod.defs.items():
+            dunder = name.startswith("__") and name.endswith("__")
+            if dunder and any(_is_method(s) for s in stmts):
+                self.add_definition(module, name)
 
     def enqueue(self, module: str, label: str, node: ast.AST) -> None:
         self.parts[label] = ast.dump(node)
@@ -363,6 +374,7 @@ class _Reach:
         if target[0] == "def":
             self.add_definition(target[1], target[2])
         else:  # a module used as a value: everything it defines may be used
+            self.touch(target[1])
             for name in self.package.modules[target[1]].defs:
                 self.add_definition(target[1], name)
 
@@ -379,6 +391,7 @@ class _Reach:
             for head, *attrs in walker.chains:
                 target = self._resolve_name(module, head, local)
                 while attrs and target is not None and target[0] == "module":
+                    self.touch(target[1])
                     target = self.package.resolve(target[1], attrs.pop(0))
                 self._use(target)
             new = walker.attributes - self.attributes

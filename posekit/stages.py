@@ -38,11 +38,13 @@ from posekit.params import (
     SweepParams,
     TrainParams,
 )
-from posekit.store import ArtifactStore, ArtifactWriter, drop_partial_checkpoints
+from posekit.store import ArtifactStore, ArtifactWriter
 
 __all__ = [
     "Stage",
     "STAGES",
+    "RunContext",
+    "ProgressHook",
     "NodeSpec",
     "execute",
     "manifest_fields",
@@ -52,7 +54,19 @@ __all__ = [
     "library_versions",
 ]
 
-StageFn = Callable[[Any, dict[str, str], ArtifactStore, ArtifactWriter, RunOptions], dict]
+#: ``on_progress(steps_done, budget, steps_per_s)``, called by training nodes at every rollout
+ProgressHook = Callable[[int, int, float], None]
+
+
+@dataclass(frozen=True)
+class RunContext:
+    """How a node runs: its run-only options and where training reports its progress."""
+
+    options: RunOptions
+    on_progress: ProgressHook | None = None
+
+
+StageFn = Callable[[Any, dict[str, str], ArtifactStore, ArtifactWriter, RunContext], dict]
 
 #: libraries whose versions change what the simulator, PPO and the rollouts give
 SIMULATION = ("mujoco", "gymnasium", "stable-baselines3", "torch", "numpy")
@@ -173,15 +187,15 @@ def run_expert(
     inputs: Inputs,
     store: ArtifactStore,
     out: ArtifactWriter,
-    options: RunOptions,
+    run: RunContext,
 ) -> dict[str, Any]:
     """Train a default-reward PPO expert, or import a user's SB3 zip."""
     if params.source == "file":
-        if options.path is None:
+        if run.options.path is None:
             raise PosekitError(f"expert {params.env}: a file expert needs its path")
-        shutil.copyfile(options.path, out.file("model.zip"))
-        if options.vecnormalize:
-            shutil.copyfile(options.vecnormalize, out.file("vecnormalize.pkl"))
+        shutil.copyfile(run.options.path, out.file("model.zip"))
+        if run.options.vecnormalize:
+            shutil.copyfile(run.options.vecnormalize, out.file("vecnormalize.pkl"))
         return {"source": "file", "budget": None}
     from posekit import training
 
@@ -195,18 +209,28 @@ def run_expert(
         normalize=params.normalize,
         norm_reward=params.norm_reward,
         checkpoint_dir=store.checkpoint_dir("expert", out.key),
-        checkpoint_every=options.checkpoint_every,
-        log_every=options.log_every,
+        checkpoint_every=run.options.checkpoint_every,
+        log_every=run.options.log_every,
         label=f"expert {env_id}",
+        on_progress=run.on_progress,
+        tensorboard_log=run.options.tensorboard,
+        tb_log_name=f"expert {env_id}",
     )
     result.model.save(out.file("model.zip"))
     if result.vecnormalize is not None:
         result.vecnormalize.save(str(out.file("vecnormalize.pkl")))
+    out.write_table("learning_curve", result.learning_curve)
+    return {"source": "trained", "budget": params.budget, **_training_summary(result)}
+
+
+def _training_summary(result: Any) -> dict[str, Any]:
+    """What a training node's manifest says of how it trained (and whether it resumed)."""
+    checkpoint = result.resumed_checkpoint
     return {
-        "source": "trained",
-        "budget": params.budget,
-        "resumed_from": result.resumed_from,
         "num_timesteps": int(result.model.num_timesteps),
+        "resumed": result.resumed_from > 0,
+        "resumed_from": result.resumed_from,
+        "resumed_checkpoint": None if checkpoint is None else checkpoint.name,
     }
 
 
@@ -215,7 +239,7 @@ def run_reference(
     inputs: Inputs,
     store: ArtifactStore,
     out: ArtifactWriter,
-    options: RunOptions,
+    run: RunContext,
 ) -> dict[str, Any]:
     """Roll the expert out deterministically and record the reference frames."""
     expert = load_policy(store, "expert", inputs["expert"])
@@ -235,7 +259,7 @@ def run_train(
     inputs: Inputs,
     store: ArtifactStore,
     out: ArtifactWriter,
-    options: RunOptions,
+    run: RunContext,
 ) -> dict[str, Any]:
     """Train PPO on the (corrupted) pose reward of one cell."""
     from posekit import training
@@ -260,15 +284,19 @@ def run_train(
         params.seed,
         params.ppo.sb3_kwargs(),
         checkpoint_dir=store.checkpoint_dir("train", out.key),
-        checkpoint_every=options.checkpoint_every,
-        log_every=options.log_every,
-        label=options.label,
+        checkpoint_every=run.options.checkpoint_every,
+        log_every=run.options.log_every,
+        label=run.options.label,
+        on_progress=run.on_progress,
+        tensorboard_log=run.options.tensorboard,
+        tb_log_name=run.options.label,
     )
     finite = all(np.isfinite(p.detach().numpy()).all() for p in result.model.policy.parameters())
     if not finite:
-        raise PosekitError(f"training of {options.label} diverged: NaN in policy parameters")
+        raise PosekitError(f"training of {run.options.label} diverged: NaN in policy parameters")
     result.model.save(out.file("model.zip"))
-    return {"resumed_from": result.resumed_from, "num_timesteps": int(result.model.num_timesteps)}
+    out.write_table("learning_curve", result.learning_curve)
+    return _training_summary(result)
 
 
 def run_evaluate(
@@ -276,7 +304,7 @@ def run_evaluate(
     inputs: Inputs,
     store: ArtifactStore,
     out: ArtifactWriter,
-    options: RunOptions,
+    run: RunContext,
 ) -> dict[str, Any]:
     """Deterministic clean episodes of a policy; per-episode metrics and per-step keypoints."""
     ref = load_reference(store, inputs["reference"])
@@ -307,7 +335,7 @@ def run_align(
     inputs: Inputs,
     store: ArtifactStore,
     out: ArtifactWriter,
-    options: RunOptions,
+    run: RunContext,
 ) -> dict[str, Any]:
     """Clean vs corrupted reward on the policy's own clean evaluation states."""
     from posekit import alignment
@@ -325,7 +353,7 @@ def run_sweep(
     inputs: Inputs,
     store: ArtifactStore,
     out: ArtifactWriter,
-    options: RunOptions,
+    run: RunContext,
 ) -> dict[str, Any]:
     """The dropout sweep on the expert's own clean evaluation states."""
     from posekit import alignment
@@ -344,7 +372,7 @@ def run_report(
     inputs: Inputs,
     store: ArtifactStore,
     out: ArtifactWriter,
-    options: RunOptions,
+    run: RunContext,
 ) -> dict[str, Any]:
     """Tables, figures, Markdown and HTML of the whole study."""
     from posekit import report
@@ -410,8 +438,12 @@ def manifest_fields(spec: NodeSpec) -> dict[str, Any]:
     }
 
 
-def execute(spec: NodeSpec, store: ArtifactStore) -> dict[str, Any]:
+def execute(
+    spec: NodeSpec, store: ArtifactStore, on_progress: ProgressHook | None = None
+) -> dict[str, Any]:
     """Compute one node and commit its artifact; returns the stage's summary.
+
+    :param on_progress: called by training nodes with (steps done, budget, steps/s)
 
     Refuses to run on a code version or library versions other than the ones the node was
     planned with (a worker on different code would store results under a key that does not
@@ -428,10 +460,15 @@ def execute(spec: NodeSpec, store: ArtifactStore) -> dict[str, Any]:
             f"{spec.name}: planned with {spec.libraries}, but this worker has "
             f"{stage.library_versions}; install the same versions everywhere"
         )
-    # a run killed while saving a checkpoint left it half-written: never resume from that
-    drop_partial_checkpoints(store.checkpoint_dir(spec.stage, spec.key))
+    folder = store.checkpoint_dir(spec.stage, spec.key)
+    if folder.is_dir():  # a run killed while saving a checkpoint left a temporary file
+        from posekit import checkpoint
+
+        checkpoint.drop_partial(folder)
     with store.writer(spec.stage, spec.key) as out:
-        summary = stage.run(spec.params, spec.inputs, store, out, spec.options)
+        summary = stage.run(
+            spec.params, spec.inputs, store, out, RunContext(spec.options, on_progress)
+        )
         out.commit(**manifest_fields(spec), summary=summary)
     shutil.rmtree(store.checkpoint_dir(spec.stage, spec.key), ignore_errors=True)
     return summary

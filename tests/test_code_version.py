@@ -22,7 +22,7 @@ import posekit
 from posekit import codeversion
 from posekit.config import load_profile
 from posekit.plan import build_plan, decide
-from posekit.stages import STAGES, manifest_fields
+from posekit.stages import STAGES, RunContext, manifest_fields
 from posekit.store import ArtifactStore
 
 PACKAGE = Path(posekit.__file__).resolve().parent
@@ -31,7 +31,7 @@ _KEYS = """
 import json, posekit
 from posekit.config import load_profile
 from posekit.plan import build_plan
-from posekit.stages import STAGES, manifest_fields
+from posekit.stages import STAGES, RunContext, manifest_fields
 assert posekit.__file__.startswith({root!r}), posekit.__file__
 print(json.dumps({{
     "keys": {{f"{{n.stage}}|{{n.cell}}": n.key for n in build_plan(load_profile("smoke"))}},
@@ -232,9 +232,9 @@ def test_every_posekit_function_a_stage_runs_is_in_its_code_version(tmp_path):
     for node in build_plan(StudyConfig.from_dict(TINY)):
         spec, stage = node.spec(), STAGES[node.stage]
         with store.writer(spec.stage, spec.key) as out:
-            executed.setdefault(spec.stage, set()).update(
-                _executed(lambda: stage.run(spec.params, spec.inputs, store, out, spec.options))
-            )
+            context = RunContext(spec.options)
+            ran = _executed(lambda: stage.run(spec.params, spec.inputs, store, out, context))  # noqa: B023
+            executed.setdefault(spec.stage, set()).update(ran)
             out.commit(params=spec.params.model_dump(mode="json"), inputs=spec.inputs)
     for name, ran in executed.items():
         fn = STAGES[name].run
