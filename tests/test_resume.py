@@ -7,6 +7,10 @@ and right after a checkpoint; the last process runs to the end. The final parame
 optimiser state, the learning curve (but its wall-clock columns) and a deterministic
 evaluation rollout must be equal bit for bit.
 
+A run with model selection (an evaluation every 128 steps, the best model kept) is killed
+during the save right after an evaluation and right after a checkpoint: it keeps the same
+model, statistics and evaluation curve, and its final model is the uninterrupted run's.
+
 The processes are forks of a forkserver that has imported torch, SB3 and MuJoCo once (a fresh
 interpreter per process would spend about 2 s importing them).
 """
@@ -33,7 +37,7 @@ from posekit.corruption import parse
 from posekit.keypoints import keypoint_spec
 from posekit.policy import ActionReplay
 from posekit.reference import collect_reference
-from posekit.training import WALL_CLOCK_COLUMNS, train_ppo
+from posekit.training import WALL_CLOCK_COLUMNS, Selection, train_ppo
 from posekit.wrappers import PoseRewardWrapper
 
 BUDGET = 384  # six rollouts of 64 steps
@@ -52,10 +56,18 @@ CASES = {
     "cell": {"env": "Hopper-v5", "normalize": False, "pose": True},
     "humanoid": {"env": "Humanoid-v5", "normalize": True, "pose": False},
 }
+#: with model selection: evaluations at 128, 256 and (the final model) 384, the best at 256
+#: with this seed; each process is killed where selection's state matters: during the save
+#: at 256 (after the evaluation at 256, which the next process must make again, from 192)
+#: and right after the checkpoint at 320 (the last process gets the kept model from it)
+SELECTION_CASE = {"env": "Hopper-v5", "normalize": True, "pose": False, "seed": 3,
+                  "selection": Selection(every=128, seeds=(101, 102), max_steps=50)}  # fmt: skip
+SELECTION_CHAIN = [("saving", 256), ("saved", 320)]
+ALL_CASES = {**CASES, "selection": SELECTION_CASE}
 
 
 def make_env_fn(case: str):
-    spec = CASES[case]
+    spec = ALL_CASES[case]
     if not spec["pose"]:
         return lambda: gym.make(spec["env"])
     # a reference of zero actions; the cell's episodes are cut at its end (40 steps)
@@ -102,16 +114,22 @@ def run(case: str, folder: str, out: str, kill: tuple[str, int] | None) -> None:
             checkpoint.os.replace = replace  # (os itself: this process is about to die anyway)
     progress: list[tuple[int, int]] = []
     make_env = make_env_fn(case)
+    spec = ALL_CASES[case]
     result = train_ppo(
-        make_env, BUDGET, 5, HYPER, normalize=CASES[case]["normalize"], checkpoint_dir=folder_path,
-        checkpoint_every=EVERY, label=case, callbacks=callbacks,
+        make_env, BUDGET, spec.get("seed", 5), HYPER, normalize=spec["normalize"],
+        checkpoint_dir=folder_path, checkpoint_every=EVERY, label=case, callbacks=callbacks,
         on_progress=lambda done, budget, rate: progress.append((done, budget)),
+        selection=spec.get("selection"),
     )  # fmt: skip
     out_path.mkdir(parents=True, exist_ok=True)
     model = result.model
     params = {"policy": model.policy.state_dict(), "optimizer": model.policy.optimizer.state_dict()}
     torch.save(params, out_path / "params.pt")
     result.learning_curve.to_parquet(out_path / "curve.parquet")
+    if result.final is not None:  # model selection: its tables and the final model too
+        result.selection.to_parquet(out_path / "selection.parquet")
+        result.selection_episodes.to_parquet(out_path / "selection_episodes.parquet")
+        torch.save(result.final.get_state(), out_path / "final.pt")
     # a deterministic evaluation: 60 steps from a fixed reset, actions and rewards
     env, actions, rewards = make_env(), [], []
     obs, _ = env.reset(seed=1234)
@@ -130,6 +148,7 @@ def run(case: str, folder: str, out: str, kill: tuple[str, int] | None) -> None:
         "resumed_from": result.resumed_from, "num_timesteps": int(model.num_timesteps),
         "resumed_checkpoint": None if result.resumed_checkpoint is None
         else result.resumed_checkpoint.name, "progress": progress,
+        "selected_timesteps": result.selected_timesteps,
     }))  # fmt: skip
 
 
@@ -149,9 +168,14 @@ def start(ctx, *args):
 
 def read(out: Path) -> dict:
     params = torch.load(out / "params.pt", weights_only=False)
-    return {"params": params, "curve": pd.read_parquet(out / "curve.parquet"),
-            "eval": dict(np.load(out / "eval.npz")),
-            "result": json.loads((out / "result.json").read_text())}  # fmt: skip
+    found = {"params": params, "curve": pd.read_parquet(out / "curve.parquet"),
+             "eval": dict(np.load(out / "eval.npz")),
+             "result": json.loads((out / "result.json").read_text())}  # fmt: skip
+    if (out / "final.pt").is_file():
+        found["final"] = torch.load(out / "final.pt", weights_only=False)
+        for name in ("selection", "selection_episodes"):
+            found[name] = pd.read_parquet(out / f"{name}.parquet")
+    return found
 
 
 def assert_same(a, b, where: str = "") -> None:
@@ -166,6 +190,11 @@ def assert_same(a, b, where: str = "") -> None:
             assert_same(u, v, f"{where}[{i}]")
     elif isinstance(a, torch.Tensor):
         assert isinstance(b, torch.Tensor) and torch.equal(a, b), f"{where} differs"
+    elif isinstance(a, np.ndarray):
+        assert isinstance(b, np.ndarray) and np.array_equal(a, b), f"{where} differs"
+    elif hasattr(a, "__dict__") and not isinstance(a, type):  # a RunningMeanStd, say
+        assert type(a) is type(b), where
+        assert_same(vars(a), vars(b), where)
     else:
         assert a == b, f"{where}: {a!r} != {b!r}"
 
@@ -228,6 +257,44 @@ def test_a_run_killed_and_resumed_is_bit_identical(tmp_path, ctx, case):
                                    curve["rollout/ep_rew_mean"], rtol=1e-6)  # fmt: skip
     assert not any(p.name.startswith(".") for p in folder.iterdir())
     assert len(list(folder.glob("checkpoint_*.pt"))) <= 2  # checkpoint_keep
+
+
+@pytest.mark.slow
+def test_a_run_with_model_selection_killed_and_resumed_is_bit_identical(tmp_path, ctx):
+    case = "selection"
+    reference = start(ctx, case, str(tmp_path / "ref-ckpt"), str(tmp_path / "ref"), None)
+    folder = tmp_path / "ckpt"
+    for kill in SELECTION_CHAIN:
+        proc = start(ctx, case, str(folder), str(tmp_path / "killed"), kill)
+        proc.join(120)
+        assert proc.exitcode == -signal.SIGKILL, f"{kill}: exit code {proc.exitcode}"
+        if kill[0] == "saving":  # killed after the evaluation at 256, before its checkpoint
+            assert checkpoint.latest(folder)[0] == 192
+            rows = checkpoint.load(checkpoint.latest(folder)[1])["selection"]["rows"]
+            assert [r["timesteps"] for r in rows] == [128]
+    saved = checkpoint.load(checkpoint.latest(folder)[1])["selection"]
+    assert [r["timesteps"] for r in saved["rows"]] == [128, 256]
+    assert saved["best"]["timesteps"] == 256, "seed 3 no longer makes 256 the best"
+    last = start(ctx, case, str(folder), str(tmp_path / "resumed"), None)
+    last.join(120)
+    reference.join(120)
+    assert last.exitcode == 0 and reference.exitcode == 0
+    ref, resumed = read(tmp_path / "ref"), read(tmp_path / "resumed")
+    assert resumed["result"]["resumed_from"] == 320 and ref["result"]["resumed_from"] == 0
+    assert ref["result"]["selected_timesteps"] == resumed["result"]["selected_timesteps"] == 256
+    assert_same(ref["params"], resumed["params"], "params")  # the selected model
+    assert_same(ref["final"], resumed["final"], "final")  # and the final one
+    for name in ("selection", "selection_episodes"):  # neither repeated nor skipped
+        pd.testing.assert_frame_equal(ref[name], resumed[name], check_exact=True)
+    assert list(ref["selection"]["timesteps"]) == [128, 256, 384]
+    assert ref["selection"]["selected"].tolist() == [False, True, False]
+    for name in ("actions", "rewards", "obs_mean"):  # with the selected statistics
+        assert np.array_equal(ref["eval"][name], resumed["eval"][name]), name
+    assert not np.array_equal(ref["eval"]["obs_mean"], ref["final"]["obs_rms"].mean)
+    wall = list(WALL_CLOCK_COLUMNS)
+    pd.testing.assert_frame_equal(
+        ref["curve"].drop(columns=wall), resumed["curve"].drop(columns=wall), check_exact=True
+    )
 
 
 # -- the state pieces, without training ---------------------------------------------------
