@@ -30,12 +30,17 @@ from posekit.keypoints import keypoint_spec, known_envs
 __all__ = [
     "StudyConfig",
     "ExpertConfig",
+    "ExpertSelection",
     "PPOConfig",
     "CellGroup",
     "Cell",
     "ReportConfig",
     "MitigationTable",
     "TrajectoryFigure",
+    "Difference",
+    "Statistics",
+    "REPORT_SECTIONS",
+    "REPORT_METRICS",
     "load_config",
     "load_profile",
     "profile_names",
@@ -90,6 +95,24 @@ class PPOConfig(_Model):
         return value
 
 
+class ExpertSelection(_Model):
+    """Which of a training run's models becomes the expert (RL Baselines3 Zoo's practice).
+
+    The final model of a single run is a lottery: a Walker2d expert's reference was measured
+    to swing between 143 and 1000 frames from one 100k-step checkpoint to the next. So the run
+    is evaluated ``evaluations`` times at even intervals (and once at its end), one
+    deterministic episode per seed, capped at the reference length, and the model with the
+    highest mean env return is kept (ties keep the earlier).
+    """
+
+    evaluations: int = Field(20, ge=0, description="evaluations over the budget (0: final model)")
+    seeds: list[int] = Field(
+        default_factory=lambda: [20_000 + i for i in range(5)],
+        min_length=1,
+        description="reset seeds of the evaluation episodes; not the reference's",
+    )
+
+
 class ExpertConfig(_Model):
     """A default-reward expert: trained with PPO, or loaded from a user's SB3 zip."""
 
@@ -98,6 +121,7 @@ class ExpertConfig(_Model):
     ppo: PPOConfig = Field(default_factory=PPOConfig)
     normalize: bool = Field(False, description="VecNormalize observation normalisation")
     norm_reward: bool = Field(False, description="also normalise rewards under VecNormalize")
+    selection: ExpertSelection = Field(default_factory=ExpertSelection)
     path: Path | None = Field(None, description="a user's SB3 PPO zip; replaces training")
     vecnormalize: Path | None = Field(None, description="VecNormalize statistics for path")
 
@@ -214,6 +238,23 @@ def _condition_or_family(text: str) -> str:
         raise ValueError(f"{text!r} is neither a condition nor a family: {exc}") from None
 
 
+#: the report's sections in order (a trajectory figure follows the one it names)
+REPORT_SECTIONS = (
+    "experts",
+    "sweep",
+    "mitigation",
+    "differences",
+    "conditions",
+    "learning",
+    "matrices",
+)
+Section = Literal[
+    "experts", "sweep", "mitigation", "differences", "conditions", "learning", "matrices"
+]
+#: the per-cell metrics a report aggregates over seeds
+REPORT_METRICS = ("pose_return", "env_return", "keypoint_mse", "length", "spearman")
+
+
 class MitigationTable(_Model):
     """Table 3: one env's clean evaluation under a few conditions of one group."""
 
@@ -223,6 +264,9 @@ class MitigationTable(_Model):
         default_factory=lambda: ["clean", "dropout-zero p=0.3", "dropout-masked p=0.3"],
         min_length=1,
         description="the table's rows, in this order",
+    )
+    reference: str | None = Field(
+        "Table 3", description="the reference study's table it corresponds to (null: new)"
     )
 
     @field_validator("env")
@@ -243,28 +287,42 @@ class MitigationTable(_Model):
 
 
 class TrajectoryFigure(_Model):
-    """A figure of one keypoint's x and z against step in the first evaluation episode: the
-    expert's reference and one trained cell per condition."""
+    """A figure of keypoints' x and z against step in the first evaluation episode: the
+    expert's reference and one trained cell per condition (a column of panels per keypoint)."""
 
     name: str = Field(pattern=r"^[A-Za-z0-9_.-]+$", description="figure name (its file stem)")
-    number: int = Field(gt=0, description="shown as 'Figure N'")
+    reference: str | None = Field(
+        None, description="the reference study's figure it corresponds to, e.g. 'Figure 5'"
+    )
     env: str
-    keypoint: str = Field(description="a body of the env's keypoint set")
+    keypoints: list[str] = Field(
+        min_length=1, description="bodies of the env's keypoint set (`keypoint: foot` for one)"
+    )
     conditions: list[str] = Field(
         min_length=1, description="conditions or families (bias-arms: every bias-arms level)"
     )
     groups: list[str] = Field(
         default_factory=list, description="groups to take each cell from first, then any group"
     )
-    after: Literal["experts", "sweep", "mitigation", "conditions", "matrices"] = Field(
-        "conditions", description="the report section the figure follows"
-    )
+    after: Section = Field("conditions", description="the report section the figure follows")
     title: str | None = Field(
-        None, description="heading after 'Figure N: ENV' (default: 'KEYPOINT trajectories')"
+        None, description="heading after 'ENV' (default: 'KEYPOINTS trajectories')"
     )
     shows: str | None = Field(
         None, description="the caption's account of what is drawn (default: from conditions)"
     )
+
+    @model_validator(mode="before")
+    @classmethod
+    def _one_keypoint(cls, data: Any) -> Any:
+        """``keypoint: foot`` is ``keypoints: [foot]``."""
+        if isinstance(data, dict) and "keypoint" in data:
+            data = dict(data)
+            one = data.pop("keypoint")
+            if "keypoints" in data:
+                raise ValueError("give keypoint or keypoints, not both")
+            data["keypoints"] = [one]
+        return data
 
     @field_validator("conditions")
     @classmethod
@@ -274,8 +332,11 @@ class TrajectoryFigure(_Model):
     @model_validator(mode="after")
     def _keypoint(self) -> TrajectoryFigure:
         _known_env(self.env)
+        if len(set(self.keypoints)) != len(self.keypoints):
+            raise ValueError(f"duplicate keypoints {self.keypoints}")
         try:
-            keypoint_spec(self.env).index(self.keypoint)
+            for keypoint in self.keypoints:
+                keypoint_spec(self.env).index(keypoint)
         except PosekitError as exc:
             raise ValueError(str(exc)) from None
         return self
@@ -284,18 +345,19 @@ class TrajectoryFigure(_Model):
 def _default_trajectories() -> list[TrajectoryFigure]:
     walker = TrajectoryFigure(
         name="fig5_walker_feet",
-        number=5,
+        reference="Figure 5",
         env="Walker2d-v5",
-        keypoint="foot",
-        conditions=["dropout-zero p=0.3", "dropout-masked p=0.3"],
+        keypoints=["foot", "foot_left"],
+        conditions=["clean", "dropout-zero p=0.3", "dropout-masked p=0.3"],
         groups=["followup", "main"],
         after="mitigation",
+        title="foot trajectories (both feet)",
     )
     humanoid = TrajectoryFigure(
         name="fig6_humanoid_arm",
-        number=6,
+        reference="Figure 6",
         env="Humanoid-v5",
-        keypoint="right_lower_arm",
+        keypoints=["right_lower_arm"],
         conditions=["clean", "bias-arms"],
         groups=["main", "arms"],
         title="arm trajectories",
@@ -304,11 +366,66 @@ def _default_trajectories() -> list[TrajectoryFigure]:
     return [walker, humanoid]
 
 
-class ReportConfig(_Model):
-    """The report's optional sections. A section whose group, env or conditions the study
-    does not have is left out of the report; the defaults give the SPEC's report."""
+class Difference(_Model):
+    """A difference a study's claims rest on: condition ``a`` minus condition ``b``, per env
+    and group, with an interval on the difference (paired by seed where the seeds match).
 
-    sweep_env: str = Field("Walker2d-v5", description="Figure 2's env (else the study's first)")
+    ``a`` and ``b`` are conditions or families; a family pairs each of its conditions with the
+    condition of the other family at the same setting (``dropout-masked`` vs ``dropout-zero``:
+    ``dropout-masked p=0.3`` with ``dropout-zero p=0.3``); ``clean`` pairs with every one.
+    """
+
+    a: str
+    b: str
+    metrics: list[str] = Field(
+        default_factory=lambda: ["spearman", "keypoint_mse", "pose_return", "env_return"],
+        min_length=1,
+        description=f"of {', '.join(REPORT_METRICS)}",
+    )
+
+    @field_validator("a", "b")
+    @classmethod
+    def _condition(cls, value: str) -> str:
+        return _condition_or_family(value)
+
+    @field_validator("metrics")
+    @classmethod
+    def _metrics(cls, value: list[str]) -> list[str]:
+        unknown = [m for m in value if m not in REPORT_METRICS]
+        if unknown:
+            raise ValueError(f"unknown metrics {unknown}; known: {', '.join(REPORT_METRICS)}")
+        return value
+
+
+def _default_differences() -> list[Difference]:
+    return [
+        Difference(a="dropout-masked", b="dropout-zero"),
+        Difference(a="dropout-zero", b="clean"),
+    ]
+
+
+class Statistics(_Model):
+    """How the report's intervals are made: a bootstrap over seeds (``scipy.stats.bootstrap``).
+
+    Standard deviations are always the sample std (``ddof=1``). A BCa interval that cannot be
+    computed (too few or identical values) falls back to the percentile interval, and the
+    report counts how many did.
+    """
+
+    method: Literal["percentile", "BCa"] = Field("percentile", description="bootstrap interval")
+    level: float = Field(0.95, gt=0, lt=1, description="confidence level")
+    resamples: int = Field(9999, ge=100, description="bootstrap resamples")
+    seed: int = Field(0, ge=0, description="seed of each interval's resampling generator")
+
+
+class ReportConfig(_Model):
+    """The report's optional sections and statistics. A section whose group, env or
+    conditions the study does not have is left out of the report; the defaults give the
+    reference study's report."""
+
+    notice: str | None = Field(
+        None, description="a warning, the report's first line (smoke: its numbers mean nothing)"
+    )
     mitigation: MitigationTable | None = Field(
         default_factory=MitigationTable, description="Table 3 (null: none)"
     )
@@ -320,18 +437,26 @@ class ReportConfig(_Model):
     trajectories: list[TrajectoryFigure] = Field(
         default_factory=_default_trajectories, description="keypoint trajectory figures"
     )
-
-    @field_validator("sweep_env")
-    @classmethod
-    def _env(cls, value: str) -> str:
-        return _known_env(value)
+    differences: list[Difference] = Field(
+        default_factory=_default_differences,
+        description="differences between conditions with an interval on the difference",
+    )
+    learning_curves: list[str] = Field(
+        default_factory=lambda: [
+            "rollout/ep_trained_return_mean",
+            "rollout/ep_pose_clean_return_mean",
+            "rollout/ep_env_return_mean",
+        ],
+        min_length=1,
+        description="learning-curve columns drawn per env, one panel each",
+    )
+    statistics: Statistics = Field(default_factory=Statistics)
 
     @model_validator(mode="after")
     def _distinct_figures(self) -> ReportConfig:
         names = [t.name for t in self.trajectories]
-        numbers = [t.number for t in self.trajectories]
-        if len(set(names)) != len(names) or len(set(numbers)) != len(numbers):
-            raise ValueError(f"trajectory figures need distinct names and numbers: {names}")
+        if len(set(names)) != len(names):
+            raise ValueError(f"trajectory figures need distinct names: {names}")
         return self
 
 
@@ -423,6 +548,13 @@ class StudyConfig(_Model):
             seeds = group.seeds or self.seeds
             if len(set(seeds)) != len(seeds):
                 raise ValueError(f"groups.{i}.seeds: duplicate seeds in {seeds}")
+        for env in self.envs:
+            chosen = set(self.expert(env).selection.seeds)
+            if self.reference.seed in chosen or chosen & set(self.evaluation.seeds):
+                raise ValueError(
+                    f"experts.{env}.selection.seeds {sorted(chosen)} must differ from the "
+                    f"reference seed {self.reference.seed} and the evaluation seeds"
+                )
         train_seeds = {s for g in self.groups for s in (g.seeds or self.seeds)}
         overlap = sorted(train_seeds & set(self.evaluation.seeds))
         if overlap:

@@ -28,6 +28,7 @@ from posekit.config import PPOConfig, ReportConfig
 __all__ = [
     "StageParams",
     "ExpertParams",
+    "SelectionParams",
     "ReferenceParams",
     "TrainParams",
     "EvaluateParams",
@@ -53,6 +54,15 @@ class _Scored(StageParams):
     weights: list[float] | None = None
 
 
+class SelectionParams(StageParams):
+    """Evaluate every ``every`` steps on ``seeds`` (episodes capped at ``max_steps``); keep
+    the model with the highest mean env return."""
+
+    every: int = Field(gt=0)
+    seeds: list[int] = Field(min_length=1)
+    max_steps: int = Field(gt=0)
+
+
 class ExpertParams(StageParams):
     """A default-reward expert: trained by PPO (``source="train"``) or a user's SB3 zip."""
 
@@ -63,6 +73,7 @@ class ExpertParams(StageParams):
     ppo: PPOConfig | None = None
     normalize: bool = False
     norm_reward: bool = False
+    selection: SelectionParams | None = None
     #: the user's files, by content (their paths are run options)
     sha256: str | None = None
     vecnormalize_sha256: str | None = None
@@ -133,6 +144,13 @@ class ReportParams(StageParams):
     eval_episodes: int
     #: which sections the report has (a mitigation table, trajectory figures...)
     report: ReportConfig = Field(default_factory=ReportConfig)
+    #: provenance for the report's header: sha256 of the study config, posekit's version,
+    #: every stage's code version and library versions, the command that regenerates it
+    config_hash: str = ""
+    posekit_version: str = ""
+    code_versions: dict[str, str] = Field(default_factory=dict)
+    libraries: dict[str, str] = Field(default_factory=dict)
+    command: str = ""
 
     def input_roles(self) -> set[str]:
         """The report's input roles: per env and per cell, named by what they are."""
@@ -157,3 +175,5 @@ class RunOptions(StageParams):
     vecnormalize: str | None = None
     #: a folder for SB3's TensorBoard logs (one run per training node)
     tensorboard: str | None = None
+    #: the Prefect flow run computing the node, for the report's header (None outside Prefect)
+    flow_run_url: str | None = None

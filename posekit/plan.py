@@ -24,8 +24,9 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+import posekit
 from posekit.codeversion import SCHEME
-from posekit.config import StudyConfig
+from posekit.config import ExpertConfig, StudyConfig, load_profile, profile_names
 from posekit.params import (
     AlignParams,
     CellEntry,
@@ -35,6 +36,7 @@ from posekit.params import (
     ReferenceParams,
     ReportParams,
     RunOptions,
+    SelectionParams,
     StageParams,
     SweepParams,
     TrainParams,
@@ -134,6 +136,25 @@ def _file_sha256(path: Path) -> str:
     return hashlib.sha256(Path(path).read_bytes()).hexdigest()
 
 
+def _selection(expert: ExpertConfig, reference_length: int) -> SelectionParams | None:
+    """How the expert's training run is evaluated to pick the expert, if it is."""
+    n = expert.selection.evaluations
+    if n == 0:
+        return None
+    return SelectionParams(
+        every=max(1, expert.budget // n),
+        seeds=list(expert.selection.seeds),
+        max_steps=reference_length,
+    )
+
+
+def _command(cfg: StudyConfig) -> str:
+    """The command that regenerates a study: its profile's, or a config file's."""
+    if cfg.name in profile_names() and load_profile(cfg.name) == cfg:
+        return f"posekit run --profile {cfg.name}"
+    return f"posekit run {cfg.name}.yaml  # the study config, as `posekit config` prints it"
+
+
 def build_plan(cfg: StudyConfig) -> list[Node]:
     """Every node of the study, in an order where inputs come before their users."""
     nodes: list[Node] = []
@@ -168,6 +189,7 @@ def build_plan(cfg: StudyConfig) -> list[Node]:
                 ppo=ex.ppo,
                 normalize=ex.normalize,
                 norm_reward=ex.norm_reward,
+                selection=_selection(ex, cfg.reference.length),
             )
             options = run_opts
         expert = Node("expert", env, f"expert {env}", params, {}, options)
@@ -286,6 +308,15 @@ def build_plan(cfg: StudyConfig) -> list[Node]:
         reference_length=cfg.reference.length,
         eval_episodes=len(cfg.evaluation.seeds),
         report=cfg.report,
+        config_hash=hashlib.sha256(
+            canonical_json(cfg.model_dump(mode="json")).encode()
+        ).hexdigest(),
+        posekit_version=posekit.__version__,
+        code_versions={name: stage.code_version for name, stage in STAGES.items()},
+        libraries=dict(
+            sorted({k: v for s in STAGES.values() for k, v in s.library_versions.items()}.items())
+        ),
+        command=_command(cfg),
     )
     nodes.append(Node("report", cfg.name, f"report {cfg.name}", report, report_inputs))
     return nodes

@@ -201,6 +201,13 @@ def run_expert(
 
     assert params.budget is not None and params.seed is not None and params.ppo is not None
     env_id = params.env
+    selection = None
+    if params.selection is not None:
+        selection = training.Selection(
+            every=params.selection.every,
+            seeds=tuple(params.selection.seeds),
+            max_steps=params.selection.max_steps,
+        )
     result = training.train_ppo(
         lambda: _make_env(env_id),
         params.budget,
@@ -215,12 +222,26 @@ def run_expert(
         on_progress=run.on_progress,
         tensorboard_log=run.options.tensorboard,
         tb_log_name=f"expert {env_id}",
+        selection=selection,
     )
-    result.model.save(out.file("model.zip"))
+    result.model.save(out.file("model.zip"))  # the selected policy, with selection
     if result.vecnormalize is not None:
         result.vecnormalize.save(str(out.file("vecnormalize.pkl")))
     out.write_table("learning_curve", result.learning_curve)
-    return {"source": "trained", "budget": params.budget, **_training_summary(result)}
+    summary = {"source": "trained", "budget": params.budget, **_training_summary(result)}
+    if result.selection is not None and result.selection_episodes is not None:
+        out.write_table("selection", result.selection)
+        out.write_table("selection_episodes", result.selection_episodes)
+        kept = result.selection[result.selection["selected"]].iloc[0]
+        summary |= {
+            "selected_timesteps": result.selected_timesteps,
+            "selected_mean_return": float(kept["mean_return"]),
+            "selected_mean_length": float(kept["mean_length"]),
+            "selected_min_length": int(kept["min_length"]),
+            "final_mean_return": float(result.selection["mean_return"].iloc[-1]),
+            "n_evaluations": len(result.selection),
+        }
+    return summary
 
 
 def _training_summary(result: Any) -> dict[str, Any]:

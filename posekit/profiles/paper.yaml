@@ -1,6 +1,6 @@
 # paper: the reference study's grid (SPEC section 9) at SPEC budgets (section 6).
 # Humanoid's expert uses RL Baselines3 Zoo's PPO hyperparameters for Humanoid-v4 (the zoo has
-# no v5 entry) with VecNormalize observation normalisation.
+# no v5 entry) with its VecNormalize settings (`normalize: true`: observations and rewards).
 name: paper
 envs: [Walker2d-v5, Hopper-v5, Humanoid-v5]
 experts:
@@ -9,6 +9,7 @@ experts:
   Humanoid-v5:
     budget: 5000000
     normalize: true
+    norm_reward: true
     ppo:
       n_steps: 512
       batch_size: 256

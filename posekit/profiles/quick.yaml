@@ -3,7 +3,7 @@
 # Every env, condition, seed count of 2 (paper: 3), the sweep and the Walker2d follow-up keep
 # their shape; experts train 5-25x shorter than SPEC section 6 and cells 10x shorter.
 # Humanoid's expert uses RL Baselines3 Zoo's PPO hyperparameters for Humanoid-v4 (the zoo has
-# no v5 entry) with VecNormalize observation normalisation.
+# no v5 entry) with its VecNormalize settings (`normalize: true`: observations and rewards).
 name: quick
 envs: [Walker2d-v5, Hopper-v5, Humanoid-v5]
 experts:
@@ -12,6 +12,7 @@ experts:
   Humanoid-v5:
     budget: 200000
     normalize: true
+    norm_reward: true
     ppo:
       n_steps: 512
       batch_size: 256
