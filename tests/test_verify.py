@@ -1,0 +1,88 @@
+"""posekit.verify: two stores' copies of one key are compared by content."""
+
+from __future__ import annotations
+
+import gymnasium as gym
+import pandas as pd
+import pytest
+
+from posekit.store import ArtifactStore
+from posekit.verify import VOLATILE_COLUMNS, compare_stores
+
+PROVENANCE = {
+    "cell": "c",
+    "inputs": {"x": "k"},
+    "code_version": "v",
+    "code_scheme": 2,
+    "libraries": {"numpy": "2"},
+    "params": {"seed": 0},
+}
+
+
+def commit(store: ArtifactStore, tables: dict[str, pd.DataFrame], texts=None, **fields) -> None:
+    with store.writer("train", "key0") as out:
+        for name, table in tables.items():
+            out.write_table(name, table)
+        for name, text in (texts or {}).items():
+            out.file(name).write_text(text)
+        out.commit(**(PROVENANCE | fields))
+
+
+@pytest.fixture
+def stores(tmp_path):
+    return ArtifactStore(tmp_path / "a"), ArtifactStore(tmp_path / "b")
+
+
+def test_equal_content_is_no_finding(stores):
+    a, b = stores
+    curve = pd.DataFrame({"timesteps": [64, 128], "train/loss": [0.5, 0.4]})
+    commit(a, {"learning_curve": curve.assign(**{"time/fps": [900, 910]})}, {"report.md": "x"})
+    commit(b, {"learning_curve": curve.assign(**{"time/fps": [300, 350]})}, {"report.md": "y"})
+    assert compare_stores(a, b) == []
+
+
+def test_a_different_value_is_a_finding_that_names_the_file(stores):
+    a, b = stores
+    commit(a, {"learning_curve": pd.DataFrame({"train/loss": [0.5]})})
+    resumed = {"resumed": True, "resumed_checkpoint": "checkpoint_000000000128.pt"}
+    commit(b, {"learning_curve": pd.DataFrame({"train/loss": [0.6]})}, summary=resumed)
+    (finding,) = compare_stores(a, b)
+    assert finding.files == ("learning_curve.parquet",)
+    assert "the other resumed from checkpoint_000000000128.pt" in str(finding)
+
+
+def test_different_provenance_is_not_comparable(stores):
+    a, b = stores
+    table = {"t": pd.DataFrame({"x": [1]})}
+    commit(a, table)
+    commit(b, table, code_version="other")
+    (finding,) = compare_stores(a, b)
+    assert finding.why == "not comparable: code_version differs" and not finding.files
+
+
+def test_sb3_zips_compare_by_their_tensors(stores, tmp_path):
+    import torch
+    from stable_baselines3 import PPO
+
+    torch.set_num_threads(1)
+    model = PPO("MlpPolicy", gym.make("Hopper-v5"), n_steps=64, batch_size=32, seed=0)
+    a, b = stores
+    for store in (a, b):  # two saves of one model: the zips' bytes may differ, not the tensors
+        with store.writer("train", "key0") as out:
+            model.save(out.file("model.zip"))
+            out.commit(**PROVENANCE)
+    assert compare_stores(a, b) == []
+    b.remove("train", "key0")
+    with b.writer("train", "key0") as out:
+        with torch.no_grad():
+            next(model.policy.parameters()).add_(1e-6)
+        model.save(out.file("model.zip"))
+        out.commit(**PROVENANCE)
+    (finding,) = compare_stores(a, b)
+    assert finding.files == ("model.zip",)
+
+
+def test_the_volatile_columns_are_the_training_wall_clock_ones():
+    from posekit.training import WALL_CLOCK_COLUMNS
+
+    assert set(WALL_CLOCK_COLUMNS) <= set(VOLATILE_COLUMNS)
