@@ -64,7 +64,7 @@ def config(folder: Path, seeds: list[int], budget: int) -> Path:
 
 def posekit(*args: str) -> subprocess.CompletedProcess:
     env = {**os.environ, "PREFECT_SERVER_ANALYTICS_ENABLED": "false"}
-    return subprocess.run([sys.executable, "-m", "flows.cli", *args], capture_output=True,
+    return subprocess.run([sys.executable, "-m", "posekit.flows.cli", *args], capture_output=True,
                           text=True, env=env, check=True)  # fmt: skip
 
 

@@ -1,13 +1,14 @@
 """Worker-pool shutdown: how long a flow waits for its process pool to close after PPO ran.
 
 Two flows, one after the other, each open the study's process-pool task runner
-(:class:`flows.resources.DagProcessPoolTaskRunner`, ``--workers`` workers), run on every worker
-a task that trains a small SB3 PPO model on Hopper-v5 (``--steps`` steps; it fills the worker
+(:class:`posekit.flows.resources.DagProcessPoolTaskRunner`, ``--workers`` workers), run on every
+worker a task that trains a small SB3 PPO model on Hopper-v5 (``--steps`` steps; it fills the worker
 with torch, SB3, MuJoCo and Prefect objects, as a study's cells do), and then time only the
 runner's exit (the pool's shutdown, which waits for every worker process to end):
 
-- ``default``: workers started with the study's initialiser (``flows.resources._init_worker``:
-  one torch thread, and the heap frozen at exit so the interpreter's last collections skip it);
+- ``default``: workers started with the study's initialiser
+  (``posekit.flows.resources._init_worker``: one torch thread, and the heap frozen at exit so
+  the interpreter's last collections skip it);
 - ``plain exit``: the same with an initialiser that only sets one torch thread, so workers end
   with the interpreter's ordinary shutdown.
 
@@ -27,7 +28,7 @@ os.environ.setdefault("PREFECT_SERVER_ANALYTICS_ENABLED", "false")
 
 from prefect import flow, task  # noqa: E402
 
-from flows.resources import DagProcessPoolTaskRunner, _init_worker  # noqa: E402
+from posekit.flows.resources import DagProcessPoolTaskRunner, _init_worker  # noqa: E402
 
 
 def _one_torch_thread() -> None:

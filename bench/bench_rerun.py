@@ -5,10 +5,10 @@ Given a store that holds a finished study (``--store``, default the quick study'
 ``/work/runs/quick-store``, and ``--profile``, default ``quick``):
 
 1. checks the plan is all cached, with the same check the flow makes
-   (``python -m flows.cli plan --profile P --store S --json --verify``: every node
+   (``python -m posekit.flows.cli plan --profile P --store S --json --verify``: every node
    ``cached``, none damaged); otherwise it stops with a clear message, because a rerun would
    then train;
-2. finds the local Prefect server ``posekit run`` records to (``python -m flows.cli ui``
+2. finds the local Prefect server ``posekit run`` records to (``python -m posekit.flows.cli ui``
    starts or reuses it and prints ``api: URL``); every subprocess below gets that URL as
    ``PREFECT_API_URL``, so all of them talk to the same running server;
 3. times, end to end in a subprocess (wall time, interpreter and Prefect start-up included),
@@ -73,9 +73,9 @@ def run(
 
 
 def posekit_command() -> list[str]:
-    """The installed ``posekit`` script next to this interpreter (else ``-m flows.cli``)."""
+    """The installed ``posekit`` script next to this interpreter (else ``-m posekit.flows.cli``)."""
     script = Path(sys.executable).parent / "posekit"
-    return [str(script)] if script.is_file() else [sys.executable, "-m", "flows.cli"]
+    return [str(script)] if script.is_file() else [sys.executable, "-m", "posekit.flows.cli"]
 
 
 def artifact_count(store_url: str) -> dict[str, int]:
@@ -94,7 +94,7 @@ def main() -> None:
     args = parser.parse_args()
 
     env = {**os.environ, "PREFECT_SERVER_ANALYTICS_ENABLED": "false"}
-    cli = [sys.executable, "-m", "flows.cli"]
+    cli = [sys.executable, "-m", "posekit.flows.cli"]
 
     # 1. the plan must be all cached (the flow plans with verify=True, so check the same)
     t_plan, done = run(cli + ["plan", "--profile", args.profile, "--store", args.store, "--json",

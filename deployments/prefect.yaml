@@ -1,6 +1,9 @@
 # Deployments of the posekit study flow on a process work pool.
 #
-# From the repository root (the pull step below records it as the flow's working folder):
+# From the repository root (the pull step below records it as the flow's working folder),
+# with posekit installed editable from it (`pip install -c constraints.txt -e .`): a worker
+# loads each entrypoint as a file from there, and flows/study.py imports posekit.flows.*,
+# which only the editable install maps to this checkout's flows/ and tasks/ folders.
 #   prefect work-pool create posekit-process --type process
 #   prefect deploy --prefect-file deployments/prefect.yaml --all
 #   prefect worker start --pool posekit-process

@@ -72,15 +72,15 @@ def cmd_run(args) -> int:
     nodes = build_plan(cfg)
     api_url = os.environ.get("PREFECT_API_URL")
     if not api_url:
-        from flows.server import ensure_server
+        from posekit.flows.server import ensure_server
 
         api_url = ensure_server()
     _configure_prefect_env(api_url)
-    from flows.resources import task_runner
-    from flows.server import wait_for_task_runs
+    from posekit.flows.resources import task_runner
+    from posekit.flows.server import wait_for_task_runs
 
     task_runner(args.workers, args.runner, args.address)  # a bad choice fails here
-    from flows.study import study
+    from posekit.flows.study import study
 
     t0 = time.perf_counter()
     state = study(
@@ -97,8 +97,10 @@ def cmd_run(args) -> int:
         print(f"study {cfg.name} did not complete: {state.message}", file=sys.stderr)
         return 1
     report = state.result()
-    print(f"study {cfg.name} finished in {time.perf_counter() - t0:.1f} s "
-          f"({len(runs)} task runs recorded at {api_url.removesuffix('/api')})")
+    print(
+        f"study {cfg.name} finished in {time.perf_counter() - t0:.1f} s "
+        f"({len(runs)} task runs recorded at {api_url.removesuffix('/api')})"
+    )
     print(f"report: {report}")
     failed = sorted(r.name for r in runs if r.state is not None and not r.state.is_completed())
     if failed:
@@ -228,8 +230,9 @@ def cmd_sweep(args) -> int:
     sweep = SweepConfig(rules=args.rules, rates=args.rates, seeds=list(range(args.seeds)))
     if args.episodes < 1:
         raise PosekitError(f"--episodes must be >= 1, got {args.episodes}")
-    expert = load_sb3_expert(Path(args.expert), args.env,
-                             Path(args.vecnormalize) if args.vecnormalize else None)
+    expert = load_sb3_expert(
+        Path(args.expert), args.env, Path(args.vecnormalize) if args.vecnormalize else None
+    )
     reference = None
     if args.reference:
         import pandas as pd
@@ -258,14 +261,15 @@ def cmd_sweep(args) -> int:
     print(f"reference: {reference.length} frames (return {reference.env_return:.1f})")
     print(f"Spearman (mean over {len(sweep.seeds)} seeds), rows: rule, columns: p")
     print(summary.round(3).to_string())
-    print(f"wrote {out / 'sweep.parquet'} and {out / 'sweep.png'} in "
-          f"{time.perf_counter() - t0:.1f} s")
+    print(
+        f"wrote {out / 'sweep.parquet'} and {out / 'sweep.png'} in {time.perf_counter() - t0:.1f} s"
+    )
     return 0
 
 
 def cmd_ui(args) -> int:
     """Start (or find) the local Prefect server that `posekit run` records to; print its URL."""
-    from flows.server import ensure_server, stop_server
+    from posekit.flows.server import ensure_server, stop_server
 
     if args.stop:
         print("stopped" if stop_server() else "no posekit-managed server is running")
@@ -300,8 +304,11 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("plan", help=cmd_plan.__doc__, description=cmd_plan.__doc__)
     _study_args(p)
     p.add_argument("--json", action="store_true", help="machine-readable output")
-    p.add_argument("--verify", action="store_true",
-                   help="also check cached artifacts' sha256 (a damaged one will run)")
+    p.add_argument(
+        "--verify",
+        action="store_true",
+        help="also check cached artifacts' sha256 (a damaged one will run)",
+    )
     p.set_defaults(func=cmd_plan)
 
     p = sub.add_parser("report", help=cmd_report.__doc__, description=cmd_report.__doc__)
@@ -332,13 +339,20 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--dry-run", action="store_true", help="list, remove nothing")
     p.set_defaults(func=cmd_gc)
 
-    p = sub.add_parser("sweep", help=cmd_sweep.__doc__, description=cmd_sweep.__doc__ + (
-        " Writes sweep.parquet/.csv (one row per rule x rate x seed) and sweep.png."))
+    p = sub.add_parser(
+        "sweep",
+        help=cmd_sweep.__doc__,
+        description=cmd_sweep.__doc__
+        + (" Writes sweep.parquet/.csv (one row per rule x rate x seed) and sweep.png."),
+    )
     p.add_argument("--env", required=True, help="gymnasium id, e.g. Walker2d-v5")
     p.add_argument("--expert", required=True, help="an SB3 PPO zip (posekit's or your own)")
     p.add_argument("--vecnormalize", help="the expert's VecNormalize statistics (.pkl)")
-    p.add_argument("--reference", help="a folder with keypoints.parquet and frames.parquet "
-                   "(a posekit reference artifact); default: collect one from the expert")
+    p.add_argument(
+        "--reference",
+        help="a folder with keypoints.parquet and frames.parquet "
+        "(a posekit reference artifact); default: collect one from the expert",
+    )
     p.add_argument("--reference-length", type=int, default=1000, help="default %(default)s")
     p.add_argument("--episodes", type=int, default=5, help="expert episodes (default 5)")
     p.add_argument("--rules", nargs="+", default=["zero", "masked", "hold"])
@@ -349,7 +363,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=cmd_sweep)
 
     p = sub.add_parser("ui", help=cmd_ui.__doc__, description=cmd_ui.__doc__)
-    p.add_argument("--stop", action="store_true", help="stop the server")
+    p.add_argument(
+        "--stop", action="store_true", help="stop the server; returns once it has exited"
+    )
     p.set_defaults(func=cmd_ui)
     return parser
 

@@ -102,8 +102,14 @@ def task_runner(workers: int | None, kind: str = "process", address: str | None 
         DaskTaskRunner = _optional_runner("prefect_dask", "DaskTaskRunner", "dask")
         if address:
             return DaskTaskRunner(address=address)
-        return DaskTaskRunner(cluster_kwargs={"n_workers": n, "threads_per_worker": 1,
-                                              "processes": True, "dashboard_address": None})
+        return DaskTaskRunner(
+            cluster_kwargs={
+                "n_workers": n,
+                "threads_per_worker": 1,
+                "processes": True,
+                "dashboard_address": None,
+            }
+        )
     if kind == "ray":
         RayTaskRunner = _optional_runner("prefect_ray", "RayTaskRunner", "ray")
         if address:

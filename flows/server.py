@@ -6,6 +6,11 @@ after the flow. So ``posekit run`` with no ``PREFECT_API_URL`` starts ``prefect 
 on a free loopback port (SQLite in ``PREFECT_HOME``), records it in
 ``$PREFECT_HOME/posekit-server.json`` and reuses it on later runs; worker processes inherit
 its URL. ``posekit ui`` prints its address; ``posekit ui --stop`` stops it.
+
+A process id alone does not name a process for long: once the server has exited, the system
+may give its number to any other process. So the state file also records when the server's
+process started, and only a live process that started then, and whose command line is a
+``prefect server start`` on the recorded port, is taken for the server (reused or signalled).
 """
 
 from __future__ import annotations
@@ -18,9 +23,19 @@ import subprocess
 import sys
 import time
 import urllib.request
+from collections.abc import Callable
+from dataclasses import dataclass
 from pathlib import Path
 
-__all__ = ["ensure_server", "server_status", "stop_server", "wait_for_task_runs"]
+from posekit.errors import PosekitError
+
+__all__ = [
+    "ensure_server",
+    "process_identity",
+    "server_status",
+    "stop_server",
+    "wait_for_task_runs",
+]
 
 
 #: The server's task-run recorder writes the task-run states it receives as events. By
@@ -58,16 +73,82 @@ def _free_port() -> int:
         return s.getsockname()[1]
 
 
-def server_status() -> dict | None:
-    """The recorded server, if it is alive and answers."""
+@dataclass(frozen=True)
+class ProcessIdentity:
+    """What tells a live process from a later one given the same id."""
+
+    started: str  # clock ticks after boot (Linux), or ps's start time elsewhere
+    cmdline: tuple[str, ...]
+
+
+def process_identity(pid: int) -> ProcessIdentity | None:
+    """The identity of live process ``pid``; ``None`` if there is none (or only a zombie)."""
+    if Path("/proc/self/stat").exists():
+        return _identity_from_proc(pid)
+    return _identity_from_ps(pid)
+
+
+def _identity_from_proc(pid: int) -> ProcessIdentity | None:
     try:
-        state = json.loads(_state_file().read_text())
+        stat = Path(f"/proc/{pid}/stat").read_text()
+        cmdline = Path(f"/proc/{pid}/cmdline").read_bytes()
+    except OSError:
+        return None
+    fields = stat.rsplit(")", 1)[1].split()  # after the command name, which may hold spaces
+    state, started = fields[0], fields[19]  # stat(5): field 3 is the state, 22 the start time
+    if state in ("Z", "X"):  # exited, not yet reaped by its parent
+        return None
+    return ProcessIdentity(started, tuple(a.decode() for a in cmdline.split(b"\0") if a))
+
+
+def _identity_from_ps(pid: int) -> ProcessIdentity | None:
+    """The identity from POSIX ``ps``, where there is no /proc (macOS)."""
+    out = subprocess.run(
+        ["ps", "-o", "stat=", "-o", "lstart=", "-o", "command=", "-p", str(pid)],
+        capture_output=True,
+        text=True,
+    )
+    parts = out.stdout.split()
+    if out.returncode != 0 or len(parts) < 7 or parts[0].startswith("Z"):
+        return None
+    return ProcessIdentity(" ".join(parts[1:6]), tuple(parts[6:]))
+
+
+def is_prefect_server(identity: ProcessIdentity, port: int) -> bool:
+    """Whether a command line is ``prefect server start`` listening on ``port``."""
+    args = list(identity.cmdline)
+    starts = any(args[i : i + 3] == ["prefect", "server", "start"] for i in range(len(args)))
+    on_port = any(args[i : i + 2] == ["--port", str(port)] for i in range(len(args)))
+    return starts and on_port
+
+
+def _read_state() -> dict | None:
+    try:
+        return json.loads(_state_file().read_text())
     except (OSError, ValueError):
+        return None
+
+
+def _recorded_server_alive(state: dict) -> bool:
+    """Whether the recorded process still runs and is the server that was recorded."""
+    pid, started, port = state.get("pid"), state.get("started"), state.get("port")
+    if not isinstance(pid, int) or started is None or not isinstance(port, int):
+        return False  # a record that cannot be verified names no server
+    identity = process_identity(pid)
+    return (
+        identity is not None and identity.started == started and is_prefect_server(identity, port)
+    )
+
+
+def server_status() -> dict | None:
+    """The recorded server, if it is that same process, alive, and answers."""
+    state = _read_state()
+    if state is None or not _recorded_server_alive(state):
         return None
     return state if _healthy(state.get("api_url", "")) else None
 
 
-def ensure_server(timeout: float = 120.0, echo=print) -> str:
+def ensure_server(timeout: float = 120.0, echo: Callable[[str], object] = print) -> str:
     """The API URL of a running local server, starting one if none answers."""
     state = server_status()
     if state is not None:
@@ -80,12 +161,12 @@ def ensure_server(timeout: float = 120.0, echo=print) -> str:
     env.pop("PREFECT_API_URL", None)
     for name, value in RECORDER_SETTINGS.items():
         env.setdefault(name, value)  # a setting of the user's own wins
+    command = [sys.executable, "-m", "prefect", "server", "start"]
+    command += ["--host", "127.0.0.1", "--port", str(port)]
     log = open(home / "posekit-server.log", "ab")  # noqa: SIM115 - handed to the child
     proc = subprocess.Popen(
-        [sys.executable, "-m", "prefect", "server", "start", "--host", "127.0.0.1",
-         "--port", str(port)],
-        stdout=log, stderr=subprocess.STDOUT, env=env, start_new_session=True,
-    )  # fmt: skip
+        command, stdout=log, stderr=subprocess.STDOUT, env=env, start_new_session=True
+    )
     echo(f"starting a local Prefect server on {api_url} (first start takes ~20 s)...")
     deadline = time.monotonic() + timeout
     while not _healthy(api_url):
@@ -96,21 +177,60 @@ def ensure_server(timeout: float = 120.0, echo=print) -> str:
                 f"{home / 'posekit-server.log'}"
             )
         time.sleep(0.5)
-    _state_file().write_text(json.dumps({"api_url": api_url, "pid": proc.pid}))
+    identity = process_identity(proc.pid)
+    started = None if identity is None else identity.started
+    record = {"api_url": api_url, "port": port, "pid": proc.pid, "started": started}
+    _state_file().write_text(json.dumps(record))
     return api_url
 
 
-def stop_server() -> bool:
-    """Stop the recorded server; whether one was running."""
-    try:
-        state = json.loads(_state_file().read_text())
-    except (OSError, ValueError):
+def stop_server(timeout: float = 30.0, echo: Callable[[str], object] = print) -> bool:
+    """Stop the recorded server and wait until it has exited; whether one was running.
+
+    A recorded process that is gone, or is not that server any more (its id reused), is
+    not signalled: the stale record is removed. A server that has not exited ``timeout``
+    seconds after SIGTERM is killed.
+    """
+    state = _read_state()
+    if state is None:
         return False
-    try:
-        os.killpg(state["pid"], signal.SIGTERM)
-    except (ProcessLookupError, PermissionError):
-        pass
+    if not _recorded_server_alive(state):
+        echo(f"the recorded server (pid {state.get('pid')}) is not running: not signalled")
+        _state_file().unlink(missing_ok=True)
+        return False
+    pid, started = state["pid"], state["started"]
+    _signal_server(pid, signal.SIGTERM)
+    if not _wait_until_gone(pid, started, timeout):
+        echo(f"the server (pid {pid}) did not exit {timeout:g} s after SIGTERM: killing it")
+        _signal_server(pid, signal.SIGKILL)
+        if not _wait_until_gone(pid, started, 10.0):
+            raise PosekitError(f"the Prefect server (pid {pid}) survived SIGKILL")
     _state_file().unlink(missing_ok=True)
+    return True
+
+
+def _signal_server(pid: int, signum: int) -> None:
+    """Signal the server and, as it leads its own session, what it started."""
+    try:
+        if os.getpgid(pid) == pid:
+            os.killpg(pid, signum)
+        else:
+            os.kill(pid, signum)
+    except ProcessLookupError:  # exited in between
+        pass
+    except PermissionError as exc:
+        raise PosekitError(f"the Prefect server (pid {pid}) cannot be signalled: {exc}") from exc
+
+
+def _wait_until_gone(pid: int, started: str, timeout: float) -> bool:
+    """Wait up to ``timeout`` seconds for process ``pid`` started at ``started`` to exit;
+    whether it did. Only its start time is compared: an exiting process has already given
+    up its command line."""
+    deadline = time.monotonic() + timeout
+    while (identity := process_identity(pid)) is not None and identity.started == started:
+        if time.monotonic() > deadline:
+            return False
+        time.sleep(0.1)
     return True
 
 

@@ -11,11 +11,13 @@ from prefect import flow, get_run_logger
 from prefect.futures import PrefectFuture
 from prefect.utilities.engine import collect_task_run_inputs_sync
 
-from flows.resources import resolve_config, task_runner
-from posekit.plan import build_plan, decide
+# Absolute imports: Prefect loads a deployment's entrypoint (flows/study.py:study) as a file,
+# not as posekit.flows.study, so relative imports would not resolve there.
+from posekit.flows.resources import resolve_config, task_runner
+from posekit.plan import Decision, build_plan, decide
 from posekit.store import ArtifactStore, DamagedArtifact
-from tasks.publish import publish_results
-from tasks.stages import STAGE_TASKS
+from posekit.tasks.publish import publish_results
+from posekit.tasks.stages import STAGE_TASKS
 
 
 def submit(runner, task, parameters: dict, edges: dict | None = None):
@@ -47,9 +49,9 @@ def settled(upstream: dict) -> dict:
     return done
 
 
-def manifest_id(store: ArtifactStore, decision) -> str | None:
+def manifest_id(store: ArtifactStore, decision: Decision) -> str | None:
     """The id of the manifest a node to run has now (a damaged or rerun one), if any."""
-    if decision.reasons == ["new"]:
+    if decision.reasons == ("new",):  # nothing of its key to read
         return None
     try:
         manifest = store.manifest(decision.node.stage, decision.node.key)

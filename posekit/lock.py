@@ -37,7 +37,7 @@ from typing import Any
 
 from posekit.errors import PosekitError
 
-__all__ = ["LeaseLock", "LockTimeout", "DEFAULT_LEASE"]
+__all__ = ["LeaseLock", "LockTimeout", "LeaseLost", "DEFAULT_LEASE"]
 
 log = logging.getLogger(__name__)
 
@@ -47,6 +47,10 @@ DEFAULT_LEASE = 60.0
 
 class LockTimeout(PosekitError):
     """The lock stayed held by a live holder for longer than the caller would wait."""
+
+
+class LeaseLost(PosekitError):
+    """The holder's lease expired or was taken over by another run before it finished."""
 
 
 class LeaseLock:
@@ -75,23 +79,37 @@ class LeaseLock:
         self._local = "file" in protocol
         self._stop = threading.Event()
         self._renewer: threading.Thread | None = None
-        #: set if a renewal found the lock taken by someone else (the lease was lost)
+        #: set once the lease is gone: taken by someone else, or not renewed for a whole lease
         self.lost = False
+        #: wall-clock time until which the last record this holder wrote keeps the lease
+        self._expires = 0.0
 
     # -- records ---------------------------------------------------------------------------
     def _record(self) -> bytes:
         now = time.time()
-        return json.dumps({"owner": self.owner, "host": socket.gethostname(),
-                           "pid": os.getpid(), "renewed": now,
-                           "expires": now + self.lease}).encode()  # fmt: skip
+        record = {
+            "owner": self.owner,
+            "host": socket.gethostname(),
+            "pid": os.getpid(),
+            "renewed": now,
+            "expires": now + self.lease,
+        }
+        return json.dumps(record).encode()
 
     def _read(self, path: str) -> dict[str, Any] | None:
+        """The record at ``path`` (``None`` if there is none); one that cannot be read yet
+        reads as held for one more poll, so a waiter looks again rather than breaking it."""
+        try:
+            return self._read_strict(path)
+        except (ValueError, OSError):  # caught mid-write: treat as held, look again
+            return {"owner": "?", "expires": time.time() + self.poll}
+
+    def _read_strict(self, path: str) -> dict[str, Any] | None:
+        """The record at ``path``, ``None`` if there is none; raises if it cannot be read."""
         try:
             return json.loads(self.fs.cat_file(path))
         except FileNotFoundError:
             return None
-        except (ValueError, OSError):  # caught mid-write: treat as held, look again
-            return {"owner": "?", "expires": time.time() + self.poll}
 
     def _create(self, path: str, data: bytes) -> bool:
         """Write ``path`` only if it does not exist, atomically; whether it was written."""
@@ -125,14 +143,17 @@ class LeaseLock:
         self.fs.makedirs(self.path.rsplit("/", 1)[0], exist_ok=True)
         start, waited_for = time.monotonic(), None
         while True:
-            if self._create(self.path, self._record()):
+            record = self._record()
+            if self._create(self.path, record):
+                self._expires = json.loads(record)["expires"]
                 break
             held = self._read(self.path)
             if held is None:  # released in between
                 continue
             if time.time() > held["expires"]:
-                log.warning("breaking the expired lease on %s (holder %s pid %s)", self.path,
-                            held.get("host"), held.get("pid"))  # fmt: skip
+                host, pid = held.get("host"), held.get("pid")
+                message = "breaking the expired lease on %s (holder %s pid %s)"
+                log.warning(message, self.path, host, pid)
                 self._break(held)
                 continue
             if held.get("owner") != waited_for:
@@ -145,6 +166,7 @@ class LeaseLock:
                     f"(lease renewed until {time.ctime(held['expires'])}); waited {timeout:g} s"
                 )
             time.sleep(self.poll)
+        self.lost = False
         self._stop.clear()
         self._renewer = threading.Thread(target=self._renew, name="posekit-lease", daemon=True)
         self._renewer.start()
@@ -165,14 +187,50 @@ class LeaseLock:
             self.fs.rm_file(token)
 
     def _renew(self) -> None:
+        """Renew every third of a lease until released; give up once the lease is lost.
+
+        A renewal that fails (the store out of reach) is retried on the next beat: the lease
+        still runs until the last record written expires. Past that, another run may have
+        broken it, so the holder counts it lost even if the store comes back.
+        """
         while not self._stop.wait(self.lease / 3):
-            held = self._read(self.path)
-            if held is None or held.get("owner") != self.owner:
-                self.lost = True
-                log.error("lost the lease on %s (now held by %s)", self.path,
-                          None if held is None else held.get("host"))  # fmt: skip
-                return
-            self._overwrite(self.path, self._record())
+            try:
+                held = self._read_strict(self.path)  # a failed read is retried, not "lost"
+                if held is None or held.get("owner") != self.owner:
+                    holder = None if held is None else held.get("host")
+                    log.error("lost the lease on %s (now held by %s)", self.path, holder)
+                    self.lost = True
+                    return
+                record = self._record()
+                self._overwrite(self.path, record)
+                self._expires = json.loads(record)["expires"]
+            except Exception as exc:  # noqa: BLE001 - any failure to renew is retried
+                if time.time() > self._expires:
+                    message = "lost the lease on %s: renewals failed for a whole lease (%s)"
+                    log.error(message, self.path, exc)
+                    self.lost = True
+                    return
+                log.warning("renewing the lease on %s failed, retrying: %s", self.path, exc)
+
+    def ensure_held(self) -> None:
+        """Raise :class:`LeaseLost` unless this holder still has the lease.
+
+        Call it right before writing what the lease protects: the lock file must still name
+        this holder, with the record it last wrote not yet expired (past its expiry another
+        run may break the lease at any moment), and no renewal may have found it lost.
+        """
+        try:
+            held = self._read_strict(self.path)
+        except (ValueError, OSError) as exc:  # cannot tell: assume the worst
+            raise LeaseLost(f"the lease on {self.path} cannot be confirmed: {exc}") from exc
+        if self.lost or held is None or held.get("owner") != self.owner:
+            now = "nobody" if held is None else f"{held.get('host')} pid {held.get('pid')}"
+            raise LeaseLost(f"the lease on {self.path} was lost (now held by {now})")
+        if time.time() >= min(self._expires, held.get("expires", 0.0)):
+            raise LeaseLost(
+                f"the lease on {self.path} expired at {time.ctime(self._expires)} "
+                "without a renewal; another run may have taken it over"
+            )
 
     def release(self) -> None:
         self._stop.set()

@@ -10,20 +10,32 @@ The root is any fsspec URL: a local folder (the default, ``./artifacts``), ``s3:
 (endpoint and credentials from the standard environment variables), ``memory://`` in tests.
 Local and remote stores differ only in that URL.
 
+:meth:`ArtifactStore.compute_once` is the one way the study computes an artifact: it holds
+the key's lease (:mod:`posekit.lock`) from the last check that the artifact is missing until
+its manifest is written, so concurrent runs compute each artifact once, and a run that lost
+its lease meanwhile writes nothing.
+
 Example:
     >>> import tempfile, pandas as pd
     >>> store = ArtifactStore(tempfile.mkdtemp())
     >>> with store.writer("demo", "abc123") as w:
     ...     w.write_table("numbers", pd.DataFrame({"x": [1, 2]}))
-    ...     w.commit(params={"n": 2})
+    ...     _ = w.commit(params={"n": 2})
     >>> store.exists("demo", "abc123")
     True
     >>> store.read_table("demo", "abc123", "numbers")["x"].tolist()
     [1, 2]
+    >>> def compute(w):
+    ...     w.file("blob.bin").write_bytes(b"1")
+    ...     return {"cell": "demo"}
+    >>> manifest, computed = store.compute_once("demo", "def456", compute)
+    >>> computed, store.compute_once("demo", "def456", compute)[1]
+    (True, False)
 """
 
 from __future__ import annotations
 
+import enum
 import hashlib
 import io
 import json
@@ -36,10 +48,11 @@ import tempfile
 import time
 import uuid
 import zipfile
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass
 from datetime import UTC, datetime
+from importlib import metadata
 from pathlib import Path
 from typing import Any
 
@@ -47,29 +60,54 @@ import fsspec
 import pandas as pd
 
 from posekit.errors import PosekitError
-from posekit.lock import DEFAULT_LEASE, LeaseLock
+from posekit.lock import DEFAULT_LEASE, LeaseLock, LeaseLost
 
-__all__ = ["ArtifactStore", "ArtifactWriter", "Manifest", "DamagedArtifact", "library_versions"]
+__all__ = [
+    "ArtifactStore",
+    "ArtifactWriter",
+    "Manifest",
+    "DamagedArtifact",
+    "LeaseLost",
+    "CURRENT",
+    "PlannedId",
+    "library_versions",
+]
 
 MANIFEST = "manifest.json"
 log = logging.getLogger(__name__)
 
+#: distributions whose versions change results, recorded in every manifest
+RESULT_LIBRARIES = ("mujoco", "gymnasium", "stable-baselines3", "torch", "numpy")
 
-def library_versions() -> dict[str, str]:
-    """Versions of the libraries that change results."""
-    import gymnasium
-    import mujoco
-    import numpy
-    import stable_baselines3
-    import torch
 
-    return {
-        "mujoco": mujoco.__version__,
-        "gymnasium": gymnasium.__version__,
-        "stable-baselines3": stable_baselines3.__version__,
-        "torch": torch.__version__,
-        "numpy": numpy.__version__,
-    }
+def library_versions() -> dict[str, str | None]:
+    """Installed versions of the libraries that change results (``None`` if not installed).
+
+    Read from the distributions' metadata, not by importing them: committing an artifact
+    must not import torch into a process that never needed it (the report's, the CLI's).
+    """
+    found: dict[str, str | None] = {}
+    for name in RESULT_LIBRARIES:
+        try:
+            found[name] = metadata.version(name)
+        except metadata.PackageNotFoundError:
+            found[name] = None
+    return found
+
+
+class _Current(enum.Enum):
+    CURRENT = "current"
+
+
+#: ``planned_id`` of :meth:`ArtifactStore.compute_once` for a caller that did not plan: the
+#: manifest the store holds when the call starts is the one to replace
+CURRENT = _Current.CURRENT
+
+#: a manifest id, ``None`` for no manifest, or :data:`CURRENT`
+PlannedId = str | None | _Current
+
+#: what a compute function returns: the fields its manifest records (cell, params, summary...)
+ManifestFields = dict[str, Any]
 
 
 class DamagedArtifact(PosekitError):
@@ -227,18 +265,108 @@ class ArtifactStore:
         except (FileNotFoundError, ValueError):
             return None
 
-    def lease(self, stage: str, key: str, lease: float | None = None, on_wait=None) -> LeaseLock:
+    def failures(self, stage: str) -> dict[str, dict[str, str]]:
+        """Recorded failures of ``stage`` by key, for nodes that still have no artifact."""
+        folder = f"{self.root}/.failures/{stage}"
+        try:
+            paths = sorted(self.fs.ls(folder, detail=False))
+        except FileNotFoundError:
+            return {}
+        found: dict[str, dict[str, str]] = {}
+        for path in paths:
+            key = path.rstrip("/").rsplit("/", 1)[-1].removesuffix(".json")
+            record = self.failure(stage, key)
+            if record is not None and not self.exists(stage, key):
+                found[key] = record
+        return found
+
+    def lease(
+        self,
+        stage: str,
+        key: str,
+        lease: float | None = None,
+        on_wait: Callable[[dict[str, Any]], None] | None = None,
+    ) -> LeaseLock:
         """The lock that makes one run at a time compute artifact ``stage/key``
         (:mod:`posekit.lock`); ``lease`` seconds default to ``$POSEKIT_LEASE_SECONDS`` or 60."""
-        seconds = lease if lease is not None else float(
-            os.environ.get("POSEKIT_LEASE_SECONDS", DEFAULT_LEASE))  # fmt: skip
+        if lease is None:
+            lease = float(os.environ.get("POSEKIT_LEASE_SECONDS", DEFAULT_LEASE))
         path = f"{self.root}/.locks/{stage}/{key}.json"
-        return LeaseLock(self.fs, path, lease=seconds, on_wait=on_wait)
+        return LeaseLock(self.fs, path, lease=lease, on_wait=on_wait)
 
     def clear_failure(self, stage: str, key: str) -> None:
         path = f"{self.root}/.failures/{stage}/{key}.json"
         if self.fs.exists(path):
             self.fs.rm(path)
+
+    # -- computing once --------------------------------------------------------
+    def compute_once(
+        self,
+        stage: str,
+        key: str,
+        compute: Callable[[ArtifactWriter], ManifestFields],
+        *,
+        name: str | None = None,
+        planned_id: PlannedId = CURRENT,
+        force: bool = False,
+        on_wait: Callable[[dict[str, Any]], None] | None = None,
+        lease: float | None = None,
+    ) -> tuple[Manifest, bool]:
+        """Artifact ``stage/key``, computed by at most one run at a time; and whether this
+        call computed it (``False``: it was there, or another run committed it meanwhile).
+
+        1. Without ``force``, a committed manifest is the answer, read without a lease.
+        2. Otherwise take the key's lease, waiting while another run holds it (``on_wait``
+           hears of each new holder), and read the manifest again past the listings cached
+           before the wait: one that is there now without ``force``, or whose id is not
+           ``planned_id`` with it, was committed by another run, and is the answer.
+        3. ``compute(writer)`` writes the files into the writer and returns the manifest's
+           fields; the commit then writes them, but only while the lease is still this
+           run's (checked before the first byte and again before the manifest): a run whose
+           lease was lost raises :class:`LeaseLost` and leaves the artifact of the run that
+           took the lease over as it is.
+        4. A compute that raises is recorded as the node's failure (:meth:`record_failure`,
+           read by the report) and raised again.
+
+        :param name: the node's name in log lines and its failure record (``stage key``)
+        :param planned_id: the manifest id the caller saw when it decided to compute
+            (``None``: there was none); :data:`CURRENT`, the default, reads it now
+        :param force: compute even though a manifest is there (a damaged or rerun artifact)
+        :param lease: seconds of the lease (:meth:`lease`)
+        :raises LeaseLost: if the lease was lost before the commit; nothing was written
+            unless it was lost during the commit's own uploads, in which case the other
+            run's files may be replaced and :meth:`verify` reports its artifact as damaged
+        """
+        label = name or f"{stage} {key}"
+        current = self._readable_manifest(stage, key)
+        if current is not None and not force:
+            return current, False
+        if planned_id is CURRENT:
+            planned_id = None if current is None else current.data.get("id")
+        with self.lease(stage, key, lease=lease, on_wait=on_wait) as lock:
+            self.fs.invalidate_cache()  # listings cached before the wait may be stale
+            found = self._readable_manifest(stage, key)
+            if found is not None and (not force or found.data.get("id") != planned_id):
+                log.info("reusing %s: computed by another run meanwhile", label)
+                return found, False
+            log.info("computing %s (%s)", label, key)
+            try:
+                with self.writer(stage, key, guard=lock.ensure_held) as out:
+                    manifest = out.commit(**compute(out))
+            except LeaseLost:  # the run that took the lease over owns the node's record
+                log.error("%s: lease lost before the commit; nothing committed", label)
+                raise
+            except Exception as exc:
+                self.record_failure(stage, key, label, f"{type(exc).__name__}: {exc}")
+                raise
+        return manifest, True
+
+    def _readable_manifest(self, stage: str, key: str) -> Manifest | None:
+        """The manifest, or ``None`` if there is none or it is damaged (to be recomputed)."""
+        try:
+            return self.manifest(stage, key)
+        except DamagedArtifact:
+            return None
 
     # -- writing ---------------------------------------------------------------
     def check_writable(self) -> None:
@@ -253,10 +381,16 @@ class ArtifactStore:
             raise PosekitError(f"store {self.url!r} cannot be written: {exc}") from exc
 
     @contextmanager
-    def writer(self, stage: str, key: str) -> Iterator[ArtifactWriter]:
-        """Stage files in a local temporary folder; :meth:`ArtifactWriter.commit` publishes."""
+    def writer(
+        self, stage: str, key: str, guard: Callable[[], None] | None = None
+    ) -> Iterator[ArtifactWriter]:
+        """Stage files in a local temporary folder; :meth:`ArtifactWriter.commit` publishes.
+
+        :param guard: called before the commit writes anything and again before it writes the
+            manifest; raising there stops the commit (:meth:`compute_once` checks its lease)
+        """
         with tempfile.TemporaryDirectory(prefix=f"posekit-{stage}-") as tmp:
-            writer = ArtifactWriter(self, stage, key, Path(tmp))
+            writer = ArtifactWriter(self, stage, key, Path(tmp), guard)
             yield writer
             if not writer.committed:
                 raise PosekitError(f"artifact {stage}/{key} was written but never committed")
@@ -275,9 +409,17 @@ class ArtifactStore:
 class ArtifactWriter:
     """Collects one artifact's files, then commits them with a manifest written last."""
 
-    def __init__(self, store: ArtifactStore, stage: str, key: str, folder: Path) -> None:
+    def __init__(
+        self,
+        store: ArtifactStore,
+        stage: str,
+        key: str,
+        folder: Path,
+        guard: Callable[[], None] | None = None,
+    ) -> None:
         self.store, self.stage, self.key, self.folder = store, stage, key, folder
         self.committed = False
+        self._guard = guard if guard is not None else _no_guard
         self._t0 = time.perf_counter()
 
     def file(self, name: str) -> Path:
@@ -288,11 +430,15 @@ class ArtifactWriter:
         table.to_parquet(self.file(f"{name}.parquet"), index=False)
 
     def commit(self, **fields: Any) -> Manifest:
-        """Upload every file (temporary name, then rename), then write the manifest."""
+        """Upload every file (temporary name, then rename), then write the manifest.
+
+        The writer's guard runs before anything is written and again before the manifest.
+        """
         files = {}
         for local in sorted(self.folder.iterdir()):
             data = local.read_bytes()
             files[local.name] = {"sha256": hashlib.sha256(data).hexdigest(), "bytes": len(data)}
+        self._guard()
         # a stale manifest from a failed earlier write must not vouch for new files
         old = self.store.path(self.stage, self.key, MANIFEST)
         if self.store.fs.exists(old):
@@ -310,6 +456,7 @@ class ArtifactWriter:
             "host": socket.gethostname(),
             "files": files,
         }
+        self._guard()  # uploads can be slow: the manifest is what makes the files the artifact
         manifest_local = self.folder.parent / f"{self.folder.name}-{MANIFEST}"
         manifest_local.write_text(json.dumps(data, indent=2, sort_keys=True, default=str))
         self.store._put_file(manifest_local, self.store.path(self.stage, self.key, MANIFEST))
@@ -317,6 +464,10 @@ class ArtifactWriter:
         self.store.clear_failure(self.stage, self.key)
         self.committed = True
         return Manifest(self.stage, self.key, data)
+
+
+def _no_guard() -> None:
+    """A writer's guard when nothing can stop its commit."""
 
 
 _CHECKPOINT = re.compile(r"^ppo_(\d+)_steps\.zip$")

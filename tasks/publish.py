@@ -4,20 +4,26 @@ from __future__ import annotations
 
 import math
 import re
+from typing import Any
 
+import pandas as pd
 from prefect import task
 from prefect.artifacts import create_markdown_artifact, create_table_artifact
 
 from posekit.store import ArtifactStore
-from tasks.stages import ArtifactRef
+from posekit.tasks.stages import ArtifactRef
 
 __all__ = ["publish_results"]
 
 
-def _records(table) -> list[dict]:
+def _records(table: pd.DataFrame) -> list[dict]:
+    """Table rows as JSON-ready records (NaN, which JSON lacks, as null)."""
     rows = table.to_dict(orient="records")
-    return [{k: (None if isinstance(v, float) and math.isnan(v) else v) for k, v in r.items()}
-            for r in rows]  # fmt: skip
+    return [{k: _json_number(v) for k, v in r.items()} for r in rows]
+
+
+def _json_number(value: Any) -> Any:
+    return None if isinstance(value, float) and math.isnan(value) else value
 
 
 def artifact_key(study: str) -> str:
@@ -32,14 +38,11 @@ def publish_results(report: ArtifactRef, store_url: str, study: str) -> str:
     names = store.manifest("report", report.key).files
     slug = artifact_key(study)
     if "cells.parquet" in names:
-        create_table_artifact(
-            _records(store.read_table("report", report.key, "cells")),
-            key=f"{slug}-cells", description=f"Per-cell metrics of study {study}",
-        )  # fmt: skip
-    create_table_artifact(
-        _records(store.read_table("report", report.key, "table2_sweep")),
-        key=f"{slug}-sweep", description=f"Dropout sweep of study {study}",
-    )  # fmt: skip
+        cells = _records(store.read_table("report", report.key, "cells"))
+        description = f"Per-cell metrics of study {study}"
+        create_table_artifact(cells, key=f"{slug}-cells", description=description)
+    sweep = _records(store.read_table("report", report.key, "table2_sweep"))
+    create_table_artifact(sweep, key=f"{slug}-sweep", description=f"Dropout sweep of study {study}")
     markdown = store.read_bytes("report", report.key, "report.md").decode()
     create_markdown_artifact(markdown, key=f"{slug}-report", description=f"Report of {study}")
     return store.path("report", report.key, "report.md")

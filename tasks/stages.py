@@ -1,24 +1,27 @@
 """One Prefect task per study stage, each a thin shell around :func:`posekit.stages.execute`.
 
-Each task checks the store first and returns a small :class:`ArtifactRef`. Prefect's cache
-is keyed by the same content key as the store (``{stage}-{key}``), so the UI shows reused
-work as Cached; the flow passes ``refresh_cache=True`` for nodes the plan says must run.
+The tasks are derived from the stage registry (:data:`posekit.stages.STAGES`): a stage added
+there gets its task here. Each returns a small :class:`ArtifactRef`. Prefect's cache is keyed
+by the same content key as the store (``{stage}-{key}``), so the UI shows reused work as
+Cached; the flow passes ``refresh_cache=True`` for nodes the plan says must run.
 """
 
 from __future__ import annotations
 
 import logging
+from collections.abc import Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass, field
 from typing import Any
 
 from prefect import get_run_logger, task
 from prefect.context import TaskRunContext
+from prefect.tasks import Task
 
-from posekit.stages import NodeSpec, execute
-from posekit.store import ArtifactStore, DamagedArtifact
+from posekit.stages import STAGES, NodeSpec, execute
+from posekit.store import ArtifactStore
 
-__all__ = ["ArtifactRef", "STAGE_TASKS", "content_cache_key"]
+__all__ = ["ArtifactRef", "STAGE_TASKS", "content_cache_key", "run_node"]
 
 
 @dataclass(frozen=True)
@@ -28,7 +31,6 @@ class ArtifactRef:
     stage: str
     key: str
     cell: str
-    computed: bool
     summary: dict[str, Any] = field(default_factory=dict)
 
 
@@ -47,41 +49,25 @@ def run_node(
 ) -> ArtifactRef:
     """Reuse the node's artifact if the store has it (and ``force`` is off), else compute it.
 
-    Computing holds the artifact's lease (:meth:`ArtifactStore.lease`), so of two runs that
-    want the same artifact at the same time one computes it and the other waits, then reuses
-    it: after the wait, an artifact whose manifest is not the one seen when this run planned
-    (``planned_id``) was committed by the other run.
+    :func:`posekit.stages.execute` computes it through :meth:`ArtifactStore.compute_once`,
+    so of two runs that want the same artifact at the same time one computes it and the
+    other waits, then reuses it: after the wait, an artifact whose manifest is not the one
+    seen when this run planned (``planned_id``) was committed by the other run.
 
     ``upstream`` carries the input artifacts so Prefect draws the DAG's edges; their keys
     are already in ``spec.inputs``.
     """
     store = ArtifactStore(store_url)
-    manifest = None if force else store.manifest(spec.stage, spec.key)
-    if manifest is not None:
-        return ArtifactRef(spec.stage, spec.key, spec.cell, False, manifest.summary)
     with _posekit_logs_to(get_run_logger()) as logger:
 
-        def waiting(holder: dict) -> None:
-            logger.info("waiting for %s: another run (%s pid %s) is computing it", spec.name,
-                        holder.get("host"), holder.get("pid"))  # fmt: skip
+        def waiting(holder: dict[str, Any]) -> None:
+            host, pid = holder.get("host"), holder.get("pid")
+            logger.info(
+                "waiting for %s: another run (%s pid %s) is computing it", spec.name, host, pid
+            )
 
-        with store.lease(spec.stage, spec.key, on_wait=waiting):
-            store.fs.invalidate_cache()  # listings cached before the wait may be stale
-            try:
-                manifest = store.manifest(spec.stage, spec.key)
-            except DamagedArtifact:  # planned as damaged: recompute it
-                manifest = None
-            if manifest is not None and manifest.data.get("id") != planned_id:
-                logger.info("reusing %s: computed by another run meanwhile", spec.name)
-                return ArtifactRef(spec.stage, spec.key, spec.cell, False, manifest.summary)
-            logger.info("computing %s (%s)", spec.name, spec.key)
-            try:
-                summary = execute(spec, store)
-            except Exception as exc:
-                message = f"{type(exc).__name__}: {exc}"
-                store.record_failure(spec.stage, spec.key, spec.name, message)
-                raise
-    return ArtifactRef(spec.stage, spec.key, spec.cell, True, summary)
+        summary = execute(spec, store, force=force, planned_id=planned_id, on_wait=waiting)
+    return ArtifactRef(spec.stage, spec.key, spec.cell, summary)
 
 
 class _Forward(logging.Handler):
@@ -94,9 +80,10 @@ class _Forward(logging.Handler):
 
 
 @contextmanager
-def _posekit_logs_to(run_logger: logging.LoggerAdapter):
-    """Route posekit's own log lines (training progress) to the task run's logger, so they
-    reach the terminal and the Prefect UI from worker processes too."""
+def _posekit_logs_to(run_logger: logging.LoggerAdapter) -> Iterator[logging.Logger]:
+    """Route posekit's own log lines (training progress, the store's computing and reusing)
+    to the task run's logger, so they reach the terminal and the Prefect UI from worker
+    processes too."""
     logger = logging.getLogger("posekit")
     handler, old = _Forward(run_logger), (logger.level, logger.propagate)
     logger.addHandler(handler)
@@ -109,7 +96,8 @@ def _posekit_logs_to(run_logger: logging.LoggerAdapter):
         logger.level, logger.propagate = old
 
 
-def _stage_task(stage: str):
+def _stage_task(stage: str) -> Task:
+    """The Prefect task of one stage: :func:`run_node`, cached by the node's content key."""
     return task(
         run_node,
         name=stage,
@@ -119,7 +107,5 @@ def _stage_task(stage: str):
     )
 
 
-STAGE_TASKS = {
-    stage: _stage_task(stage)
-    for stage in ("expert", "reference", "train", "evaluate", "align", "sweep", "report")
-}
+#: one Prefect task per entry of the stage registry
+STAGE_TASKS: dict[str, Task] = {stage: _stage_task(stage) for stage in STAGES}

@@ -9,8 +9,8 @@ import sys
 import pytest
 import yaml
 
-from flows.cli import build_parser, main
 from posekit.config import StudyConfig, load_profile
+from posekit.flows.cli import build_parser, main
 from posekit.plan import build_plan
 from posekit.stages import execute
 from posekit.store import ArtifactStore
@@ -31,8 +31,9 @@ def test_bad_input_exits_2_with_the_field_and_no_traceback(tmp_path):
     data = yaml.safe_load(load_profile("smoke").to_yaml())
     data["groups"][0]["conditions"] = ["dropout-zero p=2"]
     config.write_text(yaml.safe_dump(data))
-    out = subprocess.run([sys.executable, "-m", "flows.cli", "run", str(config),
-                          "--store", str(tmp_path / "s")], capture_output=True, text=True)
+    command = [sys.executable, "-m", "posekit.flows.cli", "run", str(config)]
+    command += ["--store", str(tmp_path / "s")]
+    out = subprocess.run(command, capture_output=True, text=True)
     assert out.returncode == 2
     assert "groups.0.conditions" in out.stderr and "dropout p must be in [0, 1]" in out.stderr
     assert "Traceback" not in out.stderr

@@ -14,7 +14,7 @@ import time
 import fsspec
 import pytest
 
-from posekit.lock import LeaseLock, LockTimeout
+from posekit.lock import LeaseLock, LeaseLost, LockTimeout
 from posekit.store import ArtifactStore
 
 LEASE = 1.5
@@ -110,3 +110,70 @@ def test_the_store_lease_lives_under_locks_and_waits_are_reported(tmp_path):
 def test_a_bad_lease_is_refused(fs, tmp_path):
     with pytest.raises(ValueError, match="lease must be positive"):
         LeaseLock(fs, str(tmp_path / "k.json"), lease=0)
+
+
+def _wait_until(condition, timeout: float) -> bool:
+    deadline = time.monotonic() + timeout
+    while not condition():
+        if time.monotonic() > deadline:
+            return False
+        time.sleep(0.02)
+    return True
+
+
+def test_a_failed_renewal_is_retried_and_keeps_the_lease(fs, tmp_path, monkeypatch):
+    lock = LeaseLock(fs, str(tmp_path / "k.json"), lease=LEASE)
+    lock.acquire()
+    overwrite, failures = lock._overwrite, []
+
+    def flaky(path, data):  # the store is out of reach for one renewal
+        if not failures:
+            failures.append(time.time())
+            raise OSError("connection reset")
+        overwrite(path, data)
+
+    monkeypatch.setattr(lock, "_overwrite", flaky)
+    time.sleep(LEASE)  # three renewals: one fails, the next ones land
+    assert failures and not lock.lost
+    lock.ensure_held()
+    lock.release()
+
+
+def test_renewals_that_fail_for_a_whole_lease_lose_it(fs, tmp_path, monkeypatch):
+    lock = LeaseLock(fs, str(tmp_path / "k.json"), lease=LEASE)
+    lock.acquire()
+
+    def unreachable(path, data):
+        raise OSError("no route to host")
+
+    monkeypatch.setattr(lock, "_overwrite", unreachable)
+    assert _wait_until(lambda: lock.lost, timeout=2 * LEASE)
+    with pytest.raises(LeaseLost, match="was lost"):
+        lock.ensure_held()
+    lock.release()
+
+
+def test_an_expired_lease_is_refused_even_before_anyone_breaks_it(fs, tmp_path, monkeypatch):
+    lock = LeaseLock(fs, str(tmp_path / "k.json"), lease=LEASE)
+    monkeypatch.setattr(lock, "_renew", lambda: None)  # a holder paused past its lease
+    lock.acquire()
+    lock.ensure_held()
+    time.sleep(LEASE)
+    assert json.loads(fs.cat_file(lock.path))["owner"] == lock.owner  # still names it
+    with pytest.raises(LeaseLost, match="expired"):
+        lock.ensure_held()
+    lock.release()
+
+
+def test_a_lease_taken_over_by_another_holder_is_lost(fs, tmp_path, monkeypatch):
+    path = str(tmp_path / "k.json")
+    first = LeaseLock(fs, path, lease=LEASE)
+    monkeypatch.setattr(first, "_renew", lambda: None)
+    first.acquire()
+    second = LeaseLock(fs, path, lease=LEASE)
+    second.acquire(timeout=10 * LEASE)  # breaks the expired lease
+    with pytest.raises(LeaseLost, match=f"now held by .* pid {os.getpid()}"):
+        first.ensure_held()
+    first.release()  # leaves the second holder's lock alone
+    assert json.loads(fs.cat_file(path))["owner"] == second.owner
+    second.release()

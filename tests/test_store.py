@@ -3,12 +3,22 @@
 from __future__ import annotations
 
 import json
+import os
+import signal
+import subprocess
+import sys
+import textwrap
+import threading
+import time
 
 import pandas as pd
 import pytest
 
 from posekit.errors import PosekitError
+from posekit.lock import LeaseLost
 from posekit.store import ArtifactStore, drop_partial_checkpoints
+
+LEASE = 1.5
 
 
 def commit(store, stage="demo", key="k1", rows=3):
@@ -30,8 +40,7 @@ def test_commit_writes_files_then_a_manifest_with_their_sha256(tmp_path):
     )
     for field in ("stage", "key", "params", "versions", "created", "duration_s", "host"):
         assert field in data
-    assert set(data["versions"]) == {"mujoco", "gymnasium", "stable-baselines3", "torch",
-                                     "numpy"}
+    assert set(data["versions"]) == {"mujoco", "gymnasium", "stable-baselines3", "torch", "numpy"}
     assert manifest.params == {"rows": 3}
     assert not list(tmp_path.glob("**/*.tmp-*"))
 
@@ -95,17 +104,184 @@ def test_partial_checkpoints_left_by_a_killed_run_are_dropped(tmp_path):
     folder = store.checkpoint_dir("train", "k")
     folder.mkdir(parents=True)
     PPO("MlpPolicy", gym.make("Hopper-v5"), n_steps=64, batch_size=32, device="cpu").save(
-        folder / "ppo_64_steps.zip")
+        folder / "ppo_64_steps.zip"
+    )
     good = (folder / "ppo_64_steps.zip").read_bytes()
     (folder / "ppo_128_steps.zip").write_bytes(good[: len(good) // 2])  # killed mid-save
     (folder / "ppo_192_steps.zip").write_bytes(b"")
-    assert drop_partial_checkpoints(folder) == [folder / "ppo_128_steps.zip",
-                                                folder / "ppo_192_steps.zip"]
+    assert drop_partial_checkpoints(folder) == [
+        folder / "ppo_128_steps.zip",
+        folder / "ppo_192_steps.zip",
+    ]
     assert sorted(p.name for p in folder.iterdir()) == ["ppo_64_steps.zip"]
 
     # under VecNormalize a zip whose statistics were never written is incomplete too
     (folder / "ppo_vecnormalize_64_steps.pkl").write_bytes(b"stats")
     (folder / "ppo_256_steps.zip").write_bytes(good)
     drop_partial_checkpoints(folder)
-    assert sorted(p.name for p in folder.iterdir()) == ["ppo_64_steps.zip",
-                                                        "ppo_vecnormalize_64_steps.pkl"]
+    assert sorted(p.name for p in folder.iterdir()) == [
+        "ppo_64_steps.zip",
+        "ppo_vecnormalize_64_steps.pkl",
+    ]
+
+
+def writes(content: bytes, calls: list | None = None, pause: float = 0.0):
+    """A compute function that writes ``who`` = ``content`` (counting calls, after a pause)."""
+
+    def compute(out):
+        if calls is not None:
+            calls.append(content)
+        time.sleep(pause)
+        out.file("who").write_bytes(content)
+        return {"cell": content.decode()}
+
+    return compute
+
+
+def test_compute_once_computes_a_missing_artifact_then_reuses_it(tmp_path):
+    store, calls = ArtifactStore(tmp_path), []
+    first, computed = store.compute_once("demo", "k", writes(b"A", calls), name="demo k")
+    assert computed and first.data["cell"] == "A" and store.verify("demo", "k") == []
+    again, computed = store.compute_once("demo", "k", writes(b"B", calls))
+    assert not computed and again.data["id"] == first.data["id"] and calls == [b"A"]
+    assert not list(tmp_path.glob(".locks/*/*.json"))  # the lease is released
+
+
+def test_concurrent_compute_once_computes_once_and_all_get_that_artifact(tmp_path):
+    store, calls, results = ArtifactStore(tmp_path), [], []
+
+    def run(i: int) -> None:
+        compute = writes(str(i).encode(), calls, pause=0.2)
+        results.append(store.compute_once("demo", "k", compute, lease=LEASE))
+
+    threads = [threading.Thread(target=run, args=(i,)) for i in range(4)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    assert len(calls) == 1
+    assert sorted(computed for _, computed in results) == [False, False, False, True]
+    assert len({manifest.data["id"] for manifest, _ in results}) == 1
+
+
+def test_force_replaces_the_planned_manifest_but_reuses_one_committed_meanwhile(tmp_path):
+    store = ArtifactStore(tmp_path)
+    old, _ = store.compute_once("demo", "k", writes(b"old"))
+    planned = old.data["id"]
+    new, computed = store.compute_once("demo", "k", writes(b"new"), force=True, planned_id=planned)
+    assert computed and store.read_bytes("demo", "k", "who") == b"new"
+    # planned before `new` was committed: another run's artifact, reused
+    reused, computed = store.compute_once("demo", "k", writes(b"x"), force=True, planned_id=planned)
+    assert not computed and reused.data["id"] == new.data["id"]
+    # no plan: the manifest there when the call starts is the one to replace
+    _, computed = store.compute_once("demo", "k", writes(b"now"), force=True)
+    assert computed and store.read_bytes("demo", "k", "who") == b"now"
+
+
+def test_a_failing_compute_is_recorded_and_commits_nothing(tmp_path):
+    store = ArtifactStore(tmp_path)
+
+    def diverges(out):
+        out.file("who").write_bytes(b"half")
+        raise ValueError("NaN in the policy")
+
+    with pytest.raises(ValueError, match="NaN"):
+        store.compute_once("train", "k", diverges, name="train cell 1")
+    assert not store.exists("train", "k")
+    assert store.failure("train", "k") == {
+        "stage": "train",
+        "key": "k",
+        "name": "train cell 1",
+        "error": "ValueError: NaN in the policy",
+    }
+    store.compute_once("train", "k", writes(b"ok"))
+    assert store.failure("train", "k") is None  # cleared by the commit
+
+
+PAUSED_HOLDER = textwrap.dedent("""
+    import pathlib, sys, time
+    from posekit.lock import LeaseLost
+    from posekit.store import ArtifactStore
+
+    store, go = ArtifactStore(sys.argv[1]), pathlib.Path(sys.argv[2])
+
+    def compute(out):
+        out.file("who").write_bytes(b"A")
+        print("computing", flush=True)
+        while not go.exists():
+            time.sleep(0.05)
+        return {"cell": "A"}
+
+    try:
+        store.compute_once("demo", "k", compute, lease=float(sys.argv[3]))
+    except LeaseLost as exc:
+        print(f"refused: {exc}", flush=True)
+        sys.exit(3)
+    print("committed", flush=True)
+""")
+
+
+def test_a_run_whose_lease_was_lost_does_not_commit_over_the_run_that_took_it_over(tmp_path):
+    """Run A computes while holding the lease, then is paused (SIGSTOP: a suspended machine,
+    no renewals) past its lease; run B breaks the lease, computes and commits. A, resumed,
+    finishes computing: it must refuse to commit, and B's artifact stays as B wrote it."""
+    store, go = ArtifactStore(tmp_path / "store"), tmp_path / "go"
+    holder = [sys.executable, "-c", PAUSED_HOLDER, store.url, str(go), str(LEASE)]
+    a = subprocess.Popen(holder, stdout=subprocess.PIPE, text=True)
+    try:
+        assert a.stdout.readline().strip() == "computing"
+        os.kill(a.pid, signal.SIGSTOP)
+        t0 = time.monotonic()
+        b, computed = store.compute_once("demo", "k", writes(b"B"), lease=LEASE)
+        assert computed and time.monotonic() - t0 <= LEASE + 1.0  # waited out A's lease
+    finally:
+        os.kill(a.pid, signal.SIGCONT)
+    go.touch()
+    out, _ = a.communicate(timeout=30)
+    assert a.returncode == 3, out
+    assert out.startswith("refused: the lease on ") and "was lost" in out
+    assert store.manifest("demo", "k").data["id"] == b.data["id"]
+    assert store.read_bytes("demo", "k", "who") == b"B" and store.verify("demo", "k") == []
+    assert store.failure("demo", "k") is None  # A's refusal is no failure of the node
+    assert not list((tmp_path / "store").glob("**/*.tmp*"))
+
+
+def test_a_lease_lost_during_the_commit_stops_it_before_the_manifest(tmp_path, monkeypatch):
+    """The commit checks the lease again before its manifest: a lease lost while the files
+    uploaded writes no manifest, so nothing vouches for those files."""
+    store = ArtifactStore(tmp_path)
+    put, uploads = store._put_file, []
+
+    def slow_put(local, remote):  # the lease is taken over while the first file uploads
+        if not uploads:
+            lock = json.loads((tmp_path / ".locks" / "demo" / "k.json").read_text())
+            lock["owner"] = "someone else"
+            (tmp_path / ".locks" / "demo" / "k.json").write_text(json.dumps(lock))
+        uploads.append(remote)
+        put(local, remote)
+
+    monkeypatch.setattr(store, "_put_file", slow_put)
+    with pytest.raises(LeaseLost, match="was lost"):
+        store.compute_once("demo", "k", writes(b"A"), lease=LEASE)
+    assert not store.exists("demo", "k") and [u.rsplit("/", 1)[-1] for u in uploads] == ["who"]
+
+
+def test_the_store_and_config_validation_import_no_torch_or_sb3(tmp_path):
+    """Checkpoint repair and result code belong with training: planning, validating a config
+    and committing an artifact must not import torch or stable-baselines3."""
+    code = textwrap.dedent(f"""
+        import sys, yaml
+        import posekit.config, posekit.store
+        cfg = posekit.config.load_profile("smoke")
+        posekit.config.StudyConfig.from_dict(yaml.safe_load(cfg.to_yaml()))
+        store = posekit.store.ArtifactStore({str(tmp_path)!r})
+        def compute(out):
+            out.file("x").write_bytes(b"1")
+            return {{"cell": "c"}}
+        store.compute_once("demo", "k", compute)
+        heavy = sorted({{"torch", "stable_baselines3"}} & set(sys.modules))
+        print(heavy)
+    """)
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.strip() == "[]", out.stdout

@@ -15,7 +15,7 @@ from pathlib import Path
 import pytest
 import yaml
 
-from flows.server import _free_port
+from posekit.flows.server import _free_port, process_identity
 
 TINY = {
     "name": "tiny",
@@ -84,7 +84,7 @@ def prefect_env(postgres_url, tmp_path_factory):
     os.environ.update({"PREFECT_HOME": str(home), "PREFECT_SERVER_ANALYTICS_ENABLED": "false",
                        "PREFECT_API_DATABASE_CONNECTION_URL": postgres_url})  # fmt: skip
     os.environ.pop("PREFECT_API_URL", None)
-    from flows.server import ensure_server, stop_server
+    from posekit.flows.server import ensure_server, stop_server
 
     api_url = ensure_server(echo=lambda *_: None)
     env = {**os.environ, "PREFECT_API_URL": api_url}
@@ -101,7 +101,7 @@ def posekit(env: dict, *args: str, cwd: Path | None = None, pythonpath: Path | N
         run_env["PYTHONPATH"] = str(pythonpath)
         cwd = pythonpath
     return subprocess.run(
-        [sys.executable, "-m", "flows.cli", *args],
+        [sys.executable, "-m", "posekit.flows.cli", *args],
         capture_output=True, text=True, env=run_env, cwd=cwd, timeout=600,
     )  # fmt: skip
 
@@ -150,7 +150,9 @@ def smoke_run(tmp_path_factory):
         assert out.returncode == 0, out.stdout[-3000:] + out.stderr[-3000:]
         yield store, out, state["api_url"]
     finally:
-        posekit(env, "ui", "--stop")
+        stopped = posekit(env, "ui", "--stop")
+    assert stopped.stdout.strip() == "stopped", stopped.stdout + stopped.stderr
+    assert process_identity(state["pid"]) is None, "`posekit ui --stop` returned before it exited"
 
 
 def flow_run_id(out) -> str:

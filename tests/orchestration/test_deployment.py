@@ -5,7 +5,6 @@ conftest.py), all on loopback."""
 from __future__ import annotations
 
 import json
-import os
 import subprocess
 import sys
 import time
@@ -44,9 +43,30 @@ def wait_for(client, flow_run_id, timeout=600):
     pytest.fail(f"flow run {flow_run_id} did not finish in {timeout} s")
 
 
+def test_every_entrypoint_loads_as_a_worker_loads_it():
+    """A worker loads ``flows/study.py:study`` as a file from the working folder (not as
+    ``posekit.flows.study``): its imports must resolve there, to the posekit flow."""
+    import yaml
+
+    config = yaml.safe_load((ROOT / "deployments" / "prefect.yaml").read_text())
+    entrypoints = sorted({d["entrypoint"] for d in config["deployments"]})
+    assert entrypoints == ["flows/study.py:study"]
+    code = (
+        "import sys\n"
+        "from prefect.flows import load_flow_from_entrypoint\n"
+        "flow = load_flow_from_entrypoint(sys.argv[1], use_placeholder_flow=False)\n"
+        "print(flow.name, flow.fn.__module__)\n"
+    )
+    command = [sys.executable, "-c", code, entrypoints[0]]
+    out = subprocess.run(command, cwd=ROOT, capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0, out.stderr[-3000:]
+    assert out.stdout.split()[0] == "posekit-study"
+
+
 def test_deploy_the_smoke_study_and_run_it_twice_on_a_worker(server, tmp_path):
     from prefect.client.orchestration import get_client
     from prefect.client.schemas.filters import ArtifactFilter
+    from prefect.settings import PREFECT_API_URL, temporary_settings
 
     store = tmp_path / "store"
     prefect(server, "work-pool", "create", POOL, "--type", "process")
@@ -56,9 +76,11 @@ def test_deploy_the_smoke_study_and_run_it_twice_on_a_worker(server, tmp_path):
         [sys.executable, "-m", "prefect", "worker", "start", "--pool", POOL],
         stdout=log, stderr=subprocess.STDOUT, env=server, cwd=ROOT,
     )  # fmt: skip
-    os.environ["PREFECT_API_URL"] = server["PREFECT_API_URL"]
+    # Prefect read its settings when it was imported: set the API URL in them, or this client
+    # (and wait_for_task_runs) would start a temporary server of their own
+    api = temporary_settings({PREFECT_API_URL: server["PREFECT_API_URL"]})
     try:
-        with get_client(sync_client=True) as client:
+        with api, get_client(sync_client=True) as client:
             deployments = {d.name: d for d in client.read_deployments()}
             assert {"quick-weekly", "paper", "smoke"} <= set(deployments)
             weekly = deployments["quick-weekly"]
@@ -85,17 +107,19 @@ def test_deploy_the_smoke_study_and_run_it_twice_on_a_worker(server, tmp_path):
                               "report"}  # fmt: skip
             assert after_second == before_second == after_first  # nothing recomputed
 
-            from flows.server import wait_for_task_runs
+            from posekit.flows.server import wait_for_task_runs
 
             # task-run states reach the server as events, after the flow run's own state
             second_runs = wait_for_task_runs(second.id, expected=len(after_first) + 1)
             stage_runs = [r for r in second_runs if not r.name.startswith("publish")]
             assert len(stage_runs) == len(after_first)
             assert all(r.state.name == "Cached" for r in stage_runs), sorted(
-                {r.state.name for r in stage_runs})
+                {r.state.name for r in stage_runs}
+            )
 
             artifacts = client.read_artifacts(
-                artifact_filter=ArtifactFilter(flow_run_id={"any_": [second.id]}))
+                artifact_filter=ArtifactFilter(flow_run_id={"any_": [second.id]})
+            )
             by_key = {a.key: a for a in artifacts}
             assert {"smoke-cells", "smoke-sweep", "smoke-report"} <= set(by_key)
             assert by_key["smoke-report"].data.startswith("# posekit study: smoke")

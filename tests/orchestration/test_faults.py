@@ -9,6 +9,7 @@ import signal
 import subprocess
 import sys
 import time
+from pathlib import Path
 
 import pandas as pd
 import pytest
@@ -26,6 +27,14 @@ from tests.orchestration.conftest import (
 pytestmark = pytest.mark.slow
 
 
+def newest_checkpoint(folder: Path) -> int:
+    """Steps of the newest complete training checkpoint in ``folder`` (0 if none)."""
+    from posekit.checkpoint import latest
+
+    found = latest(folder) if folder.is_dir() else None
+    return 0 if found is None else found[0]
+
+
 def test_a_run_killed_mid_cell_resumes_it_and_reuses_everything_finished(prefect_env, tmp_path):
     cfg = copy.deepcopy(TINY)
     cfg["groups"] = [
@@ -39,12 +48,12 @@ def test_a_run_killed_mid_cell_resumes_it_and_reuses_everything_finished(prefect
     long_train = next(d for d in plan if d["stage"] == "train" and "long" in d["cell"])
     checkpoints = store / ".checkpoints" / "train" / long_train["key"]
     proc = subprocess.Popen(
-        [sys.executable, "-m", "flows.cli", "run", str(config), "--store", str(store)],
+        [sys.executable, "-m", "posekit.flows.cli", "run", str(config), "--store", str(store)],
         env=prefect_env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
         start_new_session=True,
     )  # fmt: skip
     deadline = time.monotonic() + 300
-    while not list(checkpoints.glob("ppo_2048_steps.zip")) and time.monotonic() < deadline:
+    while newest_checkpoint(checkpoints) < 2048 and time.monotonic() < deadline:
         time.sleep(0.1)
     os.killpg(proc.pid, signal.SIGKILL)  # the CLI and its worker processes
     proc.wait()

@@ -14,6 +14,7 @@ from collections import Counter
 
 import pytest
 
+from posekit.flows.server import _free_port
 from tests.orchestration.conftest import (
     TINY,
     manifest_ids,
@@ -23,12 +24,6 @@ from tests.orchestration.conftest import (
 )
 
 pytestmark = pytest.mark.slow
-
-
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 def parquet_hashes(store) -> dict[tuple[str, str, str], str]:
@@ -46,7 +41,7 @@ def test_two_concurrent_runs_compute_every_node_once(prefect_env, tmp_path):
     cfg = {**TINY, "seeds": [0, 1]}
     config = write_config(tmp_path / "tiny.yaml", cfg)
     store = tmp_path / "store"
-    args = [sys.executable, "-m", "flows.cli", "run", str(config), "--store", str(store),
+    args = [sys.executable, "-m", "posekit.flows.cli", "run", str(config), "--store", str(store),
             "--workers", "1"]  # fmt: skip
     procs = [subprocess.Popen(args, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
                               env=prefect_env) for _ in range(2)]  # fmt: skip

@@ -25,6 +25,7 @@ from tests.orchestration.conftest import (
 )
 
 pytestmark = pytest.mark.slow
+ALL_STAGES = ("expert", "reference", "evaluate", "sweep", "train", "align", "report")
 ROOT = Path(__file__).resolve().parents[2]
 
 
@@ -53,8 +54,7 @@ def study(prefect_env, tmp_path_factory):
 
 def test_first_run_runs_every_stage_and_records_the_whole_graph(study):
     plan = study["plan"]
-    assert {d["stage"] for d in plan} == {"expert", "reference", "evaluate", "sweep", "train",
-                                          "align", "report"}
+    assert {d["stage"] for d in plan} == set(ALL_STAGES)
     assert all(d["status"] == "run" and d["reasons"] == ["new"] for d in plan)
     after = manifest_ids(study["store"])
     assert {(s, k) for s, k in after} == {(d["stage"], d["key"]) for d in plan}
@@ -129,9 +129,10 @@ def test_changing_alpha_reruns_every_pose_reward_node_but_no_expert_or_reference
 
 
 def test_editing_a_stages_code_reruns_that_stage_and_its_descendants_only(study, tmp_path):
-    source = tmp_path / "src"
-    for package in ("posekit", "tasks", "flows"):
-        shutil.copytree(ROOT / package, source / package)
+    source = tmp_path / "src"  # laid out as installed: tasks/ and flows/ inside posekit/
+    shutil.copytree(ROOT / "posekit", source / "posekit")
+    for package in ("tasks", "flows"):
+        shutil.copytree(ROOT / package, source / "posekit" / package)
     shutil.copytree(ROOT / "tests", source / "tests", ignore=shutil.ignore_patterns("*.pyc"))
     report = source / "posekit" / "report.py"
     report.write_text(report.read_text() + "\n# an edit\n")
@@ -216,3 +217,32 @@ def test_the_server_posekit_starts_is_idle_between_runs(study, prefect_env):
     before = cpu_seconds()
     time.sleep(3)
     assert cpu_seconds() - before < 1.0
+
+
+def test_there_is_one_prefect_task_per_registered_stage():
+    from posekit.stages import STAGES
+    from posekit.tasks.stages import STAGE_TASKS
+
+    assert list(STAGE_TASKS) == list(STAGES)
+    assert all(STAGE_TASKS[name].name == name for name in STAGES)
+
+
+def test_the_planned_id_of_a_new_node_is_none_without_reading_the_store(tmp_path):
+    from posekit.config import load_profile
+    from posekit.flows.study import manifest_id
+    from posekit.plan import Decision, build_plan
+    from posekit.store import ArtifactStore
+
+    node = build_plan(load_profile("smoke"))[0]
+
+    class Unread(ArtifactStore):
+        def manifest(self, stage, key):
+            raise AssertionError("a new node has no manifest to read")
+
+    assert manifest_id(Unread(tmp_path), Decision(node, "run", ("new",))) is None
+    store = ArtifactStore(tmp_path)
+    with store.writer(node.stage, node.key) as w:
+        w.file("x").write_bytes(b"1")
+        committed = w.commit(cell=node.cell)
+    rerun = Decision(node, "run", ("inputs rerun: reference",))
+    assert manifest_id(store, rerun) == committed.data["id"]
