@@ -31,6 +31,7 @@ __all__ = [
     "StudyConfig",
     "ExpertConfig",
     "ExpertSelection",
+    "VideoConfig",
     "PPOConfig",
     "CellGroup",
     "Cell",
@@ -217,6 +218,17 @@ class TrainingConfig(_Model):
     checkpoint_every: int = Field(0, ge=0, description="checkpoint interval in steps (0: off)")
     log_every: int = Field(10_000, gt=0, description="progress log interval in steps")
     retries: int = Field(0, ge=0, description="Prefect retries of a failed stage")
+
+
+class VideoConfig(_Model):
+    """MP4 clips of one clean evaluation episode per cell group, env and condition (its first
+    seed, its first evaluation episode), the expert's reference beside the policy."""
+
+    enabled: bool = Field(False, description="render the clips (a render stage per clip)")
+    width: int = Field(320, gt=0, multiple_of=2, description="pixels per panel")
+    height: int = Field(320, gt=0, multiple_of=2)
+    fps: float = Field(30.0, gt=0, description="camera rate (every k-th simulator step)")
+    shadows: bool = True
 
 
 def _known_env(env: str) -> str:
@@ -490,6 +502,7 @@ class StudyConfig(_Model):
     evaluation: EvaluationConfig = Field(default_factory=EvaluationConfig)
     sweep: SweepConfig = Field(default_factory=SweepConfig)
     training: TrainingConfig = Field(default_factory=TrainingConfig)
+    videos: VideoConfig = Field(default_factory=VideoConfig)
     report: ReportConfig = Field(default_factory=ReportConfig)
 
     @field_validator("envs")

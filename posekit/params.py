@@ -34,6 +34,7 @@ __all__ = [
     "EvaluateParams",
     "AlignParams",
     "SweepParams",
+    "RenderParams",
     "ExpertEntry",
     "CellEntry",
     "ReportParams",
@@ -115,6 +116,18 @@ class SweepParams(_Scored):
     seeds: list[int] = Field(min_length=1)
 
 
+class RenderParams(StageParams):
+    """One clip: episode ``episode`` of an evaluation beside the expert's reference."""
+
+    env: str
+    caption: str
+    episode: int = Field(0, ge=0)
+    width: int = Field(gt=0)
+    height: int = Field(gt=0)
+    fps: float = Field(gt=0)
+    shadows: bool = True
+
+
 class ExpertEntry(StageParams):
     """An expert as the report lists it."""
 
@@ -151,6 +164,8 @@ class ReportParams(StageParams):
     code_versions: dict[str, str] = Field(default_factory=dict)
     libraries: dict[str, str] = Field(default_factory=dict)
     command: str = ""
+    #: cell labels that have a clip (input role ``render/{label}``)
+    clips: list[str] = Field(default_factory=list)
 
     def input_roles(self) -> set[str]:
         """The report's input roles: per env and per cell, named by what they are."""
@@ -160,7 +175,7 @@ class ReportParams(StageParams):
             roles.add(f"evaluate/{e.env} | expert")
         for c in self.cells:
             roles |= {f"train/{c.label}", f"evaluate/{c.label}", f"align/{c.label}"}
-        return roles
+        return roles | {f"render/{label}" for label in self.clips}
 
 
 class RunOptions(StageParams):

@@ -34,6 +34,7 @@ from posekit.params import (
     ExpertEntry,
     ExpertParams,
     ReferenceParams,
+    RenderParams,
     ReportParams,
     RunOptions,
     SelectionParams,
@@ -166,6 +167,8 @@ def build_plan(cfg: StudyConfig) -> list[Node]:
     cells: list[CellEntry] = []
     report_inputs: dict[str, Node] = {}
     references: dict[str, Node] = {}
+    rendered: set[tuple[str, str, str]] = set()
+    clips: list[str] = []
     eval_seeds = list(cfg.evaluation.seeds)
 
     for env in cfg.envs:
@@ -285,6 +288,26 @@ def build_plan(cfg: StudyConfig) -> list[Node]:
             {"evaluation": ev, "reference": ref},
         )
         nodes += [train, ev, al]
+        first = (cell.group, cell.env, cell.condition) not in rendered
+        if cfg.videos.enabled and first:
+            rendered.add((cell.group, cell.env, cell.condition))
+            clip = Node(
+                "render",
+                cell.label,
+                f"render {cell.label}",
+                RenderParams(
+                    env=cell.env,
+                    caption=f"{cell.condition} (seed {cell.seed}, {cell.group})",
+                    width=cfg.videos.width,
+                    height=cfg.videos.height,
+                    fps=cfg.videos.fps,
+                    shadows=cfg.videos.shadows,
+                ),
+                {"evaluation": ev, "reference": ref},
+            )
+            nodes.append(clip)
+            report_inputs[f"render/{cell.label}"] = clip
+            clips.append(cell.label)
         report_inputs |= {
             f"train/{cell.label}": train,
             f"evaluate/{cell.label}": ev,
@@ -317,6 +340,7 @@ def build_plan(cfg: StudyConfig) -> list[Node]:
             sorted({k: v for s in STAGES.values() for k, v in s.library_versions.items()}.items())
         ),
         command=_command(cfg),
+        clips=clips,
     )
     nodes.append(Node("report", cfg.name, f"report {cfg.name}", report, report_inputs))
     return nodes

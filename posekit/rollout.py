@@ -34,6 +34,9 @@ class Rollout:
     :param step: ``(N,)`` step index within its episode
     :param env_reward: ``(N,)`` the env's own reward
     :param seeds: the reset seed of each episode
+    :param qpos: ``(N, nq)`` MuJoCo positions of each scored state (for rendering), if kept
+    :param qvel: ``(N, nv)`` velocities, likewise
+    :param terminated: ``(E,)`` whether the env ended each episode (the body fell), if kept
     """
 
     env_id: str
@@ -43,6 +46,9 @@ class Rollout:
     step: np.ndarray
     env_reward: np.ndarray
     seeds: tuple[int, ...]
+    qpos: np.ndarray | None = None
+    qvel: np.ndarray | None = None
+    terminated: np.ndarray | None = None
 
     @property
     def num_episodes(self) -> int:
@@ -78,11 +84,27 @@ class Rollout:
             {"episode": self.episode, "step": self.step, "env_reward": self.env_reward}
         )
 
+    def state_table(self) -> pd.DataFrame:
+        """One row per step: episode, step, ``qpos_0..``, ``qvel_0..`` (as the reference's
+        frames store them), and whether the step ended its episode by termination."""
+        if self.qpos is None or self.qvel is None or self.terminated is None:
+            raise PosekitError("this rollout kept no MuJoCo states")
+        table = {"episode": self.episode, "step": self.step}
+        table |= {f"qpos_{i}": self.qpos[:, i] for i in range(self.qpos.shape[1])}
+        table |= {f"qvel_{i}": self.qvel[:, i] for i in range(self.qvel.shape[1])}
+        last = np.r_[self.episode[1:] != self.episode[:-1], True]
+        table["terminated"] = last & self.terminated[self.episode]
+        return pd.DataFrame(table)
+
     @classmethod
     def from_tables(
-        cls, env_id: str, seeds: Sequence[int], keypoints: pd.DataFrame, steps: pd.DataFrame,
+        cls,
+        env_id: str,
+        seeds: Sequence[int],
+        keypoints: pd.DataFrame,
+        steps: pd.DataFrame,
         initial: np.ndarray,
-    ) -> Rollout:  # fmt: skip
+    ) -> Rollout:
         k = keypoint_spec(env_id).num_keypoints
         return cls(
             env_id=env_id,
@@ -108,20 +130,24 @@ def rollout(
     env = PoseRewardWrapper(
         make_env(), reference, terminate_on_reference_end=terminate_on_reference_end
     )
-    kp, init, ep, st, rew = [], [], [], [], []
+    data = env.unwrapped.data
+    kp, init, ep, st, rew, qpos, qvel, ended = [], [], [], [], [], [], [], []
     for i, seed in enumerate(seeds):
         obs, _ = env.reset(seed=int(seed))
         init.append(env.keypoints)
-        done, t = False, 0
+        done, t, terminated = False, 0, False
         while not done:
             action, _ = policy.predict(obs, deterministic=True)
             obs, _, terminated, truncated, info = env.step(action)
             kp.append(env.keypoints)
+            qpos.append(data.qpos.copy())
+            qvel.append(data.qvel.copy())
             ep.append(i)
             st.append(t)
             rew.append(info["env_reward"])
             t += 1
             done = terminated or truncated
+        ended.append(bool(terminated))
     env.close()
     return Rollout(
         env_id=reference.env_id,
@@ -131,4 +157,7 @@ def rollout(
         step=np.array(st, dtype=np.int64),
         env_reward=np.array(rew, dtype=float),
         seeds=tuple(int(s) for s in seeds),
+        qpos=np.array(qpos),
+        qvel=np.array(qvel),
+        terminated=np.array(ended, dtype=bool),
     )

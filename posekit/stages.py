@@ -13,6 +13,7 @@ functions, so planning a study and answering cached nodes never import them.
 
 from __future__ import annotations
 
+import dataclasses
 import shutil
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -32,6 +33,7 @@ from posekit.params import (
     EvaluateParams,
     ExpertParams,
     ReferenceParams,
+    RenderParams,
     ReportParams,
     RunOptions,
     StageParams,
@@ -339,6 +341,7 @@ def run_evaluate(
     out.write_table("episodes", metrics)
     out.write_table("keypoints", played.to_table())
     out.write_table("steps", played.step_table())
+    out.write_table("states", played.state_table())
     k = played.initial.shape[1]
     initial = pd.DataFrame(
         {
@@ -388,6 +391,41 @@ def run_sweep(
     return {"rows": len(table)}
 
 
+def run_render(
+    params: RenderParams,
+    inputs: Inputs,
+    store: ArtifactStore,
+    out: ArtifactWriter,
+    run: RunContext,
+) -> dict[str, Any]:
+    """An MP4 of one clean evaluation episode beside the expert's reference, re-rendered from
+    the MuJoCo states both artifacts store."""
+    from posekit import render
+
+    ref = load_reference(store, inputs["reference"])
+    states = store.read_table("evaluate", inputs["evaluation"], "states")
+    episode = states[states["episode"] == params.episode]
+    if episode.empty:
+        raise PosekitError(f"evaluation {inputs['evaluation']} has no episode {params.episode}")
+    policy = render.EpisodeStates(
+        qpos=episode.filter(regex=r"^qpos_\d+$").to_numpy(dtype=float),
+        qvel=episode.filter(regex=r"^qvel_\d+$").to_numpy(dtype=float),
+        terminated=bool(episode["terminated"].iloc[-1]),
+    )
+    clip = render.write_comparison(
+        out.file("clip.mp4"),
+        params.env,
+        ref,
+        policy,
+        labels=("expert reference", params.caption),
+        width=params.width,
+        height=params.height,
+        fps=params.fps,
+        shadows=params.shadows,
+    )
+    return dataclasses.asdict(clip)
+
+
 def run_report(
     params: ReportParams,
     inputs: Inputs,
@@ -422,6 +460,13 @@ STAGES: dict[str, Stage] = {
         Stage("evaluate", run_evaluate, EvaluateParams, ("expert|train", "reference"), SIMULATION),
         Stage("align", run_align, AlignParams, ("evaluation", "reference"), ("numpy", "scipy")),
         Stage("sweep", run_sweep, SweepParams, ("evaluation", "reference"), ("numpy", "scipy")),
+        Stage(
+            "render",
+            run_render,
+            RenderParams,
+            ("evaluation", "reference"),
+            ("mujoco", "gymnasium", "numpy", "pillow", "imageio", "imageio-ffmpeg"),
+        ),
         Stage("report", run_report, ReportParams, (), ("numpy", "pandas", "scipy", "matplotlib")),
     )
 }

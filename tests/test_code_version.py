@@ -199,6 +199,7 @@ TINY = {
     "groups": [{"name": "main", "budget": 128, "conditions": ["dropout-hold p=0.3"]}],
     "evaluation": {"seeds": [10000]},
     "sweep": {"rules": ["zero"], "rates": [0.3], "seeds": [0]},
+    "videos": {"enabled": True, "width": 64, "height": 64},
 }
 
 
@@ -229,7 +230,9 @@ def test_every_posekit_function_a_stage_runs_is_in_its_code_version(tmp_path):
 
     store = ArtifactStore(tmp_path / "store")
     executed: dict[str, set[tuple[str, str]]] = {}
-    for node in build_plan(StudyConfig.from_dict(TINY)):
+    nodes = build_plan(StudyConfig.from_dict(TINY))
+    assert {n.stage for n in nodes} == set(STAGES), "the tiny study runs every stage"
+    for node in nodes:
         spec, stage = node.spec(), STAGES[node.stage]
         with store.writer(spec.stage, spec.key) as out:
             context = RunContext(spec.options)
@@ -244,3 +247,28 @@ def test_every_posekit_function_a_stage_runs_is_in_its_code_version(tmp_path):
     # the check has teeth: another stage's version does not cover what train runs
     reference = codeversion.reach("posekit.stages", "run_reference")
     assert any(not reference.covers(m, q) for m, q in executed["train"])
+
+
+@pytest.mark.slow
+def test_the_render_stage_writes_a_clip_of_the_evaluated_episode(tmp_path):
+    import imageio
+    import numpy as np
+
+    from posekit.config import StudyConfig
+    from posekit.stages import execute
+
+    store = ArtifactStore(tmp_path / "store")
+    nodes = build_plan(StudyConfig.from_dict(TINY))
+    for node in nodes:
+        if node.stage != "report":
+            execute(node.spec(), store)
+    render = next(n for n in nodes if n.stage == "render")
+    summary = store.manifest("render", render.key).summary
+    evaluation = store.read_table("evaluate", render.inputs["evaluation"].key, "states")
+    reference = store.manifest("reference", render.inputs["reference"].key).summary
+    steps = max(reference["length"], int((evaluation["episode"] == 0).sum()))
+    assert summary["frames"] == -(-steps // summary["every"])  # one frame per camera period
+    reader = imageio.get_reader(str(store.local_path("render", render.key, "clip.mp4")), "FFMPEG")
+    frames = np.array([np.asarray(f) for f in reader])
+    reader.close()
+    assert frames.shape == (summary["frames"], 64, 128, 3)

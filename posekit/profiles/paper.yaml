@@ -44,4 +44,5 @@ groups:
     conditions: [clean, dropout-zero p=0.3, dropout-masked p=0.3]
 evaluation: {seeds: [10000, 10001, 10002, 10003, 10004]}
 sweep: {rules: [zero, masked, hold], rates: [0.1, 0.2, 0.3, 0.5, 0.7], seeds: [0, 1, 2, 3, 4]}
+videos: {enabled: true, width: 320, height: 320, fps: 30}
 training: {checkpoint_every: 50000, log_every: 10000}

@@ -47,4 +47,10 @@ groups:
     conditions: [clean, dropout-zero p=0.3, dropout-masked p=0.3]
 evaluation: {seeds: [10000, 10001, 10002, 10003, 10004]}
 sweep: {rules: [zero, masked, hold], rates: [0.1, 0.2, 0.3, 0.5, 0.7], seeds: [0, 1, 2, 3, 4]}
+videos: {enabled: true, width: 320, height: 320, fps: 30}
 training: {checkpoint_every: 10000, log_every: 10000}
+report:
+  notice: >-
+    Quick study: the reference study's grid with training budgets cut 5-25x (experts) and 5-10x
+    (cells) and 2 seeds instead of 3. Its numbers show how the pipeline behaves at these
+    budgets; they are not the reference study's results.
