@@ -1,6 +1,8 @@
 """The report of the smoke study: every table and figure file, columns, one row per cell,
 failed and missing cells shown with their reason (read through the store's API), sections
-driven by the report config, and the formatting of numbers."""
+driven by the report config, the provenance header, numbering, the statistics (bootstrap
+intervals as scipy makes them, paired differences), learning curves, the experts' selection,
+and the formatting of numbers."""
 
 from __future__ import annotations
 
@@ -9,29 +11,51 @@ import re
 import subprocess
 import sys
 
+import numpy as np
 import pandas as pd
 import pytest
+from scipy import stats as scipy_stats
 
 from posekit import report
-from posekit.config import MitigationTable, ReportConfig, TrajectoryFigure, load_profile
+from posekit.config import (
+    MitigationTable,
+    ReportConfig,
+    Statistics,
+    StudyConfig,
+    TrajectoryFigure,
+    load_profile,
+)
 from posekit.plan import build_plan, decide
+from posekit.report import stats
 from posekit.stages import execute
-from posekit.store import ArtifactStore
+from posekit.store import ArtifactStore, Manifest
 
-#: smoke has Walker2d dropout cells but no follow-up group (so no Table 3) and no Humanoid
-#: (so no Figure 6)
+#: smoke has Walker2d dropout cells but no follow-up group (so no mitigation table) and no
+#: Humanoid (so no arm figure)
 TABLES = [
     "cells",
     "episodes",
     "table1_experts",
+    "expert_curves",
+    "expert_selection",
     "sweep_raw",
     "table2_sweep",
+    "differences",
     "table4_spearman",
+    "learning_curves",
     "table5_matrix_Hopper-v5",
     "table5_matrix_Walker2d-v5",
     "cell_matrix",
 ]
-FIGURES = ["fig2_sweep", "fig3_spearman", "fig4_keypoint_mse", "fig5_walker_feet"]
+FIGURES = [
+    "fig_experts",
+    "fig2_sweep",
+    "fig3_spearman",
+    "fig4_keypoint_mse",
+    "fig5_walker_feet",
+    "fig_learning_Hopper-v5",
+    "fig_learning_Walker2d-v5",
+]
 DIVERGED = "ValueError: PPO diverged: parameters became NaN at step 256"
 
 
@@ -61,11 +85,16 @@ def smoke(tmp_path_factory):
     return cfg, store, nodes, node
 
 
-def _build(node, store, config: ReportConfig | None = None) -> report.BuiltReport:
+def _build(node, store, config: ReportConfig | None = None, **kw) -> report.BuiltReport:
     spec = node.spec()
-    built = report.build_report(spec.params, spec.inputs, store, config)
+    built = report.build_report(spec.params, spec.inputs, store, config, **kw)
     report.close_figures(built)
     return built
+
+
+def _report_node(cfg: StudyConfig):
+    (node,) = [n for n in build_plan(cfg) if n.stage == "report"]
+    return node
 
 
 def _headings(built: report.BuiltReport) -> list[str]:
@@ -107,12 +136,35 @@ def test_one_row_per_cell_with_the_right_columns(smoke):
         row = matrix[matrix["condition"] == "clean"].iloc[0]
         assert row["pose_return_mean"] == pytest.approx(clean["pose_return"].mean())
         assert row["pose_return_std"] == pytest.approx(clean["pose_return"].std(ddof=1))
+        # and its interval is scipy's percentile bootstrap of the seeds' values
+        ci = scipy_stats.bootstrap(
+            (clean["pose_return"].to_numpy(),),
+            np.mean,
+            n_resamples=9999,
+            method="percentile",
+            rng=np.random.default_rng(0),
+        ).confidence_interval
+        assert (row["pose_return_ci_low"], row["pose_return_ci_high"]) == pytest.approx(
+            (ci.low, ci.high)
+        )
 
     sweep = store.read_table("report", node.key, "table2_sweep")
-    assert list(sweep.columns) == ["env", "rule", "p", "spearman_mean", "spearman_std", "n_seeds"]
+    assert list(sweep.columns) == [
+        "env",
+        "rule",
+        "p",
+        "spearman_mean",
+        "spearman_std",
+        "spearman_ci_low",
+        "spearman_ci_high",
+        "n_seeds",
+    ]
     assert len(sweep) == 2 * 3 * 2 and (sweep["n_seeds"] == 2).all()
+    assert (sweep["spearman_ci_low"] <= sweep["spearman_mean"]).all()
+    assert (sweep["spearman_mean"] <= sweep["spearman_ci_high"]).all()
     t1 = store.read_table("report", node.key, "table1_experts")
-    assert {"env", "source", "budget", "reference_length", "reference_return"} <= set(t1.columns)
+    columns = {"env", "source", "budget", "selected_timesteps", "reference_length"}
+    assert columns | {"reference_return", "short"} <= set(t1.columns)
     assert len(t1) == 2
     episodes = store.read_table("report", node.key, "episodes")
     assert len(episodes) == len(expected) * len(cfg.evaluation.seeds)
@@ -121,10 +173,11 @@ def test_one_row_per_cell_with_the_right_columns(smoke):
 def test_markdown_and_html_show_every_section_and_embed_the_figures(smoke):
     _, store, _, node = smoke
     md = store.read_bytes("report", node.key, "report.md").decode()
-    headings = ["Table 1", "Table 2", "Table 4", "Table 5", "Figure 2", "Figure 5"]
-    for heading in [*headings, "Figure 3", "Figure 4", "Missing or failed cells"]:
-        assert heading in md, heading
-    assert "(n=2)" in md and "±" in md
+    headings = ["Provenance", "Experts and references", "Dropout sweep", "Learning curves"]
+    for heading in [*headings, "Full matrices", "Missing or failed cells"]:
+        assert f"## {heading}" in md, heading
+    assert "(n=2)" in md and "±" in md and "(n=2 paired)" in md
+    assert re.search(r"\d ± \d\.\d+ \[-?\d\.\d+, -?\d\.\d+\] \(n=2\)", md)  # mean ± std [ci]
     page = store.read_bytes("report", node.key, "report.html").decode()
     images = re.findall(r'src="data:image/png;base64,([A-Za-z0-9+/=]+)"', page)
     assert len(images) == len(FIGURES)
@@ -133,12 +186,13 @@ def test_markdown_and_html_show_every_section_and_embed_the_figures(smoke):
 
 
 def test_sections_the_study_lacks_are_left_out_without_a_placeholder(smoke):
-    """smoke has no follow-up (mitigation) group and no Humanoid: no Table 3, no Figure 6,
-    and no word of either."""
+    """smoke has no follow-up (mitigation) group and no Humanoid: no mitigation table, no arm
+    figure, and no word of either."""
     _, store, _, node = smoke
     md = store.read_bytes("report", node.key, "report.md").decode()
-    for absent in ("Table 3", "Figure 6", "followup", "Humanoid", "not part of this study"):
-        assert absent not in md, absent
+    absent = ("mitigation", "fig6", "followup", "Humanoid", "not part of this study", "Table 3)")
+    for word in absent:
+        assert word not in md, word
     built = _build(node, store)
     assert "table3_mitigation" not in built.tables and "fig6_humanoid_arm" not in built.figures
     assert built.markdown == md
@@ -147,13 +201,12 @@ def test_sections_the_study_lacks_are_left_out_without_a_placeholder(smoke):
 def test_the_report_config_drives_the_sections(smoke):
     _, store, _, node = smoke
     config = ReportConfig(
-        sweep_env="Hopper-v5",
-        mitigation=MitigationTable(group="main", env="Hopper-v5"),
+        mitigation=MitigationTable(group="main", env="Hopper-v5", reference=None),
         exclude_groups=[],
+        differences=[],
         trajectories=[
             TrajectoryFigure(
                 name="fig7_hopper_foot",
-                number=7,
                 env="Hopper-v5",
                 keypoint="foot",
                 conditions=["clean", "dropout-masked"],  # a family: every dropout-masked level
@@ -163,41 +216,45 @@ def test_the_report_config_drives_the_sections(smoke):
     )
     built = _build(node, store, config)
     headings = _headings(built)
-    mitigation = "Table 3: Hopper-v5 mitigation at p = 0.3 (main group)"
+    mitigation = "Hopper-v5 mitigation at p = 0.3 (main group)"
     assert mitigation in headings
     assert list(built.tables["table3_mitigation"]["condition"]) == [
         "clean",
         "dropout-zero p=0.3",
         "dropout-masked p=0.3",
     ]
-    assert "Figure 2: dropout sweep on Hopper-v5" in built.markdown
-    # the new figure follows the sweep; Walker2d's Figure 5 is not configured, so not drawn
-    assert headings.index("Figure 7: Hopper-v5 foot trajectories") < headings.index(mitigation)
-    assert set(built.figures) == {
-        "fig2_sweep",
-        "fig3_spearman",
-        "fig4_keypoint_mse",
-        "fig7_hopper_foot",
-    }
-    assert "Figure 5" not in built.markdown
-    caption = next(b.text for b in built.blocks if b.figure == "fig7_hopper_foot")
-    assert "trained with clean and dropout-masked rewards" in caption
+    captions = {b.figure or b.label: b.text for b in built.blocks if b.label}
+    # the new figure follows the sweep; Walker2d's feet are not configured, so not drawn
+    assert headings.index("Hopper-v5 foot trajectories") < headings.index(mitigation)
+    assert set(built.figures) == set(FIGURES) - {"fig5_walker_feet"} | {"fig7_hopper_foot"}
+    assert "differences" not in built.tables and "## Differences" not in built.markdown
+    assert "trained with clean and dropout-masked rewards" in captions["fig7_hopper_foot"]
+    assert captions["fig7_hopper_foot"].endswith("(new: not in the reference study)")
+    assert captions["fig7_hopper_foot"].startswith("Figure 3: ")  # experts, sweep, then this
 
     # by default the mitigation group is left out of Table 4: here that is every cell
     built = _build(node, store, config.model_copy(update={"exclude_groups": None}))
     assert "table4_spearman" not in built.tables and "fig3_spearman" not in built.figures
-    assert not any(h.startswith("Table 4") for h in _headings(built))
+    assert "(reference study: Table 4)" not in built.markdown
 
     built = _build(node, store, ReportConfig(mitigation=None, trajectories=[]))
-    assert not any(h.startswith(("Table 3", "Figure 5")) for h in _headings(built))
+    assert "table3_mitigation" not in built.tables and "fig5_walker_feet" not in built.figures
 
 
 def test_the_same_store_gives_the_same_tables_and_markdown(smoke):
     _, store, _, node = smoke
     a, b = _build(node, store), _build(node, store)
     assert a.markdown == b.markdown
+    assert a.markdown == store.read_bytes("report", node.key, "report.md").decode()
     for name in a.tables:
         pd.testing.assert_frame_equal(a.tables[name], b.tables[name])
+    # a flow-run link changes the header, never a table
+    url = "http://127.0.0.1:4200/runs/flow-run/0b1c"
+    c = _build(node, store, flow_run_url=url)
+    assert f"Prefect flow run: {url}" in c.markdown and c.markdown != a.markdown
+    assert set(c.tables) == set(a.tables)
+    for name in a.tables:
+        pd.testing.assert_frame_equal(a.tables[name], c.tables[name])
 
 
 def test_failed_and_missing_cells_are_shown_with_their_reason(smoke, tmp_path):
@@ -256,6 +313,14 @@ def test_mean_std_format(mean, std, n, digits, text):
     assert report.mean_std(mean, std, n, digits) == text
 
 
+def test_mean_std_with_an_interval():
+    assert report.mean_std(12.345, 1.234, 3, None, 11.0, 13.51) == "12.3 ± 1.2 [11.0, 13.5] (n=3)"
+    assert report.mean_std(512.0, 0.0, 1, None, 512.0, 512.0) == "512 (n=1)"  # no interval
+    assert report.mean_std(1.2e-4, 1e-5, 2, None, 1.1e-4, 1.3e-4) == (
+        "1.20e-04 ± 1.0e-05 [1.1e-04, 1.3e-04] (n=2)"
+    )
+
+
 def test_colours_are_consistent_per_rule_and_family():
     conditions = ["clean", "dropout-zero p=0.3", "dropout-masked p=0.3"]
     colours = report.condition_colours([*conditions, "jitter sigma=0.05", "jitter sigma=0.1"])
@@ -279,3 +344,401 @@ def test_posekit_report_copies_the_report_files(smoke, tmp_path, capsys):
     empty = ["report", "--profile", "smoke", "--store", str(tmp_path / "empty")]
     assert main([*empty, "--out", str(out)]) == 2
     assert "has no report" in capsys.readouterr().err
+
+
+# -- the provenance header, the notice and numbering ------------------------------------------
+
+
+def test_the_provenance_header_names_each_field(smoke):
+    cfg, store, _, node = smoke
+    built = _build(node, store)
+    header = next(b.items for b in built.blocks if b.kind == "list")
+    fields = dict(item.split(": ", 1) for item in header)
+    params = node.params
+    assert fields["study"] == "smoke"
+    assert (
+        params.config_hash
+        and params.config_hash in fields["config hash (sha256 of the study config)"]
+    )
+    assert fields["posekit version"] == params.posekit_version != ""
+    for stage, version in params.code_versions.items():
+        assert f"{stage} {version}" in fields["code versions (per stage)"]
+    for library, version in params.libraries.items():
+        assert f"{library} {version}" in fields["library versions"]
+    assert "scipy" in params.libraries
+    # the date is the newest input manifest's, the compute time their summed duration
+    manifests = [
+        store.manifest(role.split("/")[0], key) for role, key in node.spec().inputs.items()
+    ]
+    newest = max(m.data["created"] for m in manifests)
+    assert fields["date"].startswith(f"{newest} (the newest input artifact")
+    total = sum(m.data["duration_s"] for m in manifests)
+    assert fields["compute time, summed over nodes"].startswith(report.formatting.duration(total))
+    assert f"all {len(manifests)} input artifacts" in fields["compute time, summed over nodes"]
+    assert fields["Prefect flow run"] == "not run under Prefect"
+    assert fields["regenerate with"] == "posekit run --profile smoke"
+    # the Markdown and the page show it
+    md = built.markdown
+    assert (
+        "- Prefect flow run: not run under Prefect" in md and "- regenerate with: posekit run" in md
+    )
+    page = report.to_html(built)
+    assert "<li>Prefect flow run: not run under Prefect</li>" in page
+
+
+def test_the_smoke_report_opens_with_its_notice(smoke):
+    cfg, store, _, node = smoke
+    md = store.read_bytes("report", node.key, "report.md").decode()
+    first = md.splitlines()[0]
+    assert first == f"**{cfg.report.notice}**" and "numbers mean nothing" in first
+    page = store.read_bytes("report", node.key, "report.html").decode()
+    assert page.index('class="notice"') < page.index("<h1>")
+    # a study without a notice opens with its title
+    plain = _build(node, store, ReportConfig())
+    assert plain.markdown.splitlines()[0] == "# posekit study: smoke"
+
+
+def _labels(built: report.BuiltReport, kind: str) -> list[int]:
+    return [int(b.label.split()[1]) for b in built.blocks if b.label.startswith(kind)]
+
+
+def test_tables_and_figures_are_numbered_in_order_with_their_reference(smoke):
+    _, store, _, node = smoke
+    for config in (None, ReportConfig(trajectories=[], differences=[]), ReportConfig()):
+        built = _build(node, store, config)
+        for kind in ("Table", "Figure"):
+            numbers = _labels(built, kind)
+            assert numbers == list(range(1, len(numbers) + 1)), (kind, numbers)
+        numbered = [b for b in built.blocks if b.kind in ("table", "figure")]
+        assert all(b.label and b.text.startswith(f"{b.label}: ") for b in numbered)
+        for b in numbered:
+            assert re.search(r"\((reference study: .+|new: not in the reference study)\)$", b.text)
+        # headings carry no number: a number belongs to one table or figure
+        assert not any(re.match(r"(Table|Figure) \d", h) for h in _headings(built))
+    built = _build(node, store)
+    by_name = {b.figure: b.text for b in built.blocks if b.kind == "figure"}
+    assert by_name["fig2_sweep"].endswith("(reference study: Figure 2)")
+    assert by_name["fig5_walker_feet"].endswith("(reference study: Figure 5)")
+    assert by_name["fig3_spearman"].endswith("(reference study: Figure 3)")
+    assert by_name["fig_experts"].endswith("(new: not in the reference study)")
+    # the Markdown's captions are numbered the same way
+    md_tables = [int(n) for n in re.findall(r"^\*Table (\d+):", built.markdown, re.M)]
+    assert md_tables == list(range(1, len(md_tables) + 1))
+
+
+def test_a_hopper_only_study_has_one_sweep_panel_and_nothing_of_walker(smoke):
+    """The Hopper nodes of a Hopper-only smoke study have the smoke store's keys."""
+    _, store, _, _ = smoke
+    data = load_profile("smoke").model_dump(mode="json")
+    data |= {"envs": ["Hopper-v5"], "experts": {"Hopper-v5": data["experts"]["Hopper-v5"]}}
+    node = _report_node(StudyConfig.from_dict(data))
+    spec = node.spec()
+    built = report.build_report(spec.params, spec.inputs, store)
+    try:
+        assert (built.tables["cells"]["status"] == "ok").all()
+        sweep = built.figures["fig2_sweep"]
+        assert [ax.get_title() for ax in sweep.axes] == ["Hopper-v5"]  # one panel
+        assert "Walker" not in built.markdown
+        assert "fig5_walker_feet" not in built.figures and "table3_mitigation" not in built.tables
+        assert set(built.tables["differences"]["env"]) == {"Hopper-v5"}
+        assert set(built.figures) == {
+            "fig_experts",
+            "fig2_sweep",
+            "fig3_spearman",
+            "fig4_keypoint_mse",
+            "fig_learning_Hopper-v5",
+        }
+        for kind in ("Table", "Figure"):
+            numbers = _labels(built, kind)
+            assert numbers == list(range(1, len(numbers) + 1))
+    finally:
+        report.close_figures(built)
+
+
+def test_the_sweep_figure_has_a_panel_per_env(smoke):
+    _, store, _, node = smoke
+    spec = node.spec()
+    built = report.build_report(spec.params, spec.inputs, store)
+    try:
+        titles = [ax.get_title() for ax in built.figures["fig2_sweep"].axes]
+        assert titles == ["Hopper-v5", "Walker2d-v5"]
+        caption = next(b.text for b in built.blocks if b.figure == "fig2_sweep")
+        assert "one panel per env (Hopper-v5, Walker2d-v5)" in caption
+    finally:
+        report.close_figures(built)
+
+
+# -- statistics ------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("method", ["percentile", "BCa"])
+def test_a_bootstrap_interval_is_scipys(method):
+    values = [12.0, 15.5, 13.25]  # three seeds
+    config = Statistics(method=method, resamples=9999, seed=7)
+    got = stats.interval(values, config)
+    expected = scipy_stats.bootstrap(
+        (np.array(values),),
+        np.mean,
+        n_resamples=9999,
+        confidence_level=0.95,
+        method=method,
+        rng=np.random.default_rng(7),
+    ).confidence_interval
+    assert (got.low, got.high) == (expected.low, expected.high)
+    assert got.method == method
+    assert stats.interval(values, config) == got  # deterministic
+    assert np.isnan(stats.interval([12.0], config).low)  # one seed: no interval
+    assert stats.sample_std(values) == pytest.approx(np.std(values, ddof=1))
+
+
+def test_bca_that_cannot_be_computed_falls_back_to_percentile(monkeypatch):
+    config = Statistics(method="BCa")
+    same = stats.interval([2.0, 2.0, 2.0], config)  # identical values: no resampling needed
+    assert (same.low, same.high) == (2.0, 2.0)
+    real = scipy_stats.bootstrap
+
+    def degenerate(data, statistic, **kw):  # what scipy returns when BCa degenerates
+        result = real(data, statistic, **kw)
+        if kw["method"] == "BCa":
+            result.confidence_interval = type(result.confidence_interval)(np.nan, np.nan)
+        return result
+
+    monkeypatch.setattr(scipy_stats, "bootstrap", degenerate)
+    got = stats.interval([1.0, 2.0, 4.0], config)
+    expected = real(
+        (np.array([1.0, 2.0, 4.0]),),
+        np.mean,
+        n_resamples=9999,
+        method="percentile",
+        rng=np.random.default_rng(0),
+    ).confidence_interval
+    assert got.method == "percentile" and (got.low, got.high) == (expected.low, expected.high)
+
+
+@pytest.mark.parametrize("method", ["percentile", "BCa"])
+def test_a_paired_difference_that_is_constant_has_zero_width(method):
+    a = {0: 3.0, 1: 5.5, 2: 4.25}
+    b = {0: 1.0, 1: 3.5, 2: 2.25}  # a - b = 2 for every seed
+    d = stats.difference(a, b, Statistics(method=method))
+    assert (d.pairing, d.n, d.mean, d.std) == ("paired", 3, 2.0, 0.0)
+    assert d.low == d.high == 2.0
+    # the same values without shared seeds: unpaired, and no longer of zero width
+    u = stats.difference(a, {10 + s: v for s, v in b.items()}, Statistics(method=method))
+    assert u.pairing == "unpaired" and u.mean == pytest.approx(2.0) and np.isnan(u.std)
+    assert u.low < 2.0 < u.high
+
+
+def test_a_paired_difference_is_the_interval_of_per_seed_differences():
+    a, b = {0: 1.0, 1: 4.0, 2: 2.0}, {0: 0.5, 1: 1.0, 2: 2.5}
+    d = stats.difference(a, b, Statistics())
+    diffs = np.array([0.5, 3.0, -0.5])
+    expected = scipy_stats.bootstrap(
+        (diffs,), np.mean, n_resamples=9999, method="percentile", rng=np.random.default_rng(0)
+    ).confidence_interval
+    assert (d.low, d.high) == (expected.low, expected.high)
+    assert d.std == pytest.approx(np.std(diffs, ddof=1))
+
+
+def test_the_differences_table_pairs_cells_by_seed(smoke):
+    _, store, _, node = smoke
+    built = _build(node, store)
+    table = built.tables["differences"]
+    cells = built.tables["cells"].set_index(["env", "condition", "seed"])
+    row = table[
+        (table["env"] == "Walker2d-v5")
+        & (table["a"] == "dropout-masked p=0.3")
+        & (table["b"] == "dropout-zero p=0.3")
+        & (table["metric"] == "spearman")
+    ].iloc[0]
+    per_seed = [
+        cells.loc[("Walker2d-v5", "dropout-masked p=0.3", s), "spearman"]
+        - cells.loc[("Walker2d-v5", "dropout-zero p=0.3", s), "spearman"]
+        for s in (0, 1)
+    ]
+    assert (row["pairing"], row["n"]) == ("paired", 2)
+    assert row["mean"] == pytest.approx(np.mean(per_seed))
+    assert row["std"] == pytest.approx(np.std(per_seed, ddof=1))
+    assert row["ci_low"] <= row["mean"] <= row["ci_high"]
+    pairs = set(zip(table["env"], table["a"], table["b"]))
+    assert pairs == {
+        (env, a, b)
+        for env in ("Hopper-v5", "Walker2d-v5")
+        for a, b in (
+            ("dropout-masked p=0.3", "dropout-zero p=0.3"),
+            ("dropout-zero p=0.3", "clean"),
+        )
+    }
+
+
+# -- learning curves, experts and axes -------------------------------------------------------
+
+
+def _curve(group, condition, seed, offset, steps=(100_000, 200_000, 300_000)):
+    return pd.DataFrame(
+        {
+            "label": f"Hopper-v5 | {condition} | seed {seed} | {group}",
+            "group": group,
+            "env": "Hopper-v5",
+            "condition": condition,
+            "seed": seed,
+            "iteration": range(1, len(steps) + 1),
+            "timesteps": list(steps),
+            "rollout/ep_trained_return_mean": [offset + i for i in range(len(steps))],
+            "rollout/ep_pose_clean_return_mean": [2 * offset + i for i in range(len(steps))],
+        }
+    )
+
+
+def test_the_learning_curve_figure_has_a_line_per_condition():
+    from posekit.report.figures import learning_figure
+    from posekit.report.tables import learning_curves
+
+    curves = pd.concat(
+        [
+            _curve("main", "clean", 0, 10.0),
+            _curve("main", "clean", 1, 12.0),
+            _curve("main", "dropout-zero p=0.3", 0, 5.0),
+            _curve("main", "dropout-zero p=0.3", 1, 7.0),
+            _curve("main", "dropout-masked p=0.3", 0, 8.0),  # one seed: no band
+            _curve("followup", "clean", 0, 20.0, steps=(250_000, 500_000)),
+        ],
+        ignore_index=True,
+    )
+    columns = ("rollout/ep_trained_return_mean", "rollout/ep_pose_clean_return_mean")
+    table = learning_curves(curves, (*columns, "rollout/not_logged"))
+    assert list(dict.fromkeys(table["metric"])) == list(columns)  # absent columns skipped
+    clean = table[(table["condition"] == "clean") & (table["group"] == "main")]
+    first = clean[clean["metric"] == columns[0]].iloc[0]
+    assert (first["mean"], first["min"], first["max"], first["n_seeds"]) == (11.0, 10.0, 12.0, 2)
+    colours = report.condition_colours(list(curves["condition"]))
+    figure = learning_figure(table, "Hopper-v5", columns, colours)
+    try:
+        assert len(figure.axes) == 2  # a panel per column
+        for ax in figure.axes:
+            labels = [line.get_label() for line in ax.get_lines()]
+            assert labels == [
+                "clean [main] (n=2)",
+                "dropout-zero p=0.3 (n=2)",
+                "dropout-masked p=0.3 (n=1)",
+                "clean [followup] (n=1)",
+            ]
+            assert len(ax.collections) == 2  # bands for the conditions with two seeds
+            assert ax.get_xlabel() == "env steps (×10³)"
+            figure.canvas.draw()
+            assert ax.xaxis.get_offset_text().get_text() == ""
+            assert ax.yaxis.get_offset_text().get_text() == ""
+        line = figure.axes[0].get_lines()[0]
+        assert list(line.get_xdata()) == [100.0, 200.0, 300.0]  # scaled into the label
+    finally:
+        report.close_figures(report.BuiltReport(figures={"f": figure}))
+
+
+def test_no_figure_has_a_floating_scale_factor(smoke):
+    _, store, _, node = smoke
+    spec = node.spec()
+    built = report.build_report(spec.params, spec.inputs, store)
+    try:
+        for name, figure in built.figures.items():
+            figure.canvas.draw()
+            for ax in figure.axes:
+                for axis in (ax.xaxis, ax.yaxis):
+                    assert axis.get_offset_text().get_text() == "", (name, ax.get_ylabel())
+        mse = built.figures["fig4_keypoint_mse"].axes[0].get_ylabel()
+        assert re.fullmatch(r"keypoint MSE to the reference \((10[⁻⁰¹²³⁴⁵⁶⁷⁸⁹]+ )?m²\)", mse)
+    finally:
+        report.close_figures(built)
+
+
+class SelectionStore(PublicStore):
+    """The smoke store with each expert's ``selection.parquet`` and ``selected_timesteps``
+    replaced by a hand-made one, or removed (None: an expert made before selection)."""
+
+    def __init__(self, store: ArtifactStore, selections: dict[str, pd.DataFrame | None]):
+        super().__init__(store)
+        self._selections = selections  # by expert key
+
+    def manifest(self, stage, key):
+        m = self._store.manifest(stage, key)
+        if stage != "expert" or m is None or key not in self._selections:
+            return m
+        data = dict(m.data)
+        files = {k: v for k, v in m.files.items() if not k.startswith("selection")}
+        summary = {k: v for k, v in m.summary.items() if not k.startswith("selected")}
+        kept = self._selections[key]
+        if kept is not None:
+            files["selection.parquet"] = {"bytes": 1, "sha256": "0"}
+            summary["selected_timesteps"] = int(kept.loc[kept["selected"], "timesteps"].iloc[0])
+        data["files"], data["summary"] = files, summary
+        return Manifest(stage, key, data)
+
+    def read_table(self, stage, key, name):
+        if stage == "expert" and name == "selection" and key in self._selections:
+            assert self._selections[key] is not None, "read a selection the manifest lacks"
+            return self._selections[key]
+        return self._store.read_table(stage, key, name)
+
+
+def test_table_1_shows_the_kept_checkpoint_and_the_selection_curve(smoke):
+    _, store, _, node = smoke
+    inputs = node.spec().inputs
+    walker, hopper = inputs["expert/Walker2d-v5"], inputs["expert/Hopper-v5"]
+    # the smoke experts select: Table 1 says which step each kept
+    built = _build(node, store)
+    t1 = built.tables["table1_experts"].set_index("env")
+    for env in ("Hopper-v5", "Walker2d-v5"):
+        summary = store.manifest("expert", inputs[f"expert/{env}"]).summary
+        assert t1.loc[env, "selected_timesteps"] == summary["selected_timesteps"]
+    selection = pd.DataFrame(
+        {
+            "timesteps": [0, 1024, 2048],
+            "mean_return": [3.0, 9.5, 7.0],
+            "mean_length": [12.0, 40.0, 31.0],
+            "min_length": [9, 40, 20],
+            "selected": [False, True, False],
+        }
+    )
+    # a hand-made selection for Walker2d; Hopper's expert as made before selection existed
+    selections = {walker: selection, hopper: None}
+    built = _build(node, SelectionStore(store, selections))
+    t1 = built.tables["table1_experts"].set_index("env")
+    assert t1.loc["Walker2d-v5", "selected_timesteps"] == 1024
+    assert t1.loc["Walker2d-v5", "selection_evaluations"] == 3
+    assert pd.isna(t1.loc["Hopper-v5", "selected_timesteps"])  # no selection: tolerated
+    shown = next(b.table for b in built.blocks if b.label == "Table 1").set_index("env")
+    assert shown.loc["Walker2d-v5", "kept model"] == "step 1,024 (best of 3 evaluations)"
+    assert shown.loc["Hopper-v5", "kept model"] == "the final model (no selection recorded)"
+    assert list(built.tables["expert_selection"]["env"]) == ["Walker2d-v5"] * 3
+    caption = next(b.text for b in built.blocks if b.figure == "fig_experts")
+    assert "the star is the model kept as the expert" in caption
+    # the figure is drawn again here (the _build above closed it) to look at its panels
+    spec = node.spec()
+    again = report.build_report(spec.params, spec.inputs, SelectionStore(store, selections))
+    try:
+        top = again.figures["fig_experts"].axes[1]  # Walker2d-v5's return panel
+        stars = [line for line in top.get_lines() if line.get_label() == "kept model"]
+        assert len(stars) == 1 and list(stars[0].get_ydata()) == [9.5]
+    finally:
+        report.close_figures(again)
+    # no expert with a selection: the caption says each is its final model
+    built = _build(node, SelectionStore(store, {walker: None, hopper: None}))
+    assert "expert_selection" not in built.tables
+    caption = next(b.text for b in built.blocks if b.figure == "fig_experts")
+    assert "each is its final model" in caption
+
+
+def test_a_reference_shorter_than_requested_is_flagged(smoke):
+    _, store, _, node = smoke
+
+    class Short(PublicStore):
+        def manifest(self, stage, key):
+            m = self._store.manifest(stage, key)
+            if stage == "reference" and m is not None and m.data["cell"] == "Hopper-v5":
+                data = dict(m.data)
+                data["summary"] = {**m.summary, "length": 17, "terminated": True}
+                return Manifest(stage, key, data)
+            return m
+
+    built = _build(node, Short(store))
+    t1 = built.tables["table1_experts"].set_index("env")
+    assert bool(t1.loc["Hopper-v5", "short"]) and not bool(t1.loc["Walker2d-v5", "short"])
+    assert "SHORTER THAN REQUESTED: the expert fell after 17 of 40 frames" in built.markdown

@@ -28,7 +28,7 @@ def quick():
 @pytest.mark.parametrize("profile", ["quick", "paper"])
 def test_the_default_config_gives_the_papers_sections(profile):
     s = derive_sections(_params(load_profile(profile)))
-    assert s.sweep_env == "Walker2d-v5"
+    assert s.envs == ("Walker2d-v5", "Hopper-v5", "Humanoid-v5")  # the sweep's panels
     assert (s.mitigation.group, s.mitigation.env, s.mitigation.conditions) == (
         "followup",
         "Walker2d-v5",
@@ -37,21 +37,31 @@ def test_the_default_config_gives_the_papers_sections(profile):
     assert s.excluded == ("followup",) and s.conditions
     assert s.matrix_envs == ("Walker2d-v5", "Hopper-v5", "Humanoid-v5")
     fig5, fig6 = s.trajectories
-    assert (fig5.name, fig5.env, fig5.keypoint, fig5.after) == (
+    # both feet, and a clean-trained baseline beside zero and masked
+    assert (fig5.name, fig5.env, fig5.keypoints, fig5.after, fig5.reference) == (
         "fig5_walker_feet",
         "Walker2d-v5",
-        "foot",
+        ("foot", "foot_left"),
         "mitigation",
+        "Figure 5",
     )
-    assert fig5.conditions == FOLLOWUP[1:] and fig5.groups == ("followup", "main", "arms")
+    assert fig5.conditions == FOLLOWUP and fig5.groups == ("followup", "main", "arms")
     # a family stands for each of its levels the env has
     assert fig6.conditions == ("clean", "bias-arms b=0.05", "bias-arms b=0.1")
-    assert (fig6.name, fig6.keypoint, fig6.groups[:2]) == (
+    assert (fig6.name, fig6.keypoints, fig6.groups[:2], fig6.reference) == (
         "fig6_humanoid_arm",
-        "right_lower_arm",
+        ("right_lower_arm",),
         ("main", "arms"),
+        "Figure 6",
     )
     assert s.following("mitigation") == (fig5,) and s.following("conditions") == (fig6,)
+    # the differences the claims rest on: masked vs zero and zero vs clean, per env and group
+    pairs = {(p.env, p.group, p.a, p.b) for p in s.differences}
+    for env in s.envs:
+        assert (env, "main", "dropout-masked p=0.3", "dropout-zero p=0.3") in pairs
+        assert (env, "main", "dropout-zero p=0.3", "clean") in pairs
+    assert ("Walker2d-v5", "followup", "dropout-zero p=0.3", "clean") in pairs
+    assert len(pairs) == 2 * 3 + 2
 
 
 def test_a_study_without_a_mitigation_group_or_humanoid_has_neither_section():
@@ -61,11 +71,35 @@ def test_a_study_without_a_mitigation_group_or_humanoid_has_neither_section():
     assert [t.name for t in s.trajectories] == ["fig5_walker_feet"]
 
 
-def test_figure_2_shows_the_configured_env_or_the_studys_first():
+def test_the_sweep_figure_covers_every_env_of_the_study():
     cfg = load_profile("smoke").model_dump(mode="json")
     hopper = StudyConfig.from_dict(cfg | {"envs": ["Hopper-v5"], "experts": {}})
-    assert derive_sections(_params(hopper)).sweep_env == "Hopper-v5"
-    assert derive_sections(_params(load_profile("smoke"))).sweep_env == "Walker2d-v5"
+    s = derive_sections(_params(hopper))
+    assert s.envs == ("Hopper-v5",) and s.trajectories == () and s.mitigation is None
+    assert {p.env for p in s.differences} == {"Hopper-v5"}
+    assert derive_sections(_params(load_profile("smoke"))).envs == ("Hopper-v5", "Walker2d-v5")
+
+
+def test_differences_pair_a_family_with_the_other_at_the_same_setting(quick):
+    config = ReportConfig(
+        differences=[
+            {"a": "dropout-hold", "b": "dropout-zero"},  # only p=0.3 has a zero counterpart
+            {"a": "jitter sigma=0.1", "b": "clean", "metrics": ["keypoint_mse"]},
+            {"a": "bias-arms", "b": "bias-feet"},  # Humanoid's arms group has no bias-feet
+        ]
+    )
+    pairs = [
+        (p.env, p.group, p.a, p.b, p.metrics) for p in derive_sections(quick, config).differences
+    ]
+    hold = [p for p in pairs if p[2].startswith("dropout-hold")]
+    assert {p[:4] for p in hold} == {
+        (env, "main", "dropout-hold p=0.3", "dropout-zero p=0.3")
+        for env in ("Walker2d-v5", "Hopper-v5", "Humanoid-v5")
+    }
+    jitter = [p for p in pairs if p[2].startswith("jitter")]
+    assert len(jitter) == 3 and all(p[3:] == ("clean", ("keypoint_mse",)) for p in jitter)
+    assert not [p for p in pairs if p[2].startswith("bias-arms")]
+    assert derive_sections(quick, ReportConfig(differences=[])).differences == ()
 
 
 def test_a_config_without_optional_sections_gives_none(quick):
@@ -81,7 +115,6 @@ def test_a_section_needs_the_cells_it_shows(quick):
         trajectories=[
             {
                 "name": "fig7",
-                "number": 7,
                 "env": "Hopper-v5",
                 "keypoint": "foot",
                 "conditions": ["clean", "burst-masked"],
@@ -95,47 +128,65 @@ def test_a_section_needs_the_cells_it_shows(quick):
 
 def test_the_report_node_carries_its_config_or_the_defaults(quick):
     assert report_config(quick) == (getattr(quick, "report", None) or ReportConfig())
-    given = {"sweep_env": "Hopper-v5", "mitigation": None, "trajectories": []}
+    given = {"notice": "draft", "mitigation": None, "trajectories": []}
 
     class WithConfig:
         cells, experts, report = quick.cells, quick.experts, given
 
     s = derive_sections(WithConfig())
-    assert s.sweep_env == "Hopper-v5" and s.mitigation is None and s.trajectories == ()
+    assert s.notice == "draft" and s.mitigation is None and s.trajectories == ()
 
 
 def test_the_study_config_checks_the_report_section():
     data = load_profile("smoke").model_dump(mode="json")
-    figure = {"name": "f", "number": 7, "env": "Hopper-v5", "conditions": ["clean"]}
+    figure = {"name": "f", "env": "Hopper-v5", "conditions": ["clean"]}
     bad = [
         ({"trajectories": [figure | {"keypoint": "hand"}]}, "unknown body 'hand'"),
+        ({"trajectories": [figure | {"keypoints": ["foot", "hand"]}]}, "unknown body 'hand'"),
         ({"trajectories": [figure | {"keypoint": "foot", "conditions": ["dropout"]}]}, "family"),
         ({"mitigation": {"env": "Ant-v5"}}, "unknown env"),
         ({"mitigation": {"conditions": ["dropout-zero p=2"]}}, "dropout-zero p=2"),
         ({"trajectories": [figure | {"keypoint": "foot"}] * 2}, "distinct"),
+        ({"differences": [{"a": "dropout", "b": "clean"}]}, "family"),
+        ({"differences": [{"a": "clean", "b": "clean", "metrics": ["speed"]}]}, "unknown metrics"),
+        ({"statistics": {"method": "bca"}}, "BCa"),
+        ({"statistics": {"resamples": 10}}, "resamples"),
+        ({"sweep_env": "Hopper-v5"}, "sweep_env"),  # Figure 2 has every env: no such field
     ]
     for report, message in bad:
         with pytest.raises(ConfigError, match=message):
             StudyConfig.from_dict(data | {"report": report})
     cfg = StudyConfig.from_dict(data | {"report": {"mitigation": {"conditions": ["clean"]}}})
     assert cfg.report.mitigation.group == "followup"  # defaults fill what is not given
+    one = StudyConfig.from_dict(
+        data | {"report": {"trajectories": [figure | {"keypoint": "foot"}]}}
+    )
+    assert one.report.trajectories[0].keypoints == ["foot"]
+
+
+def test_the_smoke_profile_warns_that_its_numbers_mean_nothing():
+    assert "mean nothing" in load_profile("smoke").report.notice
+    assert load_profile("paper").report.notice is None
 
 
 def test_sentences_name_what_the_sections_show(quick):
     s = derive_sections(quick)
     assert prose.mitigation_heading(s.mitigation) == (
-        "Table 3: Walker2d-v5 mitigation at p = 0.3 (followup group)"
+        "Walker2d-v5 mitigation at p = 0.3 (followup group)"
     )
     assert prose.mitigation_text(s.mitigation) == (
         "Clean evaluation of Walker2d-v5 policies trained in the 'followup' group with clean, "
         "dropout-zero and dropout-masked rewards."
     )
     fig5, fig6 = s.trajectories
-    assert prose.trajectory_heading(fig5) == "Figure 5: Walker2d-v5 foot trajectories"
+    assert prose.trajectory_heading(fig5) == "Walker2d-v5 foot trajectories (both feet)"
     assert prose.trajectory_caption(fig6, ["bias-arms b=0.1"]) == (
-        "Figure 6: Humanoid-v5 right lower arm keypoint (x and z relative to the torso) against "
-        "step in the first evaluation episode, clean vs arm-bias training, with the reference. "
-        "Not drawn (no complete cell): bias-arms b=0.1."
+        "Humanoid-v5 right lower arm keypoint: x (top) and z (bottom) relative to the torso "
+        "against step in the first evaluation episode, clean vs arm-bias training, with the "
+        "reference. Not drawn (no complete cell): bias-arms b=0.1."
+    )
+    assert prose.trajectory_caption(fig5, []).startswith(
+        "Walker2d-v5 foot and foot left keypoints (a column each)"
     )
     assert prose.conditions_text(("a", "b")).endswith("(groups other than 'a' and 'b').")
     assert prose.conditions_text(()).endswith("own clean states.")

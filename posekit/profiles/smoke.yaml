@@ -16,3 +16,7 @@ groups:
 evaluation: {seeds: [10000, 10001]}
 sweep: {rules: [zero, masked, hold], rates: [0.1, 0.3], seeds: [0, 1]}
 training: {checkpoint_every: 0, log_every: 256}
+report:
+  notice: >-
+    Smoke test: every stage runs at toy budgets (experts of 2,048 steps, cells of 512,
+    references of 40 frames) to check the pipeline. Its numbers mean nothing; do not cite them.

@@ -5,22 +5,35 @@
 blocks :func:`to_html` renders as a self-contained HTML page. Reporting functions return
 tables and figures; the report stage saves them (tables as Parquet and CSV, figures as PNG).
 
-Tables: ``cells`` (one row per training cell: status ``ok | failed | missing``, the reason,
-the seed's metrics), ``episodes`` (every evaluation episode of complete cells),
-``table1_experts``, ``sweep_raw``, ``table2_sweep``, ``table3_mitigation``,
-``table4_spearman``, ``table5_matrix_{env}`` (one full matrix per env with cells) and
-``cell_matrix`` (every env's matrix in one table). Figures: ``fig2_sweep``,
-``fig3_spearman``, ``fig4_keypoint_mse`` and the trajectory figures (``fig5_walker_feet``,
+The report opens with the study config's notice (if any) and a provenance header: study,
+config hash, posekit, code and library versions, date (the newest input artifact's
+creation), compute time summed over the input nodes, the Prefect flow run and the command
+that regenerates it. Tables and figures are numbered in order of appearance, each caption
+naming the reference study's table or figure it corresponds to (or saying it is new).
+
+Tables (file stems keep the reference study's numbering, whatever a report numbers them):
+``cells`` (one row per training cell: status ``ok | failed | missing``, the reason, the
+seed's metrics), ``episodes`` (every evaluation episode of complete cells),
+``table1_experts`` (with the kept model's ``selected_timesteps``), ``expert_curves`` and
+``expert_selection`` (the experts' training and selection evaluations, where stored),
+``sweep_raw``, ``table2_sweep``, ``table3_mitigation``, ``differences`` (condition a minus b
+per env, group and metric, paired by seed), ``table4_spearman``, ``learning_curves`` (per
+condition and step: mean, lowest and highest seed), ``table5_matrix_{env}`` (one full matrix
+per env with cells) and ``cell_matrix`` (every env's matrix in one table). Figures:
+``fig_experts``, ``fig2_sweep`` (a panel per env), ``fig3_spearman``, ``fig4_keypoint_mse``,
+``fig_learning_{env}`` and the trajectory figures (``fig5_walker_feet``,
 ``fig6_humanoid_arm`` by default). Which of the optional sections a study has follows from
 its report config (:mod:`posekit.report.sections`); one it lacks is left out.
 
-Numbers are the mean and std over seeds of each seed's mean over its evaluation episodes,
-printed as ``12.3 ± 1.2 (n=3)``. Only complete cells (``ok``) enter a mean; every other cell
-is listed with why it is missing. The same store contents give byte-identical tables and
-Markdown.
+Numbers are the mean over seeds of each seed's mean over its evaluation episodes, the sample
+std (``ddof=1``) and a bootstrap confidence interval of the mean (:mod:`posekit.report.stats`,
+``scipy.stats.bootstrap``), printed as ``12.3 ± 1.2 [11.0, 13.5] (n=3)``; data tables hold
+them as ``{metric}_mean``, ``_std``, ``_ci_low``, ``_ci_high``. Only complete cells (``ok``)
+enter a mean; every other cell is listed with why it is missing. The same store contents
+give byte-identical tables and Markdown (the Prefect flow-run link aside).
 
 Modules, one concern each: :mod:`~posekit.report.data` (reading the store),
-:mod:`~posekit.report.aggregate`, :mod:`~posekit.report.tables`,
+:mod:`~posekit.report.stats`, :mod:`~posekit.report.aggregate`, :mod:`~posekit.report.tables`,
 :mod:`~posekit.report.figures` (the only one that imports matplotlib, when a report is
 built), :mod:`~posekit.report.prose`, :mod:`~posekit.report.sections`,
 :mod:`~posekit.report.markdown`, :mod:`~posekit.report.html`, and
@@ -49,6 +62,7 @@ __all__ = [
     "close_figures",
     "mean_std",
     "sweep_figure",
+    "sweep_panels",
     "condition_colours",
     "RULE_COLOURS",
     "FAMILY_COLOURS",
@@ -60,9 +74,10 @@ __all__ = [
 
 
 def __getattr__(name: str) -> Any:
-    """``sweep_figure`` from :mod:`posekit.report.figures`, imported (with matplotlib) on use."""
-    if name == "sweep_figure":
-        from posekit.report.figures import sweep_figure
+    """``sweep_figure`` and ``sweep_panels`` from :mod:`posekit.report.figures`, imported (with
+    matplotlib) on use."""
+    if name in ("sweep_figure", "sweep_panels"):
+        from posekit.report import figures
 
-        return sweep_figure
+        return getattr(figures, name)
     raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

@@ -1,46 +1,71 @@
-"""Aggregation over seeds: per group, the mean and std of each seed's mean over episodes.
+"""Aggregation over seeds: per group, the mean, sample std and bootstrap interval of each
+seed's mean over its episodes (:mod:`posekit.report.stats`).
 
 Only complete cells (status ``ok``) enter a mean; every group keeps a row, with the number
-of seeds it is over (``n_seeds``) and of its cells that are missing (``n_missing``).
+of seeds it is over (``n_seeds``) and of its cells that are missing (``n_missing``). A metric
+``m`` gives the columns ``m_mean``, ``m_std`` (``ddof=1``), ``m_ci_low`` and ``m_ci_high``.
 """
 
 from __future__ import annotations
 
+import numpy as np
 import pandas as pd
 
-from posekit.evaluation import summarize
+from posekit.config import REPORT_METRICS, Statistics
+from posekit.report.stats import interval, sample_std
 
-__all__ = ["aggregate", "KEY", "MATRIX_METRICS"]
+__all__ = ["aggregate", "KEY", "MATRIX_METRICS", "STATS", "stat_columns"]
 
 #: what identifies a training condition's cells across seeds
 KEY = ["group", "env", "condition"]
-#: the metrics of the full matrices (Table 5)
-MATRIX_METRICS = ("pose_return", "env_return", "keypoint_mse", "length", "spearman")
+#: the metrics of the full matrices
+MATRIX_METRICS = REPORT_METRICS
+#: the columns each metric gets, in order
+STATS = ("mean", "std", "ci_low", "ci_high")
+
+
+def stat_columns(metrics: tuple[str, ...]) -> list[str]:
+    return [f"{m}_{s}" for m in metrics for s in STATS]
 
 
 def aggregate(
-    cells: pd.DataFrame, by: list[str], metrics: tuple[str, ...] = MATRIX_METRICS
+    cells: pd.DataFrame,
+    by: list[str],
+    metrics: tuple[str, ...] = MATRIX_METRICS,
+    stats: Statistics | None = None,
 ) -> pd.DataFrame:
-    """Mean and std over ok seeds per ``by`` group, with ``n_seeds`` and ``n_missing``.
+    """Mean, std and interval over ok seeds per ``by`` group, with ``n_seeds`` and ``n_missing``.
 
     Every group of ``cells`` gets a row, even one whose cells all failed (``n_seeds`` 0);
-    rows keep the cells' order of first appearance.
+    rows keep the cells' order of first appearance. A seed's value is its cell's (the mean
+    over its episodes); cells of one group that share a seed are averaged first.
 
-    :param cells: one row per cell, with ``status`` and the metric columns
+    :param cells: one row per cell, with ``status``, ``seed`` and the metric columns
     :param by: the columns that make a group
+    :param stats: how intervals are made (default: :class:`~posekit.config.Statistics`)
     """
-    groups = cells[by].drop_duplicates().reset_index(drop=True)
+    stats = stats or Statistics()
+    columns = stat_columns(metrics)
     ok = cells[cells["status"] == "ok"]
-    out = groups.copy()
-    for m in metrics:
-        out[f"{m}_mean"], out[f"{m}_std"] = float("nan"), float("nan")
-    if len(ok):
-        stats = summarize(ok, by, tuple(metrics))
-        out = groups.merge(stats, on=by, how="left")
-    counts = cells.groupby(by, sort=False).size().rename("n_cells").reset_index()
-    out = out.merge(counts, on=by, how="left")
-    out["n_seeds"] = out.get("n_seeds", pd.Series(0, index=out.index)).fillna(0).astype(int)
-    out["n_missing"] = (out.pop("n_cells") - out["n_seeds"]).astype(int)
-    stats_columns = [f"{m}_{s}" for m in metrics for s in ("mean", "std")]
-    ordered = [*by, *stats_columns, "n_seeds", "n_missing"]
-    return out[ordered].astype({c: float for c in stats_columns})
+    seed_means = ok.groupby([*by, "seed"], sort=True)[list(metrics)].mean().reset_index()
+    per_group = dict(iter(seed_means.groupby(by, sort=False))) if len(seed_means) else {}
+    rows = []
+    for key, part in cells.groupby(by, sort=False):
+        key = key if isinstance(key, tuple) else (key,)
+        row: dict[str, object] = dict(zip(by, key))
+        seeds = per_group.get(key)
+        n = 0 if seeds is None else len(seeds)
+        for m in metrics:
+            values = [] if seeds is None else seeds[m].dropna().tolist()
+            ci = interval(values, stats)
+            mean = float(np.mean(values)) if values else float("nan")
+            row |= {
+                f"{m}_mean": mean,
+                f"{m}_std": sample_std(values),
+                f"{m}_ci_low": ci.low,
+                f"{m}_ci_high": ci.high,
+            }
+        row |= {"n_seeds": n, "n_missing": len(part) - n}
+        rows.append(row)
+    out = pd.DataFrame(rows, columns=[*by, *columns, "n_seeds", "n_missing"])
+    return out.astype({c: float for c in columns} | {"n_seeds": int, "n_missing": int})

@@ -1,7 +1,9 @@
-"""Build the report: read the study, then each of its sections in order.
+"""Build the report: read the study, then its header and each of its sections in order.
 
 Each section adds its tables and figures to the :class:`BuiltReport` by stable name and
-appends its blocks; :mod:`posekit.report.sections` says which sections the study has.
+appends its blocks; tables and figures are numbered as they are added, so the numbers run in
+order of appearance without gaps. :mod:`posekit.report.sections` says which sections the
+study has.
 """
 
 from __future__ import annotations
@@ -14,14 +16,17 @@ from posekit.config import ReportConfig
 from posekit.params import ReportParams
 from posekit.report import prose
 from posekit.report.aggregate import KEY, MATRIX_METRICS, aggregate
-from posekit.report.blocks import BuiltReport, figure, heading, paragraph, table
+from posekit.report.blocks import BuiltReport, heading, items, notice, paragraph
 from posekit.report.colours import condition_colours
 from posekit.report.data import StudyData, episode_track, load_study, pick_cell, reference_track
 from posekit.report.formatting import display
 from posekit.report.markdown import to_markdown
 from posekit.report.sections import ORDER, Mitigation, Sections, Trajectory, derive_sections
 from posekit.report.tables import (
+    differences,
+    expert_return_column,
     keypoint_mse_by_condition,
+    learning_curves,
     matrix,
     table1_experts,
     table2_sweep,
@@ -42,10 +47,16 @@ def _draw() -> ModuleType:
     return figures
 
 
-def _intro(data: StudyData, built: BuiltReport) -> None:
+def _header(data: StudyData, built: BuiltReport, s: Sections, flow_run_url: str | None) -> None:
+    if s.notice:
+        built.add(notice(s.notice))
+    built.add(heading(prose.title(data), 1))
+    built.add(heading(prose.PROVENANCE))
+    built.add(items(prose.provenance(data.params, data.provenance, flow_run_url)))
     cells = data.cells
     bad = int((cells["status"] != "ok").sum())
-    built.add(heading(prose.title(data), 1), paragraph(prose.introduction(data)))
+    built.add(heading(prose.STUDY), paragraph(prose.introduction(data)))
+    built.add(paragraph(prose.statistics(s.statistics)))
     if bad or data.problems:
         built.add(paragraph(prose.incomplete(bad, len(cells), len(data.problems))))
     built.tables["cells"] = cells.reset_index(drop=True)
@@ -55,39 +66,70 @@ def _intro(data: StudyData, built: BuiltReport) -> None:
 def _experts(data: StudyData, built: BuiltReport) -> None:
     data_table, shown = table1_experts(data)
     built.tables["table1_experts"] = data_table
+    built.add(heading(prose.EXPERTS))
+    built.add_table(shown, prose.EXPERTS_CAPTION, "Table 1")
     short = data_table[data_table["short"]]
-    built.add(heading(prose.EXPERTS), table(shown), paragraph(prose.references(list(short["env"]))))
+    built.add(paragraph(prose.references(list(short["env"]))))
+    curves, selection = data.expert_curves, data.selection
+    if len(curves):
+        keep = ["env", "iteration", "timesteps"]
+        keep += [c for c in curves.columns if c.startswith("rollout/") and c not in keep]
+        built.tables["expert_curves"] = curves[[c for c in keep if c in curves]].reset_index(
+            drop=True
+        )
+    if len(selection):
+        built.tables["expert_selection"] = selection.reset_index(drop=True)
+    if curves.empty and selection.empty:
+        return
+    requested = dict(zip(data_table["env"], data_table["requested_length"]))
+    figure = _draw().experts_figure(
+        curves,
+        selection,
+        data.envs,
+        expert_return_column(curves),
+        {e: (None if pd.isna(n) else int(n)) for e, n in requested.items()},
+    )
+    caption = prose.experts_caption(not selection.empty, data.params.reference_length)
+    built.add_figure("fig_experts", figure, caption, None)
 
 
-def _sweep(data: StudyData, built: BuiltReport, wanted: str) -> None:
-    data_table, shown = table2_sweep(data.sweep)
+def _sweep(data: StudyData, built: BuiltReport, s: Sections) -> None:
+    data_table, shown = table2_sweep(data.sweep, s.statistics)
     built.tables["sweep_raw"] = data.sweep.reset_index(drop=True)
     built.tables["table2_sweep"] = data_table
     built.add(heading(prose.SWEEP), paragraph(prose.SWEEP_TEXT))
-    built.add(table(shown) if len(data_table) else paragraph(prose.NO_SWEEP))
-    envs = list(dict.fromkeys(data.sweep["env"]))
-    if not envs:
-        built.add(paragraph(prose.NO_SWEEP_FIGURE))
+    if not len(data_table):
+        built.add(paragraph(prose.NO_SWEEP))
         return
-    env = wanted if wanted in envs else envs[0]
-    built.figures["fig2_sweep"] = _draw().sweep_figure(data.sweep, env)
-    built.add(figure("fig2_sweep", prose.sweep_caption(env, wanted)))
+    built.add_table(shown, prose.SWEEP_TABLE, "Table 2")
+    envs = list(s.envs) or list(dict.fromkeys(data_table["env"]))
+    missing = [e for e in envs if e not in set(data_table["env"])]
+    figure = _draw().sweep_panels(data_table, envs)
+    built.add_figure("fig2_sweep", figure, prose.sweep_caption(envs, missing), "Figure 2")
 
 
-def _mitigation(data: StudyData, built: BuiltReport, mitigation: Mitigation) -> None:
-    data_table, shown = table3_mitigation(data, mitigation)
+def _mitigation(data: StudyData, built: BuiltReport, m: Mitigation, s: Sections) -> None:
+    data_table, shown = table3_mitigation(data, m, s.statistics)
     built.tables["table3_mitigation"] = data_table
-    built.add(heading(prose.mitigation_heading(mitigation)))
-    built.add(paragraph(prose.mitigation_text(mitigation)), table(shown))
+    built.add(heading(prose.mitigation_heading(m)), paragraph(prose.mitigation_text(m)))
+    built.add_table(shown, prose.mitigation_caption(m), m.reference)
 
 
-def _conditions(data: StudyData, built: BuiltReport, excluded: tuple[str, ...], colours: Colours):
-    data_table, shown = table4_spearman(data, excluded)
+def _differences(data: StudyData, built: BuiltReport, s: Sections) -> None:
+    data_table, shown = differences(data, s.differences, s.statistics)
+    built.tables["differences"] = data_table
+    built.add(heading(prose.DIFFERENCES), paragraph(prose.differences_text()))
+    built.add_table(shown, prose.DIFFERENCES_CAPTION, None)
+
+
+def _conditions(data: StudyData, built: BuiltReport, s: Sections, colours: Colours) -> None:
+    data_table, shown = table4_spearman(data, s.excluded, s.statistics)
     built.tables["table4_spearman"] = data_table
-    built.add(heading(prose.CONDITIONS), paragraph(prose.conditions_text(excluded)), table(shown))
+    built.add(heading(prose.CONDITIONS), paragraph(prose.conditions_text(s.excluded)))
+    built.add_table(shown, prose.CONDITIONS_CAPTION, "Table 4")
     envs = [e for e in data.envs if e in set(data_table["env"])]
     draw = _draw()
-    built.figures["fig3_spearman"] = draw.grouped_bars(
+    figure = draw.grouped_bars(
         data_table,
         "spearman",
         envs,
@@ -95,53 +137,70 @@ def _conditions(data: StudyData, built: BuiltReport, excluded: tuple[str, ...], 
         "Reward alignment by training condition",
         "Spearman ρ, clean vs corrupted reward",
     )
-    built.add(figure("fig3_spearman", prose.FIG3_CAPTION))
-    built.figures["fig4_keypoint_mse"] = draw.grouped_bars(
-        keypoint_mse_by_condition(data, excluded),
+    built.add_figure("fig3_spearman", figure, prose.FIG3_CAPTION, "Figure 3")
+    figure = draw.grouped_bars(
+        keypoint_mse_by_condition(data, s.excluded, s.statistics),
         "keypoint_mse",
         envs,
         colours,
         "Imitation error by training condition",
-        "keypoint MSE to the reference (m²)",
+        "keypoint MSE to the reference",
+        "m²",
     )
-    built.add(figure("fig4_keypoint_mse", prose.FIG4_CAPTION))
+    built.add_figure("fig4_keypoint_mse", figure, prose.FIG4_CAPTION, "Figure 4")
 
 
 def _trajectory(data: StudyData, built: BuiltReport, t: Trajectory, colours: Colours) -> None:
-    built.add(heading(prose.trajectory_heading(t)))
+    built.add(heading(prose.trajectory_heading(t), 3))
     picks = [(c, pick_cell(data, t.env, c, list(t.groups))) for c in t.conditions]
     found = [(c, p) for c, p in picks if p is not None]
     if not found:
         built.add(paragraph(prose.trajectory_not_drawn(t)))
         return
-    reference, root = reference_track(data, t.env, t.keypoint)
+    reference, root = reference_track(data, t.env, list(t.keypoints))
     series = [
         (
             f"trained with {c} ({p['group']}, seed {p['seed']})",
-            episode_track(data, p["label"], t.keypoint),
+            episode_track(data, p["label"], list(t.keypoints)),
             colours[c],
         )
         for c, p in found
     ]
-    built.figures[t.name] = _draw().trajectory_figure(
-        reference, root, series, t.keypoint, f"{t.env}, first evaluation episode"
+    figure = _draw().trajectory_figure(
+        reference, root, series, t.keypoints, f"{t.env}, first evaluation episode"
     )
     absent = [c for c, p in picks if p is None]
-    built.add(figure(t.name, prose.trajectory_caption(t, absent)))
+    built.add_figure(t.name, figure, prose.trajectory_caption(t, absent), t.reference)
 
 
-def _matrices(data: StudyData, built: BuiltReport, envs: tuple[str, ...]) -> None:
-    parts = []
-    if envs:
-        built.add(heading(prose.MATRICES), paragraph(prose.MATRICES_TEXT))
+def _learning(data: StudyData, built: BuiltReport, s: Sections, colours: Colours) -> None:
+    table = learning_curves(data.curves, s.curves)
+    envs = [e for e in s.matrix_envs if e in set(table["env"])]
+    if not envs:
+        return  # no training node stored a learning curve (artifacts made before they did)
+    built.tables["learning_curves"] = table
+    built.add(heading(prose.LEARNING))
+    draw = _draw()
     for env in envs:
-        data_table = matrix(data, env)
+        columns = [c for c in s.curves if c in set(table[table["env"] == env]["metric"])]
+        figure = draw.learning_figure(table, env, columns, colours)
+        built.add_figure(f"fig_learning_{env}", figure, prose.learning_caption(env, columns), None)
+
+
+def _matrices(data: StudyData, built: BuiltReport, s: Sections) -> None:
+    parts = []
+    if s.matrix_envs:
+        built.add(heading(prose.MATRICES), paragraph(prose.MATRICES_TEXT))
+    for env in s.matrix_envs:
+        data_table = matrix(data, env, s.statistics)
         built.tables[f"table5_matrix_{env}"] = data_table
         parts.append(data_table)
-        built.add(heading(f"Table 5 ({env})", 3))
-        built.add(table(display(data_table, ["condition", "group"], MATRIX_METRICS)))
+        shown = display(data_table, ["condition", "group"], MATRIX_METRICS)
+        built.add_table(shown, prose.matrix_caption(env), prose.MATRIX_REFERENCE)
     built.tables["cell_matrix"] = (
-        pd.concat(parts, ignore_index=True) if parts else aggregate(data.cells, KEY)
+        pd.concat(parts, ignore_index=True)
+        if parts
+        else aggregate(data.cells, KEY, stats=s.statistics)
     )
 
 
@@ -152,9 +211,11 @@ def _missing(data: StudyData, built: BuiltReport) -> None:
         built.add(paragraph(prose.all_complete(len(data.cells))))
         return
     if data.problems:
-        built.add(table(pd.DataFrame(data.problems, columns=["what", "reason"])))
+        shown = pd.DataFrame(data.problems, columns=["what", "reason"])
+        built.add_table(shown, prose.MISSING_ARTIFACTS, None)
     if len(bad):
-        built.add(table(bad[["label", "status", "reason"]].rename(columns={"label": "cell"})))
+        shown = bad[["label", "status", "reason"]].rename(columns={"label": "cell"})
+        built.add_table(shown, prose.MISSING_CELLS, None)
 
 
 def _section(data: StudyData, built: BuiltReport, name: str, s: Sections, colours: Colours):
@@ -162,13 +223,17 @@ def _section(data: StudyData, built: BuiltReport, name: str, s: Sections, colour
     if name == "experts":
         _experts(data, built)
     elif name == "sweep":
-        _sweep(data, built, s.sweep_env)
+        _sweep(data, built, s)
     elif name == "mitigation" and s.mitigation is not None:
-        _mitigation(data, built, s.mitigation)
+        _mitigation(data, built, s.mitigation, s)
+    elif name == "differences" and s.differences:
+        _differences(data, built, s)
     elif name == "conditions" and s.conditions:
-        _conditions(data, built, s.excluded, colours)
+        _conditions(data, built, s, colours)
+    elif name == "learning":
+        _learning(data, built, s, colours)
     elif name == "matrices":
-        _matrices(data, built, s.matrix_envs)
+        _matrices(data, built, s)
     for t in s.following(name):
         _trajectory(data, built, t, colours)
 
@@ -178,6 +243,7 @@ def build_report(
     inputs: dict[str, str],
     store: ArtifactStore,
     config: ReportConfig | None = None,
+    flow_run_url: str | None = None,
 ) -> BuiltReport:
     """Every table, figure and the Markdown of the report node ``params`` / ``inputs``.
 
@@ -186,12 +252,14 @@ def build_report(
     :param store: the store the inputs are read from (through its API only)
     :param config: which sections to build (default: the one ``params`` carries, else
         :class:`~posekit.config.ReportConfig`'s defaults)
+    :param flow_run_url: the Prefect flow run computing the report, for its header (None:
+        "not run under Prefect"); it changes the Markdown, never a table
     """
     data = load_study(params, inputs, store)
     sections = derive_sections(params, config)
     colours = condition_colours(data.conditions)
     built = BuiltReport()
-    _intro(data, built)
+    _header(data, built, sections, flow_run_url)
     for name in ORDER:
         _section(data, built, name, sections, colours)
     _missing(data, built)

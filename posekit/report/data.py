@@ -1,15 +1,19 @@
-"""What the report reads from the store, once: experts, references, sweeps and cells.
+"""What the report reads from the store, once: experts, references, sweeps, cells, the
+training nodes' learning curves, the experts' selection evaluations and every input's
+manifest (for the report's provenance).
 
 Every read goes through the :class:`~posekit.store.ArtifactStore` API. A cell or an
 expert-side artifact the store lacks is kept with why: the failure the store recorded for it
 (:meth:`~posekit.store.ArtifactStore.failure`, and for training, whose keys the report's
 inputs do not hold, :meth:`~posekit.store.ArtifactStore.failures` by node name), a missing
-upstream artifact, or "not run yet".
+upstream artifact, or "not run yet". A file the store's artifacts predate (a learning curve,
+an expert's ``selection.parquet``) is simply absent.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
+from datetime import UTC, datetime
 from typing import Any
 
 import pandas as pd
@@ -26,11 +30,28 @@ __all__ = [
     "reference_track",
     "episode_track",
     "ALIGN_COLUMNS",
+    "Provenance",
 ]
 
 #: the alignment columns a cell row carries
 ALIGN_COLUMNS = ("spearman", "pearson", "kendall", "mean_clean", "mean_corrupted", "n_steps")
 Record = dict[str, str]
+
+
+@dataclass(frozen=True)
+class Provenance:
+    """What the input artifacts' manifests say of how the study was computed.
+
+    :param newest: the newest ``created`` of the input manifests (ISO 8601), "" if none
+    :param compute_s: the sum of their ``duration_s``
+    :param found: how many of the report's inputs have a manifest
+    :param inputs: how many inputs the report has
+    """
+
+    newest: str
+    compute_s: float
+    found: int
+    inputs: int
 
 
 @dataclass
@@ -44,6 +65,12 @@ class StudyData:
     :param episodes: the evaluation episodes of complete cells
     :param sweep: every env's sweep rows
     :param problems: missing expert-side artifacts: what and why
+    :param curves: the training cells' learning curves (``label``, ``group``, ``env``,
+        ``condition``, ``seed``, then ``iteration``, ``timesteps`` and SB3's logger keys)
+    :param expert_curves: the experts' learning curves (``env``, then the same columns)
+    :param selection: the experts' selection evaluations (``env``, ``timesteps``,
+        ``mean_return``, ``mean_length``, ``min_length``, ``selected``...), where they exist
+    :param provenance: what the input manifests say (:class:`Provenance`)
     """
 
     params: ReportParams
@@ -54,6 +81,10 @@ class StudyData:
     episodes: pd.DataFrame
     sweep: pd.DataFrame
     problems: list[dict[str, str]]
+    curves: pd.DataFrame
+    expert_curves: pd.DataFrame
+    selection: pd.DataFrame
+    provenance: Provenance
 
     @property
     def envs(self) -> list[str]:
@@ -142,7 +173,11 @@ def _load_experts(
     for entry in params.experts:
         env = entry.env
         row = {"env": env, "source": entry.source, "budget": entry.budget}
-        row |= {"status": "ok", "reason": ""}
+        row |= {"status": "ok", "reason": "", "expert_summary": {}}
+        expert_key = inputs.get(f"expert/{env}")
+        expert = None if expert_key is None else store.manifest("expert", expert_key)
+        if expert is not None:
+            row["expert_summary"] = expert.summary
         ref_key = inputs[f"reference/{env}"]
         manifest = store.manifest("reference", ref_key)
         if manifest is None:
@@ -174,6 +209,68 @@ def _load_experts(
     return experts, sweep, problems
 
 
+def _curve(store: ArtifactStore, stage: str, key: str | None) -> pd.DataFrame | None:
+    """The node's ``learning_curve`` table, None if the artifact or the file is absent."""
+    manifest = None if key is None else store.manifest(stage, key)
+    if manifest is None or "learning_curve.parquet" not in manifest.files:
+        return None
+    return store.read_table(stage, key, "learning_curve")
+
+
+def _load_curves(
+    params: ReportParams, inputs: dict[str, str], store: ArtifactStore
+) -> tuple[pd.DataFrame, pd.DataFrame, pd.DataFrame]:
+    """Every cell's and expert's learning curve and the experts' selection evaluations."""
+    cells, experts, selections = [], [], []
+    for entry in params.cells:
+        curve = _curve(store, "train", inputs.get(f"train/{entry.label}"))
+        if curve is not None and len(curve):
+            fields = {k: getattr(entry, k) for k in ("label", *KEY, "seed")}
+            cells.append(curve.assign(**fields))
+    for entry in params.experts:
+        key = inputs.get(f"expert/{entry.env}")
+        curve = _curve(store, "expert", key)
+        if curve is not None and len(curve):
+            experts.append(curve.assign(env=entry.env))
+        manifest = None if key is None else store.manifest("expert", key)
+        if manifest is not None and "selection.parquet" in manifest.files:
+            selection = store.read_table("expert", key, "selection")
+            scalar = [c for c in selection.columns if selection[c].dtype != object]
+            selections.append(selection[scalar].assign(env=entry.env))
+
+    def frame(parts: list[pd.DataFrame], first: list[str]) -> pd.DataFrame:
+        if not parts:
+            return pd.DataFrame(columns=[*first, "timesteps"])
+        out = pd.concat(parts, ignore_index=True)
+        return out[[*first, *[c for c in out.columns if c not in first]]]
+
+    return (
+        frame(cells, ["label", *KEY, "seed"]),
+        frame(experts, ["env"]),
+        frame(selections, ["env"]),
+    )
+
+
+def _provenance(inputs: dict[str, str], store: ArtifactStore) -> Provenance:
+    """The newest creation time and summed duration of the inputs' manifests."""
+    created, total, found = [], 0.0, 0
+    for role, key in sorted(inputs.items()):
+        manifest = store.manifest(role.split("/", 1)[0], key)
+        if manifest is None:
+            continue
+        found += 1
+        total += float(manifest.data.get("duration_s") or 0.0)
+        if manifest.data.get("created"):
+            created.append(str(manifest.data["created"]))
+    newest = max(created, key=_instant) if created else ""
+    return Provenance(newest, total, found, len(inputs))
+
+
+def _instant(text: str) -> datetime:
+    when = datetime.fromisoformat(text)
+    return when if when.tzinfo else when.replace(tzinfo=UTC)
+
+
 def load_study(params: ReportParams, inputs: dict[str, str], store: ArtifactStore) -> StudyData:
     """Read the report node's inputs from ``store``.
 
@@ -183,7 +280,21 @@ def load_study(params: ReportParams, inputs: dict[str, str], store: ArtifactStor
     """
     experts, sweep, problems = _load_experts(params, inputs, store)
     cells, episodes = _load_cells(params, inputs, store)
-    return StudyData(params, inputs, store, experts, cells, episodes, sweep, problems)
+    curves, expert_curves, selection = _load_curves(params, inputs, store)
+    return StudyData(
+        params,
+        inputs,
+        store,
+        experts,
+        cells,
+        episodes,
+        sweep,
+        problems,
+        curves,
+        expert_curves,
+        selection,
+        _provenance(inputs, store),
+    )
 
 
 def pick_cell(data: StudyData, env: str, condition: str, groups: list[str]) -> pd.Series | None:
@@ -202,18 +313,23 @@ def pick_cell(data: StudyData, env: str, condition: str, groups: list[str]) -> p
     return None
 
 
-def reference_track(data: StudyData, env: str, keypoint: str) -> tuple[pd.DataFrame | None, str]:
-    """The reference's ``frame``, ``x``, ``z`` of ``keypoint`` (None without a reference),
-    and the name of the root body the keypoints are relative to."""
+def reference_track(
+    data: StudyData, env: str, keypoints: list[str]
+) -> tuple[pd.DataFrame | None, str]:
+    """The reference's ``keypoint``, ``frame``, ``x``, ``z`` rows of ``keypoints`` (None
+    without a reference), and the name of the root body the keypoints are relative to."""
     key = data.inputs[f"reference/{env}"]
     if not data.store.exists("reference", key):
         return None, "root"
     frames = data.store.read_table("reference", key, "keypoints")
     root = str(frames["keypoint"].iloc[0])  # keypoints are root-relative, root first
-    return frames[frames["keypoint"] == keypoint].sort_values("frame"), root
+    chosen = frames[frames["keypoint"].isin(keypoints)]
+    return chosen.sort_values(["keypoint", "frame"], kind="stable"), root
 
 
-def episode_track(data: StudyData, label: str, keypoint: str) -> pd.DataFrame:
-    """``step``, ``x``, ``z`` of ``keypoint`` in the first evaluation episode of cell ``label``."""
+def episode_track(data: StudyData, label: str, keypoints: list[str]) -> pd.DataFrame:
+    """``keypoint``, ``step``, ``x``, ``z`` rows of ``keypoints`` in the first evaluation
+    episode of cell ``label``."""
     kp = data.store.read_table("evaluate", data.inputs[f"evaluate/{label}"], "keypoints")
-    return kp[(kp["episode"] == 0) & (kp["keypoint"] == keypoint)].sort_values("step")
+    chosen = kp[(kp["episode"] == 0) & kp["keypoint"].isin(keypoints)]
+    return chosen.sort_values(["keypoint", "step"], kind="stable")

@@ -1,13 +1,18 @@
 """The report's figures. Each function returns a matplotlib Figure; none saves one (the report
 stage saves them as PNG).
 
+Axis scale factors are written into the axis label (``env steps (×10³)``,
+``keypoint MSE (10⁻⁶ m²)``), never as matplotlib's floating offset text: data are scaled
+before they are drawn (:func:`scale_exponent`) and tick labels are plain.
+
 This module imports matplotlib (with the non-interactive Agg backend): the package imports it
 only when a report is built or a figure drawn.
 """
 
 from __future__ import annotations
 
-from collections.abc import Iterable
+import math
+from collections.abc import Iterable, Sequence
 
 import matplotlib
 
@@ -18,18 +23,96 @@ import pandas as pd  # noqa: E402
 from matplotlib.axes import Axes  # noqa: E402
 from matplotlib.figure import Figure  # noqa: E402
 
+from posekit.config import Statistics  # noqa: E402
 from posekit.report.colours import RULE_COLOURS, SPARE_COLOURS  # noqa: E402
+from posekit.report.formatting import CURVE_LABELS  # noqa: E402
 
-__all__ = ["sweep_figure", "grouped_bars", "trajectory_figure", "close"]
+__all__ = [
+    "sweep_figure",
+    "sweep_panels",
+    "grouped_bars",
+    "trajectory_figure",
+    "learning_figure",
+    "experts_figure",
+    "scale_exponent",
+    "scaled_label",
+    "close",
+]
 
-#: (legend label, the cell's first-episode track of ``step``, ``x``, ``z``, colour)
+#: (legend label, the cell's first-episode ``keypoint``/``step``/``x``/``z`` rows, colour)
 Series = tuple[str, pd.DataFrame, str]
+_SUPERSCRIPT = str.maketrans("-0123456789", "⁻⁰¹²³⁴⁵⁶⁷⁸⁹")
+_GROUP_STYLES = ("-", "--", ":", "-.")
 
 
-def sweep_figure(table: pd.DataFrame, env: str | None = None, ax: Axes | None = None) -> Figure:
-    """Spearman against dropout rate, one line per rule; error bars are the std over seeds.
+def scale_exponent(values: Iterable[float]) -> int:
+    """The power of ten (a multiple of 3) to divide ``values`` by so that ticks need no
+    offset: 0 when the largest magnitude is in [0.01, 10000)."""
+    finite = [abs(float(v)) for v in values if v is not None and math.isfinite(float(v))]
+    top = max(finite, default=0.0)
+    if top == 0:
+        return 0
+    e = math.floor(math.log10(top))
+    return 0 if -2 <= e < 4 else 3 * math.floor(e / 3)
 
-    :param table: sweep rows (``rule``, ``p``, ``spearman``; ``env`` to select by)
+
+def scaled_label(name: str, unit: str, k: int) -> str:
+    """``keypoint MSE (10⁻³ m²)``, ``env steps (×10³)``, or ``name (unit)`` when ``k`` is 0."""
+    power = f"10{str(k).translate(_SUPERSCRIPT)}"
+    if k == 0:
+        return f"{name} ({unit})" if unit else name
+    return f"{name} ({power} {unit})" if unit else f"{name} (×{power})"
+
+
+def _plain(ax: Axes, axis: str = "both") -> None:
+    """Tick labels without an offset or a scientific multiplier."""
+    ax.ticklabel_format(axis=axis, style="plain", useOffset=False)
+
+
+def _sweep_stats(table: pd.DataFrame, stats: Statistics | None) -> pd.DataFrame:
+    """Table 2 rows (``spearman_mean``, ``spearman_ci_low``...) from sweep rows."""
+    if "spearman_mean" in table.columns:
+        return table
+    from posekit.report.tables import table2_sweep
+
+    return table2_sweep(table.assign(env=table.get("env", "")), stats)[0]
+
+
+def _sweep_axes(ax: Axes, rows: pd.DataFrame) -> int:
+    """One line per rule with its interval; returns the largest seed count."""
+    for i, rule in enumerate(dict.fromkeys(rows["rule"])):
+        s = rows[rows["rule"] == rule].sort_values("p")
+        colour = RULE_COLOURS.get(rule, SPARE_COLOURS[i % len(SPARE_COLOURS)])
+        low = (s["spearman_mean"] - s["spearman_ci_low"]).clip(lower=0).fillna(0)
+        high = (s["spearman_ci_high"] - s["spearman_mean"]).clip(lower=0).fillna(0)
+        ax.errorbar(
+            s["p"],
+            s["spearman_mean"],
+            yerr=[low, high],
+            color=colour,
+            marker="o",
+            capsize=3,
+            label=rule,
+        )
+    rates = sorted(set(rows["p"]))
+    if rates:
+        ax.set_xticks(rates, [f"{r:g}" for r in rates])
+    ax.set_xlabel("dropout rate p")
+    ax.grid(alpha=0.3)
+    return int(rows["n_seeds"].max()) if len(rows) else 0
+
+
+def sweep_figure(
+    table: pd.DataFrame,
+    env: str | None = None,
+    ax: Axes | None = None,
+    stats: Statistics | None = None,
+) -> Figure:
+    """Spearman against dropout rate, one line per rule, error bars the bootstrap interval
+    over seeds (one env; :func:`sweep_panels` draws one panel per env).
+
+    :param table: sweep rows (``rule``, ``p``, ``seed``, ``spearman``; ``env`` to select by)
+        or their Table 2 aggregate
     :param env: draw only this env's rows
     :param ax: draw into these axes (default: a new figure)
     """
@@ -38,24 +121,61 @@ def sweep_figure(table: pd.DataFrame, env: str | None = None, ax: Axes | None = 
     if ax is None:
         fig, ax = plt.subplots(figsize=(5.5, 3.8))
     fig = ax.figure
-    stats = table.groupby(["rule", "p"], sort=False)["spearman"].agg(["mean", "std", "count"])
-    for i, rule in enumerate(dict.fromkeys(table["rule"])):
-        s = stats.loc[rule].sort_index()
-        colour = RULE_COLOURS.get(rule, SPARE_COLOURS[i % len(SPARE_COLOURS)])
-        ax.errorbar(
-            s.index, s["mean"], yerr=s["std"], color=colour, marker="o", capsize=3, label=rule
-        )
-    n = int(stats["count"].max()) if len(stats) else 0
-    rates = sorted(set(table["p"]))
-    if rates:
-        ax.set_xticks(rates, [f"{r:g}" for r in rates])
-    ax.set_xlabel("dropout rate p (probability a keypoint is missing at a step)")
+    rows = _sweep_stats(table, stats)
+    n = _sweep_axes(ax, rows)
     ax.set_ylabel("Spearman ρ, clean vs corrupted reward")
     ax.set_title(f"Reward alignment under keypoint dropout{f' ({env})' if env else ''}")
-    ax.grid(alpha=0.3)
-    if len(stats):
+    if len(rows):
         ax.legend(title=f"dropout rule (n={n} seeds)", frameon=False)
     return fig
+
+
+def sweep_panels(table: pd.DataFrame, envs: Sequence[str]) -> Figure:
+    """One panel per env: Spearman against dropout rate, one line per rule.
+
+    :param table: Table 2's data rows (``env``, ``rule``, ``p``, ``spearman_mean``,
+        ``spearman_ci_low``, ``spearman_ci_high``, ``n_seeds``)
+    :param envs: the study's envs, in order; an env without rows gets a panel that says so
+    """
+    fig, axes = plt.subplots(
+        1, len(envs), figsize=(4.2 * len(envs) + 0.6, 3.8), sharey=True, squeeze=False
+    )
+    n = 0
+    for ax, env in zip(axes[0], envs):
+        rows = table[table["env"] == env]
+        ax.set_title(env)
+        if rows.empty:
+            ax.text(0.5, 0.5, "no sweep artifact", ha="center", va="center", transform=ax.transAxes)
+            ax.set_xticks([])
+            continue
+        n = max(n, _sweep_axes(ax, rows))
+    axes[0][0].set_ylabel("Spearman ρ, clean vs corrupted reward")
+    handles, labels = axes[0][0].get_legend_handles_labels()
+    for ax in axes[0][1:]:
+        if not handles:
+            handles, labels = ax.get_legend_handles_labels()
+    if handles:
+        fig.legend(
+            handles,
+            labels,
+            title=f"dropout rule (n={n} sweep seeds)",
+            frameon=False,
+            loc="center left",
+            bbox_to_anchor=(1.0, 0.5),
+        )
+    fig.tight_layout()
+    return fig
+
+
+def _series(table: pd.DataFrame) -> list[tuple[str, str, str]]:
+    """(group, condition, legend label) per row; the group is named where a condition
+    appears in more than one."""
+    rows = table[["group", "condition"]].drop_duplicates()
+    duplicated = rows["condition"].duplicated(keep=False)
+    return [
+        (g, c, f"{c} [{g}]" if d else c)
+        for (g, c), d in zip(rows.itertuples(index=False), duplicated)
+    ]
 
 
 def grouped_bars(
@@ -64,31 +184,34 @@ def grouped_bars(
     envs: list[str],
     colours: dict[str, str],
     title: str,
-    ylabel: str,
+    name: str,
+    unit: str = "",
 ) -> Figure:
-    """One bar per (group, condition) in each env's cluster; error bars are the std.
+    """One bar per (group, condition) in each env's cluster; error bars are the bootstrap
+    interval over seeds.
 
-    :param table: aggregated rows by ``group``, ``condition``, ``env`` with ``{metric}_mean``
-        and ``{metric}_std``
+    :param table: aggregated rows by ``group``, ``condition``, ``env`` with ``{metric}_mean``,
+        ``{metric}_ci_low`` and ``{metric}_ci_high``
     :param colours: a colour per condition
+    :param name: the quantity, and ``unit`` its unit (the axis label gets the scale factor)
     """
-    rows = table[["group", "condition"]].drop_duplicates()
-    duplicated = rows["condition"].duplicated(keep=False)
-    series = [
-        (g, c, f"{c} [{g}]" if d else c)
-        for (g, c), d in zip(rows.itertuples(index=False), duplicated)
-    ]
+    series = _series(table)
+    k = scale_exponent(table[f"{metric}_ci_high"].tolist() + table[f"{metric}_mean"].tolist())
+    factor = 10.0**-k
     fig, ax = plt.subplots(figsize=(min(12.0, max(6.0, 0.5 * len(envs) * len(series))), 4.0))
     width = 0.8 / max(1, len(series))
     for i, (group, condition, label) in enumerate(series):
         part = table[(table["group"] == group) & (table["condition"] == condition)]
         part = part.set_index("env").reindex(envs)
+        mean = part[f"{metric}_mean"] * factor
+        low = (mean - part[f"{metric}_ci_low"] * factor).clip(lower=0).fillna(0)
+        high = (part[f"{metric}_ci_high"] * factor - mean).clip(lower=0).fillna(0)
         x = np.arange(len(envs)) - 0.4 + width * (i + 0.5)
         ax.bar(
             x,
-            part[f"{metric}_mean"],
+            mean,
             width,
-            yerr=part[f"{metric}_std"],
+            yerr=[low, high],
             color=colours[condition],
             capsize=2,
             label=label,
@@ -97,11 +220,10 @@ def grouped_bars(
         )
     ax.set_xticks(np.arange(len(envs)), envs)
     ax.set_xlabel("environment")
-    ax.set_ylabel(ylabel)
+    ax.set_ylabel(scaled_label(name, unit, k))
     ax.set_title(title)
     ax.grid(axis="y", alpha=0.3)
-    if metric != "spearman":
-        ax.ticklabel_format(axis="y", style="sci", scilimits=(-2, 3))
+    _plain(ax, "y")
     ax.legend(
         title="training condition",
         frameon=False,
@@ -113,34 +235,46 @@ def grouped_bars(
 
 
 def trajectory_figure(
-    reference: pd.DataFrame | None, root: str, series: list[Series], keypoint: str, title: str
+    reference: pd.DataFrame | None,
+    root: str,
+    series: list[Series],
+    keypoints: Sequence[str],
+    title: str,
 ) -> Figure:
-    """x and z of one keypoint against step: the reference and each cell's first episode.
+    """x (top row) and z (bottom row) of each keypoint (a column each) against step: the
+    reference and each cell's first episode.
 
-    :param reference: the reference's ``frame``, ``x``, ``z`` of the keypoint (None: none)
+    :param reference: the reference's ``keypoint``, ``frame``, ``x``, ``z`` rows (None: none)
     :param root: the body the keypoints are relative to (in the axis labels)
-    :param series: (legend label, ``step``/``x``/``z`` track, colour) per trained cell
+    :param series: (legend label, ``keypoint``/``step``/``x``/``z`` rows, colour) per cell
     """
-    fig, axes = plt.subplots(2, 1, figsize=(6.5, 5.2), sharex=True)
-    if reference is not None:
-        for ax, coord in zip(axes, ("x", "z")):
-            ax.plot(
-                reference["frame"],
-                reference[coord],
-                color="black",
-                linestyle="--",
-                linewidth=1.5,
-                label="reference (expert)",
-            )
-    for label, track, colour in series:
-        for ax, coord in zip(axes, ("x", "z")):
-            ax.plot(track["step"], track[coord], color=colour, linewidth=1.3, label=label)
-    for ax, coord in zip(axes, ("x", "z")):
-        ax.set_ylabel(f"{coord} − {root} {coord} (m)")
-        ax.grid(alpha=0.3)
-    axes[1].set_xlabel("step")
-    axes[0].set_title(f"{title}: keypoint '{keypoint}'")
-    handles, labels = axes[0].get_legend_handles_labels()
+    columns = len(keypoints)
+    fig, axes = plt.subplots(
+        2, columns, figsize=(4.6 * columns + 1.0, 5.2), sharex=True, squeeze=False
+    )
+    for j, keypoint in enumerate(keypoints):
+        top, bottom = axes[0][j], axes[1][j]
+        for ax, coord in ((top, "x"), (bottom, "z")):
+            if reference is not None:
+                ref = reference[reference["keypoint"] == keypoint]
+                ax.plot(
+                    ref["frame"],
+                    ref[coord],
+                    color="black",
+                    linestyle="--",
+                    linewidth=1.5,
+                    label="reference (expert)",
+                )
+            for label, track, colour in series:
+                kp = track[track["keypoint"] == keypoint]
+                ax.plot(kp["step"], kp[coord], color=colour, linewidth=1.3, label=label)
+            ax.set_ylabel(f"{coord} − {root} {coord} (m)")
+            ax.grid(alpha=0.3)
+            _plain(ax)
+        top.set_title(f"keypoint '{keypoint}'")
+        bottom.set_xlabel("step")
+    fig.suptitle(title)
+    handles, labels = axes[0][0].get_legend_handles_labels()
     fig.legend(
         handles,
         labels,
@@ -150,6 +284,147 @@ def trajectory_figure(
         frameon=False,
         fontsize="small",
     )
+    fig.tight_layout()
+    return fig
+
+
+def learning_figure(
+    table: pd.DataFrame, env: str, columns: Sequence[str], colours: dict[str, str]
+) -> Figure:
+    """One panel per learning-curve column: one line per (group, condition), the mean over
+    seeds, with a band from the lowest to the highest seed.
+
+    :param table: :func:`posekit.report.tables.learning_curves` rows
+    :param columns: the columns to draw (a panel each, in order)
+    """
+    rows = table[table["env"] == env]
+    fig, axes = plt.subplots(
+        1, len(columns), figsize=(4.3 * len(columns) + 0.5, 3.8), squeeze=False
+    )
+    k = scale_exponent(rows["timesteps"])
+    groups = list(dict.fromkeys(rows["group"]))
+    for ax, column in zip(axes[0], columns):
+        part = rows[rows["metric"] == column]
+        ky = scale_exponent(part[["mean", "min", "max"]].to_numpy().ravel())
+        for group, condition, label in _series(part):
+            line = part[(part["group"] == group) & (part["condition"] == condition)]
+            x = line["timesteps"] * 10.0**-k
+            n = int(line["n_seeds"].max())
+            style = _GROUP_STYLES[groups.index(group) % len(_GROUP_STYLES)]
+            colour = colours.get(condition, "#777777")
+            ax.plot(
+                x,
+                line["mean"] * 10.0**-ky,
+                color=colour,
+                linestyle=style,
+                linewidth=1.3,
+                marker="o" if len(line) <= 12 else None,
+                markersize=3,
+                label=f"{label} (n={n})",
+            )
+            if n > 1:
+                ax.fill_between(
+                    x,
+                    line["min"] * 10.0**-ky,
+                    line["max"] * 10.0**-ky,
+                    color=colour,
+                    alpha=0.15,
+                    linewidth=0,
+                )
+        name = CURVE_LABELS.get(column, column)
+        ax.set_title(name)
+        ax.set_ylabel(scaled_label(name, "", ky))
+        ax.set_xlabel(scaled_label("env steps", "", k))
+        ax.grid(alpha=0.3)
+        _plain(ax)
+    handles, labels = axes[0][0].get_legend_handles_labels()
+    fig.suptitle(f"{env}: learning curves (training episodes)")
+    fig.legend(
+        handles,
+        labels,
+        title="training condition (seeds)",
+        loc="center left",
+        bbox_to_anchor=(1.0, 0.5),
+        frameon=False,
+        fontsize="small",
+    )
+    fig.tight_layout()
+    return fig
+
+
+def experts_figure(
+    curves: pd.DataFrame,
+    selection: pd.DataFrame,
+    envs: Sequence[str],
+    return_column: str,
+    requested: dict[str, int | None],
+) -> Figure:
+    """A column per env: the expert's env return (top) and episode length (bottom) over its
+    training run, and its selection evaluations with the kept model starred.
+
+    :param curves: the experts' learning curves (``env``, ``timesteps``, ``return_column``,
+        ``rollout/ep_len_mean``)
+    :param selection: the selection evaluations (``env``, ``timesteps``, ``mean_return``,
+        ``mean_length``, ``min_length``, ``selected``), possibly empty
+    :param requested: the requested reference length per env (a dashed line)
+    """
+    fig, axes = plt.subplots(
+        2, len(envs), figsize=(4.3 * len(envs) + 0.5, 5.6), sharex="col", squeeze=False
+    )
+    frames = [curves, selection]
+    k = scale_exponent(
+        np.concatenate([f["timesteps"].to_numpy(dtype=float) for f in frames if len(f)] or [[0]])
+    )
+    x_factor = 10.0**-k
+    for j, env in enumerate(envs):
+        top, bottom = axes[0][j], axes[1][j]
+        top.set_title(env)
+        curve = curves[curves["env"] == env] if len(curves) else curves
+        chosen = selection[selection["env"] == env] if len(selection) else selection
+        if curve.empty and chosen.empty:
+            top.text(0.5, 0.5, "no training record", ha="center", va="center",
+                     transform=top.transAxes)  # fmt: skip
+        if len(curve):
+            x = curve["timesteps"] * x_factor
+            if return_column in curve:
+                top.plot(x, curve[return_column], color="#3b3b3b", label="training episodes")
+            if "rollout/ep_len_mean" in curve:
+                bottom.plot(x, curve["rollout/ep_len_mean"], color="#3b3b3b",
+                            label="training episodes")  # fmt: skip
+        if len(chosen):
+            x = chosen["timesteps"] * x_factor
+            if "mean_return" in chosen:
+                spread = chosen["std_return"] if "std_return" in chosen else None
+                top.errorbar(x, chosen["mean_return"], yerr=spread, color="#1f77b4", marker="o",
+                             markersize=3, capsize=2, elinewidth=0.8,
+                             label="selection evaluations (mean ± std)")  # fmt: skip
+            for column, style, label in (
+                ("mean_length", "o-", "selection evaluations (mean)"),
+                ("min_length", "v:", "selection evaluations (shortest)"),
+            ):
+                if column in chosen:
+                    bottom.plot(x, chosen[column], style, color="#1f77b4", markersize=3,
+                                label=label)  # fmt: skip
+            kept = chosen[chosen["selected"].astype(bool)] if "selected" in chosen else chosen[:0]
+            if len(kept) and "mean_return" in kept:
+                top.plot(kept["timesteps"] * x_factor, kept["mean_return"], "*", color="#d62728",
+                         markersize=13, label="kept model")  # fmt: skip
+        if requested.get(env):
+            bottom.axhline(requested[env], color="#d62728", linestyle="--", linewidth=1,
+                           label="requested reference length")  # fmt: skip
+        top.set_ylabel("env return")
+        bottom.set_ylabel("episode length (steps)")
+        bottom.set_xlabel(scaled_label("env steps", "", k))
+        for ax in (top, bottom):
+            ax.grid(alpha=0.3)
+            _plain(ax)
+    handles: dict[str, object] = {}
+    for ax in axes.ravel():
+        for h, label in zip(*ax.get_legend_handles_labels()):
+            handles.setdefault(label, h)
+    if handles:
+        fig.legend(list(handles.values()), list(handles), loc="upper center",
+                   bbox_to_anchor=(0.5, 0.0), ncol=2, frameon=False, fontsize="small")  # fmt: skip
     fig.tight_layout()
     return fig
 

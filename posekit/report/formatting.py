@@ -1,7 +1,8 @@
 """How the report writes numbers and conditions.
 
-Numbers are the mean and std over seeds, with the seed count: ``12.3 ± 1.2 (n=3)``; a group
-with missing cells says how many (``(n=1, 1 missing)``).
+Numbers are the mean, the sample std over seeds and a bootstrap interval, with the seed
+count: ``12.3 ± 1.2 [11.0, 13.5] (n=3)``; a group with missing cells says how many
+(``(n=1, 1 missing)``).
 """
 
 from __future__ import annotations
@@ -11,7 +12,19 @@ import re
 
 import pandas as pd
 
-__all__ = ["mean_std", "cell_text", "display", "LABELS", "family", "level", "words", "setting"]
+__all__ = [
+    "mean_std",
+    "cell_text",
+    "display",
+    "LABELS",
+    "family",
+    "level",
+    "words",
+    "setting",
+    "duration",
+    "steps",
+    "CURVE_LABELS",
+]
 
 #: column headings of the metrics in display tables
 LABELS = {
@@ -23,6 +36,22 @@ LABELS = {
 }
 
 
+#: what the learning-curve columns measure (a column without an entry is named as it is)
+CURVE_LABELS = {
+    "rollout/ep_trained_return_mean": "return of the reward trained on",
+    "rollout/ep_pose_clean_return_mean": "clean pose return",
+    "rollout/ep_env_return_mean": "env return",
+    "rollout/ep_rew_mean": "episode return (SB3)",
+    "rollout/ep_len_mean": "episode length (steps)",
+    "train/loss": "PPO loss",
+    "train/approx_kl": "approximate KL",
+    "train/clip_fraction": "clip fraction",
+    "train/entropy_loss": "entropy loss",
+    "train/value_loss": "value loss",
+    "train/explained_variance": "explained variance",
+}
+
+
 def _decimals(value: float) -> int:
     """Decimals that show three significant figures of ``value``."""
     if value == 0 or not math.isfinite(value):
@@ -30,21 +59,38 @@ def _decimals(value: float) -> int:
     return int(min(6, max(0, 2 - math.floor(math.log10(abs(value))))))
 
 
-def mean_std(mean: float, std: float, n: int, digits: int | None = None) -> str:
-    """``"12.3 ± 1.2 (n=3)"``: three significant figures of the mean unless ``digits``.
+def _finite(value: float | None) -> bool:
+    return value is not None and math.isfinite(value)
 
-    The std is left out for one seed; no seeds (every cell missing) gives ``"— (n=0)"``.
+
+def mean_std(
+    mean: float,
+    std: float,
+    n: int,
+    digits: int | None = None,
+    low: float | None = None,
+    high: float | None = None,
+) -> str:
+    """``"12.3 ± 1.2 [11.0, 13.5] (n=3)"``: three significant figures of the mean unless
+    ``digits``; the interval ``[low, high]`` when both are given and finite.
+
+    The std and interval are left out for one seed; no seeds (every cell missing) gives
+    ``"— (n=0)"``.
 
     :param n: the number of seeds the mean is over
-    :param digits: fixed decimals for mean and std (default: three significant figures)
+    :param digits: fixed decimals for mean, std and interval (default: three significant
+        figures of the mean)
     """
     if n == 0 or mean is None or not math.isfinite(mean):
         return f"— (n={n})"
+    interval = _finite(low) and _finite(high) and n > 1
     if digits is None and 0 < abs(mean) < 1e-3:
-        text = f"{mean:.2e}" + (f" ± {std:.1e}" if n > 1 and math.isfinite(std) else "")
+        text = f"{mean:.2e}" + (f" ± {std:.1e}" if n > 1 and _finite(std) else "")
+        text += f" [{low:.1e}, {high:.1e}]" if interval else ""
         return f"{text} (n={n})"
     d = _decimals(mean) if digits is None else digits
-    text = f"{mean:.{d}f}" + (f" ± {std:.{d}f}" if n > 1 and math.isfinite(std) else "")
+    text = f"{mean:.{d}f}" + (f" ± {std:.{d}f}" if n > 1 and _finite(std) else "")
+    text += f" [{low:.{d}f}, {high:.{d}f}]" if interval else ""
     return f"{text} (n={n})"
 
 
@@ -55,7 +101,14 @@ def cell_text(row: pd.Series, metric: str) -> str:
     """
     digits = 3 if metric == "spearman" else None
     n = int(row["n_seeds"])
-    text = mean_std(row[f"{metric}_mean"], row[f"{metric}_std"], n, digits)
+    text = mean_std(
+        row[f"{metric}_mean"],
+        row[f"{metric}_std"],
+        n,
+        digits,
+        row.get(f"{metric}_ci_low"),
+        row.get(f"{metric}_ci_high"),
+    )
     missing = int(row.get("n_missing", 0) or 0)
     return text[:-1] + f", {missing} missing)" if missing else text
 
@@ -66,6 +119,22 @@ def display(aggregated: pd.DataFrame, keys: list[str], metrics: tuple[str, ...])
     for m in metrics:
         shown[LABELS[m]] = [cell_text(row, m) for _, row in aggregated.iterrows()]
     return shown
+
+
+def duration(seconds: float) -> str:
+    """``"42.1 s"``, ``"12 min 05 s"``, ``"3 h 07 min"``."""
+    if seconds < 60:
+        return f"{seconds:.1f} s"
+    minutes, s = divmod(int(round(seconds)), 60)
+    if minutes < 60:
+        return f"{minutes} min {s:02d} s"
+    hours, minutes = divmod(minutes, 60)
+    return f"{hours} h {minutes:02d} min"
+
+
+def steps(n: float | None) -> str:
+    """``"200,000"``; ``"—"`` for none."""
+    return "—" if n is None or pd.isna(n) else f"{int(n):,}"
 
 
 def family(condition: str) -> str:

@@ -18,7 +18,8 @@ _CSS = (
     "table{border-collapse:collapse;margin:1em 0;font-size:0.9em}"
     "td,th{border:1px solid #ccc;padding:3px 8px;text-align:left}"
     "th{background:#f2f2f2}figure{margin:1em 0}img{max-width:100%}"
-    "figcaption{font-style:italic;font-size:0.9em}"
+    "figcaption,.caption{font-style:italic;font-size:0.9em}"
+    ".notice{border:2px solid #d62728;padding:0.5em 1em;font-weight:bold}"
 )
 
 
@@ -44,11 +45,18 @@ def to_html(built: BuiltReport, folder: Path | None = None) -> str:
         f"<title>{html.escape(title)}</title><style>{_CSS}</style></head><body>",
     ]
     for b in built.blocks:
-        if b.kind == "heading":
+        if b.kind == "notice":
+            parts.append(f'<p class="notice">{html.escape(b.text)}</p>')
+        elif b.kind == "list":
+            entries = "".join(f"<li>{html.escape(item)}</li>" for item in b.items)
+            parts.append(f"<ul>{entries}</ul>")
+        elif b.kind == "heading":
             parts.append(f"<h{b.level}>{html.escape(b.text)}</h{b.level}>")
         elif b.kind == "text":
             parts.append(f"<p>{html.escape(b.text)}</p>")
         elif b.kind == "table" and b.table is not None:
+            if b.text:
+                parts.append(f'<p class="caption">{html.escape(b.text)}</p>')
             parts.append(b.table.to_html(index=False, border=0, escape=True, na_rep=""))
         elif b.kind == "figure" and b.figure in built.figures:
             data = base64.b64encode(_png(built, b.figure, folder)).decode("ascii")

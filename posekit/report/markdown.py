@@ -1,4 +1,7 @@
-"""The report as Markdown: one line group per block, figures as links to their PNG files."""
+"""The report as Markdown: one line group per block, figures as links to their PNG files.
+
+A notice is the first line, in bold; a table's caption is written above it, a figure's below.
+"""
 
 from __future__ import annotations
 
@@ -11,13 +14,19 @@ def to_markdown(built: BuiltReport) -> str:
     """The blocks of ``built`` as Markdown; a figure links ``{name}.png`` beside it."""
     lines: list[str] = []
     for b in built.blocks:
-        if b.kind == "heading":
+        if b.kind == "notice":
+            lines += [f"**{b.text}**", ""]
+        elif b.kind == "heading":
             lines += ["#" * b.level + " " + b.text, ""]
         elif b.kind == "text":
             lines += [b.text, ""]
+        elif b.kind == "list":
+            lines += [*(f"- {item}" for item in b.items), ""]
         elif b.kind == "table" and b.table is not None:
             cells = b.table.astype(str).replace({r"\|": r"\\|"}, regex=True)  # labels hold |
+            if b.text:
+                lines += [f"*{b.text}*", ""]
             lines += [cells.to_markdown(index=False, disable_numparse=True), ""]
         elif b.kind == "figure":
-            lines += [f"![{b.text.split(':')[0]}]({b.figure}.png)", "", f"*{b.text}*", ""]
+            lines += [f"![{b.label}]({b.figure}.png)", "", f"*{b.text}*", ""]
     return "\n".join(lines)

@@ -1,61 +1,152 @@
-"""The report's sentences: headings, paragraphs and captions, from what the study has."""
+"""The report's sentences: headings, paragraphs and captions, from what the study has.
+
+Captions carry no number: :meth:`posekit.report.blocks.BuiltReport.add_table` and
+``add_figure`` put ``Table N:`` / ``Figure N:`` in front (in order of appearance) and the
+reference study's counterpart behind.
+"""
 
 from __future__ import annotations
 
-from posekit.report.data import StudyData
-from posekit.report.formatting import family, setting, words
+from posekit.config import Statistics
+from posekit.params import ReportParams
+from posekit.report.data import Provenance, StudyData
+from posekit.report.formatting import CURVE_LABELS, duration, family, setting, words
 from posekit.report.sections import Mitigation, Trajectory
+from posekit.report.stats import DDOF
 
 __all__ = [
     "title",
+    "provenance",
     "introduction",
+    "statistics",
     "incomplete",
     "references",
+    "experts_caption",
     "sweep_caption",
     "mitigation_heading",
+    "mitigation_caption",
     "mitigation_text",
+    "differences_text",
     "conditions_text",
     "trajectory_heading",
     "trajectory_caption",
     "trajectory_not_drawn",
+    "learning_caption",
+    "matrix_caption",
     "all_complete",
+    "NOT_UNDER_PREFECT",
 ]
 
-EXPERTS = "Table 1: experts and references"
-SWEEP = "Table 2: dropout sweep"
+PROVENANCE = "Provenance"
+STUDY = "The study and its statistics"
+EXPERTS = "Experts and references"
+EXPERTS_CAPTION = "experts and references: the model kept from each training run"
+SWEEP = "Dropout sweep"
 SWEEP_TEXT = (
     "Spearman ρ between clean and dropout-corrupted pose rewards on the expert's own "
-    "clean evaluation states, by env, rule and dropout rate p (over sweep seeds)."
+    "clean evaluation states, by env, rule and dropout rate p; over sweep seeds (corruption "
+    "draws on the same expert rollouts), not training seeds."
 )
-NO_SWEEP = "No sweep is available."
-NO_SWEEP_FIGURE = "Figure 2 is not drawn: no env has a sweep."
-CONDITIONS = "Table 4: Spearman ρ by training condition and env"
+SWEEP_TABLE = "Spearman ρ of the dropout sweep by env, rule and dropout rate p"
+NO_SWEEP = "No sweep is available (see 'Missing or failed cells')."
+DIFFERENCES = "Differences between conditions"
+DIFFERENCES_CAPTION = "differences between training conditions, per env and group"
+CONDITIONS = "Training conditions across envs"
+CONDITIONS_CAPTION = "Spearman ρ by training condition and env"
 FIG3_CAPTION = (
-    "Figure 3: Spearman ρ by training condition across envs; bars are means and error bars "
-    "the std over training seeds."
+    "Spearman ρ by training condition across envs; bars are means over training seeds and "
+    "error bars their bootstrap interval."
 )
 FIG4_CAPTION = (
-    "Figure 4: clean-evaluation keypoint MSE to the reference by training condition across "
-    "envs (lower imitates better); error bars are the std over training seeds."
+    "clean-evaluation keypoint MSE to the reference by training condition across envs (lower "
+    "imitates better); bars are means over training seeds and error bars their bootstrap "
+    "interval."
 )
-MATRICES = "Table 5: full matrix per env"
+LEARNING = "Learning curves"
+MATRICES = "Full matrices"
 MATRICES_TEXT = "Every (group, condition) of each env, sorted by keypoint MSE (lower first)."
 MISSING = "Missing or failed cells"
+MISSING_ARTIFACTS = "missing expert-side artifacts and why"
+MISSING_CELLS = "cells that are missing or failed, and why"
+NOT_UNDER_PREFECT = "not run under Prefect"
+#: the reference study's per-env matrices
+MATRIX_REFERENCE = "Tables 5 and 6, the per-env matrices"
 
 
 def title(data: StudyData) -> str:
     return f"posekit study: {data.params.study}"
 
 
+def _or_unknown(value: str) -> str:
+    return value or "not recorded"
+
+
+def provenance(params: ReportParams, prov: Provenance, flow_run_url: str | None) -> list[str]:
+    """The header's entries: what the study is, which code made it, when, and how to rerun."""
+    codes = ", ".join(f"{stage} {v}" for stage, v in params.code_versions.items())
+    libraries = ", ".join(f"{name} {v}" for name, v in params.libraries.items())
+    if prov.newest:
+        date = (
+            f"{prov.newest} (the newest input artifact's creation; the report node's own "
+            "manifest records when this file was written)"
+        )
+    else:
+        date = "no input artifact exists yet"
+    found = (
+        f"{prov.found} of {prov.inputs} input artifacts"
+        if prov.found != prov.inputs
+        else f"all {prov.inputs} input artifacts"
+    )
+    return [
+        f"study: {params.study}",
+        f"config hash (sha256 of the study config): {_or_unknown(params.config_hash)}",
+        f"posekit version: {_or_unknown(params.posekit_version)}",
+        f"code versions (per stage): {_or_unknown(codes)}",
+        f"library versions: {_or_unknown(libraries)}",
+        f"date: {date}",
+        f"compute time, summed over nodes: {duration(prov.compute_s)} ({found}; wall time is "
+        "shorter when nodes ran in parallel)",
+        f"Prefect flow run: {flow_run_url or NOT_UNDER_PREFECT}",
+        f"regenerate with: {_or_unknown(params.command)}",
+    ]
+
+
 def introduction(data: StudyData) -> str:
-    """What the study is and how its numbers are made."""
+    """What the study is."""
     groups = ", ".join(dict.fromkeys(data.cells["group"])) or "none"
     return (
         f"{len(data.envs)} environments ({', '.join(data.envs)}); {len(data.cells)} training "
         f"cells in groups {groups}; each cell evaluated on {data.params.eval_episodes} clean "
         f"deterministic episode(s) against a reference of at most "
-        f"{data.params.reference_length} frames. Numbers are mean ± std over training seeds "
-        f"(n = seeds) of each seed's mean over its episodes."
+        f"{data.params.reference_length} frames."
+    )
+
+
+def statistics(stats: Statistics) -> str:
+    """How the numbers are made: which std, which interval, and what it can mean."""
+    level = f"{stats.level:.0%}"
+    if stats.method == "BCa":
+        method = "bias-corrected and accelerated (BCa)"
+        fell = (
+            " Where BCa cannot be computed (identical or too few values, a degenerate "
+            "bootstrap distribution) the interval is the percentile one."
+        )
+    else:
+        method, fell = "percentile", ""
+    return (
+        "A number is written mean ± std [low, high] (n=seeds). The mean is over training "
+        "seeds of each seed's mean over its evaluation episodes; std is the sample standard "
+        f"deviation over seeds (ddof = {DDOF}); [low, high] is a {level} {method} bootstrap "
+        "confidence interval of the mean over seeds (scipy.stats.bootstrap, "
+        f"{stats.resamples:,} resamples, each interval drawn with "
+        f"numpy.random.default_rng({stats.seed}), so the tables are deterministic). One seed "
+        f"gives neither std nor interval.{fell} With 2 or 3 seeds a percentile interval spans "
+        "about the range of the seeds and covers the true mean less often than its level "
+        "says: read it as the spread of the seeds, not as a test. Differences between two "
+        "conditions are taken per training seed (cells of the two conditions with the same "
+        "seed are paired) and the interval is that of the mean per-seed difference; where the "
+        "two conditions share fewer than 2 complete seeds, the interval is unpaired (each "
+        "condition resampled on its own) and no std is given."
     )
 
 
@@ -76,17 +167,38 @@ def references(short: list[str]) -> str:
     )
 
 
-def sweep_caption(env: str, wanted: str) -> str:
-    """Figure 2's caption: it shows ``env``, standing in for ``wanted`` if they differ."""
-    note = "" if env == wanted else f" {wanted} is not in this study's sweeps; showing {env}."
+def experts_caption(selected: bool, eval_length: int) -> str:
+    """The experts' training figure: with selection evaluations where the study has them."""
+    chosen = (
+        " Points are the periodic selection evaluations (mean and std, ddof = 0, over "
+        f"deterministic episodes capped at {eval_length} frames; lengths also their shortest "
+        "episode); the star is the model kept as the expert."
+        if selected
+        else " No expert of this study recorded selection evaluations: each is its final model."
+    )
     return (
-        f"Figure 2: dropout sweep on {env}: Spearman ρ against dropout rate p, one line per "
-        f"rule; error bars are the std over sweep seeds.{note}"
+        "the experts' training runs, one column per env: env return (top) and episode length "
+        "(bottom) of training episodes (SB3's mean over its last 100 episodes); the dashed "
+        f"line is the requested reference length.{chosen}"
+    )
+
+
+def sweep_caption(envs: list[str], missing: list[str]) -> str:
+    """The sweep figure's caption: a panel per env, those without a sweep named."""
+    note = f" No sweep artifact: {', '.join(missing)}." if missing else ""
+    return (
+        f"dropout sweep, one panel per env ({', '.join(envs)}): Spearman ρ against dropout "
+        "rate p, one line per rule; error bars are the bootstrap interval of the mean over "
+        f"sweep seeds.{note}"
     )
 
 
 def mitigation_heading(m: Mitigation) -> str:
-    return f"Table 3: {m.env} mitigation{setting(list(m.conditions))} ({m.group} group)"
+    return f"{m.env} mitigation{setting(list(m.conditions))} ({m.group} group)"
+
+
+def mitigation_caption(m: Mitigation) -> str:
+    return f"{m.env} mitigation{setting(list(m.conditions))}: clean evaluation ({m.group} group)"
 
 
 def mitigation_text(m: Mitigation) -> str:
@@ -97,8 +209,18 @@ def mitigation_text(m: Mitigation) -> str:
     )
 
 
+def differences_text() -> str:
+    return (
+        "The comparisons the study's claims rest on, per env and group: Δ is condition a minus "
+        "condition b, taken per training seed and averaged (n = seed pairs), with the std of "
+        "the per-seed differences and the bootstrap interval of their mean. An interval that "
+        "excludes 0 says the seeds agree on the sign; with 2 or 3 seeds it is no significance "
+        "test. Spearman ρ of a clean cell is 1 by construction (its reward is the clean one)."
+    )
+
+
 def conditions_text(excluded: tuple[str, ...]) -> str:
-    """Table 4's paragraph, naming the groups it leaves out."""
+    """The per-condition table's paragraph, naming the groups it leaves out."""
     quoted = [f"'{g}'" for g in excluded]
     others = f" (groups other than {words(quoted)})" if excluded else ""
     return (
@@ -108,24 +230,40 @@ def conditions_text(excluded: tuple[str, ...]) -> str:
 
 
 def trajectory_heading(t: Trajectory) -> str:
-    return f"Figure {t.number}: {t.env} {t.title}"
+    return f"{t.env} {t.title}"
 
 
 def trajectory_caption(t: Trajectory, absent: list[str]) -> str:
     """The caption; ``absent`` are the conditions without a complete cell to draw."""
     missing = f" Not drawn (no complete cell): {', '.join(absent)}." if absent else ""
+    bodies = words([k.replace("_", " ") for k in t.keypoints])
+    noun = "keypoint" if len(t.keypoints) == 1 else "keypoints (a column each)"
     return (
-        f"Figure {t.number}: {t.env} {t.keypoint.replace('_', ' ')} keypoint (x and z "
-        f"relative to the {t.root}) against step in the first evaluation episode, "
-        f"{t.shows}.{missing}"
+        f"{t.env} {bodies} {noun}: x (top) and z (bottom) relative to the {t.root} against step "
+        f"in the first evaluation episode, {t.shows}.{missing}"
     )
 
 
 def trajectory_not_drawn(t: Trajectory) -> str:
     return (
-        f"Figure {t.number} is not drawn: the study has no complete {t.env} cells with "
-        f"{' or '.join(t.conditions)}."
+        f"The {t.env} {t.title} figure is not drawn: the study has no complete {t.env} cells "
+        f"with {' or '.join(t.conditions)}."
     )
+
+
+def learning_caption(env: str, columns: list[str]) -> str:
+    names = words([CURVE_LABELS.get(c, c) for c in columns])
+    return (
+        f"{env} learning curves: {names} of training episodes (SB3's mean over its last 100 "
+        "episodes) against env steps, a panel each. The reward trained on is the condition's "
+        "corrupted pose reward; the clean pose return scores the same episodes with clean "
+        "keypoints. One line per training condition: the mean over seeds, shaded from the "
+        "lowest to the highest seed; line style tells groups apart."
+    )
+
+
+def matrix_caption(env: str) -> str:
+    return f"full matrix of {env}: every (group, condition), sorted by keypoint MSE"
 
 
 def all_complete(cells: int) -> str:

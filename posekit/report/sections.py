@@ -1,13 +1,16 @@
 """Which sections a study's report has, derived from its report config and its cells.
 
-The report always has its introduction, Table 1 (experts), Table 2 and Figure 2 (the dropout
-sweep) and the list of missing or failed cells. The other sections are declared by the
-study's :class:`posekit.config.ReportConfig` and are in the report only if the study has
-what they show: Table 3 (mitigation) if the study has cells of its group, env and
-conditions; Table 4 and Figures 3 and 4 if it has cells outside the excluded groups; a
-trajectory figure if its env has cells of each of its conditions; Table 5 per env with
-cells. A section the study lacks is left out, not replaced by a note. Whether the cells are
-complete is another matter: that comes from the store, and a section says what it lacks.
+The report always has its provenance header, its introduction, the experts (table and
+training figure), the dropout sweep (table and one figure panel per env) and the list of
+missing or failed cells. The other sections are declared by the study's
+:class:`posekit.config.ReportConfig` and are in the report only if the study has what they
+show: the mitigation table if the study has cells of its group, env and conditions; the
+differences between conditions if it has cells of both conditions of a difference in one env
+and group; the per-condition table and figures if it has cells outside the excluded groups; a
+trajectory figure if its env has cells of each of its conditions; learning curves and a full
+matrix per env with cells. A section the study lacks is left out, not replaced by a note.
+Whether the cells are complete is another matter: that comes from the store, and a section
+says what it lacks.
 
 Example:
     >>> from posekit.config import load_profile
@@ -16,21 +19,37 @@ Example:
     >>> s = derive_sections(report.params)
     >>> s.mitigation is None, [t.name for t in s.trajectories]
     (True, ['fig5_walker_feet'])
+    >>> [f"{p.a} - {p.b}" for p in s.differences][:2]
+    ['dropout-masked p=0.3 - dropout-zero p=0.3', 'dropout-zero p=0.3 - clean']
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
 
-from posekit.config import ReportConfig, TrajectoryFigure
+from posekit.config import (
+    REPORT_SECTIONS,
+    Difference,
+    ReportConfig,
+    Statistics,
+    TrajectoryFigure,
+)
 from posekit.keypoints import keypoint_spec
 from posekit.params import CellEntry, ReportParams
 from posekit.report.formatting import family, setting, words
 
-__all__ = ["Sections", "Mitigation", "Trajectory", "derive_sections", "report_config", "ORDER"]
+__all__ = [
+    "Sections",
+    "Mitigation",
+    "Trajectory",
+    "Pair",
+    "derive_sections",
+    "report_config",
+    "ORDER",
+]
 
 #: the report's sections in order; a trajectory figure follows the one it names
-ORDER = ("experts", "sweep", "mitigation", "conditions", "matrices")
+ORDER = REPORT_SECTIONS
 
 
 @dataclass(frozen=True)
@@ -40,23 +59,36 @@ class Mitigation:
     group: str
     env: str
     conditions: tuple[str, ...]
+    reference: str | None = "Table 3"
+
+
+@dataclass(frozen=True)
+class Pair:
+    """Condition ``a`` minus condition ``b`` in ``env``'s cells of ``group``."""
+
+    env: str
+    group: str
+    a: str
+    b: str
+    metrics: tuple[str, ...]
 
 
 @dataclass(frozen=True)
 class Trajectory:
-    """A figure of ``keypoint`` against step in ``env``: one cell per condition.
+    """A figure of ``keypoints`` against step in ``env``: one cell per condition.
 
     :param conditions: the study's conditions it draws, in order (families expanded)
     :param groups: the groups to take each condition's cell from, in order of preference
     :param root: the body the keypoints are relative to
-    :param title: the heading after ``Figure N: ENV``
+    :param title: the heading after ``ENV``
     :param shows: the caption's account of what is drawn
+    :param reference: the reference study's figure it corresponds to (None: new)
     """
 
     name: str
-    number: int
+    reference: str | None
     env: str
-    keypoint: str
+    keypoints: tuple[str, ...]
     conditions: tuple[str, ...]
     groups: tuple[str, ...]
     after: str
@@ -69,21 +101,28 @@ class Trajectory:
 class Sections:
     """The optional sections of one study's report.
 
-    :param sweep_env: the env Figure 2 shows: the config's if the study has it, else the
-        study's first (if its sweep is missing, the figure shows another and says so)
-    :param mitigation: Table 3, or None
-    :param excluded: the study's groups left out of Table 4 and Figures 3 and 4
-    :param conditions: whether Table 4 and Figures 3 and 4 are in the report
-    :param matrix_envs: the envs with a Table 5 matrix (those with cells)
+    :param envs: the study's envs (the sweep figure has a panel for each)
+    :param mitigation: the mitigation table, or None
+    :param differences: the condition pairs with an interval on their difference
+    :param excluded: the study's groups left out of the per-condition table and figures
+    :param conditions: whether the per-condition table and figures are in the report
+    :param matrix_envs: the envs with cells (a full matrix and learning curves each)
     :param trajectories: the trajectory figures, in config order
+    :param curves: the learning-curve columns drawn, one panel each
+    :param statistics: how intervals are made
+    :param notice: the warning the report opens with, if any
     """
 
-    sweep_env: str
+    envs: tuple[str, ...]
     mitigation: Mitigation | None
+    differences: tuple[Pair, ...]
     excluded: tuple[str, ...]
     conditions: bool
     matrix_envs: tuple[str, ...]
     trajectories: tuple[Trajectory, ...]
+    curves: tuple[str, ...] = ()
+    statistics: Statistics = Statistics()
+    notice: str | None = None
 
     def following(self, section: str) -> tuple[Trajectory, ...]:
         """The trajectory figures placed after ``section`` (one of :data:`ORDER`)."""
@@ -119,16 +158,17 @@ def _trajectory(
         f"for policies trained with {words(corrupted)} rewards{setting(drawn)}, "
         "and the expert's reference"
     )
+    bodies = words([k.replace("_", " ") for k in figure.keypoints])
     return Trajectory(
         name=figure.name,
-        number=figure.number,
+        reference=figure.reference,
         env=figure.env,
-        keypoint=figure.keypoint,
+        keypoints=tuple(figure.keypoints),
         conditions=tuple(drawn),
         groups=tuple(dict.fromkeys([*figure.groups, *groups])),
         after=figure.after,
         root=keypoint_spec(figure.env).root,
-        title=figure.title or f"{figure.keypoint.replace('_', ' ')} trajectories",
+        title=figure.title or f"{bodies} trajectories",
         shows=shows,
     )
 
@@ -140,7 +180,43 @@ def _mitigation(config: ReportConfig, planned: list[CellEntry]) -> Mitigation | 
         c.group == m.group and c.env == m.env and c.condition in m.conditions for c in planned
     ):
         return None
-    return Mitigation(m.group, m.env, tuple(m.conditions))
+    return Mitigation(m.group, m.env, tuple(m.conditions), m.reference)
+
+
+def _counterpart(condition: str, d: Difference) -> str | None:
+    """The condition ``condition`` (of ``d.a``) is compared with, None if it is not ``d.a``'s.
+
+    A family ``a`` matches its conditions, and the counterpart is the same condition with
+    family ``b`` in place of ``a`` (same settings); a ``b`` that is a condition or ``clean``
+    is the counterpart of every match.
+    """
+    if not _matches(d.a, condition):
+        return None
+    if d.b == "clean" or "=" in d.b:
+        return d.b
+    named = family(d.a)  # a condition compared with a family: the family at its settings
+    tokens = condition.split()
+    return " ".join(d.b if t == named else t for t in tokens) if named in tokens else None
+
+
+def _pairs(config: ReportConfig, planned: list[CellEntry], envs: list[str]) -> list[Pair]:
+    """Every (env, group, a, b) of the configured differences that the study has cells of."""
+    have = {(c.env, c.group, c.condition) for c in planned}
+    pairs: list[Pair] = []
+    for env in envs:
+        groups = list(dict.fromkeys(c.group for c in planned if c.env == env))
+        for group in groups:
+            conditions = list(dict.fromkeys(
+                c.condition for c in planned if c.env == env and c.group == group
+            ))  # fmt: skip
+            for d in config.differences:
+                for a in conditions:
+                    b = _counterpart(a, d)
+                    if b is not None and b != a and (env, group, b) in have:
+                        pair = Pair(env, group, a, b, tuple(d.metrics))
+                        if pair not in pairs:
+                            pairs.append(pair)
+    return pairs
 
 
 def _excluded(config: ReportConfig, groups: list[str]) -> tuple[str, ...]:
@@ -165,10 +241,14 @@ def derive_sections(params: ReportParams, config: ReportConfig | None = None) ->
     excluded = _excluded(config, groups)
     trajectories = [_trajectory(f, planned, groups) for f in config.trajectories]
     return Sections(
-        sweep_env=config.sweep_env if config.sweep_env in envs or not envs else envs[0],
+        envs=tuple(envs),
         mitigation=_mitigation(config, planned),
+        differences=tuple(_pairs(config, planned, envs)),
         excluded=excluded,
         conditions=any(c.group not in excluded for c in planned),
         matrix_envs=tuple(e for e in envs if any(c.env == e for c in planned)),
         trajectories=tuple(t for t in trajectories if t is not None and t.env in envs),
+        curves=tuple(config.learning_curves),
+        statistics=config.statistics,
+        notice=config.notice,
     )

@@ -1,14 +1,21 @@
 """The report's tables. Each returns the data table (numbers, saved as Parquet and CSV) and,
-where the report shows it, its display table (text, as in the Markdown)."""
+where the report shows it, its display table (text, as in the Markdown).
+
+Data tables hold numbers only, never run-dependent text (dates, durations, URLs): the same
+input artifacts give the same tables."""
 
 from __future__ import annotations
 
+import math
+
 import pandas as pd
 
+from posekit.config import Statistics
 from posekit.report.aggregate import KEY, aggregate
 from posekit.report.data import StudyData
-from posekit.report.formatting import cell_text, display, mean_std
-from posekit.report.sections import Mitigation
+from posekit.report.formatting import LABELS, _decimals, cell_text, display, mean_std, steps
+from posekit.report.sections import Mitigation, Pair
+from posekit.report.stats import difference
 
 __all__ = [
     "table1_experts",
@@ -17,6 +24,9 @@ __all__ = [
     "table4_spearman",
     "keypoint_mse_by_condition",
     "matrix",
+    "differences",
+    "learning_curves",
+    "expert_return_column",
     "MITIGATION_METRICS",
 ]
 
@@ -25,8 +35,29 @@ MITIGATION_METRICS = ("pose_return", "env_return", "keypoint_mse", "length")
 _BY_CONDITION = ["group", "condition", "env"]
 
 
+def _selected(data: StudyData, env: str, summary: dict) -> tuple[int | None, int | None]:
+    """The kept model's step and the number of selection evaluations, where recorded."""
+    chosen = summary.get("selected_timesteps")
+    sel = data.selection[data.selection["env"] == env] if len(data.selection) else None
+    evaluations = len(sel) if sel is not None and len(sel) else None
+    if chosen is None and evaluations and "selected" in sel.columns:
+        kept = sel[sel["selected"].astype(bool)]
+        chosen = int(kept["timesteps"].iloc[0]) if len(kept) else None
+    return (None if chosen is None else int(chosen)), evaluations
+
+
+def _kept_text(source: str, status: str, chosen: int | None, evaluations: int | None) -> str:
+    if source == "file":
+        return "the user's file"
+    if chosen is None:
+        return "—" if status != "ok" else "the final model (no selection recorded)"
+    of = f" (best of {evaluations} evaluations)" if evaluations else ""
+    return f"step {chosen:,}{of}"
+
+
 def table1_experts(data: StudyData) -> tuple[pd.DataFrame, pd.DataFrame]:
-    """Experts and their references; a reference shorter than requested is flagged."""
+    """Experts, the model kept from their training run, and their references; a reference
+    shorter than requested is flagged."""
     rows = []
     for e in data.experts:
         s = e.get("summary", {})
@@ -34,6 +65,7 @@ def table1_experts(data: StudyData) -> tuple[pd.DataFrame, pd.DataFrame]:
         requested = s.get("requested_length", data.params.reference_length)
         short = length is not None and length < requested
         fell = bool(s.get("terminated", False))
+        chosen, evaluations = _selected(data, e["env"], e.get("expert_summary", {}))
         if e["status"] != "ok":
             note = e["reason"]
         elif short:
@@ -45,6 +77,8 @@ def table1_experts(data: StudyData) -> tuple[pd.DataFrame, pd.DataFrame]:
                 "env": e["env"],
                 "source": e["source"],
                 "budget": e["budget"],
+                "selected_timesteps": chosen,
+                "selection_evaluations": evaluations,
                 "reference_length": length,
                 "requested_length": requested,
                 "reference_return": s.get("env_return"),
@@ -54,13 +88,29 @@ def table1_experts(data: StudyData) -> tuple[pd.DataFrame, pd.DataFrame]:
                 "note": note,
             }
         )
-    integers = {c: "Int64" for c in ("budget", "reference_length", "requested_length")}
+    integers = {
+        c: "Int64"
+        for c in (
+            "budget",
+            "selected_timesteps",
+            "selection_evaluations",
+            "reference_length",
+            "requested_length",
+        )
+    }
     table = pd.DataFrame(rows).astype({"reference_return": float} | integers)
+    kept = [
+        _kept_text(r.source, r.status, None if pd.isna(c) else int(c), None if pd.isna(n) else n)
+        for r, c, n in zip(
+            table.itertuples(), table["selected_timesteps"], table["selection_evaluations"]
+        )
+    ]
     shown = pd.DataFrame(
         {
             "env": table["env"],
             "source": table["source"],
-            "budget (steps)": ["—" if pd.isna(b) else f"{int(b):,}" for b in table["budget"]],
+            "budget (steps)": [steps(b) for b in table["budget"]],
+            "kept model": kept,
             "reference frames": ["—" if pd.isna(n) else str(n) for n in table["reference_length"]],
             "requested frames": table["requested_length"].astype(str),
             "reference env return": [
@@ -72,25 +122,31 @@ def table1_experts(data: StudyData) -> tuple[pd.DataFrame, pd.DataFrame]:
     return table, shown
 
 
-def table2_sweep(sweep: pd.DataFrame) -> tuple[pd.DataFrame, pd.DataFrame]:
-    """Spearman of the dropout sweep by env x rule x p: mean, std and seed count.
+def table2_sweep(
+    sweep: pd.DataFrame, stats: Statistics | None = None
+) -> tuple[pd.DataFrame, pd.DataFrame]:
+    """Spearman of the dropout sweep by env x rule x p: mean, std, interval over sweep seeds.
 
     :param sweep: the sweep rows (``env``, ``rule``, ``p``, ``seed``, ``spearman``)
     """
-    grouped = sweep.groupby(["env", "rule", "p"], sort=False)["spearman"]
-    table = grouped.agg(["mean", "std", "count"]).reset_index()
-    table.columns = ["env", "rule", "p", "spearman_mean", "spearman_std", "n_seeds"]
-    table = table.astype(
-        {"p": float, "spearman_mean": float, "spearman_std": float, "n_seeds": int}
-    )
-    texts = [mean_std(r.spearman_mean, r.spearman_std, r.n_seeds, 3) for r in table.itertuples()]
+    by = ["env", "rule", "p"]
+    table = aggregate(sweep.assign(status="ok"), by, ("spearman",), stats).drop(columns="n_missing")
+    table = table.astype({"p": float})
+    texts = [
+        mean_std(
+            r.spearman_mean, r.spearman_std, r.n_seeds, 3, r.spearman_ci_low, r.spearman_ci_high
+        )
+        for r in table.itertuples()
+    ]
     shown = table.assign(text=texts).pivot(index=["env", "rule"], columns="p", values="text")
     shown = shown.reindex(table[["env", "rule"]].drop_duplicates().apply(tuple, axis=1))
     shown.columns = [f"p = {p:g}" for p in shown.columns]
     return table, shown.reset_index()
 
 
-def table3_mitigation(data: StudyData, mitigation: Mitigation) -> tuple[pd.DataFrame, pd.DataFrame]:
+def table3_mitigation(
+    data: StudyData, mitigation: Mitigation, stats: Statistics | None = None
+) -> tuple[pd.DataFrame, pd.DataFrame]:
     """One env's clean evaluation under the mitigation conditions of one group, in the
     conditions' order."""
     cells = data.cells
@@ -100,7 +156,7 @@ def table3_mitigation(data: StudyData, mitigation: Mitigation) -> tuple[pd.DataF
         & cells["condition"].isin(mitigation.conditions)
     ]
     order = {c: i for i, c in enumerate(mitigation.conditions)}
-    table = aggregate(chosen, ["condition"], MITIGATION_METRICS)
+    table = aggregate(chosen, ["condition"], MITIGATION_METRICS, stats)
     table = table.sort_values("condition", key=lambda c: c.map(order), kind="stable")
     table = table.reset_index(drop=True)
     return table, display(table, ["condition"], MITIGATION_METRICS)
@@ -111,10 +167,10 @@ def _outside(data: StudyData, excluded: tuple[str, ...]) -> pd.DataFrame:
 
 
 def table4_spearman(
-    data: StudyData, excluded: tuple[str, ...]
+    data: StudyData, excluded: tuple[str, ...], stats: Statistics | None = None
 ) -> tuple[pd.DataFrame, pd.DataFrame]:
     """Spearman per training condition (rows) and env (columns), groups ``excluded`` left out."""
-    table = aggregate(_outside(data, excluded), _BY_CONDITION, ("spearman",))
+    table = aggregate(_outside(data, excluded), _BY_CONDITION, ("spearman",), stats)
     texts = table.assign(text=[cell_text(r, "spearman") for _, r in table.iterrows()])
     shown = texts.pivot(index=["group", "condition"], columns="env", values="text")
     rows = table[["group", "condition"]].drop_duplicates().apply(tuple, axis=1)
@@ -123,13 +179,108 @@ def table4_spearman(
     return table, shown.reset_index().rename_axis(columns=None)
 
 
-def keypoint_mse_by_condition(data: StudyData, excluded: tuple[str, ...]) -> pd.DataFrame:
-    """Clean-evaluation keypoint MSE per training condition and env (Figure 4)."""
-    return aggregate(_outside(data, excluded), _BY_CONDITION, ("keypoint_mse",))
+def keypoint_mse_by_condition(
+    data: StudyData, excluded: tuple[str, ...], stats: Statistics | None = None
+) -> pd.DataFrame:
+    """Clean-evaluation keypoint MSE per training condition and env."""
+    return aggregate(_outside(data, excluded), _BY_CONDITION, ("keypoint_mse",), stats)
 
 
-def matrix(data: StudyData, env: str) -> pd.DataFrame:
+def matrix(data: StudyData, env: str, stats: Statistics | None = None) -> pd.DataFrame:
     """Every (group, condition) of ``env``, sorted by keypoint MSE (cells all missing last)."""
-    table = aggregate(data.cells[data.cells["env"] == env], KEY)
+    table = aggregate(data.cells[data.cells["env"] == env], KEY, stats=stats)
     table = table.sort_values("keypoint_mse_mean", kind="stable", na_position="last")
     return table.reset_index(drop=True)
+
+
+def _per_seed(data: StudyData, env: str, group: str, condition: str, metric: str) -> dict:
+    ok = data.ok()
+    part = ok[(ok["env"] == env) & (ok["group"] == group) & (ok["condition"] == condition)]
+    return part.groupby("seed", sort=True)[metric].mean().to_dict()
+
+
+def _difference_text(row: pd.Series, digits: int | None) -> str:
+    """``0.530 ± 0.100 [0.430, 0.630] (n=3 paired)``; unpaired: no std; too few: the mean."""
+    counts = f"n={int(row['n_a'])} vs {int(row['n_b'])}"
+    if not row["n"]:
+        return f"— ({counts})"
+    n = int(row["n"]) if row["pairing"] else 1  # no pairing: too few seeds for an interval
+    if digits is None:  # a difference near 0: decimals from its spread, not from its mean
+        spread = [abs(v) for v in (row["mean"], row["std"], row["ci_low"], row["ci_high"])]
+        top = max((v for v in spread if math.isfinite(v)), default=0.0)
+        digits = None if top < 1e-3 else _decimals(top)
+    text = mean_std(row["mean"], row["std"], n, digits, row["ci_low"], row["ci_high"])
+    text = text[: text.rindex(" (")]
+    if row["pairing"] == "paired":
+        return f"{text} (n={n} paired)"
+    return f"{text} ({counts}{', unpaired' if row['pairing'] else ''})"
+
+
+def differences(
+    data: StudyData, pairs: tuple[Pair, ...], stats: Statistics | None = None
+) -> tuple[pd.DataFrame, pd.DataFrame]:
+    """``a − b`` per pair and metric: paired by training seed where the seeds match.
+
+    The data table has one row per (env, group, a, b, metric) with ``pairing``, ``n`` (pairs,
+    or the smaller seed count when unpaired), ``n_a``, ``n_b``, ``mean``, ``std`` (of the
+    per-seed differences, ``ddof=1``; NaN unpaired), ``ci_low``, ``ci_high``, ``ci_method``.
+    """
+    stats = stats or Statistics()
+    rows = []
+    for p in pairs:
+        for m in p.metrics:
+            a = _per_seed(data, p.env, p.group, p.a, m)
+            b = _per_seed(data, p.env, p.group, p.b, m)
+            d = difference(a, b, stats)
+            rows.append(
+                {"env": p.env, "group": p.group, "a": p.a, "b": p.b, "metric": m,
+                 "pairing": d.pairing, "n": d.n, "n_a": d.n_a, "n_b": d.n_b, "mean": d.mean,
+                 "std": d.std, "ci_low": d.low, "ci_high": d.high, "ci_method": d.method}
+            )  # fmt: skip
+    columns = ["env", "group", "a", "b", "metric", "pairing", "n", "n_a", "n_b", "mean", "std",
+               "ci_low", "ci_high", "ci_method"]  # fmt: skip
+    table = pd.DataFrame(rows, columns=columns)
+    table = table.astype({c: float for c in ("mean", "std", "ci_low", "ci_high")})
+    table = table.astype({c: int for c in ("n", "n_a", "n_b")})
+    shown_rows = []
+    for (env, group, a, b), part in table.groupby(["env", "group", "a", "b"], sort=False):
+        row = {"env": env, "group": group, "difference": f"{a} − {b}"}
+        for _, r in part.iterrows():
+            digits = 3 if r["metric"] == "spearman" else None
+            row[f"Δ {LABELS[r['metric']]}"] = _difference_text(r, digits)
+        shown_rows.append(row)
+    shown = pd.DataFrame(shown_rows).fillna("")
+    return table, shown
+
+
+def expert_return_column(curves: pd.DataFrame) -> str:
+    """The experts' env-return column: posekit's own, else SB3's ``ep_rew_mean``."""
+    own = "rollout/ep_env_return_mean"
+    return own if own in curves.columns and curves[own].notna().any() else "rollout/ep_rew_mean"
+
+
+def learning_curves(curves: pd.DataFrame, columns: tuple[str, ...]) -> pd.DataFrame:
+    """Per env, group, condition, column and step: mean, lowest and highest over seeds.
+
+    :param curves: the cells' learning curves (:attr:`StudyData.curves`)
+    :param columns: the learning-curve columns to aggregate (those present are)
+    """
+    by = [*KEY, "timesteps"]
+    out_columns = [*KEY, "metric", "timesteps", "mean", "min", "max", "n_seeds"]
+    present = [c for c in columns if c in curves.columns]
+    if curves.empty or not present:
+        return pd.DataFrame(columns=out_columns)
+    long = curves.melt(id_vars=[*by, "seed"], value_vars=present, var_name="metric")
+    long = long.dropna(subset=["value"])
+    grouped = long.groupby([*KEY, "metric", "timesteps"], sort=False)["value"]
+    table = grouped.agg(["mean", "min", "max", "count"]).reset_index()
+    table = table.rename(columns={"count": "n_seeds"})
+    # the cells' order (as the study lists them), then the columns' order, then steps
+    first = curves[KEY].drop_duplicates().reset_index(drop=True)
+    rank = {tuple(r): i for i, r in enumerate(first.itertuples(index=False))}
+    table["_rank"] = [rank[k] for k in zip(*(table[c] for c in KEY))]
+    table["_metric"] = table["metric"].map({c: i for i, c in enumerate(present)})
+    table = table.sort_values(["_rank", "_metric", "timesteps"], kind="stable")
+    return table.reset_index(drop=True)[out_columns].astype(
+        {"timesteps": int, "mean": float, "min": float, "max": float, "n_seeds": int}
+    )
