@@ -18,6 +18,7 @@ from posekit.errors import ConfigError
 from posekit.plan import build_plan, decide
 from posekit.stages import execute
 from posekit.store import ArtifactStore
+from posekit.verify import VOLATILE_COLUMNS
 
 
 def run_all(store: ArtifactStore, cfg: StudyConfig) -> list:
@@ -44,15 +45,22 @@ def test_the_same_config_gives_identical_results_in_two_empty_stores(two_stores)
             continue
         files = a.manifest(node.stage, node.key).files
         for name, record in files.items():
-            if name.endswith(".parquet"):  # references, sweeps, evaluations, alignments
-                assert record["sha256"] == b.manifest(node.stage, node.key).files[name]["sha256"], (
-                    node.stage, node.cell, name)
+            if name == "learning_curve.parquet":  # its wall-clock columns differ run to run
+                table = name.removesuffix(".parquet")
+                ca, cb = (store.read_table(node.stage, node.key, table) for store in (a, b))
+                volatile = [c for c in VOLATILE_COLUMNS if c in ca.columns]
+                pd.testing.assert_frame_equal(ca.drop(columns=volatile), cb.drop(columns=volatile))
+                compared += 1
+            elif name.endswith(".parquet"):  # references, sweeps, evaluations, alignments
+                other = b.manifest(node.stage, node.key).files[name]["sha256"]
+                assert record["sha256"] == other, (node.stage, node.cell, name)
                 compared += 1
         if "model.zip" in files:  # PPO with the same seed on CPU: identical parameters
             pa = PPO.load(a.local_path(node.stage, node.key, "model.zip"), device="cpu")
             pb = PPO.load(b.local_path(node.stage, node.key, "model.zip"), device="cpu")
-            for (na, ta), (nb, tb) in zip(pa.policy.state_dict().items(),
-                                          pb.policy.state_dict().items()):
+            for (na, ta), (nb, tb) in zip(
+                pa.policy.state_dict().items(), pb.policy.state_dict().items()
+            ):
                 assert na == nb and torch.equal(ta, tb), (node.cell, na)
     assert compared > 40
 
