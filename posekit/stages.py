@@ -40,7 +40,7 @@ from posekit.params import (
     SweepParams,
     TrainParams,
 )
-from posekit.store import ArtifactStore, ArtifactWriter
+from posekit.store import CURRENT, ArtifactStore, ArtifactWriter, PlannedId
 
 __all__ = [
     "Stage",
@@ -505,9 +505,22 @@ def manifest_fields(spec: NodeSpec) -> dict[str, Any]:
 
 
 def execute(
-    spec: NodeSpec, store: ArtifactStore, on_progress: ProgressHook | None = None
+    spec: NodeSpec,
+    store: ArtifactStore,
+    on_progress: ProgressHook | None = None,
+    *,
+    force: bool = True,
+    planned_id: PlannedId = CURRENT,
+    on_wait: Callable[[dict[str, Any]], None] | None = None,
 ) -> dict[str, Any]:
-    """Compute one node and commit its artifact; returns the stage's summary.
+    """Compute one node once (:meth:`ArtifactStore.compute_once`); returns its summary.
+
+    With ``force`` (the default: a caller of ``execute`` wants the node computed) an
+    artifact that is there is computed again, unless another run commits one other than
+    ``planned_id`` (the manifest id seen when planning; by default the one there now)
+    while this run waits for the key's lease: that one is reused. The summary is that of
+    the committed artifact, whichever run computed it; ``on_wait`` hears of each run
+    holding the lease while this one waits.
 
     :param on_progress: called by training nodes with (steps done, budget, steps/s)
 
@@ -526,15 +539,28 @@ def execute(
             f"{spec.name}: planned with {spec.libraries}, but this worker has "
             f"{stage.library_versions}; install the same versions everywhere"
         )
-    folder = store.checkpoint_dir(spec.stage, spec.key)
-    if folder.is_dir():  # a run killed while saving a checkpoint left a temporary file
-        from posekit import checkpoint
 
-        checkpoint.drop_partial(folder)
-    with store.writer(spec.stage, spec.key) as out:
+    def compute(out: ArtifactWriter) -> dict[str, Any]:
+        # inside the lease: only the run computing the node touches its checkpoints
+        folder = store.checkpoint_dir(spec.stage, spec.key)
+        if folder.is_dir():  # a run killed while saving a checkpoint left a temporary file
+            from posekit import checkpoint
+
+            checkpoint.drop_partial(folder)
         summary = stage.run(
             spec.params, spec.inputs, store, out, RunContext(spec.options, on_progress)
         )
-        out.commit(**manifest_fields(spec), summary=summary)
-    shutil.rmtree(store.checkpoint_dir(spec.stage, spec.key), ignore_errors=True)
-    return summary
+        return dict(**manifest_fields(spec), summary=summary)
+
+    manifest, computed = store.compute_once(
+        spec.stage,
+        spec.key,
+        compute,
+        name=spec.name,
+        planned_id=planned_id,
+        force=force,
+        on_wait=on_wait,
+    )
+    if computed:  # committed: its checkpoints are of no more use
+        shutil.rmtree(store.checkpoint_dir(spec.stage, spec.key), ignore_errors=True)
+    return manifest.summary
