@@ -41,13 +41,11 @@ import io
 import json
 import logging
 import os
-import re
 import shutil
 import socket
 import tempfile
 import time
 import uuid
-import zipfile
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass
@@ -468,43 +466,6 @@ class ArtifactWriter:
 
 def _no_guard() -> None:
     """A writer's guard when nothing can stop its commit."""
-
-
-_CHECKPOINT = re.compile(r"^ppo_(\d+)_steps\.zip$")
-
-
-def drop_partial_checkpoints(folder: Path) -> list[Path]:
-    """Remove checkpoints that a killed run left half-written; returns what it removed.
-
-    SB3's ``CheckpointCallback`` writes ``ppo_{steps}_steps.zip`` (and, under VecNormalize,
-    ``ppo_vecnormalize_{steps}_steps.pkl`` after it) in place, so a process killed while
-    saving leaves a file that is not a complete SB3 zip, or a zip without its statistics.
-    Resuming must never read those: a zip is kept only if it opens, holds SB3's ``data`` and
-    ``policy.pth`` entries and passes its CRC checks, and, where the folder holds VecNormalize
-    statistics at all, if its own statistics file is there and not empty.
-    """
-    if not folder.is_dir():
-        return []
-    removed = []
-    normalized = any(folder.glob("ppo_vecnormalize_*_steps.pkl"))
-    for path in sorted(folder.iterdir()):
-        match = _CHECKPOINT.match(path.name)
-        if match is None:
-            continue
-        stats = folder / f"ppo_vecnormalize_{match.group(1)}_steps.pkl"
-        try:
-            with zipfile.ZipFile(path) as z:
-                complete = {"data", "policy.pth"} <= set(z.namelist()) and z.testzip() is None
-        except (zipfile.BadZipFile, OSError, EOFError):
-            complete = False
-        if complete and normalized:
-            complete = stats.is_file() and stats.stat().st_size > 0
-        if not complete:
-            log.warning("removing a partial checkpoint left by a killed run: %s", path)
-            path.unlink()
-            stats.unlink(missing_ok=True)
-            removed.append(path)
-    return removed
 
 
 def _protocols(fs: fsspec.AbstractFileSystem) -> set[str]:

@@ -16,7 +16,7 @@ import pytest
 
 from posekit.errors import PosekitError
 from posekit.lock import LeaseLost
-from posekit.store import ArtifactStore, drop_partial_checkpoints
+from posekit.store import ArtifactStore
 
 LEASE = 1.5
 
@@ -94,35 +94,6 @@ def test_an_unwritable_store_fails_clearly(tmp_path):
     target.write_text("x")
     with pytest.raises(PosekitError, match="cannot be written"):
         ArtifactStore(target / "store").check_writable()
-
-
-def test_partial_checkpoints_left_by_a_killed_run_are_dropped(tmp_path):
-    import gymnasium as gym
-    from stable_baselines3 import PPO
-
-    store = ArtifactStore(tmp_path / "store")
-    folder = store.checkpoint_dir("train", "k")
-    folder.mkdir(parents=True)
-    PPO("MlpPolicy", gym.make("Hopper-v5"), n_steps=64, batch_size=32, device="cpu").save(
-        folder / "ppo_64_steps.zip"
-    )
-    good = (folder / "ppo_64_steps.zip").read_bytes()
-    (folder / "ppo_128_steps.zip").write_bytes(good[: len(good) // 2])  # killed mid-save
-    (folder / "ppo_192_steps.zip").write_bytes(b"")
-    assert drop_partial_checkpoints(folder) == [
-        folder / "ppo_128_steps.zip",
-        folder / "ppo_192_steps.zip",
-    ]
-    assert sorted(p.name for p in folder.iterdir()) == ["ppo_64_steps.zip"]
-
-    # under VecNormalize a zip whose statistics were never written is incomplete too
-    (folder / "ppo_vecnormalize_64_steps.pkl").write_bytes(b"stats")
-    (folder / "ppo_256_steps.zip").write_bytes(good)
-    drop_partial_checkpoints(folder)
-    assert sorted(p.name for p in folder.iterdir()) == [
-        "ppo_64_steps.zip",
-        "ppo_vecnormalize_64_steps.pkl",
-    ]
 
 
 def writes(content: bytes, calls: list | None = None, pause: float = 0.0):
