@@ -436,7 +436,7 @@ def run_report(
     """Tables, figures, Markdown and HTML of the whole study."""
     from posekit import report
 
-    built = report.build_report(params, inputs, store)
+    built = report.build_report(params, inputs, store, flow_run_url=run.options.flow_run_url)
     for name, table in built.tables.items():
         out.write_table(name, table)
         table.to_csv(out.file(f"{name}.csv"), index=False)
@@ -444,10 +444,16 @@ def run_report(
         figure.savefig(
             out.file(f"{name}.png"), dpi=120, bbox_inches="tight", metadata={"Software": None}
         )
+    for name, clip in built.videos.items():  # flat files beside report.md, which links them
+        out.file(name).write_bytes(clip)
     out.file("report.md").write_text(built.markdown)
     out.file("report.html").write_text(report.to_html(built, out.folder))
     report.close_figures(built)
-    return {"tables": sorted(built.tables), "figures": sorted(built.figures)}
+    return {
+        "tables": sorted(built.tables),
+        "figures": sorted(built.figures),
+        "videos": sorted(built.videos),
+    }
 
 
 #: every stage, declared once: the plan, the Prefect tasks and the docs derive from this

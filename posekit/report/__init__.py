@@ -25,6 +25,17 @@ per env with cells) and ``cell_matrix`` (every env's matrix in one table). Figur
 ``fig6_humanoid_arm`` by default). Which of the optional sections a study has follows from
 its report config (:mod:`posekit.report.sections`); one it lacks is left out.
 
+Videos (a study with ``videos.enabled``, issue 12): a "Videos" section after the full
+matrices, grouped by env and numbered ``Video 1``..., one clip per group, env and condition
+(the render stage's ``clip.mp4``: the expert's reference on the left, the policy on the
+right), each captioned with its env, condition, group, seed and whether and when the policy
+fell (from the render manifest's summary and the evaluation's states). The report artifact
+holds each clip as a flat file ``video_{env}_{group}_{condition}.mp4`` (:func:`video_file`;
+:attr:`BuiltReport.videos`), which the Markdown links relatively, so a folder ``posekit report
+--out`` copies keeps working; the HTML embeds them as data URIs. The ``videos`` table lists
+them (file, render key, frames, size, fps, steps, fell); a planned clip the store lacks is
+listed with why. A study without clips has neither section nor table.
+
 Numbers are the mean over seeds of each seed's mean over its evaluation episodes, the sample
 std (``ddof=1``) and a bootstrap confidence interval of the mean (:mod:`posekit.report.stats`,
 ``scipy.stats.bootstrap``), printed as ``12.3 ± 1.2 [11.0, 13.5] (n=3)``; data tables hold
@@ -47,7 +58,7 @@ from typing import Any
 from posekit.report.blocks import Block, BuiltReport
 from posekit.report.build import build_report, close_figures
 from posekit.report.colours import FAMILY_COLOURS, RULE_COLOURS, condition_colours
-from posekit.report.data import StudyData, load_study
+from posekit.report.data import StudyData, Video, load_study, video_file
 from posekit.report.formatting import mean_std
 from posekit.report.html import to_html
 from posekit.report.markdown import to_markdown
@@ -67,6 +78,8 @@ __all__ = [
     "RULE_COLOURS",
     "FAMILY_COLOURS",
     "StudyData",
+    "Video",
+    "video_file",
     "load_study",
     "Sections",
     "derive_sections",

@@ -1,9 +1,9 @@
 """The built report: its tables and figures by name, and its content as a list of blocks.
 
-A block is a notice, a heading, a paragraph, a list, a table or a figure;
-:mod:`posekit.report.markdown` and :mod:`posekit.report.html` render the same blocks. Tables
-and figures are numbered in the order they are added (:meth:`BuiltReport.number`), so a
-section a study lacks leaves no gap; each caption names the reference study's table or
+A block is a notice, a heading, a paragraph, a list, a table, a figure or a video;
+:mod:`posekit.report.markdown` and :mod:`posekit.report.html` render the same blocks. Tables,
+figures and videos are numbered in the order they are added (:meth:`BuiltReport.number`), so
+a section a study lacks leaves no gap; each caption names the reference study's table or
 figure it corresponds to (:func:`source`).
 """
 
@@ -33,10 +33,14 @@ NEW = "(new: not in the reference study)"
 class Block:
     """One piece of the report.
 
-    :param kind: ``notice``, ``heading``, ``text``, ``list``, ``table`` or ``figure``
-    :param text: the heading or paragraph; a table's or figure's caption (label first)
-    :param label: a table's or figure's number, ``Table 3`` or ``Figure 2``
+    :param kind: ``notice``, ``heading``, ``text``, ``list``, ``table``, ``figure`` or
+        ``video``
+    :param text: the heading or paragraph; a table's, figure's or video's caption (label
+        first)
+    :param label: a table's, figure's or video's number: ``Table 3``, ``Figure 2``, ``Video 1``
     :param items: a list block's entries
+    :param file: a video block's file name in the report (``video_....mp4``)
+    :param link: a video block's link text in the Markdown (label first)
     """
 
     kind: str
@@ -46,14 +50,21 @@ class Block:
     figure: str = ""  # a figure block's figure name
     label: str = ""
     items: list[str] = field(default_factory=list)
+    file: str = ""
+    link: str = ""
 
 
 @dataclass
 class BuiltReport:
-    """Every table and figure of a report by stable name, its blocks and its Markdown."""
+    """Every table, figure and video of a report by stable name, its blocks and its Markdown.
+
+    :param videos: the MP4 clips by file name (``video_....mp4``), as the render stage wrote
+        them; the report stage writes each beside ``report.md``, which links it
+    """
 
     tables: dict[str, pd.DataFrame] = field(default_factory=dict)
     figures: dict[str, Any] = field(default_factory=dict)  # matplotlib Figures
+    videos: dict[str, bytes] = field(default_factory=dict)
     markdown: str = ""
     blocks: list[Block] = field(default_factory=list)
     counts: dict[str, int] = field(default_factory=dict)
@@ -62,7 +73,7 @@ class BuiltReport:
         self.blocks.extend(blocks)
 
     def number(self, kind: str) -> str:
-        """The next label of ``kind`` (``Table`` or ``Figure``): ``Table 1``, ``Table 2``..."""
+        """The next label of ``kind`` (``Table``, ``Figure``, ``Video``): ``Table 1``..."""
         self.counts[kind] = self.counts.get(kind, 0) + 1
         return f"{kind} {self.counts[kind]}"
 
@@ -83,6 +94,20 @@ class BuiltReport:
         self.figures[name] = figure
         text = f"{label}: {caption} {source(reference)}"
         self.add(Block("figure", text, figure=name, label=label))
+        return label
+
+    def add_video(
+        self, file: str, data: bytes, title: str, caption: str, reference: str | None
+    ) -> str:
+        """Add the MP4 ``data`` as report file ``file`` with a numbered caption; returns its
+        label.
+
+        :param title: what the Markdown's link says after the label
+        """
+        label = self.number("Video")
+        self.videos[file] = data
+        text = f"{label}: {caption} {source(reference)}"
+        self.add(Block("video", text, file=file, label=label, link=f"{label}: {title}"))
         return label
 
 

@@ -1,9 +1,9 @@
 """Build the report: read the study, then its header and each of its sections in order.
 
-Each section adds its tables and figures to the :class:`BuiltReport` by stable name and
-appends its blocks; tables and figures are numbered as they are added, so the numbers run in
-order of appearance without gaps. :mod:`posekit.report.sections` says which sections the
-study has.
+Each section adds its tables, figures and videos to the :class:`BuiltReport` by stable name
+and appends its blocks; tables, figures and videos are numbered as they are added, so the
+numbers run in order of appearance without gaps. :mod:`posekit.report.sections` says which
+sections the study has; the videos (if the study has clips) come after the full matrices.
 """
 
 from __future__ import annotations
@@ -18,7 +18,14 @@ from posekit.report import prose
 from posekit.report.aggregate import KEY, MATRIX_METRICS, aggregate
 from posekit.report.blocks import BuiltReport, heading, items, notice, paragraph
 from posekit.report.colours import condition_colours
-from posekit.report.data import StudyData, episode_track, load_study, pick_cell, reference_track
+from posekit.report.data import (
+    StudyData,
+    Video,
+    episode_track,
+    load_study,
+    pick_cell,
+    reference_track,
+)
 from posekit.report.formatting import display
 from posekit.report.markdown import to_markdown
 from posekit.report.sections import ORDER, Mitigation, Sections, Trajectory, derive_sections
@@ -204,6 +211,39 @@ def _matrices(data: StudyData, built: BuiltReport, s: Sections) -> None:
     )
 
 
+def _video_row(v: Video) -> dict:
+    keep = ("label", "env", "group", "condition", "seed", "file", "status", "reason")
+    row: dict = {k: getattr(v, k) for k in keep}
+    row |= {k: v.clip.get(k) for k in ("frames", "width", "height", "fps", "every")}
+    row |= {"episode": v.episode, "eval_seed": v.eval_seed, "steps": v.steps, "fell": v.fell}
+    row |= {"seconds": v.seconds, "reference_steps": v.reference_steps}
+    return row | {"reference_fell": v.reference_fell, "render_key": v.key}
+
+
+def _videos(data: StudyData, built: BuiltReport, s: Sections) -> None:
+    """The clips, grouped by env; each MP4 read from its render artifact (``clip.mp4``)."""
+    videos = [v for v in data.videos if v.label in s.clips]
+    if not videos:
+        return
+    table = pd.DataFrame([_video_row(v) for v in videos])
+    built.tables["videos"] = table.astype(
+        {"seed": "int64", "episode": "int64", "eval_seed": "Int64", "steps": "Int64",
+         "frames": "Int64", "width": "Int64", "height": "Int64", "every": "Int64",
+         "fps": "float64", "seconds": "float64", "reference_steps": "Int64",
+         "fell": "boolean", "reference_fell": "boolean"}
+    )  # fmt: skip
+    built.add(heading(prose.VIDEOS), paragraph(prose.VIDEOS_TEXT))
+    for env in dict.fromkeys(v.env for v in videos):
+        built.add(heading(env, 3))
+        here = [v for v in videos if v.env == env]
+        for v in (v for v in here if v.status == "ok"):
+            clip = data.store.read_bytes("render", v.key, "clip.mp4")
+            built.add_video(v.file, clip, prose.video_title(v), prose.video_caption(v), None)
+        absent = [prose.video_not_rendered(v) for v in here if v.status != "ok"]
+        if absent:
+            built.add(paragraph(prose.VIDEOS_MISSING), items(absent))
+
+
 def _missing(data: StudyData, built: BuiltReport) -> None:
     built.add(heading(prose.MISSING))
     bad = data.cells[data.cells["status"] != "ok"]
@@ -262,6 +302,7 @@ def build_report(
     _header(data, built, sections, flow_run_url)
     for name in ORDER:
         _section(data, built, name, sections, colours)
+    _videos(data, built, sections)
     _missing(data, built)
     built.markdown = to_markdown(built)
     return built

@@ -1,6 +1,7 @@
 """What the report reads from the store, once: experts, references, sweeps, cells, the
-training nodes' learning curves, the experts' selection evaluations and every input's
-manifest (for the report's provenance).
+training nodes' learning curves, the experts' selection evaluations, the clips the study
+rendered (their manifests and the evaluated episode's states) and every input's manifest (for
+the report's provenance).
 
 Every read goes through the :class:`~posekit.store.ArtifactStore` API. A cell or an
 expert-side artifact the store lacks is kept with why: the failure the store recorded for it
@@ -12,7 +13,8 @@ an expert's ``selection.parquet``) is simply absent.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+import re
+from dataclasses import dataclass, field
 from datetime import UTC, datetime
 from typing import Any
 
@@ -31,6 +33,8 @@ __all__ = [
     "episode_track",
     "ALIGN_COLUMNS",
     "Provenance",
+    "Video",
+    "video_file",
 ]
 
 #: the alignment columns a cell row carries
@@ -54,6 +58,51 @@ class Provenance:
     inputs: int
 
 
+@dataclass(frozen=True)
+class Video:
+    """One clip of the study: the render node of a cell, what it shows and whether it exists.
+
+    :param label: the cell the clip is of (its first seed of its group, env and condition)
+    :param key: the render node's key (``render/{label}``)
+    :param file: the clip's file name in the report artifact (:func:`video_file`)
+    :param status: ``ok`` (the render artifact exists), ``failed`` or ``missing``
+    :param reason: why a clip that is not ``ok`` is absent
+    :param clip: the render manifest's summary: ``frames``, ``width``, ``height``, ``fps``
+        (the camera rate), ``every`` (one frame every ``every`` env steps)
+    :param episode: the evaluation episode drawn
+    :param eval_seed: that episode's reset seed, if the evaluation's manifest has it
+    :param steps: the policy's episode length in env steps (None: no evaluation states)
+    :param fell: whether the policy's episode ended by termination (None: unknown)
+    :param reference_steps: the reference's length in frames (None: no reference manifest)
+    :param reference_fell: whether the expert fell while recording the reference
+    """
+
+    label: str
+    env: str
+    group: str
+    condition: str
+    seed: int
+    key: str
+    file: str
+    status: str = "ok"
+    reason: str = ""
+    clip: dict[str, Any] = field(default_factory=dict)
+    episode: int = 0
+    eval_seed: int | None = None
+    steps: int | None = None
+    fell: bool | None = None
+    reference_steps: int | None = None
+    reference_fell: bool | None = None
+
+    @property
+    def seconds(self) -> float | None:
+        """The policy's episode length in simulated seconds (None: unknown)."""
+        fps, every = self.clip.get("fps"), self.clip.get("every")
+        if self.steps is None or not fps or not every:
+            return None
+        return self.steps / (float(fps) * int(every))  # one env step is 1 / (fps * every) s
+
+
 @dataclass
 class StudyData:
     """What the report reads from the store, once.
@@ -71,6 +120,8 @@ class StudyData:
     :param selection: the experts' selection evaluations (``env``, ``timesteps``,
         ``mean_return``, ``mean_length``, ``min_length``, ``selected``...), where they exist
     :param provenance: what the input manifests say (:class:`Provenance`)
+    :param videos: the study's clips (:class:`Video`), by env in the study's order, then in
+        the order of ``params.clips``; empty for a study without clips
     """
 
     params: ReportParams
@@ -85,6 +136,7 @@ class StudyData:
     expert_curves: pd.DataFrame
     selection: pd.DataFrame
     provenance: Provenance
+    videos: list[Video] = field(default_factory=list)
 
     @property
     def envs(self) -> list[str]:
@@ -271,6 +323,91 @@ def _instant(text: str) -> datetime:
     return when if when.tzinfo else when.replace(tzinfo=UTC)
 
 
+def _slug(text: str) -> str:
+    """``text`` as a file-name part: letters, digits and dots, the rest one ``-``."""
+    return re.sub(r"[^0-9A-Za-z.]+", "-", text).strip("-.") or "clip"
+
+
+def video_file(env: str, group: str, condition: str) -> str:
+    """The report's file name of the clip of ``env``'s ``condition`` in ``group``.
+
+    Example:
+        >>> video_file("Hopper-v5", "main", "dropout-zero p=0.3 + jitter sigma=0.05")
+        'video_Hopper-v5_main_dropout-zero-p-0.3-jitter-sigma-0.05.mp4'
+    """
+    return f"video_{_slug(env)}_{_slug(group)}_{_slug(condition)}.mp4"
+
+
+def _episode_end(
+    store: ArtifactStore, key: str | None, episode: int
+) -> tuple[int | None, bool | None, int | None]:
+    """Steps and termination of ``episode`` of evaluation ``key``, and its reset seed."""
+    manifest = None if key is None else store.manifest("evaluate", key)
+    if key is None or manifest is None:
+        return None, None, None
+    seeds = manifest.params.get("eval_seeds") or []
+    eval_seed = int(seeds[episode]) if episode < len(seeds) else None
+    if "states.parquet" not in manifest.files:
+        return None, None, eval_seed
+    states = store.read_table("evaluate", key, "states")
+    rows = states[states["episode"] == episode]
+    if rows.empty:
+        return None, None, eval_seed
+    return len(rows), bool(rows["terminated"].iloc[-1]), eval_seed
+
+
+def _load_videos(
+    params: ReportParams, inputs: dict[str, str], store: ArtifactStore, cells: pd.DataFrame
+) -> list[Video]:
+    """The clips of ``params.clips``, by env in the study's order, each with what it shows."""
+    entries = {c.label: c for c in params.cells}
+    chosen = [entries[label] for label in params.clips if label in entries]
+    envs = list(dict.fromkeys([e.env for e in params.experts] + [c.env for c in chosen]))
+    status = dict(zip(cells["label"], zip(cells["status"], cells["reason"])))
+    videos, files = [], set()
+    for env in envs:
+        for c in (c for c in chosen if c.env == env):
+            name = video_file(c.env, c.group, c.condition)
+            stem, n = name[: -len(".mp4")], 2
+            while name in files:  # two slugs alike: number the later ones
+                name, n = f"{stem}-{n}.mp4", n + 1
+            files.add(name)
+            key = inputs.get(f"render/{c.label}", "")
+            fields: dict[str, Any] = {
+                "label": c.label, "env": c.env, "group": c.group, "condition": c.condition,
+                "seed": c.seed, "key": key, "file": name,
+            }  # fmt: skip
+            manifest = store.manifest("render", key) if key else None
+            if manifest is None:
+                cell_status, cell_reason = status.get(c.label, ("missing", ""))
+                reason = _failure_text(store.failure("render", key)) if key else None
+                if reason is None and cell_status != "ok":
+                    reason = f"its cell is {cell_status}: {cell_reason}"
+                failed = reason is not None and "failed" in reason
+                videos.append(Video(
+                    **fields,
+                    status="failed" if failed else "missing",
+                    reason=reason or "no render artifact and no recorded failure (not run yet?)",
+                ))  # fmt: skip
+                continue
+            episode = int(manifest.params.get("episode", 0))
+            steps, fell, eval_seed = _episode_end(store, inputs.get(f"evaluate/{c.label}"), episode)
+            ref_key = inputs.get(f"reference/{c.env}")
+            ref = None if ref_key is None else store.manifest("reference", ref_key)
+            ref_summary = {} if ref is None else ref.summary
+            videos.append(Video(
+                **fields,
+                clip=dict(manifest.summary),
+                episode=episode,
+                eval_seed=eval_seed,
+                steps=steps,
+                fell=fell,
+                reference_steps=ref_summary.get("length"),
+                reference_fell=ref_summary.get("terminated"),
+            ))  # fmt: skip
+    return videos
+
+
 def load_study(params: ReportParams, inputs: dict[str, str], store: ArtifactStore) -> StudyData:
     """Read the report node's inputs from ``store``.
 
@@ -281,6 +418,7 @@ def load_study(params: ReportParams, inputs: dict[str, str], store: ArtifactStor
     experts, sweep, problems = _load_experts(params, inputs, store)
     cells, episodes = _load_cells(params, inputs, store)
     curves, expert_curves, selection = _load_curves(params, inputs, store)
+    videos = _load_videos(params, inputs, store, cells)
     return StudyData(
         params,
         inputs,
@@ -294,6 +432,7 @@ def load_study(params: ReportParams, inputs: dict[str, str], store: ArtifactStor
         expert_curves,
         selection,
         _provenance(inputs, store),
+        videos,
     )
 
 

@@ -1,4 +1,5 @@
-"""The report as one self-contained HTML page: figures embedded as base64 PNG data URIs."""
+"""The report as one self-contained HTML page: figures embedded as base64 PNG data URIs and
+videos as base64 MP4 data URIs (``<video controls muted loop playsinline>``)."""
 
 from __future__ import annotations
 
@@ -17,7 +18,7 @@ _CSS = (
     "body{font-family:sans-serif;max-width:1100px;margin:2em auto;line-height:1.4}"
     "table{border-collapse:collapse;margin:1em 0;font-size:0.9em}"
     "td,th{border:1px solid #ccc;padding:3px 8px;text-align:left}"
-    "th{background:#f2f2f2}figure{margin:1em 0}img{max-width:100%}"
+    "th{background:#f2f2f2}figure{margin:1em 0}img,video{max-width:100%}"
     "figcaption,.caption{font-style:italic;font-size:0.9em}"
     ".notice{border:2px solid #d62728;padding:0.5em 1em;font-weight:bold}"
 )
@@ -36,7 +37,7 @@ def to_html(built: BuiltReport, folder: Path | None = None) -> str:
     """The report as one HTML page that needs no other file.
 
     :param folder: where the figures were saved as ``{name}.png`` (embedded as saved);
-        figures not found there are rendered
+        figures not found there are rendered. Videos are embedded from ``built.videos``.
     """
     title = next((b.text for b in built.blocks if b.kind == "heading"), "posekit report")
     parts = [
@@ -63,6 +64,14 @@ def to_html(built: BuiltReport, folder: Path | None = None) -> str:
             parts.append(
                 f'<figure><img alt="{html.escape(b.figure)}" '
                 f'src="data:image/png;base64,{data}"><figcaption>'
+                f"{html.escape(b.text)}</figcaption></figure>"
+            )
+        elif b.kind == "video" and b.file in built.videos:
+            data = base64.b64encode(built.videos[b.file]).decode("ascii")
+            parts.append(
+                "<figure><video controls muted loop playsinline "
+                f'src="data:video/mp4;base64,{data}" title="{html.escape(b.file)}"></video>'
+                "<figcaption>"
                 f"{html.escape(b.text)}</figcaption></figure>"
             )
     parts.append("</body></html>")

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 from posekit.config import Statistics
 from posekit.params import ReportParams
-from posekit.report.data import Provenance, StudyData
+from posekit.report.data import Provenance, StudyData, Video
 from posekit.report.formatting import CURVE_LABELS, duration, family, setting, words
 from posekit.report.sections import Mitigation, Trajectory
 from posekit.report.stats import DDOF
@@ -34,6 +34,10 @@ __all__ = [
     "learning_caption",
     "matrix_caption",
     "all_complete",
+    "video_title",
+    "video_caption",
+    "video_outcome",
+    "video_not_rendered",
     "NOT_UNDER_PREFECT",
 ]
 
@@ -65,6 +69,15 @@ FIG4_CAPTION = (
 LEARNING = "Learning curves"
 MATRICES = "Full matrices"
 MATRICES_TEXT = "Every (group, condition) of each env, sorted by keypoint MSE (lower first)."
+VIDEOS = "Videos"
+VIDEOS_TEXT = (
+    "One clean evaluation episode per env, training condition and group (the group's first "
+    "training seed), re-rendered from the MuJoCo states the evaluation stored: the expert's "
+    "reference on the left, the policy on the right, filmed by a side camera that tracks the "
+    "body. The side that ends first holds its last frame, greyed, and says when it ended. The "
+    "HTML report embeds the clips; the Markdown links the MP4 files beside it."
+)
+VIDEOS_MISSING = "Not rendered:"
 MISSING = "Missing or failed cells"
 MISSING_ARTIFACTS = "missing expert-side artifacts and why"
 MISSING_CELLS = "cells that are missing or failed, and why"
@@ -264,6 +277,49 @@ def learning_caption(env: str, columns: list[str]) -> str:
 
 def matrix_caption(env: str) -> str:
     return f"full matrix of {env}: every (group, condition), sorted by keypoint MSE"
+
+
+def video_title(v: Video) -> str:
+    """What a clip's Markdown link says after its label."""
+    return f"{v.env}, {v.condition}, {v.group} group, seed {v.seed}"
+
+
+def video_outcome(v: Video) -> str:
+    """Whether the policy fell in the clip's episode, and when."""
+    if v.steps is None or v.fell is None:
+        return "whether the policy fell is not recorded (its evaluation kept no states)"
+    seconds = v.seconds
+    when = f"{v.steps} steps" + ("" if seconds is None else f", {seconds:.2f} s")
+    if v.fell:
+        return f"the policy fell after {when}"
+    end = ", with the reference" if v.steps == v.reference_steps else ""
+    return f"the policy did not fall (its episode ended after {when}{end})"
+
+
+def video_caption(v: Video) -> str:
+    """A clip's caption: env, condition, group, seeds, the outcome and the clip's format."""
+    which = "first" if v.episode == 0 else f"episode {v.episode} (from 0) of its"
+    eval_seed = "" if v.eval_seed is None else f" (reset seed {v.eval_seed})"
+    text = (
+        f"{v.env}, trained with {v.condition} ({v.group} group, seed {v.seed}): the expert's "
+        f"reference (left) beside the policy (right) in its {which} clean evaluation "
+        f"episode{eval_seed}; {video_outcome(v)}."
+    )
+    if v.reference_steps is not None:
+        fell = " (the expert fell while recording it)" if v.reference_fell else ""
+        text += f" The reference has {v.reference_steps} frames{fell}."
+    c = v.clip
+    if {"frames", "width", "height", "fps", "every"} <= set(c):
+        text += (
+            f" {c['frames']} frames of {c['width']}×{c['height']} pixels (two panels) at "
+            f"{float(c['fps']):.4g} fps, one every {c['every']} env steps."
+        )
+    return text
+
+
+def video_not_rendered(v: Video) -> str:
+    """A planned clip the store lacks, and why."""
+    return f"{v.env}, {v.condition} ({v.group} group, seed {v.seed}): {v.reason}"
 
 
 def all_complete(cells: int) -> str:

@@ -8,7 +8,9 @@ show: the mitigation table if the study has cells of its group, env and conditio
 differences between conditions if it has cells of both conditions of a difference in one env
 and group; the per-condition table and figures if it has cells outside the excluded groups; a
 trajectory figure if its env has cells of each of its conditions; learning curves and a full
-matrix per env with cells. A section the study lacks is left out, not replaced by a note.
+matrix per env with cells; the videos if the study rendered clips (``videos.enabled``: one
+per group, env and condition), after the full matrices. A section the study lacks is left
+out, not replaced by a note.
 Whether the cells are complete is another matter: that comes from the store, and a section
 says what it lacks.
 
@@ -111,6 +113,7 @@ class Sections:
     :param curves: the learning-curve columns drawn, one panel each
     :param statistics: how intervals are made
     :param notice: the warning the report opens with, if any
+    :param clips: the labels of the cells with a clip (the Videos section, if any)
     """
 
     envs: tuple[str, ...]
@@ -123,6 +126,7 @@ class Sections:
     curves: tuple[str, ...] = ()
     statistics: Statistics = Statistics()
     notice: str | None = None
+    clips: tuple[str, ...] = ()
 
     def following(self, section: str) -> tuple[Trajectory, ...]:
         """The trajectory figures placed after ``section`` (one of :data:`ORDER`)."""
@@ -251,4 +255,5 @@ def derive_sections(params: ReportParams, config: ReportConfig | None = None) ->
         curves=tuple(config.learning_curves),
         statistics=config.statistics,
         notice=config.notice,
+        clips=tuple(c for c in getattr(params, "clips", ()) if c in {p.label for p in planned}),
     )
