@@ -75,9 +75,13 @@ def alignment_metrics(clean: np.ndarray, corrupted: np.ndarray) -> dict[str, flo
 
 
 def alignment(
-    rollout: Rollout, reference: Reference, corruption: Corruption, seed: int,
-    alpha: float = DEFAULT_ALPHA, weights: Any = None,
-) -> dict[str, float]:  # fmt: skip
+    rollout: Rollout,
+    reference: Reference,
+    corruption: Corruption,
+    seed: int,
+    alpha: float = DEFAULT_ALPHA,
+    weights: Any = None,
+) -> dict[str, float]:
     """:func:`alignment_metrics` of :func:`matched_rewards`."""
     return alignment_metrics(*matched_rewards(rollout, reference, corruption, seed, alpha, weights))
 
@@ -102,6 +106,13 @@ def dropout_sweep(
             corruption = Dropout(float(p), rule)
             for seed in seeds:
                 metrics = alignment(rollout, reference, corruption, int(seed), alpha, weights)
-                rows.append({"env": rollout.env_id, "rule": rule, "p": float(p),
-                             "seed": int(seed), **metrics})  # fmt: skip
+                rows.append(
+                    {
+                        "env": rollout.env_id,
+                        "rule": rule,
+                        "p": float(p),
+                        "seed": int(seed),
+                        **metrics,
+                    }
+                )
     return pd.DataFrame(rows)

@@ -87,9 +87,9 @@ def check_expert_files(path: Path, env_id: str, vecnormalize: Path | None = None
     (if given) holds statistics of that shape; imports neither torch nor stable-baselines3."""
     check_sb3_zip(path)
     keypoint_spec(env_id)
-    expected = gym.make(env_id).observation_space.shape
+    expected = _observation_shape(env_id)
     shape = _zip_observation_shape(path)
-    if shape is not None and shape != tuple(expected):
+    if shape is not None and shape != expected:
         raise PosekitError(
             f"expert {str(path)!r} observes shape {list(shape)}, but {env_id} observes {expected}"
         )
@@ -104,16 +104,24 @@ def check_expert_files(path: Path, env_id: str, vecnormalize: Path | None = None
         check_vecnormalize(stats, env_id)
 
 
+def _observation_shape(env_id: str) -> tuple[int, ...]:
+    """The shape of ``env_id``'s observations (every env posekit knows has a ``Box`` space)."""
+    shape = gym.make(env_id).observation_space.shape
+    if shape is None:
+        raise PosekitError(f"{env_id}'s observation space has no shape")
+    return shape
+
+
 def check_vecnormalize(stats: Any, env_id: str) -> None:
     """Raise unless ``stats`` is VecNormalize statistics for ``env_id``'s observations."""
-    shape = gym.make(env_id).observation_space.shape
+    shape = _observation_shape(env_id)
     rms = getattr(stats, "obs_rms", None)
     if rms is None or not hasattr(rms, "mean"):
         raise PosekitError("the VecNormalize file holds no observation statistics (obs_rms)")
-    if tuple(rms.mean.shape) != tuple(shape):
+    if tuple(rms.mean.shape) != shape:
         raise PosekitError(
             f"VecNormalize statistics are for observations of shape {tuple(rms.mean.shape)}, "
-            f"but {env_id} observes {tuple(shape)}"
+            f"but {env_id} observes {shape}"
         )
 
 
@@ -124,8 +132,8 @@ def load_sb3_expert(path: Path, env_id: str, vecnormalize: Path | None = None) -
     check_sb3_zip(path)
     keypoint_spec(env_id)
     model = PPO.load(str(path), device="cpu")
-    expected = gym.make(env_id).observation_space.shape
-    if tuple(model.observation_space.shape) != tuple(expected):
+    expected = _observation_shape(env_id)
+    if model.observation_space.shape != expected:
         raise PosekitError(
             f"expert {str(path)!r} observes shape {model.observation_space.shape}, "
             f"but {env_id} observes {expected}"

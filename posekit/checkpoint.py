@@ -36,14 +36,18 @@ import random
 import re
 import zlib
 from collections import deque
+from collections.abc import Mapping
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any, cast
 
 import gymnasium as gym
 import numpy as np
 import torch
 
 from posekit.errors import PosekitError
+
+if TYPE_CHECKING:
+    from gymnasium.envs.mujoco.mujoco_env import MujocoEnv
 
 __all__ = [
     "FORMAT",
@@ -157,20 +161,21 @@ def drop_partial(folder: Path) -> list[Path]:
 
 
 # -- generators --------------------------------------------------------------------------
-def _rng_state(rng: np.random.Generator | None) -> dict | None:
+def _rng_state(rng: np.random.Generator | None) -> Mapping[str, Any] | None:
     return None if rng is None else rng.bit_generator.state
 
 
-def _set_rng_state(rng: np.random.Generator, state: dict) -> None:
+def _set_rng_state(rng: np.random.Generator, state: Mapping[str, Any]) -> None:
     rng.bit_generator.state = state
 
 
-def _space_state(space: gym.Space) -> dict | None:
+def _space_state(space: gym.Space) -> Mapping[str, Any] | None:
     return _rng_state(getattr(space, "_np_random", None))
 
 
-def _set_space_state(space: gym.Space, state: dict | None) -> None:
+def _set_space_state(space: gym.Space, state: Mapping[str, Any] | None) -> None:
     if state is None:
+        # gymnasium types it a Generator, but None is an unseeded space's (seeded on first use)
         space._np_random = None  # type: ignore[assignment]
     else:
         _set_rng_state(space.np_random, state)
@@ -194,9 +199,15 @@ def set_global_rng_state(state: dict[str, Any]) -> None:
 _WRAPPER_FIELDS: dict[type, tuple[str, ...]] = {
     gym.wrappers.TimeLimit: ("_elapsed_steps",),
     gym.wrappers.OrderEnforcing: ("_has_reset",),
-    gym.wrappers.PassiveEnvChecker: ("checked_reset", "checked_step", "checked_render",
-                                     "close_called", "checked_data_reuse", "_previous_data"),
-}  # fmt: skip
+    gym.wrappers.PassiveEnvChecker: (
+        "checked_reset",
+        "checked_step",
+        "checked_render",
+        "close_called",
+        "checked_data_reuse",
+        "_previous_data",
+    ),
+}
 
 
 def _layers(env: gym.Env) -> list[gym.Env]:
@@ -212,6 +223,7 @@ def _layer_state(layer: gym.Env) -> dict[str, Any]:
         return {name: copy.deepcopy(getattr(layer, name)) for name in fields}
     if isinstance(layer, gym.Wrapper):
         if callable(getattr(type(layer), "get_state", None)):
+            # a wrapper of posekit's (PoseRewardWrapper): its own get_state, checked just above
             return layer.get_state()  # type: ignore[attr-defined]
         raise PosekitError(
             f"cannot checkpoint wrapper {type(layer).__name__} exactly: give it get_state() "
@@ -235,27 +247,30 @@ def _base_state(env: gym.Env) -> dict[str, Any]:
         # mass that the previous step computed); the pickle holds the model too, hence zlib
         "mjdata": zlib.compress(pickle.dumps(data), 1),
         # solver diagnostics, which MjData's pickle leaves out (they never feed the physics)
-        "diagnostics": {name: np.array(getattr(data, name))
-                        for name in ("solver_niter", "solver_nnz", "solver_fwdinv")},
-        "np_random": _rng_state(env._np_random),  # type: ignore[attr-defined]
+        "diagnostics": {
+            name: np.array(getattr(data, name))
+            for name in ("solver_niter", "solver_nnz", "solver_fwdinv")
+        },
+        "np_random": _rng_state(env._np_random),
         "np_random_seed": getattr(env, "_np_random_seed", None),
         "action_space": _space_state(env.action_space),
         "observation_space": _space_state(env.observation_space),
-    }  # fmt: skip
+    }
 
 
 def _set_base_state(env: gym.Env, state: dict[str, Any]) -> None:
     import mujoco
 
+    base = cast("MujocoEnv", env)  # _base_state checked that it is one
     saved = pickle.loads(zlib.decompress(state["mjdata"]))
-    mujoco.mj_copyData(env.data, env.model, saved)  # type: ignore[attr-defined]
+    mujoco.mj_copyData(base.data, base.model, saved)
     for name, value in state["diagnostics"].items():
-        getattr(env.data, name)[...] = value  # type: ignore[attr-defined]
+        getattr(base.data, name)[...] = value
     if state["np_random"] is None:
-        env._np_random = None  # type: ignore[attr-defined]
+        env._np_random = None
     else:
         _set_rng_state(env.np_random, state["np_random"])
-    env._np_random_seed = state["np_random_seed"]  # type: ignore[attr-defined]
+    env._np_random_seed = state["np_random_seed"]
     _set_space_state(env.action_space, state["action_space"])
     _set_space_state(env.observation_space, state["observation_space"])
 
@@ -279,7 +294,7 @@ def set_env_state(env: gym.Env, state: list[dict[str, Any]]) -> None:
             for name in fields:
                 setattr(layer, name, copy.deepcopy(saved[name]))
         else:
-            layer.set_state(saved)  # type: ignore[attr-defined]
+            layer.set_state(saved)
 
 
 # -- SB3 vector envs ---------------------------------------------------------------------
@@ -293,27 +308,40 @@ def vec_env_state(venv: Any) -> list[dict[str, Any]]:
     layers: list[dict[str, Any]] = []
     while True:
         if isinstance(venv, VecNormalize):
-            layers.append({
-                "type": "VecNormalize", "obs_rms": copy.deepcopy(venv.obs_rms),
-                "ret_rms": copy.deepcopy(venv.ret_rms), "returns": venv.returns.copy(),
-                "old_obs": copy.deepcopy(venv.old_obs),
-                "old_reward": copy.deepcopy(venv.old_reward), "training": venv.training,
-            })  # fmt: skip
+            layers.append(
+                {
+                    "type": "VecNormalize",
+                    "obs_rms": copy.deepcopy(venv.obs_rms),
+                    "ret_rms": copy.deepcopy(venv.ret_rms),
+                    "returns": venv.returns.copy(),
+                    "old_obs": copy.deepcopy(venv.old_obs),
+                    "old_reward": copy.deepcopy(venv.old_reward),
+                    "training": venv.training,
+                }
+            )
         elif isinstance(venv, VecMonitor):
-            layers.append({
-                "type": "VecMonitor", "episode_returns": venv.episode_returns.copy(),
-                "episode_lengths": venv.episode_lengths.copy(),
-                "episode_count": venv.episode_count,
-            })  # fmt: skip
+            layers.append(
+                {
+                    "type": "VecMonitor",
+                    "episode_returns": venv.episode_returns.copy(),
+                    "episode_lengths": venv.episode_lengths.copy(),
+                    "episode_count": venv.episode_count,
+                }
+            )
         elif isinstance(venv, DummyVecEnv):
-            layers.append({
-                "type": "DummyVecEnv", "buf_obs": copy.deepcopy(venv.buf_obs),
-                "buf_dones": venv.buf_dones.copy(), "buf_rews": venv.buf_rews.copy(),
-                "buf_infos": copy.deepcopy(venv.buf_infos),
-                "reset_infos": copy.deepcopy(venv.reset_infos),
-                "seeds": list(venv._seeds), "options": copy.deepcopy(venv._options),
-                "envs": [env_state(env) for env in venv.envs],
-            })  # fmt: skip
+            layers.append(
+                {
+                    "type": "DummyVecEnv",
+                    "buf_obs": copy.deepcopy(venv.buf_obs),
+                    "buf_dones": venv.buf_dones.copy(),
+                    "buf_rews": venv.buf_rews.copy(),
+                    "buf_infos": copy.deepcopy(venv.buf_infos),
+                    "reset_infos": copy.deepcopy(venv.reset_infos),
+                    "seeds": list(venv._seeds),
+                    "options": copy.deepcopy(venv._options),
+                    "envs": [env_state(env) for env in venv.envs],
+                }
+            )
             return layers
         else:
             raise PosekitError(f"cannot checkpoint vector env {type(venv).__name__} exactly")
@@ -373,12 +401,13 @@ def model_state(model: Any) -> dict[str, Any]:
         "last_episode_starts": copy.deepcopy(model._last_episode_starts),
         "last_original_obs": copy.deepcopy(model._last_original_obs),
         "ep_info_buffer": None if model.ep_info_buffer is None else list(model.ep_info_buffer),
-        "ep_success_buffer": (None if model.ep_success_buffer is None
-                              else list(model.ep_success_buffer)),
+        "ep_success_buffer": (
+            None if model.ep_success_buffer is None else list(model.ep_success_buffer)
+        ),
         "stats_window_size": model._stats_window_size,
         "action_space": _space_state(model.action_space),
         "observation_space": _space_state(model.observation_space),
-    }  # fmt: skip
+    }
 
 
 def set_model_state(model: Any, state: dict[str, Any]) -> None:
@@ -395,9 +424,15 @@ def set_model_state(model: Any, state: dict[str, Any]) -> None:
     model._last_episode_starts = copy.deepcopy(state["last_episode_starts"])
     model._last_original_obs = copy.deepcopy(state["last_original_obs"])
     window = state["stats_window_size"]
-    model.ep_info_buffer = None if state["ep_info_buffer"] is None else deque(
-        copy.deepcopy(state["ep_info_buffer"]), maxlen=window)  # fmt: skip
-    model.ep_success_buffer = None if state["ep_success_buffer"] is None else deque(
-        copy.deepcopy(state["ep_success_buffer"]), maxlen=window)  # fmt: skip
+    model.ep_info_buffer = (
+        None
+        if state["ep_info_buffer"] is None
+        else deque(copy.deepcopy(state["ep_info_buffer"]), maxlen=window)
+    )
+    model.ep_success_buffer = (
+        None
+        if state["ep_success_buffer"] is None
+        else deque(copy.deepcopy(state["ep_success_buffer"]), maxlen=window)
+    )
     _set_space_state(model.action_space, state["action_space"])
     _set_space_state(model.observation_space, state["observation_space"])

@@ -20,7 +20,7 @@ posekit code never spells.
 
 Example:
     >>> from posekit.codeversion import reach
-    >>> covered = reach("posekit.reward", "pose_reward")
+    >>> covered = reach("posekit.evaluation", "episode_metrics")
     >>> ("posekit.reward", "pose_error") in covered.definitions
     True
     >>> ("posekit.reward", "DEFAULT_ALPHA") in covered.definitions
@@ -35,6 +35,7 @@ from collections.abc import Iterable, Iterator
 from dataclasses import dataclass, field
 from functools import lru_cache
 from pathlib import Path
+from typing import TypeGuard, TypeVar
 
 __all__ = ["Covered", "code_version", "reach", "SCHEME"]
 
@@ -70,7 +71,10 @@ class _Module:
     other: list[ast.stmt] = field(default_factory=list)
 
 
-def _strip_docstrings(tree: ast.AST) -> ast.AST:
+_Tree = TypeVar("_Tree", bound=ast.AST)
+
+
+def _strip_docstrings(tree: _Tree) -> _Tree:
     for node in ast.walk(tree):
         if isinstance(node, ast.Module | ast.ClassDef | ast.FunctionDef | ast.AsyncFunctionDef):
             body = node.body
@@ -149,7 +153,7 @@ class Package:
                 parts = parts[:-1]
             module = _Module(".".join(parts), is_package)
             tree = _strip_docstrings(ast.parse(path.read_text(encoding="utf-8"), str(path)))
-            _index_body(module, tree.body)  # type: ignore[attr-defined]
+            _index_body(module, tree.body)
             self.modules[module.name] = module
 
     def resolve(self, module: str, name: str, depth: int = 0) -> tuple[str, ...] | None:
@@ -238,7 +242,7 @@ class _Walker(ast.NodeVisitor):
         self.local_imports.append(node)
 
 
-def _is_method(stmt: ast.stmt) -> bool:
+def _is_method(stmt: ast.stmt) -> TypeGuard[ast.FunctionDef | ast.AsyncFunctionDef]:
     return isinstance(stmt, ast.FunctionDef | ast.AsyncFunctionDef)
 
 
@@ -311,9 +315,9 @@ class _Reach:
     def add_methods(self, module: str, name: str) -> None:
         stmt, included = self.by_name[(module, name)], self.covered.methods[(module, name)]
         for method in stmt.body:
-            if not _is_method(method) or method.name in included:  # type: ignore[attr-defined]
+            if not _is_method(method) or method.name in included:
                 continue
-            mname = method.name  # type: ignore[attr-defined]
+            mname = method.name
             if (mname.startswith("__") and mname.endswith("__")) or mname in self.attributes:
                 included.add(mname)
                 self.enqueue(module, f"{module}:{name}.{mname}", method)

@@ -7,7 +7,8 @@ Across seeds a condition reports the mean and std of each seed's mean over its e
 
 from __future__ import annotations
 
-from typing import Any
+from collections.abc import Sequence
+from typing import Any, cast
 
 import pandas as pd
 
@@ -42,7 +43,9 @@ def episode_metrics(
     return pd.DataFrame(rows)
 
 
-def summarize(per_seed: pd.DataFrame, by: list[str], metrics=METRICS) -> pd.DataFrame:
+def summarize(
+    per_seed: pd.DataFrame, by: list[str], metrics: Sequence[str] = METRICS
+) -> pd.DataFrame:
     """Mean and std over seeds of each seed's mean over its episodes.
 
     :param per_seed: episode rows with a ``seed`` column and the ``by`` columns
@@ -51,6 +54,7 @@ def summarize(per_seed: pd.DataFrame, by: list[str], metrics=METRICS) -> pd.Data
     seed_means = per_seed.groupby([*by, "seed"], sort=True)[list(metrics)].mean().reset_index()
     grouped = seed_means.groupby(by, sort=True)
     out = grouped[list(metrics)].agg(["mean", "std"])
-    out.columns = [f"{m}_{s}" for m, s in out.columns]
+    # agg with a list of functions makes (metric, statistic) columns
+    out.columns = [f"{m}_{s}" for m, s in cast(pd.MultiIndex, out.columns)]
     out["n_seeds"] = grouped.size()
     return out.reset_index()

@@ -18,13 +18,18 @@ Example:
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING, cast
 
 import gymnasium as gym
 import numpy as np
 
 from posekit.errors import PosekitError
 
-__all__ = ["KeypointSpec", "KeypointExtractor", "keypoint_spec", "known_envs", "XZ"]
+if TYPE_CHECKING:
+    from gymnasium.envs.mujoco.mujoco_env import MujocoEnv
+    from mujoco import MjData
+
+__all__ = ["KeypointSpec", "KeypointExtractor", "keypoint_spec", "known_envs", "mujoco_env", "XZ"]
 
 #: Columns of ``data.xpos`` kept as keypoint coordinates: x (horizontal) and z (height).
 XZ = (0, 2)
@@ -74,11 +79,17 @@ _WALKER = ("torso", "thigh", "leg", "foot", "thigh_left", "leg_left", "foot_left
 _HOPPER = ("torso", "thigh", "leg", "foot")
 _HUMANOID_ARMS = ("right_upper_arm", "right_lower_arm", "left_upper_arm", "left_lower_arm")
 _HUMANOID = (
-    "torso", "lwaist", "pelvis",
-    "right_thigh", "right_shin", "right_foot",
-    "left_thigh", "left_shin", "left_foot",
+    "torso",
+    "lwaist",
+    "pelvis",
+    "right_thigh",
+    "right_shin",
+    "right_foot",
+    "left_thigh",
+    "left_shin",
+    "left_foot",
     *_HUMANOID_ARMS,
-)  # fmt: skip
+)
 
 _SPECS: dict[str, KeypointSpec] = {
     spec.env_id: spec
@@ -109,6 +120,15 @@ def keypoint_spec(env_id: str) -> KeypointSpec:
         ) from None
 
 
+def mujoco_env(env: gym.Env) -> MujocoEnv:
+    """``env.unwrapped``, typed as the gymnasium MuJoCo env it is (``model``, ``data``, ``dt``).
+
+    Only a cast: nothing is checked at run time (gymnasium types ``unwrapped`` as a plain
+    ``Env``, whose attributes do not include the simulation's).
+    """
+    return cast("MujocoEnv", env.unwrapped)
+
+
 class KeypointExtractor:
     """Reads the keypoints of a live MuJoCo env, with body names resolved once.
 
@@ -118,7 +138,7 @@ class KeypointExtractor:
     """
 
     def __init__(self, env: gym.Env, spec: KeypointSpec | None = None) -> None:
-        base = env.unwrapped
+        base = mujoco_env(env)
         if spec is None:
             env_id = base.spec.id if base.spec is not None else type(base).__name__
             spec = keypoint_spec(env_id)
@@ -140,9 +160,9 @@ class KeypointExtractor:
 
     def __call__(self, env: gym.Env) -> np.ndarray:
         """Root-relative x-z keypoints of the env's current state, shape ``(K, 2)``."""
-        return self.read(env.unwrapped.data)
+        return self.read(mujoco_env(env).data)
 
-    def read(self, data) -> np.ndarray:
+    def read(self, data: MjData) -> np.ndarray:
         """Keypoints from a MuJoCo ``MjData`` directly."""
         return self.from_xpos(data.xpos)
 

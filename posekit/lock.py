@@ -33,9 +33,12 @@ import threading
 import time
 import uuid
 from collections.abc import Callable
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from posekit.errors import PosekitError
+
+if TYPE_CHECKING:
+    from fsspec import AbstractFileSystem
 
 __all__ = ["LeaseLock", "LockTimeout", "LeaseLost", "DEFAULT_LEASE"]
 
@@ -63,7 +66,7 @@ class LeaseLock:
 
     def __init__(
         self,
-        fs,
+        fs: AbstractFileSystem,
         path: str,
         lease: float = DEFAULT_LEASE,
         poll: float | None = None,
@@ -245,5 +248,5 @@ class LeaseLock:
         self.acquire()
         return self
 
-    def __exit__(self, *exc) -> None:
+    def __exit__(self, *exc: object) -> None:
         self.release()

@@ -10,7 +10,8 @@ __all__ = ["Policy", "NormalizedPolicy", "ActionReplay"]
 
 
 class Policy(Protocol):
-    def predict(self, observation: np.ndarray, deterministic: bool = ...) -> tuple[Any, Any]: ...
+    # deterministic is keyword-only: SB3's own predict has ``state`` second
+    def predict(self, observation: np.ndarray, *, deterministic: bool = ...) -> tuple[Any, Any]: ...
 
 
 class NormalizedPolicy:
@@ -29,7 +30,7 @@ class NormalizedPolicy:
     def from_vecnormalize(cls, policy: Policy, vecnormalize: Any) -> NormalizedPolicy:
         return cls(policy, vecnormalize.obs_rms, vecnormalize.clip_obs, vecnormalize.epsilon)
 
-    def predict(self, observation: np.ndarray, deterministic: bool = True):
+    def predict(self, observation: np.ndarray, deterministic: bool = True) -> tuple[Any, Any]:
         obs = (observation - self.obs_rms.mean) / np.sqrt(self.obs_rms.var + self.epsilon)
         obs = np.clip(obs, -self.clip_obs, self.clip_obs).astype(np.float32)
         return self.policy.predict(obs, deterministic=deterministic)
@@ -44,7 +45,7 @@ class ActionReplay:
     def __init__(self, actions: np.ndarray) -> None:
         self.actions, self.t = np.asarray(actions), 0
 
-    def predict(self, observation: np.ndarray, deterministic: bool = True):
+    def predict(self, observation: np.ndarray, deterministic: bool = True) -> tuple[Any, None]:
         action = self.actions[min(self.t, len(self.actions) - 1)]
         self.t += 1
         return action, None

@@ -26,7 +26,7 @@ import numpy as np
 import pandas as pd
 
 from posekit.errors import PosekitError
-from posekit.keypoints import KeypointExtractor, keypoint_spec
+from posekit.keypoints import KeypointExtractor, keypoint_spec, mujoco_env
 from posekit.policy import Policy
 
 __all__ = ["Reference", "collect_reference"]
@@ -82,7 +82,8 @@ class Reference:
         columns: dict[str, np.ndarray] = {
             "frame": np.arange(self.length),
             "env_reward": self.env_reward,
-            "terminated": np.arange(self.length) == self.length - 1 if self.terminated
+            "terminated": np.arange(self.length) == self.length - 1
+            if self.terminated
             else np.zeros(self.length, dtype=bool),
         }
         for prefix, array in (("action", self.actions), ("qpos", self.qpos), ("qvel", self.qvel)):
@@ -129,9 +130,11 @@ def collect_reference(env: gym.Env, policy: Policy, seed: int, length: int = 100
     if length < 1:
         raise PosekitError(f"reference length must be >= 1, got {length}")
     extract = KeypointExtractor(env)
-    base = env.unwrapped
+    base = mujoco_env(env)
     obs, _ = env.reset(seed=seed)
-    frames: dict[str, list[np.ndarray]] = {k: [] for k in ("kp", "a", "qpos", "qvel", "r")}
+    frames: dict[str, list[np.ndarray | np.float64]] = {
+        k: [] for k in ("kp", "a", "qpos", "qvel", "r")
+    }
     terminated = False
     for _ in range(length):
         action, _ = policy.predict(obs, deterministic=True)

@@ -80,7 +80,7 @@ import numpy as np
 from PIL import Image, ImageDraw, ImageFont
 
 from posekit.errors import PosekitError
-from posekit.keypoints import keypoint_spec
+from posekit.keypoints import keypoint_spec, mujoco_env
 from posekit.policy import Policy
 from posekit.reference import Reference
 
@@ -479,7 +479,7 @@ class StateRenderer:
         self._con: mujoco.MjrContext | None = None
         if model is None:
             env = gym.make(env_id)
-            model = env.unwrapped.model
+            model = mujoco_env(env).model
             env.close()
         self.model = model
         self.data = mujoco.MjData(model)
@@ -551,12 +551,18 @@ class StateRenderer:
         self.set_state(qpos, qvel)
         self.camera.lookat[:] = self.lookat()
         mujoco.mjv_updateScene(
-            self.model, self.data, self.option, None, self.camera,
-            mujoco.mjtCatBit.mjCAT_ALL.value, self.scene,
-        )  # fmt: skip
+            self.model,
+            self.data,
+            self.option,
+            None,
+            self.camera,
+            mujoco.mjtCatBit.mjCAT_ALL.value,
+            self.scene,
+        )
         if markers is not None:
-            self._add_markers(np.asarray(markers, dtype=float).reshape(-1, 3), marker_radius,
-                              marker_rgba)  # fmt: skip
+            self._add_markers(
+                np.asarray(markers, dtype=float).reshape(-1, 3), marker_radius, marker_rgba
+            )
         self._gl.make_current()
         mujoco.mjr_render(self._rect, self.scene, self._con)
         mujoco.mjr_readPixels(self._pixels, None, self._rect, self._con)
@@ -574,9 +580,13 @@ class StateRenderer:
         for point in points:
             geom = self.scene.geoms[self.scene.ngeom]
             mujoco.mjv_initGeom(
-                geom, mujoco.mjtGeom.mjGEOM_SPHERE.value, np.array([radius, 0.0, 0.0]),
-                point, np.eye(3).ravel(), np.asarray(rgba, dtype=np.float32),
-            )  # fmt: skip
+                geom,
+                mujoco.mjtGeom.mjGEOM_SPHERE.value,
+                np.array([radius, 0.0, 0.0]),
+                point,
+                np.eye(3).ravel(),
+                np.asarray(rgba, dtype=np.float32),
+            )
             geom.emission = 1.0
             geom.shininess = 0.0
             geom.specular = 0.0
@@ -678,7 +688,7 @@ def env_dt(env_id: str) -> float:
     """Seconds of simulated time per env step (``frame_skip * timestep``)."""
     keypoint_spec(env_id)
     env = gym.make(env_id)
-    dt = float(env.unwrapped.dt)
+    dt = float(mujoco_env(env).dt)
     env.close()
     return dt
 
@@ -775,13 +785,14 @@ def side_by_side(
                     raise PosekitError(f"the {labels[i]!r} clip has no frames")
                 else:
                     caption = end_captions[i] or f"ended at frame {counts[i] - 1}"
-                    held[i] = _text(_text(_greyed(_rgb(last[i])), labels[i], "top"), caption,
-                                    "bottom")  # fmt: skip
+                    held[i] = _text(
+                        _text(_greyed(_rgb(last[i])), labels[i], "top"), caption, "bottom"
+                    )
         if held[0] is not None and held[1] is not None:
             return
         panels = [
-            held[i] if held[i] is not None else _text(_rgb(last[i]), labels[i], "top")
-            for i in range(2)
+            panel if panel is not None else _text(_rgb(last[i]), labels[i], "top")
+            for i, panel in enumerate(held)
         ]
         if panels[0].shape[0] != panels[1].shape[0]:
             raise PosekitError(
@@ -804,12 +815,24 @@ def _rgb(frame: np.ndarray | None) -> np.ndarray:
 #: the machine's core count), constant quality, BT.709 tagged, moov atom first (plays while
 #: loading), and no version strings or dates in the container (bit-exact muxing)
 ENCODER: tuple[str, ...] = (
-    "-preset", "medium", "-crf", "23", "-threads", "1",
-    "-vf", "scale=out_color_matrix=bt709:out_range=tv:flags=bicubic,"
+    "-preset",
+    "medium",
+    "-crf",
+    "23",
+    "-threads",
+    "1",
+    "-vf",
+    "scale=out_color_matrix=bt709:out_range=tv:flags=bicubic,"
     "setparams=color_primaries=bt709:color_trc=bt709:colorspace=bt709:range=tv",
-    "-movflags", "+faststart", "-fflags", "+bitexact", "-flags:v", "+bitexact",
-    "-map_metadata", "-1",
-)  # fmt: skip
+    "-movflags",
+    "+faststart",
+    "-fflags",
+    "+bitexact",
+    "-flags:v",
+    "+bitexact",
+    "-map_metadata",
+    "-1",
+)
 
 
 def write_mp4(frames: Iterable[np.ndarray], path: str | os.PathLike[str], fps: float) -> int:
@@ -827,10 +850,17 @@ def write_mp4(frames: Iterable[np.ndarray], path: str | os.PathLike[str], fps: f
     count = 0
     size: tuple[int, ...] | None = None
     writer = imageio.get_writer(
-        str(path), format="FFMPEG", mode="I", fps=float(fps), codec="libx264",
-        pixelformat="yuv420p", quality=None, macro_block_size=1, ffmpeg_log_level="error",
+        str(path),
+        format="FFMPEG",
+        mode="I",
+        fps=float(fps),
+        codec="libx264",
+        pixelformat="yuv420p",
+        quality=None,
+        macro_block_size=1,
+        ffmpeg_log_level="error",
         output_params=list(ENCODER),
-    )  # fmt: skip
+    )
     try:
         for frame in frames:
             frame = _rgb(np.asarray(frame))
@@ -885,7 +915,7 @@ def episode_states(
     env = PoseRewardWrapper(
         make_env(), reference, terminate_on_reference_end=terminate_on_reference_end
     )
-    base = env.unwrapped
+    base = mujoco_env(env)
     qpos, qvel, keypoints = [], [], []
     obs, _ = env.reset(seed=int(seed))
     done, terminated = False, False
@@ -940,8 +970,12 @@ def write_comparison(
     after N steps``)."""
     every = frame_stride(env_id, fps)
     options: dict[str, Any] = {
-        "width": width, "height": height, "camera": camera, "every": every, "shadows": shadows,
-    }  # fmt: skip
+        "width": width,
+        "height": height,
+        "camera": camera,
+        "every": every,
+        "shadows": shadows,
+    }
     left = render_states(env_id, reference.qpos, reference.qvel, **options)
     right = render_states(env_id, policy.qpos, policy.qvel, **options)
     try:

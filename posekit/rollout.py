@@ -16,7 +16,7 @@ import numpy as np
 import pandas as pd
 
 from posekit.errors import PosekitError
-from posekit.keypoints import keypoint_spec
+from posekit.keypoints import keypoint_spec, mujoco_env
 from posekit.policy import Policy
 from posekit.reference import Reference
 from posekit.wrappers import PoseRewardWrapper
@@ -130,7 +130,7 @@ def rollout(
     env = PoseRewardWrapper(
         make_env(), reference, terminate_on_reference_end=terminate_on_reference_end
     )
-    data = env.unwrapped.data
+    data = mujoco_env(env).data
     kp, init, ep, st, rew, qpos, qvel, ended = [], [], [], [], [], [], [], []
     for i, seed in enumerate(seeds):
         obs, _ = env.reset(seed=int(seed))

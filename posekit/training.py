@@ -69,13 +69,14 @@ from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Literal
+from typing import Any, Literal, cast
 
 import gymnasium as gym
 import numpy as np
 import pandas as pd
 import torch
 from stable_baselines3 import PPO
+from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.callbacks import BaseCallback, CallbackList
 from stable_baselines3.common.logger import KVWriter, Logger, make_output_format
 from stable_baselines3.common.running_mean_std import RunningMeanStd
@@ -125,7 +126,9 @@ class LearningCurve(KVWriter):
         self.rows: list[dict[str, Any]] = []
         self.pending: dict[str, Any] | None = None
 
-    def write(self, key_values: dict[str, Any], key_excluded: dict[str, Any], step: int = 0):
+    def write(
+        self, key_values: dict[str, Any], key_excluded: dict[str, Any], step: int = 0
+    ) -> None:
         values = {k: _plain(v) for k, v in key_values.items() if _is_scalar(v)}
         train = {k: v for k, v in values.items() if k.startswith("train/")}
         if train and self.pending is not None:  # the previous iteration's update
@@ -133,8 +136,11 @@ class LearningCurve(KVWriter):
         if "time/total_timesteps" in values:  # a rollout's dump (SB3's dump_logs)
             if self.pending is not None:
                 self.rows.append(self.pending)
-            rollout = {k: v for k, v in values.items()
-                       if not k.startswith("train/") and k != "time/iterations"}  # fmt: skip
+            rollout = {
+                k: v
+                for k, v in values.items()
+                if not k.startswith("train/") and k != "time/iterations"
+            }
             # SB3's time/iterations restarts at every learn(); this count does not
             self.pending = {"iteration": len(self.rows) + 1, "timesteps": int(step), **rollout}
 
@@ -209,8 +215,10 @@ class _EpisodeReturns(BaseCallback):
             self.logger.record(name, float(np.mean(finite)) if finite else math.nan)
 
     def get_state(self) -> dict[str, Any]:
-        return {"sums": None if self.sums is None else self.sums.copy(),
-                "done": {k: list(v) for k, v in self.done.items()}}  # fmt: skip
+        return {
+            "sums": None if self.sums is None else self.sums.copy(),
+            "done": {k: list(v) for k, v in self.done.items()},
+        }
 
     def set_state(self, state: dict[str, Any]) -> None:
         self.sums = None if state["sums"] is None else state["sums"].copy()
@@ -252,13 +260,18 @@ class ProgressCallback(BaseCallback):
     def _on_step(self) -> bool:
         if self.num_timesteps >= self._next:
             self._next += self.every
+            assert self.model.ep_info_buffer is not None  # made by SB3's _setup_learn
             returns = [ep["r"] for ep in self.model.ep_info_buffer]
             mean = f"{np.mean(returns):.1f}" if returns else "n/a"
             log.info(
                 "%s: %d/%d steps (%.0f%%), %.0f steps/s, mean episode return %s",
-                self.label, self.num_timesteps, self.total,
-                100 * self.num_timesteps / self.total, self._rate(), mean,
-            )  # fmt: skip
+                self.label,
+                self.num_timesteps,
+                self.total,
+                100 * self.num_timesteps / self.total,
+                self._rate(),
+                mean,
+            )
         return True
 
     def _on_rollout_end(self) -> None:
@@ -327,9 +340,20 @@ class Selection:
 
     def identity(self) -> dict[str, Any]:
         """What a checkpoint records of it (a checkpoint of other settings is not resumed)."""
-        return {"every": int(self.every), "seeds": list(self.seeds),
-                "max_steps": None if self.max_steps is None else int(self.max_steps),
-                "criterion": self.criterion}  # fmt: skip
+        return {
+            "every": int(self.every),
+            "seeds": list(self.seeds),
+            "max_steps": None if self.max_steps is None else int(self.max_steps),
+            "criterion": self.criterion,
+        }
+
+
+def _box_obs_rms(vecnormalize: VecNormalize) -> RunningMeanStd:
+    """``vecnormalize.obs_rms``: one ``RunningMeanStd``, as posekit's envs observe a ``Box``.
+
+    Only a cast: SB3 types the attribute by its dict-observation branch.
+    """
+    return cast(RunningMeanStd, vecnormalize.obs_rms)
 
 
 @dataclass
@@ -350,30 +374,37 @@ class PolicySnapshot:
     ret_rms: RunningMeanStd | None = None
 
     @classmethod
-    def take(cls, model: PPO, timesteps: int) -> PolicySnapshot:
+    def take(cls, model: BaseAlgorithm, timesteps: int) -> PolicySnapshot:
         vecnormalize = model.get_vec_normalize_env()
         return cls(
             int(timesteps),
             copy.deepcopy(model.policy.state_dict()),
             copy.deepcopy(model.policy.optimizer.state_dict()),
-            None if vecnormalize is None else copy.deepcopy(vecnormalize.obs_rms),
+            None if vecnormalize is None else copy.deepcopy(_box_obs_rms(vecnormalize)),
             None if vecnormalize is None else copy.deepcopy(vecnormalize.ret_rms),
         )
 
-    def apply(self, model: PPO) -> None:
+    def apply(self, model: BaseAlgorithm) -> None:
         """Put these parameters, optimiser state and statistics into ``model`` (and its
         VecNormalize)."""
         model.policy.load_state_dict(self.policy)
         model.policy.optimizer.load_state_dict(self.optimizer)
         vecnormalize = model.get_vec_normalize_env()
         if vecnormalize is not None and self.obs_rms is not None:
-            vecnormalize.obs_rms = copy.deepcopy(self.obs_rms)
+            assert self.ret_rms is not None  # taken together with obs_rms
+            # SB3 types obs_rms by its dict-observation branch (its __init__ assigns this kind
+            # under an ignore too)
+            vecnormalize.obs_rms = copy.deepcopy(self.obs_rms)  # type: ignore[arg-type]
             vecnormalize.ret_rms = copy.deepcopy(self.ret_rms)
 
     def get_state(self) -> dict[str, Any]:
-        return {"timesteps": self.timesteps, "policy": copy.deepcopy(self.policy),
-                "optimizer": copy.deepcopy(self.optimizer), "obs_rms": copy.deepcopy(self.obs_rms),
-                "ret_rms": copy.deepcopy(self.ret_rms)}  # fmt: skip
+        return {
+            "timesteps": self.timesteps,
+            "policy": copy.deepcopy(self.policy),
+            "optimizer": copy.deepcopy(self.optimizer),
+            "obs_rms": copy.deepcopy(self.obs_rms),
+            "ret_rms": copy.deepcopy(self.ret_rms),
+        }
 
     @classmethod
     def from_state(cls, state: dict[str, Any]) -> PolicySnapshot:
@@ -381,9 +412,11 @@ class PolicySnapshot:
 
 
 def evaluate_episodes(
-    policy: Policy, make_env: Callable[[], gym.Env], seeds: tuple[int, ...] | list[int],
+    policy: Policy,
+    make_env: Callable[[], gym.Env],
+    seeds: tuple[int, ...] | list[int],
     max_steps: int | None = None,
-) -> list[dict[str, Any]]:  # fmt: skip
+) -> list[dict[str, Any]]:
     """One deterministic episode per seed from ``env.reset(seed=s)`` on one env built by
     ``make_env`` (closed afterwards), each cut at ``max_steps`` steps if given.
 
@@ -407,9 +440,14 @@ def evaluate_episodes(
                 rewards.append(np.float64(reward))
                 if terminated or truncated:
                     break
-            episodes.append({"eval_seed": int(seed),
-                             "env_return": float(np.sum(np.array(rewards, dtype=np.float64))),
-                             "length": len(rewards), "terminated": bool(terminated)})  # fmt: skip
+            episodes.append(
+                {
+                    "eval_seed": int(seed),
+                    "env_return": float(np.sum(np.array(rewards, dtype=np.float64))),
+                    "length": len(rewards),
+                    "terminated": bool(terminated),
+                }
+            )
     finally:
         env.close()
     return episodes
@@ -439,27 +477,36 @@ class _Selector(BaseCallback):
     def _on_step(self) -> bool:
         return True
 
-    def evaluate(self, model: PPO, steps: int) -> None:
+    def evaluate(self, model: BaseAlgorithm, steps: int) -> None:
         """Evaluate ``model`` as it is now, at ``steps`` env steps; keep it if it is the best."""
         vecnormalize = model.get_vec_normalize_env()
         policy: Policy = model
         if vecnormalize is not None:  # a frozen copy: the evaluation updates no statistics
-            policy = NormalizedPolicy(model, copy.deepcopy(vecnormalize.obs_rms),
-                                      vecnormalize.clip_obs, vecnormalize.epsilon)  # fmt: skip
+            policy = NormalizedPolicy(
+                model,
+                copy.deepcopy(vecnormalize.obs_rms),
+                vecnormalize.clip_obs,
+                vecnormalize.epsilon,
+            )
         generators, mode = checkpoint.global_rng_state(), model.policy.training
         try:
-            episodes = evaluate_episodes(policy, self.make_env, self.selection.seeds,
-                                         self.selection.max_steps)  # fmt: skip
+            episodes = evaluate_episodes(
+                policy, self.make_env, self.selection.seeds, self.selection.max_steps
+            )
         finally:  # whatever make_env or the env may draw, training's generators go on as before
             checkpoint.set_global_rng_state(generators)
             model.policy.set_training_mode(mode)
         returns = [e["env_return"] for e in episodes]
         lengths = [e["length"] for e in episodes]
         mean = float(np.mean(returns))
-        row = {"timesteps": int(steps), "mean_return": mean,
-               "std_return": float(np.std(returns)), "mean_length": float(np.mean(lengths)),
-               "min_length": int(min(lengths)),
-               "n_terminated": int(sum(e["terminated"] for e in episodes))}  # fmt: skip
+        row = {
+            "timesteps": int(steps),
+            "mean_return": mean,
+            "std_return": float(np.std(returns)),
+            "mean_length": float(np.mean(lengths)),
+            "min_length": int(min(lengths)),
+            "n_terminated": int(sum(e["terminated"] for e in episodes)),
+        }
         self.rows.append(row)
         self.episodes.extend({"timesteps": int(steps), **e} for e in episodes)
         best = self.best is None or mean > self.best_return  # (a NaN mean counts as -inf)
@@ -467,26 +514,46 @@ class _Selector(BaseCallback):
             self.best = PolicySnapshot.take(model, steps)
             self.best_return = -math.inf if math.isnan(mean) else mean
         assert self.best is not None
-        note = "best so far" if best else (
-            f"best: {self.best_return:.1f} at {self.best.timesteps} steps")  # fmt: skip
-        log.info("%s: evaluation at %d steps: mean return %.1f, mean length %.0f (%s)",
-                 self.label, steps, mean, row["mean_length"], note)  # fmt: skip
+        note = (
+            "best so far"
+            if best
+            else (f"best: {self.best_return:.1f} at {self.best.timesteps} steps")
+        )
+        log.info(
+            "%s: evaluation at %d steps: mean return %.1f, mean length %.0f (%s)",
+            self.label,
+            steps,
+            mean,
+            row["mean_length"],
+            note,
+        )
 
     def tables(self) -> tuple[pd.DataFrame, pd.DataFrame]:
         """The evaluation curve (``selected`` marks the kept row) and its episodes."""
-        columns = ["timesteps", "mean_return", "std_return", "mean_length", "min_length",
-                   "n_terminated"]  # fmt: skip
+        columns = [
+            "timesteps",
+            "mean_return",
+            "std_return",
+            "mean_length",
+            "min_length",
+            "n_terminated",
+        ]
         curve = pd.DataFrame(self.rows, columns=columns)
         kept = -1 if self.best is None else self.best.timesteps
         curve["selected"] = curve["timesteps"] == kept
-        episodes = pd.DataFrame(self.episodes, columns=["timesteps", "eval_seed", "env_return",
-                                                        "length", "terminated"])  # fmt: skip
+        episodes = pd.DataFrame(
+            self.episodes, columns=["timesteps", "eval_seed", "env_return", "length", "terminated"]
+        )
         return curve, episodes
 
     def get_state(self) -> dict[str, Any]:
-        return {"next_due": self.next_due, "rows": copy.deepcopy(self.rows),
-                "episodes": copy.deepcopy(self.episodes), "best_return": self.best_return,
-                "best": None if self.best is None else self.best.get_state()}  # fmt: skip
+        return {
+            "next_due": self.next_due,
+            "rows": copy.deepcopy(self.rows),
+            "episodes": copy.deepcopy(self.episodes),
+            "best_return": self.best_return,
+            "best": None if self.best is None else self.best.get_state(),
+        }
 
     def set_state(self, state: dict[str, Any]) -> None:
         self.next_due = state["next_due"]
@@ -611,16 +678,20 @@ def train_ppo(
         logs are asked for without tensorboard installed
     """
     torch.set_num_threads(torch_threads)
-    identity = {"budget": int(total_timesteps), "seed": int(seed), "normalize": bool(normalize),
-                "norm_reward": bool(norm_reward), "hyperparameters": json.dumps(
-                    hyperparameters, sort_keys=True, default=_describe)}  # fmt: skip
+    identity = {
+        "budget": int(total_timesteps),
+        "seed": int(seed),
+        "normalize": bool(normalize),
+        "norm_reward": bool(norm_reward),
+        "hyperparameters": json.dumps(hyperparameters, sort_keys=True, default=_describe),
+    }
     if selection is not None:  # (absent otherwise: checkpoints taken before it still resume)
         identity["selection"] = selection.identity()
     found = checkpoint.load_latest(checkpoint_dir) if checkpoint_dir is not None else None
-    saved = found[1] if found is not None else None
+    saved_path, saved = found if found is not None else (None, None)
     if saved is not None and saved["identity"] != identity:
         raise PosekitError(
-            f"{label}: checkpoint {found[0]} is of another run ({saved['identity']}); this run "
+            f"{label}: checkpoint {saved_path} is of another run ({saved['identity']}); this run "
             f"is {identity}. Remove {checkpoint_dir} to start over"
         )
     tb_dir = None
@@ -634,8 +705,8 @@ def train_ppo(
     curve = LearningCurve()
     outputs: list[KVWriter] = [curve]
     if tb_dir is not None:
-        outputs.append(make_output_format("tensorboard", tb_dir))  # type: ignore[arg-type]
-    logger = Logger(folder=tb_dir, output_formats=outputs)  # type: ignore[arg-type]
+        outputs.append(make_output_format("tensorboard", tb_dir))
+    logger = Logger(folder=tb_dir, output_formats=outputs)
     model.set_logger(logger)
     returns = _EpisodeReturns(model._stats_window_size)
     progress = ProgressCallback(log_every, label, total_timesteps, on_progress)
@@ -645,9 +716,11 @@ def train_ppo(
             "identity": identity,
             "model": checkpoint.model_state(model),
             "venv": checkpoint.vec_env_state(model.get_env()),
-            "logger": {"values": copy.deepcopy(dict(logger.name_to_value)),
-                       "counts": dict(logger.name_to_count),
-                       "excluded": copy.deepcopy(dict(logger.name_to_excluded))},
+            "logger": {
+                "values": copy.deepcopy(dict(logger.name_to_value)),
+                "counts": dict(logger.name_to_count),
+                "excluded": copy.deepcopy(dict(logger.name_to_excluded)),
+            },
             "learning_curve": curve.get_state(),
             "episode_returns": returns.get_state(),
             "checkpointer": {"next_due": checkpointer.next_due} if checkpointer else None,
@@ -655,13 +728,14 @@ def train_ppo(
             "tensorboard_dir": tb_dir,
             # last, so that nothing above can draw from a generator after it is read
             "rng": checkpoint.global_rng_state(),
-        }  # fmt: skip
+        }
 
     selector = None if selection is None else _Selector(selection, make_env, label)
     checkpointer = None
     if checkpoint_dir is not None and checkpoint_every > 0:
-        checkpointer = _Checkpointer(Path(checkpoint_dir), checkpoint_every, checkpoint_keep,
-                                     capture)  # fmt: skip
+        checkpointer = _Checkpointer(
+            Path(checkpoint_dir), checkpoint_every, checkpoint_keep, capture
+        )
 
     resumed_from = 0
     if saved is not None:
@@ -678,7 +752,7 @@ def train_ppo(
             selector.set_state(saved["selection"])
         checkpoint.set_global_rng_state(saved["rng"])
         resumed_from = model.num_timesteps
-        log.info("%s: resuming exactly from %s at %d steps", label, found[0], resumed_from)
+        log.info("%s: resuming exactly from %s at %d steps", label, saved_path, resumed_from)
 
     chain: list[BaseCallback] = [returns, progress]
     if selector is not None:  # before the checkpointer: a checkpoint holds this evaluation
@@ -689,8 +763,7 @@ def train_ppo(
     remaining = total_timesteps - model.num_timesteps
     if remaining > 0:
         try:
-            model.learn(remaining, callback=CallbackList(chain),
-                        reset_num_timesteps=saved is None)  # fmt: skip
+            model.learn(remaining, callback=CallbackList(chain), reset_num_timesteps=saved is None)
         except ValueError as exc:  # torch refuses a Normal whose mean became NaN or inf
             if "invalid values" not in str(exc):
                 raise
@@ -706,8 +779,13 @@ def train_ppo(
     logger.dump(step=model.num_timesteps)
     curve.finish()
     logger.close()
-    result = TrainResult(model, model.get_vec_normalize_env(), resumed_from, curve.table(),
-                         found[0] if found is not None else None)  # fmt: skip
+    result = TrainResult(
+        model,
+        model.get_vec_normalize_env(),
+        resumed_from,
+        curve.table(),
+        saved_path,
+    )
     if selector is not None:
         steps = int(model.num_timesteps)
         if not selector.rows or selector.rows[-1]["timesteps"] != steps:
@@ -717,9 +795,13 @@ def train_ppo(
         selector.best.apply(model)
         result.selection, result.selection_episodes = selector.tables()
         result.selected_timesteps = selector.best.timesteps
-        log.info("%s: kept the model of %d steps (mean return %.1f over %d evaluation "
-                 "episodes)", label, selector.best.timesteps, selector.best_return,
-                 len(selection.seeds))  # fmt: skip
+        log.info(
+            "%s: kept the model of %d steps (mean return %.1f over %d evaluation episodes)",
+            label,
+            selector.best.timesteps,
+            selector.best_return,
+            len(selector.selection.seeds),
+        )
     if result.vecnormalize is not None:
         result.vecnormalize.training = False
     return result

@@ -59,7 +59,7 @@ class Finding:
 def _zip_tensors(data: bytes) -> dict[str, object]:
     import torch
 
-    out = {}
+    out: dict[str, object] = {}
     with zipfile.ZipFile(io.BytesIO(data)) as z:
         for name in ("policy.pth", "policy.optimizer.pth", "pytorch_variables.pth"):
             if name in z.namelist():
@@ -92,7 +92,12 @@ def _same_content(name: str, a: bytes, b: bytes) -> bool:
 
 
 def _compare(
-    stage: str, key: str, mine: Manifest, theirs: Manifest, store, other
+    stage: str,
+    key: str,
+    mine: Manifest,
+    theirs: Manifest,
+    store: ArtifactStore,
+    other: ArtifactStore,
 ) -> Finding | None:
     cell = mine.data.get("cell", "")
     for field in _PROVENANCE:

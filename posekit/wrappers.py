@@ -27,7 +27,7 @@ import numpy as np
 
 from posekit.corruption import Clean, Corruption, Observed
 from posekit.errors import PosekitError
-from posekit.keypoints import KeypointExtractor
+from posekit.keypoints import KeypointExtractor, mujoco_env
 from posekit.reference import Reference
 from posekit.reward import DEFAULT_ALPHA, squared_distances, step_error
 
@@ -80,9 +80,13 @@ class PoseRewardWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         terminate_on_reference_end: bool = True,
     ) -> None:
         gym.utils.RecordConstructorArgs.__init__(
-            self, corruption=corruption, alpha=alpha, weights=weights, seed=seed,
+            self,
+            corruption=corruption,
+            alpha=alpha,
+            weights=weights,
+            seed=seed,
             terminate_on_reference_end=terminate_on_reference_end,
-        )  # fmt: skip
+        )
         gym.Wrapper.__init__(self, env)
         self.extract = KeypointExtractor(env)
         if reference.env_id != self.extract.spec.env_id:
@@ -103,13 +107,15 @@ class PoseRewardWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         #: what the reward saw for it
         self.observed: Observed | None = None
         # per-step hot path: resolved once (``xpos`` again at every reset)
-        self._base = env.unwrapped
+        self._base = mujoco_env(env)
         self._xpos = self._base.data.xpos
         self._targets = reference.keypoints
         self._last = reference.length - 1
         self._w = None if np.all(self.weights == 1.0) else self.weights
 
-    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
+    def reset(
+        self, *, seed: int | None = None, options: dict[str, Any] | None = None
+    ) -> tuple[Any, dict[str, Any]]:
         obs, info = self.env.reset(seed=seed, options=options)
         self.episode += 1
         self.t = 0
@@ -132,12 +138,14 @@ class PoseRewardWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
             "episode": self.episode,
             "t": self.t,
             "keypoints": None if self.keypoints is None else self.keypoints.copy(),
-            "observed": None if observed is None else (
+            "observed": None
+            if observed is None
+            else (
                 np.array(observed.keypoints),
                 None if observed.confidence is None else np.array(observed.confidence),
             ),
             "corruption": self._corrupt.get_state() if self.episode >= 0 else None,
-        }  # fmt: skip
+        }
 
     def set_state(self, state: dict[str, Any]) -> None:
         """Continue from a state :meth:`get_state` returned (after the env's own is restored)."""
@@ -147,15 +155,16 @@ class PoseRewardWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         self.observed = None if observed is None else Observed(*observed)
         self._xpos = self._base.data.xpos
         if self.episode >= 0:
-            initial = self.keypoints if self.keypoints is not None else self.extract.from_xpos(
-                self._xpos)  # fmt: skip
+            initial = (
+                self.keypoints if self.keypoints is not None else self.extract.from_xpos(self._xpos)
+            )
             # a fresh episode of the same corruption, then its generators and memory set back
             self._corrupt = self.corruption.start(
                 self.extract.spec, episode_rng(self.seed, self.episode), initial
             )
             self._corrupt.set_state(state["corruption"])
 
-    def step(self, action) -> tuple[Any, SupportsFloat, bool, bool, dict[str, Any]]:
+    def step(self, action: Any) -> tuple[Any, SupportsFloat, bool, bool, dict[str, Any]]:
         # The hot path of training. It gives exactly the numbers of ``pose_error`` and
         # ``pose_reward`` (see reward.step_error), with as few numpy calls as it can.
         obs, env_reward, terminated, truncated, info = self.env.step(action)
@@ -171,9 +180,10 @@ class PoseRewardWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         clean_error = step_error(sq, weights)
         if seen is not chunk:  # the corruption moved keypoints
             error = step_error(
-                squared_distances(seen[0], target), weights,
+                squared_distances(seen[0], target),
+                weights,
                 None if confidence is None else confidence[0],
-            )  # fmt: skip
+            )
         elif confidence is not None:  # same keypoints, weighted by visibility or confidence
             error = step_error(sq, weights, confidence[0])
         else:  # nothing changed (clean)

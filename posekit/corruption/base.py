@@ -13,9 +13,9 @@ from __future__ import annotations
 
 import math
 from abc import ABC, abstractmethod
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, fields
-from typing import ClassVar, NamedTuple
+from typing import Any, ClassVar, NamedTuple
 
 import numpy as np
 
@@ -62,7 +62,7 @@ class CorruptionEpisode(ABC):
             chunk = chunk[None]
         return self(Observed(chunk, None))
 
-    def get_state(self) -> dict:
+    def get_state(self) -> dict[str, Any]:
         """Everything that decides the episode's next outputs (generators, memory), copied.
 
         :meth:`set_state` on an episode started from the same corruption and spec (with any
@@ -73,19 +73,19 @@ class CorruptionEpisode(ABC):
             f"{type(self).__name__} has no get_state(): a run using it cannot be checkpointed"
         )
 
-    def set_state(self, state: dict) -> None:
+    def set_state(self, state: dict[str, Any]) -> None:
         """Continue from a state :meth:`get_state` returned (see there)."""
         raise PosekitError(
             f"{type(self).__name__} has no set_state(): a run using it cannot be resumed"
         )
 
 
-def rng_state(rng: np.random.Generator) -> dict:
+def rng_state(rng: np.random.Generator) -> Mapping[str, Any]:
     """A generator's full state (bit generator and buffered bits), for a checkpoint."""
     return rng.bit_generator.state
 
 
-def set_rng_state(rng: np.random.Generator, state: dict) -> None:
+def set_rng_state(rng: np.random.Generator, state: Mapping[str, Any]) -> None:
     """Put ``rng`` back in a state :func:`rng_state` returned."""
     rng.bit_generator.state = state
 
@@ -141,6 +141,7 @@ class Corruption(ABC):
         """The stable text form, e.g. ``dropout-zero p=0.3``; :func:`parse` reads it back."""
         params = [
             f"{f.name}={_format_number(getattr(self, f.name))}"
+            # every concrete Corruption is a dataclass; the abstract base is not one
             for f in fields(self)  # type: ignore[arg-type]
             if f.name not in self.variants
         ]
@@ -179,10 +180,10 @@ class _Identity(CorruptionEpisode):
     def __call__(self, observed: Observed) -> Observed:
         return observed
 
-    def get_state(self) -> dict:
+    def get_state(self) -> dict[str, Any]:
         return {}
 
-    def set_state(self, state: dict) -> None:
+    def set_state(self, state: dict[str, Any]) -> None:
         pass
 
 
@@ -203,7 +204,9 @@ class Clean(Corruption):
     def parts(self) -> tuple[Corruption, ...]:
         return ()
 
-    def start(self, spec, rng, initial) -> CorruptionEpisode:  # noqa: D102
+    def start(
+        self, spec: KeypointSpec, rng: np.random.Generator, initial: np.ndarray
+    ) -> CorruptionEpisode:
         return _Identity()
 
 
@@ -216,10 +219,10 @@ class _Chain(CorruptionEpisode):
             observed = episode(observed)
         return observed
 
-    def get_state(self) -> dict:
+    def get_state(self) -> dict[str, Any]:
         return {"parts": [episode.get_state() for episode in self._episodes]}
 
-    def set_state(self, state: dict) -> None:
+    def set_state(self, state: dict[str, Any]) -> None:
         for episode, part in zip(self._episodes, state["parts"], strict=True):
             episode.set_state(part)
 
@@ -258,7 +261,9 @@ class Composite(Corruption):
     def text(self) -> str:
         return " + ".join(part.text() for part in self.components)
 
-    def start(self, spec, rng, initial) -> CorruptionEpisode:
+    def start(
+        self, spec: KeypointSpec, rng: np.random.Generator, initial: np.ndarray
+    ) -> CorruptionEpisode:
         children = rng.spawn(len(self.components))
         return _Chain(
             [part.start(spec, child, initial) for part, child in zip(self.components, children)]
@@ -311,18 +316,20 @@ class DrawBuffer:
             left = 0 if values is None else len(values) - start
             fresh = self._draw(max(n - left, self._block))
             self._block = min(2 * self._block, self.max_block)
-            values = fresh if left == 0 else np.concatenate([values[start:], fresh])
+            values = (
+                fresh if values is None or left == 0 else np.concatenate([values[start:], fresh])
+            )
             values.flags.writeable = False
             self._values, start = values, 0
         self._next = start + n
         return values[start : start + n]
 
-    def get_state(self) -> dict:
+    def get_state(self) -> dict[str, Any]:
         """The values drawn ahead and the position in them (the generator is its owner's)."""
         values = None if self._values is None else self._values.copy()
         return {"values": values, "next": self._next, "block": self._block}
 
-    def set_state(self, state: dict) -> None:
+    def set_state(self, state: dict[str, Any]) -> None:
         values = state["values"]
         if values is not None:
             values = np.array(values)

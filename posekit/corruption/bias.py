@@ -3,12 +3,13 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import ClassVar
+from typing import Any, ClassVar
 
 import numpy as np
 
 from posekit.corruption.base import Corruption, CorruptionEpisode, Observed, _check_finite
 from posekit.errors import PosekitError
+from posekit.keypoints import KeypointSpec
 
 __all__ = ["Bias", "GROUPS"]
 
@@ -41,10 +42,12 @@ class Bias(Corruption):
                 f"unknown keypoint group {self.group!r}; groups are {', '.join(GROUPS)}"
             )
 
-    def check(self, spec) -> None:
+    def check(self, spec: KeypointSpec) -> None:
         spec.group_indices(self.group)
 
-    def start(self, spec, rng, initial) -> CorruptionEpisode:
+    def start(
+        self, spec: KeypointSpec, rng: np.random.Generator, initial: np.ndarray
+    ) -> CorruptionEpisode:
         offset = np.zeros((spec.num_keypoints, 2))
         offset[list(spec.group_indices(self.group))] = self.b
         return _BiasEpisode(offset)
@@ -57,8 +60,8 @@ class _BiasEpisode(CorruptionEpisode):
     def __call__(self, observed: Observed) -> Observed:
         return Observed(observed.keypoints + self.offset, observed.confidence)
 
-    def get_state(self) -> dict:
+    def get_state(self) -> dict[str, Any]:
         return {"offset": self.offset.copy()}
 
-    def set_state(self, state: dict) -> None:
+    def set_state(self, state: dict[str, Any]) -> None:
         self.offset = np.array(state["offset"], dtype=float)

@@ -14,7 +14,7 @@ treated by the same ``zero``, ``hold`` or ``masked`` rule as independent dropout
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import ClassVar
+from typing import Any, ClassVar
 
 import numpy as np
 
@@ -28,6 +28,7 @@ from posekit.corruption.base import (
 )
 from posekit.corruption.dropout import RULES, apply_missing, check_rule
 from posekit.errors import PosekitError
+from posekit.keypoints import KeypointSpec
 
 __all__ = ["BurstDropout"]
 
@@ -76,13 +77,17 @@ class BurstDropout(Corruption):
         """P(missing -> visible) per step."""
         return 1.0 / self.length
 
-    def start(self, spec, rng, initial) -> CorruptionEpisode:
+    def start(
+        self, spec: KeypointSpec, rng: np.random.Generator, initial: np.ndarray
+    ) -> CorruptionEpisode:
         missing = rng.random(spec.num_keypoints) < self.p
         return _BurstEpisode(self, rng, np.array(initial, dtype=float), missing)
 
 
 class _BurstEpisode(CorruptionEpisode):
-    def __init__(self, model, rng, memory, missing) -> None:
+    def __init__(
+        self, model: BurstDropout, rng: np.random.Generator, memory: np.ndarray, missing: np.ndarray
+    ) -> None:
         self.model, self.rng, self.memory, self.state = model, rng, memory, missing
 
     def __call__(self, observed: Observed) -> Observed:
@@ -97,11 +102,14 @@ class _BurstEpisode(CorruptionEpisode):
         out, self.memory = apply_missing(observed, missing, self.model.rule, self.memory)
         return out
 
-    def get_state(self) -> dict:
-        return {"rng": rng_state(self.rng), "memory": self.memory.copy(),
-                "missing": np.array(self.state, dtype=bool)}  # fmt: skip
+    def get_state(self) -> dict[str, Any]:
+        return {
+            "rng": rng_state(self.rng),
+            "memory": self.memory.copy(),
+            "missing": np.array(self.state, dtype=bool),
+        }
 
-    def set_state(self, state: dict) -> None:
+    def set_state(self, state: dict[str, Any]) -> None:
         set_rng_state(self.rng, state["rng"])
         self.memory = np.array(state["memory"], dtype=float)
         self.state = np.array(state["missing"], dtype=bool)

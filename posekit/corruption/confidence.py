@@ -9,7 +9,9 @@ Model (our choice; SPEC leaves it open): at every step each keypoint draws a con
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import ClassVar
+from typing import Any, ClassVar
+
+import numpy as np
 
 from posekit.corruption.base import (
     Corruption,
@@ -20,6 +22,7 @@ from posekit.corruption.base import (
     rng_state,
     set_rng_state,
 )
+from posekit.keypoints import KeypointSpec
 
 __all__ = ["ConfidenceWeighting"]
 
@@ -42,13 +45,17 @@ class ConfidenceWeighting(Corruption):
     def __post_init__(self) -> None:
         check_non_negative("confidence sigma", self.sigma)
 
-    def start(self, spec, rng, initial) -> CorruptionEpisode:
+    def start(
+        self, spec: KeypointSpec, rng: np.random.Generator, initial: np.ndarray
+    ) -> CorruptionEpisode:
         conf_rng, noise_rng = rng.spawn(2)
         return _ConfidenceEpisode(self.sigma, conf_rng, noise_rng)
 
 
 class _ConfidenceEpisode(CorruptionEpisode):
-    def __init__(self, sigma, conf_rng, noise_rng) -> None:
+    def __init__(
+        self, sigma: float, conf_rng: np.random.Generator, noise_rng: np.random.Generator
+    ) -> None:
         self.sigma, self.conf_rng, self.noise_rng = sigma, conf_rng, noise_rng
 
     def __call__(self, observed: Observed) -> Observed:
@@ -57,9 +64,9 @@ class _ConfidenceEpisode(CorruptionEpisode):
         noise = self.noise_rng.normal(0.0, 1.0, size=p.shape) * (self.sigma * (1.0 - c))[..., None]
         return Observed(p + noise, merge_confidence(observed.confidence, c))
 
-    def get_state(self) -> dict:
+    def get_state(self) -> dict[str, Any]:
         return {"conf_rng": rng_state(self.conf_rng), "noise_rng": rng_state(self.noise_rng)}
 
-    def set_state(self, state: dict) -> None:
+    def set_state(self, state: dict[str, Any]) -> None:
         set_rng_state(self.conf_rng, state["conf_rng"])
         set_rng_state(self.noise_rng, state["noise_rng"])

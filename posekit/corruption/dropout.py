@@ -12,7 +12,7 @@ The three rules for a missing keypoint are shared with burst dropout:
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import ClassVar
+from typing import Any, ClassVar
 
 import numpy as np
 
@@ -27,6 +27,7 @@ from posekit.corruption.base import (
     set_rng_state,
 )
 from posekit.errors import PosekitError
+from posekit.keypoints import KeypointSpec
 
 __all__ = ["Dropout", "RULES", "apply_missing"]
 
@@ -86,7 +87,9 @@ class Dropout(Corruption):
         check_probability("dropout p", self.p)
         check_rule(self.rule)
 
-    def start(self, spec, rng, initial) -> CorruptionEpisode:
+    def start(
+        self, spec: KeypointSpec, rng: np.random.Generator, initial: np.ndarray
+    ) -> CorruptionEpisode:
         return _DropoutEpisode(self, rng, np.array(initial, dtype=float))
 
 
@@ -109,11 +112,14 @@ class _DropoutEpisode(CorruptionEpisode):
         out, self.memory = apply_missing(observed, flags, self.model.rule, self.memory)
         return out
 
-    def get_state(self) -> dict:
-        return {"rng": rng_state(self.rng), "memory": self.memory.copy(),
-                "draws": self._draws.get_state()}  # fmt: skip
+    def get_state(self) -> dict[str, Any]:
+        return {
+            "rng": rng_state(self.rng),
+            "memory": self.memory.copy(),
+            "draws": self._draws.get_state(),
+        }
 
-    def set_state(self, state: dict) -> None:
+    def set_state(self, state: dict[str, Any]) -> None:
         set_rng_state(self.rng, state["rng"])  # the draw buffer draws from this same generator
         self.memory = np.array(state["memory"], dtype=float)
         self._draws.set_state(state["draws"])

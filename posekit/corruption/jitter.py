@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import ClassVar
+from typing import Any, ClassVar
 
 import numpy as np
 
@@ -16,6 +16,7 @@ from posekit.corruption.base import (
     rng_state,
     set_rng_state,
 )
+from posekit.keypoints import KeypointSpec
 
 __all__ = ["Jitter"]
 
@@ -42,7 +43,9 @@ class Jitter(Corruption):
     def __post_init__(self) -> None:
         check_non_negative("jitter sigma", self.sigma)
 
-    def start(self, spec, rng, initial) -> CorruptionEpisode:
+    def start(
+        self, spec: KeypointSpec, rng: np.random.Generator, initial: np.ndarray
+    ) -> CorruptionEpisode:
         return _JitterEpisode(self.sigma, rng, np.shape(initial))
 
 
@@ -55,9 +58,9 @@ class _JitterEpisode(CorruptionEpisode):
         noise = self._noise.take(observed.keypoints.shape[0])
         return Observed(observed.keypoints + noise, observed.confidence)
 
-    def get_state(self) -> dict:
+    def get_state(self) -> dict[str, Any]:
         return {"rng": rng_state(self.rng), "noise": self._noise.get_state()}
 
-    def set_state(self, state: dict) -> None:
+    def set_state(self, state: dict[str, Any]) -> None:
         set_rng_state(self.rng, state["rng"])  # the draw buffer draws from this same generator
         self._noise.set_state(state["noise"])

@@ -49,6 +49,7 @@ def _family(name: str) -> tuple[type[Corruption], dict[str, str]] | None:
 
 def _numbers(cls: type[Corruption]) -> tuple[str, ...]:
     """The fields a family's text form gives as ``key=NUMBER``, in declaration order."""
+    # every registered family is a dataclass; the abstract base ``Corruption`` is not one
     return tuple(f.name for f in fields(cls) if f.name not in cls.variants)  # type: ignore[arg-type]
 
 
@@ -101,4 +102,4 @@ def _parse_part(tokens: list[str], text: str) -> Corruption:
     absent = [k for k in required if k not in values]
     if absent:
         raise PosekitError(f"{name} in {text!r} needs {' '.join(k + '=NUMBER' for k in absent)}")
-    return cls(**values, **variant)  # type: ignore[call-arg]
+    return cls(**values, **variant)
