@@ -104,7 +104,8 @@ def test_an_edit_in_sb3_kwargs_rekeys_expert_and_train(baseline, tmp_path):
         ),
     )
     assert rekeyed(baseline, other) == {"expert", "train"}
-    assert changed_stages(baseline, other) == set(STAGES)  # everything is downstream of expert
+    # everything smoke has is downstream of its experts
+    assert changed_stages(baseline, other) == {n.stage for n in build_plan(load_profile("smoke"))}
 
 
 def _append_statement(source: str, function: str, statement: str) -> str:
