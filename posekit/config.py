@@ -14,11 +14,13 @@ Example:
 
 from __future__ import annotations
 
+import difflib
 import math
+import types
 from dataclasses import dataclass
 from importlib import resources
 from pathlib import Path
-from typing import Any, Literal
+from typing import Any, Literal, Union, get_args, get_origin
 
 import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
@@ -175,7 +177,7 @@ class CellGroup(_Model):
             try:
                 texts.append(parse(text).text())
             except PosekitError as exc:
-                raise ValueError(f"condition {i} ({text!r}): {exc}") from None
+                raise ValueError(f"condition {i + 1} ({text!r}): {exc}") from None
         duplicates = sorted({t for t in texts if texts.count(t) > 1})
         if duplicates:
             raise ValueError(f"duplicate conditions {duplicates}")
@@ -542,8 +544,8 @@ class StudyConfig(_Model):
                 for body, w in weights.items():
                     spec.index(body)
                     if not (w >= 0 and math.isfinite(w)):
-                        raise ValueError(f"reward.weights.{env}.{body} must be a finite "
-                                         f"number >= 0, got {w}")  # fmt: skip
+                        message = f"reward.weights.{env}.{body} must be a finite number >= 0"
+                        raise ValueError(f"{message}, got {w}")
         names = [g.name for g in self.groups]
         if len(set(names)) != len(names):
             raise ValueError(f"duplicate cell group names {names}")
@@ -618,26 +620,99 @@ class StudyConfig(_Model):
             raise ConfigError(format_validation_error(exc, source)) from None
 
 
-def format_validation_error(exc: ValidationError, source: str) -> str:
-    lines = [f"{source} is not a valid study config:"]
+def format_validation_error(
+    exc: ValidationError,
+    source: str,
+    *,
+    heading: str | None = None,
+    model: type[BaseModel] | None = None,
+    names: dict[str, str] | None = None,
+) -> str:
+    """One line per error: the field's path, what is wrong, the value given; for a key that
+    is not allowed, the nearest allowed one (``seedz: ... did you mean 'seeds'?``).
+
+    :param heading: the first line (default: ``{source} is not a valid study config:``)
+    :param model: the model validated, for the allowed keys (default: :class:`StudyConfig`)
+    :param names: how to show a path's first field (``{"rates": "--rates"}`` for a command's
+        arguments)
+    """
+    lines = [heading or f"{source} is not a valid study config:"]
     for error in exc.errors():
-        path = ".".join(str(part) for part in error["loc"]) or "(top level)"
+        loc = list(error["loc"])
+        if loc and names and str(loc[0]) in names:
+            loc[0] = names[str(loc[0])]
+        path = ".".join(str(part) for part in loc) or "(top level)"
         message = error["msg"].removeprefix("Value error, ")
+        if error["type"] == "extra_forbidden" and error["loc"]:
+            allowed = _allowed_keys(model or StudyConfig, list(error["loc"][:-1]))
+            nearest = difflib.get_close_matches(str(error["loc"][-1]), allowed, n=1, cutoff=0.6)
+            if nearest:
+                message += f"; did you mean {nearest[0]!r}?"
+            elif allowed:
+                message += f"; allowed here: {', '.join(allowed)}"
         given = error.get("input")
         shown = "" if isinstance(given, dict | list) else f" (given: {given!r})"
         lines.append(f"  {path}: {message}{shown}")
     return "\n".join(lines)
 
 
+def _allowed_keys(model: type[BaseModel], loc: list[Any]) -> list[str]:
+    """The field names allowed at ``loc`` (a path of field names, list indexes and mapping
+    keys) inside ``model``; empty if the path leads to no model."""
+    current: Any = model
+    for part in loc:
+        current = _inner(current, part)
+        if current is None:
+            return []
+    current = _model_in(current)
+    return list(current.model_fields) if current is not None else []
+
+
+def _inner(annotation: Any, part: Any) -> Any:
+    """The type one step down ``annotation``: a model's field, a list's item, a dict's value."""
+    model = _model_in(annotation)
+    if model is not None:
+        if not isinstance(part, str) or part not in model.model_fields:
+            return None
+        return model.model_fields[part].annotation
+    for arg in _alternatives(annotation):
+        origin = get_origin(arg)
+        if origin in (list, tuple, set, frozenset) and get_args(arg):
+            return get_args(arg)[0]
+        if origin is dict and len(get_args(arg)) == 2:
+            return get_args(arg)[1]
+    return None
+
+
+def _alternatives(annotation: Any) -> tuple[Any, ...]:
+    """The members of a union (``X | None``), or the annotation alone."""
+    if get_origin(annotation) in (Union, types.UnionType):
+        return tuple(a for a in get_args(annotation) if a is not type(None))
+    return (annotation,)
+
+
+def _model_in(annotation: Any) -> type[BaseModel] | None:
+    for arg in _alternatives(annotation):
+        if isinstance(arg, type) and issubclass(arg, BaseModel):
+            return arg
+    return None
+
+
 def load_config(path: str | Path) -> StudyConfig:
-    """Read and validate a study YAML (``yaml.safe_load``: data only, nothing evaluated)."""
+    """Read and validate a study YAML (``yaml.safe_load``: data only, nothing evaluated).
+
+    A YAML syntax error names the file, its line and column.
+    """
     file = Path(path)
     if not file.is_file():
         raise ConfigError(f"config file {str(file)!r} does not exist")
     try:
-        data = yaml.safe_load(file.read_text())
+        with open(file, encoding="utf-8") as stream:  # a stream: errors name its file
+            data = yaml.safe_load(stream)
     except yaml.YAMLError as exc:
         raise ConfigError(f"{file}: not valid YAML: {exc}") from None
+    except UnicodeDecodeError as exc:
+        raise ConfigError(f"{file}: not a text file (UTF-8): {exc}") from None
     return StudyConfig.from_dict(data, str(file))
 
 
