@@ -274,7 +274,7 @@ def cmd_ui(args) -> int:
     if args.stop:
         print("stopped" if stop_server() else "no posekit-managed server is running")
         return 0
-    url = ensure_server()
+    url = ensure_server(for_ui=True)
     print(f"Prefect UI: {url.removesuffix('/api')}  (stop it with `posekit ui --stop`)")
     print(f"api: {url}")
     return 0

@@ -5,7 +5,8 @@ Prefect's temporary (ephemeral) server starts in each process that needs one, ta
 after the flow. So ``posekit run`` with no ``PREFECT_API_URL`` starts ``prefect server start``
 on a free loopback port (SQLite in ``PREFECT_HOME``), records it in
 ``$PREFECT_HOME/posekit-server.json`` and reuses it on later runs; worker processes inherit
-its URL. ``posekit ui`` prints its address; ``posekit ui --stop`` stops it.
+its URL. ``posekit ui`` prints its address; ``posekit ui --stop`` stops it. The server's UI
+is told its own API URL (:func:`server_settings`): by default Prefect's UI talks to port 4200.
 
 A process id alone does not name a process for long: once the server has exited, the system
 may give its number to any other process. So the state file also records when the server's
@@ -32,8 +33,12 @@ from posekit.errors import PosekitError
 __all__ = [
     "ensure_server",
     "process_identity",
+    "server_environment",
+    "server_settings",
     "server_status",
+    "start_server",
     "stop_server",
+    "ui_settings_api_url",
     "wait_for_task_runs",
 ]
 
@@ -65,6 +70,36 @@ def _healthy(url: str, timeout: float = 2.0) -> bool:
             return response.status == 200
     except OSError:
         return False
+
+
+def ui_settings_api_url(base_url: str, timeout: float = 2.0) -> str | None:
+    """The API URL that the UI served at ``base_url`` sends the browser to (its
+    ``/ui-settings``); ``None`` where no UI answers there."""
+    try:
+        with urllib.request.urlopen(f"{base_url}/ui-settings", timeout=timeout) as response:
+            return json.loads(response.read()).get("api_url")
+    except (OSError, ValueError):
+        return None
+
+
+def server_settings(port: int) -> dict[str, str]:
+    """The settings that make a server on ``port`` serve a UI that talks to itself.
+
+    The UI is a page in the browser that asks ``/ui-settings`` where the API is. Prefect
+    answers with ``PREFECT_SERVER_UI_API_URL``, which defaults to ``PREFECT_API_URL`` or else to
+    ``PREFECT_SERVER_API_HOST``:``PREFECT_SERVER_API_PORT`` (4200) - not to the ``--port`` the
+    server was started with. So a server on a free port sent the browser to port 4200: "Can't
+    connect to Server API", or another server's runs where one listens there. These win over
+    the user's own settings (environment or profile), which name some other server.
+    """
+    api_url = f"http://127.0.0.1:{port}/api"
+    return {
+        "PREFECT_SERVER_API_HOST": "127.0.0.1",
+        "PREFECT_SERVER_API_PORT": str(port),
+        "PREFECT_SERVER_UI_API_URL": api_url,
+        "PREFECT_UI_API_URL": api_url,  # the 2.x name, which Prefect 3 still reads
+        "PREFECT_UI_URL": api_url.removesuffix("/api"),  # links the server itself writes
+    }
 
 
 def _free_port() -> int:
@@ -148,25 +183,51 @@ def server_status() -> dict | None:
     return state if _healthy(state.get("api_url", "")) else None
 
 
-def ensure_server(timeout: float = 120.0, echo: Callable[[str], object] = print) -> str:
-    """The API URL of a running local server, starting one if none answers."""
+def ensure_server(
+    timeout: float = 120.0, echo: Callable[[str], object] = print, for_ui: bool = False
+) -> str:
+    """The API URL of a running local server, starting one if none answers.
+
+    :param for_ui: restart a recorded server whose UI talks to another API (one that an
+        older posekit started without :func:`server_settings`); a run leaves it be, as
+        another run may be recording to it
+    """
     state = server_status()
     if state is not None:
-        return state["api_url"]
-    home = _home()
-    home.mkdir(parents=True, exist_ok=True)
-    port = _free_port()
-    api_url = f"http://127.0.0.1:{port}/api"
+        if not for_ui:
+            return state["api_url"]
+        ui_api_url = ui_settings_api_url(state["api_url"].removesuffix("/api"))
+        if ui_api_url in (None, state["api_url"]):  # None: no UI served (disabled)
+            return state["api_url"]
+        echo(f"restarting the local Prefect server: its UI talks to {ui_api_url}")
+        stop_server(echo=echo)  # its runs stay in the database the new one opens
+    return start_server(timeout=timeout, echo=echo)
+
+
+def server_environment(port: int) -> dict[str, str]:
+    """The environment of a server started on ``port``: this process's, less its
+    ``PREFECT_API_URL`` (some other server's), with :data:`RECORDER_SETTINGS` (where the user
+    set none) and :func:`server_settings`."""
     env = {**os.environ, "PREFECT_SERVER_ANALYTICS_ENABLED": "false"}
     env.pop("PREFECT_API_URL", None)
     for name, value in RECORDER_SETTINGS.items():
         env.setdefault(name, value)  # a setting of the user's own wins
+    return env | server_settings(port)
+
+
+def start_server(timeout: float = 120.0, echo: Callable[[str], object] = print) -> str:
+    """Start a server on a free port, record it and return its API URL once it answers."""
+    home = _home()
+    home.mkdir(parents=True, exist_ok=True)
+    port = _free_port()
+    api_url = f"http://127.0.0.1:{port}/api"
+    env = server_environment(port)
     command = [sys.executable, "-m", "prefect", "server", "start"]
     command += ["--host", "127.0.0.1", "--port", str(port)]
-    log = open(home / "posekit-server.log", "ab")  # noqa: SIM115 - handed to the child
-    proc = subprocess.Popen(
-        command, stdout=log, stderr=subprocess.STDOUT, env=env, start_new_session=True
-    )
+    with open(home / "posekit-server.log", "ab") as log:  # the child keeps its own copy
+        proc = subprocess.Popen(
+            command, stdout=log, stderr=subprocess.STDOUT, env=env, start_new_session=True
+        )
     echo(f"starting a local Prefect server on {api_url} (first start takes ~20 s)...")
     deadline = time.monotonic() + timeout
     while not _healthy(api_url):

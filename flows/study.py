@@ -3,9 +3,21 @@
 
 The flow reads like the plan it runs: resolve the config, plan every node against the store,
 submit each node with its upstream futures (so the UI draws the DAG), then publish.
+
+Run-only options go into each node's :class:`~posekit.params.RunOptions` as it is submitted,
+never into its key: the TensorBoard folder (``tensorboard``: training nodes log one run each,
+named after their cell) and this flow run's UI address (``flow_run_url``: the report's header
+links it). Before anything runs, the flow records in the store which nodes it sets out to
+compute (:meth:`ArtifactStore.record_run`), so ``posekit status`` can tell them from the
+cached ones.
 """
 
 from __future__ import annotations
+
+import dataclasses
+import os
+import socket
+import time
 
 from prefect import flow, get_run_logger
 from prefect.futures import PrefectFuture
@@ -15,7 +27,7 @@ from prefect.utilities.engine import collect_task_run_inputs_sync
 # not as posekit.flows.study, so relative imports would not resolve there.
 from posekit.flows.resources import resolve_config, task_runner
 from posekit.plan import Decision, build_plan, decide
-from posekit.store import ArtifactStore, DamagedArtifact
+from posekit.store import ArtifactStore, DamagedArtifact, absolute_url
 from posekit.tasks.publish import publish_results
 from posekit.tasks.stages import STAGE_TASKS
 
@@ -68,6 +80,7 @@ def study(
     workers: int | None = None,
     runner: str = "process",
     address: str | None = None,
+    tensorboard: str | None = None,
 ) -> str:
     """Run a posekit study; returns the path of its Markdown report.
 
@@ -77,9 +90,12 @@ def study(
     :param workers: worker processes; one per core by default
     :param runner: process (local worker processes), thread, dask or ray
     :param address: the Dask or Ray cluster to run on; a local cluster if empty
+    :param tensorboard: a folder for SB3's TensorBoard logs, one run per training node named
+        after its cell (none if empty)
     """
     logger = get_run_logger()
     cfg = resolve_config(profile, config_path)
+    store_url = absolute_url(store_url)  # workers may run in another folder
     store = ArtifactStore(store_url)
     store.check_writable()
     decisions = decide(build_plan(cfg), store, verify=True)
@@ -93,9 +109,16 @@ def study(
     # what each node to run has now, read before anything runs: an artifact that differs
     # when its turn comes was committed meanwhile by a concurrent run of the same study
     planned = {id(d.node): manifest_id(store, d) for d in decisions if d.status == "run"}
+    url = flow_run_url()
+    store.record_run(decisions[-1].node.key, {
+        "study": cfg.name, "started": time.time(), "host": socket.gethostname(),
+        "pid": os.getpid(), "flow_run_url": url,
+        "to_run": [d.node.key for d in decisions if d.status == "run"],
+    })  # fmt: skip
+    options = {"tensorboard": tensorboard or None, "flow_run_url": url}
     with task_runner(workers, runner, address) as pool:
         logger.info("task runner: %s", type(pool).__name__)
-        report = _run(pool, decisions, planned, store_url, cfg)
+        report = _run(pool, decisions, planned, store_url, cfg, options)
         if isinstance(report, PrefectFuture):  # wait before the pool shuts down
             report = report.result()
     path = publish_results(report, store_url, cfg.name)
@@ -103,11 +126,30 @@ def study(
     return path
 
 
-def _run(pool, decisions, planned, store_url, cfg):
-    """Submit every node to ``pool`` (cached ones answered here); the report's result."""
+def flow_run_url() -> str | None:
+    """This flow run's address in the Prefect UI (``None`` outside a flow run)."""
+    from prefect.runtime import flow_run
+
+    try:
+        return flow_run.ui_url or None
+    except Exception:  # noqa: BLE001 - a missing link must not stop the study
+        return None
+
+
+def with_options(spec, options: dict):
+    """``spec`` with the run-only ``options`` set in its :class:`RunOptions` (not its key)."""
+    return dataclasses.replace(spec, options=spec.options.model_copy(update=options))
+
+
+def _run(pool, decisions, planned, store_url, cfg, options=None):
+    """Submit every node to ``pool`` (cached ones answered here); the report's result.
+
+    :param options: run-only options for every node (``tensorboard``, ``flow_run_url``)
+    """
     results = {}
     for d in decisions:
         node, force = d.node, d.status == "run"
+        spec = with_options(node.spec(), options or {})
         task = STAGE_TASKS[node.stage].with_options(
             task_run_name=node.name, refresh_cache=force, retries=cfg.training.retries
         )
@@ -115,9 +157,9 @@ def _run(pool, decisions, planned, store_url, cfg):
         if node.stage == "report":  # runs whatever failed: it shows failed cells with why
             upstream = settled(edges)
         if force:  # computed on a worker
-            params = dict(spec=node.spec(), store_url=store_url, upstream=upstream, force=True,
+            params = dict(spec=spec, store_url=store_url, upstream=upstream, force=True,
                           planned_id=planned[id(node)])  # fmt: skip
             results[id(node)] = submit(pool, task, params, edges)
         else:  # a cache hit: answered in this process, no worker start-up
-            results[id(node)] = task(node.spec(), store_url, upstream, False)
+            results[id(node)] = task(spec, store_url, upstream, False)
     return results[id(decisions[-1].node)]

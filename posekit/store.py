@@ -15,6 +15,14 @@ the key's lease (:mod:`posekit.lock`) from the last check that the artifact is m
 its manifest is written, so concurrent runs compute each artifact once, and a run that lost
 its lease meanwhile writes nothing.
 
+Beside the artifacts, the store keeps small JSON records under dot-folders, which
+:meth:`ArtifactStore.keys` never lists: ``.locks/`` (leases, :mod:`posekit.lock`),
+``.failures/`` (why a node failed, cleared when it commits), ``.progress/`` (how far a
+training node is: :meth:`ArtifactStore.write_progress`, kept and marked done when it commits)
+and ``.runs/`` (what the latest run of a study set out to compute). ``posekit status``
+(:mod:`posekit.status`) reads them, with no Prefect server, from any machine that reaches
+the store.
+
 Example:
     >>> import tempfile, pandas as pd
     >>> store = ArtifactStore(tempfile.mkdtemp())
@@ -69,6 +77,7 @@ __all__ = [
     "CURRENT",
     "PlannedId",
     "library_versions",
+    "absolute_url",
 ]
 
 MANIFEST = "manifest.json"
@@ -91,6 +100,15 @@ def library_versions() -> dict[str, str | None]:
         except metadata.PackageNotFoundError:
             found[name] = None
     return found
+
+
+def absolute_url(url: str | os.PathLike[str]) -> str:
+    """A store address that means the same from any working folder: a local path made
+    absolute (``./artifacts`` -> ``/home/me/study/artifacts``), any other URL as given."""
+    text = str(url)
+    if "://" in text and not text.startswith("file://"):
+        return text
+    return str(Path(text.removeprefix("file://")).expanduser().resolve())
 
 
 class _Current(enum.Enum):
@@ -230,6 +248,12 @@ class ArtifactStore:
             n for n in names if not n.startswith(".") and self.fs.isdir(f"{self.root}/{n}")
         )
 
+    def url_of(self, stage: str, key: str, name: str = "") -> str:
+        """The full address of an artifact's folder (or of one of its files): a local path,
+        or a URL with its protocol (``s3://bucket/study/expert/KEY``) for a remote store."""
+        path = self.path(stage, key, name)
+        return path if self._local else self.fs.unstrip_protocol(path)
+
     def keys(self, stage: str) -> list[str]:
         """Committed keys of ``stage``."""
         base = f"{self.root}/{stage}"
@@ -239,24 +263,124 @@ class ArtifactStore:
         return sorted(k for k in names if not k.startswith(".") and self.exists(stage, k))
 
     def remove(self, stage: str, key: str) -> None:
-        """Delete an artifact: its manifest first, so it stops existing before its files go."""
+        """Delete an artifact: its manifest first, so it stops existing before its files go;
+        then its failure and progress records."""
         manifest = self.path(stage, key, MANIFEST)
         if self.fs.exists(manifest):
             self.fs.rm(manifest)
         if self.fs.exists(self.path(stage, key)):
             self.fs.rm(self.path(stage, key), recursive=True)
+        for record in (self._progress_path(stage, key), self._failure_path(stage, key)):
+            if self.fs.exists(record):
+                self.fs.rm(record)
+
+    # -- small JSON records ----------------------------------------------------
+    def _write_record(self, path: str, record: dict[str, Any]) -> None:
+        """Write a JSON record so that a reader sees the old or the new one, never a part:
+        a temporary file renamed into place locally, one PUT (atomic) on an object store."""
+        data = json.dumps(record, sort_keys=True, default=str).encode()
+        folder = path.rsplit("/", 1)[0]
+        if self._local:
+            Path(folder).mkdir(parents=True, exist_ok=True)
+            tmp = f"{path}.tmp-{uuid.uuid4().hex}"
+            with open(tmp, "wb") as f:
+                f.write(data)
+            os.replace(tmp, path)
+        else:
+            self.fs.pipe_file(path, data)
+
+    def _read_record(self, path: str) -> dict[str, Any] | None:
+        """The JSON record at ``path``; ``None`` if there is none or it does not parse."""
+        try:
+            record = json.loads(self.fs.cat_file(path))
+        except (FileNotFoundError, ValueError, UnicodeDecodeError):
+            return None
+        return record if isinstance(record, dict) else None
+
+    def _records(self, folder: str) -> dict[str, dict[str, Any]]:
+        """Every record in ``folder`` by its name without ``.json``."""
+        try:
+            paths = sorted(self.fs.ls(folder, detail=False))
+        except FileNotFoundError:
+            return {}
+        found = {}
+        for path in paths:
+            name = path.rstrip("/").rsplit("/", 1)[-1]
+            if not name.endswith(".json") or name.startswith("."):
+                continue
+            record = self._read_record(path)
+            if record is not None:
+                found[name.removesuffix(".json")] = record
+        return found
+
+    # -- progress --------------------------------------------------------------
+    def _progress_path(self, stage: str, key: str) -> str:
+        return f"{self.root}/.progress/{stage}/{key}.json"
+
+    def write_progress(self, stage: str, key: str, record: dict[str, Any]) -> None:
+        """Record how far the training node ``stage/key`` is (atomically replaced).
+
+        The record is what :class:`posekit.status.ProgressRecorder` writes: ``steps``,
+        ``budget``, ``steps_per_s``, ``updated`` (Unix time), ``host``, ``pid``, ``name``,
+        and the latest local ``checkpoint``'s steps. When the artifact commits, the record is
+        kept with ``done: true`` (its rate still measures the machine, for an ETA); removing
+        the artifact removes it.
+        """
+        self._write_record(self._progress_path(stage, key), record)
+
+    def progress(self, stage: str, key: str) -> dict[str, Any] | None:
+        """The progress record of ``stage/key``, if a training run wrote one."""
+        return self._read_record(self._progress_path(stage, key))
+
+    def progress_records(self, stage: str) -> dict[str, dict[str, Any]]:
+        """Every progress record of ``stage``, by key (done ones included)."""
+        return self._records(f"{self.root}/.progress/{stage}")
+
+    def _progress_done(self, stage: str, key: str) -> None:
+        """Mark the progress record of a committed artifact done (if it has one). Called
+        after the manifest is written: a failure here is logged, the artifact stays committed."""
+        try:
+            record = self.progress(stage, key)
+            if record is None or record.get("done"):
+                return
+            budget = record.get("budget")
+            record |= {"done": True, "updated": time.time()}
+            if budget is not None:
+                record["steps"] = budget
+            self.write_progress(stage, key, record)
+        except Exception as exc:  # noqa: BLE001 - a progress record never undoes a commit
+            log.warning("cannot mark the progress of %s/%s done: %s", stage, key, exc)
+
+    # -- leases and runs -------------------------------------------------------
+    def lease_holder(self, stage: str, key: str) -> dict[str, Any] | None:
+        """The lease record on ``stage/key`` (holder's host, pid, ``expires``), if there is
+        one; live or expired (a killed holder leaves an expired one until it is broken)."""
+        return self._read_record(f"{self.root}/.locks/{stage}/{key}.json")
+
+    def record_run(self, study_key: str, record: dict[str, Any]) -> None:
+        """Record what a run of a study sets out to do (``to_run``: the keys it computes),
+        under the key of the study's report, so ``posekit status`` can tell the nodes this
+        run computed from those it found cached. A later run of the same study replaces it."""
+        self._write_record(f"{self.root}/.runs/{study_key}.json", record)
+
+    def run_record(self, study_key: str) -> dict[str, Any] | None:
+        """The latest run's record of the study whose report has key ``study_key``."""
+        return self._read_record(f"{self.root}/.runs/{study_key}.json")
 
     # -- failures --------------------------------------------------------------
+    def _failure_path(self, stage: str, key: str) -> str:
+        return f"{self.root}/.failures/{stage}/{key}.json"
+
     def record_failure(self, stage: str, key: str, name: str, error: str) -> None:
         """Note why a node failed (read by the report); cleared when the artifact commits."""
-        path = f"{self.root}/.failures/{stage}/{key}.json"
+        path = self._failure_path(stage, key)
         self.fs.makedirs(f"{self.root}/.failures/{stage}", exist_ok=True)
         with self.fs.open(path, "w") as f:
             f.write(json.dumps({"stage": stage, "key": key, "name": name, "error": error}))
 
     def failure(self, stage: str, key: str) -> dict[str, str] | None:
         """The recorded failure of a node that has no artifact, if any."""
-        path = f"{self.root}/.failures/{stage}/{key}.json"
+        path = self._failure_path(stage, key)
         try:
             with self.fs.open(path, "r") as f:
                 return json.loads(f.read())
@@ -434,8 +558,11 @@ class ArtifactWriter:
         """
         files = {}
         for local in sorted(self.folder.iterdir()):
-            data = local.read_bytes()
-            files[local.name] = {"sha256": hashlib.sha256(data).hexdigest(), "bytes": len(data)}
+            content = local.read_bytes()
+            files[local.name] = {
+                "sha256": hashlib.sha256(content).hexdigest(),
+                "bytes": len(content),
+            }
         self._guard()
         # a stale manifest from a failed earlier write must not vouch for new files
         old = self.store.path(self.stage, self.key, MANIFEST)
@@ -460,6 +587,7 @@ class ArtifactWriter:
         self.store._put_file(manifest_local, self.store.path(self.stage, self.key, MANIFEST))
         manifest_local.unlink()
         self.store.clear_failure(self.stage, self.key)
+        self.store._progress_done(self.stage, self.key)
         self.committed = True
         return Manifest(self.stage, self.key, data)
 

@@ -4,24 +4,33 @@ The tasks are derived from the stage registry (:data:`posekit.stages.STAGES`): a
 there gets its task here. Each returns a small :class:`ArtifactRef`. Prefect's cache is keyed
 by the same content key as the store (``{stage}-{key}``), so the UI shows reused work as
 Cached; the flow passes ``refresh_cache=True`` for nodes the plan says must run.
+
+A training node (expert and cell) reports its progress two ways while it trains, at most once
+every :data:`posekit.status.PROGRESS_INTERVAL` seconds (and at its first and last rollout): a
+progress record in the store (:class:`posekit.status.ProgressRecorder`, read by ``posekit
+status`` without a server) and a Prefect progress artifact on its task run (percent of its
+budget), which the UI draws as a progress bar.
 """
 
 from __future__ import annotations
 
 import logging
+import re
 from collections.abc import Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass, field
 from typing import Any
 
 from prefect import get_run_logger, task
+from prefect.artifacts import create_progress_artifact, update_progress_artifact
 from prefect.context import TaskRunContext
 from prefect.tasks import Task
 
-from posekit.stages import STAGES, NodeSpec, execute
+from posekit.stages import STAGES, NodeSpec, ProgressHook, execute
+from posekit.status import PROGRESS_INTERVAL, ProgressRecorder
 from posekit.store import ArtifactStore
 
-__all__ = ["ArtifactRef", "STAGE_TASKS", "content_cache_key", "run_node"]
+__all__ = ["ArtifactRef", "STAGE_TASKS", "content_cache_key", "progress_hook", "run_node"]
 
 
 @dataclass(frozen=True)
@@ -66,8 +75,57 @@ def run_node(
                 "waiting for %s: another run (%s pid %s) is computing it", spec.name, host, pid
             )
 
-        summary = execute(spec, store, force=force, planned_id=planned_id, on_wait=waiting)
+        hook = progress_hook(spec, store, logger)
+        summary = execute(spec, store, hook, force=force, planned_id=planned_id, on_wait=waiting)
     return ArtifactRef(spec.stage, spec.key, spec.cell, summary)
+
+
+def progress_artifact_key(spec: NodeSpec) -> str:
+    """The Prefect artifact key of a node's progress bar: its name as lowercase letters,
+    digits and dashes (what Prefect allows), and the start of its content key."""
+    slug = re.sub(r"[^a-z0-9]+", "-", spec.name.lower()).strip("-")
+    return f"progress-{slug}-{spec.key[:8]}"
+
+
+def progress_hook(
+    spec: NodeSpec,
+    store: ArtifactStore,
+    logger: logging.Logger | logging.LoggerAdapter | None = None,
+    interval: float = PROGRESS_INTERVAL,
+) -> ProgressHook:
+    """The ``on_progress`` hook of one node: each progress record the store gets (throttled
+    by :class:`ProgressRecorder` to one every ``interval`` seconds) also creates, then
+    updates, the node's Prefect progress artifact (``100 * steps / budget`` percent).
+
+    A Prefect artifact that cannot be written (the server out of reach) is logged once;
+    training goes on.
+    """
+    recorder = ProgressRecorder(
+        store, spec.stage, spec.key, spec.name,
+        checkpoints=store.checkpoint_dir(spec.stage, spec.key), interval=interval,
+    )  # fmt: skip
+    state: dict[str, Any] = {"id": None, "warned": False}
+
+    def on_progress(steps: int, budget: int, steps_per_s: float) -> None:
+        if recorder(steps, budget, steps_per_s) is None:
+            return
+        percent = min(100.0, 100.0 * steps / budget) if budget > 0 else 0.0
+        rate = f", {steps_per_s:,.0f} steps/s" if steps_per_s > 0 else ""
+        description = f"{spec.name}: {steps:,} of {budget:,} steps{rate}"
+        try:
+            if state["id"] is None:
+                state["id"] = create_progress_artifact(
+                    percent, key=progress_artifact_key(spec), description=description
+                )
+            else:
+                update_progress_artifact(state["id"], percent, description=description)
+        except Exception as exc:  # noqa: BLE001 - a progress bar must never stop training
+            if not state["warned"] and logger is not None:
+                logger.warning("%s: cannot update its Prefect progress artifact: %s",
+                               spec.name, exc)  # fmt: skip
+            state["warned"] = True
+
+    return on_progress
 
 
 class _Forward(logging.Handler):

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import os
 import subprocess
 import sys
 
@@ -15,7 +16,8 @@ from posekit.plan import build_plan
 from posekit.stages import execute
 from posekit.store import ArtifactStore
 
-COMMANDS = ["run", "plan", "config", "show", "ls", "verify", "gc", "sweep", "ui", "report"]
+COMMANDS = ["run", "plan", "status", "config", "show", "ls", "verify", "gc", "sweep", "ui",
+            "report"]  # fmt: skip
 
 
 @pytest.mark.parametrize("command", COMMANDS)
@@ -60,8 +62,15 @@ def test_plan_json_and_ls_show_gc_on_a_partly_filled_store(tmp_path, capsys):
 
     assert main(["ls", "--store", str(store_dir)]) == 0
     assert expert.key in capsys.readouterr().out
-    assert main(["show", expert.key[:8], "--store", str(store_dir)]) == 0
+    assert main(["show", expert.key[:8], "--store", str(store_dir), "--json"]) == 0
     assert json.loads(capsys.readouterr().out)["cell"] == expert.cell
+    # without --json: the folder and its files first (model.zip is what `sweep` takes)
+    assert main(["show", expert.key[:8], "--store", str(store_dir)]) == 0
+    shown = capsys.readouterr().out
+    folder = store_dir.resolve() / "expert" / expert.key
+    assert f"folder: {folder}\n" in shown
+    assert all(f"  {name} " in shown for name in store.manifest("expert", expert.key).files)
+    assert "model.zip" in shown and (folder / "model.zip").is_file()
 
     # an artifact no config reaches is listed by gc --dry-run and removed by gc
     with store.writer("expert", "orphan") as w:
@@ -82,3 +91,164 @@ def test_gc_without_configs_refuses(capsys):
 def test_parser_lists_every_command():
     text = build_parser().format_help()
     assert all(c in text for c in COMMANDS)
+
+
+def _committed(store, stage, key, content: bytes, **fields):
+    with store.writer(stage, key) as w:
+        w.file("x.bin").write_bytes(content)
+        w.commit(cell="c", inputs={}, code_version="v", libraries={}, params={}, **fields)
+
+
+def test_verify_counts_what_it_checked_and_compares_against_another_store(tmp_path, capsys):
+    mine, other = ArtifactStore(tmp_path / "a"), ArtifactStore(tmp_path / "b")
+    _committed(mine, "train", "k1", b"same")
+    _committed(other, "train", "k1", b"same")
+    _committed(mine, "train", "k2", b"mine")
+    _committed(other, "train", "k2", b"theirs")  # same provenance, other content
+    _committed(mine, "evaluate", "k3", b"only here")
+    assert main(["verify", "--store", mine.url]) == 0
+    assert f"checked 3 artifact(s) in {mine.url}: 0 damaged" in capsys.readouterr().out
+
+    assert main(["verify", "--store", mine.url, "--against", other.url]) == 1
+    out = capsys.readouterr().out
+    assert "DIFFERS train/k2 (c): content differs in x.bin" in out
+    assert "train/k1" not in out
+    assert f"compared 2 artifact(s) that both {mine.url} and {other.url} hold: 1 finding" in out
+
+    _committed(other, "train", "k2", b"mine")  # the same again: nothing to report
+    assert main(["verify", "--store", mine.url, "--against", other.url]) == 0
+    assert "hold: 0 finding(s)" in capsys.readouterr().out
+
+
+@pytest.mark.parametrize("against, message", [
+    ("MISSING", "there is no store at"), ("SELF", "is the store being verified")])  # fmt: skip
+def test_verify_against_a_bad_store_exits_2(tmp_path, capsys, against, message):
+    _committed(ArtifactStore(tmp_path / "a"), "train", "k", b"1")
+    url = {"MISSING": str(tmp_path / "nope"), "SELF": str(tmp_path / "a")}[against]
+    assert main(["verify", "--store", str(tmp_path / "a"), "--against", url]) == 2
+    assert message in capsys.readouterr().err
+
+
+def test_sweep_help_shows_defaults_and_allowed_values(capsys):
+    with pytest.raises(SystemExit):
+        main(["sweep", "--help"])
+    text = " ".join(capsys.readouterr().out.split())
+    assert "dropout rules, of zero, hold, masked (default: zero masked hold)" in text
+    assert "dropout rates, each in [0, 1] (default: 0.1 0.2 0.3 0.5 0.7)" in text
+    assert "> 0 (default 5.0)" in text and "corruption seeds 0..N-1, N >= 1 (default 5)" in text
+
+
+@pytest.mark.parametrize("args, message", [
+    (["--alpha", "0"], "--alpha must be a finite number > 0, got 0.0"),
+    (["--alpha", "nan"], "--alpha must be a finite number > 0"),
+    (["--episodes", "0"], "--episodes must be >= 1, got 0"),
+    (["--seeds", "0"], "--seeds must be >= 1, got 0"),
+    (["--rates", "0.2", "1.5"], "bad arguments:\n  --rates: rate 1.5 is outside [0, 1]"),
+    (["--env", "Walker3d-v5"], "--env: unknown env 'Walker3d-v5'"),
+    (["--reference", "NOWHERE"], "has no keypoints.parquet or frames.parquet"),
+])  # fmt: skip
+def test_sweep_rejects_bad_arguments_before_any_work(tmp_path, capsys, args, message):
+    args = [str(tmp_path) if a == "NOWHERE" else a for a in args]
+    base = ["sweep", "--env", "Hopper-v5", "--expert", str(tmp_path / "missing.zip")]
+    if "--env" in args:
+        base = base[:1] + base[3:]
+    assert main(base + args + ["--out", str(tmp_path / "out")]) == 2
+    err = capsys.readouterr().err
+    assert message in err and "study config" not in err and "Traceback" not in err
+    assert not (tmp_path / "out").exists()
+
+
+def test_sweep_rejects_an_unknown_rule_with_the_allowed_ones(capsys):
+    with pytest.raises(SystemExit) as exit_:
+        main(["sweep", "--env", "Hopper-v5", "--expert", "x.zip", "--rules", "smear"])
+    assert exit_.value.code == 2
+    err = capsys.readouterr().err
+    assert "--rules: invalid choice: 'smear'" in err and "'zero', 'hold', 'masked'" in err
+
+
+def test_sweep_warns_when_the_expert_falls_before_the_reference_length(tmp_path, capsys):
+    import gymnasium as gym
+    from stable_baselines3 import PPO
+
+    PPO("MlpPolicy", gym.make("Hopper-v5"), n_steps=64, batch_size=64, seed=0,
+        device="cpu").save(tmp_path / "untrained.zip")  # falls within a few dozen frames
+    code = main(["sweep", "--env", "Hopper-v5", "--expert", str(tmp_path / "untrained.zip"),
+                 "--episodes", "1", "--rules", "zero", "--rates", "0.5", "--seeds", "1",
+                 "--reference-length", "1000", "--out", str(tmp_path / "out")])  # fmt: skip
+    assert code == 0
+    captured = capsys.readouterr()
+    frames = int(captured.out.split("reference: ")[1].split()[0])
+    assert frames < 1000
+    assert (f"warning: the reference is shorter than asked: the expert fell after {frames} of "
+            "the 1000 frames asked") in captured.err  # fmt: skip
+
+
+class _FakeState:
+    """What `posekit run` reads of the flow's final state."""
+
+    class state_details:  # noqa: N801 - Prefect's attribute name
+        flow_run_id = "00000000-0000-0000-0000-000000000000"
+
+    message = ""
+
+    def is_completed(self):
+        return True
+
+    def result(self):
+        return "/somewhere/report.md"
+
+
+@pytest.fixture
+def fake_flow(monkeypatch):
+    """`posekit run` wired to a stand-in for the study flow: the arguments it would pass."""
+    import posekit.flows.server as server
+    import posekit.flows.study as study_module
+
+    for name in ("PREFECT_SERVER_ANALYTICS_ENABLED", "OMP_NUM_THREADS",
+                 "PREFECT_SERVER_EPHEMERAL_STARTUP_TIMEOUT_SECONDS"):  # fmt: skip
+        monkeypatch.setenv(name, os.environ.get(name, "1"))
+    monkeypatch.setenv("PREFECT_API_URL", "http://127.0.0.1:9/api")  # never contacted
+    calls = []
+
+    def study(**kwargs):
+        calls.append(kwargs)
+        return _FakeState()
+
+    monkeypatch.setattr(study_module, "study", study)
+    monkeypatch.setattr(server, "wait_for_task_runs", lambda run_id, expected: [])
+    return calls
+
+
+def test_run_without_config_says_which_profile_and_passes_absolute_paths(
+    tmp_path, monkeypatch, capsys, fake_flow
+):
+    monkeypatch.chdir(tmp_path)
+    assert main(["run", "--store", "rel/store", "--tensorboard", "tb"]) == 0
+    captured = capsys.readouterr()
+    assert "posekit run: no CONFIG or --profile given: using the 'smoke' profile" in captured.err
+    assert f"study smoke: profile smoke, store {tmp_path / 'rel' / 'store'}" in captured.out
+    (call,) = fake_flow
+    assert call["profile"] == "smoke" and call["config_path"] is None
+    assert call["store_url"] == str(tmp_path / "rel" / "store")  # recorded as absolute
+    assert call["tensorboard"] == str(tmp_path / "tb") and (tmp_path / "tb").is_dir()
+    assert main(["run", "--profile", "smoke", "--store", "memory://runs"]) == 0
+    assert fake_flow[-1]["store_url"] == "memory://runs" and fake_flow[-1]["tensorboard"] is None
+    assert "no CONFIG" not in capsys.readouterr().err
+
+
+def test_run_rejects_a_tensorboard_folder_it_cannot_create(tmp_path, capsys, fake_flow):
+    (tmp_path / "file").write_text("")
+    code = main(["run", "--store", str(tmp_path / "s"), "--tensorboard", str(tmp_path / "file")])
+    assert code == 2 and "--tensorboard" in capsys.readouterr().err and not fake_flow
+
+
+def test_a_bad_argument_is_not_called_a_study_config():
+    from pydantic import ValidationError
+
+    from posekit.config import SweepConfig, format_validation_error
+
+    with pytest.raises(ValidationError) as info:
+        SweepConfig(rates=[2.0])
+    text = format_validation_error(info.value, "sweep", heading="bad arguments:",
+                                   names={"rates": "--rates"})  # fmt: skip
+    assert text == "bad arguments:\n  --rates: rate 2.0 is outside [0, 1]"

@@ -62,6 +62,15 @@ def test_paper_profile_is_the_spec_grid():
         ({"evaluation__seeds": [0]}, "evaluation.seeds [0] are also training seeds"),
         ({"experts__Hopper-v5__path": "/nope/expert.zip"}, "is not a file"),
         ({"bogus": 1}, "bogus: Extra inputs are not permitted"),
+        ({"seedz": [0]}, "seedz: Extra inputs are not permitted; did you mean 'seeds'?"),
+        ({"groups__0__budgte": 5}, "groups.0.budgte: Extra inputs are not permitted; did you "
+                                   "mean 'budget'?"),
+        ({"reference__lenght": 5}, "reference.lenght: Extra inputs are not permitted; did you "
+                                   "mean 'length'?"),
+        ({"experts__Hopper-v5__budgett": 5}, "experts.Hopper-v5.budgett: Extra inputs are "
+                                             "not permitted; did you mean 'budget'?"),
+        ({"groups__0__conditions": ["clean", "wobble x=1"]}, "condition 2 ('wobble x=1')"),
+        ({"groups__0__conditions": ["jitter sigma=-1"]}, "condition 1 ('jitter sigma=-1')"),
         ({"reward__weights": {"Hopper-v5": {"toe": 2.0}}}, "'toe'"),
         ({"reward__weights": {"Hopper-v5": {"foot": -1.0}}}, "reward.weights.Hopper-v5.foot"),
         ({"evaluation__seeds": []}, "evaluation.seeds"),
@@ -82,3 +91,29 @@ def test_config_file_errors(tmp_path):
         load_config(broken)
     with pytest.raises(ConfigError, match="unknown profile 'nope'; profiles are"):
         load_profile("nope")
+
+
+def test_an_unknown_key_with_no_near_one_lists_the_allowed_keys():
+    message = bad(reference__zzz=1)
+    assert "reference.zzz: Extra inputs are not permitted; allowed here: length, seed" in message
+
+
+def test_a_yaml_syntax_error_names_the_file_line_and_column(tmp_path):
+    broken = tmp_path / "study.yaml"
+    broken.write_text("name: tiny\nenvs: [Hopper-v5\nseeds: [0]\n")
+    with pytest.raises(ConfigError) as info:
+        load_config(broken)
+    message = str(info.value)
+    assert message.startswith(f"{broken}: not valid YAML:")
+    assert f'in "{broken}", line 2' in message and "<unicode string>" not in message
+
+
+def test_a_misspelt_key_in_a_file_names_the_file_and_the_nearest_key(tmp_path):
+    data = yaml.safe_load(yaml.safe_dump(BASE))
+    data["seedz"] = data.pop("seeds")
+    config = tmp_path / "study.yaml"
+    config.write_text(yaml.safe_dump(data))
+    with pytest.raises(ConfigError) as info:
+        load_config(config)
+    assert str(info.value).startswith(f"{config} is not a valid study config:")
+    assert "seedz: Extra inputs are not permitted; did you mean 'seeds'?" in str(info.value)

@@ -155,6 +155,23 @@ def smoke_run(tmp_path_factory):
     assert process_identity(state["pid"]) is None, "`posekit ui --stop` returned before it exited"
 
 
+@pytest.fixture(scope="session")
+def smoke_ui(smoke_run) -> str:
+    """The UI address that `posekit ui` prints for the smoke run's server (as its user would
+    run it after `posekit run`: the same PREFECT_HOME, no PREFECT_API_URL)."""
+    store, _, api_url = smoke_run
+    env = {k: v for k, v in os.environ.items()
+           if not k.startswith(("PREFECT_API", "PREFECT_HOME"))}  # fmt: skip
+    env |= {"PREFECT_HOME": str(store.parent / "prefect-home"),
+            "PREFECT_SERVER_ANALYTICS_ENABLED": "false"}  # fmt: skip
+    out = posekit(env, "ui")
+    assert out.returncode == 0, out.stdout + out.stderr
+    assert f"api: {api_url}" in out.stdout.splitlines(), out.stdout  # no other server
+    found = re.search(r"^Prefect UI: (\S+)", out.stdout, re.M)
+    assert found, out.stdout
+    return found.group(1)
+
+
 def flow_run_id(out) -> str:
     """The id of the flow run a `posekit run` printed (Prefect logs its UI address)."""
     found = re.search(r"/runs/flow-run/([0-9a-f-]{36})", out.stdout + out.stderr)

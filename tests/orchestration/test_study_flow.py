@@ -7,6 +7,7 @@ the exact set that did run (from the manifests' ids), which must agree.
 from __future__ import annotations
 
 import copy
+import json
 import shutil
 from pathlib import Path
 
@@ -29,8 +30,8 @@ ALL_STAGES = ("expert", "reference", "evaluate", "sweep", "train", "align", "rep
 ROOT = Path(__file__).resolve().parents[2]
 
 
-def run(env, config, store, **kw):
-    out = posekit(env, "run", str(config), "--store", str(store), "--workers", "2", **kw)
+def run(env, config, store, *extra, **kw):
+    out = posekit(env, "run", str(config), "--store", str(store), "--workers", "2", *extra, **kw)
     assert out.returncode == 0, out.stdout[-3000:] + out.stderr[-3000:]
     return out
 
@@ -42,14 +43,14 @@ def cell_nodes(env_id, condition, seed, group="main"):
 
 @pytest.fixture(scope="module")
 def study(prefect_env, tmp_path_factory):
-    """The tiny study, run once into a fresh store."""
+    """The tiny study, run once into a fresh store (with TensorBoard logs)."""
     folder = tmp_path_factory.mktemp("study")
     config = write_config(folder / "tiny.yaml", TINY)
     store = folder / "store"
     plan = plan_json(prefect_env, config, store)
-    out = run(prefect_env, config, store)
+    out = run(prefect_env, config, store, "--tensorboard", str(folder / "tb"))
     return {"env": prefect_env, "config": config, "store": store, "plan": plan, "out": out,
-            "folder": folder}  # fmt: skip
+            "folder": folder, "tensorboard": folder / "tb"}  # fmt: skip
 
 
 def test_first_run_runs_every_stage_and_records_the_whole_graph(study):
@@ -73,6 +74,56 @@ def test_first_run_runs_every_stage_and_records_the_whole_graph(study):
             continue
         upstream = {by_id[i.id].name for i in r.task_inputs.get("upstream", [])}
         assert upstream == expected_edges[r.name], r.name
+
+
+def test_training_nodes_show_progress_log_to_tensorboard_and_the_report_links_the_run(study):
+    """Each training node's task run has a Prefect progress artifact at 100%, and a progress
+    record kept as done in the store; each wrote one TensorBoard run named after its cell; the
+    flow run recorded the store's absolute path, and the report's header links the flow run;
+    `posekit status` (no server) lists every node as done by this run."""
+    from prefect.client.orchestration import get_client
+    from prefect.client.schemas.filters import (
+        ArtifactFilter,
+        ArtifactFilterFlowRunId,
+        ArtifactFilterType,
+    )
+    from prefect.settings import PREFECT_API_URL, temporary_settings
+
+    run_id = flow_run_id(study["out"])
+    training = {d["name"]: d for d in study["plan"] if d["stage"] in ("expert", "train")}
+    assert len(training) == 3
+    runs = {r.id: r.name for r in task_runs_of(study["env"]["PREFECT_API_URL"], run_id)}
+    with temporary_settings({PREFECT_API_URL: study["env"]["PREFECT_API_URL"]}):
+        with get_client(sync_client=True) as client:
+            artifacts = client.read_artifacts(artifact_filter=ArtifactFilter(
+                flow_run_id=ArtifactFilterFlowRunId(any_=[run_id]),
+                type=ArtifactFilterType(any_=["progress"])))  # fmt: skip
+            parameters = client.read_flow_run(run_id).parameters
+    progress = {runs[a.task_run_id]: a for a in artifacts}
+    assert set(progress) == set(training)
+    assert all(float(a.data) == 100.0 for a in progress.values())
+    assert all(a.key.startswith("progress-") and name in a.description
+               for name, a in progress.items())  # fmt: skip
+
+    store = study["store"]
+    for d in training.values():
+        record = json.loads((store / ".progress" / d["stage"] / f"{d['key']}.json").read_text())
+        assert record["done"] and record["steps"] == record["budget"]
+        assert record["name"] == d["name"]
+
+    logs = sorted(p.name for p in study["tensorboard"].iterdir())
+    assert logs == sorted(f"{d['cell'] if d['stage'] == 'train' else d['name']}_1"
+                          for d in training.values())  # fmt: skip
+    assert all(any(p.glob("events.out.tfevents.*")) for p in study["tensorboard"].iterdir())
+
+    assert parameters["store_url"] == str(store) and Path(parameters["store_url"]).is_absolute()
+    report = Path(study["out"].stdout.split("report: ")[-1].strip()).read_text()
+    assert f"flow-run/{run_id}" in report
+
+    out = posekit(study["env"], "status", str(study["config"]), "--store", str(store))
+    assert out.returncode == 0, out.stderr
+    assert f"nodes: {len(study['plan'])} done" in out.stdout
+    assert "done: 100% of the study's" in out.stdout and "no training steps left" in out.stdout
 
 
 def _expected_edges(config) -> dict[str, set[str]]:
@@ -134,14 +185,12 @@ def test_editing_a_stages_code_reruns_that_stage_and_its_descendants_only(study,
     for package in ("tasks", "flows"):
         shutil.copytree(ROOT / package, source / "posekit" / package)
     shutil.copytree(ROOT / "tests", source / "tests", ignore=shutil.ignore_patterns("*.pyc"))
-    report = source / "posekit" / "report.py"
-    report.write_text(report.read_text() + "\n# an edit\n")
+    _edit_function(source / "posekit" / "report" / "build.py", "build_report")
     plan = plan_json(study["env"], study["config"], study["store"], pythonpath=source)
     assert to_run(plan) == {("report", "tiny")}
     assert "code changed" in next(d["reasons"] for d in plan if d["status"] == "run")
 
-    evaluation = source / "posekit" / "evaluation.py"
-    evaluation.write_text(evaluation.read_text() + "\n# an edit\n")
+    _edit_function(source / "posekit" / "evaluation.py", "episode_metrics")
     plan = plan_json(study["env"], study["config"], study["store"], pythonpath=source)
     labels = [f"Hopper-v5 | {c} | seed 0 | main" for c in ("clean", "dropout-zero p=0.3")]
     expected = {("report", "tiny"), ("evaluate", "Hopper-v5 | expert"), ("sweep", "Hopper-v5")}
@@ -153,6 +202,19 @@ def test_editing_a_stages_code_reruns_that_stage_and_its_descendants_only(study,
                   pythonpath=source)  # fmt: skip
     assert out.returncode == 0, out.stderr[-3000:]
     assert ran_between(before, manifest_ids(study["store"])) == expected
+
+
+def _edit_function(path: Path, name: str) -> None:
+    """Change the code of function ``name`` in ``path`` (an unreachable statement after its
+    last line): a comment would not do, code versions hash the AST."""
+    import ast
+
+    lines = path.read_text().splitlines()
+    function = next(n for n in ast.walk(ast.parse("\n".join(lines)))
+                    if isinstance(n, ast.FunctionDef) and n.name == name)  # fmt: skip
+    indent = " " * function.body[0].col_offset
+    lines.insert(function.end_lineno, f"{indent}_an_edit = 1  # noqa")
+    path.write_text("\n".join(lines) + "\n")
 
 
 def test_deleting_a_manifest_reruns_that_artifact_and_its_descendants(study):

@@ -1,0 +1,534 @@
+"""Where a study stands, read from its store alone: no Prefect server, any machine.
+
+``posekit status`` runs this. For every node of the plan it reads what the store holds of it
+and says which state it is in:
+
+- ``done``: its artifact is committed, and the latest run of the study (its run record,
+  :meth:`ArtifactStore.record_run`) set out to compute it; a node that was committed before
+  that run (or with no run record at all) is ``cached`` and not listed;
+- ``running``: a live lease (:mod:`posekit.lock`) is on its key; a training node says how far
+  it is, from its progress record (when the lease holder wrote it) or its latest checkpoint;
+- ``interrupted``: not committed, no live lease, but a progress record, an expired lease or a
+  checkpoint says a run was computing it and stopped (killed, or its machine went away): "at
+  N of the budget, resumes from the checkpoint at M";
+- ``failed``: the compute raised; its failure record holds the error;
+- ``waiting``: nothing of it yet.
+
+The study's share done is counted two ways: by training steps (each training node weighs its
+budget; a node not committed counts the steps a resume keeps) and by nodes. The ETA divides
+the training steps left by the measured rate: the summed steps/s of the nodes training now,
+so it assumes as many workers stay busy; with nothing training, the median rate of the
+study's progress records, for one worker.
+
+Progress records are written by :class:`ProgressRecorder`, the ``on_progress`` hook that
+``tasks/`` passes to :func:`posekit.stages.execute` (``{root}/.progress/{stage}/{key}.json``,
+see :meth:`ArtifactStore.write_progress`). Checkpoints of a remote store live on the machine
+that trained (:meth:`ArtifactStore.checkpoint_dir`): where the folder is not here, the
+progress record's ``checkpoint`` (the newest one when the record was written) says where a
+resume would start, on that machine.
+
+Example:
+    >>> import tempfile
+    >>> from posekit.config import load_profile
+    >>> from posekit.plan import build_plan
+    >>> from posekit.store import ArtifactStore
+    >>> status = study_status(build_plan(load_profile("smoke")), ArtifactStore(tempfile.mkdtemp()))
+    >>> {n.state for n in status.nodes}, status.share_nodes
+    ({'waiting'}, 0.0)
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import os
+import re
+import socket
+import statistics
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import asdict, dataclass, field
+from datetime import UTC, datetime
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+from posekit.store import ArtifactStore
+
+if TYPE_CHECKING:
+    from posekit.plan import Node
+
+__all__ = [
+    "PROGRESS_INTERVAL",
+    "ProgressRecorder",
+    "NodeStatus",
+    "Estimate",
+    "StudyStatus",
+    "study_status",
+    "latest_checkpoint_steps",
+    "format_duration",
+]
+
+log = logging.getLogger(__name__)
+
+#: seconds between two progress records of one node (the first and the last are always written)
+PROGRESS_INTERVAL = float(os.environ.get("POSEKIT_PROGRESS_SECONDS", "5"))
+
+#: a checkpoint's file name (:func:`posekit.checkpoint.checkpoint_path`), matched here without
+#: importing posekit.checkpoint, which imports torch
+_CHECKPOINT = re.compile(r"^checkpoint_(\d+)\.pt$")
+
+#: the order states are listed in
+STATES = ("running", "interrupted", "failed", "waiting", "done", "cached")
+
+
+def latest_checkpoint_steps(folder: Path) -> int | None:
+    """The steps of the newest checkpoint in ``folder`` (``None``: none, or no folder)."""
+    try:
+        names = os.listdir(folder)
+    except OSError:
+        return None
+    steps = [int(m.group(1)) for n in names if (m := _CHECKPOINT.match(n))]
+    return max(steps) if steps else None
+
+
+class ProgressRecorder:
+    """An ``on_progress(steps_done, budget, steps_per_s)`` hook that keeps a node's progress
+    record in the store, at most once every ``interval`` seconds (the first call and the one
+    that reaches the budget are always written).
+
+    A record is ``{stage, key, name, steps, budget, steps_per_s, updated, started, host, pid,
+    checkpoint, resumed_from, done}``: ``updated`` and ``started`` are Unix times (this
+    process's first record), ``checkpoint`` the steps of the newest checkpoint in
+    ``checkpoints`` when it was written, ``resumed_from`` the steps a resumed run started
+    at (the hook's first call of a resumed run has a rate of 0.0), ``done`` false until the
+    artifact commits. A record that cannot be written is logged, never raised: training goes
+    on without it.
+
+    :returns: (from a call) the record written, or ``None`` if the call was throttled
+    """
+
+    def __init__(
+        self,
+        store: ArtifactStore,
+        stage: str,
+        key: str,
+        name: str,
+        *,
+        checkpoints: Path | None = None,
+        interval: float = PROGRESS_INTERVAL,
+        clock: Callable[[], float] = time.monotonic,
+    ) -> None:
+        self.store, self.stage, self.key, self.name = store, stage, key, name
+        self.checkpoints, self.interval, self.clock = checkpoints, interval, clock
+        self.record: dict[str, Any] | None = None
+        self._last: float | None = None
+        self._started = 0.0
+        self._resumed_from = 0
+        self._warned = False
+
+    def __call__(self, steps: int, budget: int, steps_per_s: float) -> dict[str, Any] | None:
+        now = self.clock()
+        first = self._last is None
+        if not first and steps < budget and now - self._last < self.interval:  # type: ignore[operator]
+            return None
+        wall = time.time()
+        if first:
+            self._started = wall
+            self._resumed_from = int(steps) if steps > 0 and steps_per_s == 0.0 else 0
+        record = {
+            "stage": self.stage,
+            "key": self.key,
+            "name": self.name,
+            "steps": int(steps),
+            "budget": int(budget),
+            "steps_per_s": round(float(steps_per_s), 3),
+            "updated": wall,
+            "started": self._started,
+            "host": socket.gethostname(),
+            "pid": os.getpid(),
+            "checkpoint": None
+            if self.checkpoints is None
+            else latest_checkpoint_steps(self.checkpoints),
+            "resumed_from": self._resumed_from,
+            "done": False,
+        }
+        self._last = now
+        try:
+            self.store.write_progress(self.stage, self.key, record)
+        except Exception as exc:  # noqa: BLE001 - progress must never stop training
+            if not self._warned:
+                log.warning("%s: cannot write its progress record: %s", self.name, exc)
+                self._warned = True
+            return None
+        self.record = record
+        return record
+
+
+@dataclass(frozen=True)
+class NodeStatus:
+    """One node's state and what the store says of it.
+
+    :param steps: training steps done (progress record or checkpoint), ``None`` if unknown
+    :param checkpoint: the steps of the checkpoint a resume would start from
+    :param checkpoint_host: where that checkpoint is, when it is not on this machine
+    :param holder: the lease holder (``host pid N``) of a running or interrupted node
+    :param inputs_waiting: stages of the inputs a waiting node still waits for
+    """
+
+    stage: str
+    cell: str
+    name: str
+    key: str
+    state: str
+    budget: int | None = None
+    steps: int | None = None
+    checkpoint: int | None = None
+    checkpoint_host: str | None = None
+    steps_per_s: float | None = None
+    updated: float | None = None
+    holder: str | None = None
+    error: str | None = None
+    duration_s: float | None = None
+    inputs_waiting: tuple[str, ...] = ()
+
+    @property
+    def training(self) -> bool:
+        return self.budget is not None
+
+    @property
+    def steps_kept(self) -> int:
+        """Training steps that count as done: all of a committed node's, a running node's
+        steps so far, and otherwise what a resume keeps (its checkpoint's)."""
+        if self.budget is None:
+            return 0
+        if self.state in ("done", "cached"):
+            return self.budget
+        if self.state == "running":
+            return min(self.budget, self.steps or 0)
+        return min(self.budget, self.checkpoint or 0)
+
+    def detail(self, now: float | None = None) -> str:
+        """What the status line says after the node's state and name."""
+        now = time.time() if now is None else now
+        if self.state in ("done", "cached"):
+            took = "" if self.duration_s is None else f"in {format_duration(self.duration_s)}"
+            return f"{_steps(self.budget)} steps {took}".strip() if self.training else took
+        parts = []
+        if self.state == "running":
+            if self.training:
+                parts.append(f"{_fraction(self.steps, self.budget)} steps")
+                if self.steps_per_s:
+                    parts.append(f"{self.steps_per_s:,.0f} steps/s")
+            if self.holder:
+                parts.append(f"on {self.holder}")
+            if self.updated is not None:
+                parts.append(f"updated {format_duration(max(0.0, now - self.updated))} ago")
+            return ", ".join(parts)
+        if self.state in ("interrupted", "failed"):
+            if self.state == "failed":
+                parts.append(self.error or "failed")
+            if self.training and self.steps is not None:
+                parts.append(f"{self.state} at {_fraction(self.steps, self.budget)} steps")
+            elif self.state == "interrupted" and self.holder:
+                parts.append(f"its run ({self.holder}) stopped")
+            if self.training:
+                parts.append(self._resume())
+            return ", ".join(parts)
+        if self.inputs_waiting:
+            return "waits for " + ", ".join(self.inputs_waiting)
+        return "ready: its inputs are done"
+
+    def _resume(self) -> str:
+        rerun = "a rerun " if self.state == "failed" else ""
+        if not self.checkpoint:
+            return f"{rerun or 'a rerun '}starts over (no checkpoint)"
+        where = f" if rerun on {self.checkpoint_host}" if self.checkpoint_host else ""
+        return f"{rerun}resumes from the checkpoint at {_steps(self.checkpoint)}{where}"
+
+    def to_dict(self) -> dict[str, Any]:
+        return asdict(self) | {"inputs_waiting": list(self.inputs_waiting)}
+
+
+@dataclass(frozen=True)
+class Estimate:
+    """Time left: ``remaining`` training steps at ``rate`` steps/s (``None``: unknown)."""
+
+    remaining: int
+    rate: float | None
+    seconds: float | None
+    basis: str
+
+    def __str__(self) -> str:
+        if self.remaining == 0:
+            return "no training steps left"
+        if self.seconds is None:
+            return f"unknown: {_steps(self.remaining)} training steps left, {self.basis}"
+        return (
+            f"{format_duration(self.seconds)}: {_steps(self.remaining)} training steps left "
+            f"at {self.rate:,.0f} steps/s, {self.basis}"
+        )
+
+
+@dataclass(frozen=True)
+class StudyStatus:
+    """Every node of a study with its state, in plan order, and the study's totals."""
+
+    study: str
+    store: str
+    nodes: list[NodeStatus]
+    estimate: Estimate
+    now: float
+    run: dict[str, Any] | None = None
+    counts: dict[str, int] = field(default_factory=dict)
+
+    @property
+    def listed(self) -> list[NodeStatus]:
+        """The nodes ``posekit status`` lists (every one but the cached), by state."""
+        shown = [n for n in self.nodes if n.state != "cached"]
+        return sorted(shown, key=lambda n: STATES.index(n.state))  # stable: plan order within
+
+    @property
+    def training_budget(self) -> int:
+        return sum(n.budget or 0 for n in self.nodes)
+
+    @property
+    def training_done(self) -> int:
+        return sum(n.steps_kept for n in self.nodes)
+
+    @property
+    def share_steps(self) -> float:
+        """The share of the study's training steps done (1.0 for a study without training)."""
+        total = self.training_budget
+        return 1.0 if total == 0 else self.training_done / total
+
+    @property
+    def share_nodes(self) -> float:
+        committed = sum(n.state in ("done", "cached") for n in self.nodes)
+        return committed / len(self.nodes) if self.nodes else 1.0
+
+    def render(self) -> str:
+        """The text ``posekit status`` prints."""
+        lines = [f"study {self.study}: {len(self.nodes)} nodes in {self.store}"]
+        if self.run is not None:
+            lines.append(_describe_run(self.run))
+        listed = self.listed
+        width = min(64, max((len(n.name) for n in listed), default=0))
+        for n in listed:
+            lines.append(f"  {n.state:<11} {n.name:<{width}}  {n.detail(self.now)}".rstrip())
+        committed = sum(n.state in ("done", "cached") for n in self.nodes)
+        cached = sum(n.state == "cached" for n in self.nodes)
+        by_state = ", ".join(f"{self.counts[s]} {s}" for s in STATES if self.counts.get(s))
+        lines.append(f"nodes: {by_state}")
+        lines.append(
+            f"done: {100 * self.share_steps:.0f}% of the study's "
+            f"{_steps(self.training_budget)} training steps; {committed} of {len(self.nodes)} "
+            f"nodes ({100 * self.share_nodes:.0f}%), {cached} of them cached before the "
+            f"{'latest run' if self.run else 'first run'}"
+        )
+        lines.append(f"ETA: {self.estimate}")
+        return "\n".join(lines)
+
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            "study": self.study,
+            "store": self.store,
+            "run": self.run,
+            "nodes": [n.to_dict() for n in self.nodes],
+            "counts": self.counts,
+            "training_steps": self.training_budget,
+            "training_steps_done": self.training_done,
+            "share_steps": self.share_steps,
+            "share_nodes": self.share_nodes,
+            "eta": asdict(self.estimate),
+        }
+
+
+def study_status(
+    nodes: Sequence[Node], store: ArtifactStore, now: float | None = None
+) -> StudyStatus:
+    """The state of every node of ``nodes`` (a plan, its report last) in ``store``."""
+    now = time.time() if now is None else now
+    study = nodes[-1].cell if nodes and nodes[-1].stage == "report" else "study"
+    run = store.run_record(nodes[-1].key) if nodes else None
+    to_run = set(run.get("to_run", [])) if run else set()
+    stages = {n.stage for n in nodes}
+    present = {stage: set(store.keys(stage)) for stage in stages}
+    failures = {stage: store.failures(stage) for stage in stages}
+    progress = {stage: store.progress_records(stage) for stage in stages}
+    out = []
+    for node in nodes:
+        committed = node.key in present[node.stage]
+        out.append(
+            _node_status(
+                node,
+                store,
+                committed,
+                node.key in to_run,
+                failures[node.stage].get(node.key),
+                progress[node.stage].get(node.key),
+                present,
+                now,
+            )
+        )
+    counts = {s: sum(n.state == s for n in out) for s in STATES}
+    estimate = _estimate(out, progress, now)
+    return StudyStatus(study, store.url, out, estimate, now, run, counts)
+
+
+def _node_status(
+    node: Node,
+    store: ArtifactStore,
+    committed: bool,
+    in_run: bool,
+    failure: dict[str, Any] | None,
+    record: dict[str, Any] | None,
+    present: dict[str, set[str]],
+    now: float,
+) -> NodeStatus:
+    budget = getattr(node.params, "budget", None) if node.stage in ("expert", "train") else None
+    base: dict[str, Any] = dict(
+        stage=node.stage, cell=node.cell, name=node.name, key=node.key, budget=budget
+    )
+    if committed:
+        manifest = store.manifest(node.stage, node.key) if in_run else None
+        duration = None if manifest is None else manifest.data.get("duration_s")
+        return NodeStatus(**base, state="done" if in_run else "cached", duration_s=duration)
+    if record is not None and record.get("done"):  # of an artifact since removed
+        record = None
+    lease = store.lease_holder(node.stage, node.key)
+    live = lease is not None and now <= float(lease.get("expires", 0.0))
+    holder = None if lease is None else f"{lease.get('host')} pid {lease.get('pid')}"
+    checkpoint, checkpoint_host = None, None
+    if budget is not None:
+        checkpoint = latest_checkpoint_steps(store.checkpoint_dir(node.stage, node.key))
+        if checkpoint is None and record is not None and record.get("checkpoint"):
+            checkpoint = int(record["checkpoint"])
+            if record.get("host") != socket.gethostname():
+                checkpoint_host = record.get("host")
+    state_fields: dict[str, Any] = {"checkpoint": checkpoint, "checkpoint_host": checkpoint_host}
+    if live:
+        assert lease is not None
+        # the progress record counts if the lease holder wrote it (not an earlier, killed run)
+        ident = (lease.get("host"), lease.get("pid"))
+        own = (
+            record
+            if record is not None and (record.get("host"), record.get("pid")) == ident
+            else None
+        )
+        return NodeStatus(
+            **base,
+            **state_fields,
+            state="running",
+            holder=holder,
+            steps=checkpoint if own is None else int(own["steps"]),
+            steps_per_s=None if own is None else own.get("steps_per_s"),
+            updated=None if own is None else own.get("updated"),
+        )
+    steps = int(record["steps"]) if record is not None else checkpoint
+    rate = None if record is None else record.get("steps_per_s")
+    updated = None if record is None else record.get("updated")
+    if failure is not None:
+        lines = str(failure.get("error", "")).strip().splitlines()
+        error = _shorten(lines[0] if lines else "failed")
+        return NodeStatus(
+            **base,
+            **state_fields,
+            state="failed",
+            steps=steps,
+            steps_per_s=rate,
+            updated=updated,
+            error=error,
+        )
+    if record is not None or lease is not None or checkpoint:
+        return NodeStatus(
+            **base,
+            **state_fields,
+            state="interrupted",
+            steps=steps,
+            steps_per_s=rate,
+            updated=updated,
+            holder=holder,
+        )
+    waiting = tuple(
+        sorted(
+            {up.stage for up in node.inputs.values() if up.key not in present.get(up.stage, set())}
+        )
+    )
+    return NodeStatus(**base, state="waiting", inputs_waiting=waiting)
+
+
+def _estimate(
+    nodes: list[NodeStatus], records: dict[str, dict[str, dict[str, Any]]], now: float
+) -> Estimate:
+    remaining = sum((n.budget or 0) - n.steps_kept for n in nodes)
+    if remaining == 0:
+        return Estimate(0, None, 0.0, "")
+    running = [n.steps_per_s for n in nodes if n.state == "running" and n.steps_per_s]
+    if running:
+        rate = float(sum(running))
+        k = len(running)
+        who = f"the summed rate of the {k} nodes" if k > 1 else "the rate of the 1 node"
+        basis = (
+            f"{who} training now (assumes {k} worker{'s stay' if k > 1 else ' stays'} "
+            "busy; evaluation, alignment and the report not counted)"
+        )
+        return Estimate(remaining, rate, remaining / rate, basis)
+    keys = {(n.stage, n.key) for n in nodes if n.training}
+    measured = [
+        float(r["steps_per_s"])
+        for stage, by_key in records.items()
+        for key, r in by_key.items()
+        if (stage, key) in keys and r.get("steps_per_s")
+    ]
+    if not measured:
+        return Estimate(remaining, None, None, "no rate measured yet (nothing has trained)")
+    rate = statistics.median(measured)
+    basis = (
+        f"the median rate of {len(measured)} progress record(s), for one worker (nothing "
+        "trains now; n workers take about 1/n of it)"
+    )
+    return Estimate(remaining, rate, remaining / rate, basis)
+
+
+def _describe_run(run: dict[str, Any]) -> str:
+    started = run.get("started")
+    when = (
+        datetime.fromtimestamp(float(started), UTC).strftime("%Y-%m-%d %H:%M:%S UTC")
+        if isinstance(started, int | float)
+        else "?"
+    )
+    line = (
+        f"latest run: started {when} on {run.get('host', '?')} (pid {run.get('pid', '?')}), "
+        f"{len(run.get('to_run', []))} nodes to compute"
+    )
+    if run.get("flow_run_url"):
+        line += f"; flow run {run['flow_run_url']}"
+    return line
+
+
+def format_duration(seconds: float) -> str:
+    """``45 s``, ``3 min 20 s``, ``2 h 05 min``, ``3 d 4 h``."""
+    if not math.isfinite(seconds):
+        return "forever"
+    s = int(round(seconds))
+    if s < 60:
+        return f"{s} s"
+    if s < 3600:
+        return f"{s // 60} min {s % 60:02d} s"
+    if s < 86400:
+        return f"{s // 3600} h {s % 3600 // 60:02d} min"
+    return f"{s // 86400} d {s % 86400 // 3600} h"
+
+
+def _steps(n: int | None) -> str:
+    return "?" if n is None else f"{n:,}"
+
+
+def _fraction(steps: int | None, budget: int | None) -> str:
+    if steps is None or not budget:
+        return f"?/{_steps(budget)}"
+    return f"{steps:,}/{budget:,} ({100 * steps / budget:.0f}%)"
+
+
+def _shorten(text: str, limit: int = 200) -> str:
+    return text if len(text) <= limit else text[: limit - 3] + "..."

@@ -1,0 +1,296 @@
+"""`posekit status` from the store alone: each state from real records, the share done, the
+ETA, the progress records' throttle, and a real training killed mid-run."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import socket
+import subprocess
+import sys
+import time
+
+import pytest
+import yaml
+
+from posekit.config import StudyConfig, load_profile
+from posekit.flows.cli import main
+from posekit.plan import build_plan
+from posekit.status import (
+    ProgressRecorder,
+    format_duration,
+    latest_checkpoint_steps,
+    study_status,
+)
+from posekit.store import ArtifactStore
+
+#: one env, an expert of 512 steps and two cells of 256: 1024 training steps in all
+TINY = {
+    "name": "tiny",
+    "envs": ["Hopper-v5"],
+    "experts": {"Hopper-v5": {"budget": 512, "ppo": {"n_steps": 256, "n_epochs": 1}}},
+    "reference": {"length": 30, "seed": 0},
+    "seeds": [0],
+    "ppo": {"n_steps": 128, "batch_size": 64, "n_epochs": 1},
+    "groups": [{"name": "main", "budget": 256, "conditions": ["clean", "dropout-zero p=0.3"]}],
+    "evaluation": {"seeds": [10000]},
+    "sweep": {"rules": ["zero"], "rates": [0.3], "seeds": [0]},
+}
+
+
+@pytest.fixture(scope="module")
+def nodes():
+    return build_plan(StudyConfig.from_dict(TINY))
+
+
+def node_of(nodes, stage, condition=None):
+    return next(n for n in nodes if n.stage == stage and (condition is None or condition in n.cell))
+
+
+def commit(store, node):
+    with store.writer(node.stage, node.key) as w:
+        w.file("x.bin").write_bytes(b"1")
+        w.commit(cell=node.cell, name=node.name)
+
+
+def lease(store, node, expires_in, host=None, pid=None):
+    """A lease record as :class:`posekit.lock.LeaseLock` writes it."""
+    path = store.root + f"/.locks/{node.stage}/{node.key}.json"
+    os.makedirs(os.path.dirname(path), exist_ok=True)
+    now = time.time()
+    with open(path, "w") as f:
+        json.dump({"owner": "x", "host": host or socket.gethostname(), "pid": pid or os.getpid(),
+                   "renewed": now - 1, "expires": now + expires_in}, f)  # fmt: skip
+
+
+def by_name(status):
+    return {n.name: n for n in status.nodes}
+
+
+def test_a_progress_record_with_a_live_lease_reads_as_running(tmp_path, nodes):
+    store = ArtifactStore(tmp_path)
+    train = node_of(nodes, "train", "clean")
+    record = ProgressRecorder(store, "train", train.key, train.name, interval=0)(128, 256, 64.0)
+    assert store.progress("train", train.key) == record
+    lease(store, train, expires_in=30)
+    status = study_status(nodes, store)
+    running = by_name(status)[train.name]
+    assert running.state == "running" and running.steps == 128 and running.steps_per_s == 64.0
+    text = status.render()
+    assert f"running     {train.name}" in text and "128/256 (50%) steps, 64 steps/s" in text
+    assert f"on {socket.gethostname()} pid {os.getpid()}" in text
+
+
+def test_an_expired_lease_reads_as_interrupted_with_its_checkpoint(tmp_path, nodes):
+    store = ArtifactStore(tmp_path)
+    train = node_of(nodes, "train", "clean")
+    ProgressRecorder(store, "train", train.key, train.name, interval=0)(192, 256, 50.0)
+    lease(store, train, expires_in=-5)  # its holder stopped renewing 5 s ago
+    folder = store.checkpoint_dir("train", train.key)
+    folder.mkdir(parents=True)
+    for steps in (64, 128):
+        (folder / f"checkpoint_{steps:012d}.pt").write_bytes(b"")
+    (folder / ".checkpoint_000000000192.pt.tmp123").write_bytes(b"")  # a save cut short
+    node = by_name(study_status(nodes, store))[train.name]
+    assert (node.state, node.steps, node.checkpoint) == ("interrupted", 192, 128)
+    assert node.detail() == "interrupted at 192/256 (75%) steps, resumes from the checkpoint at 128"
+    assert node.steps_kept == 128  # what a resume keeps
+
+
+def test_a_failure_record_reads_as_failed_with_its_error(tmp_path, nodes):
+    store = ArtifactStore(tmp_path)
+    train = node_of(nodes, "train", "dropout")
+
+    def diverges(out):
+        raise ValueError("PPO diverged at step 128: the policy's outputs are not finite")
+
+    with pytest.raises(ValueError):
+        store.compute_once("train", train.key, diverges, name=train.name)
+    node = by_name(study_status(nodes, store))[train.name]
+    assert node.state == "failed"
+    assert node.error == "ValueError: PPO diverged at step 128: the policy's outputs are not finite"
+    assert node.detail().startswith("ValueError: PPO diverged")
+    assert "a rerun starts over (no checkpoint)" in node.detail()
+
+
+def test_committed_nodes_are_not_listed_unless_the_latest_run_computed_them(tmp_path, nodes):
+    store = ArtifactStore(tmp_path)
+    expert, reference = nodes[0], nodes[1]
+    commit(store, expert)
+    status = study_status(nodes, store)
+    assert by_name(status)[expert.name].state == "cached"
+    assert expert.name not in [n.name for n in status.listed]
+    assert by_name(status)[reference.name].detail() == "ready: its inputs are done"
+    assert by_name(status)[node_of(nodes, "evaluate").name].detail() == "waits for reference"
+    # a run that set out to compute the reference: once committed, it is listed as done
+    store.record_run(nodes[-1].key, {"started": time.time(), "host": "h", "pid": 1,
+                                     "to_run": [n.key for n in nodes[1:]]})  # fmt: skip
+    commit(store, reference)
+    status = study_status(nodes, store)
+    assert by_name(status)[reference.name].state == "done"
+    assert [n.name for n in status.listed if n.state == "done"] == [reference.name]
+    assert "latest run: started" in status.render()
+
+
+def test_share_done_and_eta_on_a_hand_case(tmp_path, nodes):
+    """Expert (512) committed, one cell running at 64 steps/s with 128 of 256 done, the other
+    waiting: 640 of 1024 training steps done, 384 left at 64 steps/s is 6 s."""
+    store = ArtifactStore(tmp_path)
+    commit(store, nodes[0])
+    clean = node_of(nodes, "train", "clean")
+    ProgressRecorder(store, "train", clean.key, clean.name, interval=0)(128, 256, 64.0)
+    lease(store, clean, expires_in=30)
+    status = study_status(nodes, store)
+    assert status.training_budget == 1024 and status.training_done == 640
+    assert status.share_steps == pytest.approx(0.625)
+    assert status.share_nodes == pytest.approx(1 / len(nodes))
+    eta = status.estimate
+    assert (eta.remaining, eta.rate, eta.seconds) == (384, 64.0, 6.0)
+    assert "assumes 1 worker stays busy" in eta.basis
+    text = status.render()
+    assert f"done: 62% of the study's 1,024 training steps; 1 of {len(nodes)} nodes" in text
+    assert "ETA: 6 s: 384 training steps left at 64 steps/s" in text
+
+    # the other cell running too, at 32 steps/s: 384 left at the summed 96 steps/s is 4 s
+    dropout = node_of(nodes, "train", "dropout")
+    ProgressRecorder(store, "train", dropout.key, dropout.name, interval=0)(0, 256, 32.0)
+    lease(store, dropout, expires_in=30)
+    eta = study_status(nodes, store).estimate
+    assert (eta.remaining, eta.rate, eta.seconds) == (384, 96.0, 4.0)
+    assert "the 2 nodes training now (assumes 2 workers stay busy" in eta.basis
+
+    # nothing running (leases gone): the median recorded rate, for one worker
+    for node in (clean, dropout):
+        os.remove(store.root + f"/.locks/train/{node.key}.json")
+    eta = study_status(nodes, store).estimate
+    assert eta.rate == 48.0 and eta.remaining == 512  # no checkpoints: both start over
+    assert "for one worker" in eta.basis
+
+
+def test_progress_records_are_throttled_and_kept_as_done_on_commit(tmp_path, nodes):
+    store = ArtifactStore(tmp_path)
+    train = node_of(nodes, "train", "clean")
+    clock = iter([0.0, 1.0, 2.0, 6.0, 6.5]).__next__
+    recorder = ProgressRecorder(store, "train", train.key, train.name, interval=5.0, clock=clock)
+    written = [recorder(s, 256, r) for s, r in ((64, 0.0), (96, 40.0), (128, 41.0), (192, 42.0),
+                                                (256, 43.0))]  # fmt: skip
+    assert [w is not None for w in written] == [True, False, False, True, True]
+    record = store.progress("train", train.key)
+    assert {k: record[k] for k in ("steps", "budget", "steps_per_s", "resumed_from", "done",
+                                   "name", "pid")} == {
+        "steps": 256, "budget": 256, "steps_per_s": 43.0, "resumed_from": 64, "done": False,
+        "name": train.name, "pid": os.getpid()}  # fmt: skip
+    assert set(record) == {"stage", "key", "name", "steps", "budget", "steps_per_s", "updated",
+                           "started", "host", "pid", "checkpoint", "resumed_from",
+                           "done"}  # fmt: skip
+    commit(store, train)
+    assert store.progress("train", train.key)["done"] is True
+    assert list(store.progress_records("train")) == [train.key]
+    store.remove("train", train.key)  # gc takes the record with the artifact
+    assert store.progress("train", train.key) is None
+
+
+def test_a_remote_store_names_the_machine_its_checkpoint_is_on(nodes):
+    store = ArtifactStore("memory://status-remote")
+    train = node_of(nodes, "train", "clean")
+    store.write_progress("train", train.key, {"steps": 200, "budget": 256, "steps_per_s": 9.0,
+                                              "host": "gpu-box-7", "pid": 4, "checkpoint": 128,
+                                              "updated": time.time(), "done": False})  # fmt: skip
+    node = by_name(study_status(nodes, store))[train.name]
+    assert node.state == "interrupted" and node.checkpoint == 128
+    assert node.detail().endswith("resumes from the checkpoint at 128 if rerun on gpu-box-7")
+
+
+def test_checkpoint_names_match_posekit_checkpoint(tmp_path):
+    from posekit.checkpoint import checkpoint_path
+
+    for steps in (0, 1024, 123_456_789):
+        checkpoint_path(tmp_path, steps).write_bytes(b"")
+    assert latest_checkpoint_steps(tmp_path) == 123_456_789
+    assert latest_checkpoint_steps(tmp_path / "missing") is None
+
+
+def test_durations_read_naturally():
+    assert [format_duration(s) for s in (4.4, 200, 7500, 3 * 86400 + 4 * 3600)] == [
+        "4 s", "3 min 20 s", "2 h 05 min", "3 d 4 h"]  # fmt: skip
+
+
+KILLABLE = """
+import json, sys
+from posekit.config import StudyConfig
+from posekit.plan import build_plan
+from posekit.stages import execute
+from posekit.status import ProgressRecorder
+from posekit.store import ArtifactStore
+cfg = StudyConfig.from_dict(json.loads(sys.argv[1]))
+store = ArtifactStore(sys.argv[2])
+nodes = build_plan(cfg)
+for n in nodes:
+    if n.stage in ("expert", "reference"):
+        execute(n.spec(), store)
+train = next(n for n in nodes if n.stage == "train")
+print("TRAIN", train.key, flush=True)
+hook = ProgressRecorder(store, "train", train.key, train.name, interval=0,
+                        checkpoints=store.checkpoint_dir("train", train.key))
+execute(train.spec(), store, hook)
+"""
+
+
+def test_a_real_training_reads_running_then_interrupted_once_killed(tmp_path, capsys):
+    """A real cell trains in another process (lease of 3 s) and is SIGKILLed right after a
+    checkpoint: while it lives it is running with its steps; once its lease has expired it is
+    interrupted, at the steps of its last progress record, resuming from its checkpoint."""
+    data = dict(TINY, experts={"Hopper-v5": {"budget": 256, "ppo": {"n_steps": 128,
+                                                                     "n_epochs": 1}}})  # fmt: skip
+    data["groups"] = [{"name": "main", "budget": 100_000, "conditions": ["clean"]}]
+    data["training"] = {"checkpoint_every": 256, "log_every": 100_000}
+    config = tmp_path / "study.yaml"
+    config.write_text(yaml.safe_dump(data))
+    nodes = build_plan(StudyConfig.from_dict(data))
+    store_dir = tmp_path / "store"
+    env = os.environ | {"POSEKIT_LEASE_SECONDS": "3"}
+    cmd = [sys.executable, "-c", KILLABLE, json.dumps(data), str(store_dir)]
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, text=True, env=env)
+    try:
+        key = proc.stdout.readline().split()[1]
+        store = ArtifactStore(store_dir)
+        checkpoints = store.checkpoint_dir("train", key)
+        deadline = time.monotonic() + 120
+        while latest_checkpoint_steps(checkpoints) is None or store.progress("train", key) is None:
+            assert proc.poll() is None and time.monotonic() < deadline, "no checkpoint"
+            time.sleep(0.02)
+        live = next(n for n in study_status(nodes, store).nodes if n.key == key)
+        assert live.state == "running" and live.holder.endswith(f"pid {proc.pid}")
+        assert 0 < live.steps < 100_000 and live.steps_per_s > 0
+    finally:
+        proc.send_signal(signal.SIGKILL)
+        proc.wait()
+    time.sleep(3.2)  # the killed holder's lease expires
+    record = store.progress("train", key)
+    status = study_status(nodes, store)
+    node = next(n for n in status.nodes if n.key == key)
+    assert node.state == "interrupted" and node.steps == record["steps"]
+    assert node.checkpoint == latest_checkpoint_steps(checkpoints) >= 256
+    assert status.training_done == 256 + node.checkpoint  # the expert and what a resume keeps
+    assert status.estimate.rate == record["steps_per_s"]
+
+    assert main(["status", str(config), "--store", str(store_dir)]) == 0
+    out = capsys.readouterr().out
+    assert (f"interrupted at {record['steps']:,}/100,000" in out
+            and f"resumes from the checkpoint at {node.checkpoint:,}" in out)  # fmt: skip
+    assert "nodes: 1 interrupted" in out and "ETA: " in out
+
+
+def test_status_of_a_profile_on_an_empty_store_lists_every_node_waiting(tmp_path, capsys):
+    (tmp_path / "s").mkdir()
+    assert main(["status", "--store", str(tmp_path / "s")]) == 0
+    captured = capsys.readouterr()
+    assert "no CONFIG or --profile given: using the 'smoke' profile" in captured.err
+    n = len(build_plan(load_profile("smoke")))
+    assert f"study smoke: {n} nodes" in captured.out and f"nodes: {n} waiting" in captured.out
+    assert "ETA: unknown" in captured.out
+    assert main(["status", "--profile", "smoke", "--store", str(tmp_path / "s"), "--json"]) == 0
+    assert json.loads(capsys.readouterr().out)["share_nodes"] == 0.0
+    assert main(["status", "--profile", "smoke", "--store", str(tmp_path / "nope")]) == 2
+    assert "there is no store at" in capsys.readouterr().err
