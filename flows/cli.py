@@ -1,10 +1,13 @@
 """The ``posekit`` command line.
 
-    posekit run [CONFIG | --profile NAME] [--store URL] [--workers N]
+    posekit run [CONFIG | --profile NAME] [--store URL] [--workers N] [--tensorboard DIR]
     posekit plan [CONFIG | --profile NAME] [--store URL] [--json]
+    posekit status [CONFIG | --profile NAME] [--store URL] [--json]
     posekit config --profile NAME
-    posekit show KEY | ls | verify | gc [CONFIG...] [--dry-run]
+    posekit show KEY | ls | verify [--against URL] | gc [CONFIG...] [--dry-run]
     posekit ui [--stop]
+
+A study command given neither CONFIG nor --profile works on the ``smoke`` profile, and says so.
 
 Every command validates its input before doing any work; a bad input prints what is wrong
 (the field's path, the value, what is allowed) and exits with status 2, without a traceback.
@@ -15,7 +18,9 @@ from __future__ import annotations
 import argparse
 import atexit
 import gc
+import importlib.util
 import json
+import math
 import os
 import sys
 import time
@@ -25,15 +30,19 @@ from pydantic import ValidationError
 
 from posekit.config import (
     StudyConfig,
+    SweepConfig,
     format_validation_error,
     load_config,
     load_profile,
     profile_names,
 )
+from posekit.corruption import RULES
 from posekit.errors import PosekitError
-from posekit.store import ArtifactStore
+from posekit.store import ArtifactStore, absolute_url
 
 DEFAULT_STORE = os.environ.get("POSEKIT_STORE", "./artifacts")
+#: the profile a study command works on when given neither CONFIG nor --profile
+DEFAULT_PROFILE = "smoke"
 
 
 def _study_args(p: argparse.ArgumentParser) -> None:
@@ -49,7 +58,34 @@ def _resolve(args) -> StudyConfig:
         raise PosekitError("give a CONFIG file or --profile, not both")
     if args.config:
         return load_config(args.config)
-    return load_profile(args.profile or "smoke")
+    if not args.profile:
+        print(f"posekit {args.command}: no CONFIG or --profile given: using the "
+              f"{DEFAULT_PROFILE!r} profile", file=sys.stderr)  # fmt: skip
+    return load_profile(args.profile or DEFAULT_PROFILE)
+
+
+def _existing_store(url: str) -> ArtifactStore:
+    """The store at ``url``, which must exist (a command that reads one)."""
+    store = ArtifactStore(absolute_url(url))
+    if not store.fs.exists(store.root):
+        raise PosekitError(f"there is no store at {url!r} (nothing has run there)")
+    return store
+
+
+def _tensorboard_folder(folder: str) -> str:
+    """``--tensorboard DIR`` checked before anything runs: tensorboard installed, DIR
+    writable; returned as an absolute path (workers may run elsewhere)."""
+    if importlib.util.find_spec("tensorboard") is None:
+        raise PosekitError("--tensorboard needs the tensorboard package: "
+                           "pip install -c constraints.txt -e '.[tensorboard]'")  # fmt: skip
+    path = Path(folder).expanduser().resolve()
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise PosekitError(f"--tensorboard {folder!r} cannot be created: {exc}") from None
+    if not path.is_dir() or not os.access(path, os.W_OK):
+        raise PosekitError(f"--tensorboard {folder!r} is not a writable folder")
+    return str(path)
 
 
 def _configure_prefect_env(api_url: str | None) -> None:
@@ -67,7 +103,9 @@ def cmd_run(args) -> int:
     cfg = _resolve(args)
     if args.workers is not None and args.workers < 1:
         raise PosekitError(f"--workers must be >= 1, got {args.workers}")
-    store = ArtifactStore(args.store)
+    tensorboard = _tensorboard_folder(args.tensorboard) if args.tensorboard else None
+    store_url = absolute_url(args.store)  # the flow run records where the store is
+    store = ArtifactStore(store_url)
     store.check_writable()
     nodes = build_plan(cfg)
     api_url = os.environ.get("PREFECT_API_URL")
@@ -83,13 +121,18 @@ def cmd_run(args) -> int:
     from posekit.flows.study import study
 
     t0 = time.perf_counter()
+    profile = None if args.config else (args.profile or DEFAULT_PROFILE)
+    print(f"study {cfg.name}: "
+          + (f"config {Path(args.config).resolve()}" if args.config else f"profile {profile}")
+          + f", store {store_url}")  # fmt: skip
     state = study(
-        profile=None if args.config else (args.profile or "smoke"),
+        profile=profile,
         config_path=str(Path(args.config).resolve()) if args.config else None,
-        store_url=args.store,
+        store_url=store_url,
         workers=args.workers,
         runner=args.runner,
         address=args.address,
+        tensorboard=tensorboard,
         return_state=True,
     )
     runs = wait_for_task_runs(state.state_details.flow_run_id, expected=len(nodes) + 1)
@@ -126,6 +169,24 @@ def cmd_plan(args) -> int:
         print(f"{d.status:6} {d.node.stage:9} {d.node.key}  {d.node.cell}{why}")
     n_run = sum(d.status == "run" for d in decisions)
     print(f"{len(decisions)} nodes: {n_run} to run, {len(decisions) - n_run} cached")
+    return 0
+
+
+def cmd_status(args) -> int:
+    """Where a study stands, from its store alone (no Prefect server): every node not cached
+    with its state (running with its steps, interrupted, failed with its error, waiting, done),
+    the share done and an ETA. Works during a run, after it was killed, and from any machine
+    that reaches the store."""
+    from posekit.plan import build_plan
+    from posekit.status import study_status
+
+    cfg = _resolve(args)
+    store = _existing_store(args.store)
+    status = study_status(build_plan(cfg), store)
+    if args.json:
+        print(json.dumps(status.to_dict(), indent=1, default=str))
+    else:
+        print(status.render())
     return 0
 
 
@@ -168,10 +229,25 @@ def cmd_report(args) -> int:
 
 
 def cmd_show(args) -> int:
-    """Print an artifact's manifest."""
-    store = ArtifactStore(args.store)
+    """Print an artifact's folder, its files and its manifest (an expert's model.zip is the
+    file to give `posekit sweep --expert`)."""
+    store = _existing_store(args.store)
     stage, key = _find(store, args.key)
-    print(json.dumps(store.manifest(stage, key).data, indent=2, sort_keys=True))
+    manifest = store.manifest(stage, key)
+    assert manifest is not None
+    if args.json:
+        print(json.dumps(manifest.data, indent=2, sort_keys=True))
+        return 0
+    data = manifest.data
+    print(f"{stage}/{key}  {data.get('cell', '')}")
+    print(f"folder: {store.url_of(stage, key)}")
+    files = sorted(manifest.files.items())
+    width = max((len(name) for name, _ in files), default=0)
+    for name, record in files:
+        print(f"  {name:<{width}}  {record.get('bytes', 0):>12,} bytes  "
+              f"sha256 {str(record.get('sha256', ''))[:16]}")  # fmt: skip
+    print(f"  {'manifest.json':<{width}}  (below; `--json` prints it alone)")
+    print(json.dumps(data, indent=2, sort_keys=True))
     return 0
 
 
@@ -187,17 +263,34 @@ def cmd_ls(args) -> int:
 
 
 def cmd_verify(args) -> int:
-    """Check every artifact's files against the sha256 in its manifest."""
-    store = ArtifactStore(args.store)
-    damaged = 0
+    """Check every artifact's files against the sha256 in its manifest; with --against, also
+    compare each artifact with another store's copy of the same key (same recorded inputs,
+    code and library versions, so the same content is expected). Exits 1 on any finding."""
+    store = _existing_store(args.store)
+    other = None
+    if args.against:
+        other = _existing_store(args.against)
+        if (other.fs.protocol, other.root) == (store.fs.protocol, store.root):
+            raise PosekitError(f"--against {args.against!r} is the store being verified")
+    damaged = checked = 0
     for stage in store.stages():
         for key in store.keys(stage):
+            checked += 1
             bad = store.verify(stage, key)
             if bad:
                 damaged += 1
-                print(f"DAMAGED {stage}/{key}: {', '.join(bad)} at {store.path(stage, key)}")
-    print(f"{damaged} damaged artifact(s)")
-    return 1 if damaged else 0
+                print(f"DAMAGED {stage}/{key}: {', '.join(bad)} at {store.url_of(stage, key)}")
+    print(f"checked {checked} artifact(s) in {store.url}: {damaged} damaged")
+    if other is None:
+        return 1 if damaged else 0
+    from posekit.verify import common_keys, compare_stores
+
+    findings = compare_stores(store, other)
+    for finding in findings:
+        print(f"DIFFERS {finding}")
+    print(f"compared {common_keys(store, other)} artifact(s) that both {store.url} and "
+          f"{other.url} hold: {len(findings)} finding(s)")  # fmt: skip
+    return 1 if damaged or findings else 0
 
 
 def cmd_gc(args) -> int:
@@ -223,16 +316,34 @@ def cmd_gc(args) -> int:
 
 def cmd_sweep(args) -> int:
     """Audit a pose reward without training: the dropout sweep on an expert's own rollouts."""
-    from posekit.audit import audit_reward, load_sb3_expert
-    from posekit.config import SweepConfig
+    from posekit.audit import audit_reward, check_expert_files, load_sb3_expert
+    from posekit.keypoints import known_envs
     from posekit.reference import Reference
 
-    sweep = SweepConfig(rules=args.rules, rates=args.rates, seeds=list(range(args.seeds)))
-    if args.episodes < 1:
-        raise PosekitError(f"--episodes must be >= 1, got {args.episodes}")
-    expert = load_sb3_expert(
-        Path(args.expert), args.env, Path(args.vecnormalize) if args.vecnormalize else None
-    )
+    for flag, value in (("--episodes", args.episodes), ("--seeds", args.seeds),
+                        ("--reference-length", args.reference_length)):  # fmt: skip
+        if value < 1:
+            raise PosekitError(f"{flag} must be >= 1, got {value}")
+    if not (args.alpha > 0 and math.isfinite(args.alpha)):
+        raise PosekitError(f"--alpha must be a finite number > 0, got {args.alpha}")
+    if args.env not in known_envs():
+        raise PosekitError(f"--env: unknown env {args.env!r}; known envs are "
+                           f"{', '.join(known_envs())}")  # fmt: skip
+    try:
+        sweep = SweepConfig(rules=args.rules, rates=args.rates, seeds=list(range(args.seeds)))
+    except ValidationError as exc:
+        names = {"rules": "--rules", "rates": "--rates", "seeds": "--seeds"}
+        raise PosekitError(format_validation_error(
+            exc, "sweep", heading="bad arguments:", names=names)) from None  # fmt: skip
+    if args.reference:
+        folder = Path(args.reference)
+        missing = [n for n in ("keypoints.parquet", "frames.parquet") if not (folder / n).is_file()]
+        if missing:
+            raise PosekitError(f"--reference {args.reference!r} has no {' or '.join(missing)} "
+                               "(give a posekit reference artifact's folder)")  # fmt: skip
+    vecnormalize = Path(args.vecnormalize) if args.vecnormalize else None
+    check_expert_files(Path(args.expert), args.env, vecnormalize)  # without torch, before work
+    expert = load_sb3_expert(Path(args.expert), args.env, vecnormalize)
     reference = None
     if args.reference:
         import pandas as pd
@@ -259,6 +370,11 @@ def cmd_sweep(args) -> int:
     figure.savefig(out / "sweep.png", dpi=120, bbox_inches="tight")
     summary = table.groupby(["rule", "p"])["spearman"].mean().unstack("p")
     print(f"reference: {reference.length} frames (return {reference.env_return:.1f})")
+    if not args.reference and reference.length < args.reference_length:
+        why = "the expert fell" if reference.terminated else "its episode ended"
+        print(f"warning: the reference is shorter than asked: {why} after {reference.length} "
+              f"of the {args.reference_length} frames asked, so the sweep scores "
+              f"{reference.length} frames", file=sys.stderr)  # fmt: skip
     print(f"Spearman (mean over {len(sweep.seeds)} seeds), rows: rule, columns: p")
     print(summary.round(3).to_string())
     print(
@@ -299,7 +415,15 @@ def build_parser() -> argparse.ArgumentParser:
                    help="the cluster to run on with --runner dask (a scheduler, e.g. "
                    "tcp://10.0.0.5:8786) or ray (e.g. ray://10.0.0.5:10001); a local cluster "
                    "of --workers processes if not given")  # fmt: skip
+    p.add_argument("--tensorboard", metavar="DIR",
+                   help="also write SB3's TensorBoard logs to DIR, one run per training node "
+                   "named after its cell (needs tensorboard; not part of any key)")  # fmt: skip
     p.set_defaults(func=cmd_run)
+
+    p = sub.add_parser("status", help=cmd_status.__doc__, description=cmd_status.__doc__)
+    _study_args(p)
+    p.add_argument("--json", action="store_true", help="machine-readable output")
+    p.set_defaults(func=cmd_status)
 
     p = sub.add_parser("plan", help=cmd_plan.__doc__, description=cmd_plan.__doc__)
     _study_args(p)
@@ -326,10 +450,14 @@ def build_parser() -> argparse.ArgumentParser:
         p = sub.add_parser(name, help=func.__doc__, description=func.__doc__)
         p.add_argument("--store", default=DEFAULT_STORE, help="artifact store")
         p.set_defaults(func=func)
+    p.add_argument("--against", metavar="URL",
+                   help="another store (folder or fsspec URL) whose copies of the same keys "
+                   "must hold the same content")  # fmt: skip
 
     p = sub.add_parser("show", help=cmd_show.__doc__, description=cmd_show.__doc__)
     p.add_argument("key", help="an artifact key (or a unique prefix)")
     p.add_argument("--store", default=DEFAULT_STORE, help="artifact store")
+    p.add_argument("--json", action="store_true", help="print the manifest alone, as JSON")
     p.set_defaults(func=cmd_show)
 
     p = sub.add_parser("gc", help=cmd_gc.__doc__, description=cmd_gc.__doc__)
@@ -353,12 +481,31 @@ def build_parser() -> argparse.ArgumentParser:
         help="a folder with keypoints.parquet and frames.parquet "
         "(a posekit reference artifact); default: collect one from the expert",
     )
-    p.add_argument("--reference-length", type=int, default=1000, help="default %(default)s")
-    p.add_argument("--episodes", type=int, default=5, help="expert episodes (default 5)")
-    p.add_argument("--rules", nargs="+", default=["zero", "masked", "hold"])
-    p.add_argument("--rates", nargs="+", type=float, default=[0.1, 0.2, 0.3, 0.5, 0.7])
-    p.add_argument("--seeds", type=int, default=5, help="corruption seeds (default 5)")
-    p.add_argument("--alpha", type=float, default=5.0, help="reward sharpness")
+    p.add_argument("--reference-length", type=int, default=1000,
+                   help="frames of the reference collected from the expert, >= 1 "
+                   "(default %(default)s; fewer if the expert falls, with a warning)")  # fmt: skip
+    p.add_argument(
+        "--episodes",
+        type=int,
+        default=5,
+        help="deterministic expert episodes, >= 1 (default %(default)s)",
+    )
+    sweep_defaults = SweepConfig()
+    p.add_argument("--rules", nargs="+", default=list(sweep_defaults.rules), choices=RULES,
+                   metavar="RULE", help=f"dropout rules, of {', '.join(RULES)} "
+                   f"(default: {' '.join(sweep_defaults.rules)})")  # fmt: skip
+    p.add_argument("--rates", nargs="+", type=float, default=list(sweep_defaults.rates),
+                   metavar="P", help="dropout rates, each in [0, 1] "
+                   f"(default: {' '.join(f'{r:g}' for r in sweep_defaults.rates)})")  # fmt: skip
+    p.add_argument(
+        "--seeds", type=int, default=5, help="corruption seeds 0..N-1, N >= 1 (default %(default)s)"
+    )
+    p.add_argument(
+        "--alpha",
+        type=float,
+        default=5.0,
+        help="reward sharpness in exp(-alpha * error), > 0 (default %(default)s)",
+    )
     p.add_argument("--out", default="sweep-out", help="output folder (default %(default)s)")
     p.set_defaults(func=cmd_sweep)
 
@@ -382,8 +529,8 @@ def main(argv: list[str] | None = None) -> int:
         print(f"posekit {args.command}: {exc}", file=sys.stderr)
         return 2
     except ValidationError as exc:
-        print(f"posekit {args.command}: {format_validation_error(exc, 'arguments')}",
-              file=sys.stderr)  # fmt: skip
+        message = format_validation_error(exc, "arguments", heading="invalid arguments:")
+        print(f"posekit {args.command}: {message}", file=sys.stderr)
         return 2
     except BrokenPipeError:  # `posekit plan | head`: the reader left; not an error
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
