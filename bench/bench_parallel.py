@@ -64,8 +64,13 @@ def config(folder: Path, seeds: list[int], budget: int) -> Path:
 
 def posekit(*args: str) -> subprocess.CompletedProcess:
     env = {**os.environ, "PREFECT_SERVER_ANALYTICS_ENABLED": "false"}
-    return subprocess.run([sys.executable, "-m", "posekit.flows.cli", *args], capture_output=True,
-                          text=True, env=env, check=True)  # fmt: skip
+    return subprocess.run(
+        [sys.executable, "-m", "posekit.flows.cli", *args],
+        capture_output=True,
+        text=True,
+        env=env,
+        check=True,
+    )
 
 
 def _one_thread() -> None:
@@ -83,8 +88,9 @@ def _compute(specs: list, store_url: str) -> None:
 def bare_pool(cells: list[list], store_url: str, workers: int) -> float:
     """Wall time of computing ``cells`` (lists of node specs) on a bare process pool."""
     t0 = time.perf_counter()
-    with ProcessPoolExecutor(workers, mp_context=get_context("spawn"),
-                             initializer=_one_thread) as pool:  # fmt: skip
+    with ProcessPoolExecutor(
+        workers, mp_context=get_context("spawn"), initializer=_one_thread
+    ) as pool:
         for future in [pool.submit(_compute, specs, store_url) for specs in cells]:
             future.result()
     return time.perf_counter() - t0
@@ -107,8 +113,11 @@ def main() -> None:
     shutil.copytree(warm, folder / "par")
 
     store = ArtifactStore(folder / "seq")
-    todo = [d.node for d in decide(build_plan(load_config(study)), store)
-            if d.status == "run" and d.node.stage in ("train", "evaluate", "align")]  # fmt: skip
+    todo = [
+        d.node
+        for d in decide(build_plan(load_config(study)), store)
+        if d.status == "run" and d.node.stage in ("train", "evaluate", "align")
+    ]
     assert len(todo) == 3 * args.cells, [n.name for n in todo]
     t_seq = 0.0
     for node in todo:  # in plan order: each cell's train before its evaluate and align
@@ -128,12 +137,16 @@ def main() -> None:
     wall = time.perf_counter() - t0
     t_par = float(re.search(r"finished in ([0-9.]+) s", out.stdout).group(1))
     ran = len(re.findall(r"computing (train|evaluate|align) ", out.stdout + out.stderr))
-    print(f"posekit run on {cores} workers: flow {t_par:.1f} s, command {wall:.1f} s, "
-          f"{ran} nodes computed")  # fmt: skip
+    print(
+        f"posekit run on {cores} workers: flow {t_par:.1f} s, command {wall:.1f} s, "
+        f"{ran} nodes computed"
+    )
     ratio = t_par / (t_seq / cores)
-    print(f"efficiency ratio T_par / (T_seq / {cores} cores) = {ratio:.3f} "
-          f"(command wall time: {wall / (t_seq / cores):.3f}); the bare pool's: "
-          f"{t_pool / (t_seq / cores):.3f}; T_par / T_pool = {t_par / t_pool:.3f}")  # fmt: skip
+    print(
+        f"efficiency ratio T_par / (T_seq / {cores} cores) = {ratio:.3f} "
+        f"(command wall time: {wall / (t_seq / cores):.3f}); the bare pool's: "
+        f"{t_pool / (t_seq / cores):.3f}; T_par / T_pool = {t_par / t_pool:.3f}"
+    )
     print(f"target ratio <= 1.15: {'MET' if ratio <= 1.15 else 'MISSED'}")
     shutil.rmtree(folder, ignore_errors=True)
 

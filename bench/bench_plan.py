@@ -95,8 +95,12 @@ def timed_subprocess(cmd: list[str]) -> tuple[float, subprocess.CompletedProcess
 
 def import_breakdown(statement: str, depth: int = 3, top: int = 10) -> list[tuple[float, str]]:
     """The ``top`` slowest imports (cumulative seconds) at most ``depth`` levels deep."""
-    done = subprocess.run([sys.executable, "-X", "importtime", "-c", statement],
-                          capture_output=True, text=True, cwd=ROOT)  # fmt: skip
+    done = subprocess.run(
+        [sys.executable, "-X", "importtime", "-c", statement],
+        capture_output=True,
+        text=True,
+        cwd=ROOT,
+    )
     rows = []
     for line in done.stderr.splitlines():
         parts = line.removeprefix("import time:").split("|")
@@ -152,8 +156,16 @@ def main() -> None:
             f"filled in {t_fill:.1f} s, at {store_path}"
         )
 
-        cli = [sys.executable, "-m", "posekit.flows.cli", "plan", str(config_path),
-               "--store", str(store_path), "--json"]  # fmt: skip
+        cli = [
+            sys.executable,
+            "-m",
+            "posekit.flows.cli",
+            "plan",
+            str(config_path),
+            "--store",
+            str(store_path),
+            "--json",
+        ]
         statement = "import posekit.flows.cli, posekit.plan"
         imports = [sys.executable, "-c", statement]
         t_cli, t_imports, t_load, t_build, t_decide = [], [], [], [], []
@@ -179,8 +191,10 @@ def main() -> None:
         if len(rows) != len(nodes):
             raise SystemExit(f"CLI planned {len(rows)} nodes, expected {len(nodes)}")
         if cached != expected_cached:
-            raise SystemExit(f"CLI says {len(cached)} cached, expected {len(expected_cached)} "
-                             f"({len(cached ^ expected_cached)} differ)")  # fmt: skip
+            raise SystemExit(
+                f"CLI says {len(cached)} cached, expected {len(expected_cached)} "
+                f"({len(cached ^ expected_cached)} differ)"
+            )
         share = len(cached) / len(rows)
         if not 0.45 <= share <= 0.55:
             raise SystemExit(f"{share:.1%} of nodes cached, expected about half")
@@ -194,8 +208,10 @@ def main() -> None:
             f"{len(rows) - len(cached)} to run (reasons: {', '.join(reasons)}), "
             f"{len(output) / 1e6:.1f} MB of JSON"
         )
-        rest = [c - i - ld - b - d for c, i, ld, b, d in
-                zip(t_cli, t_imports, t_load, t_build, t_decide)]  # fmt: skip
+        rest = [
+            c - i - ld - b - d
+            for c, i, ld, b, d in zip(t_cli, t_imports, t_load, t_build, t_decide)
+        ]
         for label, values in (
             ("CLI `posekit plan --json` (subprocess, wall)", t_cli),
             ("  of which python start-up + imports", t_imports),

@@ -42,8 +42,15 @@ def train_small(steps: int, seed: int) -> int:
     import gymnasium as gym
     from stable_baselines3 import PPO
 
-    model = PPO("MlpPolicy", gym.make("Hopper-v5"), n_steps=512, batch_size=64, seed=seed,
-                device="cpu", verbose=0)  # fmt: skip
+    model = PPO(
+        "MlpPolicy",
+        gym.make("Hopper-v5"),
+        n_steps=512,
+        batch_size=64,
+        seed=seed,
+        device="cpu",
+        verbose=0,
+    )
     model.learn(steps)
     return model.num_timesteps
 
@@ -67,8 +74,9 @@ def main() -> None:
     ap.add_argument("--workers", type=int, default=os.cpu_count() or 1)
     ap.add_argument("--steps", type=int, default=2048)
     args = ap.parse_args()
-    seconds = {name: timed_exit(name, args.workers, args.steps)
-               for name in ("default", "plain exit")}  # fmt: skip
+    seconds = {
+        name: timed_exit(name, args.workers, args.steps) for name in ("default", "plain exit")
+    }
     for name, s in seconds.items():
         print(f"{name:10}: the pool of {args.workers} workers closed in {s:.2f} s")
     print(f"ratio default / plain exit: {seconds['default'] / seconds['plain exit']:.3f}")

@@ -91,8 +91,13 @@ def main() -> None:
     iterations = max(1, args.steps // n_steps)
 
     def pose_env() -> gym.Env:
-        return PoseRewardWrapper(CountResets(gym.make(ENV_ID)), reference, parse(CONDITION),
-                                 seed=0, terminate_on_reference_end=False)  # fmt: skip
+        return PoseRewardWrapper(
+            CountResets(gym.make(ENV_ID)),
+            reference,
+            parse(CONDITION),
+            seed=0,
+            terminate_on_reference_end=False,
+        )
 
     builders = {
         "plain": lambda: CountResets(gym.make(ENV_ID)),
@@ -106,8 +111,14 @@ def main() -> None:
     for seed in range(args.seeds):
         models = {}
         for name, build in builders.items():
-            models[name] = PPO("MlpPolicy", make_vec_env(build, False, False), seed=seed,
-                               device="cpu", verbose=0, **hyper)  # fmt: skip
+            models[name] = PPO(
+                "MlpPolicy",
+                make_vec_env(build, False, False),
+                seed=seed,
+                device="cpu",
+                verbose=0,
+                **hyper,
+            )
             models[name].learn(n_steps, reset_num_timesteps=False)  # warm-up, not timed
         cpu = dict.fromkeys(names, 0.0)
         for i in range(iterations):
@@ -120,19 +131,30 @@ def main() -> None:
             rates[name].append(rate[name])
         for name in ratios:
             ratios[name].append(rate[name] / rate["plain"])
-        print(f"seed {seed}: " + ", ".join(
-            f"{name} {rate[name]:.0f} steps/s ({resets(models[name])} resets)" for name in names
-        ) + "; /plain: " + ", ".join(f"{name} {ratios[name][-1]:.3f}" for name in ratios),
-            flush=True)  # fmt: skip
-    print(f"env {ENV_ID}, pose condition {CONDITION!r}, reference T={reference.length}, "
-          f"{args.seeds} seeds x {iterations} interleaved iterations of {n_steps} steps (CPU time)")
+        print(
+            f"seed {seed}: "
+            + ", ".join(
+                f"{name} {rate[name]:.0f} steps/s ({resets(models[name])} resets)" for name in names
+            )
+            + "; /plain: "
+            + ", ".join(f"{name} {ratios[name][-1]:.3f}" for name in ratios),
+            flush=True,
+        )
+    print(
+        f"env {ENV_ID}, pose condition {CONDITION!r}, reference T={reference.length}, "
+        f"{args.seeds} seeds x {iterations} interleaved iterations of {n_steps} steps (CPU time)"
+    )
     print("mean steps/s: " + ", ".join(f"{n} {statistics.mean(rates[n]):.0f}" for n in names))
-    for name, label in (("pose", "pose-reward cell"),
-                        ("wrapper", "wrapper's work only (env reward learned)"),
-                        ("plain-again", "control: a second plain model")):  # fmt: skip
+    for name, label in (
+        ("pose", "pose-reward cell"),
+        ("wrapper", "wrapper's work only (env reward learned)"),
+        ("plain-again", "control: a second plain model"),
+    ):
         r = ratios[name]
-        print(f"{label:42} / plain: median {statistics.median(r):.3f} over seeds "
-              f"(min {min(r):.3f}, max {max(r):.3f})")
+        print(
+            f"{label:42} / plain: median {statistics.median(r):.3f} over seeds "
+            f"(min {min(r):.3f}, max {max(r):.3f})"
+        )
     median = statistics.median(ratios["pose"])
     print(f"target pose/plain >= 0.95 (median over seeds): {'MET' if median >= 0.95 else 'MISSED'}")
 

@@ -61,14 +61,17 @@ def run(
     """Run ``cmd`` in the repository; (wall seconds, the finished process)."""
     t0 = time.perf_counter()
     try:
-        done = subprocess.run(cmd, capture_output=True, text=True, cwd=ROOT, env=env,
-                              timeout=timeout)  # fmt: skip
+        done = subprocess.run(
+            cmd, capture_output=True, text=True, cwd=ROOT, env=env, timeout=timeout
+        )
     except subprocess.TimeoutExpired as exc:
         raise SystemExit(f"{' '.join(cmd)} did not finish within {timeout:.0f} s") from exc
     seconds = time.perf_counter() - t0
     if done.returncode != 0:
-        raise SystemExit(f"{' '.join(cmd)} exited {done.returncode}:\n"
-                         f"{done.stdout[-3000:]}\n{done.stderr[-3000:]}")  # fmt: skip
+        raise SystemExit(
+            f"{' '.join(cmd)} exited {done.returncode}:\n"
+            f"{done.stdout[-3000:]}\n{done.stderr[-3000:]}"
+        )
     return seconds, done
 
 
@@ -97,8 +100,11 @@ def main() -> None:
     cli = [sys.executable, "-m", "posekit.flows.cli"]
 
     # 1. the plan must be all cached (the flow plans with verify=True, so check the same)
-    t_plan, done = run(cli + ["plan", "--profile", args.profile, "--store", args.store, "--json",
-                              "--verify"], env, args.timeout)  # fmt: skip
+    t_plan, done = run(
+        cli + ["plan", "--profile", args.profile, "--store", args.store, "--json", "--verify"],
+        env,
+        args.timeout,
+    )
     rows = json.loads(done.stdout)
     to_run = [r for r in rows if r["status"] != "cached"]
     if not rows or to_run:
@@ -142,8 +148,11 @@ def main() -> None:
 
     print(f"command: {' '.join(posekit)}  (PREFECT_API_URL={api_url})")
     for label, (seconds, found) in zip(("first", "warm") if len(runs) > 1 else ("only",), runs):
-        inside = (f"; the flow itself {float(found.group(1)):.1f} s, {found.group(2)} task runs"
-                  if found else "")  # fmt: skip
+        inside = (
+            f"; the flow itself {float(found.group(1)):.1f} s, {found.group(2)} task runs"
+            if found
+            else ""
+        )
         print(f"posekit run ({label}): {seconds:6.2f} s wall{inside}")
     stages = ", ".join(f"{stage} {n}" for stage, n in after.items())
     print(f"store unchanged: {sum(after.values())} artifacts ({stages})")

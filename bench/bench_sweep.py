@@ -106,14 +106,17 @@ def main() -> None:
         attempts += 1
         seeds = [10_000 + i for i in range(episodes)]
         policy = make_policy(episodes * 1000)
-        played, t_roll, c_roll = timed(rollout, make_env, policy, reference, seeds,
-                                       terminate_on_reference_end=False)  # fmt: skip
+        played, t_roll, c_roll = timed(
+            rollout, make_env, policy, reference, seeds, terminate_on_reference_end=False
+        )
         states = len(played.step)
         if states >= args.min_states:
             break
         if not args.fall_ends_episode:
-            raise SystemExit(f"{episodes} episodes recorded {states} states < --min-states "
-                             f"{args.min_states}; give more --episodes")  # fmt: skip
+            raise SystemExit(
+                f"{episodes} episodes recorded {states} states < --min-states "
+                f"{args.min_states}; give more --episodes"
+            )
         episodes = math.ceil(episodes * args.min_states / states * 1.1)
     lengths = np.diff(np.searchsorted(played.episode, np.arange(played.num_episodes + 1)))
 
@@ -127,8 +130,11 @@ def main() -> None:
     if len(table) != expected_rows or not (table["n_steps"] == states).all():
         raise SystemExit(f"sweep table has {len(table)} rows, expected {expected_rows}")
 
-    policy_name = f"SB3 expert {args.expert}" if args.expert else (
-        f"ActionReplay(uniform +-{args.action_scale})")  # fmt: skip
+    policy_name = (
+        f"SB3 expert {args.expert}"
+        if args.expert
+        else (f"ActionReplay(uniform +-{args.action_scale})")
+    )
     env_name = ENV_ID + ("" if args.fall_ends_episode else " (terminate_when_unhealthy=False)")
     print(f"env {env_name}, policy {policy_name}, reference {reference.length} frames")
     print(

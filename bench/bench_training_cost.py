@@ -29,8 +29,15 @@ from posekit.wrappers import PoseRewardWrapper
 
 def rate(make_env, steps: int, hyper: dict, normalize: bool = False) -> float:
     t0 = time.perf_counter()
-    train_ppo(make_env, steps, seed=0, hyperparameters=hyper, normalize=normalize,
-              log_every=10**9, label="bench")  # fmt: skip
+    train_ppo(
+        make_env,
+        steps,
+        seed=0,
+        hyperparameters=hyper,
+        normalize=normalize,
+        log_every=10**9,
+        label="bench",
+    )
     return steps / (time.perf_counter() - t0)
 
 
@@ -46,14 +53,20 @@ def main() -> None:
         dim = gym.make(env_id).action_space.shape[0]
         actions = np.random.default_rng(0).uniform(-0.05, 0.05, (200, dim))
         ref = collect_reference(gym.make(env_id), ActionReplay(actions), seed=0, length=200)
-        expert_rate[env_id] = rate(lambda e=env_id: gym.make(e), args.steps,
-                                   ex.ppo.sb3_kwargs(), ex.normalize)  # fmt: skip
+        expert_rate[env_id] = rate(
+            lambda e=env_id: gym.make(e), args.steps, ex.ppo.sb3_kwargs(), ex.normalize
+        )
         masked = parse("dropout-masked p=0.3")
         cell_rate[env_id] = rate(
             lambda e=env_id, r=ref, c=masked: PoseRewardWrapper(gym.make(e), r, c),
-            args.steps, cfg.ppo.sb3_kwargs())  # fmt: skip
-        print(f"{env_id:12} expert {expert_rate[env_id]:6.0f} steps/s   "
-              f"cell {cell_rate[env_id]:6.0f} steps/s", flush=True)  # fmt: skip
+            args.steps,
+            cfg.ppo.sb3_kwargs(),
+        )
+        print(
+            f"{env_id:12} expert {expert_rate[env_id]:6.0f} steps/s   "
+            f"cell {cell_rate[env_id]:6.0f} steps/s",
+            flush=True,
+        )
 
     seconds = defaultdict(float)
     for env_id in args.envs:
@@ -62,8 +75,10 @@ def main() -> None:
         if cell.env in cell_rate:
             seconds["cells"] += cell.budget / cell_rate[cell.env]
     total = sum(seconds.values())
-    print(f"paper profile ({', '.join(args.envs)}): experts {seconds['experts'] / 3600:.1f} "
-          f"core-h, cells {seconds['cells'] / 3600:.1f} core-h, total {total / 3600:.1f} core-h")
+    print(
+        f"paper profile ({', '.join(args.envs)}): experts {seconds['experts'] / 3600:.1f} "
+        f"core-h, cells {seconds['cells'] / 3600:.1f} core-h, total {total / 3600:.1f} core-h"
+    )
     for n in (1, 2, 8, 32):
         print(f"  on {n:2} cores: at least {total / n / 3600:6.1f} h of wall time")
 

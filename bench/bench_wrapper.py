@@ -74,9 +74,12 @@ def main() -> None:
     reference = make_reference()
     plain = gym.make(ENV_ID)
     wrapped = PoseRewardWrapper(
-        plain, reference, corruption=parse(CONDITION), seed=args.seed,
+        plain,
+        reference,
+        corruption=parse(CONDITION),
+        seed=args.seed,
         terminate_on_reference_end=False,
-    )  # fmt: skip
+    )
     rng = np.random.default_rng(args.seed)
     actions = rng.uniform(-1.0, 1.0, (args.steps, plain.action_space.shape[0]))
 
@@ -121,19 +124,23 @@ def main() -> None:
             )
 
     total = args.steps * args.rounds
-    print(f"env {ENV_ID}, condition {CONDITION!r}, reference T={reference.length}, "
-          f"{args.rounds} rounds x {args.steps} steps per variant "
-          f"({resets} resets per round)")  # fmt: skip
+    print(
+        f"env {ENV_ID}, condition {CONDITION!r}, reference T={reference.length}, "
+        f"{args.rounds} rounds x {args.steps} steps per variant "
+        f"({resets} resets per round)"
+    )
     medians = {}
     for c in CLOCKS:
         best = {v: min(t[v][c] for t in per_round) for v in ("plain", "wrapped")}
         q1, med, q3 = statistics.quantiles(ratios[c], n=4)
         medians[c] = med
         plain_rate, wrapped_rate = total / totals["plain", c], total / totals["wrapped", c]
-        print(f"[{c:4s}] plain {plain_rate:7.0f} steps/s  wrapped {wrapped_rate:7.0f} steps/s  "
-              f"ratio wrapped/plain: median {med:.3f} (quartiles {q1:.3f}-{q3:.3f}), "
-              f"overall {wrapped_rate / plain_rate:.3f}, fastest rounds "
-              f"{best['plain'] / best['wrapped']:.3f}")  # fmt: skip
+        print(
+            f"[{c:4s}] plain {plain_rate:7.0f} steps/s  wrapped {wrapped_rate:7.0f} steps/s  "
+            f"ratio wrapped/plain: median {med:.3f} (quartiles {q1:.3f}-{q3:.3f}), "
+            f"overall {wrapped_rate / plain_rate:.3f}, fastest rounds "
+            f"{best['plain'] / best['wrapped']:.3f}"
+        )
     verdict = "met" if medians["cpu"] >= 0.90 else "MISSED"
     print(f"target ratio >= 0.90 (median paired ratio, CPU time): {verdict}")
 

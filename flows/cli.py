@@ -48,9 +48,11 @@ DEFAULT_PROFILE = "smoke"
 def _study_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("config", nargs="?", help="a study YAML file (see `posekit config`)")
     p.add_argument("--profile", help=f"a packaged profile: {', '.join(profile_names())}")
-    p.add_argument("--store", default=DEFAULT_STORE,
-                   help="artifact store: a folder or an fsspec URL (default %(default)s, "
-                        "or $POSEKIT_STORE)")  # fmt: skip
+    p.add_argument(
+        "--store",
+        default=DEFAULT_STORE,
+        help="artifact store: a folder or an fsspec URL (default %(default)s, or $POSEKIT_STORE)",
+    )
 
 
 def _resolve(args) -> StudyConfig:
@@ -59,8 +61,11 @@ def _resolve(args) -> StudyConfig:
     if args.config:
         return load_config(args.config)
     if not args.profile:
-        print(f"posekit {args.command}: no CONFIG or --profile given: using the "
-              f"{DEFAULT_PROFILE!r} profile", file=sys.stderr)  # fmt: skip
+        print(
+            f"posekit {args.command}: no CONFIG or --profile given: using the "
+            f"{DEFAULT_PROFILE!r} profile",
+            file=sys.stderr,
+        )
     return load_profile(args.profile or DEFAULT_PROFILE)
 
 
@@ -76,8 +81,10 @@ def _tensorboard_folder(folder: str) -> str:
     """``--tensorboard DIR`` checked before anything runs: tensorboard installed, DIR
     writable; returned as an absolute path (workers may run elsewhere)."""
     if importlib.util.find_spec("tensorboard") is None:
-        raise PosekitError("--tensorboard needs the tensorboard package: "
-                           "pip install -c constraints.txt -e '.[tensorboard]'")  # fmt: skip
+        raise PosekitError(
+            "--tensorboard needs the tensorboard package: "
+            "pip install -c constraints.txt -e '.[tensorboard]'"
+        )
     path = Path(folder).expanduser().resolve()
     try:
         path.mkdir(parents=True, exist_ok=True)
@@ -122,9 +129,11 @@ def cmd_run(args) -> int:
 
     t0 = time.perf_counter()
     profile = None if args.config else (args.profile or DEFAULT_PROFILE)
-    print(f"study {cfg.name}: "
-          + (f"config {Path(args.config).resolve()}" if args.config else f"profile {profile}")
-          + f", store {store_url}")  # fmt: skip
+    print(
+        f"study {cfg.name}: "
+        + (f"config {Path(args.config).resolve()}" if args.config else f"profile {profile}")
+        + f", store {store_url}"
+    )
     state = study(
         profile=profile,
         config_path=str(Path(args.config).resolve()) if args.config else None,
@@ -147,8 +156,10 @@ def cmd_run(args) -> int:
     print(f"report: {report}")
     failed = sorted(r.name for r in runs if r.state is not None and not r.state.is_completed())
     if failed:
-        print(f"{len(failed)} task run(s) did not complete (shown as missing in the report):",
-              file=sys.stderr)  # fmt: skip
+        print(
+            f"{len(failed)} task run(s) did not complete (shown as missing in the report):",
+            file=sys.stderr,
+        )
         for name in failed:
             print(f"  {name}", file=sys.stderr)
         return 1
@@ -244,8 +255,10 @@ def cmd_show(args) -> int:
     files = sorted(manifest.files.items())
     width = max((len(name) for name, _ in files), default=0)
     for name, record in files:
-        print(f"  {name:<{width}}  {record.get('bytes', 0):>12,} bytes  "
-              f"sha256 {str(record.get('sha256', ''))[:16]}")  # fmt: skip
+        print(
+            f"  {name:<{width}}  {record.get('bytes', 0):>12,} bytes  "
+            f"sha256 {str(record.get('sha256', ''))[:16]}"
+        )
     print(f"  {'manifest.json':<{width}}  (below; `--json` prints it alone)")
     print(json.dumps(data, indent=2, sort_keys=True))
     return 0
@@ -288,8 +301,10 @@ def cmd_verify(args) -> int:
     findings = compare_stores(store, other)
     for finding in findings:
         print(f"DIFFERS {finding}")
-    print(f"compared {common_keys(store, other)} artifact(s) that both {store.url} and "
-          f"{other.url} hold: {len(findings)} finding(s)")  # fmt: skip
+    print(
+        f"compared {common_keys(store, other)} artifact(s) that both {store.url} and "
+        f"{other.url} hold: {len(findings)} finding(s)"
+    )
     return 1 if damaged or findings else 0
 
 
@@ -320,27 +335,34 @@ def cmd_sweep(args) -> int:
     from posekit.keypoints import known_envs
     from posekit.reference import Reference
 
-    for flag, value in (("--episodes", args.episodes), ("--seeds", args.seeds),
-                        ("--reference-length", args.reference_length)):  # fmt: skip
+    for flag, value in (
+        ("--episodes", args.episodes),
+        ("--seeds", args.seeds),
+        ("--reference-length", args.reference_length),
+    ):
         if value < 1:
             raise PosekitError(f"{flag} must be >= 1, got {value}")
     if not (args.alpha > 0 and math.isfinite(args.alpha)):
         raise PosekitError(f"--alpha must be a finite number > 0, got {args.alpha}")
     if args.env not in known_envs():
-        raise PosekitError(f"--env: unknown env {args.env!r}; known envs are "
-                           f"{', '.join(known_envs())}")  # fmt: skip
+        raise PosekitError(
+            f"--env: unknown env {args.env!r}; known envs are {', '.join(known_envs())}"
+        )
     try:
         sweep = SweepConfig(rules=args.rules, rates=args.rates, seeds=list(range(args.seeds)))
     except ValidationError as exc:
         names = {"rules": "--rules", "rates": "--rates", "seeds": "--seeds"}
-        raise PosekitError(format_validation_error(
-            exc, "sweep", heading="bad arguments:", names=names)) from None  # fmt: skip
+        raise PosekitError(
+            format_validation_error(exc, "sweep", heading="bad arguments:", names=names)
+        ) from None
     if args.reference:
         folder = Path(args.reference)
         missing = [n for n in ("keypoints.parquet", "frames.parquet") if not (folder / n).is_file()]
         if missing:
-            raise PosekitError(f"--reference {args.reference!r} has no {' or '.join(missing)} "
-                               "(give a posekit reference artifact's folder)")  # fmt: skip
+            raise PosekitError(
+                f"--reference {args.reference!r} has no {' or '.join(missing)} "
+                "(give a posekit reference artifact's folder)"
+            )
     vecnormalize = Path(args.vecnormalize) if args.vecnormalize else None
     check_expert_files(Path(args.expert), args.env, vecnormalize)  # without torch, before work
     expert = load_sb3_expert(Path(args.expert), args.env, vecnormalize)
@@ -350,17 +372,25 @@ def cmd_sweep(args) -> int:
 
         folder = Path(args.reference)
         reference = Reference.from_tables(
-            args.env, 0, pd.read_parquet(folder / "keypoints.parquet"),
+            args.env,
+            0,
+            pd.read_parquet(folder / "keypoints.parquet"),
             pd.read_parquet(folder / "frames.parquet"),
-        )  # fmt: skip
+        )
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
     reference, table = audit_reward(
-        args.env, expert, reference, reference_length=args.reference_length,
-        eval_seeds=[10_000 + i for i in range(args.episodes)], rules=sweep.rules,
-        rates=sweep.rates, seeds=sweep.seeds, alpha=args.alpha,
-    )  # fmt: skip
+        args.env,
+        expert,
+        reference,
+        reference_length=args.reference_length,
+        eval_seeds=[10_000 + i for i in range(args.episodes)],
+        rules=sweep.rules,
+        rates=sweep.rates,
+        seeds=sweep.seeds,
+        alpha=args.alpha,
+    )
     table.to_parquet(out / "sweep.parquet", index=False)
     table.to_csv(out / "sweep.csv", index=False)
     reference.keypoint_table().to_parquet(out / "reference_keypoints.parquet", index=False)
@@ -372,9 +402,12 @@ def cmd_sweep(args) -> int:
     print(f"reference: {reference.length} frames (return {reference.env_return:.1f})")
     if not args.reference and reference.length < args.reference_length:
         why = "the expert fell" if reference.terminated else "its episode ended"
-        print(f"warning: the reference is shorter than asked: {why} after {reference.length} "
-              f"of the {args.reference_length} frames asked, so the sweep scores "
-              f"{reference.length} frames", file=sys.stderr)  # fmt: skip
+        print(
+            f"warning: the reference is shorter than asked: {why} after {reference.length} "
+            f"of the {args.reference_length} frames asked, so the sweep scores "
+            f"{reference.length} frames",
+            file=sys.stderr,
+        )
     print(f"Spearman (mean over {len(sweep.seeds)} seeds), rows: rule, columns: p")
     print(summary.round(3).to_string())
     print(
@@ -408,16 +441,26 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("run", help=cmd_run.__doc__, description=cmd_run.__doc__)
     _study_args(p)
     p.add_argument("--workers", type=int, help="worker processes (default: one per core)")
-    p.add_argument("--runner", default="process", choices=["process", "thread", "dask", "ray"],
-                   help="task runner: local worker processes (default), threads, a Dask "
-                   "cluster (prefect-dask) or a Ray cluster (prefect-ray)")  # fmt: skip
-    p.add_argument("--address", metavar="ADDR",
-                   help="the cluster to run on with --runner dask (a scheduler, e.g. "
-                   "tcp://10.0.0.5:8786) or ray (e.g. ray://10.0.0.5:10001); a local cluster "
-                   "of --workers processes if not given")  # fmt: skip
-    p.add_argument("--tensorboard", metavar="DIR",
-                   help="also write SB3's TensorBoard logs to DIR, one run per training node "
-                   "named after its cell (needs tensorboard; not part of any key)")  # fmt: skip
+    p.add_argument(
+        "--runner",
+        default="process",
+        choices=["process", "thread", "dask", "ray"],
+        help="task runner: local worker processes (default), threads, a Dask "
+        "cluster (prefect-dask) or a Ray cluster (prefect-ray)",
+    )
+    p.add_argument(
+        "--address",
+        metavar="ADDR",
+        help="the cluster to run on with --runner dask (a scheduler, e.g. "
+        "tcp://10.0.0.5:8786) or ray (e.g. ray://10.0.0.5:10001); a local cluster "
+        "of --workers processes if not given",
+    )
+    p.add_argument(
+        "--tensorboard",
+        metavar="DIR",
+        help="also write SB3's TensorBoard logs to DIR, one run per training node "
+        "named after its cell (needs tensorboard; not part of any key)",
+    )
     p.set_defaults(func=cmd_run)
 
     p = sub.add_parser("status", help=cmd_status.__doc__, description=cmd_status.__doc__)
@@ -438,8 +481,9 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("report", help=cmd_report.__doc__, description=cmd_report.__doc__)
     _study_args(p)
     p.add_argument("--out", required=True, help="folder to copy the report files to")
-    p.add_argument("--only", nargs="+", metavar="EXT",
-                   help="only files ending so, e.g. --only .md .png .csv")  # fmt: skip
+    p.add_argument(
+        "--only", nargs="+", metavar="EXT", help="only files ending so, e.g. --only .md .png .csv"
+    )
     p.set_defaults(func=cmd_report)
 
     p = sub.add_parser("config", help=cmd_config.__doc__, description=cmd_config.__doc__)
@@ -450,9 +494,12 @@ def build_parser() -> argparse.ArgumentParser:
         p = sub.add_parser(name, help=func.__doc__, description=func.__doc__)
         p.add_argument("--store", default=DEFAULT_STORE, help="artifact store")
         p.set_defaults(func=func)
-    p.add_argument("--against", metavar="URL",
-                   help="another store (folder or fsspec URL) whose copies of the same keys "
-                   "must hold the same content")  # fmt: skip
+    p.add_argument(
+        "--against",
+        metavar="URL",
+        help="another store (folder or fsspec URL) whose copies of the same keys "
+        "must hold the same content",
+    )
 
     p = sub.add_parser("show", help=cmd_show.__doc__, description=cmd_show.__doc__)
     p.add_argument("key", help="an artifact key (or a unique prefix)")
@@ -481,9 +528,13 @@ def build_parser() -> argparse.ArgumentParser:
         help="a folder with keypoints.parquet and frames.parquet "
         "(a posekit reference artifact); default: collect one from the expert",
     )
-    p.add_argument("--reference-length", type=int, default=1000,
-                   help="frames of the reference collected from the expert, >= 1 "
-                   "(default %(default)s; fewer if the expert falls, with a warning)")  # fmt: skip
+    p.add_argument(
+        "--reference-length",
+        type=int,
+        default=1000,
+        help="frames of the reference collected from the expert, >= 1 "
+        "(default %(default)s; fewer if the expert falls, with a warning)",
+    )
     p.add_argument(
         "--episodes",
         type=int,
@@ -491,12 +542,23 @@ def build_parser() -> argparse.ArgumentParser:
         help="deterministic expert episodes, >= 1 (default %(default)s)",
     )
     sweep_defaults = SweepConfig()
-    p.add_argument("--rules", nargs="+", default=list(sweep_defaults.rules), choices=RULES,
-                   metavar="RULE", help=f"dropout rules, of {', '.join(RULES)} "
-                   f"(default: {' '.join(sweep_defaults.rules)})")  # fmt: skip
-    p.add_argument("--rates", nargs="+", type=float, default=list(sweep_defaults.rates),
-                   metavar="P", help="dropout rates, each in [0, 1] "
-                   f"(default: {' '.join(f'{r:g}' for r in sweep_defaults.rates)})")  # fmt: skip
+    p.add_argument(
+        "--rules",
+        nargs="+",
+        default=list(sweep_defaults.rules),
+        choices=RULES,
+        metavar="RULE",
+        help=f"dropout rules, of {', '.join(RULES)} (default: {' '.join(sweep_defaults.rules)})",
+    )
+    p.add_argument(
+        "--rates",
+        nargs="+",
+        type=float,
+        default=list(sweep_defaults.rates),
+        metavar="P",
+        help="dropout rates, each in [0, 1] "
+        f"(default: {' '.join(f'{r:g}' for r in sweep_defaults.rates)})",
+    )
     p.add_argument(
         "--seeds", type=int, default=5, help="corruption seeds 0..N-1, N >= 1 (default %(default)s)"
     )

@@ -310,8 +310,9 @@ def wait_for_task_runs(flow_run_id, expected: int, timeout: float = 60.0) -> lis
         while True:
             runs: list = []
             while True:  # the API serves at most 200 rows a page
-                page = client.read_task_runs(flow_run_filter=flow_filter, limit=200,
-                                             offset=len(runs))  # fmt: skip
+                page = client.read_task_runs(
+                    flow_run_filter=flow_filter, limit=200, offset=len(runs)
+                )
                 runs += page
                 if len(page) < 200:
                     break

@@ -101,20 +101,32 @@ def study(
     decisions = decide(build_plan(cfg), store, verify=True)
     for d in decisions:
         if any(r.startswith("damaged") for r in d.reasons):
-            logger.warning("%s %s is damaged, recomputing: %s", d.node.stage, d.node.key,
-                           "; ".join(d.reasons))  # fmt: skip
+            logger.warning(
+                "%s %s is damaged, recomputing: %s", d.node.stage, d.node.key, "; ".join(d.reasons)
+            )
     to_run = sum(d.status == "run" for d in decisions)
-    logger.info("study %s: %d nodes, %d to run, %d cached", cfg.name, len(decisions), to_run,
-                len(decisions) - to_run)  # fmt: skip
+    logger.info(
+        "study %s: %d nodes, %d to run, %d cached",
+        cfg.name,
+        len(decisions),
+        to_run,
+        len(decisions) - to_run,
+    )
     # what each node to run has now, read before anything runs: an artifact that differs
     # when its turn comes was committed meanwhile by a concurrent run of the same study
     planned = {id(d.node): manifest_id(store, d) for d in decisions if d.status == "run"}
     url = flow_run_url()
-    store.record_run(decisions[-1].node.key, {
-        "study": cfg.name, "started": time.time(), "host": socket.gethostname(),
-        "pid": os.getpid(), "flow_run_url": url,
-        "to_run": [d.node.key for d in decisions if d.status == "run"],
-    })  # fmt: skip
+    store.record_run(
+        decisions[-1].node.key,
+        {
+            "study": cfg.name,
+            "started": time.time(),
+            "host": socket.gethostname(),
+            "pid": os.getpid(),
+            "flow_run_url": url,
+            "to_run": [d.node.key for d in decisions if d.status == "run"],
+        },
+    )
     options = {"tensorboard": tensorboard or None, "flow_run_url": url}
     with task_runner(workers, runner, address) as pool:
         logger.info("task runner: %s", type(pool).__name__)
@@ -157,8 +169,13 @@ def _run(pool, decisions, planned, store_url, cfg, options=None):
         if node.stage == "report":  # runs whatever failed: it shows failed cells with why
             upstream = settled(edges)
         if force:  # computed on a worker
-            params = dict(spec=spec, store_url=store_url, upstream=upstream, force=True,
-                          planned_id=planned[id(node)])  # fmt: skip
+            params = dict(
+                spec=spec,
+                store_url=store_url,
+                upstream=upstream,
+                force=True,
+                planned_id=planned[id(node)],
+            )
             results[id(node)] = submit(pool, task, params, edges)
         else:  # a cache hit: answered in this process, no worker start-up
             results[id(node)] = task(spec, store_url, upstream, False)

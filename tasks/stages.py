@@ -101,9 +101,13 @@ def progress_hook(
     training goes on.
     """
     recorder = ProgressRecorder(
-        store, spec.stage, spec.key, spec.name,
-        checkpoints=store.checkpoint_dir(spec.stage, spec.key), interval=interval,
-    )  # fmt: skip
+        store,
+        spec.stage,
+        spec.key,
+        spec.name,
+        checkpoints=store.checkpoint_dir(spec.stage, spec.key),
+        interval=interval,
+    )
     state: dict[str, Any] = {"id": None, "warned": False}
 
     def on_progress(steps: int, budget: int, steps_per_s: float) -> None:
@@ -121,8 +125,9 @@ def progress_hook(
                 update_progress_artifact(state["id"], percent, description=description)
         except Exception as exc:  # noqa: BLE001 - a progress bar must never stop training
             if not state["warned"] and logger is not None:
-                logger.warning("%s: cannot update its Prefect progress artifact: %s",
-                               spec.name, exc)  # fmt: skip
+                logger.warning(
+                    "%s: cannot update its Prefect progress artifact: %s", spec.name, exc
+                )
             state["warned"] = True
 
     return on_progress

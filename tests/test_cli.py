@@ -16,8 +16,19 @@ from posekit.plan import build_plan
 from posekit.stages import execute
 from posekit.store import ArtifactStore
 
-COMMANDS = ["run", "plan", "status", "config", "show", "ls", "verify", "gc", "sweep", "ui",
-            "report"]  # fmt: skip
+COMMANDS = [
+    "run",
+    "plan",
+    "status",
+    "config",
+    "show",
+    "ls",
+    "verify",
+    "gc",
+    "sweep",
+    "ui",
+    "report",
+]
 
 
 @pytest.mark.parametrize("command", COMMANDS)
@@ -120,8 +131,10 @@ def test_verify_counts_what_it_checked_and_compares_against_another_store(tmp_pa
     assert "hold: 0 finding(s)" in capsys.readouterr().out
 
 
-@pytest.mark.parametrize("against, message", [
-    ("MISSING", "there is no store at"), ("SELF", "is the store being verified")])  # fmt: skip
+@pytest.mark.parametrize(
+    "against, message",
+    [("MISSING", "there is no store at"), ("SELF", "is the store being verified")],
+)
 def test_verify_against_a_bad_store_exits_2(tmp_path, capsys, against, message):
     _committed(ArtifactStore(tmp_path / "a"), "train", "k", b"1")
     url = {"MISSING": str(tmp_path / "nope"), "SELF": str(tmp_path / "a")}[against]
@@ -138,15 +151,18 @@ def test_sweep_help_shows_defaults_and_allowed_values(capsys):
     assert "> 0 (default 5.0)" in text and "corruption seeds 0..N-1, N >= 1 (default 5)" in text
 
 
-@pytest.mark.parametrize("args, message", [
-    (["--alpha", "0"], "--alpha must be a finite number > 0, got 0.0"),
-    (["--alpha", "nan"], "--alpha must be a finite number > 0"),
-    (["--episodes", "0"], "--episodes must be >= 1, got 0"),
-    (["--seeds", "0"], "--seeds must be >= 1, got 0"),
-    (["--rates", "0.2", "1.5"], "bad arguments:\n  --rates: rate 1.5 is outside [0, 1]"),
-    (["--env", "Walker3d-v5"], "--env: unknown env 'Walker3d-v5'"),
-    (["--reference", "NOWHERE"], "has no keypoints.parquet or frames.parquet"),
-])  # fmt: skip
+@pytest.mark.parametrize(
+    "args, message",
+    [
+        (["--alpha", "0"], "--alpha must be a finite number > 0, got 0.0"),
+        (["--alpha", "nan"], "--alpha must be a finite number > 0"),
+        (["--episodes", "0"], "--episodes must be >= 1, got 0"),
+        (["--seeds", "0"], "--seeds must be >= 1, got 0"),
+        (["--rates", "0.2", "1.5"], "bad arguments:\n  --rates: rate 1.5 is outside [0, 1]"),
+        (["--env", "Walker3d-v5"], "--env: unknown env 'Walker3d-v5'"),
+        (["--reference", "NOWHERE"], "has no keypoints.parquet or frames.parquet"),
+    ],
+)
 def test_sweep_rejects_bad_arguments_before_any_work(tmp_path, capsys, args, message):
     args = [str(tmp_path) if a == "NOWHERE" else a for a in args]
     base = ["sweep", "--env", "Hopper-v5", "--expert", str(tmp_path / "missing.zip")]
@@ -170,17 +186,38 @@ def test_sweep_warns_when_the_expert_falls_before_the_reference_length(tmp_path,
     import gymnasium as gym
     from stable_baselines3 import PPO
 
-    PPO("MlpPolicy", gym.make("Hopper-v5"), n_steps=64, batch_size=64, seed=0,
-        device="cpu").save(tmp_path / "untrained.zip")  # falls within a few dozen frames
-    code = main(["sweep", "--env", "Hopper-v5", "--expert", str(tmp_path / "untrained.zip"),
-                 "--episodes", "1", "--rules", "zero", "--rates", "0.5", "--seeds", "1",
-                 "--reference-length", "1000", "--out", str(tmp_path / "out")])  # fmt: skip
+    PPO("MlpPolicy", gym.make("Hopper-v5"), n_steps=64, batch_size=64, seed=0, device="cpu").save(
+        tmp_path / "untrained.zip"
+    )  # falls within a few dozen frames
+    code = main(
+        [
+            "sweep",
+            "--env",
+            "Hopper-v5",
+            "--expert",
+            str(tmp_path / "untrained.zip"),
+            "--episodes",
+            "1",
+            "--rules",
+            "zero",
+            "--rates",
+            "0.5",
+            "--seeds",
+            "1",
+            "--reference-length",
+            "1000",
+            "--out",
+            str(tmp_path / "out"),
+        ]
+    )
     assert code == 0
     captured = capsys.readouterr()
     frames = int(captured.out.split("reference: ")[1].split()[0])
     assert frames < 1000
-    assert (f"warning: the reference is shorter than asked: the expert fell after {frames} of "
-            "the 1000 frames asked") in captured.err  # fmt: skip
+    assert (
+        f"warning: the reference is shorter than asked: the expert fell after {frames} of "
+        "the 1000 frames asked"
+    ) in captured.err
 
 
 class _FakeState:
@@ -204,8 +241,11 @@ def fake_flow(monkeypatch):
     import posekit.flows.server as server
     import posekit.flows.study as study_module
 
-    for name in ("PREFECT_SERVER_ANALYTICS_ENABLED", "OMP_NUM_THREADS",
-                 "PREFECT_SERVER_EPHEMERAL_STARTUP_TIMEOUT_SECONDS"):  # fmt: skip
+    for name in (
+        "PREFECT_SERVER_ANALYTICS_ENABLED",
+        "OMP_NUM_THREADS",
+        "PREFECT_SERVER_EPHEMERAL_STARTUP_TIMEOUT_SECONDS",
+    ):
         monkeypatch.setenv(name, os.environ.get(name, "1"))
     monkeypatch.setenv("PREFECT_API_URL", "http://127.0.0.1:9/api")  # never contacted
     calls = []
@@ -249,6 +289,7 @@ def test_a_bad_argument_is_not_called_a_study_config():
 
     with pytest.raises(ValidationError) as info:
         SweepConfig(rates=[2.0])
-    text = format_validation_error(info.value, "sweep", heading="bad arguments:",
-                                   names={"rates": "--rates"})  # fmt: skip
+    text = format_validation_error(
+        info.value, "sweep", heading="bad arguments:", names={"rates": "--rates"}
+    )
     assert text == "bad arguments:\n  --rates: rate 2.0 is outside [0, 1]"

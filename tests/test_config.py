@@ -40,10 +40,15 @@ def test_paper_profile_is_the_spec_grid():
     assert len(by_group["main"]) == 3 * 9 * 3
     assert {c for _, c, _ in by_group["arms"]} == {"bias-arms b=0.05", "bias-arms b=0.1"}
     assert {(e, c) for e, c, _ in by_group["followup"]} == {
-        ("Walker2d-v5", "clean"), ("Walker2d-v5", "dropout-zero p=0.3"),
-        ("Walker2d-v5", "dropout-masked p=0.3")}
-    assert {g.name: g.budget for g in cfg.groups} == {"main": 200_000, "arms": 200_000,
-                                                      "followup": 500_000}
+        ("Walker2d-v5", "clean"),
+        ("Walker2d-v5", "dropout-zero p=0.3"),
+        ("Walker2d-v5", "dropout-masked p=0.3"),
+    }
+    assert {g.name: g.budget for g in cfg.groups} == {
+        "main": 200_000,
+        "arms": 200_000,
+        "followup": 500_000,
+    }
 
 
 @pytest.mark.parametrize(
@@ -63,12 +68,18 @@ def test_paper_profile_is_the_spec_grid():
         ({"experts__Hopper-v5__path": "/nope/expert.zip"}, "is not a file"),
         ({"bogus": 1}, "bogus: Extra inputs are not permitted"),
         ({"seedz": [0]}, "seedz: Extra inputs are not permitted; did you mean 'seeds'?"),
-        ({"groups__0__budgte": 5}, "groups.0.budgte: Extra inputs are not permitted; did you "
-                                   "mean 'budget'?"),
-        ({"reference__lenght": 5}, "reference.lenght: Extra inputs are not permitted; did you "
-                                   "mean 'length'?"),
-        ({"experts__Hopper-v5__budgett": 5}, "experts.Hopper-v5.budgett: Extra inputs are "
-                                             "not permitted; did you mean 'budget'?"),
+        (
+            {"groups__0__budgte": 5},
+            "groups.0.budgte: Extra inputs are not permitted; did you mean 'budget'?",
+        ),
+        (
+            {"reference__lenght": 5},
+            "reference.lenght: Extra inputs are not permitted; did you mean 'length'?",
+        ),
+        (
+            {"experts__Hopper-v5__budgett": 5},
+            "experts.Hopper-v5.budgett: Extra inputs are not permitted; did you mean 'budget'?",
+        ),
         ({"groups__0__conditions": ["clean", "wobble x=1"]}, "condition 2 ('wobble x=1')"),
         ({"groups__0__conditions": ["jitter sigma=-1"]}, "condition 1 ('jitter sigma=-1')"),
         ({"reward__weights": {"Hopper-v5": {"toe": 2.0}}}, "'toe'"),

@@ -50,8 +50,10 @@ def run_steps(episode, steps):
 
 
 def errors(kp, conf, reference):
-    return [float(pose_error(kp[t], reference, mask=None if conf is None else conf[t]))
-            for t in range(len(kp))]  # fmt: skip
+    return [
+        float(pose_error(kp[t], reference, mask=None if conf is None else conf[t]))
+        for t in range(len(kp))
+    ]
 
 
 # --- the 2-keypoint case where zero, hold and masked give different, known errors ------------
@@ -130,8 +132,9 @@ def test_p0_dropout_is_clean(rule):
 
 def test_p0_masked_is_the_weighted_mean():
     initial, steps = random_episode()
-    kp, conf = run_steps(Dropout(0.0, "masked").start(WALKER, np.random.default_rng(3), initial),
-                         steps)  # fmt: skip
+    kp, conf = run_steps(
+        Dropout(0.0, "masked").start(WALKER, np.random.default_rng(3), initial), steps
+    )
     np.testing.assert_array_equal(kp, steps)
     np.testing.assert_array_equal(conf, np.ones((30, 7)))
 
@@ -362,7 +365,7 @@ def test_episode_rng_is_default_rng_of_seed_and_episode(seed, episode):
         (lambda: Bias(0.1, "hands"), r"unknown keypoint group 'hands'; groups are feet, arms"),
         (lambda: Composite((Jitter(0.1),)), r"at least two parts"),
     ],
-)  # fmt: skip
+)
 def test_bad_parameters(make, pattern):
     with pytest.raises(PosekitError, match=pattern):
         make()

@@ -57,12 +57,16 @@ def test_round_trip_every_family(corruption):
         ("burst-hold length=5 p=0.3", BurstDropout(0.3, 5.0, "hold")),
         ("bias-feet b=-0.05", Bias(-0.05, "feet")),
         ("bias-arms b=0.1", Bias(0.1, "arms")),
-        ("jitter sigma=0.05 + dropout-masked p=0.3",
-         Composite((Jitter(0.05), Dropout(0.3, "masked")))),
-        ("  jitter   sigma=0.05\t+\ndropout-hold  p=0.3 ",
-         compose(Jitter(0.05), Dropout(0.3, "hold"))),
+        (
+            "jitter sigma=0.05 + dropout-masked p=0.3",
+            Composite((Jitter(0.05), Dropout(0.3, "masked"))),
+        ),
+        (
+            "  jitter   sigma=0.05\t+\ndropout-hold  p=0.3 ",
+            compose(Jitter(0.05), Dropout(0.3, "hold")),
+        ),
     ],
-)  # fmt: skip
+)
 def test_parse_known_texts(text, expected):
     assert parse(text) == expected
 
@@ -82,9 +86,12 @@ def test_text_forms():
     [
         ("", r"empty condition; write 'clean'"),
         ("   ", r"empty condition"),
-        ("dropout-mean p=0.3", r"unknown corruption 'dropout-mean'.*known: clean, bias-feet, "
-                               r"bias-arms, burst-zero, burst-hold, burst-masked, confidence, "
-                               r"dropout-zero, dropout-hold, dropout-masked, jitter$"),
+        (
+            "dropout-mean p=0.3",
+            r"unknown corruption 'dropout-mean'.*known: clean, bias-feet, "
+            r"bias-arms, burst-zero, burst-hold, burst-masked, confidence, "
+            r"dropout-zero, dropout-hold, dropout-masked, jitter$",
+        ),
         ("bias-hands b=0.1", r"unknown corruption 'bias-hands'.*bias-feet, bias-arms"),
         ("clean + jitter sigma=0.1", r"unknown corruption 'clean'"),
         ("jitter", r"jitter in 'jitter' needs sigma=NUMBER"),
@@ -102,7 +109,7 @@ def test_text_forms():
         ("burst-hold p=1 length=5", r"burst p must be in \[0, 1\), got 1.0"),
         ("jitter sigma=-1", r"jitter sigma must be >= 0, got -1.0"),
     ],
-)  # fmt: skip
+)
 def test_bad_condition_text(text, pattern):
     with pytest.raises(PosekitError, match=pattern):
         parse(text)
@@ -145,23 +152,69 @@ def test_round_trip_generated(parts):
 
 
 TOKENS = [
-    "clean", "jitter", "confidence", "dropout-zero", "dropout-hold", "dropout-masked",
-    "burst-zero", "burst-hold", "burst-masked", "bias-feet", "bias-arms", "bias-hands",
-    "dropout", "dropout-", "+", "++", "=", "p=", "=0.3", "p==0.3", "p=0.3", "p=1", "p=1.5",
-    "p=-0.0", "p=nan", "p=1_0", "p=0x1", "sigma=1e-3", "sigma=0.05", "sigma=-1", "sigma=nan",
-    "sigma=inf", "sigma=1e400", "sigma=", "length=5", "length=0.5", "length=1e308", "b=0.1",
-    "b=-inf", "nan", "inf", "0.3", "\t", "\n", "é", "\x00",
-]  # fmt: skip
+    "clean",
+    "jitter",
+    "confidence",
+    "dropout-zero",
+    "dropout-hold",
+    "dropout-masked",
+    "burst-zero",
+    "burst-hold",
+    "burst-masked",
+    "bias-feet",
+    "bias-arms",
+    "bias-hands",
+    "dropout",
+    "dropout-",
+    "+",
+    "++",
+    "=",
+    "p=",
+    "=0.3",
+    "p==0.3",
+    "p=0.3",
+    "p=1",
+    "p=1.5",
+    "p=-0.0",
+    "p=nan",
+    "p=1_0",
+    "p=0x1",
+    "sigma=1e-3",
+    "sigma=0.05",
+    "sigma=-1",
+    "sigma=nan",
+    "sigma=inf",
+    "sigma=1e400",
+    "sigma=",
+    "length=5",
+    "length=0.5",
+    "length=1e308",
+    "b=0.1",
+    "b=-inf",
+    "nan",
+    "inf",
+    "0.3",
+    "\t",
+    "\n",
+    "é",
+    "\x00",
+]
 
 NAMES = TOKENS[:12]
 PARAMS = [t for t in TOKENS if "=" in t]
 noise = st.text(alphabet=st.characters(codec="utf-8"), max_size=6)
 token = st.one_of(st.sampled_from(TOKENS), noise)
 # free-form token soup, or near-valid structure: parts of a name and some parameters
-soup = st.builds(lambda tokens, sep: sep.join(tokens),
-                 st.lists(token, max_size=8), st.sampled_from([" ", "", "  ", "+"]))  # fmt: skip
-part = st.builds(lambda name, params: " ".join([name, *params]),
-                 st.sampled_from(NAMES), st.lists(st.sampled_from(PARAMS), max_size=3))  # fmt: skip
+soup = st.builds(
+    lambda tokens, sep: sep.join(tokens),
+    st.lists(token, max_size=8),
+    st.sampled_from([" ", "", "  ", "+"]),
+)
+part = st.builds(
+    lambda name, params: " ".join([name, *params]),
+    st.sampled_from(NAMES),
+    st.lists(st.sampled_from(PARAMS), max_size=3),
+)
 structured = st.builds(" + ".join, st.lists(part, min_size=1, max_size=3))
 
 

@@ -97,14 +97,33 @@ def test_bad_expert_files_are_rejected_before_anything_runs(tmp_path, user_exper
 
 def test_posekit_sweep_audits_an_expert_without_training(tmp_path, user_expert, capsys):
     out = tmp_path / "audit"
-    code = main(["sweep", "--env", "Hopper-v5", "--expert", str(user_expert / "expert.zip"),
-                 "--vecnormalize", str(user_expert / "vecnormalize.pkl"), "--out", str(out),
-                 "--episodes", "2", "--reference-length", "50", "--rates", "0.1", "0.5",
-                 "--seeds", "3"])  # fmt: skip
+    code = main(
+        [
+            "sweep",
+            "--env",
+            "Hopper-v5",
+            "--expert",
+            str(user_expert / "expert.zip"),
+            "--vecnormalize",
+            str(user_expert / "vecnormalize.pkl"),
+            "--out",
+            str(out),
+            "--episodes",
+            "2",
+            "--reference-length",
+            "50",
+            "--rates",
+            "0.1",
+            "0.5",
+            "--seeds",
+            "3",
+        ]
+    )
     assert code == 0
     table = pd.read_parquet(out / "sweep.parquet")
     assert set(zip(table.rule, table.p, table.seed)) == {
-        (r, p, s) for r in ("zero", "masked", "hold") for p in (0.1, 0.5) for s in range(3)}
+        (r, p, s) for r in ("zero", "masked", "hold") for p in (0.1, 0.5) for s in range(3)
+    }
     assert len(table) == 18 and (out / "sweep.png").stat().st_size > 1000
     assert "Spearman" in capsys.readouterr().out
 
@@ -112,8 +131,20 @@ def test_posekit_sweep_audits_an_expert_without_training(tmp_path, user_expert, 
 def test_sweep_rejects_bad_arguments_cleanly(tmp_path, user_expert, capsys):
     assert main(["sweep", "--env", "Hopper-v5", "--expert", str(tmp_path / "x.zip")]) == 2
     assert "does not exist" in capsys.readouterr().err
-    assert main(["sweep", "--env", "Hopper-v5", "--expert", str(user_expert / "expert.zip"),
-                 "--rates", "1.5"]) == 2  # fmt: skip
+    assert (
+        main(
+            [
+                "sweep",
+                "--env",
+                "Hopper-v5",
+                "--expert",
+                str(user_expert / "expert.zip"),
+                "--rates",
+                "1.5",
+            ]
+        )
+        == 2
+    )
     assert "rate 1.5 is outside [0, 1]" in capsys.readouterr().err
 
 

@@ -33,8 +33,11 @@ HOLDER = textwrap.dedent("""
 
 def holder(path: str, hold: float) -> subprocess.Popen:
     """A separate process that takes the lock, holds it ``hold`` seconds, and releases it."""
-    proc = subprocess.Popen([sys.executable, "-c", HOLDER, path, str(LEASE), str(hold)],
-                            stdout=subprocess.PIPE, text=True)  # fmt: skip
+    proc = subprocess.Popen(
+        [sys.executable, "-c", HOLDER, path, str(LEASE), str(hold)],
+        stdout=subprocess.PIPE,
+        text=True,
+    )
     assert proc.stdout.readline().strip() == "held"
     return proc
 

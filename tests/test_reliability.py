@@ -118,17 +118,35 @@ def test_a_failed_write_leaves_no_artifact_that_reads_as_complete(tmp_path, monk
 
 BASE = yaml.safe_load(load_profile("smoke").to_yaml())
 values = st.one_of(
-    st.none(), st.booleans(), st.integers(-5, 10**7), st.floats(allow_nan=True),
-    st.text(max_size=20), st.lists(st.integers(-2, 3), max_size=4),
+    st.none(),
+    st.booleans(),
+    st.integers(-5, 10**7),
+    st.floats(allow_nan=True),
+    st.text(max_size=20),
+    st.lists(st.integers(-2, 3), max_size=4),
     st.sampled_from(["clean", "dropout-zero p=0.3", "Walker2d-v5", "bias-arms b=1", "nan"]),
-)  # fmt: skip
-paths = st.sampled_from([
-    ("name",), ("envs",), ("seeds",), ("reference", "length"), ("reward", "alpha"),
-    ("groups", 0, "budget"), ("groups", 0, "conditions"), ("groups", 0, "conditions", 0),
-    ("groups", 0, "seeds"), ("sweep", "rates"), ("sweep", "rules"), ("evaluation", "seeds"),
-    ("experts", "Hopper-v5", "budget"), ("experts", "Hopper-v5", "path"), ("ppo", "n_steps"),
-    ("training", "retries"), ("unknown",),
-])  # fmt: skip
+)
+paths = st.sampled_from(
+    [
+        ("name",),
+        ("envs",),
+        ("seeds",),
+        ("reference", "length"),
+        ("reward", "alpha"),
+        ("groups", 0, "budget"),
+        ("groups", 0, "conditions"),
+        ("groups", 0, "conditions", 0),
+        ("groups", 0, "seeds"),
+        ("sweep", "rates"),
+        ("sweep", "rules"),
+        ("evaluation", "seeds"),
+        ("experts", "Hopper-v5", "budget"),
+        ("experts", "Hopper-v5", "path"),
+        ("ppo", "n_steps"),
+        ("training", "retries"),
+        ("unknown",),
+    ]
+)
 
 
 @settings(max_examples=150, deadline=None)

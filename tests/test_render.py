@@ -97,9 +97,13 @@ def _child(**env_changes: str | None) -> dict:
         else:
             env[key] = value
     done = subprocess.run(
-        [sys.executable, "-c", _CHILD], env=env, capture_output=True, text=True, timeout=300,
+        [sys.executable, "-c", _CHILD],
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=300,
         check=True,
-    )  # fmt: skip
+    )
     return json.loads(done.stdout.strip().splitlines()[-1])
 
 
@@ -166,9 +170,14 @@ def test_the_camera_tracks_the_root_like_mujocos_tracking_camera(walker_states):
         tracking.trackbodyid = renderer.model.body("torso").id
         tracking.distance, tracking.azimuth, tracking.elevation = 3.0, 90.0, -10.0
         mujoco.mjv_updateScene(
-            renderer.model, renderer.data, renderer.option, None, tracking,
-            mujoco.mjtCatBit.mjCAT_ALL.value, renderer.scene,
-        )  # fmt: skip
+            renderer.model,
+            renderer.data,
+            renderer.option,
+            None,
+            tracking,
+            mujoco.mjtCatBit.mjCAT_ALL.value,
+            renderer.scene,
+        )
         theirs = render.CameraInfo.from_scene(renderer.scene, 64, 64)
     np.testing.assert_allclose(ours.position, theirs.position, atol=1e-6)
     np.testing.assert_allclose(ours.rotation, theirs.rotation, atol=1e-6)
@@ -246,8 +255,14 @@ def _clip(n: int, value: int, width: int = 40, height: int = 32) -> list[np.ndar
 
 
 def test_side_by_side_holds_the_shorter_clip_greyed_with_its_caption():
-    out = list(side := render.side_by_side(_clip(5, 100), _clip(2, 10, width=24), ("ref", "pol"),
-                                           end_captions=(None, "fell at step 7")))  # fmt: skip
+    out = list(
+        side := render.side_by_side(
+            _clip(5, 100),
+            _clip(2, 10, width=24),
+            ("ref", "pol"),
+            end_captions=(None, "fell at step 7"),
+        )
+    )
     del side
     assert len(out) == 5 and all(f.shape == (32, 64, 3) for f in out)
     # the label is drawn at the top of both panels, the body of the frame is untouched
@@ -325,9 +340,14 @@ def test_write_comparison_puts_the_policy_beside_the_reference(tmp_path, short_r
     reference = short_reference("Hopper-v5", 20)
     fell = render.EpisodeStates(reference.qpos[:9], reference.qvel[:9], terminated=True)
     clip = render.write_comparison(
-        tmp_path / "clip.mp4", "Hopper-v5", reference, fell, width=64, height=48,
+        tmp_path / "clip.mp4",
+        "Hopper-v5",
+        reference,
+        fell,
+        width=64,
+        height=48,
         labels=("expert reference", "clean, seed 0"),
-    )  # fmt: skip
+    )
     # Hopper: dt 0.008 s, so 30 fps asks every 4th state: frames 0, 4, ..., 16 of 20
     assert clip == render.Clip(frames=5, width=128, height=48, fps=31.25, every=4)
     reader = imageio.get_reader(str(tmp_path / "clip.mp4"), format="FFMPEG")

@@ -227,10 +227,21 @@ def test_the_report_stage_names_its_flow_run_and_writes_the_clips(study, tmp_pat
 def test_a_caption_says_when_the_policy_fell_and_file_names_are_flat():
     clip = {"frames": 40, "width": 640, "height": 320, "fps": 31.25, "every": 4}
     v = Video(
-        "main | Walker2d-v5 | jitter sigma=0.1 | s1", "Walker2d-v5", "main", "jitter sigma=0.1",
-        1, "k", "f.mp4", clip=clip, episode=0, eval_seed=7, steps=143, fell=True,
-        reference_steps=160, reference_fell=True,
-    )  # fmt: skip
+        "main | Walker2d-v5 | jitter sigma=0.1 | s1",
+        "Walker2d-v5",
+        "main",
+        "jitter sigma=0.1",
+        1,
+        "k",
+        "f.mp4",
+        clip=clip,
+        episode=0,
+        eval_seed=7,
+        steps=143,
+        fell=True,
+        reference_steps=160,
+        reference_fell=True,
+    )
     text = prose.video_caption(v)
     assert "Walker2d-v5, trained with jitter sigma=0.1 (main group, seed 1)" in text
     assert "the policy fell after 143 steps, 1.14 s." in text

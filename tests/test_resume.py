@@ -60,8 +60,13 @@ CASES = {
 #: with this seed; each process is killed where selection's state matters: during the save
 #: at 256 (after the evaluation at 256, which the next process must make again, from 192)
 #: and right after the checkpoint at 320 (the last process gets the kept model from it)
-SELECTION_CASE = {"env": "Hopper-v5", "normalize": True, "pose": False, "seed": 3,
-                  "selection": Selection(every=128, seeds=(101, 102), max_steps=50)}  # fmt: skip
+SELECTION_CASE = {
+    "env": "Hopper-v5",
+    "normalize": True,
+    "pose": False,
+    "seed": 3,
+    "selection": Selection(every=128, seeds=(101, 102), max_steps=50),
+}
 SELECTION_CHAIN = [("saving", 256), ("saved", 320)]
 ALL_CASES = {**CASES, "selection": SELECTION_CASE}
 
@@ -116,11 +121,18 @@ def run(case: str, folder: str, out: str, kill: tuple[str, int] | None) -> None:
     make_env = make_env_fn(case)
     spec = ALL_CASES[case]
     result = train_ppo(
-        make_env, BUDGET, spec.get("seed", 5), HYPER, normalize=spec["normalize"],
-        checkpoint_dir=folder_path, checkpoint_every=EVERY, label=case, callbacks=callbacks,
+        make_env,
+        BUDGET,
+        spec.get("seed", 5),
+        HYPER,
+        normalize=spec["normalize"],
+        checkpoint_dir=folder_path,
+        checkpoint_every=EVERY,
+        label=case,
+        callbacks=callbacks,
         on_progress=lambda done, budget, rate: progress.append((done, budget)),
         selection=spec.get("selection"),
-    )  # fmt: skip
+    )
     out_path.mkdir(parents=True, exist_ok=True)
     model = result.model
     params = {"policy": model.policy.state_dict(), "optimizer": model.policy.optimizer.state_dict()}
@@ -142,21 +154,38 @@ def run(case: str, folder: str, out: str, kill: tuple[str, int] | None) -> None:
         if terminated or truncated:
             break
     stats = result.vecnormalize.obs_rms.mean if result.vecnormalize else np.zeros(1)
-    np.savez(out_path / "eval.npz", actions=np.array(actions), rewards=np.array(rewards),
-             obs_mean=stats)  # fmt: skip
-    (out_path / "result.json").write_text(json.dumps({
-        "resumed_from": result.resumed_from, "num_timesteps": int(model.num_timesteps),
-        "resumed_checkpoint": None if result.resumed_checkpoint is None
-        else result.resumed_checkpoint.name, "progress": progress,
-        "selected_timesteps": result.selected_timesteps,
-    }))  # fmt: skip
+    np.savez(
+        out_path / "eval.npz", actions=np.array(actions), rewards=np.array(rewards), obs_mean=stats
+    )
+    (out_path / "result.json").write_text(
+        json.dumps(
+            {
+                "resumed_from": result.resumed_from,
+                "num_timesteps": int(model.num_timesteps),
+                "resumed_checkpoint": None
+                if result.resumed_checkpoint is None
+                else result.resumed_checkpoint.name,
+                "progress": progress,
+                "selected_timesteps": result.selected_timesteps,
+            }
+        )
+    )
 
 
 @pytest.fixture(scope="module")
 def ctx():
     context = multiprocessing.get_context("forkserver")
-    context.set_forkserver_preload(["torch", "stable_baselines3", "mujoco", "gymnasium",
-                                    "pandas", "posekit.training", "posekit.wrappers"])  # fmt: skip
+    context.set_forkserver_preload(
+        [
+            "torch",
+            "stable_baselines3",
+            "mujoco",
+            "gymnasium",
+            "pandas",
+            "posekit.training",
+            "posekit.wrappers",
+        ]
+    )
     return context
 
 
@@ -168,9 +197,12 @@ def start(ctx, *args):
 
 def read(out: Path) -> dict:
     params = torch.load(out / "params.pt", weights_only=False)
-    found = {"params": params, "curve": pd.read_parquet(out / "curve.parquet"),
-             "eval": dict(np.load(out / "eval.npz")),
-             "result": json.loads((out / "result.json").read_text())}  # fmt: skip
+    found = {
+        "params": params,
+        "curve": pd.read_parquet(out / "curve.parquet"),
+        "eval": dict(np.load(out / "eval.npz")),
+        "result": json.loads((out / "result.json").read_text()),
+    }
     if (out / "final.pt").is_file():
         found["final"] = torch.load(out / "final.pt", weights_only=False)
         for name in ("selection", "selection_episodes"):
@@ -220,8 +252,9 @@ def test_a_run_killed_and_resumed_is_bit_identical(tmp_path, ctx, case):
         if kill[0] == "step" and kill[1] == 150:
             assert elapsed_steps(checkpoint.load(found[1])) > 0, "the cut is not mid-episode"
         if kill[0] == "saving":
-            assert any(p.name.startswith(".checkpoint_000000000256.pt.tmp") for p in
-                       folder.iterdir()), "no temporary file left by the kill"  # fmt: skip
+            assert any(
+                p.name.startswith(".checkpoint_000000000256.pt.tmp") for p in folder.iterdir()
+            ), "no temporary file left by the kill"
     assert newest == [None, 128, 192, 320]
     last = start(ctx, case, str(folder), str(tmp_path / "resumed"), None)
     last.join(120)
@@ -253,8 +286,9 @@ def test_a_run_killed_and_resumed_is_bit_identical(tmp_path, ctx, case):
         assert (curve["rollout/ep_trained_return_mean"] <= pose + 1e-9).all()  # corrupted
     else:
         assert pose.isna().all()
-        np.testing.assert_allclose(curve["rollout/ep_trained_return_mean"],
-                                   curve["rollout/ep_rew_mean"], rtol=1e-6)  # fmt: skip
+        np.testing.assert_allclose(
+            curve["rollout/ep_trained_return_mean"], curve["rollout/ep_rew_mean"], rtol=1e-6
+        )
     assert not any(p.name.startswith(".") for p in folder.iterdir())
     assert len(list(folder.glob("checkpoint_*.pt"))) <= 2  # checkpoint_keep
 
@@ -300,12 +334,20 @@ def test_a_run_with_model_selection_killed_and_resumed_is_bit_identical(tmp_path
 # -- the state pieces, without training ---------------------------------------------------
 @pytest.mark.parametrize(
     "text",
-    ["clean", "jitter sigma=0.05", "dropout-zero p=0.3", "dropout-hold p=0.3",
-     "dropout-masked p=0.3", "burst-hold p=0.3 length=5.0", "burst-masked p=0.2 length=3.0",
-     "bias-feet b=0.05", "confidence sigma=0.05",
-     "jitter sigma=0.05 + dropout-hold p=0.3 + burst-zero p=0.2 length=4.0 + confidence "
-     "sigma=0.1"],
-)  # fmt: skip
+    [
+        "clean",
+        "jitter sigma=0.05",
+        "dropout-zero p=0.3",
+        "dropout-hold p=0.3",
+        "dropout-masked p=0.3",
+        "burst-hold p=0.3 length=5.0",
+        "burst-masked p=0.2 length=3.0",
+        "bias-feet b=0.05",
+        "confidence sigma=0.05",
+        "jitter sigma=0.05 + dropout-hold p=0.3 + burst-zero p=0.2 length=4.0 + confidence "
+        "sigma=0.1",
+    ],
+)
 def test_a_corruption_episode_continues_exactly_from_its_state(text):
     spec = keypoint_spec("Walker2d-v5")
     clean = np.random.default_rng(0).normal(size=(300, spec.num_keypoints, 2))
@@ -381,8 +423,10 @@ def test_drop_partial_removes_leftovers_and_keeps_checkpoints(tmp_path):
     (tmp_path / "ppo_vecnormalize_512_steps.pkl").write_bytes(b"")
     removed = checkpoint.drop_partial(tmp_path)
     assert sorted(p.name for p in removed) == [
-        ".checkpoint_000000000128.pt.tmp123", "ppo_512_steps.zip",
-        "ppo_vecnormalize_512_steps.pkl"]  # fmt: skip
+        ".checkpoint_000000000128.pt.tmp123",
+        "ppo_512_steps.zip",
+        "ppo_vecnormalize_512_steps.pkl",
+    ]
     assert [p.name for p in tmp_path.iterdir()] == [whole.name]
     assert checkpoint.latest(tmp_path) == (64, whole)
     assert checkpoint.load(whole)["x"] == 1
@@ -400,8 +444,16 @@ def test_an_unreadable_newest_checkpoint_falls_back_to_the_one_before(tmp_path):
 def test_reward_normalisation_resumes_exactly_too(tmp_path):
     """VecNormalize with rewards (its discounted returns are state too), resumed in-process."""
     make, kwargs = make_env_fn("expert"), {"normalize": True, "norm_reward": True}
-    whole = train_ppo(make, 256, 2, HYPER, checkpoint_dir=tmp_path / "a", checkpoint_every=64,
-                      checkpoint_keep=0, **kwargs)  # fmt: skip
+    whole = train_ppo(
+        make,
+        256,
+        2,
+        HYPER,
+        checkpoint_dir=tmp_path / "a",
+        checkpoint_every=64,
+        checkpoint_keep=0,
+        **kwargs,
+    )
     (tmp_path / "b").mkdir()
     cut = checkpoint.checkpoint_path(tmp_path / "a", 128)
     cut.rename(tmp_path / "b" / cut.name)
@@ -410,8 +462,9 @@ def test_reward_normalisation_resumes_exactly_too(tmp_path):
     assert_same(whole.model.policy.state_dict(), resumed.model.policy.state_dict())
     assert np.array_equal(whole.vecnormalize.ret_rms.var, resumed.vecnormalize.ret_rms.var)
     wall = list(WALL_CLOCK_COLUMNS)
-    pd.testing.assert_frame_equal(whole.learning_curve.drop(columns=wall),
-                                  resumed.learning_curve.drop(columns=wall))  # fmt: skip
+    pd.testing.assert_frame_equal(
+        whole.learning_curve.drop(columns=wall), resumed.learning_curve.drop(columns=wall)
+    )
 
 
 def test_a_checkpoint_of_another_run_is_refused(tmp_path):
@@ -425,17 +478,27 @@ def test_a_checkpoint_of_another_run_is_refused(tmp_path):
 
 def test_progress_hook_and_learning_curve_of_a_fresh_run(tmp_path):
     calls = []
-    result = train_ppo(make_env_fn("cell"), 192, 0, HYPER,
-                       on_progress=lambda *args: calls.append(args))  # fmt: skip
+    result = train_ppo(
+        make_env_fn("cell"), 192, 0, HYPER, on_progress=lambda *args: calls.append(args)
+    )
     assert [(s, b) for s, b, _ in calls] == [(64, 192), (128, 192), (192, 192)]
     assert all(rate > 0 for *_, rate in calls)
     curve = result.learning_curve
     assert result.resumed_from == 0 and result.resumed_checkpoint is None
     assert list(curve["iteration"]) == [1, 2, 3] and list(curve["timesteps"]) == [64, 128, 192]
-    for column in ("rollout/ep_env_return_mean", "rollout/ep_pose_clean_return_mean",
-                   "rollout/ep_trained_return_mean", "rollout/ep_len_mean", "time/fps",
-                   "train/policy_gradient_loss", "train/value_loss", "train/entropy_loss",
-                   "train/approx_kl", "train/clip_fraction", "train/loss"):  # fmt: skip
+    for column in (
+        "rollout/ep_env_return_mean",
+        "rollout/ep_pose_clean_return_mean",
+        "rollout/ep_trained_return_mean",
+        "rollout/ep_len_mean",
+        "time/fps",
+        "train/policy_gradient_loss",
+        "train/value_loss",
+        "train/entropy_loss",
+        "train/approx_kl",
+        "train/clip_fraction",
+        "train/loss",
+    ):
         assert column in curve.columns, column
     assert list(curve["train/n_updates"]) == [2, 4, 6]  # each row's own update
     curve.to_parquet(tmp_path / "curve.parquet")
@@ -452,8 +515,13 @@ def test_tensorboard_logs(tmp_path):
             train_ppo(make_env_fn("expert"), 64, 0, HYPER, tensorboard_log=str(tmp_path))
         return
     logs, folder = tmp_path / "tb", tmp_path / "ckpt"
-    kwargs = {"tensorboard_log": str(logs), "tb_log_name": "expert Hopper-v5",
-              "checkpoint_dir": folder, "checkpoint_every": 64, "checkpoint_keep": 0}  # fmt: skip
+    kwargs = {
+        "tensorboard_log": str(logs),
+        "tb_log_name": "expert Hopper-v5",
+        "checkpoint_dir": folder,
+        "checkpoint_every": 64,
+        "checkpoint_keep": 0,
+    }
     train_ppo(make_env_fn("expert"), 192, 0, HYPER, **kwargs)
     assert [p.name for p in logs.iterdir()] == ["expert Hopper-v5_1"]
     checkpoint.checkpoint_path(folder, 128).unlink()  # as if killed before the one at 128

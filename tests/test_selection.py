@@ -48,8 +48,11 @@ def make_env() -> gym.Env:
 def same_tensors(a: dict, b: dict) -> bool:
     """State dicts (nested, as an optimiser's) equal bit for bit."""
     if isinstance(a, dict):
-        return isinstance(b, dict) and a.keys() == b.keys() and all(
-            same_tensors(a[k], b[k]) for k in a)  # fmt: skip
+        return (
+            isinstance(b, dict)
+            and a.keys() == b.keys()
+            and all(same_tensors(a[k], b[k]) for k in a)
+        )
     if isinstance(a, list | tuple):
         return len(a) == len(b) and all(same_tensors(u, v) for u, v in zip(a, b))
     if isinstance(a, torch.Tensor):
@@ -60,8 +63,7 @@ def same_tensors(a: dict, b: dict) -> bool:
 
 
 def same_rms(a, b) -> bool:
-    return (np.array_equal(a.mean, b.mean) and np.array_equal(a.var, b.var)
-            and a.count == b.count)  # fmt: skip
+    return np.array_equal(a.mean, b.mean) and np.array_equal(a.var, b.var) and a.count == b.count
 
 
 def without_wall_clock(curve: pd.DataFrame) -> pd.DataFrame:
@@ -78,21 +80,41 @@ def normalized(tmp_path_factory):
     evaluation (so each checkpoint holds the moment of an evaluation), all kept."""
     root = tmp_path_factory.mktemp("normalized")
     kwargs = {"normalize": True, "checkpoint_every": 128, "checkpoint_keep": 0}
-    with_ = train_ppo(make_env, BUDGET, NORMALIZED_SEED, HYPER, selection=SELECTION,
-                      checkpoint_dir=root / "with", **kwargs)  # fmt: skip
-    without = train_ppo(make_env, BUDGET, NORMALIZED_SEED, HYPER, checkpoint_dir=root / "without",
-                        **kwargs)  # fmt: skip
+    with_ = train_ppo(
+        make_env,
+        BUDGET,
+        NORMALIZED_SEED,
+        HYPER,
+        selection=SELECTION,
+        checkpoint_dir=root / "with",
+        **kwargs,
+    )
+    without = train_ppo(
+        make_env, BUDGET, NORMALIZED_SEED, HYPER, checkpoint_dir=root / "without", **kwargs
+    )
     return with_, without, root
 
 
 def test_the_evaluation_curve_and_the_kept_row(normalized, tmp_path):
     result, without, _ = normalized
     curve, episodes = result.selection, result.selection_episodes
-    assert list(curve.columns) == ["timesteps", "mean_return", "std_return", "mean_length",
-                                   "min_length", "n_terminated", "selected"]  # fmt: skip
+    assert list(curve.columns) == [
+        "timesteps",
+        "mean_return",
+        "std_return",
+        "mean_length",
+        "min_length",
+        "n_terminated",
+        "selected",
+    ]
     assert list(curve["timesteps"]) == [128, 256, 384, 512]
-    assert list(episodes.columns) == ["timesteps", "eval_seed", "env_return", "length",
-                                      "terminated"]  # fmt: skip
+    assert list(episodes.columns) == [
+        "timesteps",
+        "eval_seed",
+        "env_return",
+        "length",
+        "terminated",
+    ]
     assert list(episodes["eval_seed"]) == [101, 102] * 4
     by_step = episodes.groupby("timesteps")
     np.testing.assert_array_equal(by_step["env_return"].mean().to_numpy(), curve["mean_return"])
@@ -119,16 +141,19 @@ def test_selection_does_not_disturb_training(normalized):
     assert same_tensors(final.policy, without.model.policy.state_dict())
     assert same_tensors(final.optimizer, without.model.policy.optimizer.state_dict())
     assert same_rms(final.obs_rms, without.vecnormalize.obs_rms)
-    pd.testing.assert_frame_equal(without_wall_clock(result.learning_curve),
-                                  without_wall_clock(without.learning_curve),
-                                  check_exact=True)  # fmt: skip
+    pd.testing.assert_frame_equal(
+        without_wall_clock(result.learning_curve),
+        without_wall_clock(without.learning_curve),
+        check_exact=True,
+    )
     for steps in (128, 256, 384):
         a = checkpoint.load(checkpoint.checkpoint_path(root / "with", steps))
         b = checkpoint.load(checkpoint.checkpoint_path(root / "without", steps))
         assert same_tensors(a["model"]["policy"], b["model"]["policy"]), steps
         assert same_tensors(a["rng"], b["rng"]), steps  # nothing drew from a generator
-        assert same_rms(ckpt_venv(a, "VecNormalize")["obs_rms"],
-                        ckpt_venv(b, "VecNormalize")["obs_rms"]), steps  # fmt: skip
+        assert same_rms(
+            ckpt_venv(a, "VecNormalize")["obs_rms"], ckpt_venv(b, "VecNormalize")["obs_rms"]
+        ), steps
         assert b["selection"] is None
         assert a["selection"]["next_due"] == steps + 128  # evaluated, then checkpointed
         assert [r["timesteps"] for r in a["selection"]["rows"]] == list(range(128, steps + 1, 128))
@@ -148,8 +173,11 @@ def test_each_row_is_the_evaluation_of_its_moment(normalized):
         else:
             model.policy.load_state_dict(result.final.policy)
             rms = result.final.obs_rms
-        got = pd.DataFrame(evaluate_episodes(NormalizedPolicy(model, rms), make_env,
-                                             SELECTION.seeds, SELECTION.max_steps))  # fmt: skip
+        got = pd.DataFrame(
+            evaluate_episodes(
+                NormalizedPolicy(model, rms), make_env, SELECTION.seeds, SELECTION.max_steps
+            )
+        )
         want = episodes[episodes["timesteps"] == steps].drop(columns="timesteps")
         pd.testing.assert_frame_equal(got, want.reset_index(drop=True), check_exact=True)
 
@@ -173,8 +201,9 @@ def test_the_returned_model_and_statistics_are_the_selected_ones(normalized, tmp
     result.vecnormalize.save(str(tmp_path / "vecnormalize.pkl"))
     with open(tmp_path / "vecnormalize.pkl", "rb") as f:
         stats = pickle.load(f)  # noqa: S301 - written just above
-    expert = NormalizedPolicy.from_vecnormalize(PPO.load(tmp_path / "model.zip", device="cpu"),
-                                                stats)  # fmt: skip
+    expert = NormalizedPolicy.from_vecnormalize(
+        PPO.load(tmp_path / "model.zip", device="cpu"), stats
+    )
     row = result.selection_episodes.query("timesteps == @steps")
     for seed, env_return, length in zip(row["eval_seed"], row["env_return"], row["length"]):
         ref = collect_reference(make_env(), expert, int(seed), SELECTION.max_steps)
@@ -192,8 +221,9 @@ def test_without_vecnormalize_the_kept_model_replays_its_row(tmp_path, caplog):
     assert curve["selected"].tolist() == [True, False, False]
     assert result.vecnormalize is None and result.final.obs_rms is None
     assert same_tensors(result.final.policy, without.model.policy.state_dict())
-    pd.testing.assert_frame_equal(without_wall_clock(result.learning_curve),
-                                  without_wall_clock(without.learning_curve))  # fmt: skip
+    pd.testing.assert_frame_equal(
+        without_wall_clock(result.learning_curve), without_wall_clock(without.learning_curve)
+    )
     assert not same_tensors(result.model.policy.state_dict(), result.final.policy)
 
     result.model.save(tmp_path / "model.zip")
@@ -217,8 +247,9 @@ def test_a_tie_keeps_the_earlier_evaluation(monkeypatch):
     def scripted(policy, make_env, seeds, max_steps=None):
         seen.append(copy.deepcopy(policy.policy.state_dict()))
         value = next(script)
-        return [{"eval_seed": s, "env_return": value, "length": 5, "terminated": True}
-                for s in seeds]  # fmt: skip
+        return [
+            {"eval_seed": s, "env_return": value, "length": 5, "terminated": True} for s in seeds
+        ]
 
     monkeypatch.setattr(training, "evaluate_episodes", scripted)
     selection = Selection(every=64, seeds=[7, 8])
@@ -234,9 +265,13 @@ def test_a_tie_keeps_the_earlier_evaluation(monkeypatch):
 
 def test_selection_settings_are_checked():
     assert Selection(10, [3, 4]).seeds == (3, 4)  # a list from a config becomes a tuple
-    for bad in ({"every": 0, "seeds": (1,)}, {"every": 5, "seeds": ()},
-                {"every": 5, "seeds": (1, 1)}, {"every": 5, "seeds": (1,), "max_steps": 0},
-                {"every": 5, "seeds": (1,), "criterion": "length"}):  # fmt: skip
+    for bad in (
+        {"every": 0, "seeds": (1,)},
+        {"every": 5, "seeds": ()},
+        {"every": 5, "seeds": (1, 1)},
+        {"every": 5, "seeds": (1,), "max_steps": 0},
+        {"every": 5, "seeds": (1,), "criterion": "length"},
+    ):
         with pytest.raises(PosekitError):
             Selection(**bad)
 
@@ -244,8 +279,15 @@ def test_selection_settings_are_checked():
 def test_a_checkpoint_without_selection_is_not_resumed_with_it(tmp_path):
     train_ppo(make_env, 128, 0, HYPER, checkpoint_dir=tmp_path, checkpoint_every=64)
     with pytest.raises(PosekitError, match="is of another run"):
-        train_ppo(make_env, 128, 0, HYPER, checkpoint_dir=tmp_path, checkpoint_every=64,
-                  selection=SELECTION)  # fmt: skip
+        train_ppo(
+            make_env,
+            128,
+            0,
+            HYPER,
+            checkpoint_dir=tmp_path,
+            checkpoint_every=64,
+            selection=SELECTION,
+        )
 
 
 def test_a_snapshot_round_trips_through_its_state():

@@ -60,8 +60,16 @@ def lease(store, node, expires_in, host=None, pid=None):
     os.makedirs(os.path.dirname(path), exist_ok=True)
     now = time.time()
     with open(path, "w") as f:
-        json.dump({"owner": "x", "host": host or socket.gethostname(), "pid": pid or os.getpid(),
-                   "renewed": now - 1, "expires": now + expires_in}, f)  # fmt: skip
+        json.dump(
+            {
+                "owner": "x",
+                "host": host or socket.gethostname(),
+                "pid": pid or os.getpid(),
+                "renewed": now - 1,
+                "expires": now + expires_in,
+            },
+            f,
+        )
 
 
 def by_name(status):
@@ -124,8 +132,10 @@ def test_committed_nodes_are_not_listed_unless_the_latest_run_computed_them(tmp_
     assert by_name(status)[reference.name].detail() == "ready: its inputs are done"
     assert by_name(status)[node_of(nodes, "evaluate").name].detail() == "waits for reference"
     # a run that set out to compute the reference: once committed, it is listed as done
-    store.record_run(nodes[-1].key, {"started": time.time(), "host": "h", "pid": 1,
-                                     "to_run": [n.key for n in nodes[1:]]})  # fmt: skip
+    store.record_run(
+        nodes[-1].key,
+        {"started": time.time(), "host": "h", "pid": 1, "to_run": [n.key for n in nodes[1:]]},
+    )
     commit(store, reference)
     status = study_status(nodes, store)
     assert by_name(status)[reference.name].state == "done"
@@ -173,17 +183,39 @@ def test_progress_records_are_throttled_and_kept_as_done_on_commit(tmp_path, nod
     train = node_of(nodes, "train", "clean")
     clock = iter([0.0, 1.0, 2.0, 6.0, 6.5]).__next__
     recorder = ProgressRecorder(store, "train", train.key, train.name, interval=5.0, clock=clock)
-    written = [recorder(s, 256, r) for s, r in ((64, 0.0), (96, 40.0), (128, 41.0), (192, 42.0),
-                                                (256, 43.0))]  # fmt: skip
+    written = [
+        recorder(s, 256, r)
+        for s, r in ((64, 0.0), (96, 40.0), (128, 41.0), (192, 42.0), (256, 43.0))
+    ]
     assert [w is not None for w in written] == [True, False, False, True, True]
     record = store.progress("train", train.key)
-    assert {k: record[k] for k in ("steps", "budget", "steps_per_s", "resumed_from", "done",
-                                   "name", "pid")} == {
-        "steps": 256, "budget": 256, "steps_per_s": 43.0, "resumed_from": 64, "done": False,
-        "name": train.name, "pid": os.getpid()}  # fmt: skip
-    assert set(record) == {"stage", "key", "name", "steps", "budget", "steps_per_s", "updated",
-                           "started", "host", "pid", "checkpoint", "resumed_from",
-                           "done"}  # fmt: skip
+    assert {
+        k: record[k]
+        for k in ("steps", "budget", "steps_per_s", "resumed_from", "done", "name", "pid")
+    } == {
+        "steps": 256,
+        "budget": 256,
+        "steps_per_s": 43.0,
+        "resumed_from": 64,
+        "done": False,
+        "name": train.name,
+        "pid": os.getpid(),
+    }
+    assert set(record) == {
+        "stage",
+        "key",
+        "name",
+        "steps",
+        "budget",
+        "steps_per_s",
+        "updated",
+        "started",
+        "host",
+        "pid",
+        "checkpoint",
+        "resumed_from",
+        "done",
+    }
     commit(store, train)
     assert store.progress("train", train.key)["done"] is True
     assert list(store.progress_records("train")) == [train.key]
@@ -194,9 +226,20 @@ def test_progress_records_are_throttled_and_kept_as_done_on_commit(tmp_path, nod
 def test_a_remote_store_names_the_machine_its_checkpoint_is_on(nodes):
     store = ArtifactStore("memory://status-remote")
     train = node_of(nodes, "train", "clean")
-    store.write_progress("train", train.key, {"steps": 200, "budget": 256, "steps_per_s": 9.0,
-                                              "host": "gpu-box-7", "pid": 4, "checkpoint": 128,
-                                              "updated": time.time(), "done": False})  # fmt: skip
+    store.write_progress(
+        "train",
+        train.key,
+        {
+            "steps": 200,
+            "budget": 256,
+            "steps_per_s": 9.0,
+            "host": "gpu-box-7",
+            "pid": 4,
+            "checkpoint": 128,
+            "updated": time.time(),
+            "done": False,
+        },
+    )
     node = by_name(study_status(nodes, store))[train.name]
     assert node.state == "interrupted" and node.checkpoint == 128
     assert node.detail().endswith("resumes from the checkpoint at 128 if rerun on gpu-box-7")
@@ -213,7 +256,11 @@ def test_checkpoint_names_match_posekit_checkpoint(tmp_path):
 
 def test_durations_read_naturally():
     assert [format_duration(s) for s in (4.4, 200, 7500, 3 * 86400 + 4 * 3600)] == [
-        "4 s", "3 min 20 s", "2 h 05 min", "3 d 4 h"]  # fmt: skip
+        "4 s",
+        "3 min 20 s",
+        "2 h 05 min",
+        "3 d 4 h",
+    ]
 
 
 KILLABLE = """
@@ -241,8 +288,9 @@ def test_a_real_training_reads_running_then_interrupted_once_killed(tmp_path, ca
     """A real cell trains in another process (lease of 3 s) and is SIGKILLed right after a
     checkpoint: while it lives it is running with its steps; once its lease has expired it is
     interrupted, at the steps of its last progress record, resuming from its checkpoint."""
-    data = dict(TINY, experts={"Hopper-v5": {"budget": 256, "ppo": {"n_steps": 128,
-                                                                     "n_epochs": 1}}})  # fmt: skip
+    data = dict(
+        TINY, experts={"Hopper-v5": {"budget": 256, "ppo": {"n_steps": 128, "n_epochs": 1}}}
+    )
     data["groups"] = [{"name": "main", "budget": 100_000, "conditions": ["clean"]}]
     data["training"] = {"checkpoint_every": 256, "log_every": 100_000}
     config = tmp_path / "study.yaml"
@@ -277,8 +325,10 @@ def test_a_real_training_reads_running_then_interrupted_once_killed(tmp_path, ca
 
     assert main(["status", str(config), "--store", str(store_dir)]) == 0
     out = capsys.readouterr().out
-    assert (f"interrupted at {record['steps']:,}/100,000" in out
-            and f"resumes from the checkpoint at {node.checkpoint:,}" in out)  # fmt: skip
+    assert (
+        f"interrupted at {record['steps']:,}/100,000" in out
+        and f"resumes from the checkpoint at {node.checkpoint:,}" in out
+    )
     assert "nodes: 1 interrupted" in out and "ETA: " in out
 
 

@@ -45,8 +45,9 @@ def test_observation_and_env_signals_never_change(env_id, short_reference):
     condition = "jitter sigma=0.05 + dropout-hold p=0.3 + bias-feet b=0.1"
     if env_id == "Humanoid-v5":
         condition += " + bias-arms b=-0.1"
-    wrapped = PoseRewardWrapper(gym.make(env_id), ref, parse(condition), seed=3,
-                                terminate_on_reference_end=False)  # fmt: skip
+    wrapped = PoseRewardWrapper(
+        gym.make(env_id), ref, parse(condition), seed=3, terminate_on_reference_end=False
+    )
     plain = gym.make(env_id)
     actions = np.random.default_rng(1).uniform(-0.3, 0.3, (30, ref.actions.shape[1]))
     (obs_w, _), steps_w = play(wrapped, actions, 7)
@@ -176,17 +177,28 @@ def test_each_steps_numbers_are_the_batch_formulas_bit_for_bit(env_id, weighted,
     rng = np.random.default_rng(0)
     actions = np.concatenate([ref.actions, rng.uniform(-0.3, 0.3, (10, ref.actions.shape[1]))])
     for condition in CONDITIONS:
-        env = PoseRewardWrapper(gym.make(env_id), ref, parse(condition), weights=w, seed=5,
-                                terminate_on_reference_end=False)  # fmt: skip
+        env = PoseRewardWrapper(
+            gym.make(env_id),
+            ref,
+            parse(condition),
+            weights=w,
+            seed=5,
+            terminate_on_reference_end=False,
+        )
         env.reset(seed=ref.seed)
         for t, action in enumerate(actions):
             _, reward, terminated, truncated, info = env.step(action)
             frame = ref.keypoints[min(t, ref.length - 1)]
             seen = env.observed
             assert info["pose_error_clean"] == float(pose_error(env.keypoints, frame, w))
-            assert info["pose_error"] == float(pose_error(seen.keypoints[0], frame, w,
-                                                          None if seen.confidence is None
-                                                          else seen.confidence[0]))  # fmt: skip
+            assert info["pose_error"] == float(
+                pose_error(
+                    seen.keypoints[0],
+                    frame,
+                    w,
+                    None if seen.confidence is None else seen.confidence[0],
+                )
+            )
             assert reward == info["pose_reward"] == float(pose_reward(info["pose_error"]))
             assert info["pose_reward_clean"] == float(pose_reward(info["pose_error_clean"]))
             if terminated or truncated:

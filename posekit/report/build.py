@@ -227,11 +227,22 @@ def _videos(data: StudyData, built: BuiltReport, s: Sections) -> None:
         return
     table = pd.DataFrame([_video_row(v) for v in videos])
     built.tables["videos"] = table.astype(
-        {"seed": "int64", "episode": "int64", "eval_seed": "Int64", "steps": "Int64",
-         "frames": "Int64", "width": "Int64", "height": "Int64", "every": "Int64",
-         "fps": "float64", "seconds": "float64", "reference_steps": "Int64",
-         "fell": "boolean", "reference_fell": "boolean"}
-    )  # fmt: skip
+        {
+            "seed": "int64",
+            "episode": "int64",
+            "eval_seed": "Int64",
+            "steps": "Int64",
+            "frames": "Int64",
+            "width": "Int64",
+            "height": "Int64",
+            "every": "Int64",
+            "fps": "float64",
+            "seconds": "float64",
+            "reference_steps": "Int64",
+            "fell": "boolean",
+            "reference_fell": "boolean",
+        }
+    )
     built.add(heading(prose.VIDEOS), paragraph(prose.VIDEOS_TEXT))
     for env in dict.fromkeys(v.env for v in videos):
         built.add(heading(env, 3))

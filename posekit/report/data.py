@@ -374,9 +374,14 @@ def _load_videos(
             files.add(name)
             key = inputs.get(f"render/{c.label}", "")
             fields: dict[str, Any] = {
-                "label": c.label, "env": c.env, "group": c.group, "condition": c.condition,
-                "seed": c.seed, "key": key, "file": name,
-            }  # fmt: skip
+                "label": c.label,
+                "env": c.env,
+                "group": c.group,
+                "condition": c.condition,
+                "seed": c.seed,
+                "key": key,
+                "file": name,
+            }
             manifest = store.manifest("render", key) if key else None
             if manifest is None:
                 cell_status, cell_reason = status.get(c.label, ("missing", ""))
@@ -384,27 +389,32 @@ def _load_videos(
                 if reason is None and cell_status != "ok":
                     reason = f"its cell is {cell_status}: {cell_reason}"
                 failed = reason is not None and "failed" in reason
-                videos.append(Video(
-                    **fields,
-                    status="failed" if failed else "missing",
-                    reason=reason or "no render artifact and no recorded failure (not run yet?)",
-                ))  # fmt: skip
+                videos.append(
+                    Video(
+                        **fields,
+                        status="failed" if failed else "missing",
+                        reason=reason
+                        or "no render artifact and no recorded failure (not run yet?)",
+                    )
+                )
                 continue
             episode = int(manifest.params.get("episode", 0))
             steps, fell, eval_seed = _episode_end(store, inputs.get(f"evaluate/{c.label}"), episode)
             ref_key = inputs.get(f"reference/{c.env}")
             ref = None if ref_key is None else store.manifest("reference", ref_key)
             ref_summary = {} if ref is None else ref.summary
-            videos.append(Video(
-                **fields,
-                clip=dict(manifest.summary),
-                episode=episode,
-                eval_seed=eval_seed,
-                steps=steps,
-                fell=fell,
-                reference_steps=ref_summary.get("length"),
-                reference_fell=ref_summary.get("terminated"),
-            ))  # fmt: skip
+            videos.append(
+                Video(
+                    **fields,
+                    clip=dict(manifest.summary),
+                    episode=episode,
+                    eval_seed=eval_seed,
+                    steps=steps,
+                    fell=fell,
+                    reference_steps=ref_summary.get("length"),
+                    reference_fell=ref_summary.get("terminated"),
+                )
+            )
     return videos
 
 

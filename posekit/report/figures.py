@@ -382,36 +382,58 @@ def experts_figure(
         curve = curves[curves["env"] == env] if len(curves) else curves
         chosen = selection[selection["env"] == env] if len(selection) else selection
         if curve.empty and chosen.empty:
-            top.text(0.5, 0.5, "no training record", ha="center", va="center",
-                     transform=top.transAxes)  # fmt: skip
+            top.text(
+                0.5, 0.5, "no training record", ha="center", va="center", transform=top.transAxes
+            )
         if len(curve):
             x = curve["timesteps"] * x_factor
             if return_column in curve:
                 top.plot(x, curve[return_column], color="#3b3b3b", label="training episodes")
             if "rollout/ep_len_mean" in curve:
-                bottom.plot(x, curve["rollout/ep_len_mean"], color="#3b3b3b",
-                            label="training episodes")  # fmt: skip
+                bottom.plot(
+                    x, curve["rollout/ep_len_mean"], color="#3b3b3b", label="training episodes"
+                )
         if len(chosen):
             x = chosen["timesteps"] * x_factor
             if "mean_return" in chosen:
                 spread = chosen["std_return"] if "std_return" in chosen else None
-                top.errorbar(x, chosen["mean_return"], yerr=spread, color="#1f77b4", marker="o",
-                             markersize=3, capsize=2, elinewidth=0.8,
-                             label="selection evaluations (mean ± std)")  # fmt: skip
+                top.errorbar(
+                    x,
+                    chosen["mean_return"],
+                    yerr=spread,
+                    color="#1f77b4",
+                    marker="o",
+                    markersize=3,
+                    capsize=2,
+                    elinewidth=0.8,
+                    label="selection evaluations (mean ± std)",
+                )
             for column, style, label in (
                 ("mean_length", "o-", "selection evaluations (mean)"),
                 ("min_length", "v:", "selection evaluations (shortest)"),
             ):
                 if column in chosen:
-                    bottom.plot(x, chosen[column], style, color="#1f77b4", markersize=3,
-                                label=label)  # fmt: skip
+                    bottom.plot(
+                        x, chosen[column], style, color="#1f77b4", markersize=3, label=label
+                    )
             kept = chosen[chosen["selected"].astype(bool)] if "selected" in chosen else chosen[:0]
             if len(kept) and "mean_return" in kept:
-                top.plot(kept["timesteps"] * x_factor, kept["mean_return"], "*", color="#d62728",
-                         markersize=13, label="kept model")  # fmt: skip
+                top.plot(
+                    kept["timesteps"] * x_factor,
+                    kept["mean_return"],
+                    "*",
+                    color="#d62728",
+                    markersize=13,
+                    label="kept model",
+                )
         if requested.get(env):
-            bottom.axhline(requested[env], color="#d62728", linestyle="--", linewidth=1,
-                           label="requested reference length")  # fmt: skip
+            bottom.axhline(
+                requested[env],
+                color="#d62728",
+                linestyle="--",
+                linewidth=1,
+                label="requested reference length",
+            )
         top.set_ylabel("env return")
         bottom.set_ylabel("episode length (steps)")
         bottom.set_xlabel(scaled_label("env steps", "", k))
@@ -423,8 +445,15 @@ def experts_figure(
         for h, label in zip(*ax.get_legend_handles_labels()):
             handles.setdefault(label, h)
     if handles:
-        fig.legend(list(handles.values()), list(handles), loc="upper center",
-                   bbox_to_anchor=(0.5, 0.0), ncol=2, frameon=False, fontsize="small")  # fmt: skip
+        fig.legend(
+            list(handles.values()),
+            list(handles),
+            loc="upper center",
+            bbox_to_anchor=(0.5, 0.0),
+            ncol=2,
+            frameon=False,
+            fontsize="small",
+        )
     fig.tight_layout()
     return fig
 

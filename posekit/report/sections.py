@@ -210,9 +210,9 @@ def _pairs(config: ReportConfig, planned: list[CellEntry], envs: list[str]) -> l
     for env in envs:
         groups = list(dict.fromkeys(c.group for c in planned if c.env == env))
         for group in groups:
-            conditions = list(dict.fromkeys(
-                c.condition for c in planned if c.env == env and c.group == group
-            ))  # fmt: skip
+            conditions = list(
+                dict.fromkeys(c.condition for c in planned if c.env == env and c.group == group)
+            )
             for d in config.differences:
                 for a in conditions:
                     b = _counterpart(a, d)

@@ -233,12 +233,39 @@ def differences(
             b = _per_seed(data, p.env, p.group, p.b, m)
             d = difference(a, b, stats)
             rows.append(
-                {"env": p.env, "group": p.group, "a": p.a, "b": p.b, "metric": m,
-                 "pairing": d.pairing, "n": d.n, "n_a": d.n_a, "n_b": d.n_b, "mean": d.mean,
-                 "std": d.std, "ci_low": d.low, "ci_high": d.high, "ci_method": d.method}
-            )  # fmt: skip
-    columns = ["env", "group", "a", "b", "metric", "pairing", "n", "n_a", "n_b", "mean", "std",
-               "ci_low", "ci_high", "ci_method"]  # fmt: skip
+                {
+                    "env": p.env,
+                    "group": p.group,
+                    "a": p.a,
+                    "b": p.b,
+                    "metric": m,
+                    "pairing": d.pairing,
+                    "n": d.n,
+                    "n_a": d.n_a,
+                    "n_b": d.n_b,
+                    "mean": d.mean,
+                    "std": d.std,
+                    "ci_low": d.low,
+                    "ci_high": d.high,
+                    "ci_method": d.method,
+                }
+            )
+    columns = [
+        "env",
+        "group",
+        "a",
+        "b",
+        "metric",
+        "pairing",
+        "n",
+        "n_a",
+        "n_b",
+        "mean",
+        "std",
+        "ci_low",
+        "ci_high",
+        "ci_method",
+    ]
     table = pd.DataFrame(rows, columns=columns)
     table = table.astype({c: float for c in ("mean", "std", "ci_low", "ci_high")})
     table = table.astype({c: int for c in ("n", "n_a", "n_b")})

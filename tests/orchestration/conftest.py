@@ -25,12 +25,11 @@ TINY = {
     "reward": {"alpha": 5.0},
     "seeds": [0],
     "ppo": {"n_steps": 128, "batch_size": 64, "n_epochs": 1},
-    "groups": [{"name": "main", "budget": 256,
-                "conditions": ["clean", "dropout-zero p=0.3"]}],
+    "groups": [{"name": "main", "budget": 256, "conditions": ["clean", "dropout-zero p=0.3"]}],
     "evaluation": {"seeds": [10000]},
     "sweep": {"rules": ["zero", "hold"], "rates": [0.3], "seeds": [0]},
     "training": {"log_every": 128},
-}  # fmt: skip
+}
 
 
 def write_config(path: Path, data: dict) -> Path:
@@ -58,19 +57,41 @@ def postgres_url():
     if os.geteuid() == 0:
         shutil.chown(data, "postgres", "postgres")
     port = _free_port()
-    subprocess.run(_as_postgres([_pg_bin("initdb"), "-D", str(data), "-A", "trust", "-U",
-                                 "postgres"]), check=True, capture_output=True)  # fmt: skip
+    subprocess.run(
+        _as_postgres([_pg_bin("initdb"), "-D", str(data), "-A", "trust", "-U", "postgres"]),
+        check=True,
+        capture_output=True,
+    )
     options = f"-p {port} -c listen_addresses=127.0.0.1 -k {data}"
-    subprocess.run(_as_postgres([_pg_bin("pg_ctl"), "-D", str(data), "-l", str(data / "log"),
-                                 "-w", "-o", options, "start"]),
-                   check=True, capture_output=True)  # fmt: skip
+    subprocess.run(
+        _as_postgres(
+            [
+                _pg_bin("pg_ctl"),
+                "-D",
+                str(data),
+                "-l",
+                str(data / "log"),
+                "-w",
+                "-o",
+                options,
+                "start",
+            ]
+        ),
+        check=True,
+        capture_output=True,
+    )
     try:
-        subprocess.run([_pg_bin("createdb"), "-h", "127.0.0.1", "-p", str(port), "-U",
-                        "postgres", "prefect"], check=True, capture_output=True)  # fmt: skip
+        subprocess.run(
+            [_pg_bin("createdb"), "-h", "127.0.0.1", "-p", str(port), "-U", "postgres", "prefect"],
+            check=True,
+            capture_output=True,
+        )
         yield f"postgresql+asyncpg://postgres@127.0.0.1:{port}/prefect"
     finally:
-        subprocess.run(_as_postgres([_pg_bin("pg_ctl"), "-D", str(data), "-m", "fast",
-                                     "stop"]), capture_output=True)  # fmt: skip
+        subprocess.run(
+            _as_postgres([_pg_bin("pg_ctl"), "-D", str(data), "-m", "fast", "stop"]),
+            capture_output=True,
+        )
         shutil.rmtree(data, ignore_errors=True)
 
 
@@ -81,8 +102,13 @@ def prefect_env(postgres_url, tmp_path_factory):
     under that load). `smoke_run` covers the SQLite default that `posekit run` starts."""
     home = tmp_path_factory.mktemp("prefect-home")
     old = dict(os.environ)
-    os.environ.update({"PREFECT_HOME": str(home), "PREFECT_SERVER_ANALYTICS_ENABLED": "false",
-                       "PREFECT_API_DATABASE_CONNECTION_URL": postgres_url})  # fmt: skip
+    os.environ.update(
+        {
+            "PREFECT_HOME": str(home),
+            "PREFECT_SERVER_ANALYTICS_ENABLED": "false",
+            "PREFECT_API_DATABASE_CONNECTION_URL": postgres_url,
+        }
+    )
     os.environ.pop("PREFECT_API_URL", None)
     from posekit.flows.server import ensure_server, stop_server
 
@@ -102,8 +128,12 @@ def posekit(env: dict, *args: str, cwd: Path | None = None, pythonpath: Path | N
         cwd = pythonpath
     return subprocess.run(
         [sys.executable, "-m", "posekit.flows.cli", *args],
-        capture_output=True, text=True, env=run_env, cwd=cwd, timeout=600,
-    )  # fmt: skip
+        capture_output=True,
+        text=True,
+        env=run_env,
+        cwd=cwd,
+        timeout=600,
+    )
 
 
 def plan_json(env: dict, config: Path, store: Path, **kw) -> list[dict]:
@@ -127,8 +157,11 @@ def manifest_ids(store: Path) -> dict[tuple[str, str], tuple[str, str]]:
 
 def ran_between(before: dict, after: dict) -> set[tuple[str, str]]:
     """(stage, cell) of artifacts that are new or were rewritten."""
-    return {(stage, cell) for (stage, key), (cell, mid) in after.items()
-            if before.get((stage, key), (None, None))[1] != mid}  # fmt: skip
+    return {
+        (stage, cell)
+        for (stage, key), (cell, mid) in after.items()
+        if before.get((stage, key), (None, None))[1] != mid
+    }
 
 
 @pytest.fixture(scope="session")
@@ -139,10 +172,11 @@ def smoke_run(tmp_path_factory):
     Yields the store, the CLI's output and that server's API URL; stops the server after.
     """
     folder = tmp_path_factory.mktemp("smoke")
-    env = {k: v for k, v in os.environ.items()
-           if not k.startswith(("PREFECT_API", "PREFECT_HOME"))}  # fmt: skip
-    env |= {"PREFECT_HOME": str(folder / "prefect-home"),
-            "PREFECT_SERVER_ANALYTICS_ENABLED": "false"}  # fmt: skip
+    env = {k: v for k, v in os.environ.items() if not k.startswith(("PREFECT_API", "PREFECT_HOME"))}
+    env |= {
+        "PREFECT_HOME": str(folder / "prefect-home"),
+        "PREFECT_SERVER_ANALYTICS_ENABLED": "false",
+    }
     store = folder / "store"
     out = posekit(env, "run", "--profile", "smoke", "--store", str(store), "--workers", "2")
     state = json.loads((folder / "prefect-home" / "posekit-server.json").read_text())
@@ -160,10 +194,11 @@ def smoke_ui(smoke_run) -> str:
     """The UI address that `posekit ui` prints for the smoke run's server (as its user would
     run it after `posekit run`: the same PREFECT_HOME, no PREFECT_API_URL)."""
     store, _, api_url = smoke_run
-    env = {k: v for k, v in os.environ.items()
-           if not k.startswith(("PREFECT_API", "PREFECT_HOME"))}  # fmt: skip
-    env |= {"PREFECT_HOME": str(store.parent / "prefect-home"),
-            "PREFECT_SERVER_ANALYTICS_ENABLED": "false"}  # fmt: skip
+    env = {k: v for k, v in os.environ.items() if not k.startswith(("PREFECT_API", "PREFECT_HOME"))}
+    env |= {
+        "PREFECT_HOME": str(store.parent / "prefect-home"),
+        "PREFECT_SERVER_ANALYTICS_ENABLED": "false",
+    }
     out = posekit(env, "ui")
     assert out.returncode == 0, out.stdout + out.stderr
     assert f"api: {api_url}" in out.stdout.splitlines(), out.stdout  # no other server

@@ -26,8 +26,14 @@ def server(prefect_env):
 
 
 def prefect(env, *args, check=True, timeout=300):
-    out = subprocess.run([sys.executable, "-m", "prefect", *args], capture_output=True,
-                         text=True, env=env, cwd=ROOT, timeout=timeout)  # fmt: skip
+    out = subprocess.run(
+        [sys.executable, "-m", "prefect", *args],
+        capture_output=True,
+        text=True,
+        env=env,
+        cwd=ROOT,
+        timeout=timeout,
+    )
     if check:
         assert out.returncode == 0, out.stdout[-3000:] + out.stderr[-3000:]
     return out
@@ -74,8 +80,11 @@ def test_deploy_the_smoke_study_and_run_it_twice_on_a_worker(server, tmp_path):
     log = open(tmp_path / "worker.log", "w")  # noqa: SIM115 - closed below
     worker = subprocess.Popen(
         [sys.executable, "-m", "prefect", "worker", "start", "--pool", POOL],
-        stdout=log, stderr=subprocess.STDOUT, env=server, cwd=ROOT,
-    )  # fmt: skip
+        stdout=log,
+        stderr=subprocess.STDOUT,
+        env=server,
+        cwd=ROOT,
+    )
     # Prefect read its settings when it was imported: set the API URL in them, or this client
     # (and wait_for_task_runs) would start a temporary server of their own
     api = temporary_settings({PREFECT_API_URL: server["PREFECT_API_URL"]})
@@ -91,10 +100,19 @@ def test_deploy_the_smoke_study_and_run_it_twice_on_a_worker(server, tmp_path):
 
             runs = []
             for _ in range(2):
-                out = prefect(server, "deployment", "run", "posekit-study/smoke",
-                              "--param", f"store_url={store}", "--param", "workers=2")  # fmt: skip
-                flow_run_id = next(line.split()[-1] for line in out.stdout.splitlines()
-                                   if "UUID" in line)  # fmt: skip
+                out = prefect(
+                    server,
+                    "deployment",
+                    "run",
+                    "posekit-study/smoke",
+                    "--param",
+                    f"store_url={store}",
+                    "--param",
+                    "workers=2",
+                )
+                flow_run_id = next(
+                    line.split()[-1] for line in out.stdout.splitlines() if "UUID" in line
+                )
                 before = manifest_ids(store) if store.exists() else {}
                 run = wait_for(client, flow_run_id)
                 worker_log = (tmp_path / "worker.log").read_text()[-3000:]
@@ -103,8 +121,15 @@ def test_deploy_the_smoke_study_and_run_it_twice_on_a_worker(server, tmp_path):
 
             (first, _, after_first), (second, before_second, after_second) = runs
             stages = {stage for stage, _ in after_first}
-            assert stages == {"expert", "reference", "evaluate", "sweep", "train", "align",
-                              "report"}  # fmt: skip
+            assert stages == {
+                "expert",
+                "reference",
+                "evaluate",
+                "sweep",
+                "train",
+                "align",
+                "report",
+            }
             assert after_second == before_second == after_first  # nothing recomputed
 
             from posekit.flows.server import wait_for_task_runs

@@ -49,9 +49,11 @@ def test_a_run_killed_mid_cell_resumes_it_and_reuses_everything_finished(prefect
     checkpoints = store / ".checkpoints" / "train" / long_train["key"]
     proc = subprocess.Popen(
         [sys.executable, "-m", "posekit.flows.cli", "run", str(config), "--store", str(store)],
-        env=prefect_env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+        env=prefect_env,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
         start_new_session=True,
-    )  # fmt: skip
+    )
     deadline = time.monotonic() + 300
     while newest_checkpoint(checkpoints) < 2048 and time.monotonic() < deadline:
         time.sleep(0.1)
@@ -75,9 +77,14 @@ def test_a_run_killed_mid_cell_resumes_it_and_reuses_everything_finished(prefect
 
 def test_a_failing_cell_does_not_stop_the_study_and_the_report_shows_it(prefect_env, tmp_path):
     cfg = copy.deepcopy(TINY)
-    cfg["groups"].append({"name": "diverge", "budget": 512, "conditions": ["clean"],
-                          "ppo": {"n_steps": 128, "n_epochs": 4, "learning_rate": 1e6,
-                                  "max_grad_norm": 1e9}})  # fmt: skip
+    cfg["groups"].append(
+        {
+            "name": "diverge",
+            "budget": 512,
+            "conditions": ["clean"],
+            "ppo": {"n_steps": 128, "n_epochs": 4, "learning_rate": 1e6, "max_grad_norm": 1e9},
+        }
+    )
     config = write_config(tmp_path / "fail.yaml", cfg)
     store = tmp_path / "store"
     out = posekit(prefect_env, "run", str(config), "--store", str(store))

@@ -41,14 +41,28 @@ def test_two_concurrent_runs_compute_every_node_once(prefect_env, tmp_path):
     cfg = {**TINY, "seeds": [0, 1]}
     config = write_config(tmp_path / "tiny.yaml", cfg)
     store = tmp_path / "store"
-    args = [sys.executable, "-m", "posekit.flows.cli", "run", str(config), "--store", str(store),
-            "--workers", "1"]  # fmt: skip
-    procs = [subprocess.Popen(args, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
-                              env=prefect_env) for _ in range(2)]  # fmt: skip
+    args = [
+        sys.executable,
+        "-m",
+        "posekit.flows.cli",
+        "run",
+        str(config),
+        "--store",
+        str(store),
+        "--workers",
+        "1",
+    ]
+    procs = [
+        subprocess.Popen(
+            args, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=prefect_env
+        )
+        for _ in range(2)
+    ]
     outs = [p.communicate(timeout=600)[0] for p in procs]
     assert [p.returncode for p in procs] == [0, 0], "\n".join(o[-2000:] for o in outs)
-    computed = Counter(m.group(1) for o in outs
-                       for m in re.finditer(r"computing (.+?) \([0-9a-f]{24}\)", o))  # fmt: skip
+    computed = Counter(
+        m.group(1) for o in outs for m in re.finditer(r"computing (.+?) \([0-9a-f]{24}\)", o)
+    )
     nodes = {(s, c) for s, (c, _) in manifest_ids(store).items()}
     assert len(computed) == len(nodes) and set(computed.values()) == {1}, computed
     assert sum("reusing" in o or "Cached" in o for o in outs) >= 1  # the other run waited/reused
@@ -57,12 +71,21 @@ def test_two_concurrent_runs_compute_every_node_once(prefect_env, tmp_path):
     assert not list(store.glob(".locks/*/*.json"))  # every lease released
 
 
-def test_the_dask_runner_gives_the_same_artifacts_as_the_default(prefect_env, smoke_run,
-                                                                  tmp_path):  # fmt: skip
+def test_the_dask_runner_gives_the_same_artifacts_as_the_default(prefect_env, smoke_run, tmp_path):
     default, _, _ = smoke_run
     dask = tmp_path / "dask"
-    out = posekit(prefect_env, "run", "--profile", "smoke", "--store", str(dask),
-                  "--workers", "2", "--runner", "dask")  # fmt: skip
+    out = posekit(
+        prefect_env,
+        "run",
+        "--profile",
+        "smoke",
+        "--store",
+        str(dask),
+        "--workers",
+        "2",
+        "--runner",
+        "dask",
+    )
     assert out.returncode == 0, out.stdout[-3000:] + out.stderr[-3000:]
     assert "task runner: DaskTaskRunner" in out.stdout + out.stderr
     assert set(manifest_ids(default)) == set(manifest_ids(dask))  # same keys
@@ -75,11 +98,17 @@ def s3(tmp_path_factory):
     """moto's S3 server on a free loopback port, reached through the standard AWS variables."""
     port = _free_port()
     log = open(tmp_path_factory.mktemp("moto") / "moto.log", "w")  # noqa: SIM115
-    proc = subprocess.Popen([sys.executable, "-m", "moto.server", "-H", "127.0.0.1", "-p",
-                             str(port)], stdout=log, stderr=subprocess.STDOUT)  # fmt: skip
-    env = {"AWS_ACCESS_KEY_ID": "testing", "AWS_SECRET_ACCESS_KEY": "testing",
-           "AWS_DEFAULT_REGION": "us-east-1",
-           "AWS_ENDPOINT_URL": f"http://127.0.0.1:{port}"}  # fmt: skip
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "moto.server", "-H", "127.0.0.1", "-p", str(port)],
+        stdout=log,
+        stderr=subprocess.STDOUT,
+    )
+    env = {
+        "AWS_ACCESS_KEY_ID": "testing",
+        "AWS_SECRET_ACCESS_KEY": "testing",
+        "AWS_DEFAULT_REGION": "us-east-1",
+        "AWS_ENDPOINT_URL": f"http://127.0.0.1:{port}",
+    }
     deadline = time.monotonic() + 30
     while True:
         try:
@@ -120,8 +149,15 @@ def test_a_study_on_an_s3_store_writes_rereads_and_reruns_all_cached(prefect_env
     out = posekit(env, "run", str(config), "--store", url, "--workers", "2")
     assert out.returncode == 0, out.stdout[-3000:] + out.stderr[-3000:]
     first = s3_manifest_ids(fs, "posekit-test/tiny")
-    assert {s for s, _ in first} == {"expert", "reference", "evaluate", "sweep", "train",
-                                     "align", "report"}  # fmt: skip
+    assert {s for s, _ in first} == {
+        "expert",
+        "reference",
+        "evaluate",
+        "sweep",
+        "train",
+        "align",
+        "report",
+    }
     assert not (tmp_path / "artifacts").exists()
     out = posekit(env, "verify", "--store", url)
     assert out.returncode == 0, out.stdout + out.stderr

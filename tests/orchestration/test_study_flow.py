@@ -49,8 +49,15 @@ def study(prefect_env, tmp_path_factory):
     store = folder / "store"
     plan = plan_json(prefect_env, config, store)
     out = run(prefect_env, config, store, "--tensorboard", str(folder / "tb"))
-    return {"env": prefect_env, "config": config, "store": store, "plan": plan, "out": out,
-            "folder": folder, "tensorboard": folder / "tb"}  # fmt: skip
+    return {
+        "env": prefect_env,
+        "config": config,
+        "store": store,
+        "plan": plan,
+        "out": out,
+        "folder": folder,
+        "tensorboard": folder / "tb",
+    }
 
 
 def test_first_run_runs_every_stage_and_records_the_whole_graph(study):
@@ -95,15 +102,19 @@ def test_training_nodes_show_progress_log_to_tensorboard_and_the_report_links_th
     runs = {r.id: r.name for r in task_runs_of(study["env"]["PREFECT_API_URL"], run_id)}
     with temporary_settings({PREFECT_API_URL: study["env"]["PREFECT_API_URL"]}):
         with get_client(sync_client=True) as client:
-            artifacts = client.read_artifacts(artifact_filter=ArtifactFilter(
-                flow_run_id=ArtifactFilterFlowRunId(any_=[run_id]),
-                type=ArtifactFilterType(any_=["progress"])))  # fmt: skip
+            artifacts = client.read_artifacts(
+                artifact_filter=ArtifactFilter(
+                    flow_run_id=ArtifactFilterFlowRunId(any_=[run_id]),
+                    type=ArtifactFilterType(any_=["progress"]),
+                )
+            )
             parameters = client.read_flow_run(run_id).parameters
     progress = {runs[a.task_run_id]: a for a in artifacts}
     assert set(progress) == set(training)
     assert all(float(a.data) == 100.0 for a in progress.values())
-    assert all(a.key.startswith("progress-") and name in a.description
-               for name, a in progress.items())  # fmt: skip
+    assert all(
+        a.key.startswith("progress-") and name in a.description for name, a in progress.items()
+    )
 
     store = study["store"]
     for d in training.values():
@@ -112,8 +123,9 @@ def test_training_nodes_show_progress_log_to_tensorboard_and_the_report_links_th
         assert record["name"] == d["name"]
 
     logs = sorted(p.name for p in study["tensorboard"].iterdir())
-    assert logs == sorted(f"{d['cell'] if d['stage'] == 'train' else d['name']}_1"
-                          for d in training.values())  # fmt: skip
+    assert logs == sorted(
+        f"{d['cell'] if d['stage'] == 'train' else d['name']}_1" for d in training.values()
+    )
     assert all(any(p.glob("events.out.tfevents.*")) for p in study["tensorboard"].iterdir())
 
     assert parameters["store_url"] == str(store) and Path(parameters["store_url"]).is_absolute()
@@ -198,8 +210,9 @@ def test_editing_a_stages_code_reruns_that_stage_and_its_descendants_only(study,
     assert to_run(plan) == expected  # evaluation's code is in `evaluate` and `report`
 
     before = manifest_ids(study["store"])
-    out = posekit(study["env"], "run", str(study["config"]), "--store", str(study["store"]),
-                  pythonpath=source)  # fmt: skip
+    out = posekit(
+        study["env"], "run", str(study["config"]), "--store", str(study["store"]), pythonpath=source
+    )
     assert out.returncode == 0, out.stderr[-3000:]
     assert ran_between(before, manifest_ids(study["store"])) == expected
 
@@ -210,8 +223,11 @@ def _edit_function(path: Path, name: str) -> None:
     import ast
 
     lines = path.read_text().splitlines()
-    function = next(n for n in ast.walk(ast.parse("\n".join(lines)))
-                    if isinstance(n, ast.FunctionDef) and n.name == name)  # fmt: skip
+    function = next(
+        n
+        for n in ast.walk(ast.parse("\n".join(lines)))
+        if isinstance(n, ast.FunctionDef) and n.name == name
+    )
     indent = " " * function.body[0].col_offset
     lines.insert(function.end_lineno, f"{indent}_an_edit = 1  # noqa")
     path.write_text("\n".join(lines) + "\n")

@@ -38,10 +38,17 @@ pytestmark = pytest.mark.slow
 #: How the machine notes say Chromium runs here: its own headless mode, as root, with no
 #: calls out (this machine's closed network refuses them) and a fresh profile.
 CHROMIUM_FLAGS = [
-    "--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
-    "--disable-background-networking", "--disable-component-update", "--disable-sync",
-    "--window-size=1400,1800", "--remote-debugging-port=0",
-]  # fmt: skip
+    "--headless",
+    "--no-sandbox",
+    "--disable-gpu",
+    "--disable-quic",
+    "--no-first-run",
+    "--disable-background-networking",
+    "--disable-component-update",
+    "--disable-sync",
+    "--window-size=1400,1800",
+    "--remote-debugging-port=0",
+]
 
 #: Opens a tab (Prefect's v1 UI listens for clicks, the v2 UI's tabs for mouse-downs).
 CLICK_TAB = """(name => {
@@ -71,8 +78,9 @@ class Page:
         self.profile = Path(tempfile.mkdtemp(prefix="posekit-chromium-"))
         self.proc = subprocess.Popen(
             [binary, *CHROMIUM_FLAGS, f"--user-data-dir={self.profile}", "about:blank"],
-            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
-        )  # fmt: skip
+            stdout=subprocess.DEVNULL,
+            stderr=subprocess.PIPE,
+        )
         assert self.proc.stderr is not None
         self.stderr = self.proc.stderr
         port_file = self.profile / "DevToolsActivePort"  # Chromium writes its port there
@@ -180,8 +188,10 @@ def test_the_printed_address_shows_the_smoke_run_and_its_report_in_chromium(
     runs = task_runs_of(api_url, run_id)
     cells = [r for r in runs if " | " in r.name]  # "train Hopper-v5 | clean | seed 0 | main"
     newest_cell = max(cells, key=lambda r: r.expected_start_time).name  # on the first page
-    artifact = _get(f"{api_url}/artifacts/filter", {"artifacts": {
-        "key": {"any_": ["smoke-report"]}, "flow_run_id": {"any_": [run_id]}}})  # fmt: skip
+    artifact = _get(
+        f"{api_url}/artifacts/filter",
+        {"artifacts": {"key": {"any_": ["smoke-report"]}, "flow_run_id": {"any_": [run_id]}}},
+    )
     assert len(artifact) == 1
     report = Path(out.stdout.split("report: ")[-1].strip())
     figures = sorted(re.findall(r"!\[(Figure \d+)\]\(", report.read_text()))
@@ -214,8 +224,11 @@ def test_the_printed_address_shows_the_smoke_run_and_its_report_in_chromium(
     # Prefect's v2 UI also asks its analytics vendor for a configuration, on the internet,
     # whatever PREFECT_SERVER_ANALYTICS_ENABLED says; no other Prefect server is asked
     ours = urlsplit(smoke_ui).netloc
-    elsewhere = [u for u in page.requests if urlsplit(u).netloc != ours
-                 and (_loopback(u) or urlsplit(u).path.startswith("/api/"))]  # fmt: skip
+    elsewhere = [
+        u
+        for u in page.requests
+        if urlsplit(u).netloc != ours and (_loopback(u) or urlsplit(u).path.startswith("/api/"))
+    ]
     assert not elsewhere, f"the UI asked other servers: {elsewhere[:5]}"
     assert any(urlsplit(u).path.startswith("/api/") for u in page.requests)
 
@@ -264,12 +277,20 @@ def old_server(tmp_path, monkeypatch):
     threading.Thread(target=http.serve_forever, daemon=True).start()
     port = http.server_address[1]
     args = ["prefect", "server", "start", "--host", "127.0.0.1", "--port", str(port)]
-    proc = subprocess.Popen(["python3", "-c", FAKE_SERVER, *args], stdout=subprocess.PIPE,
-                            text=True, start_new_session=True)  # fmt: skip
+    proc = subprocess.Popen(
+        ["python3", "-c", FAKE_SERVER, *args],
+        stdout=subprocess.PIPE,
+        text=True,
+        start_new_session=True,
+    )
     assert proc.stdout is not None and proc.stdout.readline().strip() == "up"
     api_url = f"http://127.0.0.1:{port}/api"
-    state = {"api_url": api_url, "port": port, "pid": proc.pid,
-             "started": process_identity(proc.pid).started}  # fmt: skip
+    state = {
+        "api_url": api_url,
+        "port": port,
+        "pid": proc.pid,
+        "started": process_identity(proc.pid).started,
+    }
     (tmp_path / "posekit-server.json").write_text(json.dumps(state))
     yield proc, api_url
     proc.kill()
@@ -291,8 +312,9 @@ def test_posekit_ui_restarts_a_server_whose_ui_talks_to_another_api(old_server, 
     assert server.ensure_server(echo=lambda *_: None) == api_url  # a run reuses it as it is
     said: list[str] = []
     assert server.ensure_server(echo=said.append, for_ui=True) == "new-url"
-    assert said[0] == "restarting the local Prefect server: its UI talks to " \
-        "http://127.0.0.1:4200/api"  # fmt: skip
+    assert (
+        said[0] == "restarting the local Prefect server: its UI talks to http://127.0.0.1:4200/api"
+    )
     assert proc.wait(timeout=10) == 0 and started == [1]
 
 
@@ -309,10 +331,17 @@ def test_a_started_server_tells_its_ui_its_own_api_whatever_the_user_set(tmp_pat
         monkeypatch.setenv(name, other)
     port = _free_port()
     resolved = subprocess.run(
-        [sys.executable, "-c", "from prefect.settings import get_current_settings as s; "
-         "print(s().server.ui.api_url, s().server.api.port)"],
-        env=server.server_environment(port), capture_output=True, text=True, check=True,
-    ).stdout.split()  # fmt: skip
+        [
+            sys.executable,
+            "-c",
+            "from prefect.settings import get_current_settings as s; "
+            "print(s().server.ui.api_url, s().server.api.port)",
+        ],
+        env=server.server_environment(port),
+        capture_output=True,
+        text=True,
+        check=True,
+    ).stdout.split()
     assert resolved == [f"http://127.0.0.1:{port}/api", str(port)]
 
 

@@ -16,8 +16,9 @@ SNAPSHOT = Path(__file__).with_name("smoke_plan.json")
 
 
 def current() -> list[dict[str, str]]:
-    return [{"stage": n.stage, "cell": n.cell, "key": n.key}
-            for n in build_plan(load_profile("smoke"))]  # fmt: skip
+    return [
+        {"stage": n.stage, "cell": n.cell, "key": n.key} for n in build_plan(load_profile("smoke"))
+    ]
 
 
 if __name__ == "__main__":
