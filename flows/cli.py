@@ -271,7 +271,8 @@ def cmd_ls(args) -> int:
         keys = store.keys(stage)
         print(f"{stage} ({len(keys)})")
         for key in keys:
-            print(f"  {key}  {store.manifest(stage, key).data.get('cell', '')}")
+            manifest = store.manifest(stage, key)
+            print(f"  {key}  {manifest.data.get('cell', '') if manifest else ''}")
     return 0
 
 
@@ -517,7 +518,7 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser(
         "sweep",
         help=cmd_sweep.__doc__,
-        description=cmd_sweep.__doc__
+        description=(cmd_sweep.__doc__ or "")
         + (" Writes sweep.parquet/.csv (one row per rule x rate x seed) and sweep.png."),
     )
     p.add_argument("--env", required=True, help="gymnasium id, e.g. Walker2d-v5")

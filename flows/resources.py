@@ -55,6 +55,7 @@ class DagProcessPoolTaskRunner(ProcessPoolTaskRunner):
 
     def __enter__(self):
         super().__enter__()
+        assert self._resolver_executor is not None  # Prefect's __enter__ made it
         self._resolver_executor.shutdown(wait=False)
         self._resolver_executor = ThreadPoolExecutor(
             max_workers=RESOLVER_THREADS, thread_name_prefix="posekit-upstream"

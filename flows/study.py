@@ -18,6 +18,7 @@ import dataclasses
 import os
 import socket
 import time
+from typing import Any
 
 from prefect import flow, get_run_logger
 from prefect.futures import PrefectFuture
@@ -158,7 +159,7 @@ def _run(pool, decisions, planned, store_url, cfg, options=None):
 
     :param options: run-only options for every node (``tensorboard``, ``flow_run_url``)
     """
-    results = {}
+    results: dict[int, Any] = {}  # id(node) -> its future
     for d in decisions:
         node, force = d.node, d.status == "run"
         spec = with_options(node.spec(), options or {})

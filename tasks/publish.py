@@ -21,6 +21,7 @@ from typing import Any
 import pandas as pd
 from prefect import task
 from prefect.artifacts import create_markdown_artifact, create_table_artifact
+from prefect.cache_policies import NO_CACHE
 
 from posekit.store import ArtifactStore
 from posekit.tasks.stages import ArtifactRef
@@ -107,7 +108,7 @@ def _href(location: str) -> str:
     return location if "://" in location else Path(location).as_uri()
 
 
-@task(name="publish", cache_policy=None, persist_result=False)
+@task(name="publish", cache_policy=NO_CACHE, persist_result=False)
 def publish_results(report: ArtifactRef, store_url: str, study: str) -> str:
     """Post the per-cell metrics, the sweep table and the report as Prefect artifacts."""
     store = ArtifactStore(store_url)

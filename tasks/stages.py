@@ -134,7 +134,7 @@ def progress_hook(
 
 
 class _Forward(logging.Handler):
-    def __init__(self, target: logging.LoggerAdapter) -> None:
+    def __init__(self, target: logging.Logger | logging.LoggerAdapter) -> None:
         super().__init__(logging.INFO)
         self.target = target
 
@@ -143,7 +143,9 @@ class _Forward(logging.Handler):
 
 
 @contextmanager
-def _posekit_logs_to(run_logger: logging.LoggerAdapter) -> Iterator[logging.Logger]:
+def _posekit_logs_to(
+    run_logger: logging.Logger | logging.LoggerAdapter,
+) -> Iterator[logging.Logger]:
     """Route posekit's own log lines (training progress, the store's computing and reusing)
     to the task run's logger, so they reach the terminal and the Prefect UI from worker
     processes too."""
@@ -162,12 +164,11 @@ def _posekit_logs_to(run_logger: logging.LoggerAdapter) -> Iterator[logging.Logg
 def _stage_task(stage: str) -> Task:
     """The Prefect task of one stage: :func:`run_node`, cached by the node's content key."""
     return task(
-        run_node,
         name=stage,
         cache_key_fn=content_cache_key,
         persist_result=True,
         task_run_name=stage,
-    )
+    )(run_node)
 
 
 #: one Prefect task per entry of the stage registry

@@ -49,5 +49,5 @@ def condition_colours(conditions: list[str]) -> dict[str, str]:
         members = sorted(members, key=level)
         for rank, c in enumerate(members):
             lighten = 0.55 * (len(members) - 1 - rank) / max(1, len(members) - 1)
-            colours[c] = to_hex(base + (1 - base) * lighten)
+            colours[c] = to_hex(tuple(base + (1 - base) * lighten))
     return colours

@@ -224,7 +224,7 @@ def _load_experts(
     experts, sweeps, problems = [], [], []
     for entry in params.experts:
         env = entry.env
-        row = {"env": env, "source": entry.source, "budget": entry.budget}
+        row: dict[str, Any] = {"env": env, "source": entry.source, "budget": entry.budget}
         row |= {"status": "ok", "reason": "", "expert_summary": {}}
         expert_key = inputs.get(f"expert/{env}")
         expert = None if expert_key is None else store.manifest("expert", expert_key)
@@ -263,7 +263,9 @@ def _load_experts(
 
 def _curve(store: ArtifactStore, stage: str, key: str | None) -> pd.DataFrame | None:
     """The node's ``learning_curve`` table, None if the artifact or the file is absent."""
-    manifest = None if key is None else store.manifest(stage, key)
+    if key is None:
+        return None
+    manifest = store.manifest(stage, key)
     if manifest is None or "learning_curve.parquet" not in manifest.files:
         return None
     return store.read_table(stage, key, "learning_curve")
@@ -279,16 +281,16 @@ def _load_curves(
         if curve is not None and len(curve):
             fields = {k: getattr(entry, k) for k in ("label", *KEY, "seed")}
             cells.append(curve.assign(**fields))
-    for entry in params.experts:
-        key = inputs.get(f"expert/{entry.env}")
+    for expert in params.experts:
+        key = inputs.get(f"expert/{expert.env}")
         curve = _curve(store, "expert", key)
         if curve is not None and len(curve):
-            experts.append(curve.assign(env=entry.env))
+            experts.append(curve.assign(env=expert.env))
         manifest = None if key is None else store.manifest("expert", key)
-        if manifest is not None and "selection.parquet" in manifest.files:
+        if key is not None and manifest is not None and "selection.parquet" in manifest.files:
             selection = store.read_table("expert", key, "selection")
             scalar = [c for c in selection.columns if selection[c].dtype != object]
-            selections.append(selection[scalar].assign(env=entry.env))
+            selections.append(selection[scalar].assign(env=expert.env))
 
     def frame(parts: list[pd.DataFrame], first: list[str]) -> pd.DataFrame:
         if not parts:

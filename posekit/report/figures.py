@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Iterable, Sequence
+from typing import Literal, cast
 
 import matplotlib
 
@@ -20,6 +21,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 import pandas as pd  # noqa: E402
+from matplotlib.artist import Artist  # noqa: E402
 from matplotlib.axes import Axes  # noqa: E402
 from matplotlib.figure import Figure  # noqa: E402
 
@@ -64,7 +66,7 @@ def scaled_label(name: str, unit: str, k: int) -> str:
     return f"{name} ({power} {unit})" if unit else f"{name} (×{power})"
 
 
-def _plain(ax: Axes, axis: str = "both") -> None:
+def _plain(ax: Axes, axis: Literal["both", "x", "y"] = "both") -> None:
     """Tick labels without an offset or a scientific multiplier."""
     ax.ticklabel_format(axis=axis, style="plain", useOffset=False)
 
@@ -119,8 +121,8 @@ def sweep_figure(
     if env is not None and "env" in table.columns:
         table = table[table["env"] == env]
     if ax is None:
-        fig, ax = plt.subplots(figsize=(5.5, 3.8))
-    fig = ax.figure
+        _, ax = plt.subplots(figsize=(5.5, 3.8))
+    fig = cast(Figure, ax.figure)  # the axes of a Figure, never of a SubFigure, here
     rows = _sweep_stats(table, stats)
     n = _sweep_axes(ax, rows)
     ax.set_ylabel("Spearman ρ, clean vs corrupted reward")
@@ -373,7 +375,9 @@ def experts_figure(
     )
     frames = [curves, selection]
     k = scale_exponent(
-        np.concatenate([f["timesteps"].to_numpy(dtype=float) for f in frames if len(f)] or [[0]])
+        np.concatenate(
+            [f["timesteps"].to_numpy(dtype=float) for f in frames if len(f)] or [np.zeros(1)]
+        )
     )
     x_factor = 10.0**-k
     for j, env in enumerate(envs):
@@ -440,7 +444,7 @@ def experts_figure(
         for ax in (top, bottom):
             ax.grid(alpha=0.3)
             _plain(ax)
-    handles: dict[str, object] = {}
+    handles: dict[str, Artist] = {}
     for ax in axes.ravel():
         for h, label in zip(*ax.get_legend_handles_labels()):
             handles.setdefault(label, h)

@@ -68,7 +68,7 @@ class Difference:
     method: str
 
 
-def sample_std(values: Sequence[float]) -> float:
+def sample_std(values: Sequence[float] | np.ndarray) -> float:
     """The std with ``ddof`` :data:`DDOF`; NaN for fewer than two values."""
     x = np.asarray(values, dtype=float)
     return float(np.std(x, ddof=DDOF)) if len(x) > DDOF else _NAN
@@ -104,7 +104,7 @@ def _bootstrap(data: tuple[np.ndarray, ...], statistic, stats: Statistics) -> In
     return Interval(_NAN, _NAN, "")
 
 
-def interval(values: Sequence[float], stats: Statistics) -> Interval:
+def interval(values: Sequence[float] | np.ndarray, stats: Statistics) -> Interval:
     """The bootstrap interval of the mean of ``values`` (NaN values dropped)."""
     x = np.asarray(values, dtype=float)
     x = x[np.isfinite(x)]

@@ -7,6 +7,7 @@ input artifacts give the same tables."""
 from __future__ import annotations
 
 import math
+from typing import Any
 
 import pandas as pd
 
@@ -40,7 +41,7 @@ def _selected(data: StudyData, env: str, summary: dict) -> tuple[int | None, int
     chosen = summary.get("selected_timesteps")
     sel = data.selection[data.selection["env"] == env] if len(data.selection) else None
     evaluations = len(sel) if sel is not None and len(sel) else None
-    if chosen is None and evaluations and "selected" in sel.columns:
+    if chosen is None and sel is not None and evaluations and "selected" in sel.columns:
         kept = sel[sel["selected"].astype(bool)]
         chosen = int(kept["timesteps"].iloc[0]) if len(kept) else None
     return (None if chosen is None else int(chosen)), evaluations
@@ -88,7 +89,7 @@ def table1_experts(data: StudyData) -> tuple[pd.DataFrame, pd.DataFrame]:
                 "note": note,
             }
         )
-    integers = {
+    integers: dict[str, Any] = {
         c: "Int64"
         for c in (
             "budget",
@@ -100,9 +101,12 @@ def table1_experts(data: StudyData) -> tuple[pd.DataFrame, pd.DataFrame]:
     }
     table = pd.DataFrame(rows).astype({"reference_return": float} | integers)
     kept = [
-        _kept_text(r.source, r.status, None if pd.isna(c) else int(c), None if pd.isna(n) else n)
-        for r, c, n in zip(
-            table.itertuples(), table["selected_timesteps"], table["selection_evaluations"]
+        _kept_text(source, status, None if pd.isna(c) else int(c), None if pd.isna(n) else n)
+        for source, status, c, n in zip(
+            table["source"],
+            table["status"],
+            table["selected_timesteps"],
+            table["selection_evaluations"],
         )
     ]
     shown = pd.DataFrame(
@@ -132,11 +136,10 @@ def table2_sweep(
     by = ["env", "rule", "p"]
     table = aggregate(sweep.assign(status="ok"), by, ("spearman",), stats).drop(columns="n_missing")
     table = table.astype({"p": float})
+    columns = ["spearman_mean", "spearman_std", "n_seeds", "spearman_ci_low", "spearman_ci_high"]
     texts = [
-        mean_std(
-            r.spearman_mean, r.spearman_std, r.n_seeds, 3, r.spearman_ci_low, r.spearman_ci_high
-        )
-        for r in table.itertuples()
+        mean_std(mean, std, n, 3, low, high)
+        for mean, std, n, low, high in zip(*(table[c] for c in columns))
     ]
     shown = table.assign(text=texts).pivot(index=["env", "rule"], columns="p", values="text")
     shown = shown.reindex(table[["env", "rule"]].drop_duplicates().apply(tuple, axis=1))
@@ -270,8 +273,8 @@ def differences(
     table = table.astype({c: float for c in ("mean", "std", "ci_low", "ci_high")})
     table = table.astype({c: int for c in ("n", "n_a", "n_b")})
     shown_rows = []
-    for (env, group, a, b), part in table.groupby(["env", "group", "a", "b"], sort=False):
-        row = {"env": env, "group": group, "difference": f"{a} − {b}"}
+    for (env, group, name_a, name_b), part in table.groupby(["env", "group", "a", "b"], sort=False):
+        row = {"env": env, "group": group, "difference": f"{name_a} − {name_b}"}
         for _, r in part.iterrows():
             digits = 3 if r["metric"] == "spearman" else None
             row[f"Δ {LABELS[r['metric']]}"] = _difference_text(r, digits)
