@@ -1,14 +1,20 @@
-"""Shared fixtures: short references on the real envs, and a hand-built rollout."""
+"""Shared fixtures: short references on the real envs, and small studies computed once per
+session whose stores the tests read (tests/studies.py)."""
 
 from __future__ import annotations
+
+from collections.abc import Iterator
+from pathlib import Path
 
 import gymnasium as gym
 import numpy as np
 import pytest
 
+from posekit.config import StudyConfig, load_profile
 from posekit.policy import ActionReplay
 from posekit.reference import Reference, collect_reference
-from posekit.rollout import Rollout
+from posekit.store import ArtifactStore
+from tests.studies import VIDEOS, Study, compute_study, copy_store, files_of
 
 #: env id -> keypoint count (SPEC section 2)
 NUM_KEYPOINTS = {"Walker2d-v5": 7, "Hopper-v5": 4, "Humanoid-v5": 13}
@@ -16,8 +22,9 @@ NUM_KEYPOINTS = {"Walker2d-v5": 7, "Hopper-v5": 4, "Humanoid-v5": 13}
 
 def small_actions(env_id: str, length: int, seed: int = 123, scale: float = 0.1) -> np.ndarray:
     """Fixed random actions small enough that none of the three envs falls within 20 steps."""
-    dim = gym.make(env_id).action_space.shape[0]
-    return np.random.default_rng(seed).uniform(-scale, scale, (length, dim))
+    shape = gym.make(env_id).action_space.shape
+    assert shape is not None
+    return np.random.default_rng(seed).uniform(-scale, scale, (length, *shape))
 
 
 @pytest.fixture(scope="session")
@@ -35,37 +42,32 @@ def short_reference():
     return make
 
 
-@pytest.fixture
-def hand_built() -> tuple[Rollout, Reference]:
-    """Hopper-shaped (K=4) rollout of two episodes (3 and 2 steps) and a 2-frame reference.
+def _shared(study: Study) -> Iterator[Study]:
+    """Yield ``study``; after the session, fail if any test changed a file of its store."""
+    before = files_of(study.store)
+    yield study
+    after = files_of(study.store)
+    changed = sorted(k for k in before.keys() | after.keys() if before.get(k) != after.get(k))
+    assert not changed, f"a test changed the shared {study.cfg.name} store: {changed[:5]}"
 
-    Per step, against frame ``min(step, 1)``: squared-distance sums 0, 0, 1 | 4, 1.
-    """
-    k = 4
-    frames = np.zeros((2, k, 2))
-    frames[1, 1] = (1.0, 0.0)
-    kp = np.zeros((5, k, 2))
-    kp[1, 1] = (1.0, 0.0)  # ep 0 step 1 == frame 1
-    kp[2, 1] = (1.0, 1.0)  # ep 0 step 2 vs frame 1 (clamped): (0, 1) -> 1
-    kp[3, 2] = (0.0, 2.0)  # ep 1 step 0 vs frame 0: (0, 2) -> 4
-    kp[4, 1] = (1.0, 0.0)  # ep 1 step 1 vs frame 1: keypoint 3 off by (1, 0) -> 1
-    kp[4, 3] = (1.0, 0.0)
-    reference = Reference(
-        env_id="Hopper-v5",
-        seed=0,
-        keypoints=frames,
-        actions=np.zeros((2, 3)),
-        qpos=np.zeros((2, 6)),
-        qvel=np.zeros((2, 6)),
-        env_reward=np.zeros(2),
-    )
-    rollout = Rollout(
-        env_id="Hopper-v5",
-        keypoints=kp,
-        initial=np.zeros((2, k, 2)),
-        episode=np.array([0, 0, 0, 1, 1]),
-        step=np.array([0, 1, 2, 0, 1]),
-        env_reward=np.array([1.0, 2.0, 3.0, 0.5, -1.0]),
-        seeds=(100, 101),
-    )
-    return rollout, reference
+
+@pytest.fixture(scope="session")
+def smoke_study(tmp_path_factory) -> Iterator[Study]:
+    """The smoke profile, every node computed once per session in this process (about 30 s on
+    2 cores). Shared: read it; to change it, take ``smoke_copy``."""
+    folder = tmp_path_factory.mktemp("smoke-study") / "store"
+    yield from _shared(compute_study(load_profile("smoke"), folder))
+
+
+@pytest.fixture
+def smoke_copy(smoke_study, tmp_path: Path) -> ArtifactStore:
+    """A copy of the smoke study's store, this test's to change."""
+    return copy_store(smoke_study.store, tmp_path / "smoke-copy")
+
+
+@pytest.fixture(scope="session")
+def videos_study(tmp_path_factory) -> Iterator[Study]:
+    """The tiny study with clips (:data:`tests.studies.VIDEOS`: two envs, two conditions, a
+    render node per evaluated cell), computed once per session. Shared: read it."""
+    folder = tmp_path_factory.mktemp("videos-study") / "store"
+    yield from _shared(compute_study(StudyConfig.from_dict(VIDEOS), folder))

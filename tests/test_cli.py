@@ -13,8 +13,8 @@ import yaml
 from posekit.config import StudyConfig, load_profile
 from posekit.flows.cli import build_parser, main
 from posekit.plan import build_plan
-from posekit.stages import execute
 from posekit.store import ArtifactStore
+from tests.studies import copy_store
 
 COMMANDS = [
     "run",
@@ -58,12 +58,12 @@ def test_config_prints_an_editable_profile(capsys):
     assert StudyConfig.from_dict(yaml.safe_load(capsys.readouterr().out)) == load_profile("smoke")
 
 
-def test_plan_json_and_ls_show_gc_on_a_partly_filled_store(tmp_path, capsys):
+def test_plan_json_and_ls_show_gc_on_a_partly_filled_store(smoke_study, tmp_path, capsys):
     store_dir = tmp_path / "store"
     nodes = build_plan(load_profile("smoke"))
-    store = ArtifactStore(store_dir)
     expert = nodes[0]
-    execute(expert.spec(), store)  # a real (tiny) expert: 2048 PPO steps
+    # a store that holds a real (tiny) expert alone: the smoke study's, copied
+    store = copy_store(smoke_study.store, store_dir, only=[(expert.stage, expert.key)])
     assert main(["plan", "--profile", "smoke", "--store", str(store_dir), "--json"]) == 0
     plan = json.loads(capsys.readouterr().out)
     assert [d["key"] for d in plan] == [n.key for n in nodes]
@@ -80,7 +80,8 @@ def test_plan_json_and_ls_show_gc_on_a_partly_filled_store(tmp_path, capsys):
     shown = capsys.readouterr().out
     folder = store_dir.resolve() / "expert" / expert.key
     assert f"folder: {folder}\n" in shown
-    assert all(f"  {name} " in shown for name in store.manifest("expert", expert.key).files)
+    manifest = store.manifest("expert", expert.key)
+    assert manifest is not None and all(f"  {name} " in shown for name in manifest.files)
     assert "model.zip" in shown and (folder / "model.zip").is_file()
 
     # an artifact no config reaches is listed by gc --dry-run and removed by gc

@@ -112,6 +112,7 @@ def _append_statement(source: str, function: str, statement: str) -> str:
     """``source`` with ``statement`` added as the first line of top-level ``function``."""
     tree = ast.parse(source)
     node = next(n for n in tree.body if getattr(n, "name", None) == function)
+    assert isinstance(node, ast.FunctionDef)
     first = node.body[1] if ast.get_docstring(node) else node.body[0]
     lines = source.splitlines(keepends=True)
     indent = " " * first.col_offset
@@ -251,25 +252,18 @@ def test_every_posekit_function_a_stage_runs_is_in_its_code_version(tmp_path):
 
 
 @pytest.mark.slow
-def test_the_render_stage_writes_a_clip_of_the_evaluated_episode(tmp_path):
+def test_the_render_stage_writes_a_clip_of_the_evaluated_episode(videos_study):
     import imageio
     import numpy as np
 
-    from posekit.config import StudyConfig
-    from posekit.stages import execute
-
-    store = ArtifactStore(tmp_path / "store")
-    nodes = build_plan(StudyConfig.from_dict(TINY))
-    for node in nodes:
-        if node.stage != "report":
-            execute(node.spec(), store)
-    render = next(n for n in nodes if n.stage == "render")
+    store = videos_study.store
+    render = videos_study.of("render")[0]
     summary = store.manifest("render", render.key).summary
     evaluation = store.read_table("evaluate", render.inputs["evaluation"].key, "states")
     reference = store.manifest("reference", render.inputs["reference"].key).summary
     steps = max(reference["length"], int((evaluation["episode"] == 0).sum()))
     assert summary["frames"] == -(-steps // summary["every"])  # one frame per camera period
     reader = imageio.get_reader(str(store.local_path("render", render.key, "clip.mp4")), "FFMPEG")
-    frames = np.array([np.asarray(f) for f in reader])
+    frames = np.array([np.asarray(f) for f in reader.iter_data()])
     reader.close()
     assert frames.shape == (summary["frames"], 64, 128, 3)

@@ -1,87 +1,26 @@
-"""Reliability without Prefect: determinism, damaged artifacts, failed writes, config fuzzing."""
+"""Reliability without Prefect: damaged artifacts, failed writes, config fuzzing. (That two runs
+of one config give identical results is tests/orchestration/test_study_flow.py's: it compares
+the smoke study computed by `posekit run` with the one computed in this process.)"""
 
 from __future__ import annotations
 
 import errno
 
-import numpy as np
 import pandas as pd
 import pytest
-import torch
 import yaml
 from hypothesis import given, settings
 from hypothesis import strategies as st
-from stable_baselines3 import PPO
 
 from posekit.config import StudyConfig, load_profile
 from posekit.errors import ConfigError
-from posekit.plan import build_plan, decide
+from posekit.plan import decide
 from posekit.stages import execute
 from posekit.store import ArtifactStore
-from posekit.verify import VOLATILE_COLUMNS
 
 
-def run_all(store: ArtifactStore, cfg: StudyConfig) -> list:
-    nodes = build_plan(cfg)
-    for d in decide(nodes, store):
-        if d.status == "run" and d.node.stage != "report":
-            execute(d.node.spec(), store)
-    return nodes
-
-
-@pytest.fixture(scope="module")
-def two_stores(tmp_path_factory):
-    cfg = load_profile("smoke")
-    a = ArtifactStore(tmp_path_factory.mktemp("a"))
-    b = ArtifactStore(tmp_path_factory.mktemp("b"))
-    return run_all(a, cfg), a, b, run_all(b, cfg)
-
-
-def test_the_same_config_gives_identical_results_in_two_empty_stores(two_stores):
-    nodes, a, b, _ = two_stores
-    compared = 0
-    for node in nodes:
-        if node.stage == "report":
-            continue
-        files = a.manifest(node.stage, node.key).files
-        for name, record in files.items():
-            if name == "learning_curve.parquet":  # its wall-clock columns differ run to run
-                table = name.removesuffix(".parquet")
-                ca, cb = (store.read_table(node.stage, node.key, table) for store in (a, b))
-                volatile = [c for c in VOLATILE_COLUMNS if c in ca.columns]
-                pd.testing.assert_frame_equal(ca.drop(columns=volatile), cb.drop(columns=volatile))
-                compared += 1
-            elif name.endswith(".parquet"):  # references, sweeps, evaluations, alignments
-                other = b.manifest(node.stage, node.key).files[name]["sha256"]
-                assert record["sha256"] == other, (node.stage, node.cell, name)
-                compared += 1
-        if "model.zip" in files:  # PPO with the same seed on CPU: identical parameters
-            pa = PPO.load(a.local_path(node.stage, node.key, "model.zip"), device="cpu")
-            pb = PPO.load(b.local_path(node.stage, node.key, "model.zip"), device="cpu")
-            for (na, ta), (nb, tb) in zip(
-                pa.policy.state_dict().items(), pb.policy.state_dict().items()
-            ):
-                assert na == nb and torch.equal(ta, tb), (node.cell, na)
-    assert compared > 40
-
-
-def test_corrupted_reward_streams_are_reproducible(two_stores):
-    from posekit.alignment import matched_rewards
-    from posekit.corruption import parse
-    from posekit.stages import load_reference, load_rollout
-
-    nodes, a, b, _ = two_stores
-    align = next(n for n in nodes if n.stage == "align" and "dropout-zero" in n.cell)
-    streams = []
-    for store in (a, b):
-        ref = load_reference(store, align.inputs["reference"].key)
-        played = load_rollout(store, align.inputs["evaluation"].key)
-        streams.append(matched_rewards(played, ref, parse("dropout-zero p=0.3"), 0)[1])
-    np.testing.assert_array_equal(*streams)
-
-
-def test_a_damaged_artifact_is_found_and_recomputed(two_stores):
-    nodes, a, _, _ = two_stores
+def test_a_damaged_artifact_is_found_and_recomputed(smoke_study, smoke_copy):
+    nodes, a = smoke_study.nodes, smoke_copy
     sweep = next(n for n in nodes if n.stage == "sweep")
     path = a.local_path("sweep", sweep.key, "sweep.parquet")
     original = path.read_bytes()

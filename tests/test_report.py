@@ -10,6 +10,7 @@ import base64
 import re
 import subprocess
 import sys
+from typing import cast
 
 import numpy as np
 import pandas as pd
@@ -25,9 +26,8 @@ from posekit.config import (
     TrajectoryFigure,
     load_profile,
 )
-from posekit.plan import build_plan, decide
+from posekit.plan import build_plan
 from posekit.report import stats
-from posekit.stages import execute
 from posekit.store import ArtifactStore, Manifest
 
 #: smoke has Walker2d dropout cells but no follow-up group (so no mitigation table) and no
@@ -74,15 +74,10 @@ class PublicStore:
         return getattr(self._store, name)
 
 
-@pytest.fixture(scope="module")
-def smoke(tmp_path_factory):
-    cfg = load_profile("smoke")
-    store = ArtifactStore(tmp_path_factory.mktemp("store"))
-    nodes = build_plan(cfg)
-    for d in decide(nodes, store):
-        execute(d.node.spec(), store)
-    (node,) = [n for n in nodes if n.stage == "report"]
-    return cfg, store, nodes, node
+@pytest.fixture
+def smoke(smoke_study):
+    """The session's smoke study (tests/conftest.py): cfg, store, nodes, report node."""
+    return smoke_study
 
 
 def _build(node, store, config: ReportConfig | None = None, **kw) -> report.BuiltReport:
@@ -208,7 +203,7 @@ def test_the_report_config_drives_the_sections(smoke):
             TrajectoryFigure(
                 name="fig7_hopper_foot",
                 env="Hopper-v5",
-                keypoint="foot",
+                keypoints=["foot"],
                 conditions=["clean", "dropout-masked"],  # a family: every dropout-masked level
                 after="sweep",
             )
@@ -257,11 +252,10 @@ def test_the_same_store_gives_the_same_tables_and_markdown(smoke):
         pd.testing.assert_frame_equal(a.tables[name], c.tables[name])
 
 
-def test_failed_and_missing_cells_are_shown_with_their_reason(smoke, tmp_path):
-    cfg, store, nodes, node = smoke
+def test_failed_and_missing_cells_are_shown_with_their_reason(smoke, smoke_copy):
+    cfg, _, nodes, node = smoke
     # a copy of the store in which one cell failed in training and one was never run
-    copy = ArtifactStore(tmp_path / "copy")
-    store.fs.copy(str(store.root), str(tmp_path / "copy"), recursive=True)
+    copy = smoke_copy
     evals = [n for n in nodes if n.stage == "evaluate" and "expert" not in n.cell]
     failed, never = evals[0], evals[1]
     train = failed.inputs["train"]
@@ -550,10 +544,12 @@ def test_the_differences_table_pairs_cells_by_seed(smoke):
         & (table["b"] == "dropout-zero p=0.3")
         & (table["metric"] == "spearman")
     ].iloc[0]
+
+    def spearman(condition: str, seed: int) -> float:
+        return cast(float, cells.loc[("Walker2d-v5", condition, seed), "spearman"])
+
     per_seed = [
-        cells.loc[("Walker2d-v5", "dropout-masked p=0.3", s), "spearman"]
-        - cells.loc[("Walker2d-v5", "dropout-zero p=0.3", s), "spearman"]
-        for s in (0, 1)
+        spearman("dropout-masked p=0.3", s) - spearman("dropout-zero p=0.3", s) for s in (0, 1)
     ]
     assert (row["pairing"], row["n"]) == ("paired", 2)
     assert row["mean"] == pytest.approx(np.mean(per_seed))
@@ -628,7 +624,7 @@ def test_the_learning_curve_figure_has_a_line_per_condition():
             assert ax.xaxis.get_offset_text().get_text() == ""
             assert ax.yaxis.get_offset_text().get_text() == ""
         line = figure.axes[0].get_lines()[0]
-        assert list(line.get_xdata()) == [100.0, 200.0, 300.0]  # scaled into the label
+        assert np.asarray(line.get_xdata()).tolist() == [100.0, 200.0, 300.0]  # scaled
     finally:
         report.close_figures(report.BuiltReport(figures={"f": figure}))
 
@@ -704,7 +700,9 @@ def test_table_1_shows_the_kept_checkpoint_and_the_selection_curve(smoke):
     assert t1.loc["Walker2d-v5", "selected_timesteps"] == 1024
     assert t1.loc["Walker2d-v5", "selection_evaluations"] == 3
     assert pd.isna(t1.loc["Hopper-v5", "selected_timesteps"])  # no selection: tolerated
-    shown = next(b.table for b in built.blocks if b.label == "Table 1").set_index("env")
+    shown = next(b.table for b in built.blocks if b.label == "Table 1")
+    assert shown is not None
+    shown = shown.set_index("env")
     assert shown.loc["Walker2d-v5", "kept model"] == "step 1,024 (best of 3 evaluations)"
     assert shown.loc["Hopper-v5", "kept model"] == "the final model (no selection recorded)"
     assert list(built.tables["expert_selection"]["env"]) == ["Walker2d-v5"] * 3
@@ -712,7 +710,8 @@ def test_table_1_shows_the_kept_checkpoint_and_the_selection_curve(smoke):
     assert "the star is the model kept as the expert" in caption
     # the figure is drawn again here (the _build above closed it) to look at its panels
     spec = node.spec()
-    again = report.build_report(spec.params, spec.inputs, SelectionStore(store, selections))
+    reader = SelectionStore(store, selections)
+    again = report.build_report(spec.params, spec.inputs, reader)  # type: ignore[arg-type]  # a reader
     try:
         top = again.figures["fig_experts"].axes[1]  # Walker2d-v5's return panel
         stars = [line for line in top.get_lines() if line.get_label() == "kept model"]

@@ -3,7 +3,8 @@ numbered in order; the Markdown links each clip, which the report artifact holds
 file beside ``report.md`` (so a folder ``posekit report --out`` copies works), and the HTML
 embeds it; captions say whether and when the policy fell. A study without clips has none.
 
-The study is tiny (two envs, two conditions, 64x64 panels) and computed once per session.
+The study is tiny (two envs, two conditions, 64x64 panels; tests/studies.py) and computed once
+per session.
 """
 
 from __future__ import annotations
@@ -15,28 +16,13 @@ import pandas as pd
 import pytest
 
 from posekit import report
-from posekit.config import StudyConfig
 from posekit.params import RunOptions
-from posekit.plan import build_plan, decide
 from posekit.report import prose
 from posekit.report.data import Video, video_file
-from posekit.stages import STAGES, RunContext, execute
+from posekit.stages import STAGES, RunContext
 from posekit.store import ArtifactStore
+from tests.studies import CONDITIONS, ENVS
 
-ENVS = ["Hopper-v5", "Walker2d-v5"]
-CONDITIONS = ["clean", "dropout-hold p=0.3"]
-STUDY = {
-    "name": "videos",
-    "envs": ENVS,
-    "experts": {env: {"budget": 256, "ppo": {"n_steps": 128, "n_epochs": 1}} for env in ENVS},
-    "reference": {"length": 20, "seed": 0},
-    "seeds": [0],
-    "ppo": {"n_steps": 64, "batch_size": 32, "n_epochs": 1},
-    "groups": [{"name": "main", "budget": 128, "conditions": CONDITIONS}],
-    "evaluation": {"seeds": [10000]},
-    "sweep": {"rules": ["zero"], "rates": [0.3], "seeds": [0]},
-    "videos": {"enabled": True, "width": 64, "height": 64},
-}
 LINK = re.compile(r"\[(Video \d+): [^\]]*\]\((video_[^)]+\.mp4)\)")
 
 
@@ -68,16 +54,11 @@ class PublicStore:
         return self._store.failure(stage, key)
 
 
-@pytest.fixture(scope="session")
-def study(tmp_path_factory):
-    cfg = StudyConfig.from_dict(STUDY)
-    store = ArtifactStore(tmp_path_factory.mktemp("videos-store"))
-    nodes = build_plan(cfg)
-    for d in decide(nodes, store):
-        execute(d.node.spec(), store)
-    (node,) = [n for n in nodes if n.stage == "report"]
-    renders = {n.cell: n for n in nodes if n.stage == "render"}
-    return cfg, store, node, renders
+@pytest.fixture
+def study(videos_study):
+    """The session's videos study (tests/conftest.py): cfg, store, report node, renders by cell."""
+    renders = {n.cell: n for n in videos_study.of("render")}
+    return videos_study.cfg, videos_study.store, videos_study.report, renders
 
 
 def _build(node, store, **changes) -> report.BuiltReport:

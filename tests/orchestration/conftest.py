@@ -11,13 +11,15 @@ import subprocess
 import sys
 import tempfile
 from pathlib import Path
+from typing import Any
+from uuid import UUID
 
 import pytest
 import yaml
 
 from posekit.flows.server import _free_port, process_identity
 
-TINY = {
+TINY: dict[str, Any] = {
     "name": "tiny",
     "envs": ["Hopper-v5"],
     "experts": {"Hopper-v5": {"budget": 512, "ppo": {"n_steps": 256, "n_epochs": 1}}},
@@ -32,16 +34,21 @@ TINY = {
 }
 
 
+#: the stages of a study without videos (TINY and the smoke profile): all but render
+STUDY_STAGES = {"expert", "reference", "evaluate", "sweep", "train", "align", "report"}
+
+
 def write_config(path: Path, data: dict) -> Path:
     path.write_text(yaml.safe_dump(data, sort_keys=False))
     return path
 
 
 def _pg_bin(name: str) -> str:
-    found = sorted(glob.glob(f"/usr/lib/postgresql/*/bin/{name}")) or [shutil.which(name)]
-    if not found[-1]:
+    found = sorted(glob.glob(f"/usr/lib/postgresql/*/bin/{name}"))
+    path = found[-1] if found else shutil.which(name)
+    if not path:
         pytest.fail(f"PostgreSQL's {name} is not installed (.ci/run installs postgresql)")
-    return found[-1]
+    return path
 
 
 def _as_postgres(cmd: list[str]) -> list[str]:
@@ -207,21 +214,21 @@ def smoke_ui(smoke_run) -> str:
     return found.group(1)
 
 
-def flow_run_id(out) -> str:
+def flow_run_id(out) -> UUID:
     """The id of the flow run a `posekit run` printed (Prefect logs its UI address)."""
     found = re.search(r"/runs/flow-run/([0-9a-f-]{36})", out.stdout + out.stderr)
     assert found, "no flow-run address in the output"
-    return found.group(1)
+    return UUID(found.group(1))
 
 
-def task_runs_of(api_url: str, run_id: str) -> list:
+def task_runs_of(api_url: str, run_id: UUID) -> list:
     """Every task run of flow run ``run_id`` on the server at ``api_url``."""
     from prefect.client.orchestration import get_client
-    from prefect.client.schemas.filters import FlowRunFilter
+    from prefect.client.schemas.filters import FlowRunFilter, FlowRunFilterId
     from prefect.settings import PREFECT_API_URL, temporary_settings
 
     with temporary_settings({PREFECT_API_URL: api_url}):
         with get_client(sync_client=True) as client:
             return client.read_task_runs(
-                flow_run_filter=FlowRunFilter(id={"any_": [run_id]}), limit=200
+                flow_run_filter=FlowRunFilter(id=FlowRunFilterId(any_=[run_id])), limit=200
             )

@@ -12,7 +12,8 @@ from pathlib import Path
 
 import pytest
 
-from tests.orchestration.conftest import manifest_ids
+from tests.orchestration.conftest import STUDY_STAGES, manifest_ids, ran_between
+from tests.studies import copy_store
 
 pytestmark = pytest.mark.slow
 ROOT = Path(__file__).resolve().parents[2]
@@ -69,12 +70,20 @@ def test_every_entrypoint_loads_as_a_worker_loads_it():
     assert out.stdout.split()[0] == "posekit-study"
 
 
-def test_deploy_the_smoke_study_and_run_it_twice_on_a_worker(server, tmp_path):
+def test_deploy_the_smoke_study_and_run_it_twice_on_a_worker(server, smoke_study, tmp_path):
+    """The first run reuses the smoke study's experts, references and trained cells (a copy of
+    the session's store: the costly PPO nodes) and computes the rest on the worker's process
+    pool; the second run finds every node cached."""
     from prefect.client.orchestration import get_client
-    from prefect.client.schemas.filters import ArtifactFilter
+    from prefect.client.schemas.filters import ArtifactFilter, ArtifactFilterFlowRunId
+    from prefect.client.schemas.schedules import CronSchedule
     from prefect.settings import PREFECT_API_URL, temporary_settings
 
     store = tmp_path / "store"
+    reused = [n for n in smoke_study.nodes if n.stage in ("expert", "reference", "train")]
+    copy_store(smoke_study.store, store, only=[(n.stage, n.key) for n in reused])
+    prefilled = manifest_ids(store)
+    computed = {(n.stage, n.cell) for n in smoke_study.nodes} - {(n.stage, n.cell) for n in reused}
     prefect(server, "work-pool", "create", POOL, "--type", "process")
     prefect(server, "--no-prompt", "deploy", "--prefect-file", "deployments/prefect.yaml", "--all")
     log = open(tmp_path / "worker.log", "w")  # noqa: SIM115 - closed below
@@ -94,7 +103,8 @@ def test_deploy_the_smoke_study_and_run_it_twice_on_a_worker(server, tmp_path):
             assert {"quick-weekly", "paper", "smoke"} <= set(deployments)
             weekly = deployments["quick-weekly"]
             assert weekly.parameters["profile"] == "quick"
-            assert weekly.schedules and weekly.schedules[0].schedule.cron == "0 3 * * 1"
+            schedule = weekly.schedules[0].schedule if weekly.schedules else None
+            assert isinstance(schedule, CronSchedule) and schedule.cron == "0 3 * * 1"
             assert deployments["paper"].parameters["profile"] == "paper"
             assert all(d.work_pool_name == POOL for d in deployments.values())
 
@@ -113,23 +123,16 @@ def test_deploy_the_smoke_study_and_run_it_twice_on_a_worker(server, tmp_path):
                 flow_run_id = next(
                     line.split()[-1] for line in out.stdout.splitlines() if "UUID" in line
                 )
-                before = manifest_ids(store) if store.exists() else {}
+                before = manifest_ids(store)
                 run = wait_for(client, flow_run_id)
                 worker_log = (tmp_path / "worker.log").read_text()[-3000:]
                 assert run.state.is_completed(), (run.state, worker_log)
                 runs.append((run, before, manifest_ids(store)))
 
             (first, _, after_first), (second, before_second, after_second) = runs
+            assert ran_between(prefilled, after_first) == computed  # the worker computed these
             stages = {stage for stage, _ in after_first}
-            assert stages == {
-                "expert",
-                "reference",
-                "evaluate",
-                "sweep",
-                "train",
-                "align",
-                "report",
-            }
+            assert stages == STUDY_STAGES
             assert after_second == before_second == after_first  # nothing recomputed
 
             from posekit.flows.server import wait_for_task_runs
@@ -143,12 +146,19 @@ def test_deploy_the_smoke_study_and_run_it_twice_on_a_worker(server, tmp_path):
             )
 
             artifacts = client.read_artifacts(
-                artifact_filter=ArtifactFilter(flow_run_id={"any_": [second.id]})
+                artifact_filter=ArtifactFilter(
+                    flow_run_id=ArtifactFilterFlowRunId(any_=[second.id])
+                )
             )
-            by_key = {a.key: a for a in artifacts}
+            by_key = {a.key: a.data for a in artifacts}
             assert {"smoke-cells", "smoke-sweep", "smoke-report"} <= set(by_key)
-            assert by_key["smoke-report"].data.startswith("# posekit study: smoke")
-            cells = json.loads(by_key["smoke-cells"].data)
+            report, cells_json = by_key["smoke-report"], by_key["smoke-cells"]
+            assert isinstance(report, str)
+            header, _, body = report.partition("\n\n")  # where the HTML report is, first
+            assert header.startswith("> The full report, videos included, is one HTML file: [")
+            assert "# posekit study: smoke" in body.splitlines()  # below the smoke notice
+            assert isinstance(cells_json, str)
+            cells = json.loads(cells_json)
             assert len(cells) == 12 and {c["status"] for c in cells} == {"ok"}
     finally:
         worker.terminate()

@@ -15,6 +15,7 @@ import pandas as pd
 import pytest
 
 from tests.orchestration.conftest import (
+    STUDY_STAGES,
     TINY,
     manifest_ids,
     plan_json,
@@ -91,7 +92,7 @@ def test_a_failing_cell_does_not_stop_the_study_and_the_report_shows_it(prefect_
     assert out.returncode == 1, out.stdout[-2000:] + out.stderr[-2000:]
     assert "train Hopper-v5 | clean | seed 0 | diverge" in out.stderr
     ran = {stage for stage, _ in manifest_ids(store)}
-    assert ran == {"expert", "reference", "evaluate", "sweep", "train", "align", "report"}
+    assert ran == STUDY_STAGES
     report = next(store.glob("report/*/report.md")).read_text()
     assert "train failed: PosekitError: PPO diverged at step" in report
     assert "ValueError" in report  # the original error is kept

@@ -16,6 +16,7 @@ import pytest
 
 from posekit.flows.server import _free_port
 from tests.orchestration.conftest import (
+    STUDY_STAGES,
     TINY,
     manifest_ids,
     posekit,
@@ -66,7 +67,7 @@ def test_two_concurrent_runs_compute_every_node_once(prefect_env, tmp_path):
     nodes = {(s, c) for s, (c, _) in manifest_ids(store).items()}
     assert len(computed) == len(nodes) and set(computed.values()) == {1}, computed
     assert sum("reusing" in o or "Cached" in o for o in outs) >= 1  # the other run waited/reused
-    reports = [re.search(r"report: (\S+)", o).group(1) for o in outs]
+    reports = [re.findall(r"report: (\S+)", o)[0] for o in outs]
     assert reports[0] == reports[1]  # the same report artifact, computed once
     assert not list(store.glob(".locks/*/*.json"))  # every lease released
 
@@ -149,15 +150,7 @@ def test_a_study_on_an_s3_store_writes_rereads_and_reruns_all_cached(prefect_env
     out = posekit(env, "run", str(config), "--store", url, "--workers", "2")
     assert out.returncode == 0, out.stdout[-3000:] + out.stderr[-3000:]
     first = s3_manifest_ids(fs, "posekit-test/tiny")
-    assert {s for s, _ in first} == {
-        "expert",
-        "reference",
-        "evaluate",
-        "sweep",
-        "train",
-        "align",
-        "report",
-    }
+    assert {s for s, _ in first} == STUDY_STAGES
     assert not (tmp_path / "artifacts").exists()
     out = posekit(env, "verify", "--store", url)
     assert out.returncode == 0, out.stdout + out.stderr

@@ -14,6 +14,7 @@ from pathlib import Path
 import pytest
 
 from tests.orchestration.conftest import (
+    STUDY_STAGES,
     TINY,
     flow_run_id,
     manifest_ids,
@@ -26,7 +27,6 @@ from tests.orchestration.conftest import (
 )
 
 pytestmark = pytest.mark.slow
-ALL_STAGES = ("expert", "reference", "evaluate", "sweep", "train", "align", "report")
 ROOT = Path(__file__).resolve().parents[2]
 
 
@@ -62,7 +62,7 @@ def study(prefect_env, tmp_path_factory):
 
 def test_first_run_runs_every_stage_and_records_the_whole_graph(study):
     plan = study["plan"]
-    assert {d["stage"] for d in plan} == set(ALL_STAGES)
+    assert {d["stage"] for d in plan} == STUDY_STAGES
     assert all(d["status"] == "run" and d["reasons"] == ["new"] for d in plan)
     after = manifest_ids(study["store"])
     assert {(s, k) for s, k in after} == {(d["stage"], d["key"]) for d in plan}
@@ -111,9 +111,10 @@ def test_training_nodes_show_progress_log_to_tensorboard_and_the_report_links_th
             parameters = client.read_flow_run(run_id).parameters
     progress = {runs[a.task_run_id]: a for a in artifacts}
     assert set(progress) == set(training)
-    assert all(float(a.data) == 100.0 for a in progress.values())
+    assert all(isinstance(a.data, float | int) and a.data == 100.0 for a in progress.values())
     assert all(
-        a.key.startswith("progress-") and name in a.description for name, a in progress.items()
+        (a.key or "").startswith("progress-") and name in (a.description or "")
+        for name, a in progress.items()
     )
 
     store = study["store"]
@@ -229,6 +230,7 @@ def _edit_function(path: Path, name: str) -> None:
         if isinstance(n, ast.FunctionDef) and n.name == name
     )
     indent = " " * function.body[0].col_offset
+    assert function.end_lineno is not None
     lines.insert(function.end_lineno, f"{indent}_an_edit = 1  # noqa")
     path.write_text("\n".join(lines) + "\n")
 
@@ -260,7 +262,7 @@ def test_the_smoke_profile_end_to_end_with_independent_nodes_in_parallel(smoke_r
     (independent nodes) running at the same time on the two worker processes."""
     store, out, api_url = smoke_run
     stages = {stage for stage, _ in manifest_ids(store)}
-    assert stages == {"expert", "reference", "evaluate", "sweep", "train", "align", "report"}
+    assert stages == STUDY_STAGES
     assert Path(out.stdout.split("report: ")[-1].strip()).is_file()
     # on the server `posekit run` started for itself
     runs = task_runs_of(api_url, flow_run_id(out))
@@ -274,6 +276,64 @@ def test_the_smoke_profile_end_to_end_with_independent_nodes_in_parallel(smoke_r
     assert len(experts) == 2
     a, b = sorted(experts, key=lambda r: r.start_time)
     assert b.start_time < a.end_time, "the two experts did not overlap: the runner serialised them"
+
+
+def test_posekit_run_and_an_in_process_run_give_identical_results(smoke_run, smoke_study):
+    """The smoke study computed twice into empty stores, by `posekit run` on two worker
+    processes and node after node in the test process: the same tables byte for byte, the same
+    learning curves but for their wall-clock columns, and PPO parameters equal tensor for
+    tensor (CPU, the same seeds)."""
+    import pandas as pd
+    import torch
+    from stable_baselines3 import PPO
+
+    from posekit.store import ArtifactStore
+    from posekit.verify import VOLATILE_COLUMNS
+
+    a, b = ArtifactStore(smoke_run[0]), smoke_study.store
+    compared = 0
+    for node in smoke_study.nodes:
+        if node.stage == "report":  # it says when and where it was made
+            continue
+        manifest = a.manifest(node.stage, node.key)
+        assert manifest is not None, (node.stage, node.cell)
+        files = manifest.files
+        for name, record in files.items():
+            if name == "learning_curve.parquet":  # its wall-clock columns differ run to run
+                table = name.removesuffix(".parquet")
+                ca, cb = (store.read_table(node.stage, node.key, table) for store in (a, b))
+                volatile = [c for c in VOLATILE_COLUMNS if c in ca.columns]
+                pd.testing.assert_frame_equal(ca.drop(columns=volatile), cb.drop(columns=volatile))
+                compared += 1
+            elif name.endswith(".parquet"):  # references, sweeps, evaluations, alignments
+                other = b.manifest(node.stage, node.key).files[name]["sha256"]
+                assert record["sha256"] == other, (node.stage, node.cell, name)
+                compared += 1
+        if "model.zip" in files:  # PPO with the same seed on CPU: identical parameters
+            pa = PPO.load(a.local_path(node.stage, node.key, "model.zip"), device="cpu")
+            pb = PPO.load(b.local_path(node.stage, node.key, "model.zip"), device="cpu")
+            for (na, ta), (nb, tb) in zip(
+                pa.policy.state_dict().items(), pb.policy.state_dict().items()
+            ):
+                assert na == nb and torch.equal(ta, tb), (node.cell, na)
+    assert compared > 40
+
+
+def test_corrupted_reward_streams_are_reproducible(smoke_run, smoke_study):
+    import numpy as np
+
+    from posekit.alignment import matched_rewards
+    from posekit.corruption import parse
+    from posekit.stages import load_reference, load_rollout
+    from posekit.store import ArtifactStore
+
+    align = next(n for n in smoke_study.of("align") if "dropout-zero" in n.cell)
+    streams = []
+    for store in (ArtifactStore(smoke_run[0]), smoke_study.store):
+        ref = load_reference(store, align.inputs["reference"].key)
+        played = load_rollout(store, align.inputs["evaluation"].key)
+        streams.append(matched_rewards(played, ref, parse("dropout-zero p=0.3"), 0)[1])
+    np.testing.assert_array_equal(streams[0], streams[1])
 
 
 def test_the_server_posekit_starts_is_idle_between_runs(study, prefect_env):
