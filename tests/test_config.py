@@ -34,7 +34,7 @@ def test_profiles_ship_and_round_trip_through_yaml():
 def test_paper_profile_is_the_spec_grid():
     cfg = load_profile("paper")
     assert cfg.envs == ["Walker2d-v5", "Hopper-v5", "Humanoid-v5"]
-    by_group = {}
+    by_group: dict[str, set] = {}
     for cell in cfg.cells():
         by_group.setdefault(cell.group, set()).add((cell.env, cell.condition, cell.seed))
     assert len(by_group["main"]) == 3 * 9 * 3

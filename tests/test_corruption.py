@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from typing import cast
 
 import numpy as np
 import pytest
@@ -39,6 +40,11 @@ class ScriptedRng:
         n = math.prod(np.atleast_1d(size))
         out, self.values = self.values[:n], self.values[n:]
         return np.array(out + [0.99] * (n - len(out))).reshape(size)
+
+
+def scripted(values) -> np.random.Generator:
+    """A :class:`ScriptedRng` where corruptions take a generator (they only call ``random``)."""
+    return cast(np.random.Generator, ScriptedRng(values))
 
 
 def run_steps(episode, steps):
@@ -82,7 +88,7 @@ EXPECTED2 = {
 
 @pytest.mark.parametrize("rule", ["zero", "hold", "masked"])
 def test_dropout_rules_by_hand(rule):
-    episode = Dropout(0.5, rule).start(TOY, ScriptedRng(DRAWS2), RESET2)
+    episode = Dropout(0.5, rule).start(TOY, scripted(DRAWS2), RESET2)
     kp, conf = run_steps(episode, STEPS2)
     got = errors(kp, conf, REF2)
     assert got == pytest.approx(EXPECTED2[rule], rel=1e-15, abs=0)
@@ -159,10 +165,10 @@ def test_hold_memory_belongs_to_its_episode():
     first_reset, steps = random_episode(seed=1)
     second_reset, _ = random_episode(seed=2)
     # episode one sees every keypoint of its first step, so its memory becomes steps[0] ...
-    first = model.start(WALKER, ScriptedRng([0.9] * 7), first_reset)
+    first = model.start(WALKER, scripted([0.9] * 7), first_reset)
     np.testing.assert_array_equal(first.corrupt(steps[0]).keypoints[0], steps[0])
     # ... and episode two, everything missing, holds its own reset keypoints, not steps[0]
-    second = model.start(WALKER, ScriptedRng([0.1] * 21), second_reset)
+    second = model.start(WALKER, scripted([0.1] * 21), second_reset)
     kp, _ = run_steps(second, steps[1:4])
     np.testing.assert_array_equal(kp, np.broadcast_to(second_reset, (3, 7, 2)))
 
@@ -171,7 +177,7 @@ def test_hold_mid_episode_keeps_last_visible_value():
     initial, steps = random_episode(k=2, n=4)
     # keypoint 0: visible, missing, missing, visible; keypoint 1: missing throughout
     draws = [0.9, 0.1, 0.1, 0.1, 0.1, 0.1, 0.9, 0.1]
-    kp, _ = run_steps(Dropout(0.5, "hold").start(TOY, ScriptedRng(draws), initial), steps)
+    kp, _ = run_steps(Dropout(0.5, "hold").start(TOY, scripted(draws), initial), steps)
     np.testing.assert_array_equal(kp[:, 0], [steps[0, 0], steps[0, 0], steps[0, 0], steps[3, 0]])
     np.testing.assert_array_equal(kp[:, 1], np.broadcast_to(initial[1], (4, 2)))
 
@@ -200,7 +206,9 @@ def observe(condition, seed, initial, steps, chunks=None):
         kp.append(seen.keypoints)
         conf.append(seen.confidence)
         t += n
-    return np.concatenate(kp), None if conf[0] is None else np.concatenate(conf)
+    if any(c is None for c in conf):
+        return np.concatenate(kp), None
+    return np.concatenate(kp), np.concatenate([c for c in conf if c is not None])
 
 
 @pytest.mark.parametrize("condition", CONDITIONS)
@@ -242,9 +250,11 @@ def test_burst_missing_fraction_and_mean_length():
     episode = BurstDropout(p, length, "masked").start(
         keypoint_spec("Hopper-v5"), np.random.default_rng(2024), np.zeros((k, 2))
     )
-    missing = episode.corrupt(np.zeros((n, k, 2))).confidence == 0.0
+    confidence = episode.corrupt(np.zeros((n, k, 2))).confidence
+    assert confidence is not None
+    missing = confidence == 0.0
     assert missing.mean() == pytest.approx(p, abs=0.03)
-    runs = []
+    runs: list[int] = []
     for column in missing.T:
         edges = np.diff(np.concatenate([[0], column.astype(int), [0]]))
         runs.extend(np.flatnonzero(edges == -1) - np.flatnonzero(edges == 1))
@@ -262,7 +272,11 @@ def test_bias_shifts_every_coordinate_of_the_group():
     np.testing.assert_allclose(out.keypoints, steps + shift, rtol=0, atol=1e-15)
     np.testing.assert_array_equal(out.keypoints[:, [0, 1, 2, 4, 5]], steps[:, [0, 1, 2, 4, 5]])
     humanoid = keypoint_spec("Humanoid-v5")
-    arms = Bias(-0.1, "arms").start(humanoid, None, np.zeros((13, 2))).corrupt(np.zeros((2, 13, 2)))
+    arms = (
+        Bias(-0.1, "arms")
+        .start(humanoid, np.random.default_rng(0), np.zeros((13, 2)))  # draws nothing
+        .corrupt(np.zeros((2, 13, 2)))
+    )
     expected = np.zeros((2, 13, 2))
     expected[:, 9:] = -0.1
     np.testing.assert_array_equal(arms.keypoints, expected)
@@ -272,6 +286,7 @@ def test_confidence_weighting():
     initial, steps = random_episode(n=5000)
     out = ConfidenceWeighting(0.2).start(WALKER, np.random.default_rng(0), initial).corrupt(steps)
     c = out.confidence
+    assert c is not None
     assert c.shape == (5000, 7) and c.min() >= 0.0 and c.max() < 1.0
     assert c.mean() == pytest.approx(0.5, abs=0.01)
     # noise sd grows as confidence falls: sd = sigma * (1 - c), so E[noise^2] = sigma^2 / 3
@@ -307,6 +322,7 @@ def test_confidence_merges_multiplicatively():
     conf_rng, drop_rng = np.random.default_rng(0).spawn(2)
     alone = ConfidenceWeighting(0.1).start(WALKER, conf_rng, initial).corrupt(steps).confidence
     visible = Dropout(0.5, "masked").start(WALKER, drop_rng, initial).corrupt(steps).confidence
+    assert alone is not None and visible is not None
     np.testing.assert_array_equal(out.confidence, alone * visible)
 
 
@@ -354,7 +370,7 @@ def test_episode_rng_is_default_rng_of_seed_and_episode(seed, episode):
         (lambda: Jitter(-1.0), r"jitter sigma must be >= 0, got -1.0"),
         (lambda: ConfidenceWeighting(-0.5), r"confidence sigma must be >= 0, got -0.5"),
         (lambda: Jitter(float("nan")), r"jitter sigma must be finite, got nan"),
-        (lambda: Jitter("0.1"), r"jitter sigma must be a number, got '0.1'"),
+        (lambda: Jitter("0.1"), r"jitter sigma must be a number, got '0.1'"),  # type: ignore[arg-type]  # deliberately
         (lambda: Dropout(True), r"dropout p must be a number, got True"),
         (lambda: Bias(float("inf")), r"bias b must be finite"),
         (lambda: Dropout(0.3, "mean"), r"unknown dropout rule 'mean'; rules are zero, hold, mask"),

@@ -117,7 +117,7 @@ def test_bad_condition_text(text, pattern):
 
 def test_non_string():
     with pytest.raises(PosekitError, match="a condition must be a string, got 3"):
-        parse(3)
+        parse(3)  # type: ignore[arg-type]  # not a string, deliberately
 
 
 # --- hypothesis -------------------------------------------------------------------------

@@ -22,6 +22,7 @@ from posekit import checkpoint
 from posekit.config import StudyConfig, load_profile
 from posekit.errors import ConfigError
 from posekit.flows.cli import main
+from posekit.params import ExpertParams
 from posekit.plan import build_plan
 from posekit.stages import execute, load_reference
 from posekit.store import ArtifactStore
@@ -57,11 +58,14 @@ def test_a_users_zip_replaces_expert_training(tmp_path, user_expert, with_stats)
         expert["vecnormalize"] = str(user_expert / "vecnormalize.pkl")
     nodes = build_plan(study_with_expert(tmp_path, expert))
     expert_node, ref_node = nodes[0], nodes[1]
-    assert expert_node.params.source == "file" and expert_node.params.budget is None
+    params = expert_node.params
+    assert isinstance(params, ExpertParams) and params.source == "file" and params.budget is None
     store = ArtifactStore(tmp_path / "store")
     summary = execute(expert_node.spec(), store)
     assert summary == {"source": "file", "budget": None}
-    files = set(store.manifest("expert", expert_node.key).files)
+    manifest = store.manifest("expert", expert_node.key)
+    assert manifest is not None
+    files = set(manifest.files)
     assert files == ({"model.zip", "vecnormalize.pkl"} if with_stats else {"model.zip"})
     execute(ref_node.spec(), store)
     ref = load_reference(store, ref_node.key)
@@ -180,6 +184,7 @@ def test_a_cell_killed_during_training_resumes_exactly_from_its_checkpoint(tmp_p
     store_dir = tmp_path / "store"
     cmd = [sys.executable, "-c", KILLABLE, json.dumps(data), str(store_dir)]
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, text=True, env=os.environ.copy())
+    assert proc.stdout is not None
     key = proc.stdout.readline().split()[1]
     checkpoints = store_dir / ".checkpoints" / "train" / key
     deadline = time.monotonic() + 120
@@ -190,7 +195,9 @@ def test_a_cell_killed_during_training_resumes_exactly_from_its_checkpoint(tmp_p
     proc.wait()
     store = ArtifactStore(store_dir)
     assert not store.exists("train", key), "the killed cell must not read as complete"
-    steps, _ = checkpoint.latest(checkpoints)
+    latest = checkpoint.latest(checkpoints)
+    assert latest is not None
+    steps, _ = latest
     assert 1024 <= steps < 2048
 
     train = next(n for n in build_plan(StudyConfig.from_dict(data)) if n.stage == "train")
@@ -208,6 +215,6 @@ def test_a_cell_killed_during_training_resumes_exactly_from_its_checkpoint(tmp_p
     assert fresh.exists("train", key)
     resumed = PPO.load(store.local_path("train", key, "model.zip"), device="cpu")
     uncut = PPO.load(fresh.local_path("train", key, "model.zip"), device="cpu")
-    resumed = resumed.policy.state_dict()
+    resumed_tensors = resumed.policy.state_dict()
     for name, tensor in uncut.policy.state_dict().items():
-        assert torch.equal(tensor, resumed[name]), name
+        assert torch.equal(tensor, resumed_tensors[name]), name

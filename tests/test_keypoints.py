@@ -7,7 +7,13 @@ import numpy as np
 import pytest
 
 from posekit.errors import PosekitError
-from posekit.keypoints import KeypointExtractor, KeypointSpec, keypoint_spec, known_envs
+from posekit.keypoints import (
+    KeypointExtractor,
+    KeypointSpec,
+    keypoint_spec,
+    known_envs,
+    mujoco_env,
+)
 from tests.conftest import NUM_KEYPOINTS
 
 
@@ -24,7 +30,7 @@ def test_extractor_is_root_relative_xz_of_xpos(env_id):
     extractor = KeypointExtractor(env)
     spec = extractor.spec
     assert spec.num_keypoints == NUM_KEYPOINTS[env_id]
-    model, data = env.unwrapped.model, env.unwrapped.data
+    model, data = mujoco_env(env).model, mujoco_env(env).data
     xpos = np.array([data.xpos[model.body(name).id] for name in spec.names])
     expected = (xpos - xpos[0])[:, [0, 2]]
 

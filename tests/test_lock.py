@@ -31,14 +31,14 @@ HOLDER = textwrap.dedent("""
 """)
 
 
-def holder(path: str, hold: float) -> subprocess.Popen:
+def holder(path: str, hold: float) -> subprocess.Popen[str]:
     """A separate process that takes the lock, holds it ``hold`` seconds, and releases it."""
     proc = subprocess.Popen(
         [sys.executable, "-c", HOLDER, path, str(LEASE), str(hold)],
         stdout=subprocess.PIPE,
         text=True,
     )
-    assert proc.stdout.readline().strip() == "held"
+    assert proc.stdout is not None and proc.stdout.readline().strip() == "held"
     return proc
 
 
@@ -92,14 +92,15 @@ def test_a_live_holder_keeps_its_lock_past_one_lease(fs, tmp_path):
     assert proc.poll() is None  # still holding, never broken
     lock = LeaseLock(fs, path, lease=LEASE)
     lock.acquire(timeout=10 * LEASE)  # after it releases
-    assert proc.wait(timeout=10) == 0 and proc.stdout.read().strip() == "released"
+    out, _ = proc.communicate(timeout=10)
+    assert proc.returncode == 0 and out.strip() == "released"
     assert not lock.lost
     lock.release()
 
 
 def test_the_store_lease_lives_under_locks_and_waits_are_reported(tmp_path):
     store = ArtifactStore(tmp_path / "store")
-    seen = []
+    seen: list[dict] = []
     first = store.lease("train", "abc", lease=LEASE)
     first.acquire()
     assert (tmp_path / "store" / ".locks" / "train" / "abc.json").is_file()
@@ -127,7 +128,8 @@ def _wait_until(condition, timeout: float) -> bool:
 def test_a_failed_renewal_is_retried_and_keeps_the_lease(fs, tmp_path, monkeypatch):
     lock = LeaseLock(fs, str(tmp_path / "k.json"), lease=LEASE)
     lock.acquire()
-    overwrite, failures = lock._overwrite, []
+    overwrite = lock._overwrite
+    failures: list[float] = []
 
     def flaky(path, data):  # the store is out of reach for one renewal
         if not failures:

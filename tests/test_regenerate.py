@@ -8,6 +8,7 @@ from pathlib import Path
 spec = importlib.util.spec_from_file_location(
     "regenerate", Path(__file__).parents[1] / "bench" / "regenerate.py"
 )
+assert spec is not None and spec.loader is not None
 regenerate = importlib.util.module_from_spec(spec)
 spec.loader.exec_module(regenerate)
 

@@ -15,6 +15,7 @@ import pytest
 
 from posekit import render
 from posekit.errors import PosekitError
+from posekit.keypoints import mujoco_env
 from posekit.policy import ActionReplay
 from posekit.rollout import rollout
 from tests.conftest import small_actions
@@ -28,8 +29,8 @@ def walker_states() -> tuple[np.ndarray, np.ndarray]:
     qpos, qvel = [], []
     for action in small_actions("Walker2d-v5", 12):
         env.step(action)
-        qpos.append(env.unwrapped.data.qpos.copy())
-        qvel.append(env.unwrapped.data.qvel.copy())
+        qpos.append(mujoco_env(env).data.qpos.copy())
+        qvel.append(mujoco_env(env).data.qvel.copy())
     return np.array(qpos), np.array(qvel)
 
 
@@ -196,7 +197,7 @@ def test_a_marker_is_drawn_where_project_puts_it(env_id, size):
     env.reset(seed=0)
     for action in small_actions(env_id, 5):
         env.step(action)
-    qpos = env.unwrapped.data.qpos.copy()
+    qpos = mujoco_env(env).data.qpos.copy()
     # no shadows: the marker's own shadow would move the centre of what changed
     with render.StateRenderer(env_id, width=width, height=height, shadows=False) as renderer:
         plain = renderer.render(qpos)
@@ -300,7 +301,7 @@ def test_write_mp4_decodes_back_and_is_byte_identical(tmp_path, walker_states):
     assert (tmp_path / "a.mp4").read_bytes() == (tmp_path / "b.mp4").read_bytes()
     reader = imageio.get_reader(str(tmp_path / "a.mp4"), format="FFMPEG")
     try:
-        decoded = [np.asarray(f) for f in reader]
+        decoded = [np.asarray(f) for f in reader.iter_data()]
         meta = reader.get_meta_data()
     finally:
         reader.close()
@@ -352,7 +353,7 @@ def test_write_comparison_puts_the_policy_beside_the_reference(tmp_path, short_r
     assert clip == render.Clip(frames=5, width=128, height=48, fps=31.25, every=4)
     reader = imageio.get_reader(str(tmp_path / "clip.mp4"), format="FFMPEG")
     try:
-        decoded = [np.asarray(f) for f in reader]
+        decoded = [np.asarray(f) for f in reader.iter_data()]
     finally:
         reader.close()
     assert len(decoded) == 5 and decoded[0].shape == (48, 128, 3)

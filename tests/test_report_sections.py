@@ -3,9 +3,17 @@ these read only the plan), and the sentences that name them."""
 
 from __future__ import annotations
 
+from typing import Any
+
 import pytest
 
-from posekit.config import MitigationTable, ReportConfig, StudyConfig, load_profile
+from posekit.config import (
+    MitigationTable,
+    ReportConfig,
+    StudyConfig,
+    TrajectoryFigure,
+    load_profile,
+)
 from posekit.errors import ConfigError
 from posekit.plan import build_plan
 from posekit.report import prose
@@ -29,6 +37,7 @@ def quick():
 def test_the_default_config_gives_the_papers_sections(profile):
     s = derive_sections(_params(load_profile(profile)))
     assert s.envs == ("Walker2d-v5", "Hopper-v5", "Humanoid-v5")  # the sweep's panels
+    assert s.mitigation is not None
     assert (s.mitigation.group, s.mitigation.env, s.mitigation.conditions) == (
         "followup",
         "Walker2d-v5",
@@ -81,12 +90,14 @@ def test_the_sweep_figure_covers_every_env_of_the_study():
 
 
 def test_differences_pair_a_family_with_the_other_at_the_same_setting(quick):
-    config = ReportConfig(
-        differences=[
-            {"a": "dropout-hold", "b": "dropout-zero"},  # only p=0.3 has a zero counterpart
-            {"a": "jitter sigma=0.1", "b": "clean", "metrics": ["keypoint_mse"]},
-            {"a": "bias-arms", "b": "bias-feet"},  # Humanoid's arms group has no bias-feet
-        ]
+    config = ReportConfig.model_validate(
+        {
+            "differences": [
+                {"a": "dropout-hold", "b": "dropout-zero"},  # only p=0.3 has a zero counterpart
+                {"a": "jitter sigma=0.1", "b": "clean", "metrics": ["keypoint_mse"]},
+                {"a": "bias-arms", "b": "bias-feet"},  # Humanoid's arms group has no bias-feet
+            ]
+        }
     )
     pairs = [
         (p.env, p.group, p.a, p.b, p.metrics) for p in derive_sections(quick, config).differences
@@ -113,12 +124,14 @@ def test_a_section_needs_the_cells_it_shows(quick):
     config = ReportConfig(
         mitigation=MitigationTable(group="arms", env="Walker2d-v5"),
         trajectories=[
-            {
-                "name": "fig7",
-                "env": "Hopper-v5",
-                "keypoint": "foot",
-                "conditions": ["clean", "burst-masked"],
-            }
+            TrajectoryFigure.model_validate(
+                {
+                    "name": "fig7",
+                    "env": "Hopper-v5",
+                    "keypoint": "foot",
+                    "conditions": ["clean", "burst-masked"],
+                }
+            )
         ],
     )
     s = derive_sections(quick, config)
@@ -128,12 +141,12 @@ def test_a_section_needs_the_cells_it_shows(quick):
 
 def test_the_report_node_carries_its_config_or_the_defaults(quick):
     assert report_config(quick) == (getattr(quick, "report", None) or ReportConfig())
-    given = {"notice": "draft", "mitigation": None, "trajectories": []}
+    given: dict[str, Any] = {"notice": "draft", "mitigation": None, "trajectories": []}
 
     class WithConfig:
         cells, experts, report = quick.cells, quick.experts, given
 
-    s = derive_sections(WithConfig())
+    s = derive_sections(WithConfig())  # type: ignore[arg-type]  # what it reads, no more
     assert s.notice == "draft" and s.mitigation is None and s.trajectories == ()
 
 
@@ -157,6 +170,7 @@ def test_the_study_config_checks_the_report_section():
         with pytest.raises(ConfigError, match=message):
             StudyConfig.from_dict(data | {"report": report})
     cfg = StudyConfig.from_dict(data | {"report": {"mitigation": {"conditions": ["clean"]}}})
+    assert cfg.report.mitigation is not None
     assert cfg.report.mitigation.group == "followup"  # defaults fill what is not given
     one = StudyConfig.from_dict(
         data | {"report": {"trajectories": [figure | {"keypoint": "foot"}]}}
@@ -165,12 +179,13 @@ def test_the_study_config_checks_the_report_section():
 
 
 def test_the_smoke_profile_warns_that_its_numbers_mean_nothing():
-    assert "mean nothing" in load_profile("smoke").report.notice
+    assert "mean nothing" in (load_profile("smoke").report.notice or "")
     assert load_profile("paper").report.notice is None
 
 
 def test_sentences_name_what_the_sections_show(quick):
     s = derive_sections(quick)
+    assert s.mitigation is not None
     assert prose.mitigation_heading(s.mitigation) == (
         "Walker2d-v5 mitigation at p = 0.3 (followup group)"
     )

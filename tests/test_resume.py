@@ -24,6 +24,7 @@ import pickle
 import signal
 import zlib
 from pathlib import Path
+from typing import Any
 
 import gymnasium as gym
 import numpy as np
@@ -42,7 +43,7 @@ from posekit.wrappers import PoseRewardWrapper
 
 BUDGET = 384  # six rollouts of 64 steps
 EVERY = 64  # a checkpoint at every rollout start after the first
-HYPER = {"n_steps": 64, "batch_size": 32, "n_epochs": 2}
+HYPER: dict[str, Any] = {"n_steps": 64, "batch_size": 32, "n_epochs": 2}
 CONDITION = "jitter sigma=0.02 + dropout-hold p=0.3 + burst-hold p=0.3 length=5"
 #: (how the process dies, at which step); the last process of a chain runs to the end
 CHAIN = [
@@ -51,7 +52,7 @@ CHAIN = [
     ("saving", 256),  # during the save at 256: its temporary file is left, 192 is resumed
     ("saved", 320),  # right after the checkpoint at 320 is on disk
 ]
-CASES = {
+CASES: dict[str, dict[str, Any]] = {
     "expert": {"env": "Hopper-v5", "normalize": False, "pose": False},
     "cell": {"env": "Hopper-v5", "normalize": False, "pose": True},
     "humanoid": {"env": "Humanoid-v5", "normalize": True, "pose": False},
@@ -60,7 +61,7 @@ CASES = {
 #: with this seed; each process is killed where selection's state matters: during the save
 #: at 256 (after the evaluation at 256, which the next process must make again, from 192)
 #: and right after the checkpoint at 320 (the last process gets the kept model from it)
-SELECTION_CASE = {
+SELECTION_CASE: dict[str, Any] = {
     "env": "Hopper-v5",
     "normalize": True,
     "pose": False,
@@ -71,12 +72,25 @@ SELECTION_CHAIN = [("saving", 256), ("saved", 320)]
 ALL_CASES = {**CASES, "selection": SELECTION_CASE}
 
 
+def action_dim(env_id: str) -> int:
+    shape = gym.make(env_id).action_space.shape
+    assert shape is not None
+    return shape[0]
+
+
+def latest(folder: Path) -> tuple[int, Path]:
+    """The newest checkpoint in ``folder``: its step and file (there must be one)."""
+    found = checkpoint.latest(folder)
+    assert found is not None, f"no checkpoint in {folder}"
+    return found
+
+
 def make_env_fn(case: str):
     spec = ALL_CASES[case]
     if not spec["pose"]:
         return lambda: gym.make(spec["env"])
     # a reference of zero actions; the cell's episodes are cut at its end (40 steps)
-    dim = gym.make(spec["env"]).action_space.shape[0]
+    dim = action_dim(spec["env"])
     ref = collect_reference(gym.make(spec["env"]), ActionReplay(np.zeros((40, dim))), 0, 40)
     condition = parse(CONDITION)
     return lambda: PoseRewardWrapper(gym.make(spec["env"]), ref, condition, seed=7)
@@ -104,7 +118,7 @@ def run(case: str, folder: str, out: str, kill: tuple[str, int] | None) -> None:
     """One training process: resume from ``folder`` if it holds a checkpoint, train, save."""
     folder_path, out_path = Path(folder), Path(out)
     checkpoint.drop_partial(folder_path)  # what posekit.stages.execute does before a node
-    callbacks = []
+    callbacks: list[BaseCallback] = []
     if kill is not None:
         how, at = kill
         callbacks.append(_Kill(how, at, folder_path))
@@ -116,7 +130,7 @@ def run(case: str, folder: str, out: str, kill: tuple[str, int] | None) -> None:
                     os.kill(os.getpid(), signal.SIGKILL)
                 real(src, dst)
 
-            checkpoint.os.replace = replace  # (os itself: this process is about to die anyway)
+            checkpoint.os.replace = replace  # type: ignore[assignment]  # (os itself: this process is about to die anyway)
     progress: list[tuple[int, int]] = []
     make_env = make_env_fn(case)
     spec = ALL_CASES[case]
@@ -139,6 +153,7 @@ def run(case: str, folder: str, out: str, kill: tuple[str, int] | None) -> None:
     torch.save(params, out_path / "params.pt")
     result.learning_curve.to_parquet(out_path / "curve.parquet")
     if result.final is not None:  # model selection: its tables and the final model too
+        assert result.selection is not None and result.selection_episodes is not None
         result.selection.to_parquet(out_path / "selection.parquet")
         result.selection_episodes.to_parquet(out_path / "selection_episodes.parquet")
         torch.save(result.final.get_state(), out_path / "final.pt")
@@ -153,7 +168,9 @@ def run(case: str, folder: str, out: str, kill: tuple[str, int] | None) -> None:
         rewards.append(reward)
         if terminated or truncated:
             break
-    stats = result.vecnormalize.obs_rms.mean if result.vecnormalize else np.zeros(1)
+    obs_rms = result.vecnormalize.obs_rms if result.vecnormalize else None
+    assert not isinstance(obs_rms, dict)  # a Box observation space: one RunningMeanStd
+    stats = obs_rms.mean if obs_rms is not None else np.zeros(1)
     np.savez(
         out_path / "eval.npz", actions=np.array(actions), rewards=np.array(rewards), obs_mean=stats
     )
@@ -250,7 +267,7 @@ def test_a_run_killed_and_resumed_is_bit_identical(tmp_path, ctx, case):
         found = checkpoint.latest(folder)
         newest.append(None if found is None else found[0])
         if kill[0] == "step" and kill[1] == 150:
-            assert elapsed_steps(checkpoint.load(found[1])) > 0, "the cut is not mid-episode"
+            assert found and elapsed_steps(checkpoint.load(found[1])) > 0, "not mid-episode"
         if kill[0] == "saving":
             assert any(
                 p.name.startswith(".checkpoint_000000000256.pt.tmp") for p in folder.iterdir()
@@ -303,10 +320,10 @@ def test_a_run_with_model_selection_killed_and_resumed_is_bit_identical(tmp_path
         proc.join(120)
         assert proc.exitcode == -signal.SIGKILL, f"{kill}: exit code {proc.exitcode}"
         if kill[0] == "saving":  # killed after the evaluation at 256, before its checkpoint
-            assert checkpoint.latest(folder)[0] == 192
-            rows = checkpoint.load(checkpoint.latest(folder)[1])["selection"]["rows"]
+            assert latest(folder)[0] == 192
+            rows = checkpoint.load(latest(folder)[1])["selection"]["rows"]
             assert [r["timesteps"] for r in rows] == [128]
-    saved = checkpoint.load(checkpoint.latest(folder)[1])["selection"]
+    saved = checkpoint.load(latest(folder)[1])["selection"]
     assert [r["timesteps"] for r in saved["rows"]] == [128, 256]
     assert saved["best"]["timesteps"] == 256, "seed 3 no longer makes 256 the best"
     last = start(ctx, case, str(folder), str(tmp_path / "resumed"), None)
@@ -364,14 +381,14 @@ def test_a_corruption_episode_continues_exactly_from_its_state(text):
     for e, g in zip(expected, got):
         assert np.array_equal(e.keypoints, g.keypoints)
         assert (e.confidence is None) == (g.confidence is None)
-        if e.confidence is not None:
+        if e.confidence is not None and g.confidence is not None:
             assert np.array_equal(e.confidence, g.confidence)
 
 
 @pytest.mark.parametrize("env_id", ["Hopper-v5", "Walker2d-v5", "Humanoid-v5"])
 def test_an_env_continues_exactly_from_its_state(env_id):
     """MuJoCo state with its derived quantities, np_random, TimeLimit and the pose wrapper."""
-    dim = gym.make(env_id).action_space.shape[0]
+    dim = action_dim(env_id)
     ref = collect_reference(gym.make(env_id), ActionReplay(np.zeros((30, dim))), 0, 30)
 
     def make():
@@ -436,14 +453,17 @@ def test_drop_partial_removes_leftovers_and_keeps_checkpoints(tmp_path):
 def test_an_unreadable_newest_checkpoint_falls_back_to_the_one_before(tmp_path):
     older = checkpoint.save(tmp_path, 64, {"x": 1})
     checkpoint.checkpoint_path(tmp_path, 128).write_bytes(b"not a checkpoint")
-    path, state = checkpoint.load_latest(tmp_path)
+    found = checkpoint.load_latest(tmp_path)
+    assert found is not None
+    path, state = found
     assert path == older and state["x"] == 1
     assert checkpoint.latest(tmp_path) == (64, older)
 
 
 def test_reward_normalisation_resumes_exactly_too(tmp_path):
     """VecNormalize with rewards (its discounted returns are state too), resumed in-process."""
-    make, kwargs = make_env_fn("expert"), {"normalize": True, "norm_reward": True}
+    make = make_env_fn("expert")
+    kwargs: dict[str, Any] = {"normalize": True, "norm_reward": True}
     whole = train_ppo(
         make,
         256,
@@ -460,6 +480,7 @@ def test_reward_normalisation_resumes_exactly_too(tmp_path):
     resumed = train_ppo(make, 256, 2, HYPER, checkpoint_dir=tmp_path / "b", **kwargs)
     assert resumed.resumed_from == 128
     assert_same(whole.model.policy.state_dict(), resumed.model.policy.state_dict())
+    assert whole.vecnormalize is not None and resumed.vecnormalize is not None
     assert np.array_equal(whole.vecnormalize.ret_rms.var, resumed.vecnormalize.ret_rms.var)
     wall = list(WALL_CLOCK_COLUMNS)
     pd.testing.assert_frame_equal(

@@ -12,6 +12,7 @@ from __future__ import annotations
 import copy
 import logging
 import pickle
+from typing import Any
 
 import gymnasium as gym
 import numpy as np
@@ -34,8 +35,9 @@ from posekit.training import (
 
 torch.set_num_threads(1)
 
-HYPER = {"n_steps": 64, "batch_size": 32, "n_epochs": 2}
-SELECTION = Selection(every=128, seeds=(101, 102), max_steps=50)
+HYPER: dict[str, Any] = {"n_steps": 64, "batch_size": 32, "n_epochs": 2}
+MAX_STEPS = 50
+SELECTION = Selection(every=128, seeds=(101, 102), max_steps=MAX_STEPS)
 BUDGET = 512  # evaluations at 128, 256, 384 and (the final model) 512
 NORMALIZED_SEED = 3  # with VecNormalize: the best is at 256 steps
 PLAIN_SEED = 1  # without: the best is at 128, 256 and 384 do worse, 512 better again
@@ -79,7 +81,7 @@ def normalized(tmp_path_factory):
     """The same VecNormalize run with and without selection, both checkpointing at every
     evaluation (so each checkpoint holds the moment of an evaluation), all kept."""
     root = tmp_path_factory.mktemp("normalized")
-    kwargs = {"normalize": True, "checkpoint_every": 128, "checkpoint_keep": 0}
+    kwargs: dict[str, Any] = {"normalize": True, "checkpoint_every": 128, "checkpoint_keep": 0}
     with_ = train_ppo(
         make_env,
         BUDGET,
@@ -206,7 +208,7 @@ def test_the_returned_model_and_statistics_are_the_selected_ones(normalized, tmp
     )
     row = result.selection_episodes.query("timesteps == @steps")
     for seed, env_return, length in zip(row["eval_seed"], row["env_return"], row["length"]):
-        ref = collect_reference(make_env(), expert, int(seed), SELECTION.max_steps)
+        ref = collect_reference(make_env(), expert, int(seed), MAX_STEPS)
         assert (ref.env_return, ref.length) == (env_return, length), seed
 
 
@@ -215,22 +217,23 @@ def test_without_vecnormalize_the_kept_model_replays_its_row(tmp_path, caplog):
     budget = 384
     result = train_ppo(make_env, budget, PLAIN_SEED, HYPER, selection=SELECTION, label="expert x")
     without = train_ppo(make_env, budget, PLAIN_SEED, HYPER)
-    curve = result.selection
+    curve, final, episodes = result.selection, result.final, result.selection_episodes
+    assert curve is not None and final is not None and episodes is not None
     assert list(curve["timesteps"]) == [128, 256, 384]
     assert result.selected_timesteps == 128, f"seed {PLAIN_SEED}: the best is no longer first"
     assert curve["selected"].tolist() == [True, False, False]
-    assert result.vecnormalize is None and result.final.obs_rms is None
-    assert same_tensors(result.final.policy, without.model.policy.state_dict())
+    assert result.vecnormalize is None and final.obs_rms is None
+    assert same_tensors(final.policy, without.model.policy.state_dict())
     pd.testing.assert_frame_equal(
         without_wall_clock(result.learning_curve), without_wall_clock(without.learning_curve)
     )
-    assert not same_tensors(result.model.policy.state_dict(), result.final.policy)
+    assert not same_tensors(result.model.policy.state_dict(), final.policy)
 
     result.model.save(tmp_path / "model.zip")
     expert = PPO.load(tmp_path / "model.zip", device="cpu")
-    row = result.selection_episodes.query("timesteps == 128")
+    row = episodes.query("timesteps == 128")
     for seed, env_return, length in zip(row["eval_seed"], row["env_return"], row["length"]):
-        ref = collect_reference(make_env(), expert, int(seed), SELECTION.max_steps)
+        ref = collect_reference(make_env(), expert, int(seed), MAX_STEPS)
         assert (ref.env_return, ref.length) == (env_return, length), seed
 
     lines = [r.getMessage() for r in caplog.records if "evaluation at" in r.getMessage()]
@@ -252,26 +255,30 @@ def test_a_tie_keeps_the_earlier_evaluation(monkeypatch):
         ]
 
     monkeypatch.setattr(training, "evaluate_episodes", scripted)
-    selection = Selection(every=64, seeds=[7, 8])
+    selection = Selection(every=64, seeds=(7, 8))
     result = train_ppo(make_env, 256, 0, HYPER, selection=selection)
-    assert list(result.selection["timesteps"]) == [64, 128, 192, 256]
+    curve, final = result.selection, result.final
+    assert curve is not None and final is not None
+    assert list(curve["timesteps"]) == [64, 128, 192, 256]
     assert result.selected_timesteps == 128
-    assert result.selection["selected"].tolist() == [False, True, False, False]
+    assert curve["selected"].tolist() == [False, True, False, False]
     assert same_tensors(result.model.policy.state_dict(), seen[1])
-    assert same_tensors(result.final.policy, seen[3])
+    assert same_tensors(final.policy, seen[3])
     assert not same_tensors(seen[1], seen[2])  # the tie was between different models
-    assert (result.selection["n_terminated"] == 2).all()
+    assert (curve["n_terminated"] == 2).all()
 
 
 def test_selection_settings_are_checked():
-    assert Selection(10, [3, 4]).seeds == (3, 4)  # a list from a config becomes a tuple
-    for bad in (
+    seeds: Any = [3, 4]  # a list, as a config gives it, becomes a tuple
+    assert Selection(10, seeds).seeds == (3, 4)
+    bad_settings: list[dict[str, Any]] = [
         {"every": 0, "seeds": (1,)},
         {"every": 5, "seeds": ()},
         {"every": 5, "seeds": (1, 1)},
         {"every": 5, "seeds": (1,), "max_steps": 0},
         {"every": 5, "seeds": (1,), "criterion": "length"},
-    ):
+    ]
+    for bad in bad_settings:
         with pytest.raises(PosekitError):
             Selection(**bad)
 

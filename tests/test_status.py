@@ -189,6 +189,7 @@ def test_progress_records_are_throttled_and_kept_as_done_on_commit(tmp_path, nod
     ]
     assert [w is not None for w in written] == [True, False, False, True, True]
     record = store.progress("train", train.key)
+    assert record is not None
     assert {
         k: record[k]
         for k in ("steps", "budget", "steps_per_s", "resumed_from", "done", "name", "pid")
@@ -217,7 +218,7 @@ def test_progress_records_are_throttled_and_kept_as_done_on_commit(tmp_path, nod
         "done",
     }
     commit(store, train)
-    assert store.progress("train", train.key)["done"] is True
+    assert (done := store.progress("train", train.key)) and done["done"] is True
     assert list(store.progress_records("train")) == [train.key]
     store.remove("train", train.key)  # gc takes the record with the artifact
     assert store.progress("train", train.key) is None
@@ -300,6 +301,7 @@ def test_a_real_training_reads_running_then_interrupted_once_killed(tmp_path, ca
     env = os.environ | {"POSEKIT_LEASE_SECONDS": "3"}
     cmd = [sys.executable, "-c", KILLABLE, json.dumps(data), str(store_dir)]
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, text=True, env=env)
+    assert proc.stdout is not None
     try:
         key = proc.stdout.readline().split()[1]
         store = ArtifactStore(store_dir)
@@ -309,17 +311,19 @@ def test_a_real_training_reads_running_then_interrupted_once_killed(tmp_path, ca
             assert proc.poll() is None and time.monotonic() < deadline, "no checkpoint"
             time.sleep(0.02)
         live = next(n for n in study_status(nodes, store).nodes if n.key == key)
-        assert live.state == "running" and live.holder.endswith(f"pid {proc.pid}")
-        assert 0 < live.steps < 100_000 and live.steps_per_s > 0
+        assert live.state == "running" and (live.holder or "").endswith(f"pid {proc.pid}")
+        assert 0 < (live.steps or 0) < 100_000 and (live.steps_per_s or 0) > 0
     finally:
         proc.send_signal(signal.SIGKILL)
         proc.wait()
     time.sleep(3.2)  # the killed holder's lease expires
     record = store.progress("train", key)
+    assert record is not None
     status = study_status(nodes, store)
     node = next(n for n in status.nodes if n.key == key)
     assert node.state == "interrupted" and node.steps == record["steps"]
-    assert node.checkpoint == latest_checkpoint_steps(checkpoints) >= 256
+    assert node.checkpoint is not None and node.checkpoint >= 256
+    assert node.checkpoint == latest_checkpoint_steps(checkpoints)
     assert status.training_done == 256 + node.checkpoint  # the expert and what a resume keeps
     assert status.estimate.rate == record["steps_per_s"]
 

@@ -110,7 +110,8 @@ def writes(content: bytes, calls: list | None = None, pause: float = 0.0):
 
 
 def test_compute_once_computes_a_missing_artifact_then_reuses_it(tmp_path):
-    store, calls = ArtifactStore(tmp_path), []
+    store = ArtifactStore(tmp_path)
+    calls: list[bytes] = []
     first, computed = store.compute_once("demo", "k", writes(b"A", calls), name="demo k")
     assert computed and first.data["cell"] == "A" and store.verify("demo", "k") == []
     again, computed = store.compute_once("demo", "k", writes(b"B", calls))
@@ -119,7 +120,8 @@ def test_compute_once_computes_a_missing_artifact_then_reuses_it(tmp_path):
 
 
 def test_concurrent_compute_once_computes_once_and_all_get_that_artifact(tmp_path):
-    store, calls, results = ArtifactStore(tmp_path), [], []
+    store, results = ArtifactStore(tmp_path), []
+    calls: list[bytes] = []
 
     def run(i: int) -> None:
         compute = writes(str(i).encode(), calls, pause=0.2)
@@ -199,6 +201,7 @@ def test_a_run_whose_lease_was_lost_does_not_commit_over_the_run_that_took_it_ov
     store, go = ArtifactStore(tmp_path / "store"), tmp_path / "go"
     holder = [sys.executable, "-c", PAUSED_HOLDER, store.url, str(go), str(LEASE)]
     a = subprocess.Popen(holder, stdout=subprocess.PIPE, text=True)
+    assert a.stdout is not None
     try:
         assert a.stdout.readline().strip() == "computing"
         os.kill(a.pid, signal.SIGSTOP)
@@ -211,7 +214,7 @@ def test_a_run_whose_lease_was_lost_does_not_commit_over_the_run_that_took_it_ov
     out, _ = a.communicate(timeout=30)
     assert a.returncode == 3, out
     assert out.startswith("refused: the lease on ") and "was lost" in out
-    assert store.manifest("demo", "k").data["id"] == b.data["id"]
+    assert (manifest := store.manifest("demo", "k")) and manifest.data["id"] == b.data["id"]
     assert store.read_bytes("demo", "k", "who") == b"B" and store.verify("demo", "k") == []
     assert store.failure("demo", "k") is None  # A's refusal is no failure of the node
     assert not list((tmp_path / "store").glob("**/*.tmp*"))
@@ -221,7 +224,8 @@ def test_a_lease_lost_during_the_commit_stops_it_before_the_manifest(tmp_path, m
     """The commit checks the lease again before its manifest: a lease lost while the files
     uploaded writes no manifest, so nothing vouches for those files."""
     store = ArtifactStore(tmp_path)
-    put, uploads = store._put_file, []
+    put = store._put_file
+    uploads: list[str] = []
 
     def slow_put(local, remote):  # the lease is taken over while the first file uploads
         if not uploads:

@@ -6,7 +6,7 @@ import gymnasium as gym
 import numpy as np
 import pytest
 
-from posekit.corruption import parse
+from posekit.corruption import Observed, parse
 from posekit.errors import PosekitError
 from posekit.reward import pose_error, pose_reward
 from posekit.wrappers import PoseRewardWrapper
@@ -14,6 +14,18 @@ from tests.conftest import NUM_KEYPOINTS
 
 ENVS = sorted(NUM_KEYPOINTS)
 INFO_KEYS = {"env_reward", "pose_reward", "pose_reward_clean", "pose_error", "pose_error_clean"}
+
+
+def keypoints_of(env: PoseRewardWrapper) -> np.ndarray:
+    """The true keypoints of the env's current state (set from its first reset on)."""
+    assert env.keypoints is not None, "not reset yet"
+    return env.keypoints
+
+
+def observed_of(env: PoseRewardWrapper) -> Observed:
+    """What the env's last reset or step observed."""
+    assert env.observed is not None, "not reset yet"
+    return env.observed
 
 
 def play(env, actions, seed):
@@ -28,7 +40,7 @@ def test_replaying_the_reference_scores_one_and_truncates_at_t(env_id, short_ref
     assert ref.length == 20 and not ref.terminated
     env = PoseRewardWrapper(gym.make(env_id), ref)
     _, steps = play(env, ref.actions, ref.seed)
-    assert env.keypoints.shape == (NUM_KEYPOINTS[env_id], 2)
+    assert keypoints_of(env).shape == (NUM_KEYPOINTS[env_id], 2)
     for t, (_, reward, terminated, truncated, info) in enumerate(steps):
         assert set(info) >= INFO_KEYS
         assert reward == 1.0 and info["pose_reward"] == 1.0 and info["pose_reward_clean"] == 1.0
@@ -71,7 +83,7 @@ def test_truncation_off_scores_against_the_last_frame(short_reference):
         _, reward, _, truncated, info = env.step(action)
         assert not truncated
         frame = ref.keypoints[min(t, ref.length - 1)]  # t_ref = min(t, T - 1)
-        assert info["pose_error_clean"] == float(pose_error(env.keypoints, frame))
+        assert info["pose_error_clean"] == float(pose_error(keypoints_of(env), frame))
         assert reward == float(pose_reward(info["pose_error"]))
         assert (reward == 1.0) == (t < ref.length)
 
@@ -109,10 +121,10 @@ def test_hold_across_episodes_uses_each_episodes_own_reset_keypoints(short_refer
     resets = []
     for seed in (11, 12):
         env.reset(seed=seed)
-        resets.append(env.keypoints.copy())
+        resets.append(keypoints_of(env).copy())
         for a in actions:
             _, _, _, truncated, info = env.step(a)
-            np.testing.assert_array_equal(env.observed.keypoints[0], resets[-1])
+            np.testing.assert_array_equal(observed_of(env).keypoints[0], resets[-1])
             assert info["pose_error"] == float(pose_error(resets[-1], ref.keypoints[env.t - 1]))
             if truncated:
                 break
@@ -126,7 +138,7 @@ def test_seed_reproduces_rewards_and_another_seed_differs(short_reference):
 
     def rewards(seed):
         env = PoseRewardWrapper(gym.make("Walker2d-v5"), ref, condition, seed=seed)
-        out = []
+        out: list[float] = []
         for episode_seed in (0, 1):  # two episodes: (seed, 0) and (seed, 1) generators
             _, steps = play(env, actions, episode_seed)
             out.extend(s[1] for s in steps)
@@ -144,7 +156,7 @@ def test_weights_are_used(short_reference):
     env.reset(seed=0)
     for t, a in enumerate(actions):
         _, reward, _, _, info = env.step(a)
-        expected = float(pose_error(env.keypoints, ref.keypoints[t], weights))
+        expected = float(pose_error(keypoints_of(env), ref.keypoints[t], weights))
         assert info["pose_error_clean"] == expected
         assert reward == float(pose_reward(expected, 2.0))
 
@@ -189,8 +201,8 @@ def test_each_steps_numbers_are_the_batch_formulas_bit_for_bit(env_id, weighted,
         for t, action in enumerate(actions):
             _, reward, terminated, truncated, info = env.step(action)
             frame = ref.keypoints[min(t, ref.length - 1)]
-            seen = env.observed
-            assert info["pose_error_clean"] == float(pose_error(env.keypoints, frame, w))
+            seen = observed_of(env)
+            assert info["pose_error_clean"] == float(pose_error(keypoints_of(env), frame, w))
             assert info["pose_error"] == float(
                 pose_error(
                     seen.keypoints[0],

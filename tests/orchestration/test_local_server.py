@@ -45,20 +45,21 @@ def home(tmp_path, monkeypatch) -> Path:
 @pytest.fixture
 def spawn():
     """Start processes that are killed after the test, whatever it did to them."""
-    procs: list[subprocess.Popen] = []
+    procs: list[subprocess.Popen[str]] = []
 
-    def start(command: list[str]) -> subprocess.Popen:
+    def start(command: list[str]) -> subprocess.Popen[str]:
         proc = subprocess.Popen(command, stdout=subprocess.PIPE, text=True, start_new_session=True)
         procs.append(proc)
         if command[:2] == [sys.executable, "-c"]:
-            assert proc.stdout.readline().strip() == "up"
+            assert proc.stdout is not None and proc.stdout.readline().strip() == "up"
         return proc
 
     yield start
     for proc in procs:
         proc.kill()
         proc.wait()
-        proc.stdout.close()
+        if proc.stdout is not None:
+            proc.stdout.close()
 
 
 def fake_server(spawn, port: int, delay: float = 0.0) -> subprocess.Popen:
@@ -69,7 +70,9 @@ def fake_server(spawn, port: int, delay: float = 0.0) -> subprocess.Popen:
 def record(home: Path, pid: int, port: int, started: str | None = None) -> None:
     """Write the state file as ensure_server does (``started`` defaults to the real one)."""
     if started is None:
-        started = process_identity(pid).started
+        identity = process_identity(pid)
+        assert identity is not None, f"no process {pid}"
+        started = identity.started
     url = f"http://127.0.0.1:{port}/api"
     state = {"api_url": url, "port": port, "pid": pid, "started": started}
     (home / "posekit-server.json").write_text(json.dumps(state))
@@ -147,7 +150,8 @@ def test_ps_and_proc_give_the_same_identity_answers(spawn):
     proc = spawn(["sleep", "30"])
     by_ps = server._identity_from_ps(proc.pid)
     assert by_ps is not None and by_ps.cmdline == ("sleep", "30")
-    assert server._identity_from_proc(proc.pid).cmdline == ("sleep", "30")
+    by_proc = server._identity_from_proc(proc.pid)
+    assert by_proc is not None and by_proc.cmdline == ("sleep", "30")
     proc.kill()
     proc.wait()
     assert server._identity_from_ps(proc.pid) is None

@@ -48,7 +48,11 @@ def test_the_prefect_internals_posekit_uses_are_there():
         pytest.fail(_relies_on(what, "flows/study.py: submit() records the DAG's edges"))
     assert callable(collect_task_run_inputs_sync)
 
-    runners: list[type[TaskRunner]] = [TaskRunner, ProcessPoolTaskRunner, ThreadPoolTaskRunner]
+    runners: list[type[TaskRunner]] = [
+        TaskRunner,  # type: ignore[type-abstract]  # only its signature is read
+        ProcessPoolTaskRunner,
+        ThreadPoolTaskRunner,
+    ]
     try:
         from prefect_dask import DaskTaskRunner
 

@@ -285,12 +285,9 @@ def old_server(tmp_path, monkeypatch):
     )
     assert proc.stdout is not None and proc.stdout.readline().strip() == "up"
     api_url = f"http://127.0.0.1:{port}/api"
-    state = {
-        "api_url": api_url,
-        "port": port,
-        "pid": proc.pid,
-        "started": process_identity(proc.pid).started,
-    }
+    identity = process_identity(proc.pid)
+    assert identity is not None
+    state = {"api_url": api_url, "port": port, "pid": proc.pid, "started": identity.started}
     (tmp_path / "posekit-server.json").write_text(json.dumps(state))
     yield proc, api_url
     proc.kill()
