@@ -71,6 +71,19 @@ def _plain(ax: Axes, axis: Literal["both", "x", "y"] = "both") -> None:
     ax.ticklabel_format(axis=axis, style="plain", useOffset=False)
 
 
+def _legend_below(fig: Figure, handles: list[Artist], labels: list[str], ncol: int) -> None:
+    """The figure's legend, centred under its panels."""
+    fig.legend(
+        handles,
+        labels,
+        loc="upper center",
+        bbox_to_anchor=(0.5, 0.0),
+        ncol=ncol,
+        frameon=False,
+        fontsize="small",
+    )
+
+
 def _sweep_stats(table: pd.DataFrame, stats: Statistics | None) -> pd.DataFrame:
     """Table 2 rows (``spearman_mean``, ``spearman_ci_low``...) from sweep rows."""
     if "spearman_mean" in table.columns:
@@ -277,15 +290,7 @@ def trajectory_figure(
         bottom.set_xlabel("step")
     fig.suptitle(title)
     handles, labels = axes[0][0].get_legend_handles_labels()
-    fig.legend(
-        handles,
-        labels,
-        loc="upper center",
-        bbox_to_anchor=(0.5, 0.0),
-        ncol=1,
-        frameon=False,
-        fontsize="small",
-    )
+    _legend_below(fig, handles, labels, ncol=1)
     fig.tight_layout()
     return fig
 
@@ -449,15 +454,7 @@ def experts_figure(
         for h, label in zip(*ax.get_legend_handles_labels()):
             handles.setdefault(label, h)
     if handles:
-        fig.legend(
-            list(handles.values()),
-            list(handles),
-            loc="upper center",
-            bbox_to_anchor=(0.5, 0.0),
-            ncol=2,
-            frameon=False,
-            fontsize="small",
-        )
+        _legend_below(fig, list(handles.values()), list(handles), ncol=2)
     fig.tight_layout()
     return fig
 
