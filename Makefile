@@ -1,7 +1,21 @@
-# Benchmarks (not part of the test run). Each prints what it measured and whether it met its target.
+# `make check` is what CI (.ci/run) runs after its install: the lint, then the tests.
+# Benchmarks (`make bench`) are not part of it; each prints what it measured and whether it met
+# its target.
 PY ?= python
 
-.PHONY: test bench
+.PHONY: check lint format test bench
+check: lint test
+
+lint:
+	$(PY) -m ruff check .
+	$(PY) -m ruff format --check .
+	.ci/mypy
+
+# rewrite what `make lint` would refuse and ruff can fix
+format:
+	$(PY) -m ruff format .
+	$(PY) -m ruff check --fix .
+
 test:
 	$(PY) -m pytest -q
 
