@@ -15,6 +15,8 @@ from collections import Counter
 import pytest
 
 from posekit.flows.server import _free_port
+from posekit.store import ArtifactStore
+from posekit.verify import common_keys, compare_stores
 from tests.orchestration.conftest import (
     STUDY_STAGES,
     TINY,
@@ -25,17 +27,6 @@ from tests.orchestration.conftest import (
 )
 
 pytestmark = pytest.mark.slow
-
-
-def parquet_hashes(store) -> dict[tuple[str, str, str], str]:
-    """(stage, key, file) -> sha256 of every committed Parquet table."""
-    out = {}
-    for manifest in store.glob("*/*/manifest.json"):
-        data = json.loads(manifest.read_text())
-        for name, record in data["files"].items():
-            if name.endswith(".parquet"):
-                out[(data["stage"], data["key"], name)] = record["sha256"]
-    return out
 
 
 def test_two_concurrent_runs_compute_every_node_once(prefect_env, tmp_path):
@@ -90,8 +81,9 @@ def test_the_dask_runner_gives_the_same_artifacts_as_the_default(prefect_env, sm
     assert out.returncode == 0, out.stdout[-3000:] + out.stderr[-3000:]
     assert "task runner: DaskTaskRunner" in out.stdout + out.stderr
     assert set(manifest_ids(default)) == set(manifest_ids(dask))  # same keys
-    hashes = parquet_hashes(default)
-    assert len(hashes) > 40 and parquet_hashes(dask) == hashes  # same tables, byte for byte
+    # the same content: tables (but for a learning curve's wall-clock columns), PPO tensors
+    a, b = ArtifactStore(default), ArtifactStore(dask)
+    assert common_keys(a, b) == len(manifest_ids(default)) and compare_stores(a, b) == []
 
 
 @pytest.fixture(scope="module")

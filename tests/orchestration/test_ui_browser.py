@@ -190,7 +190,7 @@ def test_the_printed_address_shows_the_smoke_run_and_its_report_in_chromium(
     newest_cell = max(cells, key=lambda r: r.expected_start_time).name  # on the first page
     artifact = _get(
         f"{api_url}/artifacts/filter",
-        {"artifacts": {"key": {"any_": ["smoke-report"]}, "flow_run_id": {"any_": [run_id]}}},
+        {"artifacts": {"key": {"any_": ["smoke-report"]}, "flow_run_id": {"any_": [str(run_id)]}}},
     )
     assert len(artifact) == 1
     report = Path(out.stdout.split("report: ")[-1].strip())
