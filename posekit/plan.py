@@ -171,6 +171,16 @@ def build_plan(cfg: StudyConfig) -> list[Node]:
     clips: list[str] = []
     eval_seeds = list(cfg.evaluation.seeds)
 
+    def evaluation(env: str) -> EvaluateParams:
+        """The clean evaluation of an expert or a cell of ``env`` (the same for both)."""
+        return EvaluateParams(
+            env=env,
+            eval_seeds=eval_seeds,
+            alpha=alpha,
+            weights=cfg.weights(env),
+            terminate_on_reference_end=until_end,
+        )
+
     for env in cfg.envs:
         ex = cfg.expert(env)
         if ex.path is not None:
@@ -208,13 +218,7 @@ def build_plan(cfg: StudyConfig) -> list[Node]:
             "evaluate",
             f"{env} | expert",
             f"evaluate {env} | expert",
-            EvaluateParams(
-                env=env,
-                eval_seeds=eval_seeds,
-                alpha=alpha,
-                weights=weights,
-                terminate_on_reference_end=until_end,
-            ),
+            evaluation(env),
             {"expert": expert, "reference": ref},
         )
         sweep = Node(
@@ -265,13 +269,7 @@ def build_plan(cfg: StudyConfig) -> list[Node]:
             "evaluate",
             cell.label,
             f"evaluate {cell.label}",
-            EvaluateParams(
-                env=cell.env,
-                eval_seeds=eval_seeds,
-                alpha=alpha,
-                weights=weights,
-                terminate_on_reference_end=until_end,
-            ),
+            evaluation(cell.env),
             {"train": train, "reference": ref},
         )
         al = Node(
