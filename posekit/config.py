@@ -423,13 +423,24 @@ class Statistics(_Model):
 
     Standard deviations are always the sample std (``ddof=1``). A BCa interval that cannot be
     computed (too few or identical values) falls back to the percentile interval, and the
-    report counts how many did.
+    report counts how many did. The differences also get a permutation test
+    (``scipy.stats.permutation_test``) and a power analysis: the seeds per condition a
+    two-sided t-test at ``alpha`` needs to reach ``power`` (``scipy.stats.nct``).
     """
 
     method: Literal["percentile", "BCa"] = Field("percentile", description="bootstrap interval")
     level: float = Field(0.95, gt=0, lt=1, description="confidence level")
     resamples: int = Field(9999, ge=100, description="bootstrap resamples")
     seed: int = Field(0, ge=0, description="seed of each interval's resampling generator")
+    permutations: int = Field(
+        9999,
+        ge=99,
+        description="permutation test: exact when this covers every distinct permutation, "
+        "else this many random ones (each test's generator seeded with `seed`)",
+    )
+    alpha: float = Field(0.05, gt=0, lt=1, description="power analysis: two-sided t-test level")
+    power: float = Field(0.8, gt=0, lt=1, description="power analysis: the power to reach")
+    max_seeds: int = Field(10_000, ge=2, description="power analysis: most seeds searched")
 
 
 class ReportConfig(_Model):
