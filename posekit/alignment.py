@@ -19,7 +19,9 @@ import pandas as pd
 from scipy import stats
 
 from posekit.corruption import Corruption, Dropout
+from posekit.framerate import sample_and_hold, step_seconds
 from posekit.keypoints import keypoint_spec
+from posekit.phase import PhaseWindow, phase_errors
 from posekit.reference import Reference
 from posekit.reward import DEFAULT_ALPHA, pose_error, pose_reward
 from posekit.rollout import Rollout
@@ -38,20 +40,37 @@ def matched_rewards(
     seed: int,
     alpha: float = DEFAULT_ALPHA,
     weights: Any = None,
+    phase: PhaseWindow | None = None,
+    camera_hz: float | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Clean and corrupted pose rewards of every recorded state, each ``(N,)``."""
+    """Clean and corrupted pose rewards of every recorded state, each ``(N,)``.
+
+    With ``phase`` both rewards are phase-aligned (each stream matched on its own keypoints);
+    with ``camera_hz`` the corrupted one sees the camera's held frames (:mod:`posekit.framerate`),
+    the clean one the true state at every step, as in the training wrapper.
+    """
     spec = keypoint_spec(rollout.env_id)
     corruption.check(spec)
     w = check_weights(weights, spec.num_keypoints)
     targets = rollout.targets(reference)
     clean = pose_reward(pose_error(rollout.keypoints, targets, w), alpha)
     corrupted = np.empty_like(clean)
+    dt = step_seconds(rollout.env_id) if camera_hz is not None else 0.0
+    unit = None if np.all(w == 1.0) else w  # as the wrapper passes them
     for i, steps in enumerate(rollout.episodes()):
         episode = corruption.start(spec, episode_rng(seed, i), rollout.initial[i])
-        seen = episode.corrupt(rollout.keypoints[steps])
-        corrupted[steps] = pose_reward(
-            pose_error(seen.keypoints, targets[steps], w, seen.confidence), alpha
-        )
+        keypoints = rollout.keypoints[steps]
+        seen, _ = sample_and_hold(episode, keypoints, dt, camera_hz)
+        if phase is None:
+            error = pose_error(seen.keypoints, targets[steps], w, seen.confidence)
+        else:
+            clean[steps] = pose_reward(
+                phase_errors(keypoints, reference.keypoints, phase, unit)[0], alpha
+            )
+            error = phase_errors(seen.keypoints, reference.keypoints, phase, unit, seen.confidence)[
+                0
+            ]
+        corrupted[steps] = pose_reward(error, alpha)
     return clean, corrupted
 
 
@@ -81,9 +100,13 @@ def alignment(
     seed: int,
     alpha: float = DEFAULT_ALPHA,
     weights: Any = None,
+    phase: PhaseWindow | None = None,
+    camera_hz: float | None = None,
 ) -> dict[str, float]:
     """:func:`alignment_metrics` of :func:`matched_rewards`."""
-    return alignment_metrics(*matched_rewards(rollout, reference, corruption, seed, alpha, weights))
+    return alignment_metrics(
+        *matched_rewards(rollout, reference, corruption, seed, alpha, weights, phase, camera_hz)
+    )
 
 
 def dropout_sweep(
@@ -94,25 +117,34 @@ def dropout_sweep(
     seeds: Sequence[int] = (0, 1, 2, 3, 4),
     alpha: float = DEFAULT_ALPHA,
     weights: Any = None,
+    camera_rates: Sequence[float] = (),
 ) -> pd.DataFrame:
-    """Alignment of dropout at every rule x rate x corruption seed on fixed rollouts.
+    """Alignment of dropout at every rule x rate x corruption seed on fixed rollouts, at the
+    simulator's own rate and then at each of ``camera_rates`` (Hz; dropout per camera frame).
 
-    :return: one row per (rule, p, seed): env, rule, p, seed, spearman, pearson, kendall,
-        mean_clean, mean_corrupted, n_steps
+    :return: one row per (camera rate, rule, p, seed): env, rule, p, seed, spearman, pearson,
+        kendall, mean_clean, mean_corrupted, n_steps, camera_hz (the simulator's rate
+        ``1 / dt`` for its own rows) and simulator (whether the row is at the simulator's rate)
     """
     rows = []
-    for rule in rules:
-        for p in rates:
-            corruption = Dropout(float(p), rule)
-            for seed in seeds:
-                metrics = alignment(rollout, reference, corruption, int(seed), alpha, weights)
-                rows.append(
-                    {
-                        "env": rollout.env_id,
-                        "rule": rule,
-                        "p": float(p),
-                        "seed": int(seed),
-                        **metrics,
-                    }
-                )
+    sim_hz = 1.0 / step_seconds(rollout.env_id)
+    for camera in [None, *camera_rates]:
+        for rule in rules:
+            for p in rates:
+                corruption = Dropout(float(p), rule)
+                for seed in seeds:
+                    metrics = alignment(
+                        rollout, reference, corruption, int(seed), alpha, weights, None, camera
+                    )
+                    rows.append(
+                        {
+                            "env": rollout.env_id,
+                            "rule": rule,
+                            "p": float(p),
+                            "seed": int(seed),
+                            **metrics,
+                            "camera_hz": sim_hz if camera is None else float(camera),
+                            "simulator": camera is None,
+                        }
+                    )
     return pd.DataFrame(rows)

@@ -25,7 +25,7 @@ from typing import Any, Literal, Union, get_args, get_origin
 import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
-from posekit.corruption import parse
+from posekit.condition import parse_condition
 from posekit.errors import ConfigError, PosekitError
 from posekit.keypoints import keypoint_spec, known_envs
 
@@ -37,6 +37,9 @@ __all__ = [
     "PPOConfig",
     "CellGroup",
     "Cell",
+    "PhaseConfig",
+    "HybridConfig",
+    "CellReward",
     "ReportConfig",
     "MitigationTable",
     "TrajectoryFigure",
@@ -159,6 +162,37 @@ class RewardConfig(_Model):
     terminate_on_reference_end: bool = True
 
 
+class PhaseConfig(_Model):
+    """The phase-aligned reference index (:mod:`posekit.phase`): step ``t`` is scored against
+    the best-matching frame in ``[j, j + window]`` after the last matched frame ``j``."""
+
+    window: int = Field(ge=0, description="frames the index may advance per step")
+    max_lag: int | None = Field(
+        None, ge=0, description="also keep the index within this many frames of the clock"
+    )
+
+
+class HybridConfig(_Model):
+    """``reward = w_pose * pose_reward + w_task * env_reward / scale``."""
+
+    w_pose: float = Field(1.0, ge=0, description="weight of the (corrupted) pose reward")
+    w_task: float = Field(ge=0, description="weight of the env's own reward")
+    scale: float = Field(1.0, gt=0, description="the env reward is divided by this")
+
+
+class CellReward(_Model):
+    """A cell group's reward options beyond the reference setting (all off by default)."""
+
+    phase: PhaseConfig | None = Field(None, description="phase-aligned index (null: fixed)")
+    camera_hz: float | None = Field(
+        None,
+        gt=0,
+        description="the reward's keypoints are refreshed at this camera rate and held in "
+        "between; corruption applies per camera frame (null: every simulator step)",
+    )
+    hybrid: HybridConfig | None = Field(None, description="add the env reward (null: pose only)")
+
+
 class CellGroup(_Model):
     """Cells that share a PPO budget: envs x conditions x seeds."""
 
@@ -168,6 +202,14 @@ class CellGroup(_Model):
     conditions: list[str] = Field(min_length=1, description="conditions in their text form")
     seeds: list[int] | None = Field(None, description="default: the study's seeds")
     ppo: PPOConfig | None = Field(None, description="default: the study's ppo settings")
+    reward: CellReward = Field(
+        default_factory=CellReward, description="phase index, camera rate, hybrid reward"
+    )
+    observe: Literal["plain", "keypoints"] = Field(
+        "plain",
+        description="what the policy observes: the env's observation (plain), or that with "
+        "the root-relative keypoints and their visibility appended (keypoints)",
+    )
 
     @field_validator("conditions")
     @classmethod
@@ -175,13 +217,23 @@ class CellGroup(_Model):
         texts = []
         for i, text in enumerate(value):
             try:
-                texts.append(parse(text).text())
+                texts.append(parse_condition(text).text())
             except PosekitError as exc:
                 raise ValueError(f"condition {i + 1} ({text!r}): {exc}") from None
         duplicates = sorted({t for t in texts if texts.count(t) > 1})
         if duplicates:
             raise ValueError(f"duplicate conditions {duplicates}")
         return texts
+
+    @model_validator(mode="after")
+    def _observed(self) -> CellGroup:
+        if self.observe == "plain":
+            needs = [t for t in self.conditions if parse_condition(t).observes]
+            if needs:
+                raise ValueError(
+                    f"conditions {needs} corrupt the observation, which needs observe: keypoints"
+                )
+        return self
 
 
 class EvaluationConfig(_Model):
@@ -196,6 +248,20 @@ class SweepConfig(_Model):
     rules: list[str] = Field(default_factory=lambda: ["zero", "masked", "hold"], min_length=1)
     rates: list[float] = Field(default_factory=lambda: [0.1, 0.2, 0.3, 0.5, 0.7], min_length=1)
     seeds: list[int] = Field(default_factory=lambda: [0, 1, 2, 3, 4], min_length=1)
+    camera_rates: list[float] = Field(
+        default_factory=list,
+        description="camera rates in Hz to sweep besides the simulator's own (e.g. 60, 30, 15)",
+    )
+
+    @field_validator("camera_rates")
+    @classmethod
+    def _camera_rates(cls, value: list[float]) -> list[float]:
+        for hz in value:
+            if not (hz > 0 and math.isfinite(hz)):
+                raise ValueError(f"camera rate {hz!r} must be a finite number > 0")
+        if len(set(value)) != len(value):
+            raise ValueError(f"duplicate camera rates in {value}")
+        return value
 
     @field_validator("rules")
     @classmethod
@@ -243,11 +309,13 @@ def _condition_or_family(text: str) -> str:
     """A condition in its text form, or a family name (``bias-arms``: every level of it)."""
     from posekit.corruption.text import known_names
 
-    parts = [p.strip() for p in text.split("+")]
+    head, sep, rest = text.partition(":")
+    prefix, body = (f"{head.strip()}: ", rest) if sep else ("", text)
+    parts = [p.strip() for p in body.split("+")]
     if all(p == "clean" or p in known_names() for p in parts):
-        return " + ".join(parts)
+        return prefix + " + ".join(parts)
     try:
-        return parse(text).text()
+        return parse_condition(text).text()
     except PosekitError as exc:
         raise ValueError(f"{text!r} is neither a condition nor a family: {exc}") from None
 
@@ -294,7 +362,7 @@ class MitigationTable(_Model):
         texts = []
         for text in value:
             try:
-                texts.append(parse(text).text())
+                texts.append(parse_condition(text).text())
             except PosekitError as exc:
                 raise ValueError(f"condition {text!r}: {exc}") from None
         return texts
@@ -495,6 +563,8 @@ class Cell:
     seed: int
     budget: int
     ppo: PPOConfig
+    reward: CellReward = CellReward()
+    observe: str = "plain"
 
     @property
     def label(self) -> str:
@@ -567,7 +637,7 @@ class StudyConfig(_Model):
             for env in group.envs or self.envs:
                 for text in group.conditions:
                     try:
-                        parse(text).check(keypoint_spec(env))
+                        parse_condition(text).corruption.check(keypoint_spec(env))
                     except PosekitError as exc:
                         message = f"groups.{i}.conditions {text!r} on {env}: {exc}"
                         raise ValueError(message) from None
@@ -614,6 +684,8 @@ class StudyConfig(_Model):
                                 seed,
                                 group.budget,
                                 group.ppo or self.ppo,
+                                group.reward,
+                                group.observe,
                             )
                         )
         return out

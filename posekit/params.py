@@ -23,7 +23,7 @@ from typing import Literal
 
 from pydantic import BaseModel, ConfigDict, Field
 
-from posekit.config import PPOConfig, ReportConfig
+from posekit.config import HybridConfig, PhaseConfig, PPOConfig, ReportConfig
 
 __all__ = [
     "StageParams",
@@ -86,7 +86,33 @@ class ReferenceParams(StageParams):
     length: int = Field(gt=0)
 
 
-class TrainParams(_Scored):
+def _is_none(value: object) -> bool:
+    return value is None
+
+
+def _is_plain(value: object) -> bool:
+    return value == "plain"
+
+
+def _is_empty(value: object) -> bool:
+    return value == []
+
+
+# Options beyond the reference setting are left out of the hashed parameters while they are
+# off (``exclude_if``), so a study that does not use them keeps its keys.
+_PHASE = Field(None, exclude_if=_is_none, description="phase-aligned index (None: fixed)")
+_CAMERA = Field(None, gt=0, exclude_if=_is_none, description="camera rate in Hz (None: every step)")
+_OBSERVE = Field("plain", exclude_if=_is_plain, description="plain, or keypoints appended")
+
+
+class _Indexed(_Scored):
+    """A pose reward that may be phase-aligned and sampled at a camera rate."""
+
+    phase: PhaseConfig | None = _PHASE
+    camera_hz: float | None = _CAMERA
+
+
+class TrainParams(_Indexed):
     """One PPO cell on the (corrupted) pose reward."""
 
     env: str
@@ -95,15 +121,18 @@ class TrainParams(_Scored):
     budget: int = Field(gt=0)
     ppo: PPOConfig
     terminate_on_reference_end: bool = True
+    hybrid: HybridConfig | None = Field(None, exclude_if=_is_none)
+    observe: Literal["plain", "keypoints"] = _OBSERVE
 
 
 class EvaluateParams(_Scored):
     env: str
     eval_seeds: list[int] = Field(min_length=1)
     terminate_on_reference_end: bool = True
+    observe: Literal["plain", "keypoints"] = _OBSERVE
 
 
-class AlignParams(_Scored):
+class AlignParams(_Indexed):
     env: str
     condition: str
     seed: int
@@ -114,6 +143,8 @@ class SweepParams(_Scored):
     rules: list[str] = Field(min_length=1)
     rates: list[float] = Field(min_length=1)
     seeds: list[int] = Field(min_length=1)
+    #: camera rates swept besides the simulator's own
+    camera_rates: list[float] = Field(default_factory=list, exclude_if=_is_empty)
 
 
 class RenderParams(StageParams):

@@ -84,7 +84,9 @@ class PhaseTracker:
     def reset(self) -> None:
         self.j, self.t = 0, 0
 
-    def step(self, keypoints: np.ndarray, confidence: np.ndarray | None = None) -> tuple[int, float]:
+    def step(
+        self, keypoints: np.ndarray, confidence: np.ndarray | None = None
+    ) -> tuple[int, float]:
         """Match one step's keypoints ``(K, 2)``; return the frame matched and its error."""
         lo, hi = self.window.bounds(self.j, self.t, self.last)
         errors = pose_error(

@@ -171,7 +171,7 @@ def build_plan(cfg: StudyConfig) -> list[Node]:
     clips: list[str] = []
     eval_seeds = list(cfg.evaluation.seeds)
 
-    def evaluation(env: str) -> EvaluateParams:
+    def evaluation(env: str, observe: str = "plain") -> EvaluateParams:
         """The clean evaluation of an expert or a cell of ``env`` (the same for both)."""
         return EvaluateParams(
             env=env,
@@ -179,6 +179,7 @@ def build_plan(cfg: StudyConfig) -> list[Node]:
             alpha=alpha,
             weights=cfg.weights(env),
             terminate_on_reference_end=until_end,
+            observe=observe,
         )
 
     for env in cfg.envs:
@@ -230,6 +231,7 @@ def build_plan(cfg: StudyConfig) -> list[Node]:
                 rules=list(cfg.sweep.rules),
                 rates=[float(p) for p in cfg.sweep.rates],
                 seeds=list(cfg.sweep.seeds),
+                camera_rates=[float(hz) for hz in cfg.sweep.camera_rates],
                 alpha=alpha,
                 weights=weights,
             ),
@@ -261,6 +263,10 @@ def build_plan(cfg: StudyConfig) -> list[Node]:
                 weights=weights,
                 alpha=alpha,
                 terminate_on_reference_end=until_end,
+                phase=cell.reward.phase,
+                camera_hz=cell.reward.camera_hz,
+                hybrid=cell.reward.hybrid,
+                observe=cell.observe,
             ),
             {"reference": ref},
             run_opts.model_copy(update={"label": cell.label}),
@@ -269,7 +275,7 @@ def build_plan(cfg: StudyConfig) -> list[Node]:
             "evaluate",
             cell.label,
             f"evaluate {cell.label}",
-            evaluation(cell.env),
+            evaluation(cell.env, cell.observe),
             {"train": train, "reference": ref},
         )
         al = Node(
@@ -282,6 +288,8 @@ def build_plan(cfg: StudyConfig) -> list[Node]:
                 seed=cell.seed,
                 alpha=alpha,
                 weights=weights,
+                phase=cell.reward.phase,
+                camera_hz=cell.reward.camera_hz,
             ),
             {"evaluation": ev, "reference": ref},
         )

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass
+from typing import Literal
 
 import gymnasium as gym
 import numpy as np
@@ -123,12 +124,20 @@ def rollout(
     reference: Reference,
     seeds: Sequence[int],
     terminate_on_reference_end: bool = True,
+    observe: Literal["plain", "keypoints"] = "plain",
 ) -> Rollout:
-    """Play one deterministic episode per seed and record every scored state."""
+    """Play one deterministic episode per seed and record every scored state.
+
+    :param observe: what the policy was trained to observe (``keypoints``: with the clean
+        keypoints appended, see :class:`posekit.wrappers.PoseRewardWrapper`)
+    """
     if not seeds:
         raise PosekitError("a rollout needs at least one evaluation seed")
     env = PoseRewardWrapper(
-        make_env(), reference, terminate_on_reference_end=terminate_on_reference_end
+        make_env(),
+        reference,
+        terminate_on_reference_end=terminate_on_reference_end,
+        observe=observe,
     )
     data = mujoco_env(env).data
     kp, init, ep, st, rew, qpos, qvel, ended = [], [], [], [], [], [], [], []

@@ -25,8 +25,10 @@ import gymnasium as gym
 import numpy as np
 import pandas as pd
 
-from posekit import corruption, evaluation, policy, reference, rollout, wrappers
+from posekit import evaluation, policy, reference, rollout, wrappers
 from posekit.codeversion import SCHEME, code_version
+from posekit.condition import parse_condition
+from posekit.config import PhaseConfig
 from posekit.errors import PosekitError
 from posekit.params import (
     AlignParams,
@@ -40,6 +42,7 @@ from posekit.params import (
     SweepParams,
     TrainParams,
 )
+from posekit.phase import PhaseWindow
 from posekit.store import CURRENT, ArtifactStore, ArtifactWriter, PlannedId
 
 __all__ = [
@@ -277,6 +280,10 @@ def run_reference(
     }
 
 
+def _phase(config: PhaseConfig | None) -> PhaseWindow | None:
+    return None if config is None else PhaseWindow(config.window, config.max_lag)
+
+
 def run_train(
     params: TrainParams,
     inputs: Inputs,
@@ -288,17 +295,23 @@ def run_train(
     from posekit import training
 
     ref = load_reference(store, inputs["reference"])
-    condition = corruption.parse(params.condition)
+    condition = parse_condition(params.condition)
+    hybrid = params.hybrid
 
     def make_env() -> gym.Env:
         return wrappers.PoseRewardWrapper(
             _make_env(params.env),
             ref,
-            condition,
+            condition.corruption,
             alpha=params.alpha,
             weights=params.weights,
             seed=params.seed,
             terminate_on_reference_end=params.terminate_on_reference_end,
+            phase=_phase(params.phase),
+            camera_hz=params.camera_hz,
+            hybrid=None if hybrid is None else wrappers.Hybrid(*hybrid.model_dump().values()),
+            observe=params.observe,
+            channel=condition.channel,
         )
 
     result = training.train_ppo(
@@ -335,7 +348,12 @@ def run_evaluate(
     pol = load_policy(store, stage, inputs[stage])
     env_id = params.env
     played = rollout.rollout(
-        lambda: _make_env(env_id), pol, ref, params.eval_seeds, params.terminate_on_reference_end
+        lambda: _make_env(env_id),
+        pol,
+        ref,
+        params.eval_seeds,
+        params.terminate_on_reference_end,
+        params.observe,
     )
     metrics = evaluation.episode_metrics(played, ref, params.alpha, params.weights)
     out.write_table("episodes", metrics)
@@ -366,8 +384,17 @@ def run_align(
 
     ref = load_reference(store, inputs["reference"])
     played = load_rollout(store, inputs["evaluation"])
-    condition = corruption.parse(params.condition)
-    metrics = alignment.alignment(played, ref, condition, params.seed, params.alpha, params.weights)
+    condition = parse_condition(params.condition).reward
+    metrics = alignment.alignment(
+        played,
+        ref,
+        condition,
+        params.seed,
+        params.alpha,
+        params.weights,
+        _phase(params.phase),
+        params.camera_hz,
+    )
     out.write_table("alignment", pd.DataFrame([metrics]))
     return metrics
 
@@ -385,7 +412,14 @@ def run_sweep(
     ref = load_reference(store, inputs["reference"])
     played = load_rollout(store, inputs["evaluation"])
     table = alignment.dropout_sweep(
-        played, ref, params.rules, params.rates, params.seeds, params.alpha, params.weights
+        played,
+        ref,
+        params.rules,
+        params.rates,
+        params.seeds,
+        params.alpha,
+        params.weights,
+        params.camera_rates,
     )
     out.write_table("sweep", table)
     return {"rows": len(table)}

@@ -1,7 +1,18 @@
 """The pose-reward wrapper (SPEC section 4): the env's reward becomes ``exp(-alpha E_t)``.
 
-The policy's observation is never touched: only the keypoints that feed the reward pass
-through the corruption. ``info`` carries the env's own reward, the clean and the corrupted
+In the reference setting the policy's observation is never touched: only the keypoints that
+feed the reward pass through the corruption. Beyond it (each option off by default):
+
+- ``phase``: the reference index follows the policy within a window (:mod:`posekit.phase`);
+- ``camera_hz``: the keypoints are captured at a camera rate and held in between, and the
+  corruption applies once per camera frame (:mod:`posekit.framerate`);
+- ``hybrid``: ``w_pose * pose_reward + w_task * env_reward / scale``;
+- ``observe="keypoints"``: the observation gets the root-relative keypoints ``(K * 2)`` and
+  their visibility ``(K)`` appended; ``channel`` says whether the corruption reaches the
+  reward, the observation or both (one stream of corrupted keypoints for both). A keypoint
+  the corruption masked out is observed as (0, 0) with visibility 0; the reset observation
+  carries the reset state's clean keypoints.
+ ``info`` carries the env's own reward, the clean and the corrupted
 pose reward (so training logs all three); keypoint arrays stay out of ``info`` (SB3 copies it
 at every step) and are read from the wrapper instead (:attr:`PoseRewardWrapper.keypoints`).
 
@@ -20,18 +31,41 @@ Example:
 
 from __future__ import annotations
 
-from typing import Any, SupportsFloat
+from typing import Any, Literal, NamedTuple, SupportsFloat
 
 import gymnasium as gym
 import numpy as np
 
 from posekit.corruption import Clean, Corruption, Observed
 from posekit.errors import PosekitError
+from posekit.framerate import camera_frame
 from posekit.keypoints import KeypointExtractor, mujoco_env
+from posekit.phase import PhaseTracker, PhaseWindow
 from posekit.reference import Reference
 from posekit.reward import DEFAULT_ALPHA, squared_distances, step_error
 
-__all__ = ["PoseRewardWrapper", "episode_rng"]
+__all__ = ["PoseRewardWrapper", "Hybrid", "episode_rng", "observed_features"]
+
+
+class Hybrid(NamedTuple):
+    """``reward = w_pose * pose_reward + w_task * env_reward / scale``."""
+
+    w_pose: float
+    w_task: float
+    scale: float
+
+    def __call__(self, pose: float, env_reward: float) -> float:
+        return self.w_pose * pose + self.w_task * env_reward / self.scale
+
+
+def observed_features(observed: Observed) -> np.ndarray:
+    """The keypoints a policy observes, ``(K * 2 + K,)``: coordinates (zero where the
+    visibility is zero) and the visibility (ones when the corruption gives none)."""
+    keypoints, confidence = observed.keypoints[0], observed.confidence
+    if confidence is None:
+        return np.concatenate([keypoints.ravel(), np.ones(keypoints.shape[0])])
+    c = confidence[0]
+    return np.concatenate([np.where(c[:, None] > 0, keypoints, 0.0).ravel(), c])
 
 
 def episode_rng(seed: int, episode: int) -> np.random.Generator:
@@ -67,6 +101,11 @@ class PoseRewardWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
     :param weights: per-keypoint weights ``w_k`` (ones by default)
     :param seed: the cell seed; episode ``i``'s corruption draws come from ``(seed, i)``
     :param terminate_on_reference_end: truncate the episode once ``T`` steps have been taken
+    :param phase: a phase window for the reference index (``None``: fixed index)
+    :param camera_hz: the camera rate the keypoints are captured at (``None``: every step)
+    :param hybrid: add the env's reward (``None``: the pose reward alone)
+    :param observe: ``plain``, or ``keypoints`` appended to the observation
+    :param channel: what ``corruption`` reaches: ``reward``, ``observation`` or ``both``
     """
 
     def __init__(
@@ -78,6 +117,11 @@ class PoseRewardWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         weights: Any = None,
         seed: int = 0,
         terminate_on_reference_end: bool = True,
+        phase: PhaseWindow | None = None,
+        camera_hz: float | None = None,
+        hybrid: Hybrid | None = None,
+        observe: Literal["plain", "keypoints"] = "plain",
+        channel: Literal["reward", "observation", "both"] = "reward",
     ) -> None:
         gym.utils.RecordConstructorArgs.__init__(
             self,
@@ -86,6 +130,11 @@ class PoseRewardWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
             weights=weights,
             seed=seed,
             terminate_on_reference_end=terminate_on_reference_end,
+            phase=phase,
+            camera_hz=camera_hz,
+            hybrid=hybrid,
+            observe=observe,
+            channel=channel,
         )
         gym.Wrapper.__init__(self, env)
         self.extract = KeypointExtractor(env)
@@ -112,6 +161,40 @@ class PoseRewardWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         self._targets = reference.keypoints
         self._last = reference.length - 1
         self._w = None if np.all(self.weights == 1.0) else self.weights
+        if channel != "reward" and observe != "keypoints":
+            raise PosekitError(f"channel {channel!r} needs observe='keypoints'")
+        if camera_hz is not None and not camera_hz > 0:
+            raise PosekitError(f"camera_hz must be > 0, got {camera_hz}")
+        self.phase, self.camera_hz, self.hybrid = phase, camera_hz, hybrid
+        self.observe, self.channel = observe, channel
+        #: the reference setting takes the fast path of :meth:`step`
+        self._plain = (phase, camera_hz, hybrid, observe, channel) == (
+            None,
+            None,
+            None,
+            "plain",
+            "reward",
+        )
+        self._dt = float(self._base.dt)
+        self._trackers = (
+            None
+            if phase is None
+            else (
+                PhaseTracker(self._targets, phase, self._w),
+                PhaseTracker(self._targets, phase, self._w),
+            )
+        )
+        self._frame = -1
+        #: the keypoints the camera captured last (held between camera frames)
+        self._captured: np.ndarray | None = None
+        if observe == "keypoints":
+            space = env.observation_space
+            if not isinstance(space, gym.spaces.Box) or len(space.shape) != 1:
+                raise PosekitError("observe='keypoints' needs a flat Box observation")
+            k = self.extract.spec.num_keypoints
+            self.observation_space = gym.spaces.Box(
+                -np.inf, np.inf, (space.shape[0] + 3 * k,), np.float64
+            )
 
     def reset(
         self, *, seed: int | None = None, options: dict[str, Any] | None = None
@@ -124,7 +207,16 @@ class PoseRewardWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         self._corrupt = self.corruption.start(
             self.extract.spec, episode_rng(self.seed, self.episode), self.keypoints
         )
+        self._frame, self._captured, self.observed = -1, None, None
+        if self._trackers is not None:
+            for tracker in self._trackers:
+                tracker.reset()
+        if self.observe == "keypoints":
+            obs = self._observation(obs, Observed(self.keypoints[None], None))
         return obs, info
+
+    def _observation(self, obs: Any, observed: Observed) -> np.ndarray:
+        return np.concatenate([np.asarray(obs, dtype=np.float64), observed_features(observed)])
 
     def get_state(self) -> dict[str, Any]:
         """The wrapper's own state, copied: episode index, step index, the last keypoints and
@@ -145,6 +237,9 @@ class PoseRewardWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
                 None if observed.confidence is None else np.array(observed.confidence),
             ),
             "corruption": self._corrupt.get_state() if self.episode >= 0 else None,
+            "frame": self._frame,
+            "captured": None if self._captured is None else self._captured.copy(),
+            "phase": None if self._trackers is None else [(k.j, k.t) for k in self._trackers],
         }
 
     def set_state(self, state: dict[str, Any]) -> None:
@@ -163,8 +258,16 @@ class PoseRewardWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
                 self.extract.spec, episode_rng(self.seed, self.episode), initial
             )
             self._corrupt.set_state(state["corruption"])
+        self._frame = int(state.get("frame", -1))
+        captured = state.get("captured")
+        self._captured = None if captured is None else np.array(captured, dtype=float)
+        if self._trackers is not None:
+            for tracker, (j, t) in zip(self._trackers, state["phase"]):
+                tracker.j, tracker.t = int(j), int(t)
 
     def step(self, action: Any) -> tuple[Any, SupportsFloat, bool, bool, dict[str, Any]]:
+        if not self._plain:
+            return self._step_beyond(action)
         # The hot path of training. It gives exactly the numbers of ``pose_error`` and
         # ``pose_reward`` (see reward.step_error), with as few numpy calls as it can.
         obs, env_reward, terminated, truncated, info = self.env.step(action)
@@ -200,4 +303,41 @@ class PoseRewardWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         )
         info["pose_error"] = error
         info["pose_error_clean"] = clean_error
+        return obs, reward, terminated, truncated, info
+
+    def _step_beyond(self, action: Any) -> tuple[Any, SupportsFloat, bool, bool, dict[str, Any]]:
+        """:meth:`step` with a phase index, a camera rate, a hybrid reward or observed
+        keypoints (the reference setting's numbers come from the fast path instead)."""
+        obs, env_reward, terminated, truncated, info = self.env.step(action)
+        t = self.t
+        keypoints = self.extract.from_xpos(self._xpos)
+        self.keypoints = keypoints
+        frame = camera_frame(t, self._dt, self.camera_hz)
+        if frame != self._frame or self._captured is None:  # the camera captures this step
+            self._frame, self._captured = frame, keypoints
+            self.observed = self._corrupt(Observed(keypoints[None], None))
+        captured, observed = self._captured, self.observed
+        assert observed is not None
+        held = Observed(captured[None], None)
+        seen = observed if self.channel != "observation" else held
+        confidence = None if seen.confidence is None else seen.confidence[0]
+        if self._trackers is None:
+            target = self._targets[min(t, self._last)]
+            clean_error = step_error(squared_distances(keypoints, target), self._w)
+            error = step_error(squared_distances(seen.keypoints[0], target), self._w, confidence)
+        else:
+            _, clean_error = self._trackers[0].step(keypoints)
+            _, error = self._trackers[1].step(seen.keypoints[0], confidence)
+        self.t = t = t + 1
+        if t > self._last and self.terminate_on_reference_end:
+            truncated = True
+        pose = float(np.exp(-self.alpha * error))
+        reward = pose if self.hybrid is None else self.hybrid(pose, float(env_reward))
+        info["env_reward"] = float(env_reward)
+        info["pose_reward"] = pose
+        info["pose_reward_clean"] = float(np.exp(-self.alpha * clean_error))
+        info["pose_error"] = error
+        info["pose_error_clean"] = clean_error
+        if self.observe == "keypoints":
+            obs = self._observation(obs, observed if self.channel != "reward" else held)
         return obs, reward, terminated, truncated, info
