@@ -17,7 +17,7 @@ Example:
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Literal, cast
+from typing import Literal
 
 from posekit.corruption import Clean, Corruption, parse
 from posekit.errors import PosekitError
@@ -62,9 +62,9 @@ def parse_condition(text: str) -> Condition:
     head, sep, rest = text.partition(":")
     if not sep:
         return Condition(parse(text))
-    channel = head.strip()
-    if channel not in CHANNELS:
-        raise PosekitError(
-            f"unknown channel {channel!r} in {text!r}; channels are {', '.join(CHANNELS)}"
-        )
-    return Condition(parse(rest.strip()), cast(Channel, channel))
+    for channel in CHANNELS:
+        if head.strip() == channel:
+            return Condition(parse(rest.strip()), channel)
+    raise PosekitError(
+        f"unknown channel {head.strip()!r} in {text!r}; channels are {', '.join(CHANNELS)}"
+    )

@@ -564,7 +564,7 @@ class Cell:
     budget: int
     ppo: PPOConfig
     reward: CellReward = CellReward()
-    observe: str = "plain"
+    observe: Literal["plain", "keypoints"] = "plain"
 
     @property
     def label(self) -> str:

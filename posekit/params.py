@@ -19,7 +19,7 @@ Example:
 
 from __future__ import annotations
 
-from typing import Literal
+from typing import Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field
 
@@ -100,16 +100,18 @@ def _is_empty(value: object) -> bool:
 
 # Options beyond the reference setting are left out of the hashed parameters while they are
 # off (``exclude_if``), so a study that does not use them keeps its keys.
-_PHASE = Field(None, exclude_if=_is_none, description="phase-aligned index (None: fixed)")
-_CAMERA = Field(None, gt=0, exclude_if=_is_none, description="camera rate in Hz (None: every step)")
-_OBSERVE = Field("plain", exclude_if=_is_plain, description="plain, or keypoints appended")
+Observe = Literal["plain", "keypoints"]
+
+
+def _observe() -> Any:
+    return Field("plain", exclude_if=_is_plain, description="plain, or keypoints appended")
 
 
 class _Indexed(_Scored):
     """A pose reward that may be phase-aligned and sampled at a camera rate."""
 
-    phase: PhaseConfig | None = _PHASE
-    camera_hz: float | None = _CAMERA
+    phase: PhaseConfig | None = Field(None, exclude_if=_is_none, description="None: fixed")
+    camera_hz: float | None = Field(None, gt=0, exclude_if=_is_none, description="None: every step")
 
 
 class TrainParams(_Indexed):
@@ -122,14 +124,14 @@ class TrainParams(_Indexed):
     ppo: PPOConfig
     terminate_on_reference_end: bool = True
     hybrid: HybridConfig | None = Field(None, exclude_if=_is_none)
-    observe: Literal["plain", "keypoints"] = _OBSERVE
+    observe: Observe = _observe()
 
 
 class EvaluateParams(_Scored):
     env: str
     eval_seeds: list[int] = Field(min_length=1)
     terminate_on_reference_end: bool = True
-    observe: Literal["plain", "keypoints"] = _OBSERVE
+    observe: Observe = _observe()
 
 
 class AlignParams(_Indexed):

@@ -32,6 +32,7 @@ from posekit.params import (
     CellEntry,
     EvaluateParams,
     ExpertEntry,
+    Observe,
     ExpertParams,
     ReferenceParams,
     RenderParams,
@@ -171,7 +172,7 @@ def build_plan(cfg: StudyConfig) -> list[Node]:
     clips: list[str] = []
     eval_seeds = list(cfg.evaluation.seeds)
 
-    def evaluation(env: str, observe: str = "plain") -> EvaluateParams:
+    def evaluation(env: str, observe: Observe = "plain") -> EvaluateParams:
         """The clean evaluation of an expert or a cell of ``env`` (the same for both)."""
         return EvaluateParams(
             env=env,

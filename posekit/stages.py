@@ -497,7 +497,13 @@ STAGES: dict[str, Stage] = {
         Stage("expert", run_expert, ExpertParams, (), SIMULATION),
         Stage("reference", run_reference, ReferenceParams, ("expert",), SIMULATION),
         Stage("train", run_train, TrainParams, ("reference",), SIMULATION),
-        Stage("evaluate", run_evaluate, EvaluateParams, ("expert|train", "reference"), SIMULATION),
+        Stage(
+            "evaluate",
+            run_evaluate,
+            EvaluateParams,
+            ("expert|train", "reference"),
+            (*SIMULATION, "dtaidistance"),
+        ),
         Stage("align", run_align, AlignParams, ("evaluation", "reference"), ("numpy", "scipy")),
         Stage("sweep", run_sweep, SweepParams, ("evaluation", "reference"), ("numpy", "scipy")),
         Stage(
