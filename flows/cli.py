@@ -417,6 +417,80 @@ def cmd_sweep(args) -> int:
     return 0
 
 
+def cmd_score(args) -> int:
+    """Score a recorded keypoint track against a reference track, frame by frame (the coaching
+    use case, offline): pose error and reward per frame, error per keypoint, a figure."""
+    from posekit.phase import PhaseWindow
+    from posekit.score import (
+        ScoreOptions,
+        align_tracks,
+        load_score_config,
+        parse_map,
+        read_track,
+        score_tracks,
+        write_score,
+    )
+
+    for flag, count in (("--phase-window", args.phase_window), ("--max-lag", args.max_lag)):
+        if count is not None and count < 0:
+            raise PosekitError(f"{flag} must be >= 0 frames, got {count}")
+    if args.max_lag is not None and args.phase_window is None:
+        raise PosekitError("--max-lag needs --phase-window (it bounds the phase-aligned index)")
+    phase = None if args.phase_window is None else PhaseWindow(args.phase_window, args.max_lag)
+    segment = None
+    if args.scale is not None:
+        ends = tuple(part.strip() for part in args.scale.split(","))
+        if len(ends) != 2 or not all(ends) or ends[0] == ends[1]:
+            raise PosekitError(f"--scale {args.scale!r}: expected two keypoint names, A,B")
+        segment = (ends[0], ends[1])
+    for flag, value in (("--alpha", args.alpha), ("--min-confidence", args.min_confidence)):
+        if not math.isfinite(value) or value < 0 or (flag == "--alpha" and value == 0):
+            bound = "> 0" if flag == "--alpha" else ">= 0"
+            raise PosekitError(f"{flag} must be a finite number {bound}, got {value}")
+    options = ScoreOptions(
+        rule=args.rule,
+        min_confidence=args.min_confidence,
+        confidence_weighting=args.confidence_weighting,
+        phase=phase,
+        alpha=args.alpha,
+        root=args.root,
+        segment=segment,
+    )
+    config = load_score_config(args.config) if args.config else None
+    mapping = dict(config.map) if config else {}
+    mapping.update(parse_map(args.map))
+    names = _names(args.names, "--names") or (config.names if config else None)
+    reference_names = _names(args.reference_names, "--reference-names") or (
+        config.reference_names if config else None
+    )
+    body_set = args.body_set or (config.body_set if config else None)
+    if body_set is not None:
+        from posekit.keypoints import keypoint_spec
+
+        keypoint_spec(body_set)  # an unknown one fails here, before the files are read
+    names_from = "--names" if args.names else f"names in {args.config}"
+    track = read_track(args.track, names, names_from)
+    reference_from = (
+        "--reference-names" if args.reference_names else f"reference_names in {args.config}"
+    )
+    reference = read_track(args.reference, reference_names, reference_from)
+    track, reference = align_tracks(track, reference, mapping, body_set)
+    result = score_tracks(track, reference, options)  # every check passed: now write
+    written = write_score(result, args.out)
+    print(result.summary_text())
+    print(f"wrote {', '.join(p.name for p in written)} to {Path(args.out)}")
+    return 0
+
+
+def _names(text: str | None, flag: str) -> list[str] | None:
+    if text is None:
+        return None
+    names = [name.strip() for name in text.split(",")]
+    if not all(names):
+        raise PosekitError(f"{flag} {text!r}: expected comma-separated keypoint names, a,b,c")
+    return names
+
+
 def cmd_ui(args) -> int:
     """Start (or find) the local Prefect server that `posekit run` records to; print its URL."""
     from posekit.flows.server import ensure_server, stop_server
@@ -571,6 +645,108 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--out", default="sweep-out", help="output folder (default %(default)s)")
     p.set_defaults(func=cmd_sweep)
+
+    p = sub.add_parser(
+        "score",
+        help=cmd_score.__doc__,
+        description=(cmd_score.__doc__ or "")
+        + " Tracks are CSV or Parquet (columns frame, keypoint, x, y and optionally confidence)"
+        " or COCO-style keypoint JSON (per frame, keypoints: [x, y, c, ...]; c = 0 is absent)."
+        " A track keypoint is missing where its row is absent or its confidence is below"
+        " --min-confidence; frame-number gaps are frames with every keypoint missing. The"
+        " reference must hold every keypoint in every frame. Coordinates are used as given"
+        " (pixels or metres, the same in both files): --root and --scale optionally normalise"
+        " them. Writes per_frame.csv/.parquet, per_keypoint.csv/.parquet and score.png to"
+        " --out; a malformed file exits with status 2, naming its rows and columns.",
+    )
+    p.add_argument("track", help="the recorded track: .csv, .parquet or COCO-style .json")
+    p.add_argument("reference", help="the reference track, in any of the same formats")
+    p.add_argument(
+        "--map",
+        action="append",
+        default=[],
+        metavar="TRACK_NAME=REFERENCE_NAME",
+        help="rename a track keypoint to the reference's name (repeat it; TRACK_NAME= drops "
+        "one); names not mapped keep theirs, and the two keypoint sets must then be equal",
+    )
+    p.add_argument(
+        "--config",
+        metavar="FILE",
+        help="a YAML or JSON file with any of: map (track name: reference name), names, "
+        "reference_names, body_set; the options given here take precedence",
+    )
+    p.add_argument(
+        "--names",
+        metavar="A,B,C",
+        help="the track's keypoint names, for COCO JSON (default: its categories[0].keypoints)",
+    )
+    p.add_argument(
+        "--reference-names",
+        metavar="A,B,C",
+        help="the reference's keypoint names, for COCO JSON (default: its categories[0].keypoints)",
+    )
+    p.add_argument(
+        "--body-set",
+        metavar="ENV",
+        help="check the reference's names against an env's keypoint bodies, e.g. Humanoid-v5 "
+        "(and order the tables as its body set)",
+    )
+    p.add_argument(
+        "--rule",
+        default="masked",
+        choices=RULES,
+        help="missing keypoints: zero puts them at (0, 0), hold keeps the last value seen (the "
+        "first seen before it is seen), masked leaves them out of a weighted mean over the "
+        "visible ones (default %(default)s)",
+    )
+    p.add_argument(
+        "--min-confidence",
+        type=float,
+        default=0.0,
+        metavar="C",
+        help="a keypoint whose confidence is below C is missing, >= 0 (default %(default)s: "
+        "only absent keypoints are missing)",
+    )
+    p.add_argument(
+        "--confidence-weighting",
+        action="store_true",
+        help="weight each keypoint by the track's confidence (the weighted-mean form; a "
+        "zeroed keypoint weighs 1, a held one its held confidence)",
+    )
+    p.add_argument(
+        "--phase-window",
+        type=int,
+        metavar="W",
+        help="phase-aligned indexing: each frame is scored against the best-matching "
+        "reference frame in [j, j + W] after the last matched j, W >= 0 (default: fixed "
+        "indexing, track frame t against reference frame min(t, T-1))",
+    )
+    p.add_argument(
+        "--max-lag",
+        type=int,
+        metavar="L",
+        help="with --phase-window, keep the index within L frames of the frame count",
+    )
+    p.add_argument(
+        "--alpha",
+        type=float,
+        default=5.0,
+        help="reward sharpness in exp(-alpha * error), > 0, in 1/units² (default %(default)s)",
+    )
+    p.add_argument(
+        "--root",
+        metavar="NAME",
+        help="optional: subtract this (reference-named) keypoint from every keypoint, per frame "
+        "(a frame whose root is missing has every keypoint missing)",
+    )
+    p.add_argument(
+        "--scale",
+        metavar="A,B",
+        help="optional: divide each track by its own median length of segment A-B "
+        "(reference names), for bodies or cameras of different sizes",
+    )
+    p.add_argument("--out", default="score-out", help="output folder (default %(default)s)")
+    p.set_defaults(func=cmd_score)
 
     p = sub.add_parser("ui", help=cmd_ui.__doc__, description=cmd_ui.__doc__)
     p.add_argument(
