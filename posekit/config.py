@@ -44,6 +44,10 @@ __all__ = [
     "MitigationTable",
     "TrajectoryFigure",
     "Difference",
+    "Comparison",
+    "ComparisonPair",
+    "Arm",
+    "CameraSection",
     "Statistics",
     "REPORT_SECTIONS",
     "REPORT_METRICS",
@@ -324,17 +328,34 @@ def _condition_or_family(text: str) -> str:
 REPORT_SECTIONS = (
     "experts",
     "sweep",
+    "camera",
     "mitigation",
     "differences",
+    "comparisons",
     "conditions",
     "learning",
     "matrices",
 )
 Section = Literal[
-    "experts", "sweep", "mitigation", "differences", "conditions", "learning", "matrices"
+    "experts",
+    "sweep",
+    "camera",
+    "mitigation",
+    "differences",
+    "comparisons",
+    "conditions",
+    "learning",
+    "matrices",
 ]
 #: the per-cell metrics a report aggregates over seeds
-REPORT_METRICS = ("pose_return", "env_return", "keypoint_mse", "length", "spearman")
+REPORT_METRICS = (
+    "pose_return",
+    "env_return",
+    "keypoint_mse",
+    "keypoint_mse_dtw",
+    "length",
+    "spearman",
+)
 
 
 class MitigationTable(_Model):
@@ -479,6 +500,86 @@ class Difference(_Model):
         return value
 
 
+class Arm(_Model):
+    """One side of a comparison: the cells of ``condition`` in ``group``."""
+
+    group: str = Field(pattern=r"^[A-Za-z0-9_.-]+$")
+    condition: str
+
+    @field_validator("condition")
+    @classmethod
+    def _condition(cls, value: str) -> str:
+        try:
+            return parse_condition(value).text()
+        except PosekitError as exc:
+            raise ValueError(str(exc)) from None
+
+    @property
+    def label(self) -> str:
+        return f"{self.group}/{self.condition}"
+
+
+class ComparisonPair(_Model):
+    """``a`` minus ``b``, each a group and condition, written ``GROUP/CONDITION``."""
+
+    a: Arm
+    b: Arm
+
+    @model_validator(mode="before")
+    @classmethod
+    def _arms(cls, data: Any) -> Any:
+        """``"phase/clean"`` is ``{group: phase, condition: clean}``."""
+        if isinstance(data, dict):
+            data = dict(data)
+            for side in ("a", "b"):
+                text = data.get(side)
+                if isinstance(text, str):
+                    group, sep, condition = text.partition("/")
+                    if not sep:
+                        raise ValueError(f"{side}: {text!r} is not GROUP/CONDITION")
+                    data[side] = {"group": group.strip(), "condition": condition.strip()}
+        return data
+
+
+class Comparison(_Model):
+    """A table and a figure comparing cells across groups (an option against the reference
+    setting): per env, each pair's ``a`` and ``b`` with their intervals and the difference
+    ``a - b`` with its interval (paired by seed where the seeds match)."""
+
+    name: str = Field(pattern=r"^[A-Za-z0-9_.-]+$", description="the figure's file stem")
+    title: str = Field(description="the section's heading")
+    explains: str = Field("", description="a paragraph before the table")
+    pairs: list[ComparisonPair] = Field(min_length=1)
+    metrics: list[str] = Field(
+        default_factory=lambda: [
+            "keypoint_mse",
+            "keypoint_mse_dtw",
+            "pose_return",
+            "env_return",
+            "length",
+        ],
+        min_length=1,
+    )
+    envs: list[str] | None = Field(None, description="default: every env with cells of both")
+
+    @field_validator("metrics")
+    @classmethod
+    def _metrics(cls, value: list[str]) -> list[str]:
+        unknown = [m for m in value if m not in REPORT_METRICS]
+        if unknown:
+            raise ValueError(f"unknown metrics {unknown}; known: {', '.join(REPORT_METRICS)}")
+        return value
+
+
+class CameraSection(_Model):
+    """The dropout sweep at camera rates (shown when the sweep has ``camera_rates``)."""
+
+    p: float = Field(0.3, ge=0, le=1, description="the dropout rate the table and figure show")
+    advantage: tuple[str, str] = Field(
+        ("hold", "masked"), description="the rules whose difference in Spearman is shown"
+    )
+
+
 def _default_differences() -> list[Difference]:
     return [
         Difference(a="dropout-masked", b="dropout-zero"),
@@ -534,6 +635,10 @@ class ReportConfig(_Model):
         default_factory=_default_differences,
         description="differences between conditions with an interval on the difference",
     )
+    comparisons: list[Comparison] = Field(
+        default_factory=list, description="tables and figures comparing groups"
+    )
+    camera: CameraSection = Field(default_factory=CameraSection)
     learning_curves: list[str] = Field(
         default_factory=lambda: [
             "rollout/ep_trained_return_mean",
@@ -547,9 +652,9 @@ class ReportConfig(_Model):
 
     @model_validator(mode="after")
     def _distinct_figures(self) -> ReportConfig:
-        names = [t.name for t in self.trajectories]
+        names = [t.name for t in self.trajectories] + [c.name for c in self.comparisons]
         if len(set(names)) != len(names):
-            raise ValueError(f"trajectory figures need distinct names: {names}")
+            raise ValueError(f"figures need distinct names: {names}")
         return self
 
 
@@ -651,6 +756,15 @@ class StudyConfig(_Model):
                     f"experts.{env}.selection.seeds {sorted(chosen)} must differ from the "
                     f"reference seed {self.reference.seed} and the evaluation seeds"
                 )
+        conditions = {g.name: set(g.conditions) for g in self.groups}
+        for i, comparison in enumerate(self.report.comparisons):
+            for pair in comparison.pairs:
+                for arm in (pair.a, pair.b):
+                    if arm.condition not in conditions.get(arm.group, set()):
+                        raise ValueError(
+                            f"report.comparisons.{i} ({comparison.name}): the study has no "
+                            f"group {arm.group!r} with condition {arm.condition!r}"
+                        )
         train_seeds = {s for g in self.groups for s in (g.seeds or self.seeds)}
         overlap = sorted(train_seeds & set(self.evaluation.seeds))
         if overlap:

@@ -70,3 +70,34 @@ report:
   differences:
     - {a: dropout-masked, b: dropout-zero}
     - {a: dropout-zero, b: clean}
+  comparisons:
+    - name: fig_phase
+      title: Phase-aligned reference index against the fixed index
+      explains: >-
+        The phase group scores each step against the best-matching reference frame in a
+        forward window of 2 frames per step; the reference group against frame t. Both are
+        evaluated the same way: the fixed-index keypoint MSE, and the time-warped one (DTW),
+        which forgives timing.
+      pairs:
+        - {a: phase/clean, b: reference/clean}
+        - {a: phase/dropout-masked p=0.3, b: reference/dropout-masked p=0.3}
+    - name: fig_observation
+      title: Corrupted observations
+      explains: >-
+        The observed group's policies also observe the root-relative keypoints and their
+        visibility. Rows: observing clean keypoints against the plain observation; zero-imputed
+        dropout in the observation alone (the reward clean) against clean; and the same
+        corruption in both channels against the reward channel alone.
+      pairs:
+        - {a: observed/clean, b: reference/clean}
+        - {a: "observed/observation: dropout-zero p=0.3", b: observed/clean}
+        - {a: "observed/both: dropout-zero p=0.3", b: reference/dropout-zero p=0.3}
+    - name: fig_hybrid
+      title: Hybrid reward on Humanoid-v5
+      explains: >-
+        Pose reward plus the env's reward divided by 5 (Humanoid-v5's healthy reward per step),
+        against the pose reward alone: does task progress keep the body up longer?
+      envs: [Humanoid-v5]
+      pairs:
+        - {a: hybrid/clean, b: reference/clean}
+        - {a: hybrid/dropout-masked p=0.3, b: reference/dropout-masked p=0.3}

@@ -31,6 +31,7 @@ LABELS = {
     "pose_return": "pose return",
     "env_return": "env return",
     "keypoint_mse": "keypoint MSE (m²)",
+    "keypoint_mse_dtw": "time-warped keypoint MSE (m²)",
     "length": "episode length (steps)",
     "spearman": "Spearman ρ",
 }

@@ -7,7 +7,9 @@ missing or failed cells. The other sections are declared by the study's
 show: the mitigation table if the study has cells of its group, env and conditions; the
 differences between conditions if it has cells of both conditions of a difference in one env
 and group; the per-condition table and figures if it has cells outside the excluded groups; a
-trajectory figure if its env has cells of each of its conditions; learning curves and a full
+trajectory figure if its env has cells of each of its conditions; a comparison across groups
+(``comparisons``) if some env has cells of both sides of one of its pairs; the camera-rate
+sweep if the sweep has camera rates; learning curves and a full
 matrix per env with cells; the videos if the study rendered clips (``videos.enabled``: one
 per group, env and condition), after the full matrices. A section the study lacks is left
 out, not replaced by a note.
@@ -31,6 +33,8 @@ from dataclasses import dataclass
 
 from posekit.config import (
     REPORT_SECTIONS,
+    CameraSection,
+    Comparison,
     Difference,
     ReportConfig,
     Statistics,
@@ -114,6 +118,8 @@ class Sections:
     :param statistics: how intervals are made
     :param notice: the warning the report opens with, if any
     :param clips: the labels of the cells with a clip (the Videos section, if any)
+    :param comparisons: the comparisons across groups that have cells of a pair's both sides
+    :param camera: how the camera-rate sweep is shown (if the sweep has camera rates)
     """
 
     envs: tuple[str, ...]
@@ -127,6 +133,8 @@ class Sections:
     statistics: Statistics = Statistics()
     notice: str | None = None
     clips: tuple[str, ...] = ()
+    comparisons: tuple[Comparison, ...] = ()
+    camera: CameraSection = CameraSection()
 
     def following(self, section: str) -> tuple[Trajectory, ...]:
         """The trajectory figures placed after ``section`` (one of :data:`ORDER`)."""
@@ -256,4 +264,17 @@ def derive_sections(params: ReportParams, config: ReportConfig | None = None) ->
         statistics=config.statistics,
         notice=config.notice,
         clips=tuple(c for c in getattr(params, "clips", ()) if c in {p.label for p in planned}),
+        comparisons=tuple(c for c in config.comparisons if _compared(c, planned)),
+        camera=config.camera,
+    )
+
+
+def _compared(comparison: Comparison, planned: list[CellEntry]) -> bool:
+    """Whether some env has cells of both sides of one of the comparison's pairs."""
+    have = {(c.env, c.group, c.condition) for c in planned}
+    envs = comparison.envs or list(dict.fromkeys(c.env for c in planned))
+    return any(
+        (env, p.a.group, p.a.condition) in have and (env, p.b.group, p.b.condition) in have
+        for env in envs
+        for p in comparison.pairs
     )
