@@ -1,13 +1,18 @@
 # paper: the reference study's grid (SPEC section 9) at SPEC budgets (section 6).
 # Humanoid's expert uses RL Baselines3 Zoo's PPO hyperparameters for Humanoid-v4 (the zoo has
 # no v5 entry) with its VecNormalize settings (`normalize: true`: observations and rewards).
+# Expert selection evaluates every 25,000 steps with 5 episodes, RL Baselines3 Zoo's defaults
+# (--eval-freq 25000, --eval-episodes 5), in every env: 40, 20 and 200 evaluations. (Until
+# 2026-12-17 it was 20 evaluations per run; the Walker2d expert so selected, at 800,768
+# steps, gave a 354-frame reference: docs/results/paper/README.md.)
 name: paper
 envs: [Walker2d-v5, Hopper-v5, Humanoid-v5]
 experts:
-  Walker2d-v5: {budget: 1000000}
-  Hopper-v5: {budget: 500000}
+  Walker2d-v5: {budget: 1000000, selection: {evaluations: 40}}
+  Hopper-v5: {budget: 500000, selection: {evaluations: 20}}
   Humanoid-v5:
     budget: 5000000
+    selection: {evaluations: 200}
     normalize: true
     norm_reward: true
     ppo:

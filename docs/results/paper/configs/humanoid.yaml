@@ -32,7 +32,7 @@ experts:
     normalize: true
     norm_reward: true
     selection:
-      evaluations: 20
+      evaluations: 200
       seeds:
       - 20000
       - 20001

@@ -22,7 +22,7 @@ experts:
     normalize: false
     norm_reward: false
     selection:
-      evaluations: 20
+      evaluations: 40
       seeds:
       - 20000
       - 20001
