@@ -555,6 +555,14 @@ def test_the_differences_table_pairs_cells_by_seed(smoke):
     assert row["mean"] == pytest.approx(np.mean(per_seed))
     assert row["std"] == pytest.approx(np.std(per_seed, ddof=1))
     assert row["ci_low"] <= row["mean"] <= row["ci_high"]
+    # the claim statistics: 2 seeds, 4 sign flips, so a two-sided p of 0.5 or 1
+    assert row["iqm"] == pytest.approx(np.mean(per_seed))  # 2 values: nothing cut
+    assert row["poi"] == np.mean([(d > 0) + 0.5 * (d == 0) for d in per_seed])
+    assert (row["permutations"], row["exact"]) == (4, True) and row["p_value"] in (0.5, 1.0)
+    assert row["better"] == "higher"
+    assert set(table[table["metric"] == "keypoint_mse"]["better"]) == {"lower"}
+    header = r"\|\s*P\(a better\) \[CI\]\s*\|\s*permutation p\s*\|\s*seeds for 80% power\s*\|"
+    assert re.search(header, built.markdown)
     pairs = set(zip(table["env"], table["a"], table["b"]))
     assert pairs == {
         (env, a, b)

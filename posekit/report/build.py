@@ -126,7 +126,7 @@ def _differences(data: StudyData, built: BuiltReport, s: Sections) -> None:
     data_table, shown = differences(data, s.differences, s.statistics)
     built.tables["differences"] = data_table
     built.add(heading(prose.DIFFERENCES), paragraph(prose.differences_text()))
-    built.add_table(shown, prose.DIFFERENCES_CAPTION, None)
+    built.add_table(shown, prose.differences_caption(data_table, s.statistics), None)
 
 
 def _conditions(data: StudyData, built: BuiltReport, s: Sections, colours: Colours) -> None:

@@ -7,12 +7,17 @@ reference study's counterpart behind.
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 from posekit.config import Statistics
 from posekit.params import ReportParams
 from posekit.report.data import Provenance, StudyData, Video
 from posekit.report.formatting import CURVE_LABELS, duration, family, setting, words
 from posekit.report.sections import Mitigation, Trajectory
-from posekit.report.stats import DDOF
+
+if TYPE_CHECKING:
+    import pandas as pd
+from posekit.report.stats import DDOF, IQM_CUT
 
 __all__ = [
     "title",
@@ -27,6 +32,7 @@ __all__ = [
     "mitigation_caption",
     "mitigation_text",
     "differences_text",
+    "differences_caption",
     "conditions_text",
     "trajectory_heading",
     "trajectory_caption",
@@ -54,7 +60,6 @@ SWEEP_TEXT = (
 SWEEP_TABLE = "Spearman ρ of the dropout sweep by env, rule and dropout rate p"
 NO_SWEEP = "No sweep is available (see 'Missing or failed cells')."
 DIFFERENCES = "Differences between conditions"
-DIFFERENCES_CAPTION = "differences between training conditions, per env and group"
 CONDITIONS = "Training conditions across envs"
 CONDITIONS_CAPTION = "Spearman ρ by training condition and env"
 FIG3_CAPTION = (
@@ -226,9 +231,72 @@ def differences_text() -> str:
     return (
         "The comparisons the study's claims rest on, per env and group: Δ is condition a minus "
         "condition b, taken per training seed and averaged (n = seed pairs), with the std of "
-        "the per-seed differences and the bootstrap interval of their mean. An interval that "
-        "excludes 0 says the seeds agree on the sign; with 2 or 3 seeds it is no significance "
-        "test. Spearman ρ of a clean cell is 1 by construction (its reward is the clean one)."
+        "the per-seed differences and the bootstrap interval of their mean; where the two "
+        "conditions share fewer than 2 complete seeds, each is taken over its own seeds "
+        "(unpaired). An interval that excludes 0 says the seeds agree on the sign. The "
+        "permutation test and the power analysis say how far the seeds settle a claim: with 2 "
+        "paired seeds no two-sided permutation p-value is below 0.5, with 3 none is below "
+        "0.25. Spearman ρ of a clean cell is 1 by construction (its reward is the clean one)."
+    )
+
+
+def _permutations_text(table: pd.DataFrame, stats: Statistics) -> str:
+    """Whether the rows' permutation tests were exact or Monte Carlo, with their counts."""
+    tested = table[table["permutations"] > 0]
+    exact = tested[tested["exact"]]
+    drawn = tested[~tested["exact"]]
+    parts = []
+    if len(exact):
+        low, high = int(exact["permutations"].min()), int(exact["permutations"].max())
+        counts = f"{low:,}" if low == high else f"{low:,} to {high:,}"
+        where = "every row" if len(exact) == len(tested) else f"{len(exact)} rows"
+        parts.append(f"exact in {where} (every distinct permutation once: {counts})")
+    if len(drawn):
+        where = "every row" if len(drawn) == len(tested) else f"{len(drawn)} rows"
+        parts.append(
+            f"Monte Carlo in {where} ({stats.permutations:,} random permutations, "
+            f"drawn with numpy.random.default_rng({stats.seed}))"
+        )
+    if not parts:
+        return "no row has the seeds for one"
+    return words(parts)
+
+
+def differences_caption(table: pd.DataFrame, stats: Statistics) -> str:
+    """The differences table's caption: what each column is, from the data table ``table``
+    (:func:`posekit.report.tables.differences`) and the study's statistics."""
+    level = f"{stats.level:.0%}"
+    method = "BCa" if stats.method == "BCa" else "percentile"
+    cut = f"{IQM_CUT:.0%}"
+    return (
+        "differences between training conditions, per env, group and metric. Δ mean ± std "
+        f"[CI]: the mean of a − b with the std of the per-seed differences and the {level} "
+        f"{method} bootstrap interval of the mean. Δ IQM [CI]: the interquartile mean "
+        f"(scipy.stats.trim_mean, {cut} of the seeds cut from each end; below 4 seeds it is "
+        "the mean) of the per-seed differences, or, unpaired, the IQM of a minus the IQM of b "
+        "(each side resampled on its own), with its bootstrap interval. P(a better) [CI]: the "
+        "probability of improvement, the chance that a is better than b in the metric's good "
+        "direction (column 'better': lower keypoint MSE, higher Spearman ρ, returns and "
+        "episode length), with its bootstrap interval; paired, the fraction of seeds where a "
+        "is better, unpaired, the Mann-Whitney U statistic over n_a × n_b (every pair of "
+        "seeds); a tie counts 1/2. permutation p: a two-sided permutation test of the mean "
+        "difference (scipy.stats.permutation_test; paired, the signs of the per-seed "
+        "differences flipped, 2^n ways; unpaired, the pooled seeds split between a and b), "
+        f"{_permutations_text(table, stats)}. {_power_caption(stats)}"
+    )
+
+
+def _power_caption(stats: Statistics) -> str:
+    return (
+        f"Seeds for {stats.power:.0%} power: the fewest seeds per condition (pairs, when "
+        f"paired) with which a two-sided t-test at α = {stats.alpha:g} (the "
+        f"{1 - stats.alpha:.0%} level) would detect a difference of the observed size with "
+        f"probability {stats.power:g}: paired t on the per-seed differences, unpaired a "
+        "two-sample t with equal counts, the effect size being the observed |mean| over the "
+        "std of the per-seed differences (unpaired: the pooled std), the power from the "
+        f"noncentral t distribution (scipy.stats.nct), searched up to {stats.max_seeds} "
+        f"seeds ('> {stats.max_seeds}': more; 'n/a': a difference of 0 or no spread; '—': "
+        "too few seeds for a test)."
     )
 
 

@@ -16,7 +16,7 @@ from posekit.report.aggregate import KEY, aggregate
 from posekit.report.data import StudyData
 from posekit.report.formatting import LABELS, _decimals, cell_text, display, mean_std, steps
 from posekit.report.sections import Mitigation, Pair
-from posekit.report.stats import difference
+from posekit.report.stats import BETTER, difference
 
 __all__ = [
     "table1_experts",
@@ -26,6 +26,8 @@ __all__ = [
     "keypoint_mse_by_condition",
     "matrix",
     "differences",
+    "DIFFERENCE_COLUMNS",
+    "power_heading",
     "learning_curves",
     "expert_return_column",
     "MITIGATION_METRICS",
@@ -34,6 +36,7 @@ __all__ = [
 #: the columns of Table 3
 MITIGATION_METRICS = ("pose_return", "env_return", "keypoint_mse", "length")
 _BY_CONDITION = ["group", "condition", "env"]
+_NAN = float("nan")
 
 
 def _selected(data: StudyData, env: str, summary: dict) -> tuple[int | None, int | None]:
@@ -202,16 +205,23 @@ def _per_seed(data: StudyData, env: str, group: str, condition: str, metric: str
     return part.groupby("seed", sort=True)[metric].mean().to_dict()
 
 
+def _difference_digits(row: pd.Series, digits: int | None) -> int | None:
+    """Decimals of a difference's numbers: ``digits``, else from its spread (a difference
+    near 0 takes its decimals from its std and interval, not from its mean)."""
+    if digits is not None:
+        return digits
+    spread = [abs(v) for v in (row["mean"], row["std"], row["ci_low"], row["ci_high"])]
+    top = max((v for v in spread if math.isfinite(v)), default=0.0)
+    return None if top < 1e-3 else _decimals(top)
+
+
 def _difference_text(row: pd.Series, digits: int | None) -> str:
     """``0.530 ± 0.100 [0.430, 0.630] (n=3 paired)``; unpaired: no std; too few: the mean."""
     counts = f"n={int(row['n_a'])} vs {int(row['n_b'])}"
     if not row["n"]:
         return f"— ({counts})"
     n = int(row["n"]) if row["pairing"] else 1  # no pairing: too few seeds for an interval
-    if digits is None:  # a difference near 0: decimals from its spread, not from its mean
-        spread = [abs(v) for v in (row["mean"], row["std"], row["ci_low"], row["ci_high"])]
-        top = max((v for v in spread if math.isfinite(v)), default=0.0)
-        digits = None if top < 1e-3 else _decimals(top)
+    digits = _difference_digits(row, digits)
     text = mean_std(row["mean"], row["std"], n, digits, row["ci_low"], row["ci_high"])
     text = text[: text.rindex(" (")]
     if row["pairing"] == "paired":
@@ -219,14 +229,99 @@ def _difference_text(row: pd.Series, digits: int | None) -> str:
     return f"{text} ({counts}{', unpaired' if row['pairing'] else ''})"
 
 
+def _iqm_text(row: pd.Series, digits: int | None) -> str:
+    """``0.512 [0.430, 0.630]``, in the decimals of the mean difference beside it."""
+    if not row["n"] or not math.isfinite(row["iqm"]):
+        return "—"
+    n = int(row["n"]) if row["pairing"] else 1  # no pairing: no interval
+    low, high = row["iqm_ci_low"], row["iqm_ci_high"]
+    text = mean_std(row["iqm"], _NAN, n, _difference_digits(row, digits), low, high)
+    return text[: text.rindex(" (")]
+
+
+def _improvement_text(row: pd.Series) -> str:
+    """``0.67 [0.33, 1.00]``: a probability, two decimals."""
+    if not math.isfinite(row["poi"]):
+        return "—"
+    text = f"{row['poi']:.2f}"
+    if math.isfinite(row["poi_ci_low"]) and math.isfinite(row["poi_ci_high"]):
+        text += f" [{row['poi_ci_low']:.2f}, {row['poi_ci_high']:.2f}]"
+    return text
+
+
+def _test_text(row: pd.Series) -> str:
+    """``0.25 (exact, 8)`` or ``0.0002 (Monte Carlo, 9,999)``; ``—`` without a test."""
+    if not row["permutations"] or not math.isfinite(row["p_value"]):
+        return "—"
+    kind = "exact" if row["exact"] else "Monte Carlo"
+    return f"{row['p_value']:.3g} ({kind}, {int(row['permutations']):,})"
+
+
+def _power_text(seeds: float, max_seeds: int) -> str:
+    """``10``; ``> 10000`` beyond the search; ``n/a`` for no effect or no spread."""
+    if math.isnan(seeds):
+        return "n/a"
+    if math.isinf(seeds):
+        return f"> {max_seeds}"
+    return f"{int(seeds):,}"
+
+
+#: the data table of :func:`differences`, in order
+DIFFERENCE_COLUMNS = [
+    "env",
+    "group",
+    "a",
+    "b",
+    "metric",
+    "better",
+    "pairing",
+    "n",
+    "n_a",
+    "n_b",
+    "mean",
+    "std",
+    "ci_low",
+    "ci_high",
+    "ci_method",
+    "iqm",
+    "iqm_ci_low",
+    "iqm_ci_high",
+    "iqm_ci_method",
+    "poi",
+    "poi_ci_low",
+    "poi_ci_high",
+    "poi_ci_method",
+    "p_value",
+    "permutations",
+    "exact",
+    "effect_size",
+    "power_seeds",
+]
+
+
+def power_heading(stats: Statistics) -> str:
+    """The display column of the power analysis: ``seeds for 80% power``."""
+    return f"seeds for {stats.power:.0%} power"
+
+
 def differences(
     data: StudyData, pairs: tuple[Pair, ...], stats: Statistics | None = None
 ) -> tuple[pd.DataFrame, pd.DataFrame]:
-    """``a − b`` per pair and metric: paired by training seed where the seeds match.
+    """``a − b`` per pair and metric: paired by training seed where the seeds match, with the
+    claim statistics of :mod:`posekit.report.stats`.
 
-    The data table has one row per (env, group, a, b, metric) with ``pairing``, ``n`` (pairs,
-    or the smaller seed count when unpaired), ``n_a``, ``n_b``, ``mean``, ``std`` (of the
-    per-seed differences, ``ddof=1``; NaN unpaired), ``ci_low``, ``ci_high``, ``ci_method``.
+    The data table has one row per (env, group, a, b, metric) with ``better`` (which way the
+    metric improves), ``pairing``, ``n`` (pairs, or the smaller seed count when unpaired),
+    ``n_a``, ``n_b``, ``mean``, ``std`` (of the per-seed differences, ``ddof=1``; NaN
+    unpaired), ``ci_low``, ``ci_high``, ``ci_method``; the IQM difference ``iqm`` and its
+    interval (``iqm_ci_*``); the probability that ``a`` is better than ``b`` in the metric's
+    good direction, ``poi``, and its interval (``poi_ci_*``); the two-sided permutation test's
+    ``p_value``, its number of ``permutations`` and whether it was ``exact``; the observed
+    ``effect_size`` (``|mean| / std``) and ``power_seeds``, the seeds per condition the power
+    analysis asks for (NaN: no effect or no spread; ``inf``: more than
+    ``Statistics.max_seeds``).
+
+    The display table has one row per (env, group, difference, metric).
     """
     stats = stats or Statistics()
     rows = []
@@ -234,7 +329,7 @@ def differences(
         for m in p.metrics:
             a = _per_seed(data, p.env, p.group, p.a, m)
             b = _per_seed(data, p.env, p.group, p.b, m)
-            d = difference(a, b, stats)
+            d = difference(a, b, stats, higher=BETTER[m] == "higher")
             rows.append(
                 {
                     "env": p.env,
@@ -242,6 +337,7 @@ def differences(
                     "a": p.a,
                     "b": p.b,
                     "metric": m,
+                    "better": BETTER[m],
                     "pairing": d.pairing,
                     "n": d.n,
                     "n_a": d.n_a,
@@ -251,35 +347,60 @@ def differences(
                     "ci_low": d.low,
                     "ci_high": d.high,
                     "ci_method": d.method,
+                    "iqm": d.iqm.value,
+                    "iqm_ci_low": d.iqm.low,
+                    "iqm_ci_high": d.iqm.high,
+                    "iqm_ci_method": d.iqm.method,
+                    "poi": d.poi.value,
+                    "poi_ci_low": d.poi.low,
+                    "poi_ci_high": d.poi.high,
+                    "poi_ci_method": d.poi.method,
+                    "p_value": d.test.p_value,
+                    "permutations": d.test.permutations,
+                    "exact": d.test.exact,
+                    "effect_size": d.power.effect,
+                    "power_seeds": d.power.seeds,
                 }
             )
-    columns = [
-        "env",
-        "group",
-        "a",
-        "b",
-        "metric",
-        "pairing",
-        "n",
-        "n_a",
-        "n_b",
+    table = pd.DataFrame(rows, columns=DIFFERENCE_COLUMNS)
+    floats = [
         "mean",
         "std",
         "ci_low",
         "ci_high",
-        "ci_method",
+        "iqm",
+        "iqm_ci_low",
+        "iqm_ci_high",
+        "poi",
+        "poi_ci_low",
+        "poi_ci_high",
+        "p_value",
+        "effect_size",
+        "power_seeds",
     ]
-    table = pd.DataFrame(rows, columns=columns)
-    table = table.astype({c: float for c in ("mean", "std", "ci_low", "ci_high")})
-    table = table.astype({c: int for c in ("n", "n_a", "n_b")})
+    table = table.astype({c: float for c in floats})
+    table = table.astype({c: int for c in ("n", "n_a", "n_b", "permutations")})
+    table = table.astype({"exact": bool})
     shown_rows = []
-    for (env, group, name_a, name_b), part in table.groupby(["env", "group", "a", "b"], sort=False):
-        row = {"env": env, "group": group, "difference": f"{name_a} − {name_b}"}
-        for _, r in part.iterrows():
-            digits = 3 if r["metric"] == "spearman" else None
-            row[f"Δ {LABELS[r['metric']]}"] = _difference_text(r, digits)
-        shown_rows.append(row)
-    shown = pd.DataFrame(shown_rows).fillna("")
+    for _, r in table.iterrows():
+        digits = 3 if r["metric"] == "spearman" else None
+        shown_rows.append(
+            {
+                "env": r["env"],
+                "group": r["group"],
+                "difference": f"{r['a']} − {r['b']}",
+                "metric": LABELS.get(r["metric"], r["metric"]),
+                "better": r["better"],
+                "Δ mean ± std [CI]": _difference_text(r, digits),
+                "Δ IQM [CI]": _iqm_text(r, digits),
+                "P(a better) [CI]": _improvement_text(r),
+                "permutation p": _test_text(r),
+                power_heading(stats): _power_text(r["power_seeds"], stats.max_seeds),
+            }
+        )
+    columns = ["env", "group", "difference", "metric", "better", "Δ mean ± std [CI]"]
+    columns += ["Δ IQM [CI]", "P(a better) [CI]", "permutation p", power_heading(stats)]
+    shown = pd.DataFrame(shown_rows, columns=columns)
     return table, shown
 
 
