@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import re
+
 import pytest
 from hypothesis import assume, given, settings
 from hypothesis import strategies as st
@@ -17,6 +19,7 @@ from posekit.corruption import (
     Dropout,
     Jitter,
     compose,
+    known_names,
     parse,
 )
 from posekit.errors import PosekitError
@@ -88,9 +91,10 @@ def test_text_forms():
         ("   ", r"empty condition"),
         (
             "dropout-mean p=0.3",
-            r"unknown corruption 'dropout-mean'.*known: clean, bias-feet, "
-            r"bias-arms, burst-zero, burst-hold, burst-masked, confidence, "
-            r"dropout-zero, dropout-hold, dropout-masked, jitter$",
+            # every registered family, from the registry (a new family adds its names)
+            r"unknown corruption 'dropout-mean'.*known: clean, "
+            + re.escape(", ".join(known_names()))
+            + "$",
         ),
         ("bias-hands b=0.1", r"unknown corruption 'bias-hands'.*bias-feet, bias-arms"),
         ("clean + jitter sigma=0.1", r"unknown corruption 'clean'"),

@@ -58,14 +58,14 @@ def test_the_camera_tables_give_means_and_the_paired_rule_difference():
     masked = table[(table.rule == "masked") & (table.camera_hz == 30.0)].iloc[0]
     assert masked.spearman_mean == pytest.approx(0.615)  # mean of 0.60..0.63
     assert masked.n_seeds == 4
-    at = gap[gap.p == 0.3].set_index("camera_hz")
-    assert at.loc[125.0, "difference"] == pytest.approx(0.1)
-    assert at.loc[30.0, "difference"] == pytest.approx(-0.05)
+    at = {float(str(r.camera_hz)): r for r in gap[gap.p == 0.3].itertuples()}
+    assert at[125.0].difference == pytest.approx(0.1)
+    assert at[30.0].difference == pytest.approx(-0.05)
     # every seed has the same difference: the paired interval is that point
-    assert at.loc[125.0, "ci_low"] == pytest.approx(0.1)
-    assert at.loc[125.0, "verdict"] == "above 0"
-    assert at.loc[30.0, "verdict"] == "below 0"
-    assert at.loc[30.0, "pairing"] == "paired"
+    assert at[125.0].ci_low == pytest.approx(0.1)
+    assert at[125.0].verdict == "above 0"
+    assert at[30.0].verdict == "below 0"
+    assert at[30.0].pairing == "paired"
     assert list(shown.columns) == ["env", "rule", "125 Hz (simulator)", "30 Hz"]
     assert shown.iloc[-1]["rule"] == "hold − masked"
     text = camera_text(gap, CameraSection(p=0.3))

@@ -108,7 +108,7 @@ def camera_tables(
             {
                 "env": env,
                 "rule": rule,
-                "camera_hz": float(hz),
+                "camera_hz": float(str(hz)),
                 "simulator": bool(simulator),
                 "p": section.p,
                 "spearman_mean": float(np.nanmean(values)) if len(values) else math.nan,
@@ -133,9 +133,9 @@ def camera_tables(
         gaps.append(
             {
                 "env": env,
-                "camera_hz": float(hz),
+                "camera_hz": float(str(hz)),
                 "simulator": bool(simulator),
-                "p": float(p),
+                "p": float(str(p)),
                 "a": a,
                 "b": b,
                 "difference": d.mean,
@@ -245,7 +245,12 @@ def camera_figure(table: pd.DataFrame, gap: pd.DataFrame, section: CameraSection
             r = r.sort_values("camera_hz")
             err = _errors(r["difference"], r["ci_low"], r["ci_high"])
             bottom.errorbar(
-                r["camera_hz"], r["difference"], yerr=err, marker="o", capsize=3, label=f"p={p:g}"
+                r["camera_hz"],
+                r["difference"],
+                yerr=err,
+                marker="o",
+                capsize=3,
+                label=f"p={float(str(p)):g}",
             )
         bottom.axhline(0.0, color="grey", lw=0.8)
         bottom.set_xscale("log")

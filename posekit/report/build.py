@@ -14,7 +14,7 @@ import pandas as pd
 
 from posekit.config import ReportConfig
 from posekit.params import ReportParams
-from posekit.report import prose
+from posekit.report import beyond, prose
 from posekit.report.aggregate import KEY, MATRIX_METRICS, aggregate
 from posekit.report.blocks import BuiltReport, heading, items, notice, paragraph
 from posekit.report.colours import condition_colours
@@ -101,7 +101,7 @@ def _experts(data: StudyData, built: BuiltReport) -> None:
 
 
 def _sweep(data: StudyData, built: BuiltReport, s: Sections) -> None:
-    data_table, shown = table2_sweep(data.sweep, s.statistics)
+    data_table, shown = table2_sweep(beyond.simulator_rows(data.sweep), s.statistics)
     built.tables["sweep_raw"] = data.sweep.reset_index(drop=True)
     built.tables["table2_sweep"] = data_table
     built.add(heading(prose.SWEEP), paragraph(prose.SWEEP_TEXT))
@@ -275,6 +275,10 @@ def _section(data: StudyData, built: BuiltReport, name: str, s: Sections, colour
         _experts(data, built)
     elif name == "sweep":
         _sweep(data, built, s)
+    elif name == "camera" and beyond.has_camera_rows(data.sweep):
+        beyond.add_camera(data, built, s)
+    elif name == "comparisons" and s.comparisons:
+        beyond.add_comparisons(data, built, s)
     elif name == "mitigation" and s.mitigation is not None:
         _mitigation(data, built, s.mitigation, s)
     elif name == "differences" and s.differences:
