@@ -50,6 +50,7 @@ TABLES = [
 FIGURES = [
     "fig_experts",
     "fig2_sweep",
+    "fig_differences",
     "fig3_spearman",
     "fig4_keypoint_mse",
     "fig5_walker_feet",
@@ -221,7 +222,10 @@ def test_the_report_config_drives_the_sections(smoke):
     captions = {b.figure or b.label: b.text for b in built.blocks if b.label}
     # the new figure follows the sweep; Walker2d's feet are not configured, so not drawn
     assert headings.index("Hopper-v5 foot trajectories") < headings.index(mitigation)
-    assert set(built.figures) == set(FIGURES) - {"fig5_walker_feet"} | {"fig7_hopper_foot"}
+    # no differences configured: no differences figure
+    assert set(built.figures) == set(FIGURES) - {"fig5_walker_feet", "fig_differences"} | {
+        "fig7_hopper_foot"
+    }
     assert "differences" not in built.tables and "## Differences" not in built.markdown
     assert "trained with clean and dropout-masked rewards" in captions["fig7_hopper_foot"]
     assert captions["fig7_hopper_foot"].endswith("(new: not in the reference study)")
@@ -438,6 +442,7 @@ def test_a_hopper_only_study_has_one_sweep_panel_and_nothing_of_walker(smoke):
         assert set(built.figures) == {
             "fig_experts",
             "fig2_sweep",
+            "fig_differences",
             "fig3_spearman",
             "fig4_keypoint_mse",
             "fig_learning_Hopper-v5",

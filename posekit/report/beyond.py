@@ -236,7 +236,7 @@ def camera_figure(table: pd.DataFrame, gap: pd.DataFrame, section: CameraSection
             err = _errors(r["spearman_mean"], r["spearman_ci_low"], r["spearman_ci_high"])
             top.errorbar(r["camera_hz"], r["spearman_mean"], yerr=err, marker="o", capsize=3)
             top.lines[-1].set_label(str(rule))
-        top.set_xscale("log")
+        _rate_axis(top, rows["camera_hz"])
         top.set_title(env)
         top.set_ylabel(f"Spearman ρ (p = {section.p})")
         top.legend(fontsize=8)
@@ -253,12 +253,21 @@ def camera_figure(table: pd.DataFrame, gap: pd.DataFrame, section: CameraSection
                 label=f"p={float(str(p)):g}",
             )
         bottom.axhline(0.0, color="grey", lw=0.8)
-        bottom.set_xscale("log")
+        _rate_axis(bottom, rows["camera_hz"])
         bottom.set_xlabel("camera rate (Hz)")
         bottom.set_ylabel(f"ρ({a}) − ρ({b})")
         bottom.legend(fontsize=7, ncol=2)
     fig.tight_layout()
     return fig
+
+
+def _rate_axis(ax: Any, rates: pd.Series) -> None:
+    """A log axis ticked at the rates themselves (``15 30 60 125``)."""
+    ticks = sorted({float(r) for r in rates})
+    ax.set_xscale("log")
+    ax.set_xticks(ticks)
+    ax.set_xticklabels([f"{t:.3g}" for t in ticks])
+    ax.minorticks_off()
 
 
 def _errors(mean: pd.Series, low: pd.Series, high: pd.Series) -> np.ndarray:
@@ -397,18 +406,21 @@ def comparison_figure(table: pd.DataFrame, comparison: Comparison) -> Any:
             for r in rows.itertuples():
                 values[str(r.a)] = (float(r.a_mean), float(r.a_ci_low), float(r.a_ci_high))
                 values[str(r.b)] = (float(r.b_mean), float(r.b_ci_low), float(r.b_ci_high))
-            shown = [arm for arm in arms if arm in values]
-            for k, arm in enumerate(shown):
+            for arm in arms:
+                if arm not in values:
+                    continue
                 m, lo, hi = values[arm]
                 err = np.nan_to_num([[m - lo], [hi - m]], nan=0.0)
-                ax.bar(k, m, color=colours(arms.index(arm) % 10), yerr=err, capsize=3)
-            ax.set_xticks(range(len(shown)))
-            ax.set_xticklabels([a.replace("/", "/\n", 1) for a in shown], fontsize=6, rotation=30)
+                k = arms.index(arm)
+                ax.bar(k, m, color=colours(k % 10), yerr=err, capsize=3)
+            ax.set_xticks([])
             if i == 0:
                 ax.set_title(env)
             if j == 0:
                 ax.set_ylabel(LABELS.get(metric, metric), fontsize=8)
-    fig.tight_layout()
+    handles = [plt.Rectangle((0, 0), 1, 1, color=colours(k % 10)) for k in range(len(arms))]
+    fig.legend(handles, arms, loc="lower center", ncol=min(3, len(arms)), fontsize=8)
+    fig.tight_layout(rect=(0, 0.04 * math.ceil(len(arms) / 3), 1, 1))
     return fig
 
 

@@ -127,6 +127,16 @@ def _differences(data: StudyData, built: BuiltReport, s: Sections) -> None:
     built.tables["differences"] = data_table
     built.add(heading(prose.DIFFERENCES), paragraph(prose.differences_text()))
     built.add_table(shown, prose.differences_caption(data_table, s.statistics), None)
+    if len(data_table):
+        built.add_figure(
+            "fig_differences",
+            _draw().differences_figure(data_table),
+            "the differences of the table above as a forest plot, a panel per metric and a row "
+            "per env, group and pair: the mean difference with its bootstrap interval (filled "
+            "marker) and the interquartile mean with its interval (hollow, below it); the "
+            "grey line is no difference.",
+            None,
+        )
 
 
 def _conditions(data: StudyData, built: BuiltReport, s: Sections, colours: Colours) -> None:

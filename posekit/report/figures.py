@@ -27,7 +27,7 @@ from matplotlib.figure import Figure  # noqa: E402
 
 from posekit.config import Statistics  # noqa: E402
 from posekit.report.colours import RULE_COLOURS, SPARE_COLOURS  # noqa: E402
-from posekit.report.formatting import CURVE_LABELS  # noqa: E402
+from posekit.report.formatting import CURVE_LABELS, LABELS  # noqa: E402
 
 __all__ = [
     "sweep_figure",
@@ -455,6 +455,45 @@ def experts_figure(
             handles.setdefault(label, h)
     if handles:
         _legend_below(fig, list(handles.values()), list(handles), ncol=2)
+    fig.tight_layout()
+    return fig
+
+
+def differences_figure(table: pd.DataFrame) -> Figure:
+    """A forest plot of the differences a claim rests on: a panel per metric, a row per env,
+    group and pair; the mean difference with its interval (filled) and the interquartile mean
+    with its interval (hollow, just below); the line at 0 is no difference."""
+    metrics = list(dict.fromkeys(table["metric"]))
+    rows = list(dict.fromkeys(zip(table["env"], table["group"], table["a"], table["b"])))
+    fig, axes = plt.subplots(
+        1, len(metrics), figsize=(3.4 * len(metrics), 0.9 + 0.42 * len(rows)), squeeze=False
+    )
+    for j, metric in enumerate(metrics):
+        ax = axes[0][j]
+        part = table[table["metric"] == metric]
+        for i, key in enumerate(rows):
+            r = part[
+                (part["env"] == key[0])
+                & (part["group"] == key[1])
+                & (part["a"] == key[2])
+                & (part["b"] == key[3])
+            ]
+            if r.empty:
+                continue
+            y = len(rows) - 1 - i
+            x = r.iloc[0]
+            ax.plot([x["ci_low"], x["ci_high"]], [y, y], color="C0", lw=2)
+            ax.plot([x["mean"]], [y], "o", color="C0")
+            ax.plot([x["iqm_ci_low"], x["iqm_ci_high"]], [y - 0.25, y - 0.25], color="C1", lw=1)
+            ax.plot([x["iqm"]], [y - 0.25], "o", mfc="none", color="C1")
+        ax.axvline(0.0, color="grey", lw=0.8)
+        better = part["better"].iloc[0] if len(part) else ""
+        ax.set_title(f"{LABELS.get(metric, metric)}\n({better} is better)", fontsize=8)
+        ax.set_yticks(range(len(rows)))
+        labels = [f"{e} · {g}\n{a} − {b}" for e, g, a, b in reversed(rows)]
+        ax.set_yticklabels(labels if j == 0 else [""] * len(rows), fontsize=6)
+        ax.tick_params(axis="x", labelsize=7)
+        _plain(ax, "x")
     fig.tight_layout()
     return fig
 
