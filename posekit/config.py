@@ -34,6 +34,7 @@ __all__ = [
     "ExpertConfig",
     "ExpertSelection",
     "VideoConfig",
+    "DetectorConfig",
     "PPOConfig",
     "CellGroup",
     "Cell",
@@ -59,6 +60,10 @@ __all__ = [
 
 class _Model(BaseModel):
     model_config = ConfigDict(extra="forbid", frozen=True)
+
+
+def _is_none(value: object) -> bool:
+    return value is None
 
 
 class PPOConfig(_Model):
@@ -301,6 +306,62 @@ class VideoConfig(_Model):
     height: int = Field(320, gt=0, multiple_of=2)
     fps: float = Field(30.0, gt=0, description="camera rate (every k-th simulator step)")
     shadows: bool = True
+
+
+class DetectorConfig(_Model):
+    """The real pose estimator (MediaPipe Pose, the optional ``detector`` extra) on renders of
+    each env's expert in its clean evaluation episodes: one ``detect`` node per env of
+    ``envs``, whose measurement the conditions ``detector-fitted``, ``detector-replay`` and
+    ``offset`` are bound to (docs/detector.md)."""
+
+    width: int = Field(480, gt=0, description="rendered frame width in pixels")
+    height: int = Field(480, gt=0, description="rendered frame height in pixels")
+    fps: float = Field(
+        30.0, gt=0, description="camera rate: every k-th simulator step, k nearest this rate"
+    )
+    mode: Literal["tracking", "per-frame"] = Field(
+        "tracking", description="MediaPipe's video mode (tracking) or a detection per frame"
+    )
+    plane: Literal["side", "facing"] = Field(
+        "side", description="the plane the landmarks are back-projected onto"
+    )
+    visibility_threshold: float = Field(
+        0.5, ge=0, le=1, description="a keypoint under this visibility is missing"
+    )
+    episodes: int | None = Field(
+        None, gt=0, description="the expert's first N evaluation episodes (null: all)"
+    )
+    max_frames: int | None = Field(
+        None, gt=0, description="at most this many rendered frames per episode (null: all)"
+    )
+    shadows: bool = True
+    envs: list[str] | None = Field(
+        None, description="the envs that get a detect node (default: every study env)"
+    )
+    alignment_seeds: list[int] = Field(
+        default_factory=lambda: [0, 1, 2, 3, 4],
+        min_length=1,
+        description="corruption seeds of the fitted and replayed models' alignment rows",
+    )
+    replay_blocks: list[int] = Field(
+        default_factory=lambda: [10],
+        min_length=1,
+        description="blocks (camera frames) of the replay's alignment rows",
+    )
+
+    @field_validator("replay_blocks")
+    @classmethod
+    def _blocks(cls, value: list[int]) -> list[int]:
+        if any(b < 1 for b in value) or len(set(value)) != len(value):
+            raise ValueError(f"replay blocks must be distinct whole numbers >= 1, got {value}")
+        return value
+
+    @field_validator("alignment_seeds")
+    @classmethod
+    def _seeds(cls, value: list[int]) -> list[int]:
+        if any(s < 0 for s in value) or len(set(value)) != len(value):
+            raise ValueError(f"alignment seeds must be distinct and >= 0, got {value}")
+        return value
 
 
 def _known_env(env: str) -> str:
@@ -692,6 +753,11 @@ class StudyConfig(_Model):
     training: TrainingConfig = Field(default_factory=TrainingConfig)
     videos: VideoConfig = Field(default_factory=VideoConfig)
     report: ReportConfig = Field(default_factory=ReportConfig)
+    detector: DetectorConfig | None = Field(
+        None,
+        exclude_if=_is_none,
+        description="the real pose estimator on the experts' renders (null: none)",
+    )
 
     @field_validator("envs")
     @classmethod
@@ -765,13 +831,57 @@ class StudyConfig(_Model):
                             f"report.comparisons.{i} ({comparison.name}): the study has no "
                             f"group {arm.group!r} with condition {arm.condition!r}"
                         )
+        self._check_detector()
         train_seeds = {s for g in self.groups for s in (g.seeds or self.seeds)}
         overlap = sorted(train_seeds & set(self.evaluation.seeds))
         if overlap:
             raise ValueError(f"evaluation.seeds {overlap} are also training seeds")
         return self
 
+    def _check_detector(self) -> None:
+        """Detector conditions need a ``detector:`` section that covers their env."""
+        from posekit.corruption.detector import needs_detector
+
+        detector = self.detector
+        if detector is not None:
+            for env in detector.envs or []:
+                if env not in self.envs:
+                    raise ValueError(f"detector.envs: {env!r} is not one of {self.envs}")
+            if detector.envs is not None and len(set(detector.envs)) != len(detector.envs):
+                raise ValueError(f"detector.envs: duplicate envs in {detector.envs}")
+            if detector.episodes is not None and detector.episodes > len(self.evaluation.seeds):
+                raise ValueError(
+                    f"detector.episodes: {detector.episodes} episodes, but the expert's clean "
+                    f"evaluation has {len(self.evaluation.seeds)} (evaluation.seeds)"
+                )
+        measured = self.detector_envs
+        for i, group in enumerate(self.groups):
+            for env in group.envs or self.envs:
+                for text in group.conditions:
+                    if not needs_detector(parse_condition(text).corruption):
+                        continue
+                    if detector is None:
+                        raise ValueError(
+                            f"groups.{i}.conditions {text!r}: the detector families "
+                            "(detector-fitted, detector-replay, offset) are bound to a real pose "
+                            "estimator's measurement, and this study has no `detector:` section "
+                            "to measure it; add one (docs/detector.md)"
+                        )
+                    if env not in measured:
+                        raise ValueError(
+                            f"groups.{i}.conditions {text!r} on {env}: detector.envs "
+                            f"{measured} has no detect node for {env}; add it there"
+                        )
+
     # -- derived values (properties, so the hash stays stable) -------------------------
+    @property
+    def detector_envs(self) -> list[str]:
+        """The envs with a detect node, in the study's order (none without ``detector:``)."""
+        if self.detector is None:
+            return []
+        chosen = self.detector.envs
+        return [env for env in self.envs if chosen is None or env in chosen]
+
     def expert(self, env: str) -> ExpertConfig:
         return self.experts.get(env, ExpertConfig())
 

@@ -35,6 +35,7 @@ __all__ = [
     "AlignParams",
     "SweepParams",
     "RenderParams",
+    "DetectParams",
     "ExpertEntry",
     "CellEntry",
     "ReportParams",
@@ -161,6 +162,24 @@ class RenderParams(StageParams):
     shadows: bool = True
 
 
+class DetectParams(_Scored):
+    """The real pose estimator on renders of the expert's clean evaluation episodes of ``env``
+    (:class:`posekit.config.DetectorConfig`); ``alpha`` and ``weights`` score its alignment."""
+
+    env: str
+    width: int = Field(gt=0)
+    height: int = Field(gt=0)
+    fps: float = Field(gt=0)
+    mode: Literal["tracking", "per-frame"]
+    plane: Literal["side", "facing"]
+    visibility_threshold: float = Field(ge=0, le=1)
+    episodes: int | None = Field(None, gt=0)
+    max_frames: int | None = Field(None, gt=0)
+    shadows: bool = True
+    alignment_seeds: list[int] = Field(min_length=1)
+    replay_blocks: list[int] = Field(min_length=1)
+
+
 class ExpertEntry(StageParams):
     """An expert as the report lists it."""
 
@@ -199,10 +218,12 @@ class ReportParams(StageParams):
     command: str = ""
     #: cell labels that have a clip (input role ``render/{label}``)
     clips: list[str] = Field(default_factory=list)
+    #: envs with a detect node (input role ``detect/{env}``)
+    detectors: list[str] = Field(default_factory=list, exclude_if=_is_empty)
 
     def input_roles(self) -> set[str]:
         """The report's input roles: per env and per cell, named by what they are."""
-        roles = set()
+        roles = {f"detect/{env}" for env in self.detectors}
         for e in self.experts:
             roles |= {f"{stage}/{e.env}" for stage in ("expert", "reference", "sweep")}
             roles.add(f"evaluate/{e.env} | expert")

@@ -26,10 +26,13 @@ from typing import Any
 
 import posekit
 from posekit.codeversion import SCHEME
+from posekit.condition import parse_condition
 from posekit.config import ExpertConfig, StudyConfig, load_profile, profile_names
+from posekit.corruption.detector import needs_detector
 from posekit.params import (
     AlignParams,
     CellEntry,
+    DetectParams,
     EvaluateParams,
     ExpertEntry,
     ExpertParams,
@@ -168,6 +171,7 @@ def build_plan(cfg: StudyConfig) -> list[Node]:
     cells: list[CellEntry] = []
     report_inputs: dict[str, Node] = {}
     references: dict[str, Node] = {}
+    detects: dict[str, Node] = {}
     rendered: set[tuple[str, str, str]] = set()
     clips: list[str] = []
     eval_seeds = list(cfg.evaluation.seeds)
@@ -240,6 +244,33 @@ def build_plan(cfg: StudyConfig) -> list[Node]:
         )
         nodes += [expert, ref, expert_eval, sweep]
         references[env] = ref
+        if cfg.detector is not None and env in cfg.detector_envs:
+            d = cfg.detector
+            detect = Node(
+                "detect",
+                env,
+                f"detect {env}",
+                DetectParams(
+                    env=env,
+                    width=d.width,
+                    height=d.height,
+                    fps=d.fps,
+                    mode=d.mode,
+                    plane=d.plane,
+                    visibility_threshold=d.visibility_threshold,
+                    episodes=d.episodes,
+                    max_frames=d.max_frames,
+                    shadows=d.shadows,
+                    alignment_seeds=list(d.alignment_seeds),
+                    replay_blocks=list(d.replay_blocks),
+                    alpha=alpha,
+                    weights=weights,
+                ),
+                {"evaluation": expert_eval, "reference": ref},
+            )
+            nodes.append(detect)
+            detects[env] = detect
+            report_inputs[f"detect/{env}"] = detect
         report_inputs |= {
             f"expert/{env}": expert,
             f"reference/{env}": ref,
@@ -251,6 +282,9 @@ def build_plan(cfg: StudyConfig) -> list[Node]:
     for cell in cfg.cells():
         ref = references[cell.env]
         weights = cfg.weights(cell.env)
+        # a condition bound to the estimator's measurement reads the env's detect node
+        measured = needs_detector(parse_condition(cell.condition).corruption)
+        detector = {"detector": detects[cell.env]} if measured else {}
         train = Node(
             "train",
             cell.label,
@@ -269,7 +303,7 @@ def build_plan(cfg: StudyConfig) -> list[Node]:
                 hybrid=cell.reward.hybrid,
                 observe=cell.observe,
             ),
-            {"reference": ref},
+            {"reference": ref, **detector},
             run_opts.model_copy(update={"label": cell.label}),
         )
         ev = Node(
@@ -292,7 +326,7 @@ def build_plan(cfg: StudyConfig) -> list[Node]:
                 phase=cell.reward.phase,
                 camera_hz=cell.reward.camera_hz,
             ),
-            {"evaluation": ev, "reference": ref},
+            {"evaluation": ev, "reference": ref, **detector},
         )
         nodes += [train, ev, al]
         first = (cell.group, cell.env, cell.condition) not in rendered
@@ -331,6 +365,8 @@ def build_plan(cfg: StudyConfig) -> list[Node]:
             )
         )
 
+    # the detect stage (and the estimator's library) only where the study measures one
+    used = {name: s for name, s in STAGES.items() if detects or name != "detect"}
     report = ReportParams(
         study=cfg.name,
         experts=experts,
@@ -342,12 +378,13 @@ def build_plan(cfg: StudyConfig) -> list[Node]:
             canonical_json(cfg.model_dump(mode="json")).encode()
         ).hexdigest(),
         posekit_version=posekit.__version__,
-        code_versions={name: stage.code_version for name, stage in STAGES.items()},
+        code_versions={name: stage.code_version for name, stage in used.items()},
         libraries=dict(
-            sorted({k: v for s in STAGES.values() for k, v in s.library_versions.items()}.items())
+            sorted({k: v for s in used.values() for k, v in s.library_versions.items()}.items())
         ),
         command=_command(cfg),
         clips=clips,
+        detectors=list(detects),
     )
     nodes.append(Node("report", cfg.name, f"report {cfg.name}", report, report_inputs))
     return nodes

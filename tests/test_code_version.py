@@ -233,7 +233,8 @@ def test_every_posekit_function_a_stage_runs_is_in_its_code_version(tmp_path):
     store = ArtifactStore(tmp_path / "store")
     executed: dict[str, set[tuple[str, str]]] = {}
     nodes = build_plan(StudyConfig.from_dict(TINY))
-    assert {n.stage for n in nodes} == set(STAGES), "the tiny study runs every stage"
+    # every stage but detect, which needs the estimator: tests/test_detector_stage.py checks it
+    assert {n.stage for n in nodes} == set(STAGES) - {"detect"}, "the tiny study runs every stage"
     for node in nodes:
         spec, stage = node.spec(), STAGES[node.stage]
         with store.writer(spec.stage, spec.key) as out:

@@ -203,6 +203,7 @@ def detect(
     shadows: bool = True,
     min_detection_confidence: float = 0.5,
     min_tracking_confidence: float = 0.5,
+    on_frame: Callable[[int], None] | None = None,
 ) -> Detections:
     """Render each episode's states ``0, every, 2 every, ...`` and run the estimator on them.
 
@@ -211,6 +212,7 @@ def detect(
         restarts at each episode
     :param width: and ``height``, ``camera``, ``shadows``: the renderer's
         (:class:`posekit.render.StateRenderer`)
+    :param on_frame: called with the number of frames done after each frame (progress)
     :raises PosekitError: for an unknown mode, bad sizes or states, or MediaPipe missing
     """
     if mode not in MODES:
@@ -299,6 +301,8 @@ def detect(
                             }
                         )
                     )
+                if on_frame is not None:
+                    on_frame(len(frames))
     finally:
         renderer.close()
         estimator.close()

@@ -35,6 +35,7 @@ __all__ = [
     "Provenance",
     "Video",
     "video_file",
+    "DETECT_TABLES",
 ]
 
 #: the alignment columns a cell row carries
@@ -122,6 +123,10 @@ class StudyData:
     :param provenance: what the input manifests say (:class:`Provenance`)
     :param videos: the study's clips (:class:`Video`), by env in the study's order, then in
         the order of ``params.clips``; empty for a study without clips
+    :param detectors: per env with a detect node whose artifact exists, its tables by name
+        (:data:`DETECT_TABLES`: ``track``, ``keypoints``, ``bursts``, ``swaps``, ``pitch``,
+        ``confidence``, ``summary``, ``fitted``, ``alignment``, ...); empty for a study
+        without ``detector:``
     """
 
     params: ReportParams
@@ -137,6 +142,7 @@ class StudyData:
     selection: pd.DataFrame
     provenance: Provenance
     videos: list[Video] = field(default_factory=list)
+    detectors: dict[str, dict[str, pd.DataFrame]] = field(default_factory=dict)
 
     @property
     def envs(self) -> list[str]:
@@ -420,6 +426,42 @@ def _load_videos(
     return videos
 
 
+#: the detect artifact's tables the report reads (those its manifest lists)
+DETECT_TABLES = (
+    "track",
+    "keypoints",
+    "bursts",
+    "swaps",
+    "pitch",
+    "confidence",
+    "summary",
+    "fitted",
+    "alignment",
+)
+
+
+def _load_detectors(
+    params: ReportParams, inputs: dict[str, str], store: ArtifactStore
+) -> tuple[dict[str, dict[str, pd.DataFrame]], list[dict[str, str]]]:
+    """Each env's detect tables, and a problem for each detect artifact the store lacks."""
+    detectors: dict[str, dict[str, pd.DataFrame]] = {}
+    problems = []
+    for env in params.detectors:
+        key = inputs.get(f"detect/{env}")
+        manifest = None if key is None else store.manifest("detect", key)
+        if key is None or manifest is None:
+            recorded = _failure_text(store.failure("detect", key)) if key else None
+            reason = recorded or "no detect artifact (not run yet?)"
+            problems.append({"what": f"detect {env}", "reason": reason})
+            continue
+        detectors[env] = {
+            name: store.read_table("detect", key, name)
+            for name in DETECT_TABLES
+            if f"{name}.parquet" in manifest.files
+        }
+    return detectors, problems
+
+
 def load_study(params: ReportParams, inputs: dict[str, str], store: ArtifactStore) -> StudyData:
     """Read the report node's inputs from ``store``.
 
@@ -431,6 +473,7 @@ def load_study(params: ReportParams, inputs: dict[str, str], store: ArtifactStor
     cells, episodes = _load_cells(params, inputs, store)
     curves, expert_curves, selection = _load_curves(params, inputs, store)
     videos = _load_videos(params, inputs, store, cells)
+    detectors, missing = _load_detectors(params, inputs, store)
     return StudyData(
         params,
         inputs,
@@ -439,12 +482,13 @@ def load_study(params: ReportParams, inputs: dict[str, str], store: ArtifactStor
         cells,
         episodes,
         sweep,
-        problems,
+        problems + missing,
         curves,
         expert_curves,
         selection,
         _provenance(inputs, store),
         videos,
+        detectors,
     )
 
 
