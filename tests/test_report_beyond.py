@@ -66,7 +66,8 @@ def test_the_camera_tables_give_means_and_the_paired_rule_difference():
     assert at[125.0].verdict == "above 0"
     assert at[30.0].verdict == "below 0"
     assert at[30.0].pairing == "paired"
-    assert list(shown.columns) == ["env", "rule", "125 Hz (simulator)", "30 Hz"]
+    assert list(shown.columns) == ["env", "simulator (Hz)", "rule", "simulator's rate", "30 Hz"]
+    assert shown.iloc[0]["simulator (Hz)"] == "125"
     assert shown.iloc[-1]["rule"] == "hold − masked"
     text = camera_text(gap, CameraSection(p=0.3))
     assert "at the simulator's 125 Hz (above 0)" in text and "at 30 Hz (below 0)" in text
@@ -124,6 +125,7 @@ def test_a_comparison_pairs_by_seed_and_names_the_better_side_by_direction():
     text = comparison_text(table, comparison)
     assert "1 favour phase/clean (keypoint_mse on Hopper-v5)" in text
     assert "0 favour reference/clean" in text and "1 are not settled" in text
+    assert "no two-sided permutation p-value can be below 0.5" in text  # 2 seeds
 
 
 def test_a_comparison_of_groups_the_study_lacks_is_refused_before_training():

@@ -153,20 +153,23 @@ def camera_tables(
 def _camera_shown(table: pd.DataFrame, gap: pd.DataFrame, section: CameraSection) -> pd.DataFrame:
     if table.empty:
         return pd.DataFrame()
-    rates = (
-        table[["camera_hz", "simulator"]]
-        .drop_duplicates()
-        .sort_values(["simulator", "camera_hz"], ascending=[False, False])
-    )
-    columns = [_rate(hz, sim) for hz, sim in zip(rates["camera_hz"], rates["simulator"])]
+    # one column for each env's own simulator rate (125 Hz or 66.7 Hz), then the cameras
+    cameras = sorted(set(table.loc[~table["simulator"], "camera_hz"]), reverse=True)
+    rates: list[tuple[float | None, bool]] = [(None, True), *((hz, False) for hz in cameras)]
+    columns = ["simulator's rate"] + [_rate(hz, False) for hz in cameras]
     a, b = section.advantage
     shown = []
     for env in dict.fromkeys(table["env"]):
+        sim_hz = table.loc[(table["env"] == env) & table["simulator"], "camera_hz"]
         for rule in dict.fromkeys(table["rule"]):
-            row: dict[str, str] = {"env": env, "rule": rule}
-            for (hz, sim), col in zip(zip(rates["camera_hz"], rates["simulator"]), columns):
+            row: dict[str, str] = {
+                "env": env,
+                "simulator (Hz)": f"{sim_hz.iloc[0]:.4g}" if len(sim_hz) else "—",
+                "rule": rule,
+            }
+            for (hz, sim), col in zip(rates, columns):
                 r = table[(table["env"] == env) & (table["rule"] == rule)]
-                r = r[(r["camera_hz"] == hz) & (r["simulator"] == sim)]
+                r = r[r["simulator"]] if sim else r[(r["camera_hz"] == hz) & ~r["simulator"]]
                 row[col] = (
                     "—"
                     if r.empty
@@ -180,10 +183,10 @@ def _camera_shown(table: pd.DataFrame, gap: pd.DataFrame, section: CameraSection
             shown.append(row)
         if gap.empty:
             continue
-        row = {"env": env, "rule": f"{a} − {b}"}
-        for (hz, sim), col in zip(zip(rates["camera_hz"], rates["simulator"]), columns):
-            g = gap[(gap["env"] == env) & (gap["camera_hz"] == hz) & (gap["p"] == section.p)]
-            g = g[g["simulator"] == sim]
+        row = {"env": env, "simulator (Hz)": shown[-1]["simulator (Hz)"], "rule": f"{a} − {b}"}
+        for (hz, sim), col in zip(rates, columns):
+            g = gap[(gap["env"] == env) & (gap["p"] == section.p)]
+            g = g[g["simulator"]] if sim else g[(g["camera_hz"] == hz) & ~g["simulator"]]
             row[col] = (
                 "—"
                 if g.empty
@@ -378,12 +381,20 @@ def comparison_text(table: pd.DataFrame, comparison: Comparison) -> str:
         text += f" and {len(rows) - len(s)} are not settled"
         parts.append(text)
     lead = f"{comparison.explains} " if comparison.explains else ""
-    return (
+    text = (
         lead
         + "; ".join(parts)
         + ". A row favours a side only when the whole interval of the difference lies on its "
         "side of 0."
     )
+    fewest = int(table[["n_a", "n_b"]].min(axis=1).min())
+    if fewest < 4:
+        text += (
+            f" With {fewest} seeds a side that is favoured means only that every seed pair "
+            "agrees in sign: the percentile interval spans about the range of the per-seed "
+            f"differences, and no two-sided permutation p-value can be below {2 / 2**fewest:g}."
+        )
+    return text
 
 
 def comparison_figure(table: pd.DataFrame, comparison: Comparison) -> Any:
@@ -477,7 +488,7 @@ def add_comparisons(data: StudyData, built: BuiltReport, s: Sections) -> None:
             continue
         built.add_table(
             shown,
-            f"{comparison.title.lower()}: per env and metric, each side's mean over training "
+            f"{comparison.title}: per env and metric, each side's mean over training "
             f"seeds [{s.statistics.level:.0%} {s.statistics.method} bootstrap interval] and the "
             "difference a − b with its interval (paired by training seed where both sides "
             "have the seeds); 'better' names the side the whole interval favours (lower MSE, "
@@ -487,7 +498,7 @@ def add_comparisons(data: StudyData, built: BuiltReport, s: Sections) -> None:
         built.add_figure(
             comparison.name,
             comparison_figure(table, comparison),
-            f"{comparison.title.lower()}: one panel per metric (rows) and env (columns), a bar "
+            f"{comparison.title}: one panel per metric (rows) and env (columns), a bar "
             "per side (group/condition) with its bootstrap interval over training seeds.",
             None,
         )
