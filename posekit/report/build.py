@@ -14,7 +14,7 @@ import pandas as pd
 
 from posekit.config import ReportConfig
 from posekit.params import ReportParams
-from posekit.report import beyond, prose
+from posekit.report import beyond, detector, prose
 from posekit.report.aggregate import KEY, MATRIX_METRICS, aggregate
 from posekit.report.blocks import BuiltReport, heading, items, notice, paragraph
 from posekit.report.colours import condition_colours
@@ -287,6 +287,8 @@ def _section(data: StudyData, built: BuiltReport, name: str, s: Sections, colour
         _sweep(data, built, s)
     elif name == "camera" and beyond.has_camera_rows(data.sweep):
         beyond.add_camera(data, built, s)
+    elif name == "detector" and detector.has_detectors(data):
+        detector.add_detector(data, built)
     elif name == "comparisons" and s.comparisons:
         beyond.add_comparisons(data, built, s)
     elif name == "mitigation" and s.mitigation is not None:

@@ -34,7 +34,7 @@ DOMAIN_GAP = (
 
 
 def has_detectors(data: StudyData) -> bool:
-    return bool(getattr(data, "detectors", {}))
+    return bool(data.detectors)
 
 
 def _f(value: Any, digits: int = 3) -> str:
@@ -206,7 +206,7 @@ def timeline_figure(detectors: dict[str, dict[str, pd.DataFrame]]) -> Any:
 
 def add_detector(data: StudyData, built: BuiltReport) -> None:
     """The real estimator's section: summary, per-keypoint errors, alignment, figures."""
-    detectors: dict[str, dict[str, pd.DataFrame]] = getattr(data, "detectors", {})
+    detectors = data.detectors
     built.add(heading(HEADING), paragraph(DOMAIN_GAP))
     table, shown = summary_table(detectors)
     built.tables["detector_summary"] = table
