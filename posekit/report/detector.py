@@ -19,7 +19,14 @@ import pandas as pd
 from posekit.report.blocks import BuiltReport, heading, paragraph
 from posekit.report.data import StudyData
 
-__all__ = ["add_detector", "has_detectors", "keypoint_table", "summary_table", "alignment_table"]
+__all__ = [
+    "add_detector",
+    "has_detectors",
+    "keypoint_table",
+    "summary_table",
+    "alignment_table",
+    "pitch_table",
+]
 
 HEADING = "A real pose estimator: MediaPipe Pose on the rendered bodies"
 DOMAIN_GAP = (
@@ -151,6 +158,49 @@ def alignment_table(
     return table, pd.DataFrame(rows)
 
 
+def pitch_table(
+    detectors: dict[str, dict[str, pd.DataFrame]],
+) -> tuple[pd.DataFrame, pd.DataFrame]:
+    """How the errors depend on the torso's pitch: per env and pitch bin, the frames, the
+    share with a pose, the mean missing rate over keypoints and the mean error over the
+    keypoints' used frames (weighted by their counts)."""
+    rows = []
+    for env, tables in detectors.items():
+        pitch = tables.get("pitch")
+        if pitch is None or pitch.empty:
+            continue
+        for bin_, part in pitch.groupby("pitch_bin", sort=True):
+            used = part["used"].to_numpy(float)
+            errors = part["mean_error"].to_numpy(float)
+            ok = np.isfinite(errors) & (used > 0)
+            rows.append(
+                {
+                    "env": env,
+                    "pitch_bin": float(str(bin_)),
+                    "frames": int(part["frames"].max()),
+                    "found_rate": float(part["found_rate"].mean()),
+                    "missing_rate": float(part["missing_rate"].mean()),
+                    "mean_error": float(np.average(errors[ok], weights=used[ok]))
+                    if ok.any()
+                    else math.nan,
+                }
+            )
+    table = pd.DataFrame(rows)
+    if table.empty:
+        return table, table
+    shown = pd.DataFrame(
+        {
+            "env": table["env"],
+            "torso pitch (°, bin from)": [f"{b:g}" for b in table["pitch_bin"]],
+            "frames": table["frames"].astype(str),
+            "pose found": [_pct(v) for v in table["found_rate"]],
+            "keypoints missing": [_pct(v) for v in table["missing_rate"]],
+            "mean error (m)": [_f(v) for v in table["mean_error"]],
+        }
+    )
+    return table, shown
+
+
 def error_figure(detectors: dict[str, dict[str, pd.DataFrame]]) -> Any:
     """Per env: the distribution of each keypoint's error over the frames it was visible and
     unswapped (box plots, metres), with the swapped frames' errors as crosses."""
@@ -243,9 +293,30 @@ def add_detector(data: StudyData, built: BuiltReport) -> None:
             "to it (detector-fitted, detector-replay; mean ± std over corruption seeds).",
             None,
         )
+    table, shown = pitch_table(detectors)
+    built.tables["detector_pitch"] = table
+    if len(shown):
+        built.add_table(
+            shown,
+            "the estimator's errors by the torso's pitch (bins of 15°, by their left edge; "
+            "only bins with frames): frames, the share with a pose, the mean share of keypoints "
+            "missing, and the mean error over visible, unswapped keypoints.",
+            None,
+        )
     fitted = [t["fitted"].assign(env=env) for env, t in detectors.items() if "fitted" in t]
     if fitted:
-        built.tables["detector_fitted"] = pd.concat(fitted, ignore_index=True)
+        table = pd.concat(fitted, ignore_index=True)
+        built.tables["detector_fitted"] = table
+        first = table.drop_duplicates("env")
+        built.add_table(
+            pd.DataFrame(
+                {"env": first["env"], "detector-fitted (per simulator step)": first["text"]}
+            ),
+            "the corruption model fitted to each env's measured errors: per-keypoint offsets "
+            "(the measured biases, table detector_fitted), AR(1) jitter, left-right swaps and "
+            "burst dropout, in the condition grammar (docs/detector.md).",
+            None,
+        )
     if any("track" in t for t in detectors.values()):
         built.add_figure(
             "fig_detector_errors",
