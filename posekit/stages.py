@@ -33,6 +33,7 @@ from posekit.config import PhaseConfig
 from posekit.errors import PosekitError
 from posekit.keypoints import keypoint_spec
 from posekit.params import (
+    DETECT_TABLES,
     AlignParams,
     DetectParams,
     EvaluateParams,
@@ -369,7 +370,9 @@ def run_train(
             terminate_on_reference_end=params.terminate_on_reference_end,
             phase=_phase(params.phase),
             camera_hz=params.camera_hz,
-            hybrid=None if hybrid is None else wrappers.Hybrid(*hybrid.model_dump().values()),
+            hybrid=None
+            if hybrid is None
+            else wrappers.Hybrid(w_pose=hybrid.w_pose, w_task=hybrid.w_task, scale=hybrid.scale),
             observe=params.observe,
             channel=condition.channel,
         )
@@ -521,22 +524,6 @@ def run_render(
         shadows=params.shadows,
     )
     return dataclasses.asdict(clip)
-
-
-#: the detect artifact's tables (docs/detector.md, "The detect stage")
-DETECT_TABLES = (
-    "track",
-    "keypoints",
-    "bursts",
-    "swaps",
-    "pitch",
-    "confidence",
-    "summary",
-    "fitted",
-    "alignment",
-    "frames",
-    "landmarks",
-)
 
 
 def run_detect(

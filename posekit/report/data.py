@@ -21,7 +21,7 @@ from typing import Any
 import pandas as pd
 
 from posekit.evaluation import METRICS
-from posekit.params import ReportParams
+from posekit.params import DETECT_RAW_TABLES, DETECT_TABLES, ReportParams
 from posekit.report.aggregate import KEY
 from posekit.store import ArtifactStore
 
@@ -35,7 +35,6 @@ __all__ = [
     "Provenance",
     "Video",
     "video_file",
-    "DETECT_TABLES",
 ]
 
 #: the alignment columns a cell row carries
@@ -124,9 +123,9 @@ class StudyData:
     :param videos: the study's clips (:class:`Video`), by env in the study's order, then in
         the order of ``params.clips``; empty for a study without clips
     :param detectors: per env with a detect node whose artifact exists, its tables by name
-        (:data:`DETECT_TABLES`: ``track``, ``keypoints``, ``bursts``, ``swaps``, ``pitch``,
-        ``confidence``, ``summary``, ``fitted``, ``alignment``, ...); empty for a study
-        without ``detector:``
+        (those of :data:`posekit.params.DETECT_TABLES` but the raw per-frame ones:
+        ``track``, ``keypoints``, ``bursts``, ``swaps``, ``pitch``, ``confidence``,
+        ``summary``, ``fitted``, ``alignment``); empty for a study without ``detector:``
     """
 
     params: ReportParams
@@ -426,20 +425,6 @@ def _load_videos(
     return videos
 
 
-#: the detect artifact's tables the report reads (those its manifest lists)
-DETECT_TABLES = (
-    "track",
-    "keypoints",
-    "bursts",
-    "swaps",
-    "pitch",
-    "confidence",
-    "summary",
-    "fitted",
-    "alignment",
-)
-
-
 def _load_detectors(
     params: ReportParams, inputs: dict[str, str], store: ArtifactStore
 ) -> tuple[dict[str, dict[str, pd.DataFrame]], list[dict[str, str]]]:
@@ -457,7 +442,7 @@ def _load_detectors(
         detectors[env] = {
             name: store.read_table("detect", key, name)
             for name in DETECT_TABLES
-            if f"{name}.parquet" in manifest.files
+            if name not in DETECT_RAW_TABLES and f"{name}.parquet" in manifest.files
         }
     return detectors, problems
 
