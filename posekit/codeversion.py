@@ -40,7 +40,7 @@ from typing import TypeGuard, TypeVar
 __all__ = ["Covered", "code_version", "reach", "SCHEME"]
 
 #: the version of this derivation; a key made by another scheme is reported as such
-SCHEME = 2
+SCHEME = 3
 
 #: bases that call no method of their subclasses by name (a class with only these, or
 #: posekit classes, as bases contributes only the methods posekit code reaches)
@@ -48,13 +48,16 @@ INERT_BASES = frozenset(
     ("ABC", "object", "NamedTuple", "Generic", "Protocol", "Exception", "ValueError")
 )
 
-#: Registries looked up by name, which static reach cannot follow: reaching the registry
-#: reaches every class of the package that registers itself in it. The corruption parser
-#: looks families up by their text name in ``FAMILIES``, filled by defining a subclass of
-#: ``Corruption`` with a ``family`` (``posekit.corruption.base``); so every such class is
-#: covered, and an unregistered helper in those modules is not.
+#: Registries looked up by name, which static reach cannot follow, by their lookup function:
+#: ``posekit.corruption.text._family`` finds a family by its text name in ``FAMILIES``, filled
+#: by defining a subclass of ``Corruption`` with a ``family`` (``posekit.corruption.base``).
+#: Reaching the lookup reaches the registered classes a node names (``registered`` of
+#: :func:`reach`: a train cell's version covers the families of its condition, so a new or
+#: edited family re-keys only the cells that name it) or, when the caller does not say which,
+#: every class of the package that registers itself (an unregistered helper in those
+#: modules is not covered either way).
 REGISTRIES: dict[tuple[str, str], tuple[str, str]] = {
-    ("posekit.corruption.base", "FAMILIES"): ("posekit.corruption", "family"),
+    ("posekit.corruption.text", "_family"): ("posekit.corruption", "family"),
 }
 
 
@@ -114,6 +117,13 @@ def _bind_imports(module: _Module, node: ast.stmt, into: dict[str, tuple[str, ..
             into[alias.asname or alias.name] = ("from", source, alias.name)
 
 
+def _type_checking_only(stmt: ast.If) -> bool:
+    """``if TYPE_CHECKING:`` (or ``typing.TYPE_CHECKING``) with no ``else``: false at run time."""
+    test = stmt.test
+    name = test.id if isinstance(test, ast.Name) else getattr(test, "attr", None)
+    return name == "TYPE_CHECKING" and not stmt.orelse
+
+
 def _index_body(module: _Module, body: Iterable[ast.stmt]) -> None:
     for stmt in body:
         if isinstance(stmt, ast.FunctionDef | ast.AsyncFunctionDef | ast.ClassDef):
@@ -127,8 +137,12 @@ def _index_body(module: _Module, body: Iterable[ast.stmt]) -> None:
                 module.defs.setdefault(name, []).append(stmt)
             if not names:
                 module.other.append(stmt)
+        elif isinstance(stmt, ast.If) and _type_checking_only(stmt):
+            # ``if TYPE_CHECKING:`` never runs: its imports bind names for resolution only
+            _index_body(module, stmt.body)
         elif isinstance(stmt, ast.If | ast.Try):
-            # ``if TYPE_CHECKING:`` / ``try: import x``: the bodies bind names; the test runs
+            # ``if sys.version_info ...:`` / ``try: import x``: the bodies bind names; the test
+            # runs
             module.other.append(stmt)
             _index_body(module, stmt.body)
             _index_body(module, stmt.orelse)
@@ -256,8 +270,11 @@ def _base_name(node: ast.expr) -> str | None:
 
 
 class _Reach:
-    def __init__(self, package: Package) -> None:
+    def __init__(
+        self, package: Package, registered: Iterable[tuple[str, str]] | None = None
+    ) -> None:
         self.package = package
+        self.registered = None if registered is None else sorted(set(registered))
         self.covered = Covered()
         self.attributes: set[str] = set()
         self.by_name: dict[tuple[str, str], ast.ClassDef] = {}
@@ -291,8 +308,13 @@ class _Reach:
                     self.covered.whole.add((module, name))
                 self.enqueue(module, f"{module}:{name}:{index}", stmt)
             for registry, (package, marker) in REGISTRIES.items():
-                if registry == (module, name):
+                if registry != (module, name):
+                    continue
+                if self.registered is None:
                     self.add_registered(package, marker)
+                else:
+                    for definition in self.registered:
+                        self.add_definition(*definition)
 
     def touch(self, module: str) -> None:
         """A module whose code runs: what it runs on import, and its module-level dunder
@@ -405,12 +427,21 @@ class _Reach:
                     self.add_methods(module_name, name)
 
 
-def reach(module: str, name: str, root: Path | None = None) -> Covered:
+def reach(
+    module: str,
+    name: str,
+    root: Path | None = None,
+    *,
+    registered: Iterable[tuple[str, str]] | None = None,
+) -> Covered:
     """Every posekit definition that ``module.name`` can execute, and their hash.
 
     :param root: the folder holding ``posekit/`` (this installation's by default)
+    :param registered: (module, class) of the registered classes (:data:`REGISTRIES`) that
+        ``module.name`` looks up by name when it runs, if it reaches a lookup; ``None``: all of
+        them
     """
-    walk = _Reach(_package(_root(root)))
+    walk = _Reach(_package(_root(root)), registered)
     walk.add_definition(module, name)
     walk.run()
     digest = hashlib.sha256()
@@ -421,9 +452,15 @@ def reach(module: str, name: str, root: Path | None = None) -> Covered:
     return walk.covered
 
 
-def code_version(module: str, name: str, root: Path | None = None) -> str:
-    """The code version of the function ``module.name``: 16 hex digits."""
-    return reach(module, name, root).digest
+def code_version(
+    module: str,
+    name: str,
+    root: Path | None = None,
+    *,
+    registered: Iterable[tuple[str, str]] | None = None,
+) -> str:
+    """The code version of the function ``module.name``: 16 hex digits (:func:`reach`)."""
+    return reach(module, name, root, registered=registered).digest
 
 
 def _root(root: Path | None) -> Path:

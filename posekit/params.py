@@ -48,6 +48,12 @@ class StageParams(BaseModel):
 
     model_config = ConfigDict(extra="forbid", frozen=True)
 
+    def conditions(self) -> tuple[str, ...] | None:
+        """The condition texts the node parses when it runs, if its stage says which: its code
+        version covers the corruption families they name (``None``: every family, for a stage
+        that does not say; :func:`posekit.stages.Stage.node_code_version`)."""
+        return None
+
 
 class _Scored(StageParams):
     """Parameters of the pose reward that a stage scores with."""
@@ -127,6 +133,9 @@ class TrainParams(_Indexed):
     hybrid: HybridConfig | None = Field(None, exclude_if=_is_none)
     observe: Observe = _observe()
 
+    def conditions(self) -> tuple[str, ...]:
+        return (self.condition,)
+
 
 class EvaluateParams(_Scored):
     env: str
@@ -139,6 +148,9 @@ class AlignParams(_Indexed):
     env: str
     condition: str
     seed: int
+
+    def conditions(self) -> tuple[str, ...]:
+        return (self.condition,)
 
 
 class SweepParams(_Scored):

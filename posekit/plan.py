@@ -98,7 +98,7 @@ class Node:
 
     @property
     def code_version(self) -> str:
-        return STAGES[self.stage].code_version
+        return STAGES[self.stage].node_code_version(self.params)
 
     @property
     def libraries(self) -> dict[str, str]:

@@ -109,6 +109,20 @@ def library_versions(libraries: tuple[str, ...]) -> dict[str, str]:
     return {name: _installed(name) for name in libraries}
 
 
+def _families(texts: tuple[str, ...]) -> frozenset[tuple[str, str]]:
+    """(module, class) of every registered corruption family that ``texts`` name."""
+    return frozenset(
+        (type(part).__module__, type(part).__qualname__)
+        for text in texts
+        for part in parse_condition(text).corruption.parts
+    )
+
+
+@cache
+def _node_code_version(module: str, name: str, families: frozenset[tuple[str, str]]) -> str:
+    return code_version(module, name, registered=families)
+
+
 @dataclass(frozen=True)
 class Stage:
     """A kind of node.
@@ -128,7 +142,19 @@ class Stage:
 
     @cached_property
     def code_version(self) -> str:
+        """The stage's code version with every registered corruption family (see
+        :meth:`node_code_version` for one node's)."""
         return code_version(self.run.__module__, self.run.__name__)
+
+    def node_code_version(self, params: StageParams) -> str:
+        """The code version of the node with ``params``: the stage's code, with only the
+        corruption families that the conditions it parses name
+        (:meth:`StageParams.conditions`), so a new or edited family re-keys the nodes that
+        name it and no other; :attr:`code_version` for a stage that does not say."""
+        texts = params.conditions()
+        if texts is None:
+            return self.code_version
+        return _node_code_version(self.run.__module__, self.run.__name__, _families(texts))
 
     @property
     def library_versions(self) -> dict[str, str]:
@@ -752,10 +778,11 @@ def execute(
     describe them).
     """
     stage = STAGES[spec.stage]
-    if stage.code_version != spec.code_version:
+    here = stage.node_code_version(spec.params)
+    if here != spec.code_version:
         raise PosekitError(
             f"{spec.name}: planned with {spec.stage} code {spec.code_version}, but this worker "
-            f"runs {stage.code_version}; run the same posekit version everywhere"
+            f"runs {here}; run the same posekit version everywhere"
         )
     if stage.library_versions != spec.libraries:
         raise PosekitError(

@@ -22,7 +22,7 @@ import posekit
 from posekit import codeversion
 from posekit.config import load_profile
 from posekit.plan import build_plan, decide
-from posekit.stages import STAGES, RunContext, manifest_fields
+from posekit.stages import STAGES, RunContext, _families, manifest_fields
 from posekit.store import ArtifactStore
 
 PACKAGE = Path(posekit.__file__).resolve().parent
@@ -108,6 +108,72 @@ def test_an_edit_in_sb3_kwargs_rekeys_expert_and_train(baseline, tmp_path):
     assert changed_stages(baseline, other) == {n.stage for n in build_plan(load_profile("smoke"))}
 
 
+#: an import only a type checker sees: it never runs, so it cannot change a number
+_TYPE_CHECKING_IMPORT = """
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    from posekit.store import ArtifactStore
+"""
+
+#: a new registered corruption family, which no condition of the smoke study names
+_NEW_FAMILY = """
+from dataclasses import dataclass
+from typing import ClassVar
+
+from posekit.corruption.base import Corruption
+
+
+@dataclass(frozen=True)
+class Scale(Corruption):
+    family: ClassVar[str] = "scale"
+    factor: float
+
+    def start(self, spec, rng, initial):
+        raise NotImplementedError
+"""
+
+
+def test_a_new_corruption_family_rekeys_only_the_report(baseline, tmp_path):
+    # the cells' versions cover the families their conditions name; the report, which does
+    # not say which conditions it parses, covers every family (codeversion.REGISTRIES)
+    other = edited(tmp_path, "corruption/__init__.py", lambda s: s + "\n")
+    assert changed_stages(baseline, other) == set()
+    (tmp_path / "posekit" / "corruption" / "scale.py").write_text(_NEW_FAMILY)
+    other = plan_of(tmp_path)
+    assert changed_stages(baseline, other) == {"report"}
+
+
+def test_an_edit_in_a_family_rekeys_the_cells_that_name_it(baseline, tmp_path):
+    other = edited(
+        tmp_path,
+        "corruption/dropout.py",
+        lambda s: _append_method_statement(s, "Dropout", "start", "n = 1"),
+    )
+    moved = {n for n, k in other["keys"].items() if baseline["keys"][n] != k}
+    clean = {n for n in baseline["keys"] if n.startswith(("train|", "evaluate|")) and "clean" in n}
+    assert clean, "smoke has clean cells"
+    assert not clean & moved
+    # every dropout cell, and only those, of train and align; the sweep (which builds its
+    # dropout corruptions itself) and what follows from the moved cells
+    assert {n for n in moved if n.startswith(("train|", "align|"))} == {
+        n for n in baseline["keys"] if n.startswith(("train|", "align|")) and "dropout" in n
+    }
+    assert {n.split("|")[0] for n in moved} == {"train", "evaluate", "align", "sweep", "report"}
+    assert not any(n.startswith(("expert|", "reference|")) for n in moved)
+
+
+def _append_method_statement(source: str, cls: str, method: str, statement: str) -> str:
+    """``source`` with ``statement`` added as the first line of ``cls.method``."""
+    tree = ast.parse(source)
+    node = next(n for n in tree.body if isinstance(n, ast.ClassDef) and n.name == cls)
+    fn = next(n for n in node.body if isinstance(n, ast.FunctionDef) and n.name == method)
+    first = fn.body[1] if ast.get_docstring(fn) else fn.body[0]
+    lines = source.splitlines(keepends=True)
+    lines.insert(first.lineno - 1, f"{' ' * first.col_offset}{statement}\n")
+    return "".join(lines)
+
+
 def _append_statement(source: str, function: str, statement: str) -> str:
     """``source`` with ``statement`` added as the first line of top-level ``function``."""
     tree = ast.parse(source)
@@ -133,8 +199,9 @@ def _reformat(source: str) -> str:
         ("reward.py", _reformat),
         ("corruption/base.py", lambda s: s + "\n\ndef unused_helper(x):\n    return x + 1\n"),
         ("reward.py", lambda s: s + "\n\nclass Unused:\n    def f(self):\n        return 2\n"),
+        ("reward.py", lambda s: s + _TYPE_CHECKING_IMPORT),
     ],
-    ids=["docstring", "comment", "reformatting", "new-helper", "new-class"],
+    ids=["docstring", "comment", "reformatting", "new-helper", "new-class", "type-checking"],
 )
 def test_edits_that_cannot_change_a_number_rekey_nothing(baseline, tmp_path, module, edit):
     other = edited(tmp_path, module, edit)
@@ -232,6 +299,7 @@ def test_every_posekit_function_a_stage_runs_is_in_its_code_version(tmp_path):
 
     store = ArtifactStore(tmp_path / "store")
     executed: dict[str, set[tuple[str, str]]] = {}
+    covered: dict[str, codeversion.Covered] = {}
     nodes = build_plan(StudyConfig.from_dict(TINY))
     # every stage but detect, which needs the estimator: tests/test_detector_stage.py checks it
     assert {n.stage for n in nodes} == set(STAGES) - {"detect"}, "the tiny study runs every stage"
@@ -240,16 +308,26 @@ def test_every_posekit_function_a_stage_runs_is_in_its_code_version(tmp_path):
         with store.writer(spec.stage, spec.key) as out:
             context = RunContext(spec.options)
             ran = _executed(lambda: stage.run(spec.params, spec.inputs, store, out, context))  # noqa: B023
-            executed.setdefault(spec.stage, set()).update(ran)
+            executed[spec.name] = ran
+            # the node's version: its stage's code and the families its conditions name
+            texts = spec.params.conditions()
+            families = None if texts is None else _families(texts)
+            covered[spec.name] = codeversion.reach(
+                stage.run.__module__, stage.run.__name__, registered=families
+            )
+            assert covered[spec.name].digest == spec.code_version
             out.commit(params=spec.params.model_dump(mode="json"), inputs=spec.inputs)
     for name, ran in executed.items():
-        fn = STAGES[name].run
-        covered = codeversion.reach(fn.__module__, fn.__name__)
-        outside = sorted(f"{m}:{q}" for m, q in ran if not covered.covers(m, q))
+        outside = sorted(f"{m}:{q}" for m, q in ran if not covered[name].covers(m, q))
         assert not outside, f"{name} ran code its version does not cover: {outside}"
-    # the check has teeth: another stage's version does not cover what train runs
+    # the check has teeth: another stage's version does not cover what train runs, and the
+    # train cell's own stage without the family its condition names does not either
+    train = next(n for n in nodes if n.stage == "train")
     reference = codeversion.reach("posekit.stages", "run_reference")
-    assert any(not reference.covers(m, q) for m, q in executed["train"])
+    assert any(not reference.covers(m, q) for m, q in executed[train.name])
+    bare = codeversion.reach("posekit.stages", "run_train", registered=())
+    assert ("posekit.corruption.dropout", "Dropout.start") in executed[train.name]
+    assert not bare.covers("posekit.corruption.dropout", "Dropout.start")
 
 
 @pytest.mark.slow
