@@ -371,14 +371,32 @@ def _known_env(env: str) -> str:
 
 
 def _condition_or_family(text: str) -> str:
-    """A condition in its text form, or a family name (``bias-arms``: every level of it)."""
+    """A condition in its text form, or a family name (``bias-arms``: every level of it), with
+    its channel as :meth:`Condition.text` writes it (``reward:`` is dropped).
+
+    Example:
+        >>> _condition_or_family("observation:  dropout-masked")
+        'observation: dropout-masked'
+        >>> _condition_or_family("reward: jitter")
+        'jitter'
+        >>> _condition_or_family("obsrvation: jitter")  # doctest: +ELLIPSIS
+        Traceback (most recent call last):
+        ...
+        ValueError: 'obsrvation: jitter': unknown channel 'obsrvation'; channels are ...
+    """
+    from posekit.condition import CHANNELS
     from posekit.corruption.text import known_names
 
     head, sep, rest = text.partition(":")
-    prefix, body = (f"{head.strip()}: ", rest) if sep else ("", text)
+    channel, body = (head.strip(), rest) if sep else ("reward", text)
+    if channel not in CHANNELS:
+        raise ValueError(
+            f"{text!r}: unknown channel {channel!r}; channels are {', '.join(CHANNELS)}"
+        )
     parts = [p.strip() for p in body.split("+")]
     if all(p == "clean" or p in known_names() for p in parts):
-        return prefix + " + ".join(parts)
+        joined = " + ".join(parts)
+        return joined if channel == "reward" or joined == "clean" else f"{channel}: {joined}"
     try:
         return parse_condition(text).text()
     except PosekitError as exc:

@@ -212,3 +212,32 @@ def test_condition_words():
     assert words(["a"]) == "a" and words(["a", "b", "c"]) == "a, b and c"
     assert setting(["clean", "dropout-zero p=0.3", "dropout-masked p=0.3"]) == " at p = 0.3"
     assert setting(["dropout-zero p=0.3", "dropout-zero p=0.5"]) == ""
+
+
+def test_a_family_on_a_channel_pairs_with_the_other_family_on_its_channel():
+    # the beyond profile's observed group has "observation: dropout-zero p=0.3" and
+    # "both: dropout-zero p=0.3"; a family written with a channel matches them
+    beyond = _params(load_profile("beyond"))
+    config = ReportConfig.model_validate(
+        {
+            "differences": [
+                {"a": "observation: dropout-zero", "b": "both: dropout-zero"},
+                {"a": "reward: dropout-zero", "b": "clean"},
+            ]
+        }
+    )
+    pairs = {(p.env, p.group, p.a, p.b) for p in derive_sections(beyond, config).differences}
+    observed = {p for p in pairs if p[1] == "observed"}
+    assert observed == {
+        (env, "observed", "observation: dropout-zero p=0.3", "both: dropout-zero p=0.3")
+        for env in ("Walker2d-v5", "Hopper-v5", "Humanoid-v5")
+    }
+    # "reward:" is the plain condition's channel: it pairs the reward-channel cells only
+    assert {p[2] for p in pairs if p[3] == "clean"} == {"dropout-zero p=0.3"}
+
+
+def test_a_difference_with_an_unknown_channel_is_refused():
+    with pytest.raises(ValueError, match="unknown channel 'obsrvation'"):
+        ReportConfig.model_validate(
+            {"differences": [{"a": "obsrvation: dropout-zero", "b": "clean"}]}
+        )
