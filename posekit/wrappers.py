@@ -258,11 +258,18 @@ class PoseRewardWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
                 self.extract.spec, episode_rng(self.seed, self.episode), initial
             )
             self._corrupt.set_state(state["corruption"])
-        self._frame = int(state.get("frame", -1))
-        captured = state.get("captured")
+        self._frame = int(state["frame"])
+        captured = state["captured"]
         self._captured = None if captured is None else np.array(captured, dtype=float)
+        phase = state["phase"]
+        if (phase is None) != (self._trackers is None):
+            raise PosekitError(
+                "this wrapper state was written by a wrapper "
+                f"{'without' if phase is None else 'with'} a phase-aligned index; build the "
+                "wrapper with the options of the one that wrote it"
+            )
         if self._trackers is not None:
-            for tracker, (j, t) in zip(self._trackers, state["phase"]):
+            for tracker, (j, t) in zip(self._trackers, phase, strict=True):
                 tracker.j, tracker.t = int(j), int(t)
 
     def step(self, action: Any) -> tuple[Any, SupportsFloat, bool, bool, dict[str, Any]]:

@@ -106,19 +106,25 @@ def test_the_wrapper_phase_aligned_reward_equals_the_offline_one_bit_for_bit(sho
     corrupted, _ = phase_errors(seen, ref.keypoints, window, None, confidence)
     assert [i["pose_error"] for i in got["info"]] == corrupted.tolist()
     # and the alignment stage computes the same stream from the recorded states
-    n = len(keypoints)
-    rollout = Rollout(
-        "Walker2d-v5",
-        keypoints,
-        _initial(ref, 0)[None],
-        np.zeros(n, dtype=np.int64),
-        np.arange(n),
-        np.zeros(n),
-        (0,),
-    )
+    rollout = _one_episode(ref, keypoints)
     a, b = matched_rewards(rollout, ref, parse("dropout-masked p=0.3"), 7, phase=window)
     assert a.tolist() == [i["pose_reward_clean"] for i in got["info"]]
     assert b.tolist() == [i["pose_reward"] for i in got["info"]]
+
+
+def _one_episode(ref, keypoints: np.ndarray) -> Rollout:
+    """The recorded states of one episode from ``reset(seed=0)`` (as the align stage reads)."""
+    n = len(keypoints)
+    steps = np.arange(n)
+    return Rollout(
+        ref.env_id,
+        keypoints,
+        _initial(ref, 0)[None],
+        np.zeros(n, np.int64),
+        steps,
+        np.zeros(n),
+        (0,),
+    )
 
 
 def _initial(ref, seed: int) -> np.ndarray:
@@ -164,16 +170,7 @@ def test_dropout_applies_per_camera_frame_online_as_offline(short_reference):
         assert all(np.array_equal(seen[steps[0]], seen[s]) for s in steps)
     assert len(captures(frames)) < len(frames) / 3  # 30 Hz against 125 Hz
     keypoints = np.array(got["keypoints"])
-    n = len(keypoints)
-    rollout = Rollout(
-        "Walker2d-v5",
-        keypoints,
-        _initial(ref, 0)[None],
-        np.zeros(n, dtype=np.int64),
-        np.arange(n),
-        np.zeros(n),
-        (0,),
-    )
+    rollout = _one_episode(ref, keypoints)
     clean, corrupted = matched_rewards(rollout, ref, condition, 3, camera_hz=30.0)
     assert corrupted.tolist() == [i["pose_reward"] for i in got["info"]]
     assert clean.tolist() == [i["pose_reward_clean"] for i in got["info"]]
@@ -329,6 +326,18 @@ def test_every_option_resumes_exactly_from_a_mid_episode_state(short_reference):
     again = [env.step(a) for a in acts[13:]]
     for (o1, r1, *_, i1), (o2, r2, *_, i2) in zip(first, again):
         assert np.array_equal(o1, o2) and r1 == r2 and i1 == i2
+
+
+def test_a_state_from_a_wrapper_with_other_phase_options_is_refused(short_reference):
+    ref = short_reference("Hopper-v5", length=20)
+    plain = PoseRewardWrapper(gym.make("Hopper-v5"), ref)
+    phased = PoseRewardWrapper(gym.make("Hopper-v5"), ref, phase=PhaseWindow(window=2))
+    for wrapper in (plain, phased):
+        wrapper.reset(seed=0)
+    with pytest.raises(PosekitError, match="without a phase-aligned index"):
+        phased.set_state(plain.get_state())
+    with pytest.raises(PosekitError, match="with a phase-aligned index"):
+        plain.set_state(phased.get_state())
 
 
 def test_the_tracker_state_is_only_j_and_t():
