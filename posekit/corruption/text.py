@@ -2,9 +2,12 @@
 
 Grammar: ``clean``, or one or more parts joined by `` + ``, each part a name followed by
 ``key=value`` parameters, e.g. ``jitter sigma=0.05 + dropout-masked p=0.3``. The names are
-those of the registered families (:data:`posekit.corruption.base.FAMILIES`, listed by
-:func:`known_names`): ``jitter``, ``dropout-{zero,hold,masked}``, ``burst-{zero,hold,masked}``,
-``bias-{feet,arms}``, ``confidence``. ``parse(c.text()) == c`` for every corruption ``c``.
+those of the registered families (:data:`posekit.corruption.base.FAMILIES`; :func:`known_names`
+gives the full list): ``jitter``, ``ar1``, ``dropout-{zero,hold,masked}``,
+``burst-{zero,hold,masked}``, ``swap``, ``bias-{feet,arms}``, ``confidence``, and the
+real-estimator families of :mod:`posekit.corruption.detector`: ``offset``,
+``detector-fitted`` and ``detector-fitted-{zero,hold,masked}``, ``detector-replay`` and
+``detector-replay-{zero,hold,masked}``. ``parse(c.text()) == c`` for every corruption ``c``.
 
 Example:
     >>> parse("dropout-zero p=0.3")
