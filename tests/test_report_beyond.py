@@ -122,10 +122,31 @@ def test_a_comparison_pairs_by_seed_and_names_the_better_side_by_direction():
     ret = table[table.metric == "env_return"].iloc[0]
     assert ret.difference == 0.0 and ret.better == ""
     assert list(shown["better"]) == ["a", "not settled"]
-    text = comparison_text(table, comparison)
+    text = comparison_text(table, comparison, STATS)
     assert "1 favour phase/clean (keypoint_mse on Hopper-v5)" in text
     assert "0 favour reference/clean" in text and "1 are not settled" in text
     assert "no two-sided permutation p-value can be below 0.5" in text  # 2 seeds
+
+
+def test_unpaired_sides_give_the_split_bound_and_the_interval_method_is_named():
+    comparison = Comparison.model_validate(
+        {
+            "name": "fig_phase",
+            "title": "Phase",
+            "pairs": [{"a": "phase/clean", "b": "reference/clean"}],
+            "metrics": ["keypoint_mse"],
+        }
+    )
+    data = cells()
+    data.loc[data.group == "phase", "seed"] += 10  # no seed shared: unpaired
+    bca = STATS.model_copy(update={"method": "BCa"})
+    table, _ = comparison_tables(data, comparison, ["Hopper-v5"], bca)
+    assert table.pairing.iloc[0] == "unpaired"
+    text = comparison_text(table, comparison, bca)
+    # 2 seeds a side: 6 splits of the 4 values, the observed one and its mirror extreme
+    assert "no two-sided permutation p-value can be below 0.333" in text
+    assert "a BCa interval from 2 values is no test either" in text
+    assert "percentile" not in text
 
 
 def test_a_comparison_of_groups_the_study_lacks_is_refused_before_training():

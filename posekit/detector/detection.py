@@ -493,7 +493,9 @@ def random_episodes(
     rollout gives walking ones."""
     if not scale > 0:
         raise PosekitError(f"scale must be > 0, got {scale}")
-    space = gym.make(env_id).action_space
+    env = gym.make(env_id)
+    space = env.action_space
+    env.close()
     assert isinstance(space, gym.spaces.Box)
     rng = np.random.default_rng(seed)
     steps = frames * every

@@ -25,7 +25,7 @@ from posekit.report.blocks import BuiltReport, heading, paragraph
 from posekit.report.data import StudyData
 from posekit.report.formatting import LABELS, _decimals, words
 from posekit.report.sections import Sections
-from posekit.report.stats import difference, interval
+from posekit.report.stats import BETTER, difference, interval, sample_std
 
 __all__ = [
     "add_camera",
@@ -40,8 +40,6 @@ __all__ = [
     "has_camera_rows",
     "verdict",
 ]
-
-_LOWER_IS_BETTER = {"keypoint_mse", "keypoint_mse_dtw"}
 
 
 def has_camera_rows(sweep: pd.DataFrame) -> bool:
@@ -103,6 +101,7 @@ def camera_tables(
         ["env", "camera_hz", "simulator", "rule"], sort=False
     ):
         values = part["spearman"].to_numpy(dtype=float)
+        finite = values[np.isfinite(values)]
         ci = interval(values, stats)
         rows.append(
             {
@@ -111,11 +110,11 @@ def camera_tables(
                 "camera_hz": float(str(hz)),
                 "simulator": bool(simulator),
                 "p": section.p,
-                "spearman_mean": float(np.nanmean(values)) if len(values) else math.nan,
-                "spearman_std": float(np.std(values, ddof=1)) if len(values) > 1 else math.nan,
+                "spearman_mean": float(finite.mean()) if len(finite) else math.nan,
+                "spearman_std": sample_std(finite),
                 "spearman_ci_low": ci.low,
                 "spearman_ci_high": ci.high,
-                "n_seeds": int(np.isfinite(values).sum()),
+                "n_seeds": len(finite),
             }
         )
     table = pd.DataFrame(rows)
@@ -308,9 +307,9 @@ def comparison_tables(
                 if not a or not b:
                     continue
                 ia, ib = interval(list(a.values()), stats), interval(list(b.values()), stats)
-                d = difference(a, b, stats)
+                lower = BETTER[metric] == "lower"
+                d = difference(a, b, stats, higher=not lower)
                 v = verdict(d.low, d.high)
-                lower = metric in _LOWER_IS_BETTER
                 better = {"above 0": "b" if lower else "a", "below 0": "a" if lower else "b"}
                 rows.append(
                     {
@@ -365,8 +364,9 @@ def comparison_tables(
     return table, shown
 
 
-def comparison_text(table: pd.DataFrame, comparison: Comparison) -> str:
-    """Which side each interval favours, counted over envs and metrics."""
+def comparison_text(table: pd.DataFrame, comparison: Comparison, stats: Statistics) -> str:
+    """Which side each interval favours, counted over envs and metrics; below 4 seeds, what
+    an interval and a permutation test can say at that many."""
     if table.empty:
         return "The study has no complete cells of both sides of any pair yet."
     settled = table[table["better"] != ""]
@@ -387,12 +387,24 @@ def comparison_text(table: pd.DataFrame, comparison: Comparison) -> str:
         + ". A row favours a side only when the whole interval of the difference lies on its "
         "side of 0."
     )
-    fewest = int(table[["n_a", "n_b"]].min(axis=1).min())
+    seeds = table[["n_a", "n_b"]].min(axis=1)
+    fewest = int(seeds.min())
     if fewest < 4:
+        row = table.iloc[int(np.argmin(seeds.to_numpy()))]
+        if row["pairing"] == "paired":  # sign flips of at most `fewest` pairs
+            floor, spread = 2 / 2**fewest, "every seed pair agrees in sign"
+        else:  # splits of the pooled seeds
+            n_a, n_b = int(row["n_a"]), int(row["n_b"])
+            floor = 2 / math.comb(n_a + n_b, n_a)
+            spread = "the few seeds of the two sides happen to separate"
+        method = (
+            "the percentile interval spans about the range of the per-seed differences"
+            if stats.method == "percentile"
+            else f"a {stats.method} interval from {fewest} values is no test either"
+        )
         text += (
-            f" With {fewest} seeds a side that is favoured means only that every seed pair "
-            "agrees in sign: the percentile interval spans about the range of the per-seed "
-            f"differences, and no two-sided permutation p-value can be below {2 / 2**fewest:g}."
+            f" With {fewest} seeds a side that is favoured means only that {spread}: "
+            f"{method}, and no two-sided permutation p-value can be below {floor:.3g}."
         )
     return text
 
@@ -483,7 +495,7 @@ def add_comparisons(data: StudyData, built: BuiltReport, s: Sections) -> None:
         table, shown = comparison_tables(data.cells, comparison, data.envs, s.statistics)
         built.tables[comparison.name] = table
         built.add(heading(comparison.title))
-        built.add(paragraph(comparison_text(table, comparison)))
+        built.add(paragraph(comparison_text(table, comparison, s.statistics)))
         if table.empty:
             continue
         built.add_table(

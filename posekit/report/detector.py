@@ -248,7 +248,7 @@ def timeline_figure(detectors: dict[str, dict[str, pd.DataFrame]]) -> Any:
         axes[0][j].set_title(f"{env}, episode {int(first['episode'].min())}", fontsize=9)
         axes[0][j].set_ylabel("x error (m)")
         axes[1][j].set_ylabel("z error (m)")
-        axes[1][j].set_xlabel("step")
+        axes[1][j].set_xlabel("rendered camera frame")
         axes[0][j].legend(fontsize=5, ncol=3)
     fig.tight_layout()
     return fig
@@ -330,7 +330,8 @@ def add_detector(data: StudyData, built: BuiltReport) -> None:
             "fig_detector_timeline",
             timeline_figure(detectors),
             "the real estimator's error over time in each env's first rendered episode: x "
-            "(top) and z (bottom) error per keypoint against step; gaps are frames where the "
+            "(top) and z (bottom) error per keypoint against the rendered camera frame (the "
+            "track's `step`: every `every`-th simulator step); gaps are frames where the "
             "keypoint was missing, crosses swapped frames.",
             None,
         )

@@ -295,8 +295,8 @@ def _power_caption(stats: Statistics) -> str:
         "two-sample t with equal counts, the effect size being the observed |mean| over the "
         "std of the per-seed differences (unpaired: the pooled std), the power from the "
         f"noncentral t distribution (scipy.stats.nct), searched up to {stats.max_seeds} "
-        f"seeds ('> {stats.max_seeds}': more; 'n/a': a difference of 0 or no spread; '—': "
-        "too few seeds for a test)."
+        f"seeds ('> {stats.max_seeds}': more; 'n/a': a difference of 0, no spread or too few "
+        "seeds for a test)."
     )
 
 
