@@ -80,6 +80,7 @@ import numpy as np
 from PIL import Image, ImageDraw, ImageFont
 
 from posekit.errors import PosekitError
+from posekit.framerate import step_seconds
 from posekit.keypoints import keypoint_spec, mujoco_env
 from posekit.policy import Policy
 from posekit.reference import Reference
@@ -685,12 +686,10 @@ def render_states(
 
 @cache
 def env_dt(env_id: str) -> float:
-    """Seconds of simulated time per env step (``frame_skip * timestep``)."""
+    """Seconds of simulated time per env step (``frame_skip * timestep``): the one
+    :func:`posekit.framerate.step_seconds` of a posekit env."""
     keypoint_spec(env_id)
-    env = gym.make(env_id)
-    dt = float(mujoco_env(env).dt)
-    env.close()
-    return dt
+    return step_seconds(env_id)
 
 
 def camera_fps(env_id: str, every: int) -> float:

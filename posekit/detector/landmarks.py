@@ -53,6 +53,7 @@ from functools import cache
 
 import numpy as np
 
+from posekit.corruption.swap import PAIRS
 from posekit.errors import PosekitError
 from posekit.keypoints import keypoint_spec
 
@@ -160,18 +161,9 @@ LANDMARK_TABLE: dict[str, dict[str, Recipe]] = {
     },
 }
 
-#: env id -> (right body, left body) pairs whose labels the estimator may swap
-SWAP_PAIRS: dict[str, tuple[tuple[str, str], ...]] = {
-    "Walker2d-v5": (("thigh", "thigh_left"), ("leg", "leg_left"), ("foot", "foot_left")),
-    "Hopper-v5": (),
-    "Humanoid-v5": (
-        ("right_upper_arm", "left_upper_arm"),
-        ("right_lower_arm", "left_lower_arm"),
-        ("right_thigh", "left_thigh"),
-        ("right_shin", "left_shin"),
-        ("right_foot", "left_foot"),
-    ),
-}
+#: env id -> (right body, left body) pairs whose labels the estimator may swap: the envs'
+#: left/right pairs, one table with the ``swap`` corruption's
+SWAP_PAIRS: dict[str, tuple[tuple[str, str], ...]] = PAIRS
 
 
 def landmark_index(name: str) -> int:
