@@ -1,0 +1,386 @@
+"""The reference study's seven claims, tested on the paper study's tables.
+
+Run:  python docs/results/paper/claims.py REPORT_DIR [--out DIR]
+
+REPORT_DIR holds the report's tables (``cells.csv``, ``sweep_raw.csv``, ``episodes.csv``, as
+``posekit report`` writes them). Writes ``claims.csv`` (one row per claim and env, with what
+was measured, its interval and the verdict) and ``claims.md`` (the same as a Markdown table)
+to ``--out`` (default: REPORT_DIR), and prints the Markdown.
+
+The rules were written before any paper-study number existed (commit them with this file;
+never change them after looking). Intervals are posekit's (``posekit.report.stats``, the
+study's default ``Statistics``: 95% percentile bootstrap over seeds, 9,999 resamples, seed
+0), on the difference, paired by seed where both sides share seeds (training seeds for the
+cells, corruption seeds for the sweep). A difference is *settled* when its interval excludes
+0. The verdict of a row:
+
+- **supported**: every difference the claim rests on is settled in the claimed direction
+  (and any stated size condition holds);
+- **contradicted**: one of them is settled against the claimed direction (or, for a
+  descriptive claim, the stated condition fails);
+- **not settled**: neither (at 3 training seeds or 5 sweep seeds); the row says which part.
+
+A claim's overall verdict is ``supported`` only if every env row of it is, ``contradicted``
+if any env row is, and ``not settled`` otherwise.
+
+The claims and how each is measured:
+
+1. *Zero-imputation collapses the Spearman alignment between clean and corrupted reward as p
+   grows, on all three envs* (dropout sweep). Per env: ρ_zero(p=0.7) − ρ_zero(p=0.1), paired
+   by sweep seed, settled below 0, and "collapse" meaning the mean ρ_zero at p = 0.7 is below
+   half its mean at p = 0.1. Contradicted if the difference is settled above 0, or if it is
+   settled below 0 but ρ_zero(0.7) keeps half or more of ρ_zero(0.1) (a fall, no collapse).
+2. *Masked scoring and hold-last keep much higher alignment than zero-imputation, with
+   hold-last highest* (sweep). Per env, at every p of the sweep: masked − zero and hold −
+   zero settled above 0, and hold − masked settled above 0. Contradicted if any of them is
+   settled below 0 at some p.
+3. *Walker2d: zero-imputed dropout (p = 0.3) gives higher clean-evaluation keypoint MSE than
+   clean training* (group ``main``, 200k steps; the 500k ``followup`` group as a second row).
+   keypoint MSE(dropout-zero p=0.3) − keypoint MSE(clean), settled above 0.
+4. *Walker2d: masked dropout (p = 0.3) improves clean-evaluation env return and lowers
+   keypoint MSE relative to zero-imputation* (``followup``, 500k steps). env return(masked) −
+   env return(zero) settled above 0 and keypoint MSE(masked) − keypoint MSE(zero) settled
+   below 0.
+5. *Hopper: several corrupted rewards still reach stable 1000-step behaviour despite low
+   alignment, and clean training is highly variable across seeds* (``main``). A seed is
+   *stable* when all its evaluation episodes last 1000 steps; a corrupted condition counts
+   when at least one of its seeds is stable and its mean on-policy Spearman is below 0.5
+   (low alignment). Part (a) holds when at least two conditions count. Part (b): the clean
+   seeds' mean evaluation lengths differ by a factor of at least 2 (longest / shortest).
+   Descriptive (no interval decides it): supported when both parts hold, contradicted
+   otherwise.
+6. *Humanoid: even well-aligned rewards give short-horizon policies; masked dropout does not
+   improve keypoint MSE over clean* (``main``). (a) Every condition with mean on-policy
+   Spearman >= 0.8 has a mean evaluation length below 200 steps (a fifth of the 1000-step
+   limit); descriptive. (b) keypoint MSE(masked) − keypoint MSE(clean): settled above 0
+   supports, settled below 0 contradicts, an interval containing 0 is not settled (an
+   absence of improvement is not shown by an interval that contains 0).
+7. *On each policy's own states, dropout-zero has the lowest alignment of the dropout
+   conditions on every env* (``main``, the align stage's Spearman). Per env, for every other
+   dropout condition X: ρ(X) − ρ(dropout-zero p=0.3) settled above 0.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+from collections.abc import Iterable
+from pathlib import Path
+
+import pandas as pd
+
+from posekit.config import Statistics
+from posekit.report.stats import difference, interval
+
+ENVS = ("Walker2d-v5", "Hopper-v5", "Humanoid-v5")
+STATS = Statistics()
+ZERO, MASKED = "dropout-zero p=0.3", "dropout-masked p=0.3"
+COLUMNS = ["claim", "env", "measure", "value", "ci_low", "ci_high", "n", "verdict", "detail"]
+
+
+def _seeds(frame: pd.DataFrame, column: str) -> dict[int, float]:
+    return dict(zip(frame["seed"].astype(int), frame[column].astype(float), strict=True))
+
+
+def _direction(low: float, high: float) -> int:
+    """+1 settled above 0, -1 settled below 0, 0 not settled (or no interval)."""
+    if math.isnan(low) or math.isnan(high):
+        return 0
+    return 1 if low > 0 else -1 if high < 0 else 0
+
+
+def _verdict(directions: Iterable[int], wanted: Iterable[int]) -> str:
+    pairs = list(zip(directions, wanted, strict=True))
+    if any(d == -w for d, w in pairs):
+        return "contradicted"
+    if all(d == w for d, w in pairs):
+        return "supported"
+    return "not settled"
+
+
+def _row(claim: int, env: str, measure: str, d, verdict: str, detail: str = "") -> dict:
+    return {
+        "claim": claim,
+        "env": env,
+        "measure": measure,
+        "value": d.mean,
+        "ci_low": d.low,
+        "ci_high": d.high,
+        "n": d.n,
+        "verdict": verdict,
+        "detail": detail,
+    }
+
+
+def _cells(cells: pd.DataFrame, env: str, group: str, condition: str) -> pd.DataFrame:
+    ok = cells["status"] == "ok"
+    return cells[ok & (cells.env == env) & (cells.group == group) & (cells.condition == condition)]
+
+
+def _sweep(sweep: pd.DataFrame, env: str, rule: str, p: float) -> dict[int, float]:
+    rows = sweep[(sweep.env == env) & (sweep.rule == rule) & (sweep.p.round(6) == round(p, 6))]
+    return _seeds(rows, "spearman")
+
+
+def claim1(sweep: pd.DataFrame) -> list[dict]:
+    rows = []
+    for env in ENVS:
+        low, high = _sweep(sweep, env, "zero", 0.1), _sweep(sweep, env, "zero", 0.7)
+        if not low or not high:
+            continue
+        d = difference(high, low, STATS)
+        direction = _direction(d.low, d.high)
+        kept = sum(high.values()) / len(high) / (sum(low.values()) / len(low))
+        if direction > 0 or (direction < 0 and kept >= 0.5):
+            verdict = "contradicted"
+        elif direction < 0:
+            verdict = "supported"
+        else:
+            verdict = "not settled"
+        detail = f"ρ_zero(0.7) keeps {kept:.0%} of ρ_zero(0.1)"
+        rows.append(_row(1, env, "ρ_zero(p=0.7) − ρ_zero(p=0.1)", d, verdict, detail))
+    return rows
+
+
+def claim2(sweep: pd.DataFrame) -> list[dict]:
+    rows = []
+    for env in ENVS:
+        rates = sorted(sweep[(sweep.env == env) & (sweep.p > 0)].p.unique())
+        directions: list[int] = []
+        counts: dict[str, list[int]] = {}
+        smallest = None
+        for p in rates:
+            zero, masked, hold = (_sweep(sweep, env, r, p) for r in ("zero", "masked", "hold"))
+            if not (zero and masked and hold):
+                continue
+            for name, a, b in (
+                ("masked > zero", masked, zero),
+                ("hold > zero", hold, zero),
+                ("hold > masked", hold, masked),
+            ):
+                d = difference(a, b, STATS)
+                direction = _direction(d.low, d.high)
+                directions.append(direction)
+                counts.setdefault(name, []).append(direction)
+                if name == "hold > masked" and (smallest is None or d.mean < smallest.mean):
+                    smallest = d
+        if not directions or smallest is None:
+            continue
+        verdict = _verdict(directions, [1] * len(directions))
+        detail = "; ".join(
+            f"{name} settled at {sum(d == 1 for d in ds)} of {len(ds)} rates"
+            + (f", the reverse at {sum(d == -1 for d in ds)}" if -1 in ds else "")
+            for name, ds in counts.items()
+        )
+        rows.append(_row(2, env, "smallest hold − masked ρ over p", smallest, verdict, detail))
+    return rows
+
+
+def claim3(cells: pd.DataFrame) -> list[dict]:
+    rows = []
+    for group in ("main", "followup"):
+        zero = _cells(cells, "Walker2d-v5", group, ZERO)
+        clean = _cells(cells, "Walker2d-v5", group, "clean")
+        if zero.empty or clean.empty:
+            continue
+        d = difference(_seeds(zero, "keypoint_mse"), _seeds(clean, "keypoint_mse"), STATS, False)
+        verdict = _verdict([_direction(d.low, d.high)], [1])
+        rows.append(_row(3, f"Walker2d-v5 ({group})", "keypoint MSE zero − clean", d, verdict))
+    return rows
+
+
+def claim4(cells: pd.DataFrame) -> list[dict]:
+    masked = _cells(cells, "Walker2d-v5", "followup", MASKED)
+    zero = _cells(cells, "Walker2d-v5", "followup", ZERO)
+    if masked.empty or zero.empty:
+        return []
+    ret = difference(_seeds(masked, "env_return"), _seeds(zero, "env_return"), STATS)
+    mse = difference(_seeds(masked, "keypoint_mse"), _seeds(zero, "keypoint_mse"), STATS, False)
+    directions = [_direction(ret.low, ret.high), _direction(mse.low, mse.high)]
+    verdict = _verdict(directions, [1, -1])
+    detail = (
+        f"keypoint MSE masked − zero {mse.mean:+.4f} [{mse.low:+.4f}, {mse.high:+.4f}] "
+        f"(n = {mse.n})"
+    )
+    return [_row(4, "Walker2d-v5 (followup)", "env return masked − zero", ret, verdict, detail)]
+
+
+def _stable(episodes: pd.DataFrame, env: str, group: str, condition: str) -> dict[int, bool]:
+    rows = episodes[
+        (episodes.env == env) & (episodes.group == group) & (episodes.condition == condition)
+    ]
+    return {int(s): bool((r["length"] >= 1000).all()) for s, r in rows.groupby("seed")}
+
+
+def claim5(cells: pd.DataFrame, episodes: pd.DataFrame) -> list[dict]:
+    env = "Hopper-v5"
+    main = cells[(cells.env == env) & (cells.group == "main") & (cells.status == "ok")]
+    if main.empty:
+        return []
+    counted = []
+    for condition, part in main.groupby("condition"):
+        if condition == "clean":
+            continue
+        stable = _stable(episodes, env, "main", str(condition))
+        rho = float(part["spearman"].mean())
+        if any(stable.values()) and rho < 0.5:
+            counted.append(f"{condition} (ρ {rho:.2f}, {sum(stable.values())} stable seeds)")
+    clean = main[main.condition == "clean"]
+    lengths = clean["length"].astype(float)
+    ratio = float(lengths.max() / lengths.min()) if len(lengths) > 1 else math.nan
+    part_a, part_b = len(counted) >= 2, ratio >= 2
+    verdict = "supported" if part_a and part_b else "contradicted"
+    if math.isnan(ratio):
+        verdict = "not settled"
+    ci = interval(lengths.to_numpy(), STATS)
+    d = _Descriptive(float(lengths.mean()), ci.low, ci.high, len(lengths))
+    detail = (
+        f"(a) {len(counted)} corrupted conditions with a stable seed and ρ < 0.5"
+        + (f": {'; '.join(counted)}" if counted else "")
+        + f"; (b) clean seeds' mean evaluation lengths {', '.join(f'{x:.0f}' for x in lengths)}"
+        f" (longest / shortest {ratio:.2f})"
+    )
+    return [_row(5, env, "clean mean evaluation length", d, verdict, detail)]
+
+
+class _Descriptive:
+    """A mean with its interval, shaped like a difference for :func:`_row`."""
+
+    def __init__(self, mean: float, low: float, high: float, n: int) -> None:
+        self.mean, self.low, self.high, self.n = mean, low, high, n
+
+
+def claim6(cells: pd.DataFrame) -> list[dict]:
+    env = "Humanoid-v5"
+    main = cells[(cells.env == env) & (cells.group == "main") & (cells.status == "ok")]
+    if main.empty:
+        return []
+    rows = []
+    by = main.groupby("condition").agg(spearman=("spearman", "mean"), length=("length", "mean"))
+    aligned = by[by.spearman >= 0.8]
+    short = bool((aligned.length < 200).all()) if len(aligned) else False
+    longest = aligned.length.idxmax() if len(aligned) else None
+    values = main[main.condition == longest]["length"].astype(float) if longest else []
+    ci = interval(pd.Series(values).to_numpy(dtype=float), STATS)
+    d = _Descriptive(
+        float(aligned.length.max()) if len(aligned) else math.nan, ci.low, ci.high, len(values)
+    )
+    detail = (
+        f"(a) {len(aligned)} conditions with mean ρ >= 0.8, mean evaluation lengths "
+        + ", ".join(f"{c} {r.length:.0f}" for c, r in aligned.iterrows())
+    )
+    verdict = ("supported" if short else "contradicted") if len(aligned) else "not settled"
+    rows.append(
+        _row(6, f"{env} (a)", "longest mean evaluation length, ρ >= 0.8", d, verdict, detail)
+    )
+    masked, clean = main[main.condition == MASKED], main[main.condition == "clean"]
+    if not masked.empty and not clean.empty:
+        m = difference(_seeds(masked, "keypoint_mse"), _seeds(clean, "keypoint_mse"), STATS, False)
+        rows.append(
+            _row(
+                6,
+                f"{env} (b)",
+                "keypoint MSE masked − clean",
+                m,
+                _verdict([_direction(m.low, m.high)], [1]),
+            )
+        )
+    return rows
+
+
+def claim7(cells: pd.DataFrame) -> list[dict]:
+    rows = []
+    for env in ENVS:
+        main = cells[(cells.env == env) & (cells.group == "main") & (cells.status == "ok")]
+        zero = main[main.condition == ZERO]
+        others = sorted(
+            c for c in main.condition.unique() if c.startswith("dropout-") and c != ZERO
+        )
+        if zero.empty or not others:
+            continue
+        diffs = {
+            c: difference(
+                _seeds(main[main.condition == c], "spearman"), _seeds(zero, "spearman"), STATS
+            )
+            for c in others
+        }
+        directions = [_direction(d.low, d.high) for d in diffs.values()]
+        closest = min(diffs.values(), key=lambda d: d.mean)
+        detail = "; ".join(
+            f"{c} − zero {d.mean:+.3f} [{d.low:+.3f}, {d.high:+.3f}]" for c, d in diffs.items()
+        )
+        rows.append(
+            _row(
+                7,
+                env,
+                "smallest ρ(X) − ρ(dropout-zero)",
+                closest,
+                _verdict(directions, [1] * len(directions)),
+                detail,
+            )
+        )
+    return rows
+
+
+def overall(rows: pd.DataFrame, claim: int, envs: int) -> str:
+    verdicts = list(rows[rows.claim == claim].verdict)
+    if "contradicted" in verdicts:
+        return "contradicted"
+    if len(verdicts) >= envs and all(v == "supported" for v in verdicts):
+        return "supported"
+    return "not settled" if len(verdicts) >= envs else "waits for data"
+
+
+def claims(folder: Path) -> pd.DataFrame:
+    cells = pd.read_csv(folder / "cells.csv")
+    sweep = pd.read_csv(folder / "sweep_raw.csv")
+    if "simulator" in sweep.columns:  # camera-rate rows are not the reference study's sweep
+        sweep = sweep[sweep["simulator"].astype(bool)]
+    episodes = pd.read_csv(folder / "episodes.csv")
+    rows = (
+        claim1(sweep)
+        + claim2(sweep)
+        + claim3(cells)
+        + claim4(cells)
+        + claim5(cells, episodes)
+        + claim6(cells)
+        + claim7(cells)
+    )
+    return pd.DataFrame(rows, columns=COLUMNS)
+
+
+#: how many env rows each claim has in the full study
+ROWS = {1: 3, 2: 3, 3: 2, 4: 1, 5: 1, 6: 2, 7: 3}
+
+
+def markdown(table: pd.DataFrame) -> str:
+    lines = [
+        "| claim | env | measured | value [95% CI] | n | verdict | detail |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    for r in table.itertuples():
+        ci = "" if math.isnan(r.ci_low) else f" [{r.ci_low:.4g}, {r.ci_high:.4g}]"
+        lines.append(
+            f"| {r.claim} | {r.env} | {r.measure} | {r.value:.4g}{ci} | {r.n} | {r.verdict} "
+            f"| {r.detail} |"
+        )
+    lines += ["", "| claim | overall verdict |", "|---|---|"]
+    lines += [f"| {c} | {overall(table, c, n)} |" for c, n in ROWS.items()]
+    return "\n".join(lines) + "\n"
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("report", type=Path, help="folder with cells.csv, sweep_raw.csv, episodes.csv")
+    ap.add_argument("--out", type=Path, default=None, help="where to write (default: REPORT)")
+    args = ap.parse_args()
+    out = args.out or args.report
+    table = claims(args.report)
+    table.to_csv(out / "claims.csv", index=False)
+    text = markdown(table)
+    (out / "claims.md").write_text(text)
+    print(text)
+
+
+if __name__ == "__main__":
+    main()
