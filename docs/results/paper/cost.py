@@ -1,0 +1,88 @@
+"""What the paper study cost, per stage and env, from its store's manifests.
+
+Run:  python docs/results/paper/cost.py STORE [--out cost.csv]
+
+Each committed node's manifest records ``duration_s``: the wall time of the run that committed
+it, one process with one torch thread, so it is that node's core time (on a machine shared with
+the other worker and whatever else ran). A training node that resumed from a checkpoint
+records only its last run; its earlier runs' time is estimated at the same rate,
+``duration_s * num_timesteps / (num_timesteps - resumed_from)``, and the table says how many
+nodes that covers. The work an interrupted run did after its last checkpoint is lost and not
+counted. Nodes of another code version (an expert superseded by a config change) are counted
+separately as ``superseded``, by naming their keys with ``--superseded KEY ...``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+import pandas as pd
+
+
+def manifests(store: Path) -> pd.DataFrame:
+    rows = []
+    for path in sorted(store.glob("*/*/manifest.json")):
+        m = json.loads(path.read_text())
+        summary = m.get("summary") or {}
+        steps = summary.get("num_timesteps")
+        resumed_from = summary.get("resumed_from") or 0
+        seconds = float(m["duration_s"])
+        estimated = seconds
+        if steps and resumed_from:
+            estimated = seconds * steps / (steps - resumed_from)
+        cell = m.get("cell", "")
+        rows.append(
+            {
+                "stage": m["stage"],
+                "key": m["key"],
+                "env": cell.split(" | ")[0] if " | " in cell or cell.endswith("-v5") else "",
+                "cell": cell,
+                "seconds": seconds,
+                "core_seconds": estimated,
+                "steps": steps,
+                "resumed": bool(resumed_from),
+                "created": m.get("created"),
+            }
+        )
+    return pd.DataFrame(rows)
+
+
+def table(nodes: pd.DataFrame, superseded: set[str]) -> pd.DataFrame:
+    nodes = nodes.assign(
+        stage=[
+            f"{s} (superseded)" if k in superseded else s for s, k in zip(nodes.stage, nodes.key)
+        ]
+    )
+    out = (
+        nodes.groupby(["stage", "env"], dropna=False)
+        .agg(
+            nodes=("key", "size"),
+            resumed=("resumed", "sum"),
+            core_hours=("core_seconds", lambda s: s.sum() / 3600),
+            steps=("steps", "sum"),
+        )
+        .reset_index()
+    )
+    seconds = nodes.groupby(["stage", "env"], dropna=False)["core_seconds"].sum().to_numpy()
+    out["steps_per_s"] = [st / sec if st else float("nan") for st, sec in zip(out.steps, seconds)]
+    return out
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("store", type=Path)
+    ap.add_argument("--out", type=Path, default=None, help="write the table as CSV here")
+    ap.add_argument("--superseded", nargs="*", default=[], help="keys of superseded nodes")
+    args = ap.parse_args()
+    result = table(manifests(args.store), set(args.superseded))
+    if args.out:
+        result.to_csv(args.out, index=False)
+    total = result[~result.stage.str.contains("superseded")].core_hours.sum()
+    print(result.to_markdown(index=False, floatfmt=".3g"))
+    print(f"\ntotal (without superseded nodes): {total:.2f} core-hours")
+
+
+if __name__ == "__main__":
+    main()
