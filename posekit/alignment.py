@@ -53,14 +53,17 @@ def matched_rewards(
     corruption.check(spec)
     w = check_weights(weights, spec.num_keypoints)
     targets = rollout.targets(reference)
-    clean = pose_reward(pose_error(rollout.keypoints, targets, w), alpha)
+    if phase is None:
+        clean = pose_reward(pose_error(rollout.keypoints, targets, w), alpha)
+    else:
+        clean = np.empty(len(rollout.keypoints))
     corrupted = np.empty_like(clean)
     dt = step_seconds(rollout.env_id) if camera_hz is not None else 0.0
     unit = None if np.all(w == 1.0) else w  # as the wrapper passes them
     for i, steps in enumerate(rollout.episodes()):
         episode = corruption.start(spec, episode_rng(seed, i), rollout.initial[i])
         keypoints = rollout.keypoints[steps]
-        seen, _ = sample_and_hold(episode, keypoints, dt, camera_hz)
+        seen = sample_and_hold(episode, keypoints, dt, camera_hz)
         if phase is None:
             error = pose_error(seen.keypoints, targets[steps], w, seen.confidence)
         else:

@@ -38,27 +38,28 @@ def camera_frames(n: int, dt: float, hz: float | None) -> np.ndarray:
     return np.array([camera_frame(t, dt, hz) for t in range(n)], dtype=np.int64)
 
 
+def _new_frame(frames: np.ndarray) -> np.ndarray:
+    """Whether each step starts a camera frame, ``(n,)`` bool."""
+    return np.r_[True, frames[1:] != frames[:-1]]
+
+
 def captures(frames: np.ndarray) -> np.ndarray:
     """The steps at which a new camera frame is captured (the first step of each frame)."""
-    return np.flatnonzero(np.r_[True, frames[1:] != frames[:-1]])
+    return np.flatnonzero(_new_frame(frames))
 
 
 def sample_and_hold(
     episode: CorruptionEpisode, keypoints: np.ndarray, dt: float, hz: float | None
-) -> tuple[Observed, np.ndarray]:
+) -> Observed:
     """What a camera at ``hz`` gives the reward for one episode's steps ``(N, K, 2)``: the
-    corruption applied to the captured frames in order, each held until the next capture.
-
-    :return: the corrupted keypoints per step, and the captured clean keypoints per step
-    """
+    corruption applied to the captured frames in order, each held until the next capture."""
     if hz is None:
-        return episode.corrupt(keypoints), keypoints
-    frames = camera_frames(len(keypoints), dt, hz)
-    taken = captures(frames)
-    which = np.cumsum(np.r_[True, frames[1:] != frames[:-1]]) - 1
-    seen = episode.corrupt(keypoints[taken])
+        return episode.corrupt(keypoints)
+    new = _new_frame(camera_frames(len(keypoints), dt, hz))
+    which = np.cumsum(new) - 1  # the capture each step holds
+    seen = episode.corrupt(keypoints[np.flatnonzero(new)])
     confidence = None if seen.confidence is None else seen.confidence[which]
-    return Observed(seen.keypoints[which], confidence), keypoints[taken][which]
+    return Observed(seen.keypoints[which], confidence)
 
 
 @cache
