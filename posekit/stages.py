@@ -54,6 +54,7 @@ if TYPE_CHECKING:
 
 __all__ = [
     "Stage",
+    "condition_families",
     "STAGES",
     "RunContext",
     "ProgressHook",
@@ -109,7 +110,7 @@ def library_versions(libraries: tuple[str, ...]) -> dict[str, str]:
     return {name: _installed(name) for name in libraries}
 
 
-def _families(texts: tuple[str, ...]) -> frozenset[tuple[str, str]]:
+def condition_families(texts: tuple[str, ...]) -> frozenset[tuple[str, str]]:
     """(module, class) of every registered corruption family that ``texts`` name."""
     return frozenset(
         (type(part).__module__, type(part).__qualname__)
@@ -154,7 +155,7 @@ class Stage:
         texts = params.conditions()
         if texts is None:
             return self.code_version
-        return _node_code_version(self.run.__module__, self.run.__name__, _families(texts))
+        return _node_code_version(self.run.__module__, self.run.__name__, condition_families(texts))
 
     @property
     def library_versions(self) -> dict[str, str]:

@@ -22,7 +22,7 @@ import posekit
 from posekit import codeversion
 from posekit.config import load_profile
 from posekit.plan import build_plan, decide
-from posekit.stages import STAGES, RunContext, _families, manifest_fields
+from posekit.stages import STAGES, RunContext, condition_families, manifest_fields
 from posekit.store import ArtifactStore
 
 PACKAGE = Path(posekit.__file__).resolve().parent
@@ -311,7 +311,7 @@ def test_every_posekit_function_a_stage_runs_is_in_its_code_version(tmp_path):
             executed[spec.name] = ran
             # the node's version: its stage's code and the families its conditions name
             texts = spec.params.conditions()
-            families = None if texts is None else _families(texts)
+            families = None if texts is None else condition_families(texts)
             covered[spec.name] = codeversion.reach(
                 stage.run.__module__, stage.run.__name__, registered=families
             )

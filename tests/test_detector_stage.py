@@ -43,7 +43,14 @@ from posekit.keypoints import keypoint_spec
 from posekit.params import AlignParams, DetectParams, ReportParams, TrainParams
 from posekit.plan import build_plan, decide
 from posekit.report.data import load_study
-from posekit.stages import DETECT_TABLES, STAGES, RunContext, execute, manifest_fields
+from posekit.stages import (
+    DETECT_TABLES,
+    STAGES,
+    RunContext,
+    condition_families,
+    execute,
+    manifest_fields,
+)
 from posekit.store import ArtifactStore
 from posekit.training import WALL_CLOCK_COLUMNS
 from tests.studies import Study, compute_study, copy_store
@@ -608,7 +615,11 @@ def test_the_detector_code_is_in_the_versions_of_the_stages_that_run_it(study, t
         with store.writer(spec.stage, f"{i:024d}") as out:
             ran = _executed(lambda: stage.run(params, spec.inputs, store, out, context))  # noqa: B023
             out.commit(params=params.model_dump(mode="json"), inputs=spec.inputs)
-        covered = codeversion.reach(stage.run.__module__, stage.run.__name__)
+        # the node's own version: its stage's code and the families its condition names
+        texts = params.conditions()
+        families = None if texts is None else condition_families(texts)
+        covered = codeversion.reach(stage.run.__module__, stage.run.__name__, registered=families)
+        assert covered.digest == spec.code_version
         outside = sorted(f"{m}:{q}" for m, q in ran if not covered.covers(m, q))
         assert not outside, f"{n.stage} ran code its version does not cover: {outside}"
         assert any(m == "posekit.corruption.detector" for m, _ in ran)
