@@ -1,4 +1,4 @@
-name: paper-walker2d-main
+name: paper-walker2d-partial
 envs:
 - Walker2d-v5
 experts:
@@ -68,6 +68,15 @@ groups:
   - bias-feet b=0.1
   seeds: null
   ppo: null
+- name: followup
+  budget: 500000
+  envs:
+  - Walker2d-v5
+  conditions:
+  - clean
+  - dropout-zero p=0.3
+  seeds: null
+  ppo: null
 evaluation:
   seeds:
   - 10000
@@ -103,8 +112,9 @@ videos:
   fps: 30.0
   shadows: true
 report:
-  notice: 'Partial: the Walker2d-v5 main group (200k steps) of the paper study, made
-    while its 500k follow-up cells were still training.'
+  notice: 'Partial: the Walker2d-v5 main group (200k steps) and the follow-up group''s
+    clean and dropout-zero cells (500k steps) of the paper study, made while its dropout-masked
+    follow-up cells were still training.'
   mitigation: null
   exclude_groups: null
   trajectories:
