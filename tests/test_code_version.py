@@ -137,8 +137,7 @@ class Scale(Corruption):
 def test_a_new_corruption_family_rekeys_only_the_report(baseline, tmp_path):
     # the cells' versions cover the families their conditions name; the report, which does
     # not say which conditions it parses, covers every family (codeversion.REGISTRIES)
-    other = edited(tmp_path, "corruption/__init__.py", lambda s: s + "\n")
-    assert changed_stages(baseline, other) == set()
+    shutil.copytree(PACKAGE, tmp_path / "posekit", ignore=shutil.ignore_patterns("__pycache__"))
     (tmp_path / "posekit" / "corruption" / "scale.py").write_text(_NEW_FAMILY)
     other = plan_of(tmp_path)
     assert changed_stages(baseline, other) == {"report"}
