@@ -122,7 +122,7 @@ def cmd_run(args) -> int:
         api_url = ensure_server()
     _configure_prefect_env(api_url)
     from posekit.flows.resources import task_runner
-    from posekit.flows.server import wait_for_task_runs
+    from posekit.flows.server import expected_task_runs, wait_for_task_runs
 
     task_runner(args.workers, args.runner, args.address)  # a bad choice fails here
     from posekit.flows.study import study
@@ -144,7 +144,9 @@ def cmd_run(args) -> int:
         tensorboard=tensorboard,
         return_state=True,
     )
-    runs = wait_for_task_runs(state.state_details.flow_run_id, expected=len(nodes) + 1)
+    runs = wait_for_task_runs(
+        state.state_details.flow_run_id, expected=lambda runs: expected_task_runs(nodes, runs)
+    )
     if not state.is_completed():
         print(f"study {cfg.name} did not complete: {state.message}", file=sys.stderr)
         return 1

@@ -24,14 +24,19 @@ import subprocess
 import sys
 import time
 import urllib.request
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING, Any
 
 from posekit.errors import PosekitError
 
+if TYPE_CHECKING:
+    from posekit.plan import Node
+
 __all__ = [
     "ensure_server",
+    "expected_task_runs",
     "process_identity",
     "server_environment",
     "server_settings",
@@ -295,11 +300,33 @@ def _wait_until_gone(pid: int, started: str, timeout: float) -> bool:
     return True
 
 
-def wait_for_task_runs(flow_run_id, expected: int, timeout: float = 60.0) -> list:
+def expected_task_runs(nodes: Sequence[Node], runs: Sequence[Any]) -> int:
+    """How many task runs a flow run of the plan ``nodes`` records, given the final ``runs``
+    read so far: one per node and one for publishing, less the nodes that never start
+    because a node upstream of them failed (the report starts whatever failed).
+    """
+    failed = {r.name for r in runs if r.state is not None and r.state.is_final()}
+    failed -= {r.name for r in runs if r.state is not None and r.state.is_completed()}
+    skipped: set[int] = set()
+    for node in nodes:  # plan order: a node's inputs come before it
+        if node.stage == "report":
+            continue
+        if any(up.name in failed or id(up) in skipped for up in node.inputs.values()):
+            skipped.add(id(node))
+    return len(nodes) + 1 - len(skipped)
+
+
+def wait_for_task_runs(
+    flow_run_id, expected: int | Callable[[list], int], timeout: float = 60.0
+) -> list:
     """Block until the API holds ``expected`` task runs of the flow run, all in final states.
 
     Task-run states reach the server as events; returning before they are persisted leaves
     an incomplete graph in the UI.
+
+    :param expected: a count, or a function of the final runs read so far that gives it
+        (:func:`expected_task_runs`: a failed node's descendants never start, so a fixed
+        count would wait out the timeout)
     """
     from prefect.client.orchestration import get_client
     from prefect.client.schemas.filters import FlowRunFilter, FlowRunFilterId
@@ -317,6 +344,7 @@ def wait_for_task_runs(flow_run_id, expected: int, timeout: float = 60.0) -> lis
                 if len(page) < 200:
                     break
             done = [r for r in runs if r.state is not None and r.state.is_final()]
-            if len(done) >= expected or time.monotonic() > deadline:
+            want = expected(done) if callable(expected) else expected
+            if len(done) >= want or time.monotonic() > deadline:
                 return runs
             time.sleep(0.2)

@@ -294,3 +294,32 @@ def test_a_bad_argument_is_not_called_a_study_config():
         info.value, "sweep", heading="bad arguments:", names={"rates": "--rates"}
     )
     assert text == "bad arguments:\n  --rates: rate 2.0 is outside [0, 1]"
+
+
+def test_the_task_runs_a_run_records_leave_out_what_a_failure_stops():
+    """`posekit run` waits for the server to hold every task run before it prints the count:
+    a failed node's descendants never start, so they must not be waited for (a fixed count
+    waited out the whole timeout after every study with a failed cell)."""
+    from types import SimpleNamespace as Run
+
+    from prefect.states import Completed, Crashed, Failed
+
+    from posekit.flows.server import expected_task_runs
+
+    nodes = build_plan(load_profile("smoke"))
+    by_name = {n.name: n for n in nodes}
+    everything = len(nodes) + 1  # and the publish task
+    assert expected_task_runs(nodes, []) == everything
+    cell = "Hopper-v5 | clean | seed 0 | main"
+    assert {f"evaluate {cell}", f"align {cell}"} <= set(by_name)
+    # a failed cell stops its evaluate and align (the report runs anyway)
+    assert expected_task_runs(nodes, [Run(name=f"train {cell}", state=Failed())]) == everything - 2
+    assert expected_task_runs(nodes, [Run(name=f"train {cell}", state=Crashed())]) == everything - 2
+    assert expected_task_runs(nodes, [Run(name=f"train {cell}", state=Completed())]) == everything
+    # a failed expert stops everything of its env but the report: reference, expert
+    # evaluation, sweep and each cell's train, evaluate and align
+    hopper = [n for n in nodes if "Hopper-v5" in n.name and n.stage != "expert"]
+    cells = sum(n.stage == "train" for n in hopper)
+    assert len(hopper) == 3 + 3 * cells
+    failed = [Run(name="expert Hopper-v5", state=Failed())]
+    assert expected_task_runs(nodes, failed) == everything - len(hopper)
