@@ -303,17 +303,20 @@ def _wait_until_gone(pid: int, started: str, timeout: float) -> bool:
 def expected_task_runs(nodes: Sequence[Node], runs: Sequence[Any]) -> int:
     """How many task runs a flow run of the plan ``nodes`` records, given the final ``runs``
     read so far: one per node and one for publishing, less the nodes that never start
-    because a node upstream of them failed (the report starts whatever failed).
+    because a node upstream of them failed (the report starts whatever failed). A runner
+    that does record such a node (as a failed run) has it counted again.
     """
     failed = {r.name for r in runs if r.state is not None and r.state.is_final()}
     failed -= {r.name for r in runs if r.state is not None and r.state.is_completed()}
+    recorded = {r.name for r in runs}
     skipped: set[int] = set()
     for node in nodes:  # plan order: a node's inputs come before it
         if node.stage == "report":
             continue
         if any(up.name in failed or id(up) in skipped for up in node.inputs.values()):
             skipped.add(id(node))
-    return len(nodes) + 1 - len(skipped)
+    unrecorded = [n for n in nodes if id(n) in skipped and n.name not in recorded]
+    return len(nodes) + 1 - len(unrecorded)
 
 
 def wait_for_task_runs(

@@ -316,6 +316,12 @@ def test_the_task_runs_a_run_records_leave_out_what_a_failure_stops():
     assert expected_task_runs(nodes, [Run(name=f"train {cell}", state=Failed())]) == everything - 2
     assert expected_task_runs(nodes, [Run(name=f"train {cell}", state=Crashed())]) == everything - 2
     assert expected_task_runs(nodes, [Run(name=f"train {cell}", state=Completed())]) == everything
+    # a runner that records the stopped evaluate as failed has it counted
+    stopped = [
+        Run(name=f"train {cell}", state=Failed()),
+        Run(name=f"evaluate {cell}", state=Failed()),
+    ]
+    assert expected_task_runs(nodes, stopped) == everything - 1
     # a failed expert stops everything of its env but the report: reference, expert
     # evaluation, sweep and each cell's train, evaluate and align
     hopper = [n for n in nodes if "Hopper-v5" in n.name and n.stage != "expert"]
