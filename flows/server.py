@@ -306,8 +306,11 @@ def expected_task_runs(nodes: Sequence[Node], runs: Sequence[Any]) -> int:
     because a node upstream of them failed (the report starts whatever failed). A runner
     that does record such a node (as a failed run) has it counted again.
     """
-    failed = {r.name for r in runs if r.state is not None and r.state.is_final()}
-    failed -= {r.name for r in runs if r.state is not None and r.state.is_completed()}
+    failed = {
+        r.name
+        for r in runs
+        if r.state is not None and r.state.is_final() and not r.state.is_completed()
+    }
     recorded = {r.name for r in runs}
     skipped: set[int] = set()
     for node in nodes:  # plan order: a node's inputs come before it
