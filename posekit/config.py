@@ -435,6 +435,7 @@ REPORT_METRICS = (
     "keypoint_mse",
     "keypoint_mse_dtw",
     "length",
+    "distance",
     "spearman",
 )
 

@@ -8,6 +8,11 @@ frames, ``min(t, T-1)`` for its ``n`` steps: the mean over the DTW path's pairs 
 the mean over the ``2K`` coordinates of ``(p_i - p*_j)^2``; at most ``keypoint_mse`` up to
 rounding, and 0 for a track equal to the reference). Across seeds a condition reports the
 mean and std of each seed's mean over its episodes.
+
+What the body did, read from an evaluation's stored states (:func:`episode_outcomes`, computed
+by the report, not by the evaluate stage): the root's forward ``distance`` in metres and
+whether the episode ended because the body ``fell``. They tell a policy that walks from one
+that stands still for the whole episode, which length and returns alone do not.
 """
 
 from __future__ import annotations
@@ -22,9 +27,11 @@ from posekit.reward import DEFAULT_ALPHA, pose_error, pose_reward
 from posekit.rollout import Rollout
 from posekit.timewarp import dtw_mse
 
-__all__ = ["episode_metrics", "summarize", "METRICS"]
+__all__ = ["episode_metrics", "episode_outcomes", "summarize", "METRICS", "OUTCOMES"]
 
 METRICS = ("pose_return", "env_return", "length", "keypoint_mse", "keypoint_mse_dtw")
+#: the per-episode columns of :func:`episode_outcomes`
+OUTCOMES = ("distance", "fell")
 
 
 def episode_metrics(
@@ -49,6 +56,39 @@ def episode_metrics(
             }
         )
     return pd.DataFrame(rows)
+
+
+def episode_outcomes(states: pd.DataFrame) -> pd.DataFrame:
+    """Per episode of a stored rollout (:meth:`posekit.rollout.Rollout.state_table`), how far
+    the body went and whether it fell.
+
+    ``distance`` is the root's displacement along x (``qpos_0``: the root slide joint of
+    Walker2d and Hopper, the free joint's x of Humanoid; forward is +x in all three) from the
+    episode's first stored state to its last, in metres. The first stored state is the one
+    after the first action, so the step from the reset state is left out (a few millimetres).
+    ``fell`` is whether the env ended the episode (its health check failed), not the
+    reference's end or the step limit.
+
+    Example:
+        >>> states = pd.DataFrame({
+        ...     "episode": [0, 0, 0, 1, 1],
+        ...     "qpos_0": [0.5, 1.0, 2.5, 0.25, -0.5],
+        ...     "terminated": [False, False, False, False, True],
+        ... })
+        >>> episode_outcomes(states)
+           episode  distance   fell
+        0        0      2.00  False
+        1        1     -0.75   True
+    """
+    by = states.groupby("episode", sort=True)
+    x = by["qpos_0"]
+    return pd.DataFrame(
+        {
+            "episode": list(by.groups),
+            "distance": (x.last() - x.first()).to_numpy(dtype=float),
+            "fell": by["terminated"].last().to_numpy(dtype=bool),
+        }
+    )
 
 
 def summarize(

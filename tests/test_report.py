@@ -754,3 +754,106 @@ def test_a_reference_shorter_than_requested_is_flagged(smoke):
     t1 = built.tables["table1_experts"].set_index("env")
     assert bool(t1.loc["Hopper-v5", "short"]) and not bool(t1.loc["Walker2d-v5", "short"])
     assert "SHORTER THAN REQUESTED: the expert fell after 17 of 40 frames" in built.markdown
+
+
+class StatesStore(PublicStore):
+    """The smoke store with one evaluation's ``states`` replaced by a hand-made table and
+    another's removed (an evaluation made before states were kept)."""
+
+    def __init__(self, store: ArtifactStore, replaced: str, states: pd.DataFrame, removed: str):
+        super().__init__(store)
+        self._replaced, self._states, self._removed = replaced, states, removed
+
+    def manifest(self, stage, key):
+        m = self._store.manifest(stage, key)
+        if stage != "evaluate" or key != self._removed or m is None:
+            return m
+        data = dict(m.data)
+        data["files"] = {k: v for k, v in m.files.items() if k != "states.parquet"}
+        return Manifest(stage, key, data)
+
+    def read_table(self, stage, key, name):
+        if stage == "evaluate" and name == "states":
+            assert key != self._removed, "read states the manifest lacks"
+            if key == self._replaced:
+                return self._states
+        return self._store.read_table(stage, key, name)
+
+
+def test_distance_and_falls_come_from_the_stored_states(smoke):
+    cfg, store, _, node = smoke
+    inputs = node.spec().inputs
+    cells = store.read_table("report", node.key, "cells").set_index("label")
+    episodes = store.read_table("report", node.key, "episodes")
+    # every cell: its episodes' distances and falls are those of its evaluation's states
+    for cell in cfg.cells():
+        states = store.read_table("evaluate", inputs[f"evaluate/{cell.label}"], "states")
+        last = states.groupby("episode").last()
+        first = states.groupby("episode").first()
+        mine = episodes[
+            (episodes["env"] == cell.env)
+            & (episodes["condition"] == cell.condition)
+            & (episodes["seed"] == cell.seed)
+        ].set_index("episode")
+        assert mine["distance"].to_numpy() == pytest.approx(
+            (last["qpos_0"] - first["qpos_0"]).to_numpy()
+        )
+        assert list(mine["fell"]) == list(last["terminated"])
+        row = cells.loc[cell.label]
+        assert row["distance"] == pytest.approx(mine["distance"].mean())
+        assert row["falls"] == int(last["terminated"].sum())
+    # Table 1: the reference's distance over its frames
+    t1 = store.read_table("report", node.key, "table1_experts").set_index("env")
+    for env in cfg.envs:
+        frames = store.read_table("reference", inputs[f"reference/{env}"], "frames")
+        x = frames["qpos_0"]
+        assert t1.loc[env, "reference_distance"] == pytest.approx(x.iloc[-1] - x.iloc[0])
+
+    # hand-made states for one cell's two episodes: episode 0 goes 0.5 -> 2.5 m and stays
+    # up, episode 1 goes back 0.75 m and falls; another cell's evaluation has no states
+    assert len(cfg.evaluation.seeds) == 2
+    a, b = [c for c in cfg.cells() if c.env == "Hopper-v5" and c.condition == "clean"]
+    made = pd.DataFrame(
+        {
+            "episode": [0, 0, 0, 1, 1],
+            "step": [0, 1, 2, 0, 1],
+            "qpos_0": [0.5, 1.0, 2.5, 0.25, -0.5],
+            "terminated": [False, False, False, False, True],
+        }
+    )
+    reader = StatesStore(
+        store, inputs[f"evaluate/{a.label}"], made, removed=inputs[f"evaluate/{b.label}"]
+    )
+    built = _build(node, reader)
+    mine = built.tables["cells"].set_index("label")
+    eps = built.tables["episodes"]
+    a_eps = eps[(eps["env"] == "Hopper-v5") & (eps["condition"] == "clean")]
+    a_eps = a_eps[a_eps["seed"] == a.seed].set_index("episode")
+    assert list(a_eps["distance"]) == pytest.approx([2.0, -0.75])
+    assert list(a_eps["fell"]) == [False, True]
+    assert mine.loc[a.label, "distance"] == pytest.approx(0.625)
+    assert mine.loc[a.label, "falls"] == 1
+    assert pd.isna(mine.loc[b.label, "distance"]) and pd.isna(mine.loc[b.label, "falls"])
+    b_eps = eps[(eps["env"] == "Hopper-v5") & (eps["condition"] == "clean")]
+    assert b_eps[b_eps["seed"] == b.seed]["fell"].isna().all()
+    # the matrix: the clean row's distance and falls are over the seed that has them
+    matrix = built.tables["table5_matrix_Hopper-v5"].set_index("condition")
+    assert matrix.loc["clean", "distance_mean"] == pytest.approx(0.625)
+    assert (matrix.loc["clean", "falls"], matrix.loc["clean", "episodes"]) == (1, 2)
+    caption = "full matrix of Hopper-v5"
+    shown = next(b.table for b in built.blocks if b.kind == "table" and caption in b.text)
+    assert shown is not None
+    texts = shown.set_index("condition")["episodes that fell"]
+    assert texts.loc["clean"] == "1 of 2"
+    # the other conditions count every episode of their seeds
+    hopper = cells[cells["env"] == "Hopper-v5"]
+    for condition, row in matrix.drop(index="clean").iterrows():
+        part = hopper[hopper["condition"] == condition]
+        assert row["falls"] == part["falls"].sum() and row["episodes"] == part["n_episodes"].sum()
+        assert texts.loc[str(condition)] == f"{int(row['falls'])} of {int(row['episodes'])}"
+    # no cell with known falls: the count is unknown, not 0
+    none_known = built.tables["cells"].copy()
+    none_known["falls"] = pd.array([pd.NA] * len(none_known), dtype="Int64")
+    key = ["group", "env", "condition"]
+    empty = report.tables.with_falls(matrix.reset_index()[key], none_known, key)
+    assert empty["falls"].isna().all() and report.tables.falls_text(empty) == ["—"] * len(empty)

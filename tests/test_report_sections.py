@@ -191,8 +191,9 @@ def test_sentences_name_what_the_sections_show(quick):
     )
     assert prose.mitigation_text(s.mitigation) == (
         "Clean evaluation of Walker2d-v5 policies trained in the 'followup' group with clean, "
-        "dropout-zero and dropout-masked rewards."
+        "dropout-zero and dropout-masked rewards. " + prose.OUTCOMES_TEXT
     )
+    assert "distance" in prose.MATRICES_TEXT and prose.OUTCOMES_TEXT in prose.MATRICES_TEXT
     fig5, fig6 = s.trajectories
     assert prose.trajectory_heading(fig5) == "Walker2d-v5 foot trajectories (both feet)"
     assert prose.trajectory_caption(fig6, ["bias-arms b=0.1"]) == (

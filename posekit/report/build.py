@@ -30,8 +30,10 @@ from posekit.report.formatting import display
 from posekit.report.markdown import to_markdown
 from posekit.report.sections import ORDER, Mitigation, Sections, Trajectory, derive_sections
 from posekit.report.tables import (
+    FALLS,
     differences,
     expert_return_column,
+    falls_text,
     keypoint_mse_by_condition,
     learning_curves,
     matrix,
@@ -39,6 +41,7 @@ from posekit.report.tables import (
     table2_sweep,
     table3_mitigation,
     table4_spearman,
+    with_falls,
 )
 from posekit.store import ArtifactStore
 
@@ -213,11 +216,12 @@ def _matrices(data: StudyData, built: BuiltReport, s: Sections) -> None:
         built.tables[f"table5_matrix_{env}"] = data_table
         parts.append(data_table)
         shown = display(data_table, ["condition", "group"], MATRIX_METRICS)
+        shown = shown.assign(**{FALLS: falls_text(data_table)})
         built.add_table(shown, prose.matrix_caption(env), prose.MATRIX_REFERENCE)
     built.tables["cell_matrix"] = (
         pd.concat(parts, ignore_index=True)
         if parts
-        else aggregate(data.cells, KEY, stats=s.statistics)
+        else with_falls(aggregate(data.cells, KEY, stats=s.statistics), data.cells, KEY)
     )
 
 

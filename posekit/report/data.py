@@ -20,7 +20,7 @@ from typing import Any
 
 import pandas as pd
 
-from posekit.evaluation import METRICS
+from posekit.evaluation import METRICS, episode_outcomes
 from posekit.params import DETECT_RAW_TABLES, DETECT_TABLES, ReportParams
 from posekit.report.aggregate import KEY
 from posekit.store import ArtifactStore
@@ -39,6 +39,8 @@ __all__ = [
 
 #: the alignment columns a cell row carries
 ALIGN_COLUMNS = ("spearman", "pearson", "kendall", "mean_clean", "mean_corrupted", "n_steps")
+#: a cell's evaluation metrics: its means over its episodes (``distance`` from its states)
+CELL_METRICS = (*METRICS, "distance")
 Record = dict[str, str]
 
 
@@ -109,9 +111,13 @@ class StudyData:
 
     :param params: the report node's parameters (:class:`posekit.params.ReportParams`)
     :param inputs: the report node's input keys by role
-    :param experts: per env: env, source, budget, status, reason and the reference summary
-    :param cells: one row per cell (the ``cells`` table)
-    :param episodes: the evaluation episodes of complete cells
+    :param experts: per env: env, source, budget, status, reason, the reference summary and
+        the reference's ``distance`` (m, NaN if unknown)
+    :param cells: one row per cell (the ``cells`` table): the means over its episodes of
+        :data:`CELL_METRICS`, ``falls`` (how many of its ``n_episodes`` fell; NA where the
+        evaluation kept no states) and the alignment columns
+    :param episodes: the evaluation episodes of complete cells, with each one's ``distance``
+        and ``fell`` (:func:`posekit.evaluation.episode_outcomes`)
     :param sweep: every env's sweep rows
     :param problems: missing expert-side artifacts: what and why
     :param curves: the training cells' learning curves (``label``, ``group``, ``env``,
@@ -202,25 +208,49 @@ def _load_cells(
         fields = {k: getattr(entry, k) for k in ("label", *KEY, "seed", "budget")}
         status, reason = _cell_status(entry.label, entry.env, inputs, store)
         row: dict[str, Any] = fields | {"status": status, "reason": reason, "n_episodes": 0}
-        row |= {m: float("nan") for m in (*METRICS, *ALIGN_COLUMNS)}
+        row |= {"falls": pd.NA} | {m: float("nan") for m in (*CELL_METRICS, *ALIGN_COLUMNS)}
         ev_key, al_key = inputs[f"evaluate/{entry.label}"], inputs[f"align/{entry.label}"]
         if store.exists("evaluate", ev_key):
-            ev = store.read_table("evaluate", ev_key, "episodes")
-            row |= {m: float(ev[m].mean()) for m in METRICS} | {"n_episodes": len(ev)}
+            ev = _with_outcomes(store, ev_key, store.read_table("evaluate", ev_key, "episodes"))
+            row |= {m: float(ev[m].mean()) for m in CELL_METRICS} | {"n_episodes": len(ev)}
+            if ev["fell"].notna().all():
+                row["falls"] = int(ev["fell"].sum())
             if status == "ok":
                 episodes.append(ev.assign(**{k: fields[k] for k in (*KEY, "seed")}))
         if store.exists("align", al_key):
             al = store.read_table("align", al_key, "alignment").iloc[0]
             row |= {m: float(al[m]) for m in ALIGN_COLUMNS}
         rows.append(row)
-    columns = ["label", *KEY, "seed", "budget", "status", "reason", "n_episodes"]
-    cells = pd.DataFrame(rows, columns=[*columns, *METRICS, *ALIGN_COLUMNS])
-    cells = cells.astype({m: float for m in (*METRICS, *ALIGN_COLUMNS)})
+    columns = ["label", *KEY, "seed", "budget", "status", "reason", "n_episodes", "falls"]
+    cells = pd.DataFrame(rows, columns=[*columns, *CELL_METRICS, *ALIGN_COLUMNS])
+    cells = cells.astype({m: float for m in (*CELL_METRICS, *ALIGN_COLUMNS)} | {"falls": "Int64"})
     order = [*KEY, "seed", "episode"]
     if not episodes:
-        return cells, pd.DataFrame(columns=[*order, "eval_seed", *METRICS])
+        return cells, pd.DataFrame(columns=[*order, "eval_seed", *METRICS, "distance", "fell"])
     eps = pd.concat(episodes, ignore_index=True)
     return cells, eps[[*order, *[c for c in eps.columns if c not in order]]]
+
+
+def _with_outcomes(store: ArtifactStore, key: str, episodes: pd.DataFrame) -> pd.DataFrame:
+    """``episodes`` of evaluation ``key`` with each one's ``distance`` and ``fell``
+    (:func:`posekit.evaluation.episode_outcomes`); NaN and NA where it kept no states."""
+    manifest = store.manifest("evaluate", key)
+    if manifest is None or "states.parquet" not in manifest.files:
+        unknown = pd.array([pd.NA] * len(episodes), dtype="boolean")
+        return episodes.assign(distance=float("nan"), fell=unknown)
+    outcomes = episode_outcomes(store.read_table("evaluate", key, "states"))
+    merged = episodes.merge(outcomes, on="episode", how="left")
+    return merged.astype({"fell": "boolean"})
+
+
+def _reference_distance(store: ArtifactStore, key: str, files: list[str]) -> float:
+    """The root's displacement along x over the reference's frames (m; NaN without them)."""
+    if "frames.parquet" not in files:
+        return float("nan")
+    frames = store.read_table("reference", key, "frames")
+    if "qpos_0" not in frames.columns or not len(frames):
+        return float("nan")
+    return float(frames["qpos_0"].iloc[-1] - frames["qpos_0"].iloc[0])
 
 
 def _load_experts(
@@ -230,7 +260,7 @@ def _load_experts(
     for entry in params.experts:
         env = entry.env
         row: dict[str, Any] = {"env": env, "source": entry.source, "budget": entry.budget}
-        row |= {"status": "ok", "reason": "", "expert_summary": {}}
+        row |= {"status": "ok", "reason": "", "expert_summary": {}, "distance": float("nan")}
         expert_key = inputs.get(f"expert/{env}")
         expert = None if expert_key is None else store.manifest("expert", expert_key)
         if expert is not None:
@@ -248,6 +278,7 @@ def _load_experts(
         else:
             row["summary"] = manifest.summary
             row["keypoints_key"] = ref_key
+            row["distance"] = _reference_distance(store, ref_key, list(manifest.files))
         experts.append(row)
         sweep_key = inputs[f"sweep/{env}"]
         if store.exists("sweep", sweep_key):

@@ -33,6 +33,7 @@ LABELS = {
     "keypoint_mse": "keypoint MSE (m²)",
     "keypoint_mse_dtw": "time-warped keypoint MSE (m²)",
     "length": "episode length (steps)",
+    "distance": "distance (m)",
     "spearman": "Spearman ρ",
 }
 

@@ -73,7 +73,17 @@ FIG4_CAPTION = (
 )
 LEARNING = "Learning curves"
 MATRICES = "Full matrices"
-MATRICES_TEXT = "Every (group, condition) of each env, sorted by keypoint MSE (lower first)."
+#: what the distance and falls columns mean (Table 3 and the full matrices)
+OUTCOMES_TEXT = (
+    "Distance is how far the body's root moved forward over an evaluation episode (metres, "
+    "mean over seeds of each seed's mean over its episodes; Table 1 has the reference's); "
+    "episodes that fell are those the env ended because the body fell, counted over every "
+    "seed's episodes. A policy that stands still lasts the whole episode and goes nowhere: "
+    "read episode length with distance beside it."
+)
+MATRICES_TEXT = (
+    "Every (group, condition) of each env, sorted by keypoint MSE (lower first). " + OUTCOMES_TEXT
+)
 VIDEOS = "Videos"
 VIDEOS_TEXT = (
     "One clean evaluation episode per env, training condition and group (the group's first "
@@ -223,7 +233,7 @@ def mitigation_text(m: Mitigation) -> str:
     families = words(list(dict.fromkeys(family(c) for c in m.conditions)))
     return (
         f"Clean evaluation of {m.env} policies trained in the '{m.group}' group with "
-        f"{families} rewards."
+        f"{families} rewards. {OUTCOMES_TEXT}"
     )
 
 

@@ -31,10 +31,15 @@ __all__ = [
     "learning_curves",
     "expert_return_column",
     "MITIGATION_METRICS",
+    "FALLS",
+    "with_falls",
+    "falls_text",
 ]
 
 #: the columns of Table 3
-MITIGATION_METRICS = ("pose_return", "env_return", "keypoint_mse", "length")
+MITIGATION_METRICS = ("pose_return", "env_return", "keypoint_mse", "length", "distance")
+#: the display heading of the count of evaluation episodes that fell
+FALLS = "episodes that fell"
 _BY_CONDITION = ["group", "condition", "env"]
 _NAN = float("nan")
 
@@ -86,6 +91,7 @@ def table1_experts(data: StudyData) -> tuple[pd.DataFrame, pd.DataFrame]:
                 "reference_length": length,
                 "requested_length": requested,
                 "reference_return": s.get("env_return"),
+                "reference_distance": e.get("distance", _NAN),
                 "fell": fell,
                 "short": short,
                 "status": e["status"],
@@ -102,7 +108,9 @@ def table1_experts(data: StudyData) -> tuple[pd.DataFrame, pd.DataFrame]:
             "requested_length",
         )
     }
-    table = pd.DataFrame(rows).astype({"reference_return": float} | integers)
+    table = pd.DataFrame(rows).astype(
+        {"reference_return": float, "reference_distance": float} | integers
+    )
     kept = [
         _kept_text(source, status, None if pd.isna(c) else int(c), None if pd.isna(n) else n)
         for source, status, c, n in zip(
@@ -122,6 +130,9 @@ def table1_experts(data: StudyData) -> tuple[pd.DataFrame, pd.DataFrame]:
             "requested frames": table["requested_length"].astype(str),
             "reference env return": [
                 "—" if pd.isna(r) else f"{r:.1f}" for r in table["reference_return"]
+            ],
+            "reference distance (m)": [
+                "—" if pd.isna(d) else f"{d:.2f}" for d in table["reference_distance"]
             ],
             "flag": [f"⚠ {n}" if n else "" for n in table["note"]],
         }
@@ -163,9 +174,29 @@ def table3_mitigation(
     ]
     order = {c: i for i, c in enumerate(mitigation.conditions)}
     table = aggregate(chosen, ["condition"], MITIGATION_METRICS, stats)
+    table = with_falls(table, chosen, ["condition"])
     table = table.sort_values("condition", key=lambda c: c.map(order), kind="stable")
     table = table.reset_index(drop=True)
-    return table, display(table, ["condition"], MITIGATION_METRICS)
+    shown = display(table, ["condition"], MITIGATION_METRICS)
+    return table, shown.assign(**{FALLS: falls_text(table)})
+
+
+def with_falls(table: pd.DataFrame, cells: pd.DataFrame, by: list[str]) -> pd.DataFrame:
+    """``table`` (aggregated over ``cells`` by ``by``) with ``falls`` and ``episodes``: over the
+    group's complete cells whose falls are known, how many evaluation episodes fell and how
+    many there were (NA for a group without any)."""
+    known = cells[(cells["status"] == "ok") & cells["falls"].notna()]
+    sums = known.groupby(by, sort=False).agg(falls=("falls", "sum"), episodes=("n_episodes", "sum"))
+    out = table.merge(sums.reset_index(), on=by, how="left")
+    return out.astype({"falls": "Int64", "episodes": "Int64"})
+
+
+def falls_text(table: pd.DataFrame) -> list[str]:
+    """``"9 of 15"`` per row of a :func:`with_falls` table; ``"—"`` where unknown."""
+    return [
+        "—" if pd.isna(n) or not n else f"{int(f)} of {int(n)}"
+        for f, n in zip(table["falls"], table["episodes"])
+    ]
 
 
 def _outside(data: StudyData, excluded: tuple[str, ...]) -> pd.DataFrame:
@@ -194,7 +225,8 @@ def keypoint_mse_by_condition(
 
 def matrix(data: StudyData, env: str, stats: Statistics | None = None) -> pd.DataFrame:
     """Every (group, condition) of ``env``, sorted by keypoint MSE (cells all missing last)."""
-    table = aggregate(data.cells[data.cells["env"] == env], KEY, stats=stats)
+    cells = data.cells[data.cells["env"] == env]
+    table = with_falls(aggregate(cells, KEY, stats=stats), cells, KEY)
     table = table.sort_values("keypoint_mse_mean", kind="stable", na_position="last")
     return table.reset_index(drop=True)
 
