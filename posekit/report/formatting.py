@@ -38,6 +38,10 @@ LABELS = {
 }
 
 
+#: fixed decimals of a metric's display (others: three significant figures); distance in
+#: centimetres, since a policy that stands still has a distance of about 0
+DIGITS = {"spearman": 3, "distance": 2}
+
 #: what the learning-curve columns measure (a column without an entry is named as it is)
 CURVE_LABELS = {
     "rollout/ep_trained_return_mean": "return of the reward trained on",
@@ -101,7 +105,7 @@ def cell_text(row: pd.Series, metric: str) -> str:
 
     :param row: a row of :func:`posekit.report.aggregate.aggregate`
     """
-    digits = 3 if metric == "spearman" else None
+    digits = DIGITS.get(metric)
     n = int(row["n_seeds"])
     text = mean_std(
         row[f"{metric}_mean"],
