@@ -846,7 +846,7 @@ def test_distance_and_falls_come_from_the_stored_states(smoke):
     texts = shown.set_index("condition")["episodes that fell"]
     assert texts.loc["clean"] == "1 of 2"
     # shown in centimetres (n counts the row's seeds, not those with a distance)
-    assert shown.set_index("condition").loc["clean", "distance (m)"].startswith("0.62 (n=")
+    assert str(shown.set_index("condition").loc["clean", "distance (m)"]).startswith("0.62 (n=")
     # the other conditions count every episode of their seeds
     hopper = cells[cells["env"] == "Hopper-v5"]
     for condition, row in matrix.drop(index="clean").iterrows():
