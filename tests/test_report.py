@@ -853,6 +853,19 @@ def test_distance_and_falls_come_from_the_stored_states(smoke):
         part = hopper[hopper["condition"] == condition]
         assert row["falls"] == part["falls"].sum() and row["episodes"] == part["n_episodes"].sum()
         assert texts.loc[str(condition)] == f"{int(row['falls'])} of {int(row['episodes'])}"
+    # distance can be compared like any metric: further is better, paired by seed
+    config = ReportConfig.model_validate(
+        {"differences": [{"a": "dropout-masked", "b": "clean", "metrics": ["distance"]}]}
+    )
+    table = _build(node, store, config).tables["differences"]
+    row = table[table["env"] == "Hopper-v5"].iloc[0]
+    per_seed = [
+        cells.loc[f"Hopper-v5 | dropout-masked p=0.3 | seed {s} | main", "distance"]
+        - cells.loc[f"Hopper-v5 | clean | seed {s} | main", "distance"]
+        for s in (0, 1)
+    ]
+    assert (row["metric"], row["better"], row["n"]) == ("distance", "higher", 2)
+    assert row["mean"] == pytest.approx(np.mean(per_seed))
     # no cell with known falls: the count is unknown, not 0
     none_known = built.tables["cells"].copy()
     none_known["falls"] = pd.array([pd.NA] * len(none_known), dtype="Int64")

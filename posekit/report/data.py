@@ -20,7 +20,7 @@ from typing import Any
 
 import pandas as pd
 
-from posekit.evaluation import METRICS, episode_outcomes
+from posekit.evaluation import METRICS, OUTCOMES, episode_outcomes
 from posekit.params import DETECT_RAW_TABLES, DETECT_TABLES, ReportParams
 from posekit.report.aggregate import KEY
 from posekit.store import ArtifactStore
@@ -226,7 +226,7 @@ def _load_cells(
     cells = cells.astype({m: float for m in (*CELL_METRICS, *ALIGN_COLUMNS)} | {"falls": "Int64"})
     order = [*KEY, "seed", "episode"]
     if not episodes:
-        return cells, pd.DataFrame(columns=[*order, "eval_seed", *METRICS, "distance", "fell"])
+        return cells, pd.DataFrame(columns=[*order, "eval_seed", *METRICS, *OUTCOMES])
     eps = pd.concat(episodes, ignore_index=True)
     return cells, eps[[*order, *[c for c in eps.columns if c not in order]]]
 

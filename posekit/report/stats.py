@@ -91,6 +91,7 @@ BETTER: dict[str, Literal["higher", "lower"]] = {
     "keypoint_mse": "lower",
     "keypoint_mse_dtw": "lower",
     "length": "higher",
+    "distance": "higher",
     "spearman": "higher",
 }
 _NAN = float("nan")
