@@ -756,6 +756,10 @@ def test_a_reference_shorter_than_requested_is_flagged(smoke):
     assert "SHORTER THAN REQUESTED: the expert fell after 17 of 40 frames" in built.markdown
 
 
+#: what identifies a training condition's cells across seeds
+KEY3 = ["group", "env", "condition"]
+
+
 class StatesStore(PublicStore):
     """The smoke store with one evaluation's ``states`` replaced by a hand-made table and
     another's removed (an evaluation made before states were kept)."""
@@ -792,6 +796,7 @@ def test_distance_and_falls_come_from_the_stored_states(smoke):
         first = states.groupby("episode").first()
         mine = episodes[
             (episodes["env"] == cell.env)
+            & (episodes["group"] == cell.group)
             & (episodes["condition"] == cell.condition)
             & (episodes["seed"] == cell.seed)
         ].set_index("episode")
@@ -866,9 +871,13 @@ def test_distance_and_falls_come_from_the_stored_states(smoke):
     ]
     assert (row["metric"], row["better"], row["n"]) == ("distance", "higher", 2)
     assert row["mean"] == pytest.approx(np.mean(per_seed))
+    # a failed cell's episodes are not counted, even where its falls are known
+    failed = built.tables["cells"].copy()
+    failed.loc[failed["label"] == a.label, "status"] = "failed"
+    counted = report.tables.with_falls(matrix.reset_index()[KEY3], failed, KEY3)
+    assert counted.set_index("condition").loc["clean", "falls"] is pd.NA
     # no cell with known falls: the count is unknown, not 0
     none_known = built.tables["cells"].copy()
     none_known["falls"] = pd.array([pd.NA] * len(none_known), dtype="Int64")
-    key = ["group", "env", "condition"]
-    empty = report.tables.with_falls(matrix.reset_index()[key], none_known, key)
+    empty = report.tables.with_falls(matrix.reset_index()[KEY3], none_known, KEY3)
     assert empty["falls"].isna().all() and report.tables.falls_text(empty) == ["—"] * len(empty)

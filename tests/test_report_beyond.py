@@ -128,6 +128,23 @@ def test_a_comparison_pairs_by_seed_and_names_the_better_side_by_direction():
     assert "no two-sided permutation p-value can be below 0.5" in text  # 2 seeds
 
 
+def test_a_seed_without_the_metric_is_left_out_of_a_comparison():
+    comparison = Comparison.model_validate(
+        {
+            "name": "fig_phase",
+            "title": "Phase",
+            "pairs": [{"a": "phase/clean", "b": "reference/clean"}],
+            "metrics": ["distance"],
+        }
+    )
+    data = cells().assign(distance=[1.0, 1.5, 2.0, float("nan")])  # phase seed 1 has none
+    row = comparison_tables(data, comparison, ["Hopper-v5"], STATS)[0].iloc[0]
+    assert (row.n_a, row.n_b) == (1, 2)
+    assert row.a_mean == pytest.approx(2.0) and row.b_mean == pytest.approx(1.25)
+    # one seed on a side: too few seeds for a paired or unpaired interval
+    assert row.pairing == "" and row.difference == pytest.approx(0.75)
+
+
 def test_unpaired_sides_give_the_split_bound_and_the_interval_method_is_named():
     comparison = Comparison.model_validate(
         {

@@ -289,7 +289,9 @@ def _per_seed(cells: pd.DataFrame, env: str, group: str, condition: str, metric:
     ]
     if metric not in rows.columns:
         return {}
-    return dict(zip(rows["seed"].astype(int), rows[metric].astype(float)))
+    values = rows[metric].astype(float)
+    keep = np.isfinite(values)  # a seed without the metric (an evaluation without states)
+    return dict(zip(rows["seed"][keep].astype(int), values[keep]))
 
 
 def comparison_tables(

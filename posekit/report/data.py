@@ -1,7 +1,8 @@
-"""What the report reads from the store, once: experts, references, sweeps, cells, the
-training nodes' learning curves, the experts' selection evaluations, the clips the study
-rendered (their manifests and the evaluated episode's states) and every input's manifest (for
-the report's provenance).
+"""What the report reads from the store, once: experts, references (and their frames, for
+the distance), sweeps, cells (with every evaluation's states, for each episode's distance and
+fall), the training nodes' learning curves, the experts' selection evaluations, the clips the
+study rendered (their manifests and the evaluated episode's states) and every input's manifest
+(for the report's provenance).
 
 Every read goes through the :class:`~posekit.store.ArtifactStore` API. A cell or an
 expert-side artifact the store lacks is kept with why: the failure the store recorded for it
@@ -114,8 +115,8 @@ class StudyData:
     :param experts: per env: env, source, budget, status, reason, the reference summary and
         the reference's ``distance`` (m, NaN if unknown)
     :param cells: one row per cell (the ``cells`` table): the means over its episodes of
-        :data:`CELL_METRICS`, ``falls`` (how many of its ``n_episodes`` fell; NA where the
-        evaluation kept no states) and the alignment columns
+        :data:`CELL_METRICS`, ``falls`` (how many of its ``n_episodes`` fell; NA where there
+        is no evaluation or it kept no states) and the alignment columns
     :param episodes: the evaluation episodes of complete cells, with each one's ``distance``
         and ``fell`` (:func:`posekit.evaluation.episode_outcomes`)
     :param sweep: every env's sweep rows

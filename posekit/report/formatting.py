@@ -38,8 +38,8 @@ LABELS = {
 }
 
 
-#: fixed decimals of a metric's display (others: three significant figures); distance in
-#: centimetres, since a policy that stands still has a distance of about 0
+#: fixed decimals of a metric's display (others: three significant figures); distance to the
+#: centimetre, since a policy that stands still has a distance of about 0
 DIGITS = {"spearman": 3, "distance": 2}
 
 #: what the learning-curve columns measure (a column without an entry is named as it is)

@@ -77,9 +77,10 @@ MATRICES = "Full matrices"
 OUTCOMES_TEXT = (
     "Distance is how far the body's root moved forward over an evaluation episode (metres, "
     "mean over seeds of each seed's mean over its episodes; Table 1 has the reference's); "
-    "episodes that fell are those the env ended because the body fell, counted over every "
-    "seed's episodes. A policy that stands still lasts the whole episode and goes nowhere: "
-    "read episode length with distance beside it."
+    "episodes that fell are those the env ended because the body fell, counted over the "
+    "episodes of the complete cells whose evaluation kept its states. A policy that stands "
+    "still lasts the whole episode and goes nowhere: read episode length with distance beside "
+    "it."
 )
 MATRICES_TEXT = (
     "Every (group, condition) of each env, sorted by keypoint MSE (lower first). " + OUTCOMES_TEXT
@@ -286,12 +287,13 @@ def differences_caption(table: pd.DataFrame, stats: Statistics) -> str:
         "the mean) of the per-seed differences, or, unpaired, the IQM of a minus the IQM of b "
         "(each side resampled on its own), with its bootstrap interval. P(a better) [CI]: the "
         "probability of improvement, the chance that a is better than b in the metric's good "
-        "direction (column 'better': lower keypoint MSE, higher Spearman ρ, returns and "
-        "episode length), with its bootstrap interval; paired, the fraction of seeds where a "
-        "is better, unpaired, the Mann-Whitney U statistic over n_a × n_b (every pair of "
-        "seeds); a tie counts 1/2. permutation p: a two-sided permutation test of the mean "
-        "difference (scipy.stats.permutation_test; paired, the signs of the per-seed "
-        "differences flipped, 2^n ways; unpaired, the pooled seeds split between a and b), "
+        "direction (column 'better': lower keypoint MSE, higher Spearman ρ, returns, "
+        "episode length and distance), with its bootstrap interval; paired, the fraction of "
+        "seeds where a is better, unpaired, the Mann-Whitney U statistic over n_a × n_b "
+        "(every pair of seeds); a tie counts 1/2. permutation p: a two-sided permutation "
+        "test of the mean difference (scipy.stats.permutation_test; paired, the signs of the "
+        "per-seed differences flipped, 2^n ways; unpaired, the pooled seeds split between a "
+        "and b), "
         f"{_permutations_text(table, stats)}. {_power_caption(stats)}"
     )
 

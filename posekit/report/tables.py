@@ -14,7 +14,15 @@ import pandas as pd
 from posekit.config import Statistics
 from posekit.report.aggregate import KEY, aggregate
 from posekit.report.data import StudyData
-from posekit.report.formatting import LABELS, _decimals, cell_text, display, mean_std, steps
+from posekit.report.formatting import (
+    DIGITS,
+    LABELS,
+    _decimals,
+    cell_text,
+    display,
+    mean_std,
+    steps,
+)
 from posekit.report.sections import Mitigation, Pair
 from posekit.report.stats import BETTER, difference
 
@@ -415,7 +423,7 @@ def differences(
     table = table.astype({"exact": bool})
     shown_rows = []
     for _, r in table.iterrows():
-        digits = 3 if r["metric"] == "spearman" else None
+        digits = DIGITS.get(r["metric"])
         shown_rows.append(
             {
                 "env": r["env"],
