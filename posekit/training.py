@@ -1,7 +1,8 @@
 """PPO training with Stable-Baselines3 (SPEC section 6): experts and pose-reward cells.
 
 One ``DummyVecEnv`` in ``VecMonitor`` (and ``VecNormalize`` for observation normalisation
-where asked), SB3 ``PPO("MlpPolicy")`` on CPU, one torch thread.
+where asked, and reward normalisation with PPO's own discount, as RL Baselines3 Zoo does),
+SB3 ``PPO("MlpPolicy")`` on CPU, one torch thread.
 
 **Learning curve.** SB3's own logger records it: :class:`LearningCurve` is an SB3 logger
 output format (a ``KVWriter``) that keeps every dump as a row, and a callback records the
@@ -61,6 +62,7 @@ neither repeats nor skips an evaluation.
 from __future__ import annotations
 
 import copy
+import inspect
 import json
 import logging
 import math
@@ -599,11 +601,29 @@ def latest_checkpoint(folder: Path) -> tuple[int, Path] | None:
     return checkpoint.latest(folder)
 
 
-def make_vec_env(make_env: Callable[[], gym.Env], normalize: bool, norm_reward: bool) -> VecEnv:
+def make_vec_env(
+    make_env: Callable[[], gym.Env], normalize: bool, norm_reward: bool, gamma: float = 0.99
+) -> VecEnv:
+    """One env in ``DummyVecEnv`` and ``VecMonitor``, and ``VecNormalize`` if ``normalize``.
+
+    :param gamma: the discount of the returns whose running variance scales the rewards
+        (``norm_reward``): the algorithm's own, as RL Baselines3 Zoo sets it
+    """
     venv: VecEnv = VecMonitor(DummyVecEnv([make_env]))
     if normalize:
-        venv = VecNormalize(venv, norm_obs=True, norm_reward=norm_reward)
+        venv = VecNormalize(venv, norm_obs=True, norm_reward=norm_reward, gamma=gamma)
     return venv
+
+
+def ppo_gamma(hyperparameters: dict[str, Any]) -> float:
+    """The discount PPO trains with: ``hyperparameters["gamma"]``, else SB3 PPO's default.
+
+    Example:
+        >>> ppo_gamma({"gamma": 0.95}), ppo_gamma({})
+        (0.95, 0.99)
+    """
+    default = inspect.signature(PPO.__init__).parameters["gamma"].default
+    return float(hyperparameters.get("gamma", default))
 
 
 def _describe(value: Any) -> str:
@@ -654,7 +674,8 @@ def train_ppo(
     :param make_env: builds one env (the pose-reward wrapper for a cell, the plain env for an
         expert); it must build the same env every time for a resume to be exact
     :param hyperparameters: PPO keyword arguments (n_steps, batch_size, ..., policy_kwargs)
-    :param normalize: wrap in ``VecNormalize`` (observations; rewards too if ``norm_reward``)
+    :param normalize: wrap in ``VecNormalize`` (observations; rewards too if ``norm_reward``,
+        scaled by the running std of returns discounted with PPO's own ``gamma``)
     :param checkpoint_dir: where checkpoints go; the newest one found here is resumed from
     :param checkpoint_every: checkpoint interval in env steps, rounded up to whole rollouts
         (0: no checkpoints)
@@ -700,7 +721,7 @@ def train_ppo(
         if saved is not None and saved.get("tensorboard_dir"):
             tb_dir = saved["tensorboard_dir"]  # the same TensorBoard run goes on
 
-    venv = make_vec_env(make_env, normalize, norm_reward)
+    venv = make_vec_env(make_env, normalize, norm_reward, ppo_gamma(hyperparameters))
     model = PPO("MlpPolicy", venv, seed=seed, device="cpu", verbose=0, **hyperparameters)
     curve = LearningCurve()
     outputs: list[KVWriter] = [curve]

@@ -482,10 +482,21 @@ def test_reward_normalisation_resumes_exactly_too(tmp_path):
     assert_same(whole.model.policy.state_dict(), resumed.model.policy.state_dict())
     assert whole.vecnormalize is not None and resumed.vecnormalize is not None
     assert np.array_equal(whole.vecnormalize.ret_rms.var, resumed.vecnormalize.ret_rms.var)
+    # the returns that scale the rewards are discounted with PPO's gamma (SB3's default here)
+    assert whole.vecnormalize.gamma == resumed.vecnormalize.gamma == 0.99
     wall = list(WALL_CLOCK_COLUMNS)
     pd.testing.assert_frame_equal(
         whole.learning_curve.drop(columns=wall), resumed.learning_curve.drop(columns=wall)
     )
+
+
+def test_reward_normalisation_discounts_with_ppos_gamma():
+    """As RL Baselines3 Zoo does: VecNormalize's return discount is the algorithm's gamma
+    (VecNormalize's own default, 0.99, would scale Humanoid's rewards for a gamma of 0.95)."""
+    make = make_env_fn("expert")
+    result = train_ppo(make, 64, 0, HYPER | {"gamma": 0.95}, normalize=True, norm_reward=True)
+    assert result.vecnormalize is not None and result.vecnormalize.gamma == 0.95
+    assert result.model.gamma == 0.95
 
 
 def test_a_checkpoint_of_another_run_is_refused(tmp_path):

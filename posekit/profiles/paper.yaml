@@ -1,6 +1,7 @@
 # paper: the reference study's grid (SPEC section 9) at SPEC budgets (section 6).
 # Humanoid's expert uses RL Baselines3 Zoo's PPO hyperparameters for Humanoid-v4 (the zoo has
-# no v5 entry) with its VecNormalize settings (`normalize: true`: observations and rewards).
+# no v5 entry) with its VecNormalize settings (`normalize: true`: observations and rewards,
+# the rewards scaled by returns discounted with PPO's gamma, as the zoo does).
 # Expert selection evaluates every 25,000 steps with 5 episodes, RL Baselines3 Zoo's defaults
 # (--eval-freq 25000, --eval-episodes 5), in every env: 40, 20 and 200 evaluations. (Until
 # 2026-12-17 it was 20 evaluations per run; the Walker2d expert so selected, at 800,768

@@ -3,7 +3,8 @@
 # Every env, condition, seed count of 2 (paper: 3), the sweep and the Walker2d follow-up keep
 # their shape; experts train 5-25x shorter than SPEC section 6 and cells 10x shorter.
 # Humanoid's expert uses RL Baselines3 Zoo's PPO hyperparameters for Humanoid-v4 (the zoo has
-# no v5 entry) with its VecNormalize settings (`normalize: true`: observations and rewards).
+# no v5 entry) with its VecNormalize settings (`normalize: true`: observations and rewards,
+# the rewards scaled by returns discounted with PPO's gamma, as the zoo does).
 name: quick
 envs: [Walker2d-v5, Hopper-v5, Humanoid-v5]
 experts:
