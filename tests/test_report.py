@@ -28,6 +28,7 @@ from posekit.config import (
 )
 from posekit.plan import build_plan
 from posekit.report import stats
+from posekit.report.aggregate import KEY
 from posekit.store import ArtifactStore, Manifest
 
 #: smoke has Walker2d dropout cells but no follow-up group (so no mitigation table) and no
@@ -756,10 +757,6 @@ def test_a_reference_shorter_than_requested_is_flagged(smoke):
     assert "SHORTER THAN REQUESTED: the expert fell after 17 of 40 frames" in built.markdown
 
 
-#: what identifies a training condition's cells across seeds
-KEY3 = ["group", "env", "condition"]
-
-
 class StatesStore(PublicStore):
     """The smoke store with one evaluation's ``states`` replaced by a hand-made table and
     another's removed (an evaluation made before states were kept)."""
@@ -874,10 +871,10 @@ def test_distance_and_falls_come_from_the_stored_states(smoke):
     # a failed cell's episodes are not counted, even where its falls are known
     failed = built.tables["cells"].copy()
     failed.loc[failed["label"] == a.label, "status"] = "failed"
-    counted = report.tables.with_falls(matrix.reset_index()[KEY3], failed, KEY3)
+    counted = report.tables.with_falls(matrix.reset_index()[KEY], failed, KEY)
     assert counted.set_index("condition").loc["clean", "falls"] is pd.NA
     # no cell with known falls: the count is unknown, not 0
     none_known = built.tables["cells"].copy()
     none_known["falls"] = pd.array([pd.NA] * len(none_known), dtype="Int64")
-    empty = report.tables.with_falls(matrix.reset_index()[KEY3], none_known, KEY3)
+    empty = report.tables.with_falls(matrix.reset_index()[KEY], none_known, KEY)
     assert empty["falls"].isna().all() and report.tables.falls_text(empty) == ["—"] * len(empty)

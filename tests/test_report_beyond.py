@@ -105,15 +105,20 @@ def cells() -> pd.DataFrame:
     return pd.DataFrame(rows)
 
 
-def test_a_comparison_pairs_by_seed_and_names_the_better_side_by_direction():
-    comparison = Comparison.model_validate(
+def phase_vs_reference(*metrics: str) -> Comparison:
+    """The comparison of phase/clean against reference/clean in ``metrics``."""
+    return Comparison.model_validate(
         {
             "name": "fig_phase",
             "title": "Phase",
             "pairs": [{"a": "phase/clean", "b": "reference/clean"}],
-            "metrics": ["keypoint_mse", "env_return"],
+            "metrics": list(metrics),
         }
     )
+
+
+def test_a_comparison_pairs_by_seed_and_names_the_better_side_by_direction():
+    comparison = phase_vs_reference("keypoint_mse", "env_return")
     table, shown = comparison_tables(cells(), comparison, ["Hopper-v5"], STATS)
     mse = table[table.metric == "keypoint_mse"].iloc[0]
     assert mse.difference == pytest.approx(-0.01)
@@ -129,14 +134,7 @@ def test_a_comparison_pairs_by_seed_and_names_the_better_side_by_direction():
 
 
 def test_a_seed_without_the_metric_is_left_out_of_a_comparison():
-    comparison = Comparison.model_validate(
-        {
-            "name": "fig_phase",
-            "title": "Phase",
-            "pairs": [{"a": "phase/clean", "b": "reference/clean"}],
-            "metrics": ["distance"],
-        }
-    )
+    comparison = phase_vs_reference("distance")
     data = cells().assign(distance=[1.0, 1.5, 2.0, float("nan")])  # phase seed 1 has none
     row = comparison_tables(data, comparison, ["Hopper-v5"], STATS)[0].iloc[0]
     assert (row.n_a, row.n_b) == (1, 2)
@@ -146,14 +144,7 @@ def test_a_seed_without_the_metric_is_left_out_of_a_comparison():
 
 
 def test_unpaired_sides_give_the_split_bound_and_the_interval_method_is_named():
-    comparison = Comparison.model_validate(
-        {
-            "name": "fig_phase",
-            "title": "Phase",
-            "pairs": [{"a": "phase/clean", "b": "reference/clean"}],
-            "metrics": ["keypoint_mse"],
-        }
-    )
+    comparison = phase_vs_reference("keypoint_mse")
     data = cells()
     data.loc[data.group == "phase", "seed"] += 10  # no seed shared: unpaired
     bca = STATS.model_copy(update={"method": "BCa"})
