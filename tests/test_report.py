@@ -28,7 +28,8 @@ from posekit.config import (
 )
 from posekit.plan import build_plan
 from posekit.report import stats
-from posekit.report.aggregate import KEY
+from posekit.report.aggregate import KEY, aggregate
+from posekit.report.formatting import cell_text
 from posekit.store import ArtifactStore, Manifest
 
 #: smoke has Walker2d dropout cells but no follow-up group (so no mitigation table) and no
@@ -154,6 +155,7 @@ def test_one_row_per_cell_with_the_right_columns(smoke):
         "spearman_std",
         "spearman_ci_low",
         "spearman_ci_high",
+        "spearman_n",
         "n_seeds",
     ]
     assert len(sweep) == 2 * 3 * 2 and (sweep["n_seeds"] == 2).all()
@@ -318,6 +320,27 @@ def test_mean_std_with_an_interval():
     assert report.mean_std(1.2e-4, 1e-5, 2, None, 1.1e-4, 1.3e-4) == (
         "1.20e-04 ± 1.0e-05 [1.1e-04, 1.3e-04] (n=2)"
     )
+
+
+def test_a_metric_undefined_for_a_seed_says_how_many_seeds_it_is_over():
+    cells = pd.DataFrame(
+        {
+            "group": "main",
+            "env": "Hopper-v5",
+            "condition": "clean",
+            "seed": [0, 1, 2, 3],
+            "status": ["ok", "ok", "ok", "failed"],
+            "spearman": [0.5, np.nan, 0.7, 0.9],  # seed 1: a constant reward
+            "env_return": [10.0, 20.0, 30.0, np.nan],
+        }
+    )
+    row = aggregate(cells, KEY, ("spearman", "env_return"), Statistics(resamples=999)).iloc[0]
+    assert (row["n_seeds"], row["n_missing"]) == (3, 1)
+    assert (row["spearman_n"], row["env_return_n"]) == (2, 3)
+    assert row["spearman_mean"] == pytest.approx(0.6)
+    assert row["spearman_std"] == pytest.approx(np.std([0.5, 0.7], ddof=1))
+    assert cell_text(row, "spearman").endswith("(n=2 of 3, 1 missing)")
+    assert cell_text(row, "env_return").endswith("(n=3, 1 missing)")
 
 
 def test_colours_are_consistent_per_rule_and_family():

@@ -3,7 +3,9 @@ seed's mean over its episodes (:mod:`posekit.report.stats`).
 
 Only complete cells (status ``ok``) enter a mean; every group keeps a row, with the number
 of seeds it is over (``n_seeds``) and of its cells that are missing (``n_missing``). A metric
-``m`` gives the columns ``m_mean``, ``m_std`` (``ddof=1``), ``m_ci_low`` and ``m_ci_high``.
+``m`` gives the columns ``m_mean``, ``m_std`` (``ddof=1``), ``m_ci_low``, ``m_ci_high`` and
+``m_n``: the seeds whose value of ``m`` is finite, which the statistics are over (fewer than
+``n_seeds`` where a metric is undefined for a seed, such as the Spearman of a constant reward).
 """
 
 from __future__ import annotations
@@ -21,7 +23,7 @@ KEY = ["group", "env", "condition"]
 #: the metrics of the full matrices
 MATRIX_METRICS = REPORT_METRICS
 #: the columns each metric gets, in order
-STATS = ("mean", "std", "ci_low", "ci_high")
+STATS = ("mean", "std", "ci_low", "ci_high", "n")
 
 
 def stat_columns(metrics: tuple[str, ...]) -> list[str]:
@@ -56,7 +58,7 @@ def aggregate(
         seeds = per_group.get(key)
         n = 0 if seeds is None else len(seeds)
         for m in metrics:
-            values = [] if seeds is None else seeds[m].dropna().tolist()
+            values = [] if seeds is None else [v for v in seeds[m] if np.isfinite(v)]
             ci = interval(values, stats)
             mean = float(np.mean(values)) if values else float("nan")
             row |= {
@@ -64,8 +66,10 @@ def aggregate(
                 f"{m}_std": sample_std(values),
                 f"{m}_ci_low": ci.low,
                 f"{m}_ci_high": ci.high,
+                f"{m}_n": len(values),
             }
         row |= {"n_seeds": n, "n_missing": len(part) - n}
         rows.append(row)
     out = pd.DataFrame(rows, columns=[*by, *columns, "n_seeds", "n_missing"])
-    return out.astype({c: float for c in columns} | {"n_seeds": int, "n_missing": int})
+    counts = {f"{m}_n" for m in metrics} | {"n_seeds", "n_missing"}
+    return out.astype({c: int if c in counts else float for c in [*columns, *counts]})

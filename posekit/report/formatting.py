@@ -2,7 +2,8 @@
 
 Numbers are the mean, the sample std over seeds and a bootstrap interval, with the seed
 count: ``12.3 ± 1.2 [11.0, 13.5] (n=3)``; a group with missing cells says how many
-(``(n=1, 1 missing)``).
+(``(n=1, 1 missing)``), and a metric that is finite for fewer of the group's seeds than it
+has says of how many (``(n=2 of 3)``).
 """
 
 from __future__ import annotations
@@ -101,12 +102,14 @@ def mean_std(
 
 
 def cell_text(row: pd.Series, metric: str) -> str:
-    """One aggregated row's ``metric`` as text, with its missing cells if it has any.
+    """One aggregated row's ``metric`` as text, with its missing cells if it has any, and
+    ``of`` the row's seeds where the metric is finite for fewer of them (``(n=2 of 3)``).
 
     :param row: a row of :func:`posekit.report.aggregate.aggregate`
     """
     digits = DIGITS.get(metric)
-    n = int(row["n_seeds"])
+    seeds = int(row["n_seeds"])
+    n = int(row.get(f"{metric}_n", seeds))
     text = mean_std(
         row[f"{metric}_mean"],
         row[f"{metric}_std"],
@@ -115,6 +118,8 @@ def cell_text(row: pd.Series, metric: str) -> str:
         row.get(f"{metric}_ci_low"),
         row.get(f"{metric}_ci_high"),
     )
+    if n != seeds:
+        text = text[:-1] + f" of {seeds})"
     missing = int(row.get("n_missing", 0) or 0)
     return text[:-1] + f", {missing} missing)" if missing else text
 

@@ -164,7 +164,10 @@ def statistics(stats: Statistics) -> str:
         method, fell = "percentile", ""
     return (
         "A number is written mean ± std [low, high] (n=seeds). The mean is over training "
-        "seeds of each seed's mean over its evaluation episodes; std is the sample standard "
+        "seeds of each seed's mean over its evaluation episodes; n=2 of 3 says the metric "
+        "is defined for 2 of the condition's 3 complete seeds (a Spearman correlation is "
+        "undefined where a reward is constant, a distance where an evaluation kept no "
+        "states) and the statistics are over those 2; std is the sample standard "
         f"deviation over seeds (ddof = {DDOF}); [low, high] is a {level} {method} bootstrap "
         "confidence interval of the mean over seeds (scipy.stats.bootstrap, "
         f"{stats.resamples:,} resamples, each interval drawn with "

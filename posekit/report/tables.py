@@ -158,11 +158,7 @@ def table2_sweep(
     by = ["env", "rule", "p"]
     table = aggregate(sweep.assign(status="ok"), by, ("spearman",), stats).drop(columns="n_missing")
     table = table.astype({"p": float})
-    columns = ["spearman_mean", "spearman_std", "n_seeds", "spearman_ci_low", "spearman_ci_high"]
-    texts = [
-        mean_std(mean, std, n, 3, low, high)
-        for mean, std, n, low, high in zip(*(table[c] for c in columns))
-    ]
+    texts = [cell_text(row, "spearman") for _, row in table.iterrows()]
     shown = table.assign(text=texts).pivot(index=["env", "rule"], columns="p", values="text")
     shown = shown.reindex(table[["env", "rule"]].drop_duplicates().apply(tuple, axis=1))
     shown.columns = [f"p = {p:g}" for p in shown.columns]
