@@ -45,6 +45,10 @@ DEFAULT_STORE = os.environ.get("POSEKIT_STORE", "./artifacts")
 DEFAULT_PROFILE = "smoke"
 
 
+#: ``--rebuild`` without a key: the study's most recently created report
+NEWEST = "newest"
+
+
 def _study_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("config", nargs="?", help="a study YAML file (see `posekit config`)")
     p.add_argument("--profile", help=f"a packaged profile: {', '.join(profile_names())}")
@@ -219,25 +223,67 @@ def _find(store: ArtifactStore, key: str):
 
 
 def cmd_report(args) -> int:
-    """Copy a study's report (Markdown, HTML, figures, tables as CSV and Parquet) to a folder."""
+    """Copy a study's report (Markdown, HTML, figures, tables as CSV and Parquet) to a folder.
+    With --rebuild, build it instead with this posekit's report code from the artifacts an
+    existing report node of the study read (a store written by an older posekit, whose keys
+    this one does not reuse); nothing is recomputed or written to the store."""
     from posekit.plan import build_plan
 
     cfg = _resolve(args)
-    store = ArtifactStore(args.store)
     node = build_plan(cfg)[-1]
+    out = Path(args.out)
+    if args.rebuild is not None:
+        store = _existing_store(args.store)
+        return _rebuild_report(cfg, node, store, out, args)
+    store = ArtifactStore(args.store)
     manifest = store.manifest(node.stage, node.key)
     if manifest is None:
         raise PosekitError(
             f"study {cfg.name} has no report in {args.store} for its current config and code "
-            f"(key {node.key}); run `posekit run` first"
+            f"(key {node.key}); run `posekit run` first, or `--rebuild` from an older report"
         )
-    out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     for name in sorted(manifest.files):
-        if args.only and not name.endswith(tuple(args.only)):
-            continue
-        (out / name).write_bytes(store.read_bytes(node.stage, node.key, name))
+        if _wanted(name, args.only):
+            (out / name).write_bytes(store.read_bytes(node.stage, node.key, name))
     print(f"report of {cfg.name} ({node.key}) copied to {out}")
+    return 0
+
+
+def _wanted(name: str, only: list[str] | None) -> bool:
+    return not only or name.endswith(tuple(only))
+
+
+def _rebuild_report(cfg: StudyConfig, node, store: ArtifactStore, out: Path, args) -> int:
+    import tempfile
+
+    from posekit import report
+    from posekit.report.rebuild import (
+        newest_report,
+        rebuild_notice,
+        rebuilt_params,
+        source_inputs,
+    )
+
+    if args.rebuild == NEWEST:
+        source = newest_report(store, cfg.name)
+    else:
+        found = store.manifest(*_find(store, args.rebuild))
+        assert found is not None  # _find lists committed artifacts
+        source = found
+    inputs = source_inputs(node.params.input_roles(), cfg.name, source)
+    study = f"--profile {args.profile}" if args.profile else (args.config or "")
+    command = f"posekit report {study} --store {args.store} --out {out} --rebuild {source.key}"
+    params = rebuilt_params(node.params, " ".join(command.split()))
+    print(f"rebuilding the report of {cfg.name} from report {source.key} ({len(inputs)} inputs)")
+    built = report.build_report(params, inputs, store, notice=rebuild_notice(params, source))
+    out.mkdir(parents=True, exist_ok=True)
+    with tempfile.TemporaryDirectory() as tmp:
+        report.save(built, Path(tmp))
+        for path in sorted(Path(tmp).iterdir()):
+            if _wanted(path.name, args.only):
+                (out / path.name).write_bytes(path.read_bytes())
+    print(f"report of {cfg.name} rebuilt from {source.key} into {out}")
     return 0
 
 
@@ -560,6 +606,15 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", required=True, help="folder to copy the report files to")
     p.add_argument(
         "--only", nargs="+", metavar="EXT", help="only files ending so, e.g. --only .md .png .csv"
+    )
+    p.add_argument(
+        "--rebuild",
+        nargs="?",
+        const=NEWEST,
+        metavar="KEY",
+        help="build the report with this posekit's report code from the inputs that report "
+        "node KEY (a key prefix; default: the study's newest report in the store) read, for a "
+        "store an older posekit wrote; its input roles must be exactly this config's",
     )
     p.set_defaults(func=cmd_report)
 

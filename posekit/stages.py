@@ -662,23 +662,7 @@ def run_report(
     from posekit import report
 
     built = report.build_report(params, inputs, store, flow_run_url=run.options.flow_run_url)
-    for name, table in built.tables.items():
-        out.write_table(name, table)
-        table.to_csv(out.file(f"{name}.csv"), index=False)
-    for name, figure in built.figures.items():
-        figure.savefig(
-            out.file(f"{name}.png"), dpi=120, bbox_inches="tight", metadata={"Software": None}
-        )
-    for name, clip in built.videos.items():  # flat files beside report.md, which links them
-        out.file(name).write_bytes(clip)
-    out.file("report.md").write_text(built.markdown)
-    out.file("report.html").write_text(report.to_html(built, out.folder))
-    report.close_figures(built)
-    return {
-        "tables": sorted(built.tables),
-        "figures": sorted(built.figures),
-        "videos": sorted(built.videos),
-    }
+    return report.save(built, out.folder)
 
 
 #: every stage, declared once: the plan, the Prefect tasks and the docs derive from this

@@ -4,17 +4,20 @@ from __future__ import annotations
 
 import json
 import os
+import shutil
 import subprocess
 import sys
+from pathlib import Path
 
 import pytest
 import yaml
 
 from posekit.config import StudyConfig, load_profile
+from posekit.errors import PosekitError
 from posekit.flows.cli import build_parser, main
 from posekit.plan import build_plan
 from posekit.store import ArtifactStore
-from tests.studies import copy_store
+from tests.studies import copy_store, files_of
 
 COMMANDS = [
     "run",
@@ -329,3 +332,72 @@ def test_the_task_runs_a_run_records_leave_out_what_a_failure_stops():
     assert len(hopper) == 3 + 3 * cells
     failed = [Run(name="expert Hopper-v5", state=Failed())]
     assert expected_task_runs(nodes, failed) == everything - len(hopper)
+
+
+def _rekey(store: ArtifactStore) -> dict[str, str]:
+    """Move every artifact of the local ``store`` to another key, as a posekit with another
+    code-version scheme would have keyed it; the report manifests' inputs follow."""
+    root, moved = Path(store.root), {}
+    for stage in store.stages():
+        for key in store.keys(stage):
+            moved[key] = key[::-1]
+            shutil.move(root / stage / key, root / stage / moved[key])
+    for manifest_file in root.glob("*/*/manifest.json"):
+        data = json.loads(manifest_file.read_text())
+        data["key"] = moved[data["key"]]
+        data["inputs"] = {role: moved[key] for role, key in data.get("inputs", {}).items()}
+        manifest_file.write_text(json.dumps(data))
+    return moved
+
+
+def test_report_rebuild_reads_the_artifacts_an_older_report_read(smoke_study, tmp_path, capsys):
+    cfg, store, _, node = smoke_study
+    old = copy_store(store, tmp_path / "old")
+    moved = _rekey(old)
+    before = files_of(old)
+    out = tmp_path / "out"
+    args = ["report", "--profile", "smoke", "--store", str(old.root), "--out", str(out)]
+    assert main(args) == 2  # no report under this posekit's key: nothing to copy
+    assert "`--rebuild` from an older report" in capsys.readouterr().err
+
+    assert main([*args, "--rebuild"]) == 0
+    source = moved[node.key]
+    assert f"rebuilt from {source}" in capsys.readouterr().out
+    assert files_of(old) == before  # nothing computed, nothing written to the store
+    original = store.manifest("report", node.key)
+    assert original is not None
+    # the same report code on the same artifacts: the same tables, byte for byte
+    for name in (n for n in original.files if n.endswith(".csv")):
+        assert (out / name).read_bytes() == store.read_bytes("report", node.key, name), name
+    assert {p.name for p in out.glob("*.png")} == {n for n in original.files if n.endswith(".png")}
+    markdown = (out / "report.md").read_text()
+    assert markdown.startswith("**This report was rebuilt by posekit") and source in markdown
+    assert f"--rebuild {source}" in markdown  # the command that rebuilds it
+    assert (out / "report.html").exists()
+
+    # a named key, and --only, as for a copied report
+    only = tmp_path / "only"
+    assert main([*args[:-1], str(only), "--rebuild", source[:8], "--only", ".md"]) == 0
+    assert [p.name for p in only.iterdir()] == ["report.md"]
+
+
+def test_report_rebuild_refuses_what_is_not_this_studys_report(smoke_study, tmp_path, capsys):
+    from posekit.report.rebuild import source_inputs
+
+    cfg, store, nodes, node = smoke_study
+    base = ["report", "--profile", "smoke", "--store", str(store.root), "--out", str(tmp_path)]
+    train = next(n for n in nodes if n.stage == "train")
+    assert main([*base, "--rebuild", train.key]) == 2
+    assert "is not a report node" in capsys.readouterr().err
+    assert main(["report", "--profile", "quick", *base[3:], "--rebuild"]) == 2
+    assert "has no report of study 'quick'" in capsys.readouterr().err
+    source = store.manifest("report", node.key)
+    assert source is not None
+    roles = node.params.input_roles()
+    assert source_inputs(roles, "smoke", source) == dict(sorted(source.inputs.items()))
+    with pytest.raises(PosekitError, match="is of study 'smoke', not 'other'"):
+        source_inputs(roles, "other", source)
+    fewer = roles - {f"align/{node.params.cells[0].label}"}
+    with pytest.raises(PosekitError, match=r"0 missing \(none\), 1 more \(align/"):
+        source_inputs(fewer, "smoke", source)
+    assert not any(tmp_path.iterdir())  # refused before writing anything

@@ -56,7 +56,7 @@ from __future__ import annotations
 from typing import Any
 
 from posekit.report.blocks import Block, BuiltReport
-from posekit.report.build import build_report, close_figures
+from posekit.report.build import build_report, close_figures, save
 from posekit.report.colours import FAMILY_COLOURS, RULE_COLOURS, condition_colours
 from posekit.report.data import StudyData, Video, load_study, video_file
 from posekit.report.formatting import mean_std
@@ -71,6 +71,7 @@ __all__ = [
     "to_html",
     "to_markdown",
     "close_figures",
+    "save",
     "mean_std",
     "sweep_figure",
     "sweep_panels",

@@ -8,6 +8,7 @@ sections the study has; the videos (if the study has clips) come after the full 
 
 from __future__ import annotations
 
+from pathlib import Path
 from types import ModuleType
 
 import pandas as pd
@@ -27,6 +28,7 @@ from posekit.report.data import (
     reference_track,
 )
 from posekit.report.formatting import display
+from posekit.report.html import to_html
 from posekit.report.markdown import to_markdown
 from posekit.report.sections import ORDER, Mitigation, Sections, Trajectory, derive_sections
 from posekit.report.tables import (
@@ -45,7 +47,7 @@ from posekit.report.tables import (
 )
 from posekit.store import ArtifactStore
 
-__all__ = ["build_report", "close_figures"]
+__all__ = ["build_report", "close_figures", "save"]
 
 Colours = dict[str, str]
 
@@ -57,9 +59,16 @@ def _draw() -> ModuleType:
     return figures
 
 
-def _header(data: StudyData, built: BuiltReport, s: Sections, flow_run_url: str | None) -> None:
-    if s.notice:
-        built.add(notice(s.notice))
+def _header(
+    data: StudyData,
+    built: BuiltReport,
+    s: Sections,
+    flow_run_url: str | None,
+    first: str | None,
+) -> None:
+    for text in (first, s.notice):
+        if text:
+            built.add(notice(text))
     built.add(heading(prose.title(data), 1))
     built.add(heading(prose.PROVENANCE))
     built.add(items(prose.provenance(data.params, data.provenance, flow_run_url)))
@@ -315,6 +324,7 @@ def build_report(
     store: ArtifactStore,
     config: ReportConfig | None = None,
     flow_run_url: str | None = None,
+    notice: str | None = None,
 ) -> BuiltReport:
     """Every table, figure and the Markdown of the report node ``params`` / ``inputs``.
 
@@ -325,18 +335,45 @@ def build_report(
         :class:`~posekit.config.ReportConfig`'s defaults)
     :param flow_run_url: the Prefect flow run computing the report, for its header (None:
         "not run under Prefect"); it changes the Markdown, never a table
+    :param notice: a notice before the study's own (a rebuilt report's provenance:
+        :mod:`posekit.report.rebuild`); it changes the Markdown, never a table
     """
     data = load_study(params, inputs, store)
     sections = derive_sections(params, config)
     colours = condition_colours(data.conditions)
     built = BuiltReport()
-    _header(data, built, sections, flow_run_url)
+    _header(data, built, sections, flow_run_url, notice)
     for name in ORDER:
         _section(data, built, name, sections, colours)
     _videos(data, built, sections)
     _missing(data, built)
     built.markdown = to_markdown(built)
     return built
+
+
+def save(built: BuiltReport, folder: Path) -> dict[str, list[str]]:
+    """Write ``built`` to ``folder``: every table as Parquet and CSV, every figure as PNG, the
+    clips, ``report.md`` and the self-contained ``report.html``; then release its figures.
+
+    :return: the names of the tables, figures and videos written
+    """
+    for name, table in built.tables.items():
+        table.to_parquet(folder / f"{name}.parquet", index=False)
+        table.to_csv(folder / f"{name}.csv", index=False)
+    for name, figure in built.figures.items():
+        figure.savefig(
+            folder / f"{name}.png", dpi=120, bbox_inches="tight", metadata={"Software": None}
+        )
+    for name, clip in built.videos.items():  # flat files beside report.md, which links them
+        (folder / name).write_bytes(clip)
+    (folder / "report.md").write_text(built.markdown)
+    (folder / "report.html").write_text(to_html(built, folder))
+    close_figures(built)
+    return {
+        "tables": sorted(built.tables),
+        "figures": sorted(built.figures),
+        "videos": sorted(built.videos),
+    }
 
 
 def close_figures(built: BuiltReport) -> None:
