@@ -2,10 +2,10 @@
 
 Run:  python docs/results/paper/claims.py REPORT_DIR [--out DIR]
 
-REPORT_DIR holds the report's tables (``cells.csv``, ``sweep_raw.csv``, ``episodes.csv``, as
-``posekit report`` writes them). Writes ``claims.csv`` (one row per claim and env, with what
-was measured, its interval and the verdict) and ``claims.md`` (the same as a Markdown table)
-to ``--out`` (default: REPORT_DIR), and prints the Markdown.
+REPORT_DIR holds the report's tables (``cells.csv``, ``sweep_raw.csv``, ``episodes.csv`` and
+``table1_experts.csv``, as ``posekit report`` writes them). Writes ``claims.csv`` (one row
+per claim and env, with what was measured, its interval and the verdict) and ``claims.md``
+(the same as a Markdown table) to ``--out`` (default: REPORT_DIR), and prints the Markdown.
 
 The rules were written before any paper-study number existed (commit them with this file;
 never change them after looking). Intervals are posekit's (``posekit.report.stats``, the
@@ -18,7 +18,9 @@ cells, corruption seeds for the sweep). A difference is *settled* when its inter
   (and any stated size condition holds);
 - **contradicted**: one of them is settled against the claimed direction (or, for a
   descriptive claim, the stated condition fails);
-- **not settled**: neither (at 3 training seeds or 5 sweep seeds); the row says which part.
+- **not settled**: neither (at 3 training seeds or 5 sweep seeds); the row says which part;
+- **not testable**: the data cannot decide the claim whatever the policies do (claim 6 (a)
+  with a short reference, below).
 
 A claim's overall verdict is ``supported`` only if every env row of it is, ``contradicted``
 if any env row is, and ``not settled`` otherwise.
@@ -52,7 +54,12 @@ The claims and how each is measured:
 6. *Humanoid: even well-aligned rewards give short-horizon policies; masked dropout does not
    improve keypoint MSE over clean* (``main``). (a) Every condition with mean on-policy
    Spearman >= 0.8 has a mean evaluation length below 200 steps (a fifth of the 1000-step
-   limit); descriptive. (b) keypoint MSE(masked) − keypoint MSE(clean): settled above 0
+   limit); descriptive. Part (a) is *not testable* when the Humanoid reference holds 200
+   frames or fewer (``table1_experts.csv``): an episode then ends when the reference does, so
+   every policy is short-horizon by construction; the row shows the verdict the rule would
+   give beside it. (Added on 2026-12-18, before this run's Humanoid-v5 numbers existed; the
+   first run's Humanoid-v5 expert had evaluation lengths of 100 to 176 frames.)
+   (b) keypoint MSE(masked) − keypoint MSE(clean): settled above 0
    supports, settled below 0 contradicts, an interval containing 0 is not settled (an
    absence of improvement is not shown by an interval that contains 0).
 7. *On each policy's own states, dropout-zero has the lowest alignment of the dropout
@@ -73,6 +80,8 @@ from posekit.config import Statistics
 from posekit.report.stats import difference, interval
 
 ENVS = ("Walker2d-v5", "Hopper-v5", "Humanoid-v5")
+#: claim 6's short horizon, in steps (a fifth of the 1000-step limit)
+SHORT = 200
 STATS = Statistics()
 ZERO, MASKED = "dropout-zero p=0.3", "dropout-masked p=0.3"
 COLUMNS = ["claim", "env", "measure", "value", "ci_low", "ci_high", "n", "verdict", "detail"]
@@ -250,7 +259,7 @@ class _Descriptive:
         self.mean, self.low, self.high, self.n = mean, low, high, n
 
 
-def claim6(cells: pd.DataFrame) -> list[dict]:
+def claim6(cells: pd.DataFrame, reference_length: float = math.nan) -> list[dict]:
     env = "Humanoid-v5"
     main = cells[(cells.env == env) & (cells.group == "main") & (cells.status == "ok")]
     if main.empty:
@@ -258,7 +267,7 @@ def claim6(cells: pd.DataFrame) -> list[dict]:
     rows = []
     by = main.groupby("condition").agg(spearman=("spearman", "mean"), length=("length", "mean"))
     aligned = by[by.spearman >= 0.8]
-    short = bool((aligned.length < 200).all()) if len(aligned) else False
+    short = bool((aligned.length < SHORT).all()) if len(aligned) else False
     longest = aligned.length.idxmax() if len(aligned) else None
     values = main[main.condition == longest]["length"].astype(float) if longest else []
     ci = interval(pd.Series(values).to_numpy(dtype=float), STATS)
@@ -270,6 +279,12 @@ def claim6(cells: pd.DataFrame) -> list[dict]:
         + ", ".join(f"{c} {r.length:.0f}" for c, r in aligned.iterrows())
     )
     verdict = ("supported" if short else "contradicted") if len(aligned) else "not settled"
+    if reference_length <= SHORT:
+        detail += (
+            f"; the reference holds {reference_length:.0f} frames, so every episode ends by then:"
+            f" not testable (the rule alone would say {verdict})"
+        )
+        verdict = "not testable"
     rows.append(
         _row(6, f"{env} (a)", "longest mean evaluation length, ρ >= 0.8", d, verdict, detail)
     )
@@ -331,6 +346,16 @@ def overall(rows: pd.DataFrame, claim: int, envs: int) -> str:
     return "not settled" if len(verdicts) >= envs else "waits for data"
 
 
+def _reference_length(folder: Path, env: str) -> float:
+    """The env's reference length from Table 1 (NaN without it)."""
+    path = folder / "table1_experts.csv"
+    if not path.exists():
+        return math.nan
+    experts = pd.read_csv(path)
+    rows = experts[experts.env == env]
+    return float(rows.reference_length.iloc[0]) if len(rows) else math.nan
+
+
 def claims(folder: Path) -> pd.DataFrame:
     cells = pd.read_csv(folder / "cells.csv")
     sweep = pd.read_csv(folder / "sweep_raw.csv")
@@ -343,7 +368,7 @@ def claims(folder: Path) -> pd.DataFrame:
         + claim3(cells)
         + claim4(cells)
         + claim5(cells, episodes)
-        + claim6(cells)
+        + claim6(cells, _reference_length(folder, "Humanoid-v5"))
         + claim7(cells)
     )
     return pd.DataFrame(rows, columns=COLUMNS)
