@@ -22,6 +22,7 @@ import importlib.util
 import json
 import math
 import os
+import shlex
 import sys
 import time
 from pathlib import Path
@@ -266,18 +267,25 @@ def _rebuild_report(cfg: StudyConfig, node, store: ArtifactStore, out: Path, arg
     )
 
     if args.rebuild == NEWEST:
-        source = newest_report(store, cfg.name)
+        source = newest_report(store, node.params)
     else:
-        found = store.manifest(*_find(store, args.rebuild))
-        assert found is not None  # _find lists committed artifacts
-        source = found
-    inputs = source_inputs(node.params.input_roles(), cfg.name, source)
-    study = f"--profile {args.profile}" if args.profile else (args.config or "")
-    command = f"posekit report {study} --store {args.store} --out {out} --rebuild {source.key}"
-    params = rebuilt_params(node.params, " ".join(command.split()))
+        source = _rebuild_source(store, args.rebuild)
+    inputs = source_inputs(node.params, source)
+    study = ["--profile", args.profile] if args.profile else [args.config or ""]
+    command = ["posekit", "report", *study, "--store", str(args.store), "--out", str(out)]
+    params = rebuilt_params(node.params, shlex.join([*command, "--rebuild", source.key]))
+    _writable_folder(out)  # before the build: a bad --out fails before any figure is drawn
     print(f"rebuilding the report of {cfg.name} from report {source.key} ({len(inputs)} inputs)")
-    built = report.build_report(params, inputs, store, notice=rebuild_notice(params, source))
-    out.mkdir(parents=True, exist_ok=True)
+    try:
+        built = report.build_report(params, inputs, store, notice=rebuild_notice(params, source))
+    except PosekitError:
+        raise
+    except (KeyError, ValueError, TypeError, AttributeError) as failed:
+        raise PosekitError(
+            f"this posekit's report code could not read the artifacts report {source.key} "
+            f"read ({type(failed).__name__}: {failed}); artifacts older than this report code "
+            "may lack what it reads"
+        ) from failed
     with tempfile.TemporaryDirectory() as tmp:
         report.save(built, Path(tmp))
         for path in sorted(Path(tmp).iterdir()):
@@ -285,6 +293,35 @@ def _rebuild_report(cfg: StudyConfig, node, store: ArtifactStore, out: Path, arg
                 (out / path.name).write_bytes(path.read_bytes())
     print(f"report of {cfg.name} rebuilt from {source.key} into {out}")
     return 0
+
+
+def _rebuild_source(store: ArtifactStore, key: str):
+    """The report node ``--rebuild KEY`` names (a key prefix, among report nodes only)."""
+    if key.endswith((".yaml", ".yml")) or Path(key).is_file():
+        raise PosekitError(
+            f"--rebuild took {key!r} as a report key: put the study config before --rebuild, "
+            "or write --rebuild=KEY"
+        )
+    hits = [k for k in store.keys("report") if k.startswith(key)]
+    if not hits:
+        other = [(s, k) for s in store.stages() if s != "report" for k in store.keys(s)]
+        if any(k.startswith(key) for _, k in other):
+            raise PosekitError(
+                f"{key!r} is not a report node (`posekit show {key}` says what it is)"
+            )
+        raise PosekitError(f"no report node with key {key!r} in {store.url}")
+    if len(hits) > 1:
+        raise PosekitError(f"key prefix {key!r} is ambiguous among report nodes: {hits}")
+    manifest = store.manifest("report", hits[0])
+    assert manifest is not None  # keys() lists committed artifacts
+    return manifest
+
+
+def _writable_folder(out: Path) -> None:
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as failed:
+        raise PosekitError(f"--out {out}: cannot write there ({failed.strerror})") from failed
 
 
 def cmd_show(args) -> int:
@@ -613,8 +650,10 @@ def build_parser() -> argparse.ArgumentParser:
         const=NEWEST,
         metavar="KEY",
         help="build the report with this posekit's report code from the inputs that report "
-        "node KEY (a key prefix; default: the study's newest report in the store) read, for a "
-        "store an older posekit wrote; its input roles must be exactly this config's",
+        "node KEY (a key prefix; default: the study's newest report in the store that "
+        "matches) read, for a store an older posekit wrote; its input roles, budgets, "
+        "reference length and episode counts must be this config's. Put the config before "
+        "it, or write --rebuild=KEY",
     )
     p.set_defaults(func=cmd_report)
 

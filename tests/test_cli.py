@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import shutil
 import subprocess
 import sys
@@ -385,19 +386,63 @@ def test_report_rebuild_refuses_what_is_not_this_studys_report(smoke_study, tmp_
     from posekit.report.rebuild import source_inputs
 
     cfg, store, nodes, node = smoke_study
-    base = ["report", "--profile", "smoke", "--store", str(store.root), "--out", str(tmp_path)]
+    out = tmp_path / "out"
+    base = ["report", "--profile", "smoke", "--store", str(store.root), "--out", str(out)]
     train = next(n for n in nodes if n.stage == "train")
     assert main([*base, "--rebuild", train.key]) == 2
-    assert "is not a report node" in capsys.readouterr().err
+    assert f"'{train.key}' is not a report node" in capsys.readouterr().err
+    assert main([*base, "--rebuild", "configs/study.yaml"]) == 2  # a config after --rebuild
+    assert "put the study config before --rebuild" in capsys.readouterr().err
     assert main(["report", "--profile", "quick", *base[3:], "--rebuild"]) == 2
     assert "has no report of study 'quick'" in capsys.readouterr().err
     source = store.manifest("report", node.key)
     assert source is not None
-    roles = node.params.input_roles()
-    assert source_inputs(roles, "smoke", source) == dict(sorted(source.inputs.items()))
+    params = node.params
+    assert source_inputs(params, source) == dict(sorted(source.inputs.items()))
     with pytest.raises(PosekitError, match="is of study 'smoke', not 'other'"):
-        source_inputs(roles, "other", source)
-    fewer = roles - {f"align/{node.params.cells[0].label}"}
-    with pytest.raises(PosekitError, match=r"0 missing \(none\), 1 more \(align/"):
-        source_inputs(fewer, "smoke", source)
-    assert not any(tmp_path.iterdir())  # refused before writing anything
+        source_inputs(params.model_copy(update={"study": "other"}), source)
+    fewer = params.model_copy(update={"cells": params.cells[1:]})
+    with pytest.raises(PosekitError, match=r"0 missing \(none\), 3 more \(align/"):
+        source_inputs(fewer, source)
+    # the same roles with another budget or episode count: another grid, named
+    first = params.cells[0]
+    longer = [first.model_copy(update={"budget": first.budget * 2}), *params.cells[1:]]
+    with pytest.raises(
+        PosekitError,
+        match=rf"another grid: {re.escape(first.label)}: budget {first.budget} there, "
+        rf"{first.budget * 2} here",
+    ):
+        source_inputs(params.model_copy(update={"cells": longer}), source)
+    more = params.model_copy(update={"eval_episodes": params.eval_episodes + 1})
+    with pytest.raises(PosekitError, match=r"eval_episodes \d+ there, \d+ here"):
+        source_inputs(more, source)
+    assert not out.exists()  # refused before writing anything
+
+
+def test_report_rebuild_takes_the_newest_report_that_matches(smoke_copy, smoke_study):
+    from posekit.report.rebuild import newest_report
+
+    node = smoke_study.nodes[-1]
+    root = Path(smoke_copy.root) / "report"
+    # a newer report of the same study, made for other budgets: not a source for this config
+    key = "f" * len(node.key)
+    shutil.copytree(root / node.key, root / key)
+    newer = root / key / "manifest.json"
+    data = json.loads(newer.read_text())
+    data["key"], data["created"] = key, "9999-01-01T00:00:00+00:00"
+    data["params"]["reference_length"] += 1
+    newer.write_text(json.dumps(data))
+    assert newest_report(smoke_copy, node.params).key == node.key
+    # the newer one matches once this config's reference is as long
+    longer = node.params.model_copy(update={"reference_length": node.params.reference_length + 1})
+    assert newest_report(smoke_copy, longer).key == key
+    # none matches: each one's reason, newest first
+    other = node.params.model_copy(update={"eval_episodes": node.params.eval_episodes + 1})
+    with pytest.raises(PosekitError, match="none of the 2 reports") as refused:
+        newest_report(smoke_copy, other)
+    original = smoke_copy.manifest("report", node.key)
+    assert original is not None
+    reasons = [line.strip() for line in str(refused.value).splitlines()[1:]]
+    assert len(reasons) == 2
+    assert reasons[0].startswith("9999-01-01T00:00:00+00:00: report ffff")
+    assert reasons[1].startswith(f"{original.data['created']}: report {node.key}")

@@ -58,7 +58,12 @@ def aggregate(
         seeds = per_group.get(key)
         n = 0 if seeds is None else len(seeds)
         for m in metrics:
-            values = [] if seeds is None else [v for v in seeds[m] if np.isfinite(v)]
+            column = (
+                np.array([])
+                if seeds is None
+                else pd.to_numeric(seeds[m], errors="coerce").to_numpy(float, na_value=np.nan)
+            )
+            values = [float(v) for v in column if np.isfinite(v)]  # NA and ±inf left out
             ci = interval(values, stats)
             mean = float(np.mean(values)) if values else float("nan")
             row |= {

@@ -93,8 +93,9 @@ def _sweep_stats(table: pd.DataFrame, stats: Statistics | None) -> pd.DataFrame:
     return table2_sweep(table.assign(env=table.get("env", "")), stats)[0]
 
 
-def _sweep_axes(ax: Axes, rows: pd.DataFrame) -> int:
-    """One line per rule with its interval; returns the largest seed count."""
+def _sweep_axes(ax: Axes, rows: pd.DataFrame) -> tuple[int, int]:
+    """One line per rule with its interval; returns the smallest and largest count of seeds
+    a point is over."""
     for i, rule in enumerate(dict.fromkeys(rows["rule"])):
         s = rows[rows["rule"] == rule].sort_values("p")
         colour = RULE_COLOURS.get(rule, SPARE_COLOURS[i % len(SPARE_COLOURS)])
@@ -114,7 +115,13 @@ def _sweep_axes(ax: Axes, rows: pd.DataFrame) -> int:
         ax.set_xticks(rates, [f"{r:g}" for r in rates])
     ax.set_xlabel("dropout rate p")
     ax.grid(alpha=0.3)
-    return int(rows["n_seeds"].max()) if len(rows) else 0
+    counts = rows["spearman_n"] if "spearman_n" in rows.columns else rows["n_seeds"]
+    return (int(counts.min()), int(counts.max())) if len(rows) else (0, 0)
+
+
+def _seeds_label(counts: tuple[int, int]) -> str:
+    low, high = counts
+    return f"n={high}" if low == high else f"n={low} to {high}"
 
 
 def sweep_figure(
@@ -137,11 +144,11 @@ def sweep_figure(
         _, ax = plt.subplots(figsize=(5.5, 3.8))
     fig = cast(Figure, ax.figure)  # the axes of a Figure, never of a SubFigure, here
     rows = _sweep_stats(table, stats)
-    n = _sweep_axes(ax, rows)
+    counts = _sweep_axes(ax, rows)
     ax.set_ylabel("Spearman ρ, clean vs corrupted reward")
     ax.set_title(f"Reward alignment under keypoint dropout{f' ({env})' if env else ''}")
     if len(rows):
-        ax.legend(title=f"dropout rule (n={n} seeds)", frameon=False)
+        ax.legend(title=f"dropout rule ({_seeds_label(counts)} seeds)", frameon=False)
     return fig
 
 
@@ -155,7 +162,7 @@ def sweep_panels(table: pd.DataFrame, envs: Sequence[str]) -> Figure:
     fig, axes = plt.subplots(
         1, len(envs), figsize=(4.2 * len(envs) + 0.6, 3.8), sharey=True, squeeze=False
     )
-    n = 0
+    counts: tuple[int, int] | None = None
     for ax, env in zip(axes[0], envs):
         rows = table[table["env"] == env]
         ax.set_title(env)
@@ -163,7 +170,8 @@ def sweep_panels(table: pd.DataFrame, envs: Sequence[str]) -> Figure:
             ax.text(0.5, 0.5, "no sweep artifact", ha="center", va="center", transform=ax.transAxes)
             ax.set_xticks([])
             continue
-        n = max(n, _sweep_axes(ax, rows))
+        low, high = _sweep_axes(ax, rows)
+        counts = (low, high) if counts is None else (min(counts[0], low), max(counts[1], high))
     axes[0][0].set_ylabel("Spearman ρ, clean vs corrupted reward")
     handles, labels = axes[0][0].get_legend_handles_labels()
     for ax in axes[0][1:]:
@@ -173,7 +181,7 @@ def sweep_panels(table: pd.DataFrame, envs: Sequence[str]) -> Figure:
         fig.legend(
             handles,
             labels,
-            title=f"dropout rule (n={n} sweep seeds)",
+            title=f"dropout rule ({_seeds_label(counts or (0, 0))} sweep seeds)",
             frameon=False,
             loc="center left",
             bbox_to_anchor=(1.0, 0.5),

@@ -9,48 +9,84 @@ very artifacts an older report node of the same study read, named in that node's
 Nothing is recomputed, re-keyed or written to the store; the inputs stay what their own code
 made, and the rebuilt report's opening notice says so and names the report it was built from.
 
+A source must be a report of the same grid: the same input roles and the same budgets,
+reference length and episode counts (:data:`GRID`), since the report's tables and prose state
+them from the current config. :func:`newest_report` takes the newest report of the study that
+passes, and lists the others' reasons when none does.
+
 Example:
-    >>> source = Manifest("report", "9541da6f", {"cell": "s", "inputs": {"expert/E": "ab"}})
-    >>> source_inputs({"expert/E"}, "s", source)
-    {'expert/E': 'ab'}
+    >>> params = ReportParams(study="s", experts=[], cells=[], reference_length=9,
+    ...                       eval_episodes=2)
+    >>> source = Manifest("report", "9541da6f", {"cell": "s", "inputs": {},
+    ...                   "params": params.model_dump(mode="json") | {"eval_episodes": 5}})
+    >>> try:
+    ...     source_inputs(params, source)
+    ... except PosekitError as refused:
+    ...     print(refused)
+    report 9541da6f was made for another grid: eval_episodes 5 there, 2 here
 """
 
 from __future__ import annotations
 
-from collections.abc import Iterable
+from typing import Any
 
 from posekit.errors import PosekitError
 from posekit.params import ReportParams
 from posekit.store import ArtifactStore, Manifest
 
-__all__ = ["newest_report", "source_inputs", "rebuilt_params", "rebuild_notice"]
+__all__ = ["GRID", "newest_report", "source_inputs", "rebuilt_params", "rebuild_notice"]
+
+#: the report parameters that describe what its inputs are (not how it is drawn, nor its
+#: provenance): a source report's must equal the current config's. A field an older
+#: posekit did not record is not compared; ``clips`` and ``detectors`` default to none.
+GRID = ("experts", "cells", "reference_length", "eval_episodes", "clips", "detectors")
+_DEFAULTS: dict[str, Any] = {"clips": [], "detectors": []}
 
 
-def newest_report(store: ArtifactStore, study: str) -> Manifest:
-    """The most recently created report node of ``study`` in ``store``."""
+def newest_report(store: ArtifactStore, params: ReportParams) -> Manifest:
+    """The most recently created report node in ``store`` that :func:`source_inputs` accepts
+    for ``params``.
+
+    :raises PosekitError: the store has no report of the study, or none of its reports
+        matches (each one's reason is listed, newest first)
+    """
     found = [
         m
         for m in (store.manifest("report", key) for key in store.keys("report"))
-        if m is not None and m.data.get("cell") == study
+        if m is not None and m.data.get("cell") == params.study
     ]
     if not found:
-        raise PosekitError(f"{store.url} has no report of study {study!r} to rebuild from")
-    return max(found, key=lambda m: str(m.data.get("created", "")))
+        raise PosekitError(f"{store.url} has no report of study {params.study!r} to rebuild from")
+    found.sort(key=lambda m: (str(m.data.get("created", "")), m.key), reverse=True)
+    reasons = []
+    for manifest in found:
+        try:
+            source_inputs(params, manifest)
+        except PosekitError as refused:
+            reasons.append(f"  {manifest.data.get('created', '?')}: {refused}")
+            continue
+        return manifest
+    raise PosekitError(
+        f"none of the {len(found)} reports of study {params.study!r} in {store.url} read what "
+        "this config's report reads:\n" + "\n".join(reasons)
+    )
 
 
-def source_inputs(roles: Iterable[str], study: str, source: Manifest) -> dict[str, str]:
-    """The keys ``source`` (a report node's manifest) read, one per role of ``roles``.
+def source_inputs(params: ReportParams, source: Manifest) -> dict[str, str]:
+    """The keys ``source`` (a report node's manifest) read, one per input role of ``params``.
 
-    :raises PosekitError: ``source`` is not a report of ``study``, or its roles are not
-        exactly ``roles`` (a different grid, envs or clips: another study's report)
+    :raises PosekitError: ``source`` is not a report of ``params.study``, its roles are not
+        exactly ``params``' (a different grid, envs or clips: another study's report), or its
+        :data:`GRID` parameters differ (the same cells with other budgets, say)
     """
+    study = params.study
     if source.stage != "report":
         raise PosekitError(f"{source.stage}/{source.key} is not a report node")
     if source.data.get("cell") != study:
         raise PosekitError(
             f"report {source.key} is of study {source.data.get('cell')!r}, not {study!r}"
         )
-    wanted, recorded = set(roles), set(source.inputs)
+    wanted, recorded = params.input_roles(), set(source.inputs)
     if wanted != recorded:
         lacking, extra = sorted(wanted - recorded), sorted(recorded - wanted)
         raise PosekitError(
@@ -59,7 +95,43 @@ def source_inputs(roles: Iterable[str], study: str, source: Manifest) -> dict[st
             f"{', ...' if len(lacking) > 3 else ''}), {len(extra)} more "
             f"({', '.join(extra[:3]) or 'none'}{', ...' if len(extra) > 3 else ''})"
         )
+    differences = _grid_differences(params, source.params)
+    if differences:
+        raise PosekitError(
+            f"report {source.key} was made for another grid: {'; '.join(differences[:3])}"
+            f"{'; ...' if len(differences) > 3 else ''}"
+        )
     return {role: source.inputs[role] for role in sorted(wanted)}
+
+
+def _grid_differences(params: ReportParams, recorded: dict[str, Any]) -> list[str]:
+    """What differs between ``params`` and a source report's recorded params, per field of
+    :data:`GRID` (an entry of a list by its label or env)."""
+    current = params.model_dump(mode="json")
+    out = []
+    for field in GRID:
+        if field not in recorded and field not in _DEFAULTS:
+            continue
+        there, here = (
+            recorded.get(field, _DEFAULTS.get(field)),
+            current.get(field, _DEFAULTS.get(field)),
+        )
+        if there == here:
+            continue
+        if field in ("experts", "cells") and isinstance(there, list):
+            name = "env" if field == "experts" else "label"
+            old = {e.get(name): e for e in there}
+            for entry in here or []:
+                before = old.get(entry[name], {})
+                changed = [
+                    f"{k} {before.get(k)} there, {v} here"
+                    for k, v in entry.items()
+                    if k in before and before[k] != v
+                ]
+                out += [f"{entry[name]}: {c}" for c in changed]
+        else:
+            out.append(f"{field} {there} there, {here} here")
+    return out
 
 
 def rebuilt_params(params: ReportParams, command: str) -> ReportParams:
