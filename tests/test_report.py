@@ -341,6 +341,12 @@ def test_a_metric_undefined_for_a_seed_says_how_many_seeds_it_is_over():
     assert row["spearman_std"] == pytest.approx(np.std([0.5, 0.7], ddof=1))
     assert cell_text(row, "spearman").endswith("(n=2 of 3, 1 missing)")
     assert cell_text(row, "env_return").endswith("(n=3, 1 missing)")
+    # an older artifact's nullable column (pd.NA where a value is missing), or an infinite one
+    nullable = cells.astype({"spearman": "Float64"})
+    nullable["env_return"] = [10.0, np.inf, 30.0, np.nan]
+    again = aggregate(nullable, KEY, ("spearman", "env_return"), Statistics(resamples=999))
+    assert (again.iloc[0]["spearman_n"], again.iloc[0]["env_return_n"]) == (2, 2)
+    assert again.iloc[0]["spearman_mean"] == pytest.approx(0.6)
 
 
 def test_colours_are_consistent_per_rule_and_family():
