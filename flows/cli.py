@@ -271,7 +271,7 @@ def _rebuild_report(cfg: StudyConfig, node, store: ArtifactStore, out: Path, arg
     else:
         source = _rebuild_source(store, args.rebuild)
     inputs = source_inputs(node.params, source)
-    study = ["--profile", args.profile] if args.profile else [args.config or ""]
+    study = ["--profile", args.profile] if args.profile else [args.config] if args.config else []
     command = ["posekit", "report", *study, "--store", str(args.store), "--out", str(out)]
     params = rebuilt_params(node.params, shlex.join([*command, "--rebuild", source.key]))
     _writable_folder(out)  # before the build: a bad --out fails before any figure is drawn
