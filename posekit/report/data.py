@@ -22,7 +22,7 @@ from typing import Any
 import pandas as pd
 
 from posekit.evaluation import METRICS, OUTCOMES, episode_outcomes
-from posekit.params import DETECT_RAW_TABLES, DETECT_TABLES, ReportParams
+from posekit.params import DETECT_RAW_TABLES, DETECT_TABLES, CellEntry, ReportParams
 from posekit.report.aggregate import KEY
 from posekit.store import ArtifactStore
 
@@ -378,25 +378,33 @@ def video_file(env: str, group: str, condition: str) -> str:
 
 
 def _episode_end(
-    store: ArtifactStore, key: str | None, episode: int
+    episodes: pd.DataFrame, cell: CellEntry, episode: int
 ) -> tuple[int | None, bool | None, int | None]:
-    """Steps and termination of ``episode`` of evaluation ``key``, and its reset seed."""
-    manifest = None if key is None else store.manifest("evaluate", key)
-    if key is None or manifest is None:
-        return None, None, None
-    seeds = manifest.params.get("eval_seeds") or []
-    eval_seed = int(seeds[episode]) if episode < len(seeds) else None
-    if "states.parquet" not in manifest.files:
-        return None, None, eval_seed
-    states = store.read_table("evaluate", key, "states")
-    rows = states[states["episode"] == episode]
+    """Steps and termination of ``episode`` of ``cell``'s evaluation, and its reset seed
+    (from the episodes table :func:`_load_cells` made; None where it has no such row, or
+    where the evaluation kept no states to tell a fall by)."""
+    rows = episodes[
+        (episodes["group"] == cell.group)
+        & (episodes["env"] == cell.env)
+        & (episodes["condition"] == cell.condition)
+        & (episodes["seed"] == cell.seed)
+        & (episodes["episode"] == episode)
+    ]
     if rows.empty:
-        return None, None, eval_seed
-    return len(rows), bool(rows["terminated"].iloc[-1]), eval_seed
+        return None, None, None
+    row = rows.iloc[0]
+    seed = None if pd.isna(row.get("eval_seed")) else int(row["eval_seed"])
+    if pd.isna(row.get("fell")):
+        return None, None, seed
+    return int(row["length"]), bool(row["fell"]), seed
 
 
 def _load_videos(
-    params: ReportParams, inputs: dict[str, str], store: ArtifactStore, cells: pd.DataFrame
+    params: ReportParams,
+    inputs: dict[str, str],
+    store: ArtifactStore,
+    cells: pd.DataFrame,
+    episodes: pd.DataFrame,
 ) -> list[Video]:
     """The clips of ``params.clips``, by env in the study's order, each with what it shows."""
     entries = {c.label: c for c in params.cells}
@@ -438,7 +446,7 @@ def _load_videos(
                 )
                 continue
             episode = int(manifest.params.get("episode", 0))
-            steps, fell, eval_seed = _episode_end(store, inputs.get(f"evaluate/{c.label}"), episode)
+            steps, fell, eval_seed = _episode_end(episodes, c, episode)
             ref_key = inputs.get(f"reference/{c.env}")
             ref = None if ref_key is None else store.manifest("reference", ref_key)
             ref_summary = {} if ref is None else ref.summary
@@ -489,7 +497,7 @@ def load_study(params: ReportParams, inputs: dict[str, str], store: ArtifactStor
     experts, sweep, problems = _load_experts(params, inputs, store)
     cells, episodes = _load_cells(params, inputs, store)
     curves, expert_curves, selection = _load_curves(params, inputs, store)
-    videos = _load_videos(params, inputs, store, cells)
+    videos = _load_videos(params, inputs, store, cells, episodes)
     detectors, missing = _load_detectors(params, inputs, store)
     return StudyData(
         params,
