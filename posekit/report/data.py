@@ -22,7 +22,7 @@ from typing import Any
 import pandas as pd
 
 from posekit.evaluation import METRICS, OUTCOMES, episode_outcomes
-from posekit.params import DETECT_RAW_TABLES, DETECT_TABLES, CellEntry, ReportParams
+from posekit.params import DETECT_RAW_TABLES, DETECT_TABLES, ReportParams
 from posekit.report.aggregate import KEY
 from posekit.store import ArtifactStore
 
@@ -203,8 +203,10 @@ def _cell_status(
 
 def _load_cells(
     params: ReportParams, inputs: dict[str, str], store: ArtifactStore
-) -> tuple[pd.DataFrame, pd.DataFrame]:
-    rows, episodes = [], []
+) -> tuple[pd.DataFrame, pd.DataFrame, dict[str, pd.DataFrame]]:
+    """The cells table, the episodes of its complete cells, and every evaluated cell's
+    episodes by label (a clip's caption needs them whatever its cell's status)."""
+    rows, episodes, evaluated = [], [], {}
     for entry in params.cells:
         fields = {k: getattr(entry, k) for k in ("label", *KEY, "seed", "budget")}
         status, reason = _cell_status(entry.label, entry.env, inputs, store)
@@ -213,6 +215,7 @@ def _load_cells(
         ev_key, al_key = inputs[f"evaluate/{entry.label}"], inputs[f"align/{entry.label}"]
         if store.exists("evaluate", ev_key):
             ev = _with_outcomes(store, ev_key, store.read_table("evaluate", ev_key, "episodes"))
+            evaluated[entry.label] = ev
             row |= {m: float(ev[m].mean()) for m in CELL_METRICS} | {"n_episodes": len(ev)}
             if ev["fell"].notna().all():
                 row["falls"] = int(ev["fell"].sum())
@@ -227,9 +230,9 @@ def _load_cells(
     cells = cells.astype({m: float for m in (*CELL_METRICS, *ALIGN_COLUMNS)} | {"falls": "Int64"})
     order = [*KEY, "seed", "episode"]
     if not episodes:
-        return cells, pd.DataFrame(columns=[*order, "eval_seed", *METRICS, *OUTCOMES])
+        return cells, pd.DataFrame(columns=[*order, "eval_seed", *METRICS, *OUTCOMES]), evaluated
     eps = pd.concat(episodes, ignore_index=True)
-    return cells, eps[[*order, *[c for c in eps.columns if c not in order]]]
+    return cells, eps[[*order, *[c for c in eps.columns if c not in order]]], evaluated
 
 
 def _with_outcomes(store: ArtifactStore, key: str, episodes: pd.DataFrame) -> pd.DataFrame:
@@ -378,19 +381,13 @@ def video_file(env: str, group: str, condition: str) -> str:
 
 
 def _episode_end(
-    episodes: pd.DataFrame, cell: CellEntry, episode: int
+    episodes: pd.DataFrame | None, episode: int
 ) -> tuple[int | None, bool | None, int | None]:
-    """Steps and termination of ``episode`` of ``cell``'s evaluation, and its reset seed
-    (from the episodes table :func:`_load_cells` made; None where it has no such row, or
-    where the evaluation kept no states to tell a fall by)."""
-    rows = episodes[
-        (episodes["group"] == cell.group)
-        & (episodes["env"] == cell.env)
-        & (episodes["condition"] == cell.condition)
-        & (episodes["seed"] == cell.seed)
-        & (episodes["episode"] == episode)
-    ]
-    if rows.empty:
+    """Steps and termination of ``episode`` of an evaluation's ``episodes`` (with their
+    outcomes, :func:`_with_outcomes`), and its reset seed; None where there is no such
+    episode, or no states to tell a fall by."""
+    rows = None if episodes is None else episodes[episodes["episode"] == episode]
+    if rows is None or rows.empty:
         return None, None, None
     row = rows.iloc[0]
     seed = None if pd.isna(row.get("eval_seed")) else int(row["eval_seed"])
@@ -404,7 +401,7 @@ def _load_videos(
     inputs: dict[str, str],
     store: ArtifactStore,
     cells: pd.DataFrame,
-    episodes: pd.DataFrame,
+    evaluated: dict[str, pd.DataFrame],
 ) -> list[Video]:
     """The clips of ``params.clips``, by env in the study's order, each with what it shows."""
     entries = {c.label: c for c in params.cells}
@@ -446,7 +443,7 @@ def _load_videos(
                 )
                 continue
             episode = int(manifest.params.get("episode", 0))
-            steps, fell, eval_seed = _episode_end(episodes, c, episode)
+            steps, fell, eval_seed = _episode_end(evaluated.get(c.label), episode)
             ref_key = inputs.get(f"reference/{c.env}")
             ref = None if ref_key is None else store.manifest("reference", ref_key)
             ref_summary = {} if ref is None else ref.summary
@@ -495,9 +492,9 @@ def load_study(params: ReportParams, inputs: dict[str, str], store: ArtifactStor
     :param inputs: the report node's input keys by role (``evaluate/{label}``, ...)
     """
     experts, sweep, problems = _load_experts(params, inputs, store)
-    cells, episodes = _load_cells(params, inputs, store)
+    cells, episodes, evaluated = _load_cells(params, inputs, store)
     curves, expert_curves, selection = _load_curves(params, inputs, store)
-    videos = _load_videos(params, inputs, store, cells, episodes)
+    videos = _load_videos(params, inputs, store, cells, evaluated)
     detectors, missing = _load_detectors(params, inputs, store)
     return StudyData(
         params,
