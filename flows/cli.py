@@ -25,6 +25,7 @@ import os
 import shlex
 import sys
 import time
+import traceback
 from pathlib import Path
 
 from pydantic import ValidationError
@@ -281,10 +282,12 @@ def _rebuild_report(cfg: StudyConfig, node, store: ArtifactStore, out: Path, arg
     except PosekitError:
         raise
     except (KeyError, ValueError, TypeError, AttributeError) as failed:
+        where = traceback.extract_tb(failed.__traceback__)[-1]
         raise PosekitError(
             f"this posekit's report code could not read the artifacts report {source.key} "
-            f"read ({type(failed).__name__}: {failed}); artifacts older than this report code "
-            "may lack what it reads"
+            f"read: {type(failed).__name__}: {failed} (in {Path(where.filename).name}:"
+            f"{where.lineno}, {where.name}); artifacts older than this report code may lack "
+            "what it reads"
         ) from failed
     with tempfile.TemporaryDirectory() as tmp:
         report.save(built, Path(tmp))
@@ -297,6 +300,8 @@ def _rebuild_report(cfg: StudyConfig, node, store: ArtifactStore, out: Path, arg
 
 def _rebuild_source(store: ArtifactStore, key: str):
     """The report node ``--rebuild KEY`` names (a key prefix, among report nodes only)."""
+    if not key:
+        raise PosekitError("--rebuild= needs a KEY; without one, write --rebuild alone")
     if key.endswith((".yaml", ".yml")) or Path(key).is_file():
         raise PosekitError(
             f"--rebuild took {key!r} as a report key: put the study config before --rebuild, "
@@ -318,10 +323,13 @@ def _rebuild_source(store: ArtifactStore, key: str):
 
 
 def _writable_folder(out: Path) -> None:
+    """Make ``out`` (and its parents) or fail with a PosekitError if files cannot go there."""
     try:
         out.mkdir(parents=True, exist_ok=True)
     except OSError as failed:
         raise PosekitError(f"--out {out}: cannot write there ({failed.strerror})") from failed
+    if not os.access(out, os.W_OK | os.X_OK):
+        raise PosekitError(f"--out {out}: cannot write there (permission denied)")
 
 
 def cmd_show(args) -> int:

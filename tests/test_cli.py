@@ -417,6 +417,32 @@ def test_report_rebuild_refuses_what_is_not_this_studys_report(smoke_study, tmp_
     with pytest.raises(PosekitError, match=r"eval_episodes \d+ there, \d+ here"):
         source_inputs(more, source)
     assert not out.exists()  # refused before writing anything
+    # a KEY that names nothing, an empty one, and an --out that cannot be written
+    assert main([*base, "--rebuild", "0123abcd0123"]) == 2
+    assert "no report node with key '0123abcd0123'" in capsys.readouterr().err
+    assert main([*base, "--rebuild="]) == 2
+    assert "--rebuild= needs a KEY" in capsys.readouterr().err
+    blocked = tmp_path / "file"
+    blocked.write_text("")
+    assert main([*base[:-1], str(blocked / "out"), "--rebuild"]) == 2
+    assert "cannot write there" in capsys.readouterr().err
+
+
+def test_report_rebuild_compares_clips_as_a_set():
+    from posekit.params import ReportParams
+    from posekit.report.rebuild import _grid_differences
+
+    params = ReportParams(
+        study="s", experts=[], cells=[], reference_length=9, eval_episodes=2, clips=["a", "b"]
+    )
+    assert _grid_differences(params, params.model_dump(mode="json") | {"clips": ["b", "a"]}) == []
+    assert _grid_differences(params, params.model_dump(mode="json") | {"clips": ["a"]}) == [
+        "clips ['a'] there, ['a', 'b'] here"
+    ]
+    # a field an older posekit did not record is not compared; clips default to none
+    recorded = params.model_dump(mode="json")
+    del recorded["eval_episodes"], recorded["clips"]
+    assert _grid_differences(params, recorded) == ["clips [] there, ['a', 'b'] here"]
 
 
 def test_report_rebuild_takes_the_newest_report_that_matches(smoke_copy, smoke_study):

@@ -73,7 +73,7 @@ class Video:
     :param clip: the render manifest's summary: ``frames``, ``width``, ``height``, ``fps``
         (the camera rate), ``every`` (one frame every ``every`` env steps)
     :param episode: the evaluation episode drawn
-    :param eval_seed: that episode's reset seed, if the evaluation's manifest has it
+    :param eval_seed: that episode's reset seed, from the evaluation's episodes table
     :param steps: the policy's episode length in env steps (None: no evaluation states)
     :param fell: whether the policy's episode ended by termination (None: unknown)
     :param reference_steps: the reference's length in frames (None: no reference manifest)

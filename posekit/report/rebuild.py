@@ -116,6 +116,8 @@ def _grid_differences(params: ReportParams, recorded: dict[str, Any]) -> list[st
             recorded.get(field, _DEFAULTS.get(field)),
             current.get(field, _DEFAULTS.get(field)),
         )
+        if field in _DEFAULTS:  # lists of labels or envs: their order draws nothing
+            there, here = sorted(there or []), sorted(here or [])
         if there == here:
             continue
         if field in ("experts", "cells") and isinstance(there, list):

@@ -23,7 +23,8 @@ cells, corruption seeds for the sweep). A difference is *settled* when its inter
   with a short reference, below).
 
 A claim's overall verdict is ``supported`` only if every env row of it is, ``contradicted``
-if any env row is, and ``not settled`` otherwise.
+if any env row is, and ``not settled`` otherwise (so a claim with a row that is not testable
+is at best not settled).
 
 The claims and how each is measured:
 
@@ -55,10 +56,12 @@ The claims and how each is measured:
    improve keypoint MSE over clean* (``main``). (a) Every condition with mean on-policy
    Spearman >= 0.8 has a mean evaluation length below 200 steps (a fifth of the 1000-step
    limit); descriptive. Part (a) is *not testable* when the Humanoid reference holds 200
-   frames or fewer (``table1_experts.csv``): an episode then ends when the reference does, so
-   every policy is short-horizon by construction; the row shows the verdict the rule would
-   give beside it. (Added on 2026-12-18, before this run's Humanoid-v5 numbers existed; the
-   first run's Humanoid-v5 expert had evaluation lengths of 100 to 176 frames.)
+   frames or fewer (``table1_experts.csv``): an episode then ends when the reference does
+   (``reward.terminate_on_reference_end``, true in every profile), so every policy is
+   short-horizon by construction; the row shows the verdict the rule would give beside it.
+   This is a change of the rules after looking, made on 2026-12-18 after seeing the first
+   (lost) run's Humanoid-v5 expert evaluate at 100 to 176 frames and before this run had any
+   Humanoid-v5 cell number; it only withholds a verdict, never gives one.
    (b) keypoint MSE(masked) − keypoint MSE(clean): settled above 0
    supports, settled below 0 contradicts, an interval containing 0 is not settled (an
    absence of improvement is not shown by an interval that contains 0).
