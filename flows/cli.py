@@ -215,10 +215,13 @@ def cmd_config(args) -> int:
     return 0
 
 
-def _find(store: ArtifactStore, key: str):
-    hits = [(s, k) for s in store.stages() for k in store.keys(s) if k.startswith(key)]
+def _find(store: ArtifactStore, key: str, stages: list[str] | None = None):
+    """The (stage, key) of the one artifact whose key starts with ``key``, among ``stages``
+    (default: every stage)."""
+    hits = [(s, k) for s in stages or store.stages() for k in store.keys(s) if k.startswith(key)]
+    kind = "artifact" if stages is None else f"{' or '.join(stages)} node"
     if not hits:
-        raise PosekitError(f"no artifact with key {key!r} in {store.url}")
+        raise PosekitError(f"no {kind} with key {key!r} in {store.url}")
     if len(hits) > 1:
         raise PosekitError(f"key prefix {key!r} is ambiguous: {hits}")
     return hits[0]
@@ -307,17 +310,11 @@ def _rebuild_source(store: ArtifactStore, key: str):
             f"--rebuild took {key!r} as a report key: put the study config before --rebuild, "
             "or write --rebuild=KEY"
         )
-    hits = [k for k in store.keys("report") if k.startswith(key)]
-    if not hits:
-        other = [(s, k) for s in store.stages() if s != "report" for k in store.keys(s)]
-        if any(k.startswith(key) for _, k in other):
-            raise PosekitError(
-                f"{key!r} is not a report node (`posekit show {key}` says what it is)"
-            )
-        raise PosekitError(f"no report node with key {key!r} in {store.url}")
-    if len(hits) > 1:
-        raise PosekitError(f"key prefix {key!r} is ambiguous among report nodes: {hits}")
-    manifest = store.manifest("report", hits[0])
+    if not any(k.startswith(key) for k in store.keys("report")):
+        other = [s for s in store.stages() for k in store.keys(s) if k.startswith(key)]
+        if other:
+            raise PosekitError(f"{key!r} is not a report node but a {other[0]} node")
+    manifest = store.manifest(*_find(store, key, ["report"]))  # none, or ambiguous: it says
     assert manifest is not None  # keys() lists committed artifacts
     return manifest
 
