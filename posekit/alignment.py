@@ -18,7 +18,8 @@ import numpy as np
 import pandas as pd
 from scipy import stats
 
-from posekit.corruption import Corruption, Dropout
+from posekit.corruption import Corruption, parse
+from posekit.corruption.base import error_scale
 from posekit.framerate import sample_and_hold, step_seconds
 from posekit.keypoints import keypoint_spec
 from posekit.phase import PhaseWindow, phase_errors
@@ -60,6 +61,7 @@ def matched_rewards(
     corrupted = np.empty_like(clean)
     dt = step_seconds(rollout.env_id) if camera_hz is not None else 0.0
     unit = None if np.all(w == 1.0) else w  # as the wrapper passes them
+    scale = error_scale(corruption, w, spec.num_keypoints)
     for i, steps in enumerate(rollout.episodes()):
         episode = corruption.start(spec, episode_rng(seed, i), rollout.initial[i])
         keypoints = rollout.keypoints[steps]
@@ -73,6 +75,8 @@ def matched_rewards(
             error = phase_errors(seen.keypoints, reference.keypoints, phase, unit, seen.confidence)[
                 0
             ]
+        if scale != 1.0:
+            error = error * scale
         corrupted[steps] = pose_reward(error, alpha)
     return clean, corrupted
 
@@ -134,7 +138,7 @@ def dropout_sweep(
     for camera in [None, *camera_rates]:
         for rule in rules:
             for p in rates:
-                corruption = Dropout(float(p), rule)
+                corruption = parse(f"dropout-{rule} p={float(p)!r}")
                 for seed in seeds:
                     metrics = alignment(
                         rollout, reference, corruption, int(seed), alpha, weights, None, camera

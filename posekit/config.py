@@ -275,11 +275,12 @@ class SweepConfig(_Model):
     @field_validator("rules")
     @classmethod
     def _rules(cls, value: list[str]) -> list[str]:
-        from posekit.corruption import RULES
+        from posekit.corruption import known_names
 
+        rules = [name.removeprefix("dropout-") for name in known_names() if name.startswith("dropout-")]
         for rule in value:
-            if rule not in RULES:
-                raise ValueError(f"unknown rule {rule!r}; rules are {', '.join(RULES)}")
+            if rule not in rules:
+                raise ValueError(f"unknown rule {rule!r}; rules are {', '.join(rules)}")
         return value
 
     @field_validator("rates")

@@ -161,6 +161,10 @@ class SweepParams(_Scored):
     #: camera rates swept besides the simulator's own
     camera_rates: list[float] = Field(default_factory=list, exclude_if=_is_empty)
 
+    def conditions(self) -> tuple[str, ...]:
+        """The dropout families of the swept rules (``dropout-{rule}``)."""
+        return tuple(f"dropout-{rule} p=0.5" for rule in self.rules)
+
 
 class RenderParams(StageParams):
     """One clip: episode ``episode`` of an evaluation beside the expert's reference."""

@@ -37,6 +37,7 @@ import gymnasium as gym
 import numpy as np
 
 from posekit.corruption import Clean, Corruption, Observed
+from posekit.corruption.base import error_scale
 from posekit.errors import PosekitError
 from posekit.framerate import camera_frame
 from posekit.keypoints import KeypointExtractor, mujoco_env
@@ -161,6 +162,7 @@ class PoseRewardWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         self._targets = reference.keypoints
         self._last = reference.length - 1
         self._w = None if np.all(self.weights == 1.0) else self.weights
+        self._scale = error_scale(self.corruption, self.weights, self.extract.spec.num_keypoints)
         if channel != "reward" and observe != "keypoints":
             raise PosekitError(f"channel {channel!r} needs observe='keypoints'")
         if camera_hz is not None and not camera_hz > 0:
@@ -298,6 +300,8 @@ class PoseRewardWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
             error = step_error(sq, weights, confidence[0])
         else:  # nothing changed (clean)
             error = clean_error
+        if self._scale != 1.0:
+            error *= self._scale
         self.t = t = t + 1
         if t > last and self.terminate_on_reference_end:
             truncated = True
@@ -335,6 +339,8 @@ class PoseRewardWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         else:
             _, clean_error = self._trackers[0].step(keypoints)
             _, error = self._trackers[1].step(seen.keypoints[0], confidence)
+        if self._scale != 1.0:
+            error *= self._scale
         self.t = t = t + 1
         if t > self._last and self.terminate_on_reference_end:
             truncated = True

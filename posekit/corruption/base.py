@@ -31,6 +31,7 @@ __all__ = [
     "Clean",
     "Composite",
     "compose",
+    "error_scale",
     "rng_state",
     "set_rng_state",
 ]
@@ -107,6 +108,9 @@ class Corruption(ABC):
     family: ClassVar[str] = ""
     #: at most one field encoded in the name, with its allowed values
     variants: ClassVar[dict[str, tuple[str, ...]]] = {}
+    #: the reward multiplies the corrupted error by the sum of the keypoint weights (the
+    #: weighted mean over visible keypoints then has the clean sum's scale)
+    rescales: ClassVar[bool] = False
 
     def __init_subclass__(cls, **kwargs: object) -> None:
         super().__init_subclass__(**kwargs)
@@ -278,6 +282,22 @@ def compose(*corruptions: Corruption) -> Corruption:
     if len(parts) == 1:
         return parts[0]
     return Composite(parts)
+
+
+def error_scale(corruption: Corruption, weights: np.ndarray | None, num_keypoints: int) -> float:
+    """What the reward multiplies ``corruption``'s error by: the sum of the keypoint weights
+    (``num_keypoints`` for unit weights) if a part of it :attr:`~Corruption.rescales`, else 1.
+
+    Example:
+        >>> from posekit.corruption import parse
+        >>> error_scale(parse("dropout-rescaled p=0.3"), None, 8)
+        8.0
+        >>> error_scale(parse("jitter sigma=0.05 + dropout-masked p=0.3"), None, 8)
+        1.0
+    """
+    if not any(part.rescales for part in corruption.parts):
+        return 1.0
+    return float(num_keypoints if weights is None else np.sum(weights))
 
 
 def merge_confidence(confidence: np.ndarray | None, visible: np.ndarray) -> np.ndarray:
