@@ -42,7 +42,9 @@ def offpolicy_rate(name: str, warmup: int, steps: int) -> float:
         cls = {"sac": sb3.SAC, "td3": sb3.TD3}[name]
     if "noise_std" in kwargs:
         dim = env.action_space.shape[0]
-        kwargs["action_noise"] = NormalActionNoise(np.zeros(dim), kwargs.pop("noise_std") * np.ones(dim))
+        kwargs["action_noise"] = NormalActionNoise(
+            np.zeros(dim), kwargs.pop("noise_std") * np.ones(dim)
+        )
     model = cls("MlpPolicy", env, seed=0, device="cpu", **kwargs)
     model.learn(warmup)
     t0 = time.perf_counter()

@@ -277,7 +277,9 @@ class SweepConfig(_Model):
     def _rules(cls, value: list[str]) -> list[str]:
         from posekit.corruption import known_names
 
-        rules = [name.removeprefix("dropout-") for name in known_names() if name.startswith("dropout-")]
+        rules = [
+            name.removeprefix("dropout-") for name in known_names() if name.startswith("dropout-")
+        ]
         for rule in value:
             if rule not in rules:
                 raise ValueError(f"unknown rule {rule!r}; rules are {', '.join(rules)}")

@@ -10,8 +10,8 @@ from posekit.alignment import dropout_sweep, matched_rewards
 from posekit.corruption import parse
 from posekit.corruption.rescaled import RescaledDropout
 from posekit.errors import PosekitError
-from posekit.reward import pose_error
 from posekit.policy import ActionReplay
+from posekit.reward import pose_error
 from posekit.rollout import rollout as collect_rollout
 from posekit.wrappers import PoseRewardWrapper
 from tests.conftest import NUM_KEYPOINTS
