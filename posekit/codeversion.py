@@ -56,8 +56,11 @@ INERT_BASES = frozenset(
 #: edited family re-keys only the cells that name it) or, when the caller does not say which,
 #: every class of the package that registers itself (an unregistered helper in those
 #: modules is not covered either way).
+#: ``posekit.learners.base.learner`` finds an expert's learner by its ``algo`` the same way
+#: (an expert's version covers the learner it names).
 REGISTRIES: dict[tuple[str, str], tuple[str, str]] = {
     ("posekit.corruption.text", "_family"): ("posekit.corruption", "family"),
+    ("posekit.learners.base", "learner"): ("posekit.learners", "algo"),
 }
 
 

@@ -32,6 +32,7 @@ from posekit.keypoints import keypoint_spec, known_envs
 __all__ = [
     "StudyConfig",
     "ExpertConfig",
+    "SACConfig",
     "ExpertSelection",
     "VideoConfig",
     "DetectorConfig",
@@ -110,6 +111,36 @@ class PPOConfig(_Model):
         return value
 
 
+class SACConfig(_Model):
+    """SB3 SAC settings: SB3's defaults, but for ``learning_starts`` (RL Baselines3 Zoo's
+    MuJoCo entries, Humanoid's among them, warm up for 10,000 random steps)."""
+
+    learning_rate: float = Field(3e-4, gt=0)
+    buffer_size: int = Field(1_000_000, gt=0, le=10_000_000, description="replay buffer steps")
+    learning_starts: int = Field(10_000, ge=0, description="random steps before learning")
+    batch_size: int = Field(256, gt=0)
+    tau: float = Field(0.005, gt=0, le=1)
+    gamma: float = Field(0.99, gt=0, le=1)
+    train_freq: int = Field(1, gt=0, description="env steps between updates")
+    gradient_steps: int = Field(1, gt=0, description="gradient steps per update")
+    net_arch: list[int] = Field(
+        default_factory=lambda: [256, 256], description="hidden layers of actor and critics"
+    )
+
+    @field_validator("net_arch")
+    @classmethod
+    def _net_arch(cls, value: list[int]) -> list[int]:
+        if not value or any(not 0 < n <= 4096 for n in value) or len(value) > 8:
+            raise ValueError("net_arch must be 1 to 8 layers of 1 to 4096 units")
+        return value
+
+    def sb3_kwargs(self) -> dict[str, Any]:
+        """Keyword arguments for ``stable_baselines3.SAC``."""
+        kwargs = self.model_dump()
+        kwargs["policy_kwargs"] = {"net_arch": kwargs.pop("net_arch")}
+        return kwargs
+
+
 class ExpertSelection(_Model):
     """Which of a training run's models becomes the expert (RL Baselines3 Zoo's practice).
 
@@ -129,11 +160,14 @@ class ExpertSelection(_Model):
 
 
 class ExpertConfig(_Model):
-    """A default-reward expert: trained with PPO, or loaded from a user's SB3 zip."""
+    """A default-reward expert: trained with PPO (the method's recipe) or SAC, or loaded from
+    a user's SB3 PPO zip."""
 
-    budget: int = Field(1_000_000, gt=0, description="PPO env steps (ignored with path)")
+    budget: int = Field(1_000_000, gt=0, description="training env steps (ignored with path)")
     seed: int = Field(0, ge=0)
-    ppo: PPOConfig = Field(default_factory=PPOConfig)
+    algo: Literal["ppo", "sac"] = Field("ppo", description="the learner: ppo or sac")
+    ppo: PPOConfig = Field(default_factory=PPOConfig, description="used with algo: ppo")
+    sac: SACConfig = Field(default_factory=SACConfig, description="used with algo: sac")
     normalize: bool = Field(False, description="VecNormalize observation normalisation")
     norm_reward: bool = Field(False, description="also normalise rewards under VecNormalize")
     selection: ExpertSelection = Field(default_factory=ExpertSelection)

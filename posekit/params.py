@@ -23,7 +23,7 @@ from typing import Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field
 
-from posekit.config import HybridConfig, PhaseConfig, PPOConfig, ReportConfig
+from posekit.config import HybridConfig, PhaseConfig, PPOConfig, ReportConfig, SACConfig
 
 __all__ = [
     "StageParams",
@@ -54,6 +54,19 @@ class StageParams(BaseModel):
         that does not say; :func:`posekit.stages.Stage.node_code_version`)."""
         return None
 
+    def learners(self) -> tuple[str, ...] | None:
+        """The expert learners (``algo``) the node trains with, if its stage says which: its
+        code version covers only those (:meth:`posekit.stages.Stage.node_code_version`)."""
+        return None
+
+
+def _is_none(value: object) -> bool:
+    return value is None
+
+
+def _is_ppo(value: object) -> bool:
+    return value == "ppo"
+
 
 class _Scored(StageParams):
     """Parameters of the pose reward that a stage scores with."""
@@ -72,13 +85,17 @@ class SelectionParams(StageParams):
 
 
 class ExpertParams(StageParams):
-    """A default-reward expert: trained by PPO (``source="train"``) or a user's SB3 zip."""
+    """A default-reward expert: trained (``source="train"``) by the learner ``algo`` names,
+    with its settings (``ppo`` or ``sac``), or a user's SB3 PPO zip."""
 
     env: str
     source: Literal["train", "file"]
     budget: int | None = Field(None, gt=0)
     seed: int | None = None
+    #: the learner (:mod:`posekit.learners`); left out of the key while it is PPO
+    algo: Literal["ppo", "sac"] = Field("ppo", exclude_if=_is_ppo)
     ppo: PPOConfig | None = None
+    sac: SACConfig | None = Field(None, exclude_if=_is_none)
     normalize: bool = False
     norm_reward: bool = False
     selection: SelectionParams | None = None
@@ -86,15 +103,14 @@ class ExpertParams(StageParams):
     sha256: str | None = None
     vecnormalize_sha256: str | None = None
 
+    def learners(self) -> tuple[str, ...]:
+        return (self.algo,) if self.source == "train" else ()
+
 
 class ReferenceParams(StageParams):
     env: str
     seed: int
     length: int = Field(gt=0)
-
-
-def _is_none(value: object) -> bool:
-    return value is None
 
 
 def _is_plain(value: object) -> bool:

@@ -119,9 +119,16 @@ def condition_families(texts: tuple[str, ...]) -> frozenset[tuple[str, str]]:
     )
 
 
+def learner_classes(algos: tuple[str, ...]) -> frozenset[tuple[str, str]]:
+    """(module, class) of the registered expert learners ``algos`` name."""
+    from posekit.learners import learner
+
+    return frozenset((learner(a).__module__, learner(a).__qualname__) for a in algos)
+
+
 @cache
-def _node_code_version(module: str, name: str, families: frozenset[tuple[str, str]]) -> str:
-    return code_version(module, name, registered=families)
+def _node_code_version(module: str, name: str, registered: frozenset[tuple[str, str]]) -> str:
+    return code_version(module, name, registered=registered)
 
 
 @dataclass(frozen=True)
@@ -152,10 +159,19 @@ class Stage:
         corruption families that the conditions it parses name
         (:meth:`StageParams.conditions`), so a new or edited family re-keys the nodes that
         name it and no other; :attr:`code_version` for a stage that does not say."""
-        texts = params.conditions()
-        if texts is None:
+        registered = self.registered(params)
+        if registered is None:
             return self.code_version
-        return _node_code_version(self.run.__module__, self.run.__name__, condition_families(texts))
+        return _node_code_version(self.run.__module__, self.run.__name__, registered)
+
+    @staticmethod
+    def registered(params: StageParams) -> frozenset[tuple[str, str]] | None:
+        """The registered classes a node's version covers: the corruption families its
+        conditions name and the learners its ``algo`` names (None: every one)."""
+        texts, algos = params.conditions(), params.learners()
+        if texts is None and algos is None:
+            return None
+        return condition_families(texts or ()) | learner_classes(algos or ())
 
     @property
     def library_versions(self) -> dict[str, str]:
@@ -208,12 +224,14 @@ def load_policy(store: ArtifactStore, stage: str, key: str) -> policy.Policy:
     """An expert's or a cell's policy, with frozen VecNormalize statistics if it has them."""
     import pickle
 
-    from stable_baselines3 import PPO
+    import stable_baselines3
 
     manifest = store.manifest(stage, key)
     if manifest is None:
         raise PosekitError(f"{stage} {key} is not in {store.url}")
-    model = PPO.load(str(store.local_path(stage, key, "model.zip")), device="cpu")
+    # an expert's learner is in its parameters (SB3 names its algorithms in capitals)
+    algorithm = getattr(stable_baselines3, str(manifest.params.get("algo", "ppo")).upper())
+    model = algorithm.load(str(store.local_path(stage, key, "model.zip")), device="cpu")
     if "vecnormalize.pkl" in manifest.files:
         # a VecNormalize pickle from the store the user named (see docs/security)
         with open(store.local_path(stage, key, "vecnormalize.pkl"), "rb") as f:
@@ -247,7 +265,8 @@ def run_expert(
     out: ArtifactWriter,
     run: RunContext,
 ) -> dict[str, Any]:
-    """Train a default-reward PPO expert, or import a user's SB3 zip."""
+    """Train a default-reward expert with the learner its ``algo`` names, or import a user's
+    SB3 PPO zip."""
     if params.source == "file":
         if run.options.path is None:
             raise PosekitError(f"expert {params.env}: a file expert needs its path")
@@ -255,62 +274,11 @@ def run_expert(
         if run.options.vecnormalize:
             shutil.copyfile(run.options.vecnormalize, out.file("vecnormalize.pkl"))
         return {"source": "file", "budget": None}
-    from posekit import training
+    from posekit.learners import learner
 
-    assert params.budget is not None and params.seed is not None and params.ppo is not None
-    env_id = params.env
-    selection = None
-    if params.selection is not None:
-        selection = training.Selection(
-            every=params.selection.every,
-            seeds=tuple(params.selection.seeds),
-            max_steps=params.selection.max_steps,
-        )
-    result = training.train_ppo(
-        lambda: _make_env(env_id),
-        params.budget,
-        params.seed,
-        params.ppo.sb3_kwargs(),
-        normalize=params.normalize,
-        norm_reward=params.norm_reward,
-        checkpoint_dir=store.checkpoint_dir("expert", out.key),
-        checkpoint_every=run.options.checkpoint_every,
-        log_every=run.options.log_every,
-        label=f"expert {env_id}",
-        on_progress=run.on_progress,
-        tensorboard_log=run.options.tensorboard,
-        tb_log_name=f"expert {env_id}",
-        selection=selection,
+    return learner(params.algo).train(
+        params, store.checkpoint_dir("expert", out.key), out, run.options, run.on_progress
     )
-    result.model.save(out.file("model.zip"))  # the selected policy, with selection
-    if result.vecnormalize is not None:
-        result.vecnormalize.save(str(out.file("vecnormalize.pkl")))
-    out.write_table("learning_curve", result.learning_curve)
-    summary = {"source": "trained", "budget": params.budget, **_training_summary(result)}
-    if result.selection is not None and result.selection_episodes is not None:
-        out.write_table("selection", result.selection)
-        out.write_table("selection_episodes", result.selection_episodes)
-        kept = result.selection[result.selection["selected"]].iloc[0]
-        summary |= {
-            "selected_timesteps": result.selected_timesteps,
-            "selected_mean_return": float(kept["mean_return"]),
-            "selected_mean_length": float(kept["mean_length"]),
-            "selected_min_length": int(kept["min_length"]),
-            "final_mean_return": float(result.selection["mean_return"].iloc[-1]),
-            "n_evaluations": len(result.selection),
-        }
-    return summary
-
-
-def _training_summary(result: Any) -> dict[str, Any]:
-    """What a training node's manifest says of how it trained (and whether it resumed)."""
-    checkpoint = result.resumed_checkpoint
-    return {
-        "num_timesteps": int(result.model.num_timesteps),
-        "resumed": result.resumed_from > 0,
-        "resumed_from": result.resumed_from,
-        "resumed_checkpoint": None if checkpoint is None else checkpoint.name,
-    }
 
 
 def run_reference(
@@ -422,7 +390,7 @@ def run_train(
         raise PosekitError(f"training of {run.options.label} diverged: NaN in policy parameters")
     result.model.save(out.file("model.zip"))
     out.write_table("learning_curve", result.learning_curve)
-    summary = _training_summary(result)
+    summary = training.training_summary(result)
     return summary if binding is None else summary | binding.summary()
 
 

@@ -71,7 +71,7 @@ from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Literal, cast
+from typing import TYPE_CHECKING, Any, Literal, cast
 
 import gymnasium as gym
 import numpy as np
@@ -88,11 +88,20 @@ from posekit import checkpoint
 from posekit.errors import PosekitError
 from posekit.policy import NormalizedPolicy, Policy
 
+if TYPE_CHECKING:
+    from posekit.params import SelectionParams
+    from posekit.store import ArtifactWriter
+
 __all__ = [
     "TrainResult",
     "train_ppo",
     "Selection",
+    "Selector",
     "PolicySnapshot",
+    "selection_of",
+    "training_summary",
+    "write_expert",
+    "make_vec_env",
     "evaluate_episodes",
     "latest_checkpoint",
     "ProgressCallback",
@@ -455,14 +464,22 @@ def evaluate_episodes(
     return episodes
 
 
-class _Selector(BaseCallback):
+class Selector(BaseCallback):
     """Evaluates at the first rollout start at or after every multiple of ``every`` steps and
     keeps the best candidate (runs before the checkpointer, whose checkpoint then holds this
     evaluation)."""
 
-    def __init__(self, selection: Selection, make_env: Callable[[], gym.Env], label: str) -> None:
+    def __init__(
+        self,
+        selection: Selection,
+        make_env: Callable[[], gym.Env],
+        label: str,
+        snapshot: type[PolicySnapshot] | None = None,
+    ) -> None:
         super().__init__()
         self.selection, self.make_env, self.label = selection, make_env, label
+        #: how a candidate is kept (the learner's optimisers differ)
+        self.snapshot = PolicySnapshot if snapshot is None else snapshot
         self.next_due = selection.every
         self.rows: list[dict[str, Any]] = []
         self.episodes: list[dict[str, Any]] = []
@@ -513,7 +530,7 @@ class _Selector(BaseCallback):
         self.episodes.extend({"timesteps": int(steps), **e} for e in episodes)
         best = self.best is None or mean > self.best_return  # (a NaN mean counts as -inf)
         if best:
-            self.best = PolicySnapshot.take(model, steps)
+            self.best = self.snapshot.take(model, steps)
             self.best_return = -math.inf if math.isnan(mean) else mean
         assert self.best is not None
         note = (
@@ -561,7 +578,7 @@ class _Selector(BaseCallback):
         self.next_due = state["next_due"]
         self.rows, self.episodes = copy.deepcopy(state["rows"]), copy.deepcopy(state["episodes"])
         self.best_return = state["best_return"]
-        self.best = None if state["best"] is None else PolicySnapshot.from_state(state["best"])
+        self.best = None if state["best"] is None else self.snapshot.from_state(state["best"])
 
 
 @dataclass
@@ -585,7 +602,7 @@ class TrainResult:
         ``vecnormalize`` hold the selected one's); else None (``model`` is the final one)
     """
 
-    model: PPO
+    model: BaseAlgorithm
     vecnormalize: VecNormalize | None
     resumed_from: int
     learning_curve: pd.DataFrame = field(default_factory=pd.DataFrame)
@@ -594,6 +611,47 @@ class TrainResult:
     selection_episodes: pd.DataFrame | None = None
     selected_timesteps: int | None = None
     final: PolicySnapshot | None = None
+
+
+def training_summary(result: TrainResult) -> dict[str, Any]:
+    """What a training node's manifest says of how it trained (and whether it resumed)."""
+    checkpoint = result.resumed_checkpoint
+    return {
+        "num_timesteps": int(result.model.num_timesteps),
+        "resumed": result.resumed_from > 0,
+        "resumed_from": result.resumed_from,
+        "resumed_checkpoint": None if checkpoint is None else checkpoint.name,
+    }
+
+
+def selection_of(params: SelectionParams | None) -> Selection | None:
+    """The :class:`Selection` of an expert node's selection parameters (None: none)."""
+    if params is None:
+        return None
+    return Selection(every=params.every, seeds=tuple(params.seeds), max_steps=params.max_steps)
+
+
+def write_expert(result: TrainResult, budget: int, out: ArtifactWriter) -> dict[str, Any]:
+    """Write a trained expert's artifact (the selected model, its VecNormalize statistics,
+    the learning curve and the selection tables); return the node's summary."""
+    result.model.save(out.file("model.zip"))  # the selected policy, with selection
+    if result.vecnormalize is not None:
+        result.vecnormalize.save(str(out.file("vecnormalize.pkl")))
+    out.write_table("learning_curve", result.learning_curve)
+    summary = {"source": "trained", "budget": budget, **training_summary(result)}
+    if result.selection is not None and result.selection_episodes is not None:
+        out.write_table("selection", result.selection)
+        out.write_table("selection_episodes", result.selection_episodes)
+        kept = result.selection[result.selection["selected"]].iloc[0]
+        summary |= {
+            "selected_timesteps": result.selected_timesteps,
+            "selected_mean_return": float(kept["mean_return"]),
+            "selected_mean_length": float(kept["mean_length"]),
+            "selected_min_length": int(kept["min_length"]),
+            "final_mean_return": float(result.selection["mean_return"].iloc[-1]),
+            "n_evaluations": len(result.selection),
+        }
+    return summary
 
 
 def latest_checkpoint(folder: Path) -> tuple[int, Path] | None:
@@ -751,7 +809,7 @@ def train_ppo(
             "rng": checkpoint.global_rng_state(),
         }
 
-    selector = None if selection is None else _Selector(selection, make_env, label)
+    selector = None if selection is None else Selector(selection, make_env, label)
     checkpointer = None
     if checkpoint_dir is not None and checkpoint_every > 0:
         checkpointer = _Checkpointer(

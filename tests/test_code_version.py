@@ -22,7 +22,7 @@ import posekit
 from posekit import codeversion
 from posekit.config import load_profile
 from posekit.plan import build_plan, decide
-from posekit.stages import STAGES, RunContext, condition_families, manifest_fields
+from posekit.stages import STAGES, RunContext, manifest_fields
 from posekit.store import ArtifactStore
 
 PACKAGE = Path(posekit.__file__).resolve().parent
@@ -308,11 +308,10 @@ def test_every_posekit_function_a_stage_runs_is_in_its_code_version(tmp_path):
             context = RunContext(spec.options)
             ran = _executed(lambda: stage.run(spec.params, spec.inputs, store, out, context))  # noqa: B023
             executed[spec.name] = ran
-            # the node's version: its stage's code and the families its conditions name
-            texts = spec.params.conditions()
-            families = None if texts is None else condition_families(texts)
+            # the node's version: its stage's code, the families its conditions name and the
+            # learner its algo names
             covered[spec.name] = codeversion.reach(
-                stage.run.__module__, stage.run.__name__, registered=families
+                stage.run.__module__, stage.run.__name__, registered=stage.registered(spec.params)
             )
             assert covered[spec.name].digest == spec.code_version
             out.commit(params=spec.params.model_dump(mode="json"), inputs=spec.inputs)
@@ -345,3 +344,23 @@ def test_the_render_stage_writes_a_clip_of_the_evaluated_episode(videos_study):
     frames = np.array([np.asarray(f) for f in reader.iter_data()])
     reader.close()
     assert frames.shape == (summary["frames"], 64, 128, 3)
+
+
+def test_an_edit_in_the_sac_learner_rekeys_no_ppo_expert(baseline, tmp_path):
+    # an expert's version covers only the learner its algo names (codeversion.REGISTRIES)
+    other = edited(tmp_path, "offpolicy.py", lambda s: _append_statement(s, "train_sac", "n = 1"))
+    # no node moves but the report, whose header lists the stage-wide versions (which cover
+    # every learner)
+    assert changed_stages(baseline, other) == {"report"}
+    assert rekeyed(baseline, other) == {"expert"}
+
+
+def test_a_sac_expert_covers_the_off_policy_code_and_a_ppo_expert_does_not():
+    from posekit.stages import learner_classes
+
+    sac = codeversion.reach("posekit.stages", "run_expert", registered=learner_classes(("sac",)))
+    ppo = codeversion.reach("posekit.stages", "run_expert", registered=learner_classes(("ppo",)))
+    assert ("posekit.offpolicy", "train_sac") in sac.definitions
+    assert ("posekit.offpolicy", "train_sac") not in ppo.definitions
+    assert ("posekit.training", "train_ppo") in ppo.definitions
+    assert ("posekit.learners.sac", "SACLearner") not in ppo.definitions

@@ -75,6 +75,7 @@ def test_wrapper_reward_is_the_formula_and_masked_draws(env_id, short_reference)
         *_, info_m = masked.step(action)
         seen_r, seen_m = rescaled.observed, masked.observed
         assert seen_r is not None and seen_m is not None
+        assert seen_r.confidence is not None and seen_m.confidence is not None
         assert np.array_equal(seen_r.confidence, seen_m.confidence)  # the same draws
         target = ref.keypoints[min(t, ref.length - 1)]
         expected = float(pose_error(seen_r.keypoints[0], target, weights, seen_r.confidence[0]))
@@ -91,7 +92,7 @@ def test_alignment_equals_the_wrapper(short_reference):
     _, offline = matched_rewards(rollout, ref, corruption, seed=7)
     env = PoseRewardWrapper(gym.make("Hopper-v5"), ref, corruption, seed=7)
     env.reset(seed=other.seed)
-    online = [env.step(a)[1] for a in other.actions]
+    online = [float(env.step(a)[1]) for a in other.actions]
     assert min(online) < 1.0  # the states differ from the reference's
     assert offline.tolist() == online
 

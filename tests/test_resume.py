@@ -31,6 +31,7 @@ import numpy as np
 import pandas as pd
 import pytest
 import torch
+from stable_baselines3 import PPO
 from stable_baselines3.common.callbacks import BaseCallback
 
 from posekit import checkpoint
@@ -496,7 +497,7 @@ def test_reward_normalisation_discounts_with_ppos_gamma():
     make = make_env_fn("expert")
     result = train_ppo(make, 64, 0, HYPER | {"gamma": 0.95}, normalize=True, norm_reward=True)
     assert result.vecnormalize is not None and result.vecnormalize.gamma == 0.95
-    assert result.model.gamma == 0.95
+    assert isinstance(result.model, PPO) and result.model.gamma == 0.95
 
 
 def test_a_checkpoint_of_another_run_is_refused(tmp_path):

@@ -1,0 +1,124 @@
+"""SAC experts (posekit.offpolicy): exact resume with the replay buffer, selection, the stage."""
+
+from __future__ import annotations
+
+import gymnasium as gym
+import numpy as np
+import pytest
+import torch
+
+from posekit.config import SACConfig
+from posekit.offpolicy import train_sac
+from posekit.training import WALL_CLOCK_COLUMNS, Selection
+
+TINY = SACConfig(
+    learning_starts=100, buffer_size=1000, batch_size=32, net_arch=[16, 16]
+).sb3_kwargs()
+
+
+def _train(checkpoint_dir=None, budget=600, selection=True):
+    return train_sac(
+        lambda: gym.make("Hopper-v5"),
+        budget,
+        seed=3,
+        hyperparameters=TINY,
+        checkpoint_dir=checkpoint_dir,
+        checkpoint_every=300 if checkpoint_dir is not None else 0,
+        log_every=10**9,
+        selection=Selection(every=200, seeds=(20_000, 20_001), max_steps=50) if selection else None,
+    )
+
+
+def _same_parameters(a, b):
+    sa, sb = a.model.policy.state_dict(), b.model.policy.state_dict()
+    return sa.keys() == sb.keys() and all(torch.equal(sa[k], sb[k]) for k in sa)
+
+
+@pytest.mark.slow
+def test_a_resumed_run_equals_an_uninterrupted_one(tmp_path):
+    straight = _train()
+    first = _train(tmp_path)  # checkpoints at 300 steps on its way to 600
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["checkpoint_000000000300.pt"]
+    resumed = _train(tmp_path)  # starts from the 300-step checkpoint
+    assert resumed.resumed_from == 300 and first.resumed_from == 0
+    for run in (first, resumed):
+        assert _same_parameters(straight, run)
+        assert run.model.replay_buffer.pos == straight.model.replay_buffer.pos
+        assert np.array_equal(
+            run.model.replay_buffer.observations, straight.model.replay_buffer.observations
+        )
+        assert run.selection is not None and straight.selection is not None
+        assert run.selection.equals(straight.selection)
+        assert run.selected_timesteps == straight.selected_timesteps
+        curve = run.learning_curve.drop(columns=list(WALL_CLOCK_COLUMNS))
+        reference = straight.learning_curve.drop(columns=list(WALL_CLOCK_COLUMNS))
+        assert curve.equals(reference)
+    # the kept model is the best evaluation's, not the final one
+    kept = straight.selection[straight.selection["selected"]]
+    assert len(kept) == 1
+    assert kept["mean_return"].iloc[0] == straight.selection["mean_return"].max()
+    assert list(straight.selection["timesteps"]) == [200, 400, 600]
+
+
+@pytest.mark.slow
+def test_a_checkpoint_of_another_run_is_refused(tmp_path):
+    from posekit.errors import PosekitError
+
+    _train(tmp_path, selection=False)
+    with pytest.raises(PosekitError, match="is of another run"):
+        _train(tmp_path, budget=900, selection=False)
+
+
+SAC_STUDY = {
+    "name": "sac",
+    "envs": ["Hopper-v5"],
+    "experts": {
+        "Hopper-v5": {
+            "algo": "sac",
+            "budget": 300,
+            "sac": {
+                "learning_starts": 100,
+                "buffer_size": 1000,
+                "batch_size": 32,
+                "net_arch": [16],
+            },
+            "selection": {"evaluations": 2},
+        }
+    },
+    "reference": {"length": 20, "seed": 0},
+    "seeds": [0],
+    "ppo": {"n_steps": 64, "batch_size": 32, "n_epochs": 1},
+    "groups": [{"name": "main", "budget": 64, "conditions": ["clean"]}],
+    "evaluation": {"seeds": [10000]},
+    "sweep": {"rules": ["zero"], "rates": [0.3], "seeds": [0]},
+}
+
+
+@pytest.mark.slow
+def test_a_sac_expert_through_the_study(tmp_path):
+    """A SAC expert is trained, selected, stored, loaded as SAC for its reference, and its
+    cells train PPO on that reference, as for a PPO expert."""
+    from stable_baselines3 import SAC
+
+    from posekit.config import StudyConfig
+    from posekit.stages import load_policy
+    from tests.studies import compute_study
+
+    study = compute_study(StudyConfig.from_dict(SAC_STUDY), tmp_path / "store")
+    (expert,) = study.of("expert")
+    manifest = study.store.manifest("expert", expert.key)
+    assert manifest is not None
+    assert manifest.params["algo"] == "sac" and manifest.params["ppo"] is None
+    assert manifest.params["sac"]["net_arch"] == [16]
+    assert manifest.summary["n_evaluations"] == 2  # at 150 steps and at the end (300)
+    assert isinstance(load_policy(study.store, "expert", expert.key), SAC)
+    (reference,) = study.of("reference")
+    ref_manifest = study.store.manifest("reference", reference.key)
+    assert ref_manifest is not None and ref_manifest.summary["length"] >= 1
+    assert study.store.manifest("report", study.report.key) is not None
+    # a PPO expert of the same study has another key, and no algo in its parameters
+    ppo = StudyConfig.from_dict({**SAC_STUDY, "experts": {}})
+    from posekit.plan import build_plan
+
+    (ppo_expert,) = [n for n in build_plan(ppo) if n.stage == "expert"]
+    assert "algo" not in ppo_expert.params.model_dump(mode="json")
