@@ -171,6 +171,9 @@ class ExpertConfig(_Model):
     normalize: bool = Field(False, description="VecNormalize observation normalisation")
     norm_reward: bool = Field(False, description="also normalise rewards under VecNormalize")
     selection: ExpertSelection = Field(default_factory=ExpertSelection)
+    deviation: str = Field(
+        "", description="why this expert departs from the method's recipe (shown in Table 1)"
+    )
     path: Path | None = Field(None, description="a user's SB3 PPO zip; replaces training")
     vecnormalize: Path | None = Field(None, description="VecNormalize statistics for path")
 
@@ -244,6 +247,20 @@ class CellGroup(_Model):
     envs: list[str] | None = Field(None, description="default: every study env")
     conditions: list[str] = Field(min_length=1, description="conditions in their text form")
     seeds: list[int] | None = Field(None, description="default: the study's seeds")
+    condition_seeds: dict[str, list[int]] = Field(
+        default_factory=dict,
+        description="seeds of particular conditions, by condition text (default: the group's)",
+    )
+    condition_envs: dict[str, list[str]] = Field(
+        default_factory=dict,
+        description="envs of particular conditions, by condition text (default: the group's)",
+    )
+    expert_seed: int | None = Field(
+        None,
+        ge=0,
+        description="train the group's cells on another expert of each env, trained the "
+        "same way with this training seed (null: the env's expert)",
+    )
     ppo: PPOConfig | None = Field(None, description="default: the study's ppo settings")
     reward: CellReward = Field(
         default_factory=CellReward, description="phase index, camera rate, hybrid reward"
@@ -267,6 +284,47 @@ class CellGroup(_Model):
         if duplicates:
             raise ValueError(f"duplicate conditions {duplicates}")
         return texts
+
+    @model_validator(mode="after")
+    def _condition_seeds(self) -> CellGroup:
+        given = dict(self.condition_seeds)
+        canonical: dict[str, list[int]] = {}
+        for text, seeds in given.items():
+            try:
+                name = parse_condition(text).text()
+            except PosekitError as exc:
+                raise ValueError(f"condition_seeds {text!r}: {exc}") from None
+            if name not in self.conditions:
+                raise ValueError(f"condition_seeds {text!r} is not one of the group's conditions")
+            if not seeds or len(set(seeds)) != len(seeds) or any(s < 0 for s in seeds):
+                raise ValueError(f"condition_seeds {text!r}: distinct seeds >= 0, got {seeds}")
+            canonical[name] = list(seeds)
+        # the canonical text forms as keys (the model is frozen: set through the dict)
+        self.__dict__["condition_seeds"] = canonical
+        envs: dict[str, list[str]] = {}
+        for text, chosen in self.condition_envs.items():
+            try:
+                name = parse_condition(text).text()
+            except PosekitError as exc:
+                raise ValueError(f"condition_envs {text!r}: {exc}") from None
+            if name not in self.conditions:
+                raise ValueError(f"condition_envs {text!r} is not one of the group's conditions")
+            if not chosen or len(set(chosen)) != len(chosen):
+                raise ValueError(f"condition_envs {text!r}: distinct envs, got {chosen}")
+            if self.envs is not None and set(chosen) - set(self.envs):
+                raise ValueError(f"condition_envs {text!r}: {chosen} are not all of {self.envs}")
+            envs[name] = list(chosen)
+        self.__dict__["condition_envs"] = envs
+        return self
+
+    def runs(self, condition: str, env: str) -> bool:
+        """Whether the group has cells of ``condition`` on ``env`` (one of its envs)."""
+        chosen = self.condition_envs.get(condition)
+        return chosen is None or env in chosen
+
+    def seeds_of(self, condition: str, default: list[int]) -> list[int]:
+        """The seeds of ``condition``'s cells: its own, else the group's, else ``default``."""
+        return self.condition_seeds.get(condition) or self.seeds or default
 
     @model_validator(mode="after")
     def _observed(self) -> CellGroup:
@@ -461,6 +519,7 @@ REPORT_METRICS = (
     "env_return",
     "keypoint_mse",
     "keypoint_mse_dtw",
+    "keypoint_mse_horizon",
     "length",
     "distance",
     "spearman",
@@ -663,6 +722,7 @@ class Comparison(_Model):
         default_factory=lambda: [
             "keypoint_mse",
             "keypoint_mse_dtw",
+            "keypoint_mse_horizon",
             "pose_return",
             "env_return",
             "length",
@@ -779,6 +839,8 @@ class Cell:
     ppo: PPOConfig
     reward: CellReward = CellReward()
     observe: Literal["plain", "keypoints"] = "plain"
+    #: the training seed of the other expert it trains on (None: the env's expert)
+    expert_seed: int | None = None
 
     @property
     def label(self) -> str:
@@ -850,7 +912,7 @@ class StudyConfig(_Model):
         if len(set(names)) != len(names):
             raise ValueError(f"duplicate cell group names {names}")
         for i, group in enumerate(self.groups):
-            for env in group.envs or []:
+            for env in (group.envs or []) + [e for c in group.condition_envs.values() for e in c]:
                 if env not in self.envs:
                     raise ValueError(f"groups.{i}.envs: {env!r} is not one of {self.envs}")
             for env in group.envs or self.envs:
@@ -863,6 +925,18 @@ class StudyConfig(_Model):
             seeds = group.seeds or self.seeds
             if len(set(seeds)) != len(seeds):
                 raise ValueError(f"groups.{i}.seeds: duplicate seeds in {seeds}")
+            if group.expert_seed is not None:
+                for env in group.envs or self.envs:
+                    if group.expert_seed == self.expert(env).seed:
+                        raise ValueError(
+                            f"groups.{i}.expert_seed: {group.expert_seed} is the training seed "
+                            f"of the {env} expert itself; leave expert_seed out for it"
+                        )
+                    if self.expert(env).path is not None:
+                        raise ValueError(
+                            f"groups.{i}.expert_seed: the {env} expert is a file, which has no "
+                            "training seed to vary"
+                        )
         for env in self.envs:
             chosen = set(self.expert(env).selection.seeds)
             if self.reference.seed in chosen or chosen & set(self.evaluation.seeds):
@@ -880,7 +954,9 @@ class StudyConfig(_Model):
                             f"group {arm.group!r} with condition {arm.condition!r}"
                         )
         self._check_detector()
-        train_seeds = {s for g in self.groups for s in (g.seeds or self.seeds)}
+        train_seeds = {
+            s for g in self.groups for c in g.conditions for s in g.seeds_of(c, self.seeds)
+        }
         overlap = sorted(train_seeds & set(self.evaluation.seeds))
         if overlap:
             raise ValueError(f"evaluation.seeds {overlap} are also training seeds")
@@ -947,7 +1023,9 @@ class StudyConfig(_Model):
         for group in self.groups:
             for env in group.envs or self.envs:
                 for condition in group.conditions:
-                    for seed in group.seeds or self.seeds:
+                    if not group.runs(condition, env):
+                        continue
+                    for seed in group.seeds_of(condition, self.seeds):
                         out.append(
                             Cell(
                                 group.name,
@@ -958,9 +1036,19 @@ class StudyConfig(_Model):
                                 group.ppo or self.ppo,
                                 group.reward,
                                 group.observe,
+                                group.expert_seed,
                             )
                         )
         return out
+
+    def expert_seeds(self, env: str) -> list[int]:
+        """The training seeds of ``env``'s other experts that groups train on, in order."""
+        seeds = [
+            g.expert_seed
+            for g in self.groups
+            if g.expert_seed is not None and env in (g.envs or self.envs)
+        ]
+        return [s for i, s in enumerate(seeds) if s not in seeds[:i]]
 
     def to_yaml(self) -> str:
         return yaml.safe_dump(self.model_dump(mode="json"), sort_keys=False)

@@ -6,8 +6,11 @@ Per episode: pose return (sum of clean pose rewards), env return, length, keypoi
 (:func:`posekit.timewarp.dtw_mse` of the episode's keypoint track against the same reference
 frames, ``min(t, T-1)`` for its ``n`` steps: the mean over the DTW path's pairs ``(i, j)`` of
 the mean over the ``2K`` coordinates of ``(p_i - p*_j)^2``; at most ``keypoint_mse`` up to
-rounding, and 0 for a track equal to the reference). Across seeds a condition reports the
-mean and std of each seed's mean over its episodes.
+rounding, and 0 for a track equal to the reference), and ``keypoint_mse_horizon``, the same
+mean over the reference's whole horizon ``H = max(T, n)``: the frames after an episode ended
+still count, each scored with the pose the body ended in (the episode's last keypoints held
+against frames ``n .. H-1``), so a policy that falls early cannot score better for it.
+Across seeds a condition reports the mean and std of each seed's mean over its episodes.
 
 What the body did, read from an evaluation's stored states (:func:`episode_outcomes`, computed
 by the report, not by the evaluate stage): the root's forward ``distance`` in metres and
@@ -20,6 +23,7 @@ from __future__ import annotations
 from collections.abc import Sequence
 from typing import Any, cast
 
+import numpy as np
 import pandas as pd
 
 from posekit.reference import Reference
@@ -27,9 +31,23 @@ from posekit.reward import DEFAULT_ALPHA, pose_error, pose_reward
 from posekit.rollout import Rollout
 from posekit.timewarp import dtw_mse
 
-__all__ = ["episode_metrics", "episode_outcomes", "summarize", "METRICS", "OUTCOMES"]
+__all__ = [
+    "episode_metrics",
+    "episode_outcomes",
+    "horizon_mse",
+    "summarize",
+    "METRICS",
+    "OUTCOMES",
+]
 
-METRICS = ("pose_return", "env_return", "length", "keypoint_mse", "keypoint_mse_dtw")
+METRICS = (
+    "pose_return",
+    "env_return",
+    "length",
+    "keypoint_mse",
+    "keypoint_mse_dtw",
+    "keypoint_mse_horizon",
+)
 #: the per-episode columns of :func:`episode_outcomes`
 OUTCOMES = ("distance", "fell")
 
@@ -38,7 +56,7 @@ def episode_metrics(
     rollout: Rollout, reference: Reference, alpha: float = DEFAULT_ALPHA, weights: Any = None
 ) -> pd.DataFrame:
     """One row per episode: episode, eval_seed, pose_return, env_return, length, keypoint_mse,
-    keypoint_mse_dtw."""
+    keypoint_mse_dtw, keypoint_mse_horizon."""
     targets = rollout.targets(reference)
     rewards = pose_reward(pose_error(rollout.keypoints, targets, weights), alpha)
     sq = (rollout.keypoints - targets) ** 2
@@ -53,9 +71,27 @@ def episode_metrics(
                 "length": int(steps.stop - steps.start),
                 "keypoint_mse": float(sq[steps].mean()),
                 "keypoint_mse_dtw": dtw_mse(rollout.keypoints[steps], targets[steps]),
+                "keypoint_mse_horizon": horizon_mse(rollout.keypoints[steps], reference.keypoints),
             }
         )
     return pd.DataFrame(rows)
+
+
+def horizon_mse(track: np.ndarray, reference: np.ndarray) -> float:
+    """Keypoint MSE of an episode's track ``(n, K, 2)`` over ``H = max(T, n)`` frames of the
+    reference ``(T, K, 2)``: step ``t < n`` against frame ``min(t, T-1)``, and the last pose
+    ``track[n-1]`` held against every frame ``n .. T-1`` the episode did not reach.
+
+    Example:
+        >>> ref = np.zeros((4, 1, 2))
+        >>> track = np.array([[[0.0, 0.0]], [[1.0, 1.0]]])  # fell after 2 of 4 frames
+        >>> horizon_mse(track, ref)  # (0 + 1 + 1 + 1) / 4: the last pose counts twice more
+        0.75
+    """
+    n, horizon = len(track), max(len(reference), len(track))
+    index = np.minimum(np.arange(horizon), len(reference) - 1)
+    held = np.concatenate([track, np.repeat(track[-1:], horizon - n, axis=0)])
+    return float(np.mean((held - reference[index]) ** 2))
 
 
 def episode_outcomes(states: pd.DataFrame) -> pd.DataFrame:

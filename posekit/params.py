@@ -64,6 +64,14 @@ def _is_none(value: object) -> bool:
     return value is None
 
 
+def _is_empty_text(value: object) -> bool:
+    return value == ""
+
+
+def _is_false(value: object) -> bool:
+    return value is False
+
+
 def _is_ppo(value: object) -> bool:
     return value == "ppo"
 
@@ -231,11 +239,24 @@ class DetectParams(_Scored):
 
 
 class ExpertEntry(StageParams):
-    """An expert as the report lists it."""
+    """An expert as the report lists it: the env's own, or (``seed``) another one of it,
+    trained the same way with that training seed."""
 
     env: str
     source: Literal["train", "file"]
     budget: int | None = None
+    #: its training seed (None: a file)
+    seed: int | None = None
+    #: another expert of the env, trained the same way with training seed ``seed``
+    other: bool = Field(False, exclude_if=_is_false)
+    algo: Literal["ppo", "sac"] = Field("ppo", exclude_if=_is_ppo)
+    #: why it departs from the method's recipe (the study config's words)
+    deviation: str = Field("", exclude_if=_is_empty_text)
+
+    @property
+    def tag(self) -> str:
+        """The expert's name in input roles: the env, or ``{env} | expert seed {seed}``."""
+        return f"{self.env} | expert seed {self.seed}" if self.other else self.env
 
 
 class CellEntry(StageParams):
@@ -247,6 +268,8 @@ class CellEntry(StageParams):
     condition: str
     seed: int
     budget: int
+    #: the training seed of the other expert it trained on (None: the env's expert)
+    expert_seed: int | None = Field(None, exclude_if=_is_none)
 
 
 class ReportParams(StageParams):
@@ -275,8 +298,9 @@ class ReportParams(StageParams):
         """The report's input roles: per env and per cell, named by what they are."""
         roles = {f"detect/{env}" for env in self.detectors}
         for e in self.experts:
-            roles |= {f"{stage}/{e.env}" for stage in ("expert", "reference", "sweep")}
-            roles.add(f"evaluate/{e.env} | expert")
+            stages = ("expert", "reference") if e.other else ("expert", "reference", "sweep")
+            roles |= {f"{stage}/{e.tag}" for stage in stages}
+            roles.add(f"evaluate/{e.tag} | expert")
         for c in self.cells:
             roles |= {f"train/{c.label}", f"evaluate/{c.label}", f"align/{c.label}"}
         return roles | {f"render/{label}" for label in self.clips}

@@ -279,10 +279,54 @@ def build_plan(cfg: StudyConfig) -> list[Node]:
             f"evaluate/{env} | expert": expert_eval,
             f"sweep/{env}": sweep,
         }
-        experts.append(ExpertEntry(env=env, source=params.source, budget=params.budget))
+        entry = ExpertEntry(
+            env=env,
+            source=params.source,
+            budget=params.budget,
+            seed=params.seed,
+            algo=params.algo,
+            deviation=ex.deviation,
+        )
+        experts.append(entry)
+        for seed in cfg.expert_seeds(env):
+            # another expert trained the same way, with another training seed
+            tag = f"{env} | expert seed {seed}"
+            other = Node(
+                "expert",
+                tag,
+                f"expert {tag}",
+                params.model_copy(update={"seed": seed}),
+                {},
+                options,
+            )
+            other_ref = Node(
+                "reference",
+                tag,
+                f"reference {tag}",
+                ref.params,
+                {"expert": other},
+            )
+            other_eval = Node(
+                "evaluate",
+                f"{tag} | expert",
+                f"evaluate {tag} | expert",
+                evaluation(env),
+                {"expert": other, "reference": other_ref},
+            )
+            nodes += [other, other_ref, other_eval]
+            references[tag] = other_ref
+            report_inputs |= {
+                f"expert/{tag}": other,
+                f"reference/{tag}": other_ref,
+                f"evaluate/{tag} | expert": other_eval,
+            }
+            experts.append(entry.model_copy(update={"seed": seed, "other": True}))
 
     for cell in cfg.cells():
-        ref = references[cell.env]
+        tag = (
+            cell.env if cell.expert_seed is None else f"{cell.env} | expert seed {cell.expert_seed}"
+        )
+        ref = references[tag]
         weights = cfg.weights(cell.env)
         # a condition bound to the estimator's measurement reads the env's detect node
         measured = needs_detector(parse_condition(cell.condition).corruption)
@@ -364,6 +408,7 @@ def build_plan(cfg: StudyConfig) -> list[Node]:
                 condition=cell.condition,
                 seed=cell.seed,
                 budget=cell.budget,
+                expert_seed=cell.expert_seed,
             )
         )
 

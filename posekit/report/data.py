@@ -152,7 +152,7 @@ class StudyData:
 
     @property
     def envs(self) -> list[str]:
-        return [e["env"] for e in self.experts]
+        return [e["env"] for e in self.experts if not e.get("other")]
 
     @property
     def conditions(self) -> list[str]:
@@ -208,8 +208,13 @@ def _load_cells(
     episodes by label (a clip's caption needs them whatever its cell's status)."""
     rows, episodes, evaluated = [], [], {}
     for entry in params.cells:
-        fields = {k: getattr(entry, k) for k in ("label", *KEY, "seed", "budget")}
-        status, reason = _cell_status(entry.label, entry.env, inputs, store)
+        fields = {k: getattr(entry, k) for k in ("label", *KEY, "seed", "budget", "expert_seed")}
+        tag = (
+            entry.env
+            if entry.expert_seed is None
+            else f"{entry.env} | expert seed {entry.expert_seed}"
+        )
+        status, reason = _cell_status(entry.label, tag, inputs, store)
         row: dict[str, Any] = fields | {"status": status, "reason": reason, "n_episodes": 0}
         row |= {"falls": pd.NA} | {m: float("nan") for m in (*CELL_METRICS, *ALIGN_COLUMNS)}
         ev_key, al_key = inputs[f"evaluate/{entry.label}"], inputs[f"align/{entry.label}"]
@@ -225,9 +230,20 @@ def _load_cells(
             al = store.read_table("align", al_key, "alignment").iloc[0]
             row |= {m: float(al[m]) for m in ALIGN_COLUMNS}
         rows.append(row)
-    columns = ["label", *KEY, "seed", "budget", "status", "reason", "n_episodes", "falls"]
+    columns = [
+        "label",
+        *KEY,
+        "seed",
+        "budget",
+        "expert_seed",
+        "status",
+        "reason",
+        "n_episodes",
+        "falls",
+    ]
     cells = pd.DataFrame(rows, columns=[*columns, *CELL_METRICS, *ALIGN_COLUMNS])
-    cells = cells.astype({m: float for m in (*CELL_METRICS, *ALIGN_COLUMNS)} | {"falls": "Int64"})
+    integers = {"falls": "Int64", "expert_seed": "Int64"}
+    cells = cells.astype({m: float for m in (*CELL_METRICS, *ALIGN_COLUMNS)} | integers)
     order = [*KEY, "seed", "episode"]
     if not episodes:
         return cells, pd.DataFrame(columns=[*order, "eval_seed", *METRICS, *OUTCOMES]), evaluated
@@ -262,28 +278,32 @@ def _load_experts(
 ) -> tuple[list[dict[str, Any]], pd.DataFrame, list[dict[str, str]]]:
     experts, sweeps, problems = [], [], []
     for entry in params.experts:
-        env = entry.env
+        env, tag = entry.env, entry.tag
         row: dict[str, Any] = {"env": env, "source": entry.source, "budget": entry.budget}
+        row |= {"expert_seed": entry.seed, "other": entry.other, "algo": entry.algo}
+        row |= {"deviation": entry.deviation}
         row |= {"status": "ok", "reason": "", "expert_summary": {}, "distance": float("nan")}
-        expert_key = inputs.get(f"expert/{env}")
+        expert_key = inputs.get(f"expert/{tag}")
         expert = None if expert_key is None else store.manifest("expert", expert_key)
         if expert is not None:
             row["expert_summary"] = expert.summary
-        ref_key = inputs[f"reference/{env}"]
+        ref_key = inputs[f"reference/{tag}"]
         manifest = store.manifest("reference", ref_key)
         if manifest is None:
             reason = (
                 _failure_text(store.failure("reference", ref_key))
-                or _upstream_reason(inputs, store, env)
+                or _upstream_reason(inputs, store, tag)
                 or "no reference artifact"
             )
             row |= {"status": "missing", "reason": reason}
-            problems.append({"what": f"reference {env}", "reason": reason})
+            problems.append({"what": f"reference {tag}", "reason": reason})
         else:
             row["summary"] = manifest.summary
             row["keypoints_key"] = ref_key
             row["distance"] = _reference_distance(store, ref_key, list(manifest.files))
         experts.append(row)
+        if entry.other:  # another expert of the env: no sweep of its own
+            continue
         sweep_key = inputs[f"sweep/{env}"]
         if store.exists("sweep", sweep_key):
             sweeps.append(store.read_table("sweep", sweep_key, "sweep"))
@@ -321,7 +341,7 @@ def _load_curves(
         if curve is not None and len(curve):
             fields = {k: getattr(entry, k) for k in ("label", *KEY, "seed")}
             cells.append(curve.assign(**fields))
-    for expert in params.experts:
+    for expert in (e for e in params.experts if not e.other):
         key = inputs.get(f"expert/{expert.env}")
         curve = _curve(store, "expert", key)
         if curve is not None and len(curve):
@@ -406,7 +426,9 @@ def _load_videos(
     """The clips of ``params.clips``, by env in the study's order, each with what it shows."""
     entries = {c.label: c for c in params.cells}
     chosen = [entries[label] for label in params.clips if label in entries]
-    envs = list(dict.fromkeys([e.env for e in params.experts] + [c.env for c in chosen]))
+    envs = list(
+        dict.fromkeys([e.env for e in params.experts] + [c.env for c in chosen])
+    )  # once each
     status = dict(zip(cells["label"], zip(cells["status"], cells["reason"])))
     videos, files = [], set()
     for env in envs:

@@ -33,6 +33,7 @@ LABELS = {
     "env_return": "env return",
     "keypoint_mse": "keypoint MSE (m²)",
     "keypoint_mse_dtw": "time-warped keypoint MSE (m²)",
+    "keypoint_mse_horizon": "horizon keypoint MSE (m²)",
     "length": "episode length (steps)",
     "distance": "distance (m)",
     "spearman": "Spearman ρ",

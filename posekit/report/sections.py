@@ -261,7 +261,7 @@ def derive_sections(params: ReportParams, config: ReportConfig | None = None) ->
         config = report_config(params)
     planned = list(params.cells)
     groups = list(dict.fromkeys(c.group for c in planned))
-    envs = [e.env for e in params.experts]
+    envs = [e.env for e in params.experts if not e.other]
     excluded = _excluded(config, groups)
     trajectories = [_trajectory(f, planned, groups) for f in config.trajectories]
     return Sections(

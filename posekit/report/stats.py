@@ -90,6 +90,7 @@ BETTER: dict[str, Literal["higher", "lower"]] = {
     "env_return": "higher",
     "keypoint_mse": "lower",
     "keypoint_mse_dtw": "lower",
+    "keypoint_mse_horizon": "lower",
     "length": "higher",
     "distance": "higher",
     "spearman": "higher",

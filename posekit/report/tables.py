@@ -92,6 +92,10 @@ def table1_experts(data: StudyData) -> tuple[pd.DataFrame, pd.DataFrame]:
         rows.append(
             {
                 "env": e["env"],
+                "expert_seed": e.get("expert_seed"),
+                "other": bool(e.get("other", False)),
+                "algo": e.get("algo", "ppo"),
+                "deviation": e.get("deviation", ""),
                 "source": e["source"],
                 "budget": e["budget"],
                 "selected_timesteps": chosen,
@@ -117,7 +121,9 @@ def table1_experts(data: StudyData) -> tuple[pd.DataFrame, pd.DataFrame]:
         )
     }
     table = pd.DataFrame(rows).astype(
-        {"reference_return": float, "reference_distance": float} | integers
+        {"reference_return": float, "reference_distance": float}
+        | integers
+        | {"expert_seed": "Int64"}
     )
     kept = [
         _kept_text(source, status, None if pd.isna(c) else int(c), None if pd.isna(n) else n)
@@ -131,6 +137,8 @@ def table1_experts(data: StudyData) -> tuple[pd.DataFrame, pd.DataFrame]:
     shown = pd.DataFrame(
         {
             "env": table["env"],
+            "learner": [a.upper() for a in table["algo"]],
+            "training seed": ["—" if pd.isna(s) else str(s) for s in table["expert_seed"]],
             "source": table["source"],
             "budget (steps)": [steps(b) for b in table["budget"]],
             "kept model": kept,
@@ -142,7 +150,10 @@ def table1_experts(data: StudyData) -> tuple[pd.DataFrame, pd.DataFrame]:
             "reference distance (m)": [
                 "—" if pd.isna(d) else f"{d:.2f}" for d in table["reference_distance"]
             ],
-            "flag": [f"⚠ {n}" if n else "" for n in table["note"]],
+            "flag": [
+                "; ".join(t for t in (f"⚠ {n}" if n else "", f"deviation: {d}" if d else "") if t)
+                for n, d in zip(table["note"], table["deviation"])
+            ],
         }
     )
     return table, shown

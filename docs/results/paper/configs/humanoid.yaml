@@ -1,44 +1,50 @@
 # The Humanoid-v5 part of the paper profile (same nodes and keys as `paper`; only the
-# report differs). Written by `posekit config --profile paper`, cut to Humanoid-v5.
+# report differs). Written by docs/results/paper/configs/parts.py.
 name: paper-humanoid
 envs:
 - Humanoid-v5
 experts:
   Humanoid-v5:
-    budget: 5000000
+    budget: 2000000
     seed: 0
+    algo: sac
     ppo:
-      n_steps: 512
+      n_steps: 1024
+      batch_size: 64
+      n_epochs: 10
+      learning_rate: 0.0003
+      gamma: 0.99
+      gae_lambda: 0.95
+      clip_range: 0.2
+      ent_coef: 0.0
+      vf_coef: 0.5
+      max_grad_norm: 0.5
+      policy_kwargs: {}
+    sac:
+      learning_rate: 0.0003
+      buffer_size: 1000000
+      learning_starts: 10000
       batch_size: 256
-      n_epochs: 5
-      learning_rate: 3.56987e-05
-      gamma: 0.95
-      gae_lambda: 0.9
-      clip_range: 0.3
-      ent_coef: 0.00238306
-      vf_coef: 0.431892
-      max_grad_norm: 2.0
-      policy_kwargs:
-        log_std_init: -2
-        ortho_init: false
-        activation_fn: relu
-        net_arch:
-          pi:
-          - 256
-          - 256
-          vf:
-          - 256
-          - 256
-    normalize: true
-    norm_reward: true
+      tau: 0.005
+      gamma: 0.99
+      train_freq: 1
+      gradient_steps: 1
+      net_arch:
+      - 256
+      - 256
+    normalize: false
+    norm_reward: false
     selection:
-      evaluations: 200
+      evaluations: 80
       seeds:
       - 20000
       - 20001
       - 20002
       - 20003
       - 20004
+    deviation: 'SAC (RL Baselines3 Zoo''s Humanoid-v3 settings and budget) instead
+      of PPO: the method''s PPO recipe gave a reference that falls after 131 of 1000
+      frames'
     path: null
     vecnormalize: null
 reference:
@@ -67,7 +73,8 @@ ppo:
 groups:
 - name: main
   budget: 200000
-  envs: null
+  envs:
+  - Humanoid-v5
   conditions:
   - clean
   - jitter sigma=0.05
@@ -79,7 +86,48 @@ groups:
   - bias-feet b=0.05
   - bias-feet b=0.1
   seeds: null
+  condition_seeds:
+    clean:
+    - 0
+    - 1
+    - 2
+    - 3
+    - 4
+    - 5
+    - 6
+    - 7
+    - 8
+    - 9
+    dropout-zero p=0.3:
+    - 0
+    - 1
+    - 2
+    - 3
+    - 4
+    - 5
+    - 6
+    - 7
+    - 8
+    - 9
+    dropout-masked p=0.3:
+    - 0
+    - 1
+    - 2
+    - 3
+    - 4
+    - 5
+    - 6
+    - 7
+    - 8
+    - 9
+  condition_envs: {}
+  expert_seed: null
   ppo: null
+  reward:
+    phase: null
+    camera_hz: null
+    hybrid: null
+  observe: plain
 - name: arms
   budget: 200000
   envs:
@@ -88,7 +136,15 @@ groups:
   - bias-arms b=0.05
   - bias-arms b=0.1
   seeds: null
+  condition_seeds: {}
+  condition_envs: {}
+  expert_seed: null
   ppo: null
+  reward:
+    phase: null
+    camera_hz: null
+    hybrid: null
+  observe: plain
 evaluation:
   seeds:
   - 10000
@@ -101,6 +157,7 @@ sweep:
   - zero
   - masked
   - hold
+  - rescaled
   rates:
   - 0.1
   - 0.2
@@ -113,6 +170,10 @@ sweep:
   - 2
   - 3
   - 4
+  camera_rates:
+  - 60.0
+  - 30.0
+  - 15.0
 training:
   checkpoint_every: 50000
   log_every: 10000
@@ -125,14 +186,7 @@ videos:
   shadows: true
 report:
   notice: null
-  mitigation:
-    group: followup
-    env: Walker2d-v5
-    conditions:
-    - clean
-    - dropout-zero p=0.3
-    - dropout-masked p=0.3
-    reference: Table 3
+  mitigation: null
   exclude_groups: null
   trajectories:
   - name: fig5_walker_feet
@@ -180,6 +234,26 @@ report:
     - keypoint_mse
     - pose_return
     - env_return
+  - a: dropout-rescaled
+    b: dropout-zero
+    metrics:
+    - spearman
+    - keypoint_mse
+    - pose_return
+    - env_return
+  - a: dropout-masked
+    b: dropout-rescaled
+    metrics:
+    - spearman
+    - keypoint_mse
+    - pose_return
+    - env_return
+  comparisons: []
+  camera:
+    p: 0.3
+    advantage:
+    - hold
+    - masked
   learning_curves:
   - rollout/ep_trained_return_mean
   - rollout/ep_pose_clean_return_mean
@@ -189,3 +263,27 @@ report:
     level: 0.95
     resamples: 9999
     seed: 0
+    permutations: 9999
+    alpha: 0.05
+    power: 0.8
+    max_seeds: 10000
+detector:
+  width: 480
+  height: 480
+  fps: 30.0
+  mode: tracking
+  plane: side
+  visibility_threshold: 0.5
+  episodes: null
+  max_frames: null
+  shadows: true
+  envs:
+  - Humanoid-v5
+  alignment_seeds:
+  - 0
+  - 1
+  - 2
+  - 3
+  - 4
+  replay_blocks:
+  - 10

@@ -1,5 +1,5 @@
 # The Walker2d-v5 part of the paper profile (same nodes and keys as `paper`; only the
-# report differs). Written by `posekit config --profile paper`, cut to Walker2d-v5.
+# report differs). Written by docs/results/paper/configs/parts.py.
 name: paper-walker2d
 envs:
 - Walker2d-v5
@@ -7,6 +7,7 @@ experts:
   Walker2d-v5:
     budget: 1000000
     seed: 0
+    algo: ppo
     ppo:
       n_steps: 1024
       batch_size: 64
@@ -19,6 +20,18 @@ experts:
       vf_coef: 0.5
       max_grad_norm: 0.5
       policy_kwargs: {}
+    sac:
+      learning_rate: 0.0003
+      buffer_size: 1000000
+      learning_starts: 10000
+      batch_size: 256
+      tau: 0.005
+      gamma: 0.99
+      train_freq: 1
+      gradient_steps: 1
+      net_arch:
+      - 256
+      - 256
     normalize: false
     norm_reward: false
     selection:
@@ -29,6 +42,7 @@ experts:
       - 20002
       - 20003
       - 20004
+    deviation: ''
     path: null
     vecnormalize: null
 reference:
@@ -57,7 +71,8 @@ ppo:
 groups:
 - name: main
   budget: 200000
-  envs: null
+  envs:
+  - Walker2d-v5
   conditions:
   - clean
   - jitter sigma=0.05
@@ -68,8 +83,61 @@ groups:
   - dropout-masked p=0.3
   - bias-feet b=0.05
   - bias-feet b=0.1
+  - dropout-rescaled p=0.3
   seeds: null
+  condition_seeds:
+    clean:
+    - 0
+    - 1
+    - 2
+    - 3
+    - 4
+    - 5
+    - 6
+    - 7
+    - 8
+    - 9
+    dropout-zero p=0.3:
+    - 0
+    - 1
+    - 2
+    - 3
+    - 4
+    - 5
+    - 6
+    - 7
+    - 8
+    - 9
+    dropout-masked p=0.3:
+    - 0
+    - 1
+    - 2
+    - 3
+    - 4
+    - 5
+    - 6
+    - 7
+    - 8
+    - 9
+    dropout-rescaled p=0.3:
+    - 0
+    - 1
+    - 2
+    - 3
+    - 4
+    - 5
+    - 6
+    - 7
+    - 8
+    - 9
+  condition_envs: {}
+  expert_seed: null
   ppo: null
+  reward:
+    phase: null
+    camera_hz: null
+    hybrid: null
+  observe: plain
 - name: followup
   budget: 500000
   envs:
@@ -78,8 +146,73 @@ groups:
   - clean
   - dropout-zero p=0.3
   - dropout-masked p=0.3
-  seeds: null
+  - dropout-rescaled p=0.3
+  seeds:
+  - 0
+  - 1
+  - 2
+  - 3
+  - 4
+  - 5
+  - 6
+  - 7
+  - 8
+  - 9
+  condition_seeds: {}
+  condition_envs: {}
+  expert_seed: null
   ppo: null
+  reward:
+    phase: null
+    camera_hz: null
+    hybrid: null
+  observe: plain
+- name: expert1
+  budget: 200000
+  envs:
+  - Walker2d-v5
+  conditions:
+  - clean
+  - dropout-zero p=0.3
+  - dropout-masked p=0.3
+  seeds:
+  - 0
+  - 1
+  - 2
+  - 3
+  - 4
+  condition_seeds: {}
+  condition_envs: {}
+  expert_seed: 1
+  ppo: null
+  reward:
+    phase: null
+    camera_hz: null
+    hybrid: null
+  observe: plain
+- name: expert2
+  budget: 200000
+  envs:
+  - Walker2d-v5
+  conditions:
+  - clean
+  - dropout-zero p=0.3
+  - dropout-masked p=0.3
+  seeds:
+  - 0
+  - 1
+  - 2
+  - 3
+  - 4
+  condition_seeds: {}
+  condition_envs: {}
+  expert_seed: 2
+  ppo: null
+  reward:
+    phase: null
+    camera_hz: null
+    hybrid: null
+  observe: plain
 evaluation:
   seeds:
   - 10000
@@ -92,6 +225,7 @@ sweep:
   - zero
   - masked
   - hold
+  - rescaled
   rates:
   - 0.1
   - 0.2
@@ -104,6 +238,10 @@ sweep:
   - 2
   - 3
   - 4
+  camera_rates:
+  - 60.0
+  - 30.0
+  - 15.0
 training:
   checkpoint_every: 50000
   log_every: 10000
@@ -171,6 +309,26 @@ report:
     - keypoint_mse
     - pose_return
     - env_return
+  - a: dropout-rescaled
+    b: dropout-zero
+    metrics:
+    - spearman
+    - keypoint_mse
+    - pose_return
+    - env_return
+  - a: dropout-masked
+    b: dropout-rescaled
+    metrics:
+    - spearman
+    - keypoint_mse
+    - pose_return
+    - env_return
+  comparisons: []
+  camera:
+    p: 0.3
+    advantage:
+    - hold
+    - masked
   learning_curves:
   - rollout/ep_trained_return_mean
   - rollout/ep_pose_clean_return_mean
@@ -180,3 +338,27 @@ report:
     level: 0.95
     resamples: 9999
     seed: 0
+    permutations: 9999
+    alpha: 0.05
+    power: 0.8
+    max_seeds: 10000
+detector:
+  width: 480
+  height: 480
+  fps: 30.0
+  mode: tracking
+  plane: side
+  visibility_threshold: 0.5
+  episodes: null
+  max_frames: null
+  shadows: true
+  envs:
+  - Walker2d-v5
+  alignment_seeds:
+  - 0
+  - 1
+  - 2
+  - 3
+  - 4
+  replay_blocks:
+  - 10
