@@ -1,11 +1,13 @@
 """Expert and cell cost: PPO training steps/s per env, and what the paper profile costs.
 
 For each env, trains (one process, one torch thread) an expert with the paper profile's
-expert settings (Humanoid: the zoo's Humanoid-v4 hyperparameters with VecNormalize) and a
-pose-reward cell (``dropout-masked p=0.3``, the study's PPO settings) for ``--steps`` steps,
-and prints steps/s. Then it prices the paper profile: every expert's and cell's budget at
-those rates, as core-hours, and as wall hours on N cores for N = 1, 2, 8, 32 (assuming the
-ideal parallel efficiency; bench_parallel.py measures the real one).
+expert settings (Humanoid: SAC with the zoo's Humanoid-v3 settings, timed with every step
+learning, as all but its 10,000 warm-up steps do) and a pose-reward cell
+(``dropout-masked p=0.3``, the study's PPO settings) for ``--steps`` steps, and prints
+steps/s. Then it prices the paper profile: every expert's (the other experts of an env
+included) and cell's budget at those rates, as core-hours, and as wall hours on N cores for
+N = 1, 2, 8, 32 (assuming the ideal parallel efficiency; bench_parallel.py measures the real
+one).
 
 Run:  python bench/bench_training_cost.py [--steps 4096] [--envs Walker2d-v5 Hopper-v5 ...]
 """
@@ -25,6 +27,14 @@ from posekit.policy import ActionReplay
 from posekit.reference import collect_reference
 from posekit.training import train_ppo
 from posekit.wrappers import PoseRewardWrapper
+
+
+def sac_rate(make_env, steps: int, hyper: dict) -> float:
+    from posekit.offpolicy import train_sac
+
+    t0 = time.perf_counter()
+    train_sac(make_env, steps, seed=0, hyperparameters=hyper | {"learning_starts": 0})
+    return steps / (time.perf_counter() - t0)
 
 
 def rate(make_env, steps: int, hyper: dict, normalize: bool = False) -> float:
@@ -53,9 +63,14 @@ def main() -> None:
         dim = gym.make(env_id).action_space.shape[0]
         actions = np.random.default_rng(0).uniform(-0.05, 0.05, (200, dim))
         ref = collect_reference(gym.make(env_id), ActionReplay(actions), seed=0, length=200)
-        expert_rate[env_id] = rate(
-            lambda e=env_id: gym.make(e), args.steps, ex.ppo.sb3_kwargs(), ex.normalize
-        )
+        if ex.algo == "sac":
+            expert_rate[env_id] = sac_rate(
+                lambda e=env_id: gym.make(e), min(args.steps, 2000), ex.sac.sb3_kwargs()
+            )
+        else:
+            expert_rate[env_id] = rate(
+                lambda e=env_id: gym.make(e), args.steps, ex.ppo.sb3_kwargs(), ex.normalize
+            )
         masked = parse("dropout-masked p=0.3")
         cell_rate[env_id] = rate(
             lambda e=env_id, r=ref, c=masked: PoseRewardWrapper(gym.make(e), r, c),
@@ -70,7 +85,8 @@ def main() -> None:
 
     seconds = defaultdict(float)
     for env_id in args.envs:
-        seconds["experts"] += cfg.experts[env_id].budget / expert_rate[env_id]
+        count = 1 + len(cfg.expert_seeds(env_id))
+        seconds["experts"] += count * cfg.experts[env_id].budget / expert_rate[env_id]
     for cell in cfg.cells():
         if cell.env in cell_rate:
             seconds["cells"] += cell.budget / cell_rate[cell.env]

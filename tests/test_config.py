@@ -37,17 +37,22 @@ def test_paper_profile_is_the_spec_grid():
     by_group: dict[str, set] = {}
     for cell in cfg.cells():
         by_group.setdefault(cell.group, set()).add((cell.env, cell.condition, cell.seed))
-    assert len(by_group["main"]) == 3 * 9 * 3
+    # the reference grid (3 envs x 9 conditions x 3 seeds), 7 more seeds of the 3 conditions
+    # the training claims compare, and the rescaled control on Walker2d-v5 (10 seeds)
+    assert len(by_group["main"]) == 3 * 9 * 3 + 3 * 3 * 7 + 10
     assert {c for _, c, _ in by_group["arms"]} == {"bias-arms b=0.05", "bias-arms b=0.1"}
     assert {(e, c) for e, c, _ in by_group["followup"]} == {
         ("Walker2d-v5", "clean"),
         ("Walker2d-v5", "dropout-zero p=0.3"),
         ("Walker2d-v5", "dropout-masked p=0.3"),
+        ("Walker2d-v5", "dropout-rescaled p=0.3"),
     }
     assert {g.name: g.budget for g in cfg.groups} == {
         "main": 200_000,
         "arms": 200_000,
         "followup": 500_000,
+        "expert1": 200_000,
+        "expert2": 200_000,
     }
 
 
@@ -58,6 +63,10 @@ def test_paper_profile_is_the_spec_grid():
         ({"seeds": [0, 0]}, "seeds: duplicate seeds"),
         ({"groups__0__conditions": ["dropout-zero p=1.5"]}, "dropout p must be in [0, 1]"),
         ({"groups__0__conditions": ["jitter sigma=-1"]}, "jitter sigma must be >= 0"),
+        ({"groups__0__condition_seeds": {"jitter sigma=9": [0]}}, "not one of the group's"),
+        ({"groups__0__condition_seeds": {"clean": [1, 1]}}, "distinct seeds >= 0"),
+        ({"groups__0__condition_envs": {"clean": ["Ant-v5"]}}, "is not one of"),
+        ({"groups__0__expert_seed": 0}, "is the training seed of the Hopper-v5 expert"),
         ({"groups__0__conditions": ["wobble x=1"]}, "unknown corruption 'wobble'"),
         ({"groups__0__conditions": ["clean", "clean"]}, "duplicate conditions"),
         ({"groups__0__conditions": ["bias-arms b=0.1"]}, "unknown keypoint group 'arms'"),

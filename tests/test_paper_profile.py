@@ -7,6 +7,7 @@ from collections import Counter
 import yaml
 
 from posekit.config import StudyConfig, load_profile
+from posekit.params import ExpertParams
 from posekit.plan import build_plan
 from tests.scripts import ROOT, load_script
 
@@ -50,11 +51,13 @@ def test_ten_seeds_where_the_claims_rest_and_three_elsewhere():
 
 
 def test_the_other_experts_differ_from_the_first_by_their_training_seed_only():
-    nodes = [n for n in build_plan(load_profile("paper")) if n.stage == "expert"]
-    walker = [n for n in nodes if n.params.env == "Walker2d-v5"]
-    assert [n.params.seed for n in walker] == [0, 1, 2]
-    first = walker[0].params.model_dump()
+    params = [n.params for n in build_plan(load_profile("paper")) if n.stage == "expert"]
+    experts = [p for p in params if isinstance(p, ExpertParams)]
+    assert len(experts) == len(params)
+    walker = [p for p in experts if p.env == "Walker2d-v5"]
+    assert [p.seed for p in walker] == [0, 1, 2]
+    first = walker[0].model_dump()
     for other in walker[1:]:
-        assert {k for k, v in other.params.model_dump().items() if first[k] != v} == {"seed"}
-    (humanoid,) = [n for n in nodes if n.params.env == "Humanoid-v5"]
-    assert humanoid.params.algo == "sac" and humanoid.params.ppo is None
+        assert {k for k, v in other.model_dump().items() if first[k] != v} == {"seed"}
+    (humanoid,) = [p for p in experts if p.env == "Humanoid-v5"]
+    assert humanoid.algo == "sac" and humanoid.ppo is None

@@ -70,7 +70,15 @@ def test_the_default_config_gives_the_papers_sections(profile):
         assert (env, "main", "dropout-masked p=0.3", "dropout-zero p=0.3") in pairs
         assert (env, "main", "dropout-zero p=0.3", "clean") in pairs
     assert ("Walker2d-v5", "followup", "dropout-zero p=0.3", "clean") in pairs
-    assert len(pairs) == 2 * 3 + 2
+    if profile == "quick":
+        assert len(pairs) == 2 * 3 + 2
+    else:  # the other Walker2d experts' groups, and the rescaled control in main and followup
+        for group in ("expert1", "expert2"):
+            assert ("Walker2d-v5", group, "dropout-masked p=0.3", "dropout-zero p=0.3") in pairs
+        for group in ("main", "followup"):
+            assert ("Walker2d-v5", group, "dropout-rescaled p=0.3", "dropout-zero p=0.3") in pairs
+            assert ("Walker2d-v5", group, "dropout-masked p=0.3", "dropout-rescaled p=0.3") in pairs
+        assert len(pairs) == 2 * 3 + 2 + 2 * 2 + 2 * 2
 
 
 def test_a_study_without_a_mitigation_group_or_humanoid_has_neither_section():

@@ -151,7 +151,10 @@ def test_a_delayed_replay_is_near_zero_time_warped_and_large_fixed_index():
         "length",
         "keypoint_mse",
         "keypoint_mse_dtw",
+        "keypoint_mse_horizon",
     ]
+    # episodes as long as the reference: the horizon form is the fixed-index one
+    assert cell(rows, 1, "keypoint_mse_horizon") == pytest.approx(cell(rows, 1, "keypoint_mse"))
     assert cell(rows, 0, "keypoint_mse") == 0.0 and cell(rows, 0, "keypoint_mse_dtw") == 0.0
     fixed, warped = cell(rows, 1, "keypoint_mse"), cell(rows, 1, "keypoint_mse_dtw")
     delta, w = 2 * np.pi * delay / period, 2 * np.pi / period
@@ -210,3 +213,19 @@ def test_a_real_hopper_rollout_gains_the_column_and_the_summary_reports_it(short
 def test_malformed_tracks_are_refused(track, reference, message):
     with pytest.raises(PosekitError, match=message):
         dtw_mse(track, reference)
+
+
+def test_the_horizon_mse_counts_the_frames_after_a_fall_with_the_last_pose():
+    # a replay of the reference's first 50 of 200 frames, then the episode ended: its own
+    # steps match the reference exactly, so the fixed-index MSE is 0, but the frames 50..199
+    # it never reached are scored with its last pose held
+    n, k, radius, period = 200, NUM_KEYPOINTS["Hopper-v5"], 0.1, 50.0
+    ref_track = circles(n, k, period, radius)
+    fallen = ref_track[:50]
+    ref = array_reference("Hopper-v5", ref_track)
+    rows = evaluation.episode_metrics(array_rollout("Hopper-v5", [fallen]), ref)
+    assert cell(rows, 0, "keypoint_mse") == 0.0
+    held = np.repeat(fallen[-1:], n - 50, axis=0)
+    expected = float(np.sum((held - ref_track[50:]) ** 2) / (n * k * 2))
+    assert cell(rows, 0, "keypoint_mse_horizon") == pytest.approx(expected, rel=1e-12)
+    assert expected > 1e-3

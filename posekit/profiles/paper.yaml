@@ -11,8 +11,9 @@
 #   every env, the whole Walker2d-v5 500k follow-up), 0-2 elsewhere; the rescaled-dropout
 #   control beside dropout-masked p=0.3 on Walker2d-v5; two more Walker2d-v5 experts
 #   (training seeds 1 and 2) with clean, dropout-zero and dropout-masked p=0.3, seeds 0-4.
-# - The dropout sweep also at 60, 30 and 15 Hz cameras, and the real pose estimator's
-#   alignment (the detect stage), on each env's expert reference.
+# - The dropout sweep over 10 corruption seeds (so that an exact permutation p can fall below
+#   0.05), also at 60, 30 and 15 Hz cameras, and the real pose estimator's alignment (the
+#   detect stage), on each env's expert reference.
 name: paper
 envs: [Walker2d-v5, Hopper-v5, Humanoid-v5]
 experts:
@@ -67,7 +68,7 @@ groups:
     conditions: [clean, dropout-zero p=0.3, dropout-masked p=0.3]
 evaluation: {seeds: [10000, 10001, 10002, 10003, 10004]}
 sweep: {rules: [zero, masked, hold, rescaled], rates: [0.1, 0.2, 0.3, 0.5, 0.7],
-        seeds: [0, 1, 2, 3, 4], camera_rates: [60, 30, 15]}
+        seeds: [0, 1, 2, 3, 4, 5, 6, 7, 8, 9], camera_rates: [60, 30, 15]}
 detector: {width: 480, height: 480, fps: 30, mode: tracking}
 videos: {enabled: true, width: 320, height: 320, fps: 30}
 training: {checkpoint_every: 50000, log_every: 10000}

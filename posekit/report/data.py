@@ -242,8 +242,8 @@ def _load_cells(
         "falls",
     ]
     cells = pd.DataFrame(rows, columns=[*columns, *CELL_METRICS, *ALIGN_COLUMNS])
-    integers = {"falls": "Int64", "expert_seed": "Int64"}
-    cells = cells.astype({m: float for m in (*CELL_METRICS, *ALIGN_COLUMNS)} | integers)
+    types: dict[str, Any] = {m: float for m in (*CELL_METRICS, *ALIGN_COLUMNS)}
+    cells = cells.astype(types | {"falls": "Int64", "expert_seed": "Int64"})
     order = [*KEY, "seed", "episode"]
     if not episodes:
         return cells, pd.DataFrame(columns=[*order, "eval_seed", *METRICS, *OUTCOMES]), evaluated

@@ -263,7 +263,9 @@ def derive_sections(params: ReportParams, config: ReportConfig | None = None) ->
     groups = list(dict.fromkeys(c.group for c in planned))
     envs = [e.env for e in params.experts if not e.other]
     excluded = _excluded(config, groups)
-    trajectories = [_trajectory(f, planned, groups) for f in config.trajectories]
+    # a trajectory figure draws the env's reference: only groups on the env's own expert
+    own = [g for g in groups if all(c.expert_seed is None for c in planned if c.group == g)]
+    trajectories = [_trajectory(f, planned, own) for f in config.trajectories]
     return Sections(
         envs=tuple(envs),
         mitigation=_mitigation(config, planned),

@@ -46,6 +46,46 @@ complete), and each only withholds a verdict or says more, never gives one.
   fewer than 3 seeds a side; a failed cell leaves 2) is not settled whatever its interval:
   with 2 values the interval is their [min, max], settled half the time with no effect.
 
+**The rules at 10 seeds** (written 2026-12-20, before any cell of the 10-seed run existed;
+they replace the 3-seed rules where they differ, and apply to every row):
+
+- **Settled** now takes two things: the 95% interval of the difference excludes 0 *and* the
+  two-sided permutation p is below 0.05 (``MIN_P``). An exact sign-flip test over n pairs has
+  no p below 2/2^n: 0.0625 at 5 pairs, so a 5-seed row (the other Walker2d experts', below)
+  can never be settled on its own; 0.002 at 10. The sweep has 10 corruption seeds for the
+  same reason. Rows under 3 seeds stay not settled.
+- **Both keypoint metrics.** Every row that rests on keypoint MSE (claims 3, 4 and 6 (b)) is
+  made twice, on ``keypoint_mse`` (the reference study's, over each episode's own steps) and
+  on ``keypoint_mse_horizon`` (over the reference's whole horizon, the last pose held after a
+  fall: docs/method.md); the two rows' verdicts are compared, and a claim whose verdict
+  differs between them says so (``metrics disagree`` in the overall table). The claim's
+  overall verdict is the horizon metric's (a fall cannot flatter it); the table shows both.
+  Claims resting on episode length (5 and 6 (a)) read the length itself, which a fall
+  shortens rather than flatters: reported once.
+- **The expert as a factor** (claims 3, 4 and 7, Walker2d-v5, 200k steps): one row per
+  expert (training seed 0: the ``main`` group, all its seeds; seeds 1 and 2: the ``expert1``
+  and ``expert2`` groups, seeds 0-4) and a **pooled** row. The pooled difference is the mean
+  over experts of each expert's mean per-seed difference (experts weigh equally). Its
+  interval is a two-level percentile bootstrap (9,999 resamples, ``default_rng(0)``):
+  resample the experts with replacement, then each drawn expert's per-seed differences with
+  replacement; chosen over a mixed model because with 3 experts a variance component is
+  barely estimable and the bootstrap makes no normality assumption, while it still lets the
+  interval widen with the spread between experts. Its p is an exact stratified sign-flip
+  test (flips of the per-seed differences within each expert, the same statistic), a test of
+  "no effect for any expert". The pooled row is settled by the same two-part rule. Each pooled
+  row also gives the share of the per-seed differences' variance that lies between experts
+  (one-way random-effects ANOVA, the between component clipped at 0). The claim's Walker2d
+  verdict across experts is the pooled row's; the expert-0 rows (the reference study's
+  setting, one expert) are shown beside it, and where a per-expert row is settled against the
+  pooled direction the detail says the finding depends on the expert.
+- **The reward-scale control** (claim 4): beside masked − zero, the same differences for
+  ``dropout-rescaled p=0.3`` − zero and masked − rescaled, in the ``followup`` group (500k)
+  and in ``main`` (200k). They do not change claim 4's verdict; they answer whether masking
+  still beats zero-imputation when its reward has the clean reward's scale (rescaled − zero
+  settled in claim 4's direction: yes; settled against it: no; else not settled).
+- A verdict that changes from the 3-seed study gets a sentence in the results README, read
+  from the trajectories (figures, clips) before any theory.
+
 The claims and how each is measured:
 
 1. *Zero-imputation collapses the Spearman alignment between clean and corrupted reward as p
@@ -108,6 +148,7 @@ import math
 from collections.abc import Iterable
 from pathlib import Path
 
+import numpy as np
 import pandas as pd
 
 from posekit.config import Statistics
@@ -120,8 +161,19 @@ SHORT = 200
 LIMIT = 1000
 #: the fewest pairs (or seeds a side, unpaired) a settled difference needs
 MIN_N = 3
+#: a settled difference's permutation p is below this
+MIN_P = 0.05
 STATS = Statistics()
 ZERO, MASKED = "dropout-zero p=0.3", "dropout-masked p=0.3"
+RESCALED = "dropout-rescaled p=0.3"
+HORIZON = "keypoint_mse_horizon"
+#: the keypoint metrics a row on keypoint MSE is made on: the reference study's, the horizon's
+MSE_METRICS = ("keypoint_mse", HORIZON)
+METRIC_NAMES = {"keypoint_mse": "keypoint MSE", HORIZON: "horizon keypoint MSE"}
+#: the Walker2d-v5 experts by training seed, and the 200k group that trains on each
+EXPERTS = ((0, "main"), (1, "expert1"), (2, "expert2"))
+#: resamples of the pooled rows' two-level bootstrap
+RESAMPLES = 9_999
 COLUMNS = ["claim", "env", "measure", "value", "ci_low", "ci_high", "n", "verdict", "detail"]
 
 
@@ -137,8 +189,11 @@ def _direction(low: float, high: float) -> int:
 
 
 def _settled(d) -> int:
-    """:func:`_direction` of a difference, 0 when it is over fewer than :data:`MIN_N` seeds."""
-    return _direction(d.low, d.high) if d.n >= MIN_N else 0
+    """:func:`_direction` of a difference whose permutation p is below :data:`MIN_P`; 0 when
+    it is not, or when it is over fewer than :data:`MIN_N` seeds."""
+    if d.n < MIN_N or not d.test.p_value < MIN_P:
+        return 0
+    return _direction(d.low, d.high)
 
 
 def _evidence(d) -> str:
@@ -148,7 +203,75 @@ def _evidence(d) -> str:
     text = f"{d.pairing}, n = {d.n}, permutation p = {d.test.p_value:.3g}"
     if d.n < MIN_N:
         text += f"; under {MIN_N} seeds: not settled"
+    elif not d.test.p_value < MIN_P and _direction(d.low, d.high):
+        text += f"; p not below {MIN_P}: not settled"
     return text
+
+
+class _Pooled:
+    """A difference pooled over experts, shaped like a difference for :func:`_row`."""
+
+    def __init__(self, per_expert: dict[int, np.ndarray]) -> None:
+        groups = [d for d in per_expert.values() if len(d)]
+        self.n = sum(len(d) for d in groups)
+        self.experts = len(groups)
+        self.pairing = f"pooled over {self.experts} experts"
+        nan = math.nan
+        if self.experts < 2 or any(len(d) < 2 for d in groups):
+            self.mean = float(np.mean([d.mean() for d in groups])) if groups else nan
+            self.low = self.high = self.between = nan
+            self.test = _P(nan)
+            return
+        self.mean = float(np.mean([d.mean() for d in groups]))
+        rng = np.random.default_rng(STATS.seed)
+        means = np.empty(RESAMPLES)
+        for r in range(RESAMPLES):
+            drawn = rng.integers(0, len(groups), len(groups))
+            means[r] = np.mean([rng.choice(groups[i], len(groups[i])).mean() for i in drawn])
+        self.low, self.high = (float(v) for v in np.percentile(means, [2.5, 97.5]))
+        self.test = _P(_stratified_sign_flip(groups))
+        self.between = _between_share(groups)
+
+
+class _P:
+    def __init__(self, p_value: float) -> None:
+        self.p_value = p_value
+
+
+def _stratified_sign_flip(groups: list[np.ndarray]) -> float:
+    """Exact two-sided p of the mean of per-expert means under sign flips within experts."""
+    values = np.concatenate(groups)
+    owner = np.concatenate([np.full(len(d), i) for i, d in enumerate(groups)])
+    weights = np.array([1 / (len(groups) * len(groups[i])) for i in owner])
+    n = len(values)
+    if n > 20:
+        raise ValueError(f"{n} pairs: the exact test enumerates 2^n sign flips")
+    signs = 1 - 2 * ((np.arange(2**n)[:, None] >> np.arange(n)) & 1)
+    null = signs @ (weights * values)
+    observed = float(weights @ values)
+    return float(np.mean(np.abs(null) >= abs(observed) - 1e-12))
+
+
+def _between_share(groups: list[np.ndarray]) -> float:
+    """The between-expert share of the per-seed differences' variance (one-way random
+    effects, method of moments, the between component clipped at 0)."""
+    k, sizes = len(groups), np.array([len(d) for d in groups])
+    total = sizes.sum()
+    grand = np.concatenate(groups).mean()
+    msb = sum(len(d) * (d.mean() - grand) ** 2 for d in groups) / (k - 1)
+    msw = sum(((d - d.mean()) ** 2).sum() for d in groups) / (total - k)
+    n0 = (total - (sizes**2).sum() / total) / (k - 1)
+    between = max(0.0, (msb - msw) / n0)
+    return float(between / (between + msw)) if between + msw > 0 else math.nan
+
+
+def _pooled_evidence(d: _Pooled) -> str:
+    if math.isnan(d.low):
+        return f"{d.pairing}, n = {d.n}: no interval"
+    return (
+        f"{d.pairing}, n = {d.n}, stratified sign-flip p = {d.test.p_value:.3g}, "
+        f"between-expert share of variance {d.between:.0%}"
+    )
 
 
 def _missing(claim: int, env: str, what: str) -> dict:
@@ -270,36 +393,122 @@ def claim2(sweep: pd.DataFrame) -> list[dict]:
     return rows
 
 
+def _paired(a: pd.DataFrame, b: pd.DataFrame, metric: str) -> np.ndarray:
+    """Per-seed differences a − b of ``metric`` over the seeds both have."""
+    x, y = _seeds(a, metric), _seeds(b, metric)
+    shared = sorted(s for s in set(x) & set(y) if _finite(x[s], y[s]))
+    return np.array([x[s] - y[s] for s in shared])
+
+
+def _experts(
+    claim: int,
+    cells: pd.DataFrame,
+    a: str,
+    b: str,
+    metric: str,
+    wanted: int,
+    measure: str,
+) -> list[dict]:
+    """The per-expert rows (training seeds 1 and 2) and the pooled row of a − b on Walker2d-v5
+    at 200k steps (the expert-0 row is the caller's ``main`` row)."""
+    env, rows, per = "Walker2d-v5", [], {}
+    higher = metric not in MSE_METRICS and metric != "keypoint_mse_dtw"
+    for seed, group in EXPERTS:
+        left, right = _cells(cells, env, group, a), _cells(cells, env, group, b)
+        if left.empty or right.empty:
+            rows.append(_missing(claim, f"{env} (expert {seed})", f"no finished {a} or {b} cell"))
+            continue
+        per[seed] = _paired(left, right, metric)
+        if seed == 0:
+            continue
+        d = difference(_seeds(left, metric), _seeds(right, metric), STATS, higher)
+        verdict = _verdict([_settled(d)], [wanted])
+        rows.append(_row(claim, f"{env} (expert {seed}, 200k)", measure, d, verdict, _evidence(d)))
+    if len(per) < len(EXPERTS):
+        rows.append(_missing(claim, f"{env} (experts pooled, 200k)", "an expert has no cells"))
+        return rows
+    pooled = _Pooled(per)
+    direction = _direction(pooled.low, pooled.high) if pooled.test.p_value < MIN_P else 0
+    verdict = _verdict([direction], [wanted])
+    detail = _pooled_evidence(pooled)
+    against = [
+        r["env"]
+        for r in rows
+        if r["verdict"] in ("supported", "contradicted")
+        and (r["verdict"] == "supported") != (verdict == "supported")
+    ]
+    if against:
+        detail += f"; depends on the expert: {', '.join(against)} settled otherwise"
+    rows.append(_row(claim, f"{env} (experts pooled, 200k)", measure, pooled, verdict, detail))
+    return rows
+
+
 def claim3(cells: pd.DataFrame) -> list[dict]:
     rows = []
-    for group in ("main", "followup"):
-        zero = _cells(cells, "Walker2d-v5", group, ZERO)
-        clean = _cells(cells, "Walker2d-v5", group, "clean")
-        if zero.empty or clean.empty:
-            rows.append(_missing(3, f"Walker2d-v5 ({group})", f"no finished {ZERO} or clean cell"))
-            continue
-        d = difference(_seeds(zero, "keypoint_mse"), _seeds(clean, "keypoint_mse"), STATS, False)
-        verdict = _verdict([_settled(d)], [1])
-        rows.append(
-            _row(3, f"Walker2d-v5 ({group})", "keypoint MSE zero − clean", d, verdict, _evidence(d))
-        )
+    for metric in MSE_METRICS:
+        name = METRIC_NAMES[metric]
+        for group in ("main", "followup"):
+            zero = _cells(cells, "Walker2d-v5", group, ZERO)
+            clean = _cells(cells, "Walker2d-v5", group, "clean")
+            where = f"Walker2d-v5 ({group})"
+            if zero.empty or clean.empty:
+                rows.append(_missing(3, where, f"no finished {ZERO} or clean cell"))
+                continue
+            d = difference(_seeds(zero, metric), _seeds(clean, metric), STATS, False)
+            verdict = _verdict([_settled(d)], [1])
+            rows.append(_row(3, where, f"{name} zero − clean", d, verdict, _evidence(d)))
+        rows += _experts(3, cells, ZERO, "clean", metric, 1, f"{name} zero − clean")
     return rows
 
 
 def claim4(cells: pd.DataFrame) -> list[dict]:
-    masked = _cells(cells, "Walker2d-v5", "followup", MASKED)
-    zero = _cells(cells, "Walker2d-v5", "followup", ZERO)
+    env, rows = "Walker2d-v5", []
+    masked = _cells(cells, env, "followup", MASKED)
+    zero = _cells(cells, env, "followup", ZERO)
     if masked.empty or zero.empty:
-        return [_missing(4, "Walker2d-v5 (followup)", f"no finished {MASKED} or {ZERO} cell")]
-    ret = difference(_seeds(masked, "env_return"), _seeds(zero, "env_return"), STATS)
-    mse = difference(_seeds(masked, "keypoint_mse"), _seeds(zero, "keypoint_mse"), STATS, False)
-    directions = [_settled(ret), _settled(mse)]
-    verdict = _verdict(directions, [1, -1])
-    detail = (
-        f"env return: {_evidence(ret)}; keypoint MSE masked − zero {mse.mean:+.4f} "
-        f"[{mse.low:+.4f}, {mse.high:+.4f}] ({_evidence(mse)})"
-    )
-    return [_row(4, "Walker2d-v5 (followup)", "env return masked − zero", ret, verdict, detail)]
+        rows.append(_missing(4, f"{env} (followup)", f"no finished {MASKED} or {ZERO} cell"))
+    else:
+        ret = difference(_seeds(masked, "env_return"), _seeds(zero, "env_return"), STATS)
+        for metric in MSE_METRICS:
+            mse = difference(_seeds(masked, metric), _seeds(zero, metric), STATS, False)
+            verdict = _verdict([_settled(ret), _settled(mse)], [1, -1])
+            detail = (
+                f"env return: {_evidence(ret)}; {METRIC_NAMES[metric]} masked − zero "
+                f"{mse.mean:+.4f} [{mse.low:+.4f}, {mse.high:+.4f}] ({_evidence(mse)})"
+            )
+            measure = f"env return masked − zero (with {METRIC_NAMES[metric]})"
+            rows.append(_row(4, f"{env} (followup)", measure, ret, verdict, detail))
+    # the reward-scale control, beside it (it does not enter the verdict)
+    for group in ("followup", "main"):
+        for a, b, wanted in ((RESCALED, ZERO, 1), (MASKED, RESCALED, 0)):
+            left, right = _cells(cells, env, group, a), _cells(cells, env, group, b)
+            where = f"{env} ({group}, control)"
+            if left.empty or right.empty:
+                rows.append(_missing(4, where, f"no finished {a} or {b} cell"))
+                continue
+            short = {RESCALED: "rescaled", ZERO: "zero", MASKED: "masked"}
+            ret = difference(_seeds(left, "env_return"), _seeds(right, "env_return"), STATS)
+            mse = difference(_seeds(left, HORIZON), _seeds(right, HORIZON), STATS, False)
+            directions = [_settled(ret), _settled(mse)]
+            if wanted:
+                verdict = "control: " + _verdict(directions, [1, -1])
+            else:
+                verdict = "control: " + ", ".join(
+                    f"{m} {'higher' if x > 0 else 'lower' if x < 0 else 'not settled'}"
+                    for m, x in zip(("env return", "horizon MSE"), directions, strict=True)
+                )
+            detail = (
+                f"env return: {_evidence(ret)}; horizon keypoint MSE {mse.mean:+.4f} "
+                f"[{mse.low:+.4f}, {mse.high:+.4f}] ({_evidence(mse)})"
+            )
+            measure = f"env return {short[a]} − {short[b]}"
+            rows.append(_row(4, where, measure, ret, verdict, detail))
+    # masked − zero per expert and pooled at 200k, on env return and on each keypoint metric
+    rows += _experts(4, cells, MASKED, ZERO, "env_return", 1, "env return masked − zero")
+    for metric in MSE_METRICS:
+        name = METRIC_NAMES[metric]
+        rows += _experts(4, cells, MASKED, ZERO, metric, -1, f"{name} masked − zero")
+    return rows
 
 
 def _stable(episodes: pd.DataFrame, env: str, group: str, condition: str) -> dict[int, bool]:
@@ -394,20 +603,13 @@ def claim6(cells: pd.DataFrame, reference_length: float = math.nan) -> list[dict
         _row(6, f"{env} (a)", "longest mean evaluation length, ρ >= 0.8", d, verdict, detail)
     )
     masked, clean = main[main.condition == MASKED], main[main.condition == "clean"]
-    if not masked.empty and not clean.empty:
-        m = difference(_seeds(masked, "keypoint_mse"), _seeds(clean, "keypoint_mse"), STATS, False)
-        rows.append(
-            _row(
-                6,
-                f"{env} (b)",
-                "keypoint MSE masked − clean",
-                m,
-                _verdict([_settled(m)], [1]),
-                _evidence(m),
-            )
-        )
-    else:
-        rows.append(_missing(6, f"{env} (b)", f"no finished {MASKED} or clean cell"))
+    for metric in MSE_METRICS:
+        if masked.empty or clean.empty:
+            rows.append(_missing(6, f"{env} (b)", f"no finished {MASKED} or clean cell"))
+            continue
+        m = difference(_seeds(masked, metric), _seeds(clean, metric), STATS, False)
+        measure = f"{METRIC_NAMES[metric]} masked − clean"
+        rows.append(_row(6, f"{env} (b)", measure, m, _verdict([_settled(m)], [1]), _evidence(m)))
     return rows
 
 
@@ -444,17 +646,40 @@ def claim7(cells: pd.DataFrame) -> list[dict]:
                 detail,
             )
         )
+    align = cells[cells.status == "ok"]
+    rows += _experts(7, align, MASKED, ZERO, "spearman", 1, "ρ(masked) − ρ(dropout-zero)")
     return rows
 
 
-def overall(rows: pd.DataFrame, claim: int, envs: int) -> str:
-    """A claim's verdict from its rows (the module's docstring); ``envs`` rows are expected."""
-    verdicts = list(rows[rows.claim == claim].verdict)
+def _deciding(rows: pd.DataFrame, claim: int, metric: str) -> pd.DataFrame:
+    """The rows a claim's overall verdict reads on ``metric`` (``keypoint_mse`` or the
+    horizon's): not the controls, not the 5-seed other experts' own rows, and of the rows on a
+    keypoint metric only those on ``metric``."""
+    mine = rows[rows.claim == claim]
+    keep = ~mine.verdict.str.startswith("control") & ~mine.env.str.contains(r"\(expert [12]")
+    on = mine.measure.str.contains("horizon keypoint MSE")
+    other = mine.measure.str.contains("keypoint MSE") & ~on
+    wanted = other if metric == "keypoint_mse" else on
+    return mine[keep & (wanted | ~(on | other))]
+
+
+def _combine(verdicts: list[str], expected: int) -> str:
     if "contradicted" in verdicts:
         return "contradicted"
-    if len(verdicts) < envs or "no data" in verdicts:
+    if len(verdicts) < expected or "no data" in verdicts:
         return "waits for data"
     return "supported" if all(v == "supported" for v in verdicts) else "not settled"
+
+
+def overall(rows: pd.DataFrame, claim: int, envs: int) -> str:
+    """A claim's verdict from its rows (the module's docstring), on the horizon keypoint
+    metric, with ``metrics disagree`` where the reference study's metric gives another;
+    ``envs`` deciding rows are expected."""
+    horizon = _combine(list(_deciding(rows, claim, HORIZON).verdict), envs)
+    plain = _combine(list(_deciding(rows, claim, "keypoint_mse").verdict), envs)
+    if plain != horizon:
+        return f"{horizon} (metrics disagree: on keypoint MSE {plain})"
+    return horizon
 
 
 def _reference_length(folder: Path, env: str) -> float:
@@ -485,8 +710,8 @@ def claims(folder: Path) -> pd.DataFrame:
     return pd.DataFrame(rows, columns=COLUMNS)
 
 
-#: how many env rows each claim has in the full study
-ROWS = {1: 3, 2: 3, 3: 2, 4: 1, 5: 1, 6: 2, 7: 3}
+#: how many deciding rows (:func:`_deciding`) each claim has in the full study
+ROWS = {1: 3, 2: 3, 3: 3, 4: 3, 5: 1, 6: 2, 7: 4}
 
 
 def markdown(table: pd.DataFrame) -> str:
