@@ -201,7 +201,7 @@ class ReferenceConfig(_Model):
 
 
 class RewardConfig(_Model):
-    alpha: float = Field(5.0, gt=0, description="sharpness in exp(-alpha E)")
+    alpha: float = Field(5.0, gt=0, allow_inf_nan=False, description="sharpness in exp(-alpha E)")
     weights: dict[str, dict[str, float]] | None = Field(
         None, description="per-body weights by env id, e.g. {Walker2d-v5: {foot: 2.0}}"
     )
@@ -869,6 +869,12 @@ class StudyConfig(_Model):
         description="the real pose estimator on the experts' renders (null: none)",
     )
 
+    @model_validator(mode="before")
+    @classmethod
+    def _no_booleans_for_numbers(cls, data: Any) -> Any:
+        _refuse_booleans(cls, data, [])
+        return data
+
     @field_validator("envs")
     @classmethod
     def _envs(cls, value: list[str]) -> list[str]:
@@ -954,6 +960,7 @@ class StudyConfig(_Model):
                             f"group {arm.group!r} with condition {arm.condition!r}"
                         )
         self._check_detector()
+        self._check_bounds()
         train_seeds = {
             s for g in self.groups for c in g.conditions for s in g.seeds_of(c, self.seeds)
         }
@@ -961,6 +968,40 @@ class StudyConfig(_Model):
         if overlap:
             raise ValueError(f"evaluation.seeds {overlap} are also training seeds")
         return self
+
+    def _check_bounds(self) -> None:
+        """Refuse numbers that pass their types but cannot run (:data:`BOUNDS`)."""
+        seeds = {"seeds": self.seeds, "reference.seed": [self.reference.seed]}
+        seeds["evaluation.seeds"] = list(self.evaluation.seeds)
+        seeds["sweep.seeds"] = list(self.sweep.seeds)
+        for env, expert in self.experts.items():
+            seeds[f"experts.{env}.seed"] = [expert.seed]
+            seeds[f"experts.{env}.selection.seeds"] = list(expert.selection.seeds)
+        budgets = {f"experts.{env}.budget": e.budget for env, e in self.experts.items()}
+        ppos = {"ppo": self.ppo} | {f"experts.{env}.ppo": e.ppo for env, e in self.experts.items()}
+        for i, group in enumerate(self.groups):
+            seeds[f"groups.{i}.seeds"] = list(group.seeds or [])
+            for text, chosen in group.condition_seeds.items():
+                seeds[f"groups.{i}.condition_seeds.{text}"] = list(chosen)
+            if group.expert_seed is not None:
+                seeds[f"groups.{i}.expert_seed"] = [group.expert_seed]
+            budgets[f"groups.{i}.budget"] = group.budget
+            if group.ppo is not None:
+                ppos[f"groups.{i}.ppo"] = group.ppo
+        for where, values in seeds.items():
+            bad = [s for s in values if not 0 <= s <= MAX_SEED]
+            if bad:
+                raise ValueError(f"{where}: seeds must be in [0, 2**32 - 1], got {bad}")
+        for where, budget in budgets.items():
+            if budget > MAX_BUDGET:
+                raise ValueError(f"{where}: {budget:,} steps is above the bound {MAX_BUDGET:,}")
+        for where, ppo in ppos.items():
+            for name, bound in (("n_steps", MAX_N_STEPS), ("batch_size", MAX_N_STEPS)):
+                if getattr(ppo, name) > bound:
+                    raise ValueError(f"{where}.{name}: {getattr(ppo, name):,} is above {bound:,}")
+            if ppo.n_epochs > MAX_EPOCHS:
+                raise ValueError(f"{where}.n_epochs: {ppo.n_epochs} is above {MAX_EPOCHS}")
+            _check_net_arch(f"{where}.policy_kwargs.net_arch", ppo.policy_kwargs.get("net_arch"))
 
     def _check_detector(self) -> None:
         """Detector conditions need a ``detector:`` section that covers their env."""
@@ -1141,17 +1182,92 @@ def _model_in(annotation: Any) -> type[BaseModel] | None:
     return None
 
 
+#: the largest study config file read, in bytes
+MAX_CONFIG_BYTES = 1_000_000
+
+
+class _NoAliasLoader(yaml.SafeLoader):
+    """``yaml.SafeLoader`` that refuses aliases (``*name``): a config is data written out, and
+    nested aliases expand exponentially (a "billion laughs" file)."""
+
+    def compose_node(self, parent: Any, index: Any) -> Any:
+        if self.check_event(yaml.events.AliasEvent):
+            event = self.peek_event()
+            raise yaml.composer.ComposerError(
+                None, None, "aliases (*name) are not allowed in a study config", event.start_mark
+            )
+        return super().compose_node(parent, index)
+
+
+#: bounds on numbers that pass their types but cannot run on one machine (docs/method.md)
+MAX_SEED = 2**32 - 1  # numpy's and SB3's seeding
+MAX_BUDGET = 1_000_000_000
+MAX_N_STEPS = 1_000_000
+MAX_EPOCHS = 1000
+MAX_LAYERS, MAX_WIDTH = 8, 4096
+
+
+def _check_net_arch(where: str, arch: Any) -> None:
+    """A PPO ``net_arch``: a list of widths, or ``{pi: [...], vf: [...]}``, within bounds."""
+    if arch is None:
+        return
+    parts = arch.items() if isinstance(arch, dict) else [("", arch)]
+    for key, widths in parts:
+        name = f"{where}.{key}" if key else where
+        if isinstance(arch, dict) and key not in ("pi", "vf"):
+            raise ValueError(f"{name}: net_arch keys are pi and vf")
+        if not isinstance(widths, list) or not 0 < len(widths) <= MAX_LAYERS:
+            raise ValueError(f"{name}: a list of 1 to {MAX_LAYERS} layer widths")
+        for w in widths:
+            if isinstance(w, bool) or not isinstance(w, int) or not 0 < w <= MAX_WIDTH:
+                raise ValueError(f"{name}: layer widths are integers in 1..{MAX_WIDTH}, got {w!r}")
+
+
+def _refuse_booleans(model: type[BaseModel], data: Any, loc: list[str]) -> None:
+    """Raise where ``data`` gives ``true``/``false`` for a numeric field of ``model`` (pydantic
+    would read them as 1 and 0), in nested models, lists and mappings too."""
+    if not isinstance(data, dict):
+        return
+    for name, field in model.model_fields.items():
+        if name not in data:
+            continue
+        _refuse_in(field.annotation, data[name], [*loc, name])
+
+
+def _refuse_in(annotation: Any, value: Any, loc: list[str]) -> None:
+    options = _alternatives(annotation)
+    numeric = any(a in (int, float) for a in options)
+    if isinstance(value, bool) and numeric and bool not in options:
+        raise ValueError(f"{'.'.join(loc)}: a number is meant, got {str(value).lower()}")
+    for option in options:
+        nested = _model_in(option)
+        if nested is not None and isinstance(value, dict):
+            _refuse_booleans(nested, value, loc)
+        args = get_args(option)
+        origin = get_origin(option)
+        if origin is list and args and isinstance(value, list):
+            for i, item in enumerate(value):
+                _refuse_in(args[0], item, [*loc, str(i)])
+        if origin is dict and len(args) == 2 and isinstance(value, dict):
+            for key, item in value.items():
+                _refuse_in(args[1], item, [*loc, str(key)])
+
+
 def load_config(path: str | Path) -> StudyConfig:
-    """Read and validate a study YAML (``yaml.safe_load``: data only, nothing evaluated).
+    """Read and validate a study YAML (safe loading: data only, nothing evaluated; no
+    aliases; at most :data:`MAX_CONFIG_BYTES`).
 
     A YAML syntax error names the file, its line and column.
     """
     file = Path(path)
     if not file.is_file():
         raise ConfigError(f"config file {str(file)!r} does not exist")
+    size = file.stat().st_size
+    if size > MAX_CONFIG_BYTES:
+        raise ConfigError(f"{file}: {size:,} bytes; a study config is at most {MAX_CONFIG_BYTES:,}")
     try:
         with open(file, encoding="utf-8") as stream:  # a stream: errors name its file
-            data = yaml.safe_load(stream)
+            data = yaml.load(stream, Loader=_NoAliasLoader)  # noqa: S506 - a SafeLoader
     except yaml.YAMLError as exc:
         raise ConfigError(f"{file}: not valid YAML: {exc}") from None
     except UnicodeDecodeError as exc:
