@@ -99,6 +99,14 @@ __all__ = [
 REQUIRED_COLUMNS = ("frame", "keypoint", "x", "y")
 #: problems listed per file before "... and N more"
 MAX_PROBLEMS = 20
+#: a problem line is cut to this many characters
+MAX_LINE = 300
+#: the largest track file read, in bytes, and the most rows (keypoint observations) it may
+#: hold: 2 million rows is an hour at 30 frames/s with 17 keypoints
+MAX_TRACK_BYTES = 64_000_000
+MAX_ROWS = 2_000_000
+#: frame numbers are within +-MAX_FRAME (far beyond any video's, and exact as float64)
+MAX_FRAME = 10**12
 #: a track whose frame numbers span more than this many times the frames it holds (and more
 #: than MAX_GAP_SPAN) is refused: its "frames" are likely timestamps
 GAP_FACTOR = 100
@@ -150,6 +158,8 @@ class _Problems:
         self.lines: list[str] = []
 
     def add(self, line: str) -> None:
+        if len(line) > MAX_LINE:  # keep both ends: where it is and what is wrong
+            line = f"{line[: MAX_LINE - 100]} … {line[-97:]}"
         self.lines.append(line)
 
     def raise_if_any(self) -> None:
@@ -227,8 +237,11 @@ def track_from_table(table: pd.DataFrame, source: str = "track", *, csv: bool = 
     def row(i: int) -> str:
         return f"row {i + 1}" + (f" (line {i + 2})" if csv else "")
 
+    if len(table) > MAX_ROWS:
+        raise PosekitError(f"{source}: more than {MAX_ROWS:,} rows; a track holds at most that")
     frame_values = pd.to_numeric(table["frame"], errors="coerce").to_numpy(dtype=float)
-    frame_ok = np.isfinite(frame_values) & (frame_values == np.floor(frame_values))
+    frame_int = np.isfinite(frame_values) & (frame_values == np.floor(frame_values))
+    frame_ok = frame_int & (np.abs(np.where(frame_int, frame_values, 0.0)) <= MAX_FRAME)
     names_raw = table["keypoint"]
     name_ok = ~names_raw.isna().to_numpy() & (names_raw.astype(str).str.strip() != "").to_numpy()
     names = names_raw.astype(str).to_numpy()
@@ -242,7 +255,7 @@ def track_from_table(table: pd.DataFrame, source: str = "track", *, csv: bool = 
     for i in np.flatnonzero(~frame_ok).tolist():
         bad_rows.setdefault(i, []).append(
             f"{row(i)}, column frame{context(i)}: {_shown(table['frame'].iloc[i])} is not an "
-            "integer frame number"
+            "integer frame number" + ("" if not frame_int[i] else f" within ±{MAX_FRAME:.0e}")
         )
     for i in np.flatnonzero(~name_ok).tolist():
         bad_rows.setdefault(i, []).append(
@@ -270,9 +283,10 @@ def track_from_table(table: pd.DataFrame, source: str = "track", *, csv: bool = 
     duplicated = keyed[keyed.duplicated(keep=False)]
     for (frame, name), group in duplicated.groupby(["frame", "keypoint"], sort=False):
         rows = [int(i) for i in group.index]
-        where = f"rows {', '.join(str(i + 1) for i in rows)}"
+        more = f", ... ({len(rows):,} rows)" if len(rows) > 5 else ""
+        where = f"rows {', '.join(str(i + 1) for i in rows[:5])}{more}"
         if csv:
-            where += f" (lines {', '.join(str(i + 2) for i in rows)})"
+            where += f" (lines {', '.join(str(i + 2) for i in rows[:5])}{more and ', ...'})"
         problems.add(f"{where}: frame {int(frame)}, keypoint {name!r} appears more than once")
     problems.raise_if_any()
 
@@ -357,6 +371,11 @@ def track_from_coco(
     if len(set(names)) != len(names) or not all(names):
         raise PosekitError(f"{names_from}: keypoint names must be distinct and non-empty")
     k = len(names)
+    if len(entries) * k > MAX_ROWS:
+        raise PosekitError(
+            f"{source}: {len(entries):,} entries of {k} keypoints; a track holds at most "
+            f"{MAX_ROWS:,} keypoint observations"
+        )
     problems = _Problems(f"{source} is not a valid COCO keypoint track:")
     frames, kps, xy, conf = [], [], [], []
     seen: dict[int, list[int]] = {}
@@ -369,6 +388,12 @@ def track_from_coco(
         raw = i if key is None else entry[key]
         if not _is_int(raw):
             problems.add(f"{where}, {key}: {_json(raw)} is not an integer frame number")
+            continue
+        if abs(int(raw)) > MAX_FRAME:
+            problems.add(
+                f"{where}, {key}: {_json(raw)[:40]} is not an integer frame number within "
+                f"±{MAX_FRAME:.0e}"
+            )
             continue
         frame = int(raw)
         where += f" (frame {frame})"
@@ -446,17 +471,34 @@ def read_track(
         )
     if not path.is_file():
         raise PosekitError(f"{source}: no such file")
+    size = path.stat().st_size
+    if size > MAX_TRACK_BYTES:
+        raise PosekitError(
+            f"{source}: {size:,} bytes; a track file is at most {MAX_TRACK_BYTES:,} bytes"
+        )
     try:
         if suffix == ".csv":
             table = pd.read_csv(
-                path, dtype=str, keep_default_na=False, skipinitialspace=True, encoding="utf-8-sig"
+                path,
+                dtype=str,
+                keep_default_na=False,
+                skipinitialspace=True,
+                encoding="utf-8-sig",
+                nrows=MAX_ROWS + 1,
             )
             return track_from_table(table, source, csv=True)
         if suffix in (".parquet", ".pq"):
+            import pyarrow.parquet as pq
+
+            rows = pq.ParquetFile(path).metadata.num_rows
+            if rows > MAX_ROWS:
+                raise PosekitError(f"{source}: {rows:,} rows; a track holds at most {MAX_ROWS:,}")
             return track_from_table(pd.read_parquet(path), source)
         data = json.loads(path.read_text(encoding="utf-8"))
     except json.JSONDecodeError as exc:
         raise PosekitError(f"{source}: not valid JSON: {exc}") from None
+    except RecursionError:
+        raise PosekitError(f"{source}: JSON nested too deeply to be a keypoint track") from None
     except PosekitError:
         raise
     except (OSError, ValueError) as exc:  # pandas' parser errors, pyarrow's, decoding

@@ -113,3 +113,68 @@ def test_a_pickled_payload_is_not_run_by_reading_a_config(tmp_path):
     with pytest.raises(ConfigError):
         load_config(evil)
     assert not marker.exists()
+
+
+# -- posekit score: bounded work on any input ---------------------------------------------
+def _score(tmp_path, track, capsys) -> tuple[int, str]:
+    from posekit.flows.cli import main
+
+    reference = tmp_path / "reference.csv"
+    reference.write_text("frame,keypoint,x,y\n0,a,0,0\n1,a,0,0\n")
+    code = main(["score", str(track), str(reference), "--out", str(tmp_path / "out")])
+    return code, capsys.readouterr().err
+
+
+def test_score_refuses_a_file_above_its_size_bound_unread(tmp_path, capsys, monkeypatch):
+    from posekit import score
+
+    monkeypatch.setattr(score, "MAX_TRACK_BYTES", 1000)
+    track = tmp_path / "big.csv"
+    track.write_text("frame,keypoint,x,y\n" * 200)
+    code, err = _score(tmp_path, track, capsys)
+    assert code == 2 and "a track file is at most 1,000 bytes" in err
+
+
+def test_score_refuses_more_rows_than_its_bound(tmp_path, capsys, monkeypatch):
+    from posekit import score
+
+    monkeypatch.setattr(score, "MAX_ROWS", 50)
+    track = tmp_path / "long.csv"
+    track.write_text("frame,keypoint,x,y\n" + "".join(f"{i},a,0,0\n" for i in range(100)))
+    code, err = _score(tmp_path, track, capsys)
+    assert code == 2 and "more than 50 rows" in err
+
+
+def test_score_keeps_each_problem_line_short(tmp_path, capsys):
+    # one keypoint repeated in one frame 5,000 times: one problem listing every row
+    track = tmp_path / "dup.csv"
+    track.write_text("frame,keypoint,x,y\n" + "0,a,0,0\n" * 5000)
+    code, err = _score(tmp_path, track, capsys)
+    assert code == 2 and "appears more than once" in err
+    assert max(len(line) for line in err.splitlines()) <= 310
+
+
+def test_score_refuses_deep_json_with_a_message(tmp_path, capsys):
+    track = tmp_path / "deep.json"
+    track.write_text("[" * 100_000 + "]" * 100_000)
+    code, err = _score(tmp_path, track, capsys)
+    assert code == 2 and "nested too deeply" in err and "Traceback" not in err
+
+
+@pytest.mark.parametrize("frame", [str(2**63 + 5), "1e13"])
+def test_score_refuses_frame_numbers_out_of_range(tmp_path, capsys, frame):
+    track = tmp_path / "frames.csv"
+    track.write_text(f"frame,keypoint,x,y\n0,a,0,0\n{frame},a,0,0\n")
+    code, err = _score(tmp_path, track, capsys)
+    assert code == 2 and "is not an integer frame number within" in err
+    assert "-9223372036854775808" not in err
+
+
+def test_score_refuses_coco_frame_numbers_out_of_range(tmp_path, capsys):
+    import json
+
+    track = tmp_path / "frames.json"
+    entries = [{"frame": 0, "keypoints": [0, 0, 1]}, {"frame": 2**70, "keypoints": [0, 0, 1]}]
+    track.write_text(json.dumps({"annotations": entries, "categories": [{"keypoints": ["a"]}]}))
+    code, err = _score(tmp_path, track, capsys)
+    assert code == 2 and "is not an integer frame number within" in err
