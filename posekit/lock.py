@@ -1,13 +1,17 @@
 """Leases on artifact keys, so concurrent runs compute each artifact once.
 
 A :class:`LeaseLock` is a small JSON file in the store (``{root}/.locks/{stage}/{key}.json``)
-that names its holder and when its lease expires. It is created with an atomic exclusive
-write (``O_EXCL`` on a local folder, a PUT with ``If-None-Match: *`` on S3), so of two runs
-that want the same artifact exactly one holds it; the other waits, then finds the artifact
-committed and reuses it. The holder renews the lease from a background thread every third
-of its length, so a cell that trains for hours keeps it; a holder that was killed stops
-renewing, and its lease is broken by the next run once it has expired. Nothing waits
-forever on a dead holder.
+that names its holder and when its lease expires. It is created atomically and exclusively
+(on a local folder the record is written whole under a temporary name, then hard-linked into
+place, which fails if the lock exists; on S3 a PUT with ``If-None-Match: *``), so of two runs
+that want the same artifact exactly one holds it, and a kill at any moment leaves no lock or
+a complete one; the other waits, then finds the artifact committed and reuses it. A lock file
+that holds no lease record (empty, partial, not JSON: left by an older writer, or planted)
+blocks no one for long: a waiter that sees the same content for a whole lease breaks it.
+
+The holder renews the lease from a background thread every third of its length, so a cell
+that trains for hours keeps it; a holder that was killed stops renewing, and its lease is
+broken by the next run once it has expired. Nothing waits forever on a dead holder.
 
 Expiry compares the holder's wall clock with the waiter's: on several machines their clocks
 must agree to well within one lease (NTP does this); the default lease is 60 s.
@@ -40,12 +44,38 @@ from posekit.errors import PosekitError
 if TYPE_CHECKING:
     from fsspec import AbstractFileSystem
 
-__all__ = ["LeaseLock", "LockTimeout", "LeaseLost", "DEFAULT_LEASE"]
+__all__ = ["LeaseLock", "LockTimeout", "LeaseLost", "DEFAULT_LEASE", "parse_record"]
 
 log = logging.getLogger(__name__)
 
 #: seconds a lease lasts without renewal
 DEFAULT_LEASE = 60.0
+
+
+#: what a lock file that holds no lease record reads as (besides its expiry)
+_UNREADABLE: dict[str, Any] = {"owner": "?", "host": "?", "pid": None}
+
+
+def parse_record(raw: bytes) -> dict[str, Any] | None:
+    """The lease record in ``raw``: a JSON object with a numeric ``expires``; ``None`` for
+    anything else (empty, partial, malformed).
+
+    Example:
+        >>> parse_record(b'{"owner": "a", "expires": 5.0}')["expires"]
+        5.0
+        >>> parse_record(b"") is None, parse_record(b"[]") is None
+        (True, True)
+    """
+    try:
+        record = json.loads(raw)
+    except (ValueError, UnicodeDecodeError):
+        return None
+    if not isinstance(record, dict):
+        return None
+    expires = record.get("expires")
+    if isinstance(expires, bool) or not isinstance(expires, int | float):
+        return None
+    return record
 
 
 class LockTimeout(PosekitError):
@@ -99,28 +129,51 @@ class LeaseLock:
         }
         return json.dumps(record).encode()
 
-    def _read(self, path: str) -> dict[str, Any] | None:
-        """The record at ``path`` (``None`` if there is none); one that cannot be read yet
-        reads as held for one more poll, so a waiter looks again rather than breaking it."""
+    def _raw(self, path: str) -> bytes | None:
+        """The bytes at ``path``, ``None`` if there is none; raises if it cannot be read."""
         try:
-            return self._read_strict(path)
-        except (ValueError, OSError):  # caught mid-write: treat as held, look again
-            return {"owner": "?", "expires": time.time() + self.poll}
-
-    def _read_strict(self, path: str) -> dict[str, Any] | None:
-        """The record at ``path``, ``None`` if there is none; raises if it cannot be read."""
-        try:
-            return json.loads(self.fs.cat_file(path))
+            return bytes(self.fs.cat_file(path))
         except FileNotFoundError:
             return None
 
+    def _read(self, path: str) -> dict[str, Any] | None:
+        """The record at ``path`` (``None`` if there is none); one that cannot be read or
+        parsed reads as held for one more poll, so a waiter looks again rather than
+        breaking it (:meth:`acquire` breaks one that stays so for a whole lease)."""
+        try:
+            raw = self._raw(path)
+        except OSError:
+            return _UNREADABLE | {"expires": time.time() + self.poll}
+        if raw is None:
+            return None
+        return parse_record(raw) or _UNREADABLE | {"expires": time.time() + self.poll}
+
+    def _read_strict(self, path: str) -> dict[str, Any] | None:
+        """The record at ``path``, ``None`` if there is none; raises if it cannot be read."""
+        raw = self._raw(path)
+        if raw is None:
+            return None
+        record = parse_record(raw)
+        if record is None:
+            raise ValueError(f"{path} holds no lease record: {raw[:60]!r}")
+        return record
+
     def _create(self, path: str, data: bytes) -> bool:
-        """Write ``path`` only if it does not exist, atomically; whether it was written."""
+        """Write ``path`` only if it does not exist, atomically; whether it was written.
+
+        On a local folder the record is written whole under a temporary name first and then
+        hard-linked to ``path`` (which fails if ``path`` exists), so a process killed at any
+        moment leaves either no lock or a complete one, never an empty file.
+        """
         try:
             if self._local:  # fsspec's local "create" checks, then writes: not atomic
-                fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o644)
-                with os.fdopen(fd, "wb") as f:
+                tmp = f"{path}.{self.owner}.new"
+                with open(tmp, "wb") as f:
                     f.write(data)
+                try:
+                    os.link(tmp, path)
+                finally:
+                    os.unlink(tmp)
             else:  # s3fs: a PUT with If-None-Match: *
                 self.fs.pipe_file(path, data, mode="create")
             return True
@@ -145,14 +198,27 @@ class LeaseLock:
         """
         self.fs.makedirs(self.path.rsplit("/", 1)[0], exist_ok=True)
         start, waited_for = time.monotonic(), None
+        #: when each unparsable content of the lock file was first seen
+        unparsable: dict[bytes, float] = {}
         while True:
             record = self._record()
             if self._create(self.path, record):
                 self._expires = json.loads(record)["expires"]
                 break
-            held = self._read(self.path)
-            if held is None:  # released in between
+            try:
+                raw = self._raw(self.path)
+            except OSError:
+                raw = b""
+            if raw is None:  # released in between
                 continue
+            held = parse_record(raw)
+            if held is None:  # empty, partial or not a lease record (an old, killed writer's)
+                first = unparsable.setdefault(raw, time.monotonic())
+                if time.monotonic() - first > self.lease:
+                    log.warning("breaking %s: no lease record for %.0f s", self.path, self.lease)
+                    self._break_raw(raw)
+                    continue
+                held = _UNREADABLE | {"expires": time.time() + self.poll}
             if time.time() > held["expires"]:
                 host, pid = held.get("host"), held.get("pid")
                 message = "breaking the expired lease on %s (holder %s pid %s)"
@@ -185,6 +251,18 @@ class LeaseLock:
             return
         try:
             if self._read(self.path) == seen:
+                self.fs.rm_file(self.path)
+        finally:
+            self.fs.rm_file(token)
+
+    def _break_raw(self, seen: bytes) -> None:
+        """Remove a lock file that held ``seen`` (no lease record) for a whole lease."""
+        token = self.path + ".break"
+        if not self._create(token, self._record()):
+            time.sleep(self.poll)
+            return
+        try:
+            if self._raw(self.path) == seen:
                 self.fs.rm_file(self.path)
         finally:
             self.fs.rm_file(token)

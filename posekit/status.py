@@ -39,6 +39,7 @@ Example:
 
 from __future__ import annotations
 
+import json
 import logging
 import math
 import os
@@ -52,6 +53,7 @@ from datetime import UTC, datetime
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
+from posekit.lock import parse_record
 from posekit.store import ArtifactStore
 
 if TYPE_CHECKING:
@@ -396,8 +398,14 @@ def _node_status(
     if record is not None and record.get("done"):  # of an artifact since removed
         record = None
     lease = store.lease_holder(node.stage, node.key)
-    live = lease is not None and now <= float(lease.get("expires", 0.0))
+    if lease is not None and parse_record(json.dumps(lease).encode()) is None:
+        lease = None  # not a lease record
+    live = lease is not None and now <= float(lease["expires"]) and _alive(lease)
     holder = None if lease is None else f"{lease.get('host')} pid {lease.get('pid')}"
+    if lease is not None and not _alive(lease):
+        holder = f"{holder}, no longer running"
+    elif lease is None and store.has_lock(node.stage, node.key):
+        holder = "a lock file with no lease record, taken over by the next run after a lease"
     checkpoint, checkpoint_host = None, None
     if budget is not None:
         checkpoint = latest_checkpoint_steps(store.checkpoint_dir(node.stage, node.key))
@@ -425,6 +433,8 @@ def _node_status(
             updated=None if own is None else own.get("updated"),
         )
     steps = int(record["steps"]) if record is not None else checkpoint
+    if steps is not None and checkpoint is not None:
+        steps = max(steps, checkpoint)  # a progress record older than the newest checkpoint
     rate = None if record is None else record.get("steps_per_s")
     updated = None if record is None else record.get("updated")
     if failure is not None:
@@ -439,7 +449,7 @@ def _node_status(
             updated=updated,
             error=error,
         )
-    if record is not None or lease is not None or checkpoint:
+    if record is not None or holder is not None or checkpoint:
         return NodeStatus(
             **base,
             **state_fields,
@@ -528,6 +538,21 @@ def _fraction(steps: int | None, budget: int | None) -> str:
     if steps is None or not budget:
         return f"?/{_steps(budget)}"
     return f"{steps:,}/{budget:,} ({100 * steps / budget:.0f}%)"
+
+
+def _alive(lease: dict[str, Any]) -> bool:
+    """Whether the lease's holder may be running: on another host it cannot be told (its
+    lease says), on this one its process must exist."""
+    pid = lease.get("pid")
+    if lease.get("host") != socket.gethostname() or not isinstance(pid, int) or pid <= 0:
+        return True
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:  # another user's process
+        return True
+    return True
 
 
 def _shorten(text: str, limit: int = 200) -> str:

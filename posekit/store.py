@@ -357,6 +357,10 @@ class ArtifactStore:
         one; live or expired (a killed holder leaves an expired one until it is broken)."""
         return self._read_record(f"{self.root}/.locks/{stage}/{key}.json")
 
+    def has_lock(self, stage: str, key: str) -> bool:
+        """Whether a lock file is on ``stage/key`` (with a lease record or not)."""
+        return bool(self.fs.exists(f"{self.root}/.locks/{stage}/{key}.json"))
+
     def record_run(self, study_key: str, record: dict[str, Any]) -> None:
         """Record what a run of a study sets out to do (``to_run``: the keys it computes),
         under the key of the study's report, so ``posekit status`` can tell the nodes this

@@ -178,3 +178,46 @@ def test_score_refuses_coco_frame_numbers_out_of_range(tmp_path, capsys):
     track.write_text(json.dumps({"annotations": entries, "categories": [{"keypoints": ["a"]}]}))
     code, err = _score(tmp_path, track, capsys)
     assert code == 2 and "is not an integer frame number within" in err
+
+
+# -- leases: a lock file that holds no lease record never blocks for good --------------------
+@pytest.mark.parametrize("content", [b"", b'{"owner": "x", "exp', b"[]", b'{"expires": "soon"}'])
+def test_a_lock_without_a_lease_record_is_taken_over_after_a_lease(tmp_path, content):
+    import time
+
+    import fsspec
+
+    from posekit.lock import LeaseLock
+
+    path = str(tmp_path / "k.json")
+    (tmp_path / "k.json").write_bytes(content)
+    lock = LeaseLock(fsspec.filesystem("file"), path, lease=0.5, poll=0.05)
+    start = time.monotonic()
+    lock.acquire(timeout=10)
+    try:
+        waited = time.monotonic() - start
+        assert 0.5 <= waited < 5  # not before a whole lease, and not forever
+    finally:
+        lock.release()
+    assert not (tmp_path / "k.json").exists()
+
+
+def test_creating_a_lock_never_leaves_an_empty_file(tmp_path, monkeypatch):
+    # a kill between writing the record and putting it in place: the lock is not there
+    import os
+
+    import fsspec
+
+    from posekit.lock import LeaseLock
+
+    path = str(tmp_path / "k.json")
+    lock = LeaseLock(fsspec.filesystem("file"), path, lease=5)
+
+    def killed(src, dst):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(os, "link", killed)
+    with pytest.raises(KeyboardInterrupt):
+        lock.acquire()
+    assert not os.path.exists(path)
+    assert list(tmp_path.iterdir()) == []  # nor a temporary file

@@ -348,3 +348,37 @@ def test_status_of_a_profile_on_an_empty_store_lists_every_node_waiting(tmp_path
     assert json.loads(capsys.readouterr().out)["share_nodes"] == 0.0
     assert main(["status", "--profile", "smoke", "--store", str(tmp_path / "nope")]) == 2
     assert "there is no store at" in capsys.readouterr().err
+
+
+def test_a_lease_held_by_a_dead_process_on_this_host_is_not_running(tmp_path, nodes):
+    store = ArtifactStore(tmp_path)
+    train = node_of(nodes, "train", "clean")
+    dead = subprocess.Popen([sys.executable, "-c", "pass"])
+    dead.wait()  # a pid that no longer exists
+    ProgressRecorder(store, "train", train.key, train.name, interval=0)(100, 256, 50.0)
+    lease(store, train, expires_in=30, pid=dead.pid)  # not yet expired
+    node = by_name(study_status(nodes, store))[train.name]
+    assert node.state == "interrupted"
+    assert node.holder is not None and "no longer running" in node.holder
+
+
+def test_a_lock_without_a_lease_record_is_said_to_be_one(tmp_path, nodes):
+    store = ArtifactStore(tmp_path)
+    train = node_of(nodes, "train", "clean")
+    path = tmp_path / ".locks" / "train" / f"{train.key}.json"
+    path.parent.mkdir(parents=True)
+    path.write_bytes(b"")  # what a kill between create and write used to leave
+    node = by_name(study_status(nodes, store))[train.name]
+    assert node.state == "interrupted" and "no lease record" in node.detail()
+
+
+def test_a_progress_record_older_than_the_newest_checkpoint_says_the_checkpoint(tmp_path, nodes):
+    store = ArtifactStore(tmp_path)
+    train = node_of(nodes, "train", "clean")
+    ProgressRecorder(store, "train", train.key, train.name, interval=0)(64, 256, 50.0)
+    folder = store.checkpoint_dir("train", train.key)
+    folder.mkdir(parents=True)
+    (folder / "checkpoint_000000000192.pt").write_bytes(b"")
+    lease(store, train, expires_in=-5)
+    node = by_name(study_status(nodes, store))[train.name]
+    assert node.detail().startswith("interrupted at 192/256 (75%) steps")
