@@ -31,6 +31,7 @@ __all__ = [
     "check_vecnormalize",
     "check_expert_files",
     "read_statistics",
+    "sb3_custom_objects",
 ]
 
 
@@ -57,29 +58,188 @@ def _zip_observation_shape(path: Path) -> tuple[int, ...] | None:
 
 
 class _Statistics:
-    """Stands in for any stable-baselines3 class while reading VecNormalize statistics."""
+    """Stands in for any stable-baselines3 or gymnasium class while reading VecNormalize
+    statistics: a record of the attributes the pickle gives it, nothing run."""
 
-    def __setstate__(self, state: dict[str, Any]) -> None:
-        self.__dict__.update(state)
+    def __init__(self, *args: Any, **kwargs: Any) -> None:
+        pass
+
+    def __setstate__(self, state: Any) -> None:
+        if isinstance(state, dict):
+            self.__dict__.update(state)
+
+
+#: what a VecNormalize pickle may name besides stable-baselines3's and gymnasium's classes
+#: (which become :class:`_Statistics` records): numpy's array, dtype, scalar and generator
+#: reconstructors, and plain containers. Anything else (``os.system``, ``builtins.eval``...)
+#: is refused before it is looked up.
+_NUMERIC = frozenset(
+    {
+        ("numpy", "ndarray"),
+        ("numpy", "dtype"),
+        ("numpy.core.multiarray", "_reconstruct"),
+        ("numpy._core.multiarray", "_reconstruct"),
+        ("numpy.core.multiarray", "scalar"),
+        ("numpy._core.multiarray", "scalar"),
+        ("numpy.random._pickle", "__generator_ctor"),
+        ("numpy.random._pickle", "__bit_generator_ctor"),
+        ("numpy.random._pickle", "__randomstate_ctor"),
+        ("numpy.random._generator", "Generator"),
+        ("numpy.random._pcg64", "PCG64"),
+        ("numpy.random._pcg64", "PCG64DXSM"),
+        ("numpy.random._mt19937", "MT19937"),
+        ("numpy.random._philox", "Philox"),
+        ("numpy.random._sfc64", "SFC64"),
+        ("numpy.random.bit_generator", "SeedSequence"),
+        ("numpy.random.bit_generator", "__pyx_unpickle_SeedSequence"),
+        ("collections", "OrderedDict"),
+        ("collections", "deque"),
+    }
+)
 
 
 class _StatisticsUnpickler(pickle.Unpickler):
-    """Reads a VecNormalize pickle without importing stable-baselines3 (or torch): its
-    classes become :class:`_Statistics` records; numpy's arrays load as arrays."""
+    """Reads a VecNormalize pickle without running anything but numpy's reconstructors:
+    stable-baselines3's and gymnasium's classes become :class:`_Statistics` records, and any
+    other global is refused (:data:`_NUMERIC`)."""
 
     def find_class(self, module: str, name: str) -> Any:
-        if module.split(".")[0] == "stable_baselines3":
+        if module.split(".")[0] in ("stable_baselines3", "gymnasium"):
             return _Statistics
-        return super().find_class(module, name)
+        if (module, name) in _NUMERIC:
+            return super().find_class(module, name)
+        raise pickle.UnpicklingError(f"it names {module}.{name}, which statistics never need")
 
 
 def read_statistics(path: Path) -> Any:
-    """VecNormalize statistics as plain records (``obs_rms.mean`` ...), for checking them.
-
-    Still a pickle: numpy's reconstructors run, so only read files you trust.
-    """
+    """VecNormalize statistics as plain records (``obs_rms.mean`` ...), read through the
+    restricted :class:`_StatisticsUnpickler`."""
     with open(path, "rb") as f:
-        return _StatisticsUnpickler(f).load()  # noqa: S301 - a file the user named
+        return _StatisticsUnpickler(f).load()  # noqa: S301 - restricted to numeric classes
+
+
+#: the activations and optimisers a user's PPO zip may name (by SB3's readable type string)
+_ACTIVATIONS = ("ReLU", "Tanh", "ELU", "LeakyReLU", "SiLU", "GELU")
+#: the policy_kwargs a user's PPO zip may give, besides those two
+_POLICY_KWARGS = frozenset(
+    {
+        "net_arch",
+        "log_std_init",
+        "ortho_init",
+        "squash_output",
+        "full_std",
+        "use_expln",
+        "share_features_extractor",
+        "normalize_images",
+        "optimizer_kwargs",
+    }
+)
+
+
+def _zip_data(path: Path) -> dict[str, Any]:
+    with zipfile.ZipFile(path) as z:
+        try:
+            data = json.loads(z.read("data"))
+        except ValueError as exc:
+            raise PosekitError(f"expert {str(path)!r}: its 'data' is not JSON ({exc})") from None
+    if not isinstance(data, dict):
+        raise PosekitError(f"expert {str(path)!r}: its 'data' is not a JSON object")
+    return data
+
+
+def _policy_kwargs(path: Path, readable: dict[str, Any]) -> dict[str, Any]:
+    """``policy_kwargs`` rebuilt from the readable fields SB3 writes beside their pickle."""
+    import re
+
+    import torch
+
+    kwargs: dict[str, Any] = {}
+    for key, value in readable.items():
+        if key in (":type:", ":serialized:"):
+            continue
+        if key == "activation_fn":
+            found = re.fullmatch(r"<class 'torch\.nn\.modules\.activation\.(\w+)'>", str(value))
+            if found is None or found.group(1) not in _ACTIVATIONS:
+                raise PosekitError(
+                    f"expert {str(path)!r}: policy_kwargs.activation_fn is {str(value)[:80]!r}; "
+                    f"posekit loads {', '.join(_ACTIVATIONS)}"
+                )
+            kwargs[key] = getattr(torch.nn, found.group(1))
+        elif key == "optimizer_class":
+            if str(value) != "<class 'torch.optim.adam.Adam'>":
+                raise PosekitError(
+                    f"expert {str(path)!r}: policy_kwargs.optimizer_class is "
+                    f"{str(value)[:80]!r}; posekit loads Adam"
+                )
+            kwargs[key] = torch.optim.Adam
+        elif key in _POLICY_KWARGS and not isinstance(value, str):
+            kwargs[key] = value
+        else:
+            raise PosekitError(
+                f"expert {str(path)!r}: policy_kwargs.{key} is {str(value)[:80]!r}, which posekit "
+                "does not load"
+            )
+    return kwargs
+
+
+def _constant(readable: dict[str, Any]) -> float:
+    """A constant schedule's value from SB3's readable ``value_schedule`` (0.0 otherwise:
+    schedules only matter for training, which a loaded expert is not)."""
+    import re
+
+    found = re.search(r"ConstantSchedule\(val=([-+0-9.eE]+)\)", str(readable.get("value_schedule")))
+    return float(found.group(1)) if found else 0.0
+
+
+def sb3_custom_objects(path: Path, env: gym.Env) -> dict[str, Any]:
+    """Every pickled entry of a PPO zip's ``data``, supplied instead of unpickled: the spaces
+    from ``env`` (their shapes checked), the policy class and its keyword arguments from SB3's
+    readable fields, schedules as constants, buffers and the last observations as nothing.
+
+    :raise PosekitError: an entry posekit cannot supply this way (one line: the file, the
+        entry and what it holds)
+    """
+    from stable_baselines3.common.buffers import RolloutBuffer
+    from stable_baselines3.common.policies import ActorCriticPolicy
+
+    custom: dict[str, Any] = {}
+    for key, value in _zip_data(path).items():
+        if not (isinstance(value, dict) and ":serialized:" in value):
+            continue
+        kind = str(value.get(":type:"))[:80]
+        if key in ("observation_space", "action_space"):
+            space = getattr(env, key)
+            if value.get("_shape") != list(space.shape):
+                raise PosekitError(
+                    f"expert {str(path)!r}: its {key} has shape {value.get('_shape')}, but the "
+                    f"env's is {list(space.shape)}"
+                )
+            custom[key] = space
+        elif key == "policy_class":
+            if value.get("__module__") != "stable_baselines3.common.policies":
+                raise PosekitError(
+                    f"expert {str(path)!r}: its policy_class is from "
+                    f"{str(value.get('__module__'))[:80]!r}; posekit loads SB3's MlpPolicy"
+                )
+            custom[key] = ActorCriticPolicy
+        elif key == "policy_kwargs":
+            custom[key] = _policy_kwargs(path, value)
+        elif key in ("clip_range", "clip_range_vf", "learning_rate"):
+            custom[key] = _constant(value)
+        elif key == "lr_schedule":
+            custom[key] = None  # rebuilt from learning_rate on load
+        elif key == "rollout_buffer_class":
+            custom[key] = RolloutBuffer
+        elif key == "rollout_buffer_kwargs":
+            custom[key] = {}
+        elif key.startswith("_last_") or key in ("ep_info_buffer", "ep_success_buffer"):
+            custom[key] = None
+        else:
+            raise PosekitError(
+                f"expert {str(path)!r}: its data holds a pickled {key!r} ({kind}), which posekit "
+                "does not unpickle"
+            )
+    return custom
 
 
 def check_expert_files(path: Path, env_id: str, vecnormalize: Path | None = None) -> None:
@@ -126,12 +286,20 @@ def check_vecnormalize(stats: Any, env_id: str) -> None:
 
 
 def load_sb3_expert(path: Path, env_id: str, vecnormalize: Path | None = None) -> Policy:
-    """A user's SB3 PPO zip as a policy (pickle-based: only load files you trust)."""
+    """A user's SB3 PPO zip as a policy, nothing in it unpickled: its pickled entries are
+    supplied (:func:`sb3_custom_objects`), its tensors read with ``weights_only=True`` (SB3's
+    own loader), and VecNormalize statistics through :func:`read_statistics`."""
     from stable_baselines3 import PPO
 
     check_sb3_zip(path)
     keypoint_spec(env_id)
-    model = PPO.load(str(path), device="cpu")
+    env = gym.make(env_id)
+    try:
+        model = PPO.load(str(path), device="cpu", custom_objects=sb3_custom_objects(path, env))
+    except PosekitError:
+        raise
+    except (ValueError, RuntimeError, KeyError, TypeError) as exc:
+        raise PosekitError(f"expert {str(path)!r} cannot be loaded as SB3 PPO: {exc}") from None
     expected = _observation_shape(env_id)
     if model.observation_space.shape != expected:
         raise PosekitError(
@@ -142,8 +310,11 @@ def load_sb3_expert(path: Path, env_id: str, vecnormalize: Path | None = None) -
         return model
     if not Path(vecnormalize).is_file():
         raise PosekitError(f"VecNormalize statistics {str(vecnormalize)!r} do not exist")
-    with open(vecnormalize, "rb") as f:
-        stats = pickle.load(f)  # noqa: S301 - a file the user named
+    try:
+        stats = read_statistics(vecnormalize)
+    except (pickle.UnpicklingError, EOFError, AttributeError, ImportError) as exc:
+        message = f"{str(vecnormalize)!r} is not VecNormalize statistics: {exc}"
+        raise PosekitError(message) from None
     check_vecnormalize(stats, env_id)
     return NormalizedPolicy.from_vecnormalize(model, stats)
 

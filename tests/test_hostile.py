@@ -221,3 +221,120 @@ def test_creating_a_lock_never_leaves_an_empty_file(tmp_path, monkeypatch):
         lock.acquire()
     assert not os.path.exists(path)
     assert list(tmp_path.iterdir()) == []  # nor a temporary file
+
+
+# -- files a user hands in are never run ----------------------------------------------------
+class _Payload:
+    """Unpickling this runs ``touch MARKER`` (what a hostile file would do)."""
+
+    def __init__(self, marker) -> None:
+        self.marker = str(marker)
+
+    def __reduce__(self):
+        import os
+
+        return (os.system, (f"touch {self.marker}",))
+
+
+@pytest.fixture(scope="module")
+def ppo_zip(tmp_path_factory):
+    import gymnasium as gym
+    import torch.nn as nn
+    from stable_baselines3 import PPO
+    from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
+
+    folder = tmp_path_factory.mktemp("expert")
+    kwargs = {"activation_fn": nn.ReLU, "net_arch": {"pi": [16], "vf": [16]}}
+    env = gym.make("Hopper-v5")
+    PPO("MlpPolicy", env, n_steps=64, batch_size=32, policy_kwargs=kwargs, seed=0).save(
+        folder / "expert.zip"
+    )
+    VecNormalize(DummyVecEnv([lambda: gym.make("Hopper-v5")])).save(str(folder / "stats.pkl"))
+    return folder
+
+
+def _with_data(source, target, change) -> None:
+    """A copy of the SB3 zip ``source`` whose ``data`` JSON went through ``change``."""
+    import json
+    import zipfile
+
+    with zipfile.ZipFile(source) as z:
+        entries = {name: z.read(name) for name in z.namelist()}
+    data = json.loads(entries["data"])
+    change(data)
+    entries["data"] = json.dumps(data).encode()
+    with zipfile.ZipFile(target, "w") as z:
+        for name, blob in entries.items():
+            z.writestr(name, blob)
+
+
+def _serialized(obj) -> dict:
+    import base64
+    import pickle
+
+    return {
+        ":type:": "<class 'object'>",
+        ":serialized:": base64.b64encode(pickle.dumps(obj)).decode(),
+    }
+
+
+def test_a_payload_in_a_known_entry_of_a_zip_is_never_unpickled(ppo_zip, tmp_path):
+    from posekit.audit import load_sb3_expert
+
+    marker = tmp_path / "ran"
+    hostile = tmp_path / "hostile.zip"
+    _with_data(
+        ppo_zip / "expert.zip",
+        hostile,
+        lambda d: d["lr_schedule"].update(_serialized(_Payload(marker))),
+    )
+    policy = load_sb3_expert(hostile, "Hopper-v5")
+    assert policy.predict(__import__("numpy").zeros(11))[0].shape == (3,)
+    assert not marker.exists()
+
+
+def test_a_payload_in_an_unknown_entry_of_a_zip_is_refused_with_one_line(ppo_zip, tmp_path, capsys):
+    from posekit.flows.cli import main
+
+    marker = tmp_path / "ran"
+    hostile = tmp_path / "hostile.zip"
+    _with_data(
+        ppo_zip / "expert.zip", hostile, lambda d: d.update(extra=_serialized(_Payload(marker)))
+    )
+    args = ["sweep", "--env", "Hopper-v5", "--expert", str(hostile), "--out", str(tmp_path / "o")]
+    assert main(args) == 2
+    err = capsys.readouterr().err
+    assert "holds a pickled 'extra'" in err and "Traceback" not in err
+    assert not marker.exists()
+
+
+def test_a_hostile_statistics_file_is_refused_by_sweep_and_by_plan(ppo_zip, tmp_path, capsys):
+    import pickle
+
+    from posekit.flows.cli import main
+
+    marker = tmp_path / "ran"
+    stats = tmp_path / "stats.pkl"
+    stats.write_bytes(pickle.dumps(_Payload(marker)))
+    sweep = ["sweep", "--env", "Hopper-v5", "--expert", str(ppo_zip / "expert.zip")]
+    assert main([*sweep, "--vecnormalize", str(stats), "--out", str(tmp_path / "o")]) == 2
+    err = capsys.readouterr().err
+    assert "is not VecNormalize statistics: it names posix.system" in err
+    assert not marker.exists()
+    data = copy.deepcopy(BASE)
+    data["experts"] = {
+        "Hopper-v5": {"path": str(ppo_zip / "expert.zip"), "vecnormalize": str(stats)}
+    }
+    config = tmp_path / "study.yaml"
+    config.write_text(yaml.safe_dump(data))
+    assert main(["plan", str(config), "--store", str(tmp_path / "store")]) == 2
+    assert "is not VecNormalize statistics" in capsys.readouterr().err
+    assert not marker.exists()
+
+
+def test_real_statistics_still_load_through_the_restricted_reader(ppo_zip):
+    from posekit.audit import load_sb3_expert
+    from posekit.policy import NormalizedPolicy
+
+    policy = load_sb3_expert(ppo_zip / "expert.zip", "Hopper-v5", ppo_zip / "stats.pkl")
+    assert isinstance(policy, NormalizedPolicy) and policy.obs_rms.mean.shape == (11,)
