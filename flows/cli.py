@@ -24,6 +24,7 @@ from __future__ import annotations
 import argparse
 import atexit
 import gc
+import hashlib
 import importlib.util
 import json
 import math
@@ -253,10 +254,23 @@ def cmd_report(args) -> int:
             f"study {cfg.name} has no report in {args.store} for its current config and code "
             f"(key {node.key}); run `posekit run` first, or `--rebuild` from an older report"
         )
+    chosen = {name: record for name, record in manifest.files.items() if _wanted(name, args.only)}
+    blobs, damaged = {}, []
+    for name in sorted(chosen):  # every file checked against its manifest before any is written
+        blob = store.read_bytes(node.stage, node.key, name)
+        expected = chosen[name].get("sha256") if isinstance(chosen[name], dict) else None
+        if hashlib.sha256(blob).hexdigest() != expected:
+            damaged.append(name)
+        blobs[name] = blob
+    if damaged:
+        raise PosekitError(
+            f"report {node.key} in {args.store}: {', '.join(damaged)} "
+            f"{'does' if len(damaged) == 1 else 'do'} not match the sha256 the manifest records; "
+            "nothing copied (`posekit verify` lists the damage; `posekit run` rebuilds the report)"
+        )
     out.mkdir(parents=True, exist_ok=True)
-    for name in sorted(manifest.files):
-        if _wanted(name, args.only):
-            (out / name).write_bytes(store.read_bytes(node.stage, node.key, name))
+    for name, blob in blobs.items():
+        (out / name).write_bytes(blob)
     print(f"report of {cfg.name} ({node.key}) copied to {out}")
     return 0
 

@@ -264,7 +264,15 @@ class ArtifactStore:
 
     def remove(self, stage: str, key: str) -> None:
         """Delete an artifact: its manifest first, so it stops existing before its files go;
-        then its failure and progress records."""
+        then its failure and progress records.
+
+        In a local store nothing outside the store is touched: a folder or file that is a
+        symlink is unlinked, never followed, and one that resolves outside the store is
+        refused (:class:`PosekitError`).
+        """
+        if self._local:
+            self._remove_local(stage, key)
+            return
         manifest = self.path(stage, key, MANIFEST)
         if self.fs.exists(manifest):
             self.fs.rm(manifest)
@@ -273,6 +281,25 @@ class ArtifactStore:
         for record in (self._progress_path(stage, key), self._failure_path(stage, key)):
             if self.fs.exists(record):
                 self.fs.rm(record)
+
+    def _remove_local(self, stage: str, key: str) -> None:
+        root = Path(self.root)
+        folder = Path(self.path(stage, key))
+        records = [Path(self._progress_path(stage, key)), Path(self._failure_path(stage, key))]
+        for path in [folder, *records]:
+            parent = path.parent.resolve()
+            if parent != root and root not in parent.parents:
+                raise PosekitError(f"{path} is outside the store {root}: not removed")
+        if folder.is_symlink():  # the link goes, its target stays
+            folder.unlink()
+        elif folder.is_dir():
+            manifest = folder / MANIFEST
+            if manifest.is_symlink() or manifest.exists():
+                manifest.unlink()
+            shutil.rmtree(folder)  # unlinks symlinks inside it, never follows them
+        for record in records:
+            if record.is_symlink() or record.exists():
+                record.unlink()
 
     # -- small JSON records ----------------------------------------------------
     def _write_record(self, path: str, record: dict[str, Any]) -> None:

@@ -338,3 +338,66 @@ def test_real_statistics_still_load_through_the_restricted_reader(ppo_zip):
 
     policy = load_sb3_expert(ppo_zip / "expert.zip", "Hopper-v5", ppo_zip / "stats.pkl")
     assert isinstance(policy, NormalizedPolicy) and policy.obs_rms.mean.shape == (11,)
+
+
+# -- nothing damaged is served --------------------------------------------------------------
+def test_report_copies_nothing_when_a_file_does_not_match_its_sha256(smoke_copy, tmp_path, capsys):
+    from posekit.flows.cli import main
+    from posekit.plan import build_plan
+
+    node = build_plan(load_profile("smoke"))[-1]
+    table = smoke_copy.local_path("report", node.key, "table2_sweep.csv")
+    table.write_text(table.read_text().replace("0.", "0.9", 1))  # still parses as CSV
+    out = tmp_path / "out"
+    args = ["report", "--profile", "smoke", "--store", str(smoke_copy.root), "--out", str(out)]
+    assert main(args) == 2
+    err = capsys.readouterr().err
+    assert "table2_sweep.csv does not match the sha256" in err and "Traceback" not in err
+    assert not out.exists()
+
+
+# -- nothing outside the store is touched ------------------------------------------------
+def _planted(store_root, key, outside):
+    """An artifact ``train/KEY`` that commits like any other, with a file linked outside."""
+    from posekit.store import ArtifactStore
+
+    store = ArtifactStore(store_root)
+    with store.writer("train", key) as w:
+        w.file("model.zip").write_bytes(b"x")
+        w.commit(cell="planted", name="planted")
+    (outside / "precious.txt").write_text("keep me")
+    return store
+
+
+def test_gc_unlinks_a_symlinked_artifact_folder_and_never_follows_it(tmp_path, capsys):
+    import shutil
+
+    from posekit.flows.cli import main
+
+    outside = tmp_path / "outside"
+    outside.mkdir()
+    store = _planted(tmp_path / "store", "a" * 24, outside)
+    folder = tmp_path / "store" / "train" / ("a" * 24)
+    # the artifact's folder becomes a link to a folder elsewhere that holds the same files
+    for item in folder.iterdir():
+        shutil.copy(item, outside / item.name)
+    shutil.rmtree(folder)
+    folder.symlink_to(outside, target_is_directory=True)
+    assert store.exists("train", "a" * 24)
+    assert main(["gc", "--profile", "smoke", "--store", str(store.root)]) == 0
+    assert not folder.exists() and not folder.is_symlink()
+    assert (outside / "precious.txt").read_text() == "keep me"
+    assert (outside / "manifest.json").exists()
+
+
+def test_gc_unlinks_a_symlinked_file_inside_an_artifact_and_keeps_its_target(tmp_path):
+    from posekit.flows.cli import main
+
+    outside = tmp_path / "outside"
+    outside.mkdir()
+    store = _planted(tmp_path / "store", "b" * 24, outside)
+    folder = tmp_path / "store" / "train" / ("b" * 24)
+    (folder / "extra.txt").symlink_to(outside / "precious.txt")
+    assert main(["gc", "--profile", "smoke", "--store", str(store.root)]) == 0
+    assert not folder.exists()
+    assert (outside / "precious.txt").read_text() == "keep me"
