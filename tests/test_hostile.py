@@ -401,3 +401,32 @@ def test_gc_unlinks_a_symlinked_file_inside_an_artifact_and_keeps_its_target(tmp
     assert main(["gc", "--profile", "smoke", "--store", str(store.root)]) == 0
     assert not folder.exists()
     assert (outside / "precious.txt").read_text() == "keep me"
+
+
+def test_a_report_never_uses_an_artifact_whose_sha256_does_not_match(smoke_copy):
+    """A byte flipped in a committed sweep table (it still parses): the report names it as
+    damaged, uses none of it, and does not call the study complete."""
+    from posekit import report
+    from posekit.plan import build_plan
+
+    nodes = build_plan(load_profile("smoke"))
+    node = nodes[-1]
+    (sweep,) = [
+        n for n in nodes if n.stage == "sweep" and n.params.model_dump()["env"] == "Hopper-v5"
+    ]
+    path = smoke_copy.local_path("sweep", sweep.key, "sweep.parquet")
+    import pandas as pd
+
+    table = pd.read_parquet(path)
+    table.loc[0, "spearman"] = 0.4054
+    table.to_parquet(path)  # a valid table, with another number
+    inputs = {role: up.key for role, up in node.inputs.items()}
+    from posekit.params import ReportParams
+
+    assert isinstance(node.params, ReportParams)
+    built = report.build_report(node.params, inputs, smoke_copy)
+    md = built.markdown
+    assert "damaged artifact" in md and sweep.key[:12] in md
+    sweeps = built.tables["table2_sweep"]
+    assert "Hopper-v5" not in set(sweeps["env"])
+    assert "every expert-side artifact are complete" not in md

@@ -7,6 +7,8 @@ and the formatting of numbers."""
 from __future__ import annotations
 
 import base64
+import hashlib
+import io
 import re
 import subprocess
 import sys
@@ -695,6 +697,12 @@ class SelectionStore(PublicStore):
     def __init__(self, store: ArtifactStore, selections: dict[str, pd.DataFrame | None]):
         super().__init__(store)
         self._selections = selections  # by expert key
+        self._bytes = {}
+        for key, table in selections.items():
+            if table is not None:
+                buffer = io.BytesIO()
+                table.to_parquet(buffer)
+                self._bytes[key] = buffer.getvalue()
 
     def manifest(self, stage, key):
         m = self._store.manifest(stage, key)
@@ -705,16 +713,23 @@ class SelectionStore(PublicStore):
         summary = {k: v for k, v in m.summary.items() if not k.startswith("selected")}
         kept = self._selections[key]
         if kept is not None:
-            files["selection.parquet"] = {"bytes": 1, "sha256": "0"}
+            blob = self._bytes[key]
+            files["selection.parquet"] = {
+                "bytes": len(blob),
+                "sha256": hashlib.sha256(blob).hexdigest(),
+            }
             summary["selected_timesteps"] = int(kept.loc[kept["selected"], "timesteps"].iloc[0])
         data["files"], data["summary"] = files, summary
         return Manifest(stage, key, data)
 
-    def read_table(self, stage, key, name):
-        if stage == "expert" and name == "selection" and key in self._selections:
+    def read_bytes(self, stage, key, name):
+        if stage == "expert" and name == "selection.parquet" and key in self._selections:
             assert self._selections[key] is not None, "read a selection the manifest lacks"
-            return self._selections[key]
-        return self._store.read_table(stage, key, name)
+            return self._bytes[key]
+        return self._store.read_bytes(stage, key, name)
+
+    def read_table(self, stage, key, name):
+        return pd.read_parquet(io.BytesIO(self.read_bytes(stage, key, f"{name}.parquet")))
 
 
 def test_table_1_shows_the_kept_checkpoint_and_the_selection_curve(smoke):
@@ -792,22 +807,31 @@ class StatesStore(PublicStore):
 
     def __init__(self, store: ArtifactStore, replaced: str, states: pd.DataFrame, removed: str):
         super().__init__(store)
-        self._replaced, self._states, self._removed = replaced, states, removed
+        self._replaced, self._removed = replaced, removed
+        buffer = io.BytesIO()
+        states.to_parquet(buffer)
+        self._states = buffer.getvalue()
 
     def manifest(self, stage, key):
         m = self._store.manifest(stage, key)
-        if stage != "evaluate" or key != self._removed or m is None:
+        if stage != "evaluate" or key not in (self._removed, self._replaced) or m is None:
             return m
         data = dict(m.data)
-        data["files"] = {k: v for k, v in m.files.items() if k != "states.parquet"}
+        files = {k: v for k, v in m.files.items() if k != "states.parquet"}
+        if key == self._replaced:  # committed with these states (their sha256 recorded)
+            files["states.parquet"] = {"sha256": hashlib.sha256(self._states).hexdigest()}
+        data["files"] = files
         return Manifest(stage, key, data)
 
-    def read_table(self, stage, key, name):
-        if stage == "evaluate" and name == "states":
+    def read_bytes(self, stage, key, name):
+        if stage == "evaluate" and name == "states.parquet":
             assert key != self._removed, "read states the manifest lacks"
             if key == self._replaced:
                 return self._states
-        return self._store.read_table(stage, key, name)
+        return self._store.read_bytes(stage, key, name)
+
+    def read_table(self, stage, key, name):
+        return pd.read_parquet(io.BytesIO(self.read_bytes(stage, key, f"{name}.parquet")))
 
 
 def test_distance_and_falls_come_from_the_stored_states(smoke):
