@@ -362,6 +362,9 @@ def cmd_show(args) -> int:
     file to give `posekit sweep --expert`)."""
     store = _existing_store(args.store)
     stage, key = _find(store, args.key)
+    problem = store.manifest_problem(stage, key)
+    if problem is not None:
+        raise PosekitError(f"{stage}/{key} is damaged: {problem}")
     manifest = store.manifest(stage, key)
     assert manifest is not None
     if args.json:
@@ -389,6 +392,10 @@ def cmd_ls(args) -> int:
         keys = store.keys(stage)
         print(f"{stage} ({len(keys)})")
         for key in keys:
+            problem = store.manifest_problem(stage, key)
+            if problem is not None:
+                print(f"  {key}  DAMAGED: {problem}")
+                continue
             manifest = store.manifest(stage, key)
             print(f"  {key}  {manifest.data.get('cell', '') if manifest else ''}")
     return 0

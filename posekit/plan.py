@@ -47,7 +47,7 @@ from posekit.params import (
     TrainParams,
 )
 from posekit.stages import STAGES, NodeSpec
-from posekit.store import ArtifactStore, Manifest
+from posekit.store import MANIFEST, ArtifactStore, Manifest
 
 __all__ = ["Node", "Decision", "build_plan", "decide", "canonical_json", "content_key"]
 
@@ -469,6 +469,8 @@ def _previous(
     newest: dict[tuple[str, str], Manifest] = {}
     for stage, keys in present.items():
         for key in keys - current.get(stage, set()):
+            if store.manifest_problem(stage, key) is not None:
+                continue  # a damaged artifact tells nothing of what changed
             manifest = store.manifest(stage, key)
             if manifest is None:
                 continue
@@ -513,7 +515,11 @@ def decide(nodes: list[Node], store: ArtifactStore, verify: bool = False) -> lis
     for node in nodes:
         rerun_inputs = sorted(role for role, up in node.inputs.items() if id(up) in runs)
         have = node.key in present[node.stage]
-        damaged = store.verify(node.stage, node.key) if have and verify else []
+        # an unreadable or malformed manifest is damaged whether or not files are checked
+        broken = store.manifest_problem(node.stage, node.key) if have else None
+        damaged = (
+            [MANIFEST] if broken else store.verify(node.stage, node.key) if have and verify else []
+        )
         if have and not rerun_inputs and not damaged:
             out.append(Decision(node, "cached"))
             continue

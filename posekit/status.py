@@ -392,7 +392,8 @@ def _node_status(
         stage=node.stage, cell=node.cell, name=node.name, key=node.key, budget=budget
     )
     if committed:
-        manifest = store.manifest(node.stage, node.key) if in_run else None
+        readable = in_run and store.manifest_problem(node.stage, node.key) is None
+        manifest = store.manifest(node.stage, node.key) if readable else None
         duration = None if manifest is None else manifest.data.get("duration_s")
         return NodeStatus(**base, state="done" if in_run else "cached", duration_s=duration)
     if record is not None and record.get("done"):  # of an artifact since removed

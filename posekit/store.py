@@ -224,8 +224,30 @@ class ArtifactStore:
     def read_table(self, stage: str, key: str, name: str) -> pd.DataFrame:
         return pd.read_parquet(io.BytesIO(self.read_bytes(stage, key, f"{name}.parquet")))
 
+    def manifest_problem(self, stage: str, key: str) -> str | None:
+        """What is wrong with a present artifact's manifest (not JSON, not an object, its
+        ``files`` not a mapping of records), or ``None`` if it reads as one."""
+        try:
+            manifest = self.manifest(stage, key)
+        except DamagedArtifact as exc:
+            return str(exc)
+        except OSError as exc:
+            return f"manifest of {stage}/{key} cannot be read: {exc}"
+        if manifest is None:
+            return None
+        data = manifest.data
+        if not isinstance(data, dict):
+            return f"manifest of {stage}/{key} is {type(data).__name__}, not an object"
+        files = data.get("files", {})
+        if not isinstance(files, dict) or not all(isinstance(r, dict) for r in files.values()):
+            return f"manifest of {stage}/{key} has no mapping of file records"
+        return None
+
     def verify(self, stage: str, key: str) -> list[str]:
-        """Names of files that are missing or whose sha256 differs from the manifest."""
+        """Names of files that are missing or whose sha256 differs from the manifest
+        (``manifest.json`` itself when it is unreadable or malformed)."""
+        if self.manifest_problem(stage, key) is not None:
+            return [MANIFEST]
         manifest = self.manifest(stage, key)
         if manifest is None:
             return [MANIFEST]
@@ -515,11 +537,11 @@ class ArtifactStore:
         return manifest, True
 
     def _readable_manifest(self, stage: str, key: str) -> Manifest | None:
-        """The manifest, or ``None`` if there is none or it is damaged (to be recomputed)."""
-        try:
-            return self.manifest(stage, key)
-        except DamagedArtifact:
+        """The manifest, or ``None`` if there is none or it is damaged, unreadable or
+        malformed (to be recomputed)."""
+        if self.manifest_problem(stage, key) is not None:
             return None
+        return self.manifest(stage, key)
 
     # -- writing ---------------------------------------------------------------
     def check_writable(self) -> None:

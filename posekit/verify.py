@@ -133,6 +133,9 @@ def compare_stores(store: ArtifactStore, other: ArtifactStore) -> list[Finding]:
         for key in store.keys(stage):
             if key not in theirs_keys:
                 continue
+            problems = [s.manifest_problem(stage, key) for s in (store, other)]
+            if any(problems):  # `posekit verify` lists a damaged manifest on its own
+                continue
             mine, theirs = store.manifest(stage, key), other.manifest(stage, key)
             if mine is None or theirs is None:
                 continue

@@ -430,3 +430,47 @@ def test_a_report_never_uses_an_artifact_whose_sha256_does_not_match(smoke_copy)
     sweeps = built.tables["table2_sweep"]
     assert "Hopper-v5" not in set(sweeps["env"])
     assert "every expert-side artifact are complete" not in md
+
+
+# -- a damaged manifest is damaged, never a traceback ------------------------------------
+@pytest.mark.parametrize(
+    "content", [b'{"stage": "sweep", "files": {', b"[]", b"null", b'{"files": "abc"}']
+)
+def test_a_broken_manifest_is_listed_planned_and_recomputed(smoke_copy, capsys, content):
+    from posekit.flows.cli import main
+    from posekit.plan import build_plan, decide
+
+    nodes = build_plan(load_profile("smoke"))
+    (sweep,) = [
+        n for n in nodes if n.stage == "sweep" and n.params.model_dump()["env"] == "Hopper-v5"
+    ]
+    smoke_copy.local_path("sweep", sweep.key, "manifest.json").write_bytes(content)
+    store = ["--store", str(smoke_copy.root)]
+    assert main(["verify", *store]) == 1
+    out = capsys.readouterr().out
+    assert f"DAMAGED sweep/{sweep.key}: manifest.json" in out and "1 damaged" in out
+    assert main(["ls", *store]) == 0
+    assert "DAMAGED" in capsys.readouterr().out
+    assert main(["status", "--profile", "smoke", *store]) == 0
+    capsys.readouterr()
+    decisions = {d.node.key: d for d in decide(nodes, smoke_copy)}
+    assert decisions[sweep.key].status == "run"
+    assert decisions[sweep.key].reasons[0].startswith("damaged: manifest.json")
+    downstream = [d for d in decisions.values() if d.node.stage == "report"]
+    assert downstream[0].status == "run"
+
+
+def test_run_recomputes_a_node_whose_manifest_is_malformed(smoke_copy):
+    from posekit.plan import build_plan, decide
+    from posekit.stages import execute
+
+    nodes = build_plan(load_profile("smoke"))
+    (sweep,) = [
+        n for n in nodes if n.stage == "sweep" and n.params.model_dump()["env"] == "Hopper-v5"
+    ]
+    smoke_copy.local_path("sweep", sweep.key, "manifest.json").write_bytes(b"[]")
+    (decision,) = [d for d in decide(nodes, smoke_copy) if d.node is sweep]
+    summary = execute(sweep.spec(), smoke_copy, force=False)
+    assert decision.status == "run" and isinstance(summary, dict)
+    assert smoke_copy.manifest_problem("sweep", sweep.key) is None
+    assert smoke_copy.verify("sweep", sweep.key) == []
