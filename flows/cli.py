@@ -54,6 +54,9 @@ DEFAULT_STORE = os.environ.get("POSEKIT_STORE", "./artifacts")
 DEFAULT_PROFILE = "smoke"
 
 
+#: what ``--store`` says in every command's help
+STORE_HELP = "artifact store: a folder or an fsspec URL (default %(default)s, or $POSEKIT_STORE)"
+
 #: ``--rebuild`` without a key: the study's newest report that matches its config
 NEWEST = "newest"
 
@@ -64,7 +67,7 @@ def _study_args(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--store",
         default=DEFAULT_STORE,
-        help="artifact store: a folder or an fsspec URL (default %(default)s, or $POSEKIT_STORE)",
+        help=STORE_HELP,
     )
 
 
@@ -82,9 +85,17 @@ def _resolve(args) -> StudyConfig:
     return load_profile(args.profile or DEFAULT_PROFILE)
 
 
-def _existing_store(url: str) -> ArtifactStore:
-    """The store at ``url``, which must exist (a command that reads one)."""
+def _store(url: str) -> ArtifactStore:
+    """The store at ``url``; a local path that is there must be a folder (every command)."""
     store = ArtifactStore(absolute_url(url))
+    if store.fs.exists(store.root) and not store.fs.isdir(store.root):
+        raise PosekitError(f"--store {url!r} is a file, not a store folder")
+    return store
+
+
+def _existing_store(url: str) -> ArtifactStore:
+    """The store at ``url``, which must be there (a command that reads one)."""
+    store = _store(url)
     if not store.fs.exists(store.root):
         raise PosekitError(f"there is no store at {url!r} (nothing has run there)")
     return store
@@ -125,7 +136,7 @@ def cmd_run(args) -> int:
         raise PosekitError(f"--workers must be >= 1, got {args.workers}")
     tensorboard = _tensorboard_folder(args.tensorboard) if args.tensorboard else None
     store_url = absolute_url(args.store)  # the flow run records where the store is
-    store = ArtifactStore(store_url)
+    store = _store(store_url)
     store.check_writable()
     nodes = build_plan(cfg)
     api_url = os.environ.get("PREFECT_API_URL")
@@ -169,6 +180,8 @@ def cmd_run(args) -> int:
         f"({len(runs)} task runs recorded at {api_url.removesuffix('/api')})"
     )
     print(f"report: {report}")
+    if str(report).endswith("report.md"):
+        print(f"report with its clips (HTML): {str(report).removesuffix('report.md')}report.html")
     failed = sorted(r.name for r in runs if r.state is not None and not r.state.is_completed())
     if failed:
         print(
@@ -186,7 +199,7 @@ def cmd_plan(args) -> int:
     from posekit.plan import build_plan, decide
 
     cfg = _resolve(args)
-    decisions = decide(build_plan(cfg), ArtifactStore(args.store), verify=args.verify)
+    decisions = decide(build_plan(cfg), _store(args.store), verify=args.verify)
     if args.json:
         print(json.dumps([d.to_dict() for d in decisions], indent=1))
         return 0
@@ -230,7 +243,9 @@ def _find(store: ArtifactStore, key: str, stages: list[str] | None = None):
     if not hits:
         raise PosekitError(f"no {kind} with key {key!r} in {store.url}")
     if len(hits) > 1:
-        raise PosekitError(f"key prefix {key!r} is ambiguous: {hits}")
+        shown = "\n".join(f"  {stage}/{k}" for stage, k in hits[:20])
+        more = f"\n  ... and {len(hits) - 20} more" if len(hits) > 20 else ""
+        raise PosekitError(f"key prefix {key!r} is ambiguous; it starts:\n{shown}{more}")
     return hits[0]
 
 
@@ -247,7 +262,7 @@ def cmd_report(args) -> int:
     if args.rebuild is not None:
         store = _existing_store(args.store)
         return _rebuild_report(cfg, node, store, out, args)
-    store = ArtifactStore(args.store)
+    store = _existing_store(args.store)
     manifest = store.manifest(node.stage, node.key)
     if manifest is None:
         raise PosekitError(
@@ -387,7 +402,7 @@ def cmd_show(args) -> int:
 
 def cmd_ls(args) -> int:
     """List artifacts by stage."""
-    store = ArtifactStore(args.store)
+    store = _existing_store(args.store)
     for stage in store.stages():
         keys = store.keys(stage)
         print(f"{stage} ({len(keys)})")
@@ -442,7 +457,7 @@ def cmd_gc(args) -> int:
         raise PosekitError("gc needs the configs to keep: CONFIG files and/or --profile NAMEs")
     configs = [load_config(c) for c in args.configs] + [load_profile(p) for p in args.profile]
     keep = {(n.stage, n.key) for cfg in configs for n in build_plan(cfg)}
-    store = ArtifactStore(args.store)
+    store = _existing_store(args.store)
     removed = 0
     for stage in store.stages():
         for key in store.keys(stage):
@@ -703,7 +718,11 @@ def build_parser() -> argparse.ArgumentParser:
 
     for name, func in (("ls", cmd_ls), ("verify", cmd_verify)):
         p = sub.add_parser(name, help=func.__doc__, description=func.__doc__)
-        p.add_argument("--store", default=DEFAULT_STORE, help="artifact store")
+        p.add_argument(
+            "--store",
+            default=DEFAULT_STORE,
+            help=STORE_HELP,
+        )
         p.set_defaults(func=func)
     p.add_argument(
         "--against",
@@ -714,14 +733,22 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("show", help=cmd_show.__doc__, description=cmd_show.__doc__)
     p.add_argument("key", help="an artifact key (or a unique prefix)")
-    p.add_argument("--store", default=DEFAULT_STORE, help="artifact store")
+    p.add_argument(
+        "--store",
+        default=DEFAULT_STORE,
+        help=STORE_HELP,
+    )
     p.add_argument("--json", action="store_true", help="print the manifest alone, as JSON")
     p.set_defaults(func=cmd_show)
 
     p = sub.add_parser("gc", help=cmd_gc.__doc__, description=cmd_gc.__doc__)
     p.add_argument("configs", nargs="*", help="study YAML files whose artifacts are kept")
     p.add_argument("--profile", action="append", default=[], help="a profile to keep")
-    p.add_argument("--store", default=DEFAULT_STORE, help="artifact store")
+    p.add_argument(
+        "--store",
+        default=DEFAULT_STORE,
+        help=STORE_HELP,
+    )
     p.add_argument("--dry-run", action="store_true", help="list, remove nothing")
     p.set_defaults(func=cmd_gc)
 

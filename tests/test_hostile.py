@@ -474,3 +474,48 @@ def test_run_recomputes_a_node_whose_manifest_is_malformed(smoke_copy):
     assert decision.status == "run" and isinstance(summary, dict)
     assert smoke_copy.manifest_problem("sweep", sweep.key) is None
     assert smoke_copy.verify("sweep", sweep.key) == []
+
+
+# -- one rule for --store -----------------------------------------------------------------
+@pytest.mark.parametrize("command", ["ls", "verify", "status", "plan", "show", "gc", "report"])
+def test_a_store_that_is_a_file_exits_2_with_one_line(tmp_path, capsys, command):
+    from posekit.flows.cli import main
+
+    file = tmp_path / "store.txt"
+    file.write_text("not a store")
+    extra = {
+        "status": ["--profile", "smoke"],
+        "plan": ["--profile", "smoke"],
+        "show": ["abc"],
+        "gc": ["--profile", "smoke"],
+        "report": ["--profile", "smoke", "--out", str(tmp_path / "o")],
+    }.get(command, [])
+    assert main([command, *extra, "--store", str(file)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "is a file, not a store folder" in err[0], err
+
+
+@pytest.mark.parametrize("command", ["ls", "verify", "status", "show", "gc", "report"])
+def test_a_missing_store_exits_2_for_the_commands_that_read_one(tmp_path, capsys, command):
+    from posekit.flows.cli import main
+
+    extra = {
+        "status": ["--profile", "smoke"],
+        "show": ["abc"],
+        "gc": ["--profile", "smoke"],
+        "report": ["--profile", "smoke", "--out", str(tmp_path / "o")],
+    }.get(command, [])
+    assert main([command, *extra, "--store", str(tmp_path / "nowhere")]) == 2
+    assert "there is no store at" in capsys.readouterr().err
+
+
+def test_an_ambiguous_key_prefix_lists_stage_and_key_lines(smoke_study, capsys):
+    from posekit.flows.cli import main
+
+    assert main(["show", "", "--store", str(smoke_study.store.root)]) == 2
+    err = capsys.readouterr().err
+    assert "is ambiguous; it starts:" in err and "('" not in err
+    import re
+
+    listed = [line for line in err.splitlines() if re.fullmatch(r"  [a-z]+/[0-9a-f]{24}", line)]
+    assert len(listed) == 20 and "more" in err.splitlines()[-1]
