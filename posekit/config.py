@@ -279,7 +279,7 @@ class CellGroup(_Model):
             try:
                 texts.append(parse_condition(text).text())
             except PosekitError as exc:
-                raise ValueError(f"condition {i + 1} ({text!r}): {exc}") from None
+                raise ValueError(f"item {i} ({text!r}): {exc}") from None
         duplicates = sorted({t for t in texts if texts.count(t) > 1})
         if duplicates:
             raise ValueError(f"duplicate conditions {duplicates}")
