@@ -694,6 +694,8 @@ def _reference_length(folder: Path, env: str) -> float:
 
 def claims(folder: Path) -> pd.DataFrame:
     cells = pd.read_csv(folder / "cells.csv")
+    if HORIZON not in cells.columns:  # a report made before the horizon metric existed
+        cells[HORIZON] = math.nan
     sweep = pd.read_csv(folder / "sweep_raw.csv")
     if "simulator" in sweep.columns:  # camera-rate rows are not the reference study's sweep
         sweep = sweep[sweep["simulator"].astype(bool)]
