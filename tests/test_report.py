@@ -371,6 +371,7 @@ def test_posekit_report_copies_the_report_files(smoke, tmp_path, capsys):
     names = {p.name for p in out.iterdir()}
     assert {"report.md", *(f"{f}.png" for f in FIGURES), *(f"{t}.csv" for t in TABLES)} == names
     assert (out / "report.md").read_bytes() == store.read_bytes("report", node.key, "report.md")
+    (tmp_path / "empty").mkdir()  # a store with nothing in it (no store at all: test_hostile)
     empty = ["report", "--profile", "smoke", "--store", str(tmp_path / "empty")]
     assert main([*empty, "--out", str(out)]) == 2
     assert "has no report" in capsys.readouterr().err
