@@ -179,9 +179,11 @@ def cmd_run(args) -> int:
         f"study {cfg.name} finished in {time.perf_counter() - t0:.1f} s "
         f"({len(runs)} task runs recorded at {api_url.removesuffix('/api')})"
     )
-    print(f"report: {report}")
     if str(report).endswith("report.md"):
-        print(f"report with its clips (HTML): {str(report).removesuffix('report.md')}report.html")
+        print(
+            f"the report with its clips (HTML): {str(report).removesuffix('report.md')}report.html"
+        )
+    print(f"report: {report}")  # the last line: scripts read the Markdown's path from it
     failed = sorted(r.name for r in runs if r.state is not None and not r.state.is_completed())
     if failed:
         print(
