@@ -68,7 +68,7 @@ def _is_none(value: object) -> bool:
 
 
 class PPOConfig(_Model):
-    """SB3 PPO settings (SPEC section 6 defaults)."""
+    """SB3 PPO settings (the method's defaults, docs/method.md)."""
 
     n_steps: int = Field(1024, gt=0)
     batch_size: int = Field(64, gt=0)

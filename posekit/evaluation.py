@@ -1,4 +1,4 @@
-"""Clean evaluation of a trained policy (SPEC section 7).
+"""Clean evaluation of a trained policy (docs/method.md, "Evaluation and alignment").
 
 Per episode: pose return (sum of clean pose rewards), env return, length, keypoint MSE
 (mean over the episode's steps, keypoints and both coordinates of ``(p - p*_ref)^2``, step

@@ -1,4 +1,4 @@
-"""Reference trajectories (SPEC section 3): an expert rolled out once, deterministically.
+"""Reference trajectories: an expert rolled out once, deterministically (docs/method.md).
 
 Frame ``t`` is the state after the expert's ``t``-th action (0-based), the same state the
 pose reward scores at step ``t``. Replaying the stored actions from ``reset(seed=seed)``

@@ -1,4 +1,4 @@
-"""Offscreen MuJoCo rendering of stored states, side-by-side clips and MP4 files (issue 12).
+"""Offscreen MuJoCo rendering of stored states, side-by-side clips and MP4 files.
 
 Nothing here stores frames: a clip is re-rendered, deterministically, from the MuJoCo state
 (``qpos``, ``qvel``) of each frame, which the reference artifact already keeps per frame

@@ -2,8 +2,8 @@
 
 A rollout plays ``policy`` with ``deterministic=True`` from each evaluation seed in the clean
 pose-reward env (so episodes end where the reference ends) and records, for every visited
-step, the clean keypoints of the scored state. Evaluation (SPEC section 7) and alignment
-(SPEC section 8) both read the same recorded states.
+step, the clean keypoints of the scored state. Evaluation and alignment
+(docs/method.md) both read the same recorded states.
 """
 
 from __future__ import annotations

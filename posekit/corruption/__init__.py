@@ -1,4 +1,4 @@
-"""Corruption models of the reward channel (SPEC section 5), one family per module.
+"""Corruption models of the reward channel (docs/method.md, "Corruption models"), one family per module.
 
 Example:
     >>> from posekit.corruption import parse

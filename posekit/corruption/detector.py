@@ -1,4 +1,4 @@
-"""Corruptions from a real pose estimator's measured errors, bound at run time (issue 16, item 5).
+"""Corruptions from a real pose estimator's measured errors, bound at run time.
 
 Three families name what a study's ``detect`` node measured (:mod:`posekit.detector`; the
 stage is :func:`posekit.stages.run_detect`), and hold no numbers of their own:

@@ -1,7 +1,7 @@
-# quick: the paper grid (SPEC section 9) with budgets cut so the whole study fits in 45 minutes
+# quick: the paper grid with budgets cut so the whole study fits in 45 minutes
 # of wall time on a 2-core machine (measured wall time: docs/results/quick/README.md).
 # Every env, condition, seed count of 2 (paper: 3), the sweep and the Walker2d follow-up keep
-# their shape; experts train 5-25x shorter than SPEC section 6 and cells 10x shorter.
+# their shape; experts train 5-25x shorter than the method's budgets and cells 10x shorter.
 # Humanoid's expert uses RL Baselines3 Zoo's PPO hyperparameters for Humanoid-v4 (the zoo has
 # no v5 entry) with its VecNormalize settings (`normalize: true`: observations and rewards,
 # the rewards scaled by returns discounted with PPO's gamma, as the zoo does).
