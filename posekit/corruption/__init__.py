@@ -1,4 +1,4 @@
-"""Corruption models of the reward channel (docs/method.md, "Corruption models"), one family per module.
+"""Corruption models of the reward channel, one family per module (docs/method.md).
 
 Example:
     >>> from posekit.corruption import parse
