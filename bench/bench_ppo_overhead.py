@@ -1,6 +1,6 @@
 """Pose-reward overhead in PPO: steps/s of a pose-reward cell against plain SB3 PPO.
 
-Every variant trains SB3 PPO with the study's settings (SPEC section 6) on Walker2d-v5, built
+Every variant trains SB3 PPO with the study's settings (docs/method.md) on Walker2d-v5, built
 as :func:`posekit.training.train_ppo` builds it (one DummyVecEnv in VecMonitor, one torch
 thread):
 

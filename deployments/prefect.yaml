@@ -45,7 +45,7 @@ deployments:
         active: true
 
   - name: paper
-    description: The paper profile (SPEC section 9's grid at full budgets), on demand.
+    description: The paper profile (the full study grid at full budgets), on demand.
     entrypoint: flows/study.py:study
     tags: [posekit, paper]
     parameters:

@@ -1,4 +1,4 @@
-"""Reward alignment on matched states (SPEC section 8).
+"""Reward alignment on matched states.
 
 On the states of a clean deterministic rollout, compute the clean pose reward and the
 corrupted pose reward of the same state, and how well the corrupted one ranks states like the

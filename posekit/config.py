@@ -615,7 +615,7 @@ class TrajectoryFigure(_Model):
 
 def _default_trajectories() -> list[TrajectoryFigure]:
     walker = TrajectoryFigure(
-        name="fig5_walker_feet",
+        name="fig_walker_feet",
         reference="Figure 5",
         env="Walker2d-v5",
         keypoints=["foot", "foot_left"],
@@ -625,7 +625,7 @@ def _default_trajectories() -> list[TrajectoryFigure]:
         title="foot trajectories (both feet)",
     )
     humanoid = TrajectoryFigure(
-        name="fig6_humanoid_arm",
+        name="fig_humanoid_arm",
         reference="Figure 6",
         env="Humanoid-v5",
         keypoints=["right_lower_arm"],

@@ -1,4 +1,4 @@
-"""Root-relative x-z keypoints from MuJoCo body centres (SPEC section 2).
+"""Root-relative x-z keypoints from MuJoCo body centres (docs/method.md).
 
 For each step the keypoints are the centres of a named body set, taken from ``data.xpos``,
 minus the root body (the first in the set), keeping the x (horizontal) and z (height)
@@ -111,7 +111,7 @@ def known_envs() -> tuple[str, ...]:
 
 
 def keypoint_spec(env_id: str) -> KeypointSpec:
-    """The keypoint body set of ``env_id`` (SPEC section 2)."""
+    """The keypoint body set of ``env_id`` (docs/method.md)."""
     try:
         return _SPECS[env_id]
     except KeyError:

@@ -1,4 +1,4 @@
-"""The pose error and the pose reward (SPEC section 4, masked form of section 5).
+"""The pose error and the pose reward (and its masked form).
 
 Sum form:            ``E = sum_k w_k ||p~_k - p*_k||^2``
 Weighted-mean form:  ``E = sum_k c_k w_k ||p~_k - p*_k||^2 / (sum_k c_k w_k + eps)``

@@ -1,4 +1,4 @@
-"""PPO training with Stable-Baselines3 (SPEC section 6): experts and pose-reward cells.
+"""PPO training with Stable-Baselines3: experts and pose-reward cells.
 
 One ``DummyVecEnv`` in ``VecMonitor`` (and ``VecNormalize`` for observation normalisation
 where asked, and reward normalisation with PPO's own discount, as RL Baselines3 Zoo does),

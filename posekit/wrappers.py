@@ -1,4 +1,4 @@
-"""The pose-reward wrapper (SPEC section 4): the env's reward becomes ``exp(-alpha E_t)``.
+"""The pose-reward wrapper: the env's reward becomes ``exp(-alpha E_t)``.
 
 In the reference setting the policy's observation is never touched: only the keypoints that
 feed the reward pass through the corruption. Beyond it (each option off by default):

@@ -120,7 +120,7 @@ def publish_results(report: ArtifactRef, store_url: str, study: str) -> str:
         cells = _records(store.read_table("report", report.key, "cells"))
         description = f"Per-cell metrics of study {study}"
         create_table_artifact(cells, key=f"{slug}-cells", description=description)
-    sweep = _records(store.read_table("report", report.key, "table2_sweep"))
+    sweep = _records(store.read_table("report", report.key, "table_sweep"))
     create_table_artifact(sweep, key=f"{slug}-sweep", description=f"Dropout sweep of study {study}")
     markdown = report_for_the_ui(
         store.read_bytes("report", report.key, "report.md").decode(),

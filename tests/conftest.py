@@ -16,7 +16,7 @@ from posekit.reference import Reference, collect_reference
 from posekit.store import ArtifactStore
 from tests.studies import VIDEOS, Study, compute_study, copy_store, files_of
 
-#: env id -> keypoint count (SPEC section 2)
+#: env id -> keypoint count
 NUM_KEYPOINTS = {"Walker2d-v5": 7, "Hopper-v5": 4, "Humanoid-v5": 13}
 
 

@@ -1,5 +1,5 @@
 """Options beyond the reference setting: phase-aligned index, camera rate, observation channel
-and hybrid reward, on the real envs (issue 15). Each is checked against a hand-derived case
+and hybrid reward, on the real envs. Each is checked against a hand-derived case
 and against the reference setting's own numbers where it must reduce to them."""
 
 from __future__ import annotations

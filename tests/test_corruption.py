@@ -1,4 +1,4 @@
-"""Corruption models (SPEC section 5): hand-computed cases, properties, bad parameters."""
+"""Corruption models: hand-computed cases, properties, bad parameters."""
 
 from __future__ import annotations
 

@@ -346,13 +346,13 @@ def test_report_copies_nothing_when_a_file_does_not_match_its_sha256(smoke_copy,
     from posekit.plan import build_plan
 
     node = build_plan(load_profile("smoke"))[-1]
-    table = smoke_copy.local_path("report", node.key, "table2_sweep.csv")
+    table = smoke_copy.local_path("report", node.key, "table_sweep.csv")
     table.write_text(table.read_text().replace("0.", "0.9", 1))  # still parses as CSV
     out = tmp_path / "out"
     args = ["report", "--profile", "smoke", "--store", str(smoke_copy.root), "--out", str(out)]
     assert main(args) == 2
     err = capsys.readouterr().err
-    assert "table2_sweep.csv does not match the sha256" in err and "Traceback" not in err
+    assert "table_sweep.csv does not match the sha256" in err and "Traceback" not in err
     assert not out.exists()
 
 
@@ -427,7 +427,7 @@ def test_a_report_never_uses_an_artifact_whose_sha256_does_not_match(smoke_copy)
     built = report.build_report(node.params, inputs, smoke_copy)
     md = built.markdown
     assert "damaged artifact" in md and sweep.key[:12] in md
-    sweeps = built.tables["table2_sweep"]
+    sweeps = built.tables["table_sweep"]
     assert "Hopper-v5" not in set(sweeps["env"])
     assert "every expert-side artifact are complete" not in md
 

@@ -1,4 +1,4 @@
-"""Keypoints: root-relative x-z body centres from data.xpos (SPEC section 2)."""
+"""Keypoints: root-relative x-z body centres from data.xpos."""
 
 from __future__ import annotations
 

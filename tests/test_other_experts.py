@@ -62,7 +62,7 @@ def test_another_expert_adds_its_own_nodes_and_moves_no_other():
 @pytest.mark.slow
 def test_the_report_lists_every_expert_and_each_cell_s(tmp_path):
     study = compute_study(StudyConfig.from_dict(STUDY), tmp_path / "store")
-    t1 = study.store.read_table("report", study.report.key, "table1_experts")
+    t1 = study.store.read_table("report", study.report.key, "table_experts")
     assert list(t1["env"]) == ["Hopper-v5", "Hopper-v5"]
     assert list(t1["expert_seed"]) == [0, 1] and list(t1["other"]) == [False, True]
     cells = study.store.read_table("report", study.report.key, "cells")

@@ -39,25 +39,25 @@ from posekit.store import ArtifactStore, Manifest
 TABLES = [
     "cells",
     "episodes",
-    "table1_experts",
+    "table_experts",
     "expert_curves",
     "expert_selection",
     "sweep_raw",
-    "table2_sweep",
+    "table_sweep",
     "differences",
-    "table4_spearman",
+    "table_spearman",
     "learning_curves",
-    "table5_matrix_Hopper-v5",
-    "table5_matrix_Walker2d-v5",
+    "table_matrix_Hopper-v5",
+    "table_matrix_Walker2d-v5",
     "cell_matrix",
 ]
 FIGURES = [
     "fig_experts",
-    "fig2_sweep",
+    "fig_sweep",
     "fig_differences",
-    "fig3_spearman",
-    "fig4_keypoint_mse",
-    "fig5_walker_feet",
+    "fig_spearman",
+    "fig_keypoint_mse",
+    "fig_walker_feet",
     "fig_learning_Hopper-v5",
     "fig_learning_Walker2d-v5",
 ]
@@ -126,7 +126,7 @@ def test_one_row_per_cell_with_the_right_columns(smoke):
     assert (cells["status"] == "ok").all()
 
     for env in cfg.envs:
-        matrix = store.read_table("report", node.key, f"table5_matrix_{env}")
+        matrix = store.read_table("report", node.key, f"table_matrix_{env}")
         assert len(matrix) == 3  # one row per condition
         assert list(matrix["n_seeds"]) == [2, 2, 2]
         mse = matrix["keypoint_mse_mean"].tolist()
@@ -148,7 +148,7 @@ def test_one_row_per_cell_with_the_right_columns(smoke):
             (ci.low, ci.high)
         )
 
-    sweep = store.read_table("report", node.key, "table2_sweep")
+    sweep = store.read_table("report", node.key, "table_sweep")
     assert list(sweep.columns) == [
         "env",
         "rule",
@@ -163,7 +163,7 @@ def test_one_row_per_cell_with_the_right_columns(smoke):
     assert len(sweep) == 2 * 3 * 2 and (sweep["n_seeds"] == 2).all()
     assert (sweep["spearman_ci_low"] <= sweep["spearman_mean"]).all()
     assert (sweep["spearman_mean"] <= sweep["spearman_ci_high"]).all()
-    t1 = store.read_table("report", node.key, "table1_experts")
+    t1 = store.read_table("report", node.key, "table_experts")
     columns = {"env", "source", "budget", "selected_timesteps", "reference_length"}
     assert columns | {"reference_return", "short"} <= set(t1.columns)
     assert len(t1) == 2
@@ -195,7 +195,7 @@ def test_sections_the_study_lacks_are_left_out_without_a_placeholder(smoke):
     for word in absent:
         assert word not in md, word
     built = _build(node, store)
-    assert "table3_mitigation" not in built.tables and "fig6_humanoid_arm" not in built.figures
+    assert "table_mitigation" not in built.tables and "fig_humanoid_arm" not in built.figures
     assert built.markdown == md
 
 
@@ -207,7 +207,7 @@ def test_the_report_config_drives_the_sections(smoke):
         differences=[],
         trajectories=[
             TrajectoryFigure(
-                name="fig7_hopper_foot",
+                name="fig_hopper_foot",
                 env="Hopper-v5",
                 keypoints=["foot"],
                 conditions=["clean", "dropout-masked"],  # a family: every dropout-masked level
@@ -219,7 +219,7 @@ def test_the_report_config_drives_the_sections(smoke):
     headings = _headings(built)
     mitigation = "Hopper-v5 mitigation at p = 0.3 (main group)"
     assert mitigation in headings
-    assert list(built.tables["table3_mitigation"]["condition"]) == [
+    assert list(built.tables["table_mitigation"]["condition"]) == [
         "clean",
         "dropout-zero p=0.3",
         "dropout-masked p=0.3",
@@ -228,21 +228,21 @@ def test_the_report_config_drives_the_sections(smoke):
     # the new figure follows the sweep; Walker2d's feet are not configured, so not drawn
     assert headings.index("Hopper-v5 foot trajectories") < headings.index(mitigation)
     # no differences configured: no differences figure
-    assert set(built.figures) == set(FIGURES) - {"fig5_walker_feet", "fig_differences"} | {
-        "fig7_hopper_foot"
+    assert set(built.figures) == set(FIGURES) - {"fig_walker_feet", "fig_differences"} | {
+        "fig_hopper_foot"
     }
     assert "differences" not in built.tables and "## Differences" not in built.markdown
-    assert "trained with clean and dropout-masked rewards" in captions["fig7_hopper_foot"]
-    assert captions["fig7_hopper_foot"].endswith("(new: not in the reference study)")
-    assert captions["fig7_hopper_foot"].startswith("Figure 3: ")  # experts, sweep, then this
+    assert "trained with clean and dropout-masked rewards" in captions["fig_hopper_foot"]
+    assert captions["fig_hopper_foot"].endswith("(new: not in the reference study)")
+    assert captions["fig_hopper_foot"].startswith("Figure 3: ")  # experts, sweep, then this
 
     # by default the mitigation group is left out of Table 4: here that is every cell
     built = _build(node, store, config.model_copy(update={"exclude_groups": None}))
-    assert "table4_spearman" not in built.tables and "fig3_spearman" not in built.figures
+    assert "table_spearman" not in built.tables and "fig_spearman" not in built.figures
     assert "(reference study: Table 4)" not in built.markdown
 
     built = _build(node, store, ReportConfig(mitigation=None, trajectories=[]))
-    assert "table3_mitigation" not in built.tables and "fig5_walker_feet" not in built.figures
+    assert "table_mitigation" not in built.tables and "fig_walker_feet" not in built.figures
 
 
 def test_the_same_store_gives_the_same_tables_and_markdown(smoke):
@@ -285,7 +285,7 @@ def test_failed_and_missing_cells_are_shown_with_their_reason(smoke, smoke_copy)
     assert (cells["status"] == "ok").sum() == 10
     # the means leave them out and say so
     env, condition = bad["env"], bad["condition"]
-    matrix = built.tables[f"table5_matrix_{env}"]
+    matrix = built.tables[f"table_matrix_{env}"]
     row = matrix[matrix["condition"] == condition].iloc[0]
     assert row["n_seeds"] + row["n_missing"] == 2 and row["n_missing"] >= 1
     # the missing-cells list shows the recorded train failure
@@ -448,9 +448,9 @@ def test_tables_and_figures_are_numbered_in_order_with_their_reference(smoke):
         assert not any(re.match(r"(Table|Figure) \d", h) for h in _headings(built))
     built = _build(node, store)
     by_name = {b.figure: b.text for b in built.blocks if b.kind == "figure"}
-    assert by_name["fig2_sweep"].endswith("(reference study: Figure 2)")
-    assert by_name["fig5_walker_feet"].endswith("(reference study: Figure 5)")
-    assert by_name["fig3_spearman"].endswith("(reference study: Figure 3)")
+    assert by_name["fig_sweep"].endswith("(reference study: Figure 2)")
+    assert by_name["fig_walker_feet"].endswith("(reference study: Figure 5)")
+    assert by_name["fig_spearman"].endswith("(reference study: Figure 3)")
     assert by_name["fig_experts"].endswith("(new: not in the reference study)")
     # the Markdown's captions are numbered the same way
     md_tables = [int(n) for n in re.findall(r"^\*Table (\d+):", built.markdown, re.M)]
@@ -467,17 +467,17 @@ def test_a_hopper_only_study_has_one_sweep_panel_and_nothing_of_walker(smoke):
     built = report.build_report(spec.params, spec.inputs, store)
     try:
         assert (built.tables["cells"]["status"] == "ok").all()
-        sweep = built.figures["fig2_sweep"]
+        sweep = built.figures["fig_sweep"]
         assert [ax.get_title() for ax in sweep.axes] == ["Hopper-v5"]  # one panel
         assert "Walker" not in built.markdown
-        assert "fig5_walker_feet" not in built.figures and "table3_mitigation" not in built.tables
+        assert "fig_walker_feet" not in built.figures and "table_mitigation" not in built.tables
         assert set(built.tables["differences"]["env"]) == {"Hopper-v5"}
         assert set(built.figures) == {
             "fig_experts",
-            "fig2_sweep",
+            "fig_sweep",
             "fig_differences",
-            "fig3_spearman",
-            "fig4_keypoint_mse",
+            "fig_spearman",
+            "fig_keypoint_mse",
             "fig_learning_Hopper-v5",
         }
         for kind in ("Table", "Figure"):
@@ -492,9 +492,9 @@ def test_the_sweep_figure_has_a_panel_per_env(smoke):
     spec = node.spec()
     built = report.build_report(spec.params, spec.inputs, store)
     try:
-        titles = [ax.get_title() for ax in built.figures["fig2_sweep"].axes]
+        titles = [ax.get_title() for ax in built.figures["fig_sweep"].axes]
         assert titles == ["Hopper-v5", "Walker2d-v5"]
-        caption = next(b.text for b in built.blocks if b.figure == "fig2_sweep")
+        caption = next(b.text for b in built.blocks if b.figure == "fig_sweep")
         assert "one panel per env (Hopper-v5, Walker2d-v5)" in caption
     finally:
         report.close_figures(built)
@@ -685,7 +685,7 @@ def test_no_figure_has_a_floating_scale_factor(smoke):
             for ax in figure.axes:
                 for axis in (ax.xaxis, ax.yaxis):
                     assert axis.get_offset_text().get_text() == "", (name, ax.get_ylabel())
-        mse = built.figures["fig4_keypoint_mse"].axes[0].get_ylabel()
+        mse = built.figures["fig_keypoint_mse"].axes[0].get_ylabel()
         assert re.fullmatch(r"keypoint MSE to the reference \((10[⁻⁰¹²³⁴⁵⁶⁷⁸⁹]+ )?m²\)", mse)
     finally:
         report.close_figures(built)
@@ -739,7 +739,7 @@ def test_table_1_shows_the_kept_checkpoint_and_the_selection_curve(smoke):
     walker, hopper = inputs["expert/Walker2d-v5"], inputs["expert/Hopper-v5"]
     # the smoke experts select: Table 1 says which step each kept
     built = _build(node, store)
-    t1 = built.tables["table1_experts"].set_index("env")
+    t1 = built.tables["table_experts"].set_index("env")
     for env in ("Hopper-v5", "Walker2d-v5"):
         summary = store.manifest("expert", inputs[f"expert/{env}"]).summary
         assert t1.loc[env, "selected_timesteps"] == summary["selected_timesteps"]
@@ -755,7 +755,7 @@ def test_table_1_shows_the_kept_checkpoint_and_the_selection_curve(smoke):
     # a hand-made selection for Walker2d; Hopper's expert as made before selection existed
     selections = {walker: selection, hopper: None}
     built = _build(node, SelectionStore(store, selections))
-    t1 = built.tables["table1_experts"].set_index("env")
+    t1 = built.tables["table_experts"].set_index("env")
     assert t1.loc["Walker2d-v5", "selected_timesteps"] == 1024
     assert t1.loc["Walker2d-v5", "selection_evaluations"] == 3
     assert pd.isna(t1.loc["Hopper-v5", "selected_timesteps"])  # no selection: tolerated
@@ -797,7 +797,7 @@ def test_a_reference_shorter_than_requested_is_flagged(smoke):
             return m
 
     built = _build(node, Short(store))
-    t1 = built.tables["table1_experts"].set_index("env")
+    t1 = built.tables["table_experts"].set_index("env")
     assert bool(t1.loc["Hopper-v5", "short"]) and not bool(t1.loc["Walker2d-v5", "short"])
     assert "SHORTER THAN REQUESTED: the expert fell after 17 of 40 frames" in built.markdown
 
@@ -859,7 +859,7 @@ def test_distance_and_falls_come_from_the_stored_states(smoke):
         assert row["distance"] == pytest.approx(mine["distance"].mean())
         assert row["falls"] == int(last["terminated"].sum())
     # Table 1: the reference's distance over its frames
-    t1 = store.read_table("report", node.key, "table1_experts").set_index("env")
+    t1 = store.read_table("report", node.key, "table_experts").set_index("env")
     for env in cfg.envs:
         frames = store.read_table("reference", inputs[f"reference/{env}"], "frames")
         x = frames["qpos_0"]
@@ -893,7 +893,7 @@ def test_distance_and_falls_come_from_the_stored_states(smoke):
     b_eps = eps[(eps["env"] == "Hopper-v5") & (eps["condition"] == "clean")]
     assert b_eps[b_eps["seed"] == b.seed]["fell"].isna().all()
     # the matrix: the clean row's distance and falls are over the seed that has them
-    matrix = built.tables["table5_matrix_Hopper-v5"].set_index("condition")
+    matrix = built.tables["table_matrix_Hopper-v5"].set_index("condition")
     assert matrix.loc["clean", "distance_mean"] == pytest.approx(0.625)
     assert (matrix.loc["clean", "falls"], matrix.loc["clean", "episodes"]) == (1, 2)
     caption = "full matrix of Hopper-v5"

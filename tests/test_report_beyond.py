@@ -1,4 +1,4 @@
-"""The report's camera-rate and comparison sections on hand-made tables (issue 15)."""
+"""The report's camera-rate and comparison sections on hand-made tables."""
 
 from __future__ import annotations
 

@@ -48,7 +48,7 @@ def test_the_default_config_gives_the_papers_sections(profile):
     fig5, fig6 = s.trajectories
     # both feet, and a clean-trained baseline beside zero and masked
     assert (fig5.name, fig5.env, fig5.keypoints, fig5.after, fig5.reference) == (
-        "fig5_walker_feet",
+        "fig_walker_feet",
         "Walker2d-v5",
         ("foot", "foot_left"),
         "mitigation",
@@ -58,7 +58,7 @@ def test_the_default_config_gives_the_papers_sections(profile):
     # a family stands for each of its levels the env has
     assert fig6.conditions == ("clean", "bias-arms b=0.05", "bias-arms b=0.1")
     assert (fig6.name, fig6.keypoints, fig6.groups[:2], fig6.reference) == (
-        "fig6_humanoid_arm",
+        "fig_humanoid_arm",
         ("right_lower_arm",),
         ("main", "arms"),
         "Figure 6",
@@ -85,7 +85,7 @@ def test_a_study_without_a_mitigation_group_or_humanoid_has_neither_section():
     s = derive_sections(_params(load_profile("smoke")))
     assert s.mitigation is None
     assert s.excluded == ()  # the mitigation group would be left out of Table 4; none here
-    assert [t.name for t in s.trajectories] == ["fig5_walker_feet"]
+    assert [t.name for t in s.trajectories] == ["fig_walker_feet"]
 
 
 def test_the_sweep_figure_covers_every_env_of_the_study():

@@ -1,4 +1,4 @@
-"""The report's Videos section (issue 12): a study with clips has one, grouped by env and
+"""The report's Videos section: a study with clips has one, grouped by env and
 numbered in order; the Markdown links each clip, which the report artifact holds as a flat
 file beside ``report.md`` (so a folder ``posekit report --out`` copies works), and the HTML
 embeds it; captions say whether and when the policy fell. A study without clips has none.

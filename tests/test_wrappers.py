@@ -1,4 +1,4 @@
-"""The pose-reward wrapper on the real Walker2d-v5, Hopper-v5 and Humanoid-v5 (SPEC section 4)."""
+"""The pose-reward wrapper on the real Walker2d-v5, Hopper-v5 and Humanoid-v5."""
 
 from __future__ import annotations
 

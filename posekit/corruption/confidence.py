@@ -1,6 +1,6 @@
 """Confidence weighting: a pose estimator that reports how sure it is (beyond the reference study).
 
-Model (our choice; SPEC leaves it open): at every step each keypoint draws a confidence
+Model (our choice, docs/method.md): at every step each keypoint draws a confidence
 ``c ~ U(0, 1)``; its position error grows as confidence falls,
 ``p~ = p + N(0, (sigma * (1 - c))^2)``; and the reward weights it by its confidence,
 ``w_k -> w_k * c``, in the weighted-mean form (masking is the binary case ``c in {0, 1}``).

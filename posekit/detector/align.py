@@ -1,4 +1,4 @@
-"""Reward alignment of the real pose estimator, and of the models fitted to it (issue 16, item 6).
+"""Reward alignment of the real pose estimator, and of the models fitted to it.
 
 On the rendered frames of the expert's clean evaluation states (the detect stage's frames), the
 clean pose reward (each frame's true keypoints against the reference frame of its state) is

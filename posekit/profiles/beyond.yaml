@@ -1,5 +1,5 @@
 # beyond: each option beyond the reference study's method against the reference setting, on the
-# same experts and references, on the three envs (issue 15; docs/beyond.md). Budgets are
+# same experts and references, on the three envs (docs/beyond.md). Budgets are
 # quick's (cells 20k steps, 2 seeds), so every number is a
 # short-training number; the point is the comparison within a row, not the level.
 #

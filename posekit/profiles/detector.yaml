@@ -1,4 +1,4 @@
-# detector: a real pose estimator in the loop (issue 16; docs/detector.md). MediaPipe Pose runs
+# detector: a real pose estimator in the loop (docs/detector.md). MediaPipe Pose runs
 # on offscreen renders of each env's expert in its clean evaluation episodes (480x480, ~30 fps,
 # tracking mode); its errors against the simulator's truth are measured, two corruption models
 # are fitted to them (detector-fitted: a parametric composition of posekit families;

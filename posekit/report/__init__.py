@@ -1,4 +1,4 @@
-"""The study report (SPEC section 10): tables and figures from the store's artifacts.
+"""The study report: tables and figures from the store's artifacts.
 
 :func:`build_report` reads the report node's inputs through the store and returns a
 :class:`BuiltReport`: its tables and figures by stable name, the report as Markdown, and the
@@ -11,21 +11,21 @@ creation), compute time summed over the input nodes, the Prefect flow run and th
 that regenerates it. Tables and figures are numbered in order of appearance, each caption
 naming the reference study's table or figure it corresponds to (or saying it is new).
 
-Tables (file stems keep the reference study's numbering, whatever a report numbers them):
+Tables (file stems name what a table shows, whatever number a report gives it):
 ``cells`` (one row per training cell: status ``ok | failed | missing``, the reason, the
 seed's metrics), ``episodes`` (every evaluation episode of complete cells),
-``table1_experts`` (with the kept model's ``selected_timesteps``), ``expert_curves`` and
+``table_experts`` (with the kept model's ``selected_timesteps``), ``expert_curves`` and
 ``expert_selection`` (the experts' training and selection evaluations, where stored),
-``sweep_raw``, ``table2_sweep``, ``table3_mitigation``, ``differences`` (condition a minus b
-per env, group and metric, paired by seed), ``table4_spearman``, ``learning_curves`` (per
-condition and step: mean, lowest and highest seed), ``table5_matrix_{env}`` (one full matrix
+``sweep_raw``, ``table_sweep``, ``table_mitigation``, ``differences`` (condition a minus b
+per env, group and metric, paired by seed), ``table_spearman``, ``learning_curves`` (per
+condition and step: mean, lowest and highest seed), ``table_matrix_{env}`` (one full matrix
 per env with cells) and ``cell_matrix`` (every env's matrix in one table). Figures:
-``fig_experts``, ``fig2_sweep`` (a panel per env), ``fig3_spearman``, ``fig4_keypoint_mse``,
-``fig_learning_{env}`` and the trajectory figures (``fig5_walker_feet``,
-``fig6_humanoid_arm`` by default). Which of the optional sections a study has follows from
+``fig_experts``, ``fig_sweep`` (a panel per env), ``fig_spearman``, ``fig_keypoint_mse``,
+``fig_learning_{env}`` and the trajectory figures (``fig_walker_feet``,
+``fig_humanoid_arm`` by default). Which of the optional sections a study has follows from
 its report config (:mod:`posekit.report.sections`); one it lacks is left out.
 
-Videos (a study with ``videos.enabled``, issue 12): a "Videos" section after the full
+Videos (a study with ``videos.enabled``): a "Videos" section after the full
 matrices, grouped by env and numbered ``Video 1``..., one clip per group, env and condition
 (the render stage's ``clip.mp4``: the expert's reference on the left, the policy on the
 right), each captioned with its env, condition, group, seed and whether and when the policy

@@ -39,10 +39,10 @@ from posekit.report.tables import (
     keypoint_mse_by_condition,
     learning_curves,
     matrix,
-    table1_experts,
-    table2_sweep,
-    table3_mitigation,
-    table4_spearman,
+    table_experts,
+    table_mitigation,
+    table_spearman,
+    table_sweep,
     with_falls,
 )
 from posekit.store import ArtifactStore
@@ -83,8 +83,8 @@ def _header(
 
 
 def _experts(data: StudyData, built: BuiltReport) -> None:
-    data_table, shown = table1_experts(data)
-    built.tables["table1_experts"] = data_table
+    data_table, shown = table_experts(data)
+    built.tables["table_experts"] = data_table
     built.add(heading(prose.EXPERTS))
     built.add_table(shown, prose.EXPERTS_CAPTION, "Table 1")
     short = data_table[data_table["short"]]
@@ -113,9 +113,9 @@ def _experts(data: StudyData, built: BuiltReport) -> None:
 
 
 def _sweep(data: StudyData, built: BuiltReport, s: Sections) -> None:
-    data_table, shown = table2_sweep(beyond.simulator_rows(data.sweep), s.statistics)
+    data_table, shown = table_sweep(beyond.simulator_rows(data.sweep), s.statistics)
     built.tables["sweep_raw"] = data.sweep.reset_index(drop=True)
-    built.tables["table2_sweep"] = data_table
+    built.tables["table_sweep"] = data_table
     built.add(heading(prose.SWEEP), paragraph(prose.SWEEP_TEXT))
     if not len(data_table):
         built.add(paragraph(prose.NO_SWEEP))
@@ -124,12 +124,12 @@ def _sweep(data: StudyData, built: BuiltReport, s: Sections) -> None:
     envs = list(s.envs) or list(dict.fromkeys(data_table["env"]))
     missing = [e for e in envs if e not in set(data_table["env"])]
     figure = _draw().sweep_panels(data_table, envs)
-    built.add_figure("fig2_sweep", figure, prose.sweep_caption(envs, missing), "Figure 2")
+    built.add_figure("fig_sweep", figure, prose.sweep_caption(envs, missing), "Figure 2")
 
 
 def _mitigation(data: StudyData, built: BuiltReport, m: Mitigation, s: Sections) -> None:
-    data_table, shown = table3_mitigation(data, m, s.statistics)
-    built.tables["table3_mitigation"] = data_table
+    data_table, shown = table_mitigation(data, m, s.statistics)
+    built.tables["table_mitigation"] = data_table
     built.add(heading(prose.mitigation_heading(m)), paragraph(prose.mitigation_text(m)))
     built.add_table(shown, prose.mitigation_caption(m), m.reference)
 
@@ -152,8 +152,8 @@ def _differences(data: StudyData, built: BuiltReport, s: Sections) -> None:
 
 
 def _conditions(data: StudyData, built: BuiltReport, s: Sections, colours: Colours) -> None:
-    data_table, shown = table4_spearman(data, s.excluded, s.statistics)
-    built.tables["table4_spearman"] = data_table
+    data_table, shown = table_spearman(data, s.excluded, s.statistics)
+    built.tables["table_spearman"] = data_table
     built.add(heading(prose.CONDITIONS), paragraph(prose.conditions_text(s.excluded)))
     built.add_table(shown, prose.CONDITIONS_CAPTION, "Table 4")
     envs = [e for e in data.envs if e in set(data_table["env"])]
@@ -166,7 +166,7 @@ def _conditions(data: StudyData, built: BuiltReport, s: Sections, colours: Colou
         "Reward alignment by training condition",
         "Spearman ρ, clean vs corrupted reward",
     )
-    built.add_figure("fig3_spearman", figure, prose.FIG3_CAPTION, "Figure 3")
+    built.add_figure("fig_spearman", figure, prose.SPEARMAN_CAPTION, "Figure 3")
     figure = draw.grouped_bars(
         keypoint_mse_by_condition(data, s.excluded, s.statistics),
         "keypoint_mse",
@@ -176,7 +176,7 @@ def _conditions(data: StudyData, built: BuiltReport, s: Sections, colours: Colou
         "keypoint MSE to the reference",
         "m²",
     )
-    built.add_figure("fig4_keypoint_mse", figure, prose.FIG4_CAPTION, "Figure 4")
+    built.add_figure("fig_keypoint_mse", figure, prose.KEYPOINT_MSE_CAPTION, "Figure 4")
 
 
 def _trajectory(data: StudyData, built: BuiltReport, t: Trajectory, colours: Colours) -> None:
@@ -222,7 +222,7 @@ def _matrices(data: StudyData, built: BuiltReport, s: Sections) -> None:
         built.add(heading(prose.MATRICES), paragraph(prose.MATRICES_TEXT))
     for env in s.matrix_envs:
         data_table = matrix(data, env, s.statistics)
-        built.tables[f"table5_matrix_{env}"] = data_table
+        built.tables[f"table_matrix_{env}"] = data_table
         parts.append(data_table)
         shown = display(data_table, ["condition", "group"], MATRIX_METRICS)
         shown = shown.assign(**{FALLS: falls_text(data_table)})

@@ -88,9 +88,9 @@ def _sweep_stats(table: pd.DataFrame, stats: Statistics | None) -> pd.DataFrame:
     """Table 2 rows (``spearman_mean``, ``spearman_ci_low``...) from sweep rows."""
     if "spearman_mean" in table.columns:
         return table
-    from posekit.report.tables import table2_sweep
+    from posekit.report.tables import table_sweep
 
-    return table2_sweep(table.assign(env=table.get("env", "")), stats)[0]
+    return table_sweep(table.assign(env=table.get("env", "")), stats)[0]
 
 
 def _sweep_axes(ax: Axes, rows: pd.DataFrame) -> tuple[int, int]:

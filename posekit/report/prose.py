@@ -62,11 +62,11 @@ NO_SWEEP = "No sweep is available (see 'Missing or failed cells')."
 DIFFERENCES = "Differences between conditions"
 CONDITIONS = "Training conditions across envs"
 CONDITIONS_CAPTION = "Spearman ρ by training condition and env"
-FIG3_CAPTION = (
+SPEARMAN_CAPTION = (
     "Spearman ρ by training condition across envs; bars are means over training seeds and "
     "error bars their bootstrap interval."
 )
-FIG4_CAPTION = (
+KEYPOINT_MSE_CAPTION = (
     "clean-evaluation keypoint MSE to the reference by training condition across envs (lower "
     "imitates better); bars are means over training seeds and error bars their bootstrap "
     "interval."

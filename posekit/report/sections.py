@@ -22,7 +22,7 @@ Example:
     >>> report = [n for n in build_plan(load_profile("smoke")) if n.stage == "report"][0]
     >>> s = derive_sections(report.params)
     >>> s.mitigation is None, [t.name for t in s.trajectories]
-    (True, ['fig5_walker_feet'])
+    (True, ['fig_walker_feet'])
     >>> [f"{p.a} - {p.b}" for p in s.differences][:2]
     ['dropout-masked p=0.3 - dropout-zero p=0.3', 'dropout-zero p=0.3 - clean']
 """

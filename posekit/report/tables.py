@@ -27,10 +27,10 @@ from posekit.report.sections import Mitigation, Pair
 from posekit.report.stats import BETTER, difference
 
 __all__ = [
-    "table1_experts",
-    "table2_sweep",
-    "table3_mitigation",
-    "table4_spearman",
+    "table_experts",
+    "table_sweep",
+    "table_mitigation",
+    "table_spearman",
     "keypoint_mse_by_condition",
     "matrix",
     "differences",
@@ -72,7 +72,7 @@ def _kept_text(source: str, status: str, chosen: int | None, evaluations: int | 
     return f"step {chosen:,}{of}"
 
 
-def table1_experts(data: StudyData) -> tuple[pd.DataFrame, pd.DataFrame]:
+def table_experts(data: StudyData) -> tuple[pd.DataFrame, pd.DataFrame]:
     """Experts, the model kept from their training run, and their references; a reference
     shorter than requested is flagged."""
     rows = []
@@ -159,7 +159,7 @@ def table1_experts(data: StudyData) -> tuple[pd.DataFrame, pd.DataFrame]:
     return table, shown
 
 
-def table2_sweep(
+def table_sweep(
     sweep: pd.DataFrame, stats: Statistics | None = None
 ) -> tuple[pd.DataFrame, pd.DataFrame]:
     """Spearman of the dropout sweep by env x rule x p: mean, std, interval over sweep seeds.
@@ -176,7 +176,7 @@ def table2_sweep(
     return table, shown.reset_index()
 
 
-def table3_mitigation(
+def table_mitigation(
     data: StudyData, mitigation: Mitigation, stats: Statistics | None = None
 ) -> tuple[pd.DataFrame, pd.DataFrame]:
     """One env's clean evaluation under the mitigation conditions of one group, in the
@@ -218,7 +218,7 @@ def _outside(data: StudyData, excluded: tuple[str, ...]) -> pd.DataFrame:
     return data.cells[~data.cells["group"].isin(excluded)]
 
 
-def table4_spearman(
+def table_spearman(
     data: StudyData, excluded: tuple[str, ...], stats: Statistics | None = None
 ) -> tuple[pd.DataFrame, pd.DataFrame]:
     """Spearman per training condition (rows) and env (columns), groups ``excluded`` left out."""

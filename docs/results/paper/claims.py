@@ -3,7 +3,7 @@
 Run:  python docs/results/paper/claims.py REPORT_DIR [--out DIR]
 
 REPORT_DIR holds the report's tables (``cells.csv``, ``sweep_raw.csv``, ``episodes.csv`` and
-``table1_experts.csv``, as ``posekit report`` writes them). Writes ``claims.csv`` (one row
+``table_experts.csv``, as ``posekit report`` writes them). Writes ``claims.csv`` (one row
 per claim and env, with what was measured, its interval and the verdict) and ``claims.md``
 (the same as a Markdown table) to ``--out`` (default: REPORT_DIR), and prints the Markdown.
 
@@ -126,7 +126,7 @@ The claims and how each is measured:
    Spearman >= 0.8 has a mean evaluation length below 200 steps (a fifth of the 1000-step
    limit); descriptive (the value and interval shown are the longest such condition's mean
    length). Part (a) is *not testable* when the Humanoid reference holds 200
-   frames or fewer, or Table 1 does not say (``table1_experts.csv``; the second case added
+   frames or fewer, or Table 1 does not say (``table_experts.csv``; the second case added
    2026-12-18): an episode then ends when the reference does
    (``reward.terminate_on_reference_end``, true in every profile), so every policy is
    short-horizon by construction; the row shows the verdict the rule would give beside it.
@@ -684,7 +684,9 @@ def overall(rows: pd.DataFrame, claim: int, envs: int) -> str:
 
 def _reference_length(folder: Path, env: str) -> float:
     """The env's reference length from Table 1 (NaN without it)."""
-    path = folder / "table1_experts.csv"
+    path = folder / "table_experts.csv"
+    if not path.exists():  # a report written before tables were named after what they show
+        path = folder / "table1_experts.csv"
     if not path.exists():
         return math.nan
     experts = pd.read_csv(path)

@@ -269,7 +269,7 @@ report:
     reference: Table 3
   exclude_groups: null
   trajectories:
-  - name: fig5_walker_feet
+  - name: fig_walker_feet
     reference: Figure 5
     env: Walker2d-v5
     keypoints:
@@ -285,7 +285,7 @@ report:
     after: mitigation
     title: foot trajectories (both feet)
     shows: null
-  - name: fig6_humanoid_arm
+  - name: fig_humanoid_arm
     reference: Figure 6
     env: Humanoid-v5
     keypoints:
