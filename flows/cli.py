@@ -10,6 +10,7 @@
     posekit ui [--stop]
     posekit sweep --env ENV --expert ZIP [...]      (a dropout sweep without training)
     posekit score TRACK REFERENCE [...]             (score a recorded keypoint track)
+    posekit score TRACK --reference-artifact KEY [--store URL] [...]
 
 Every command takes ``--help``; the README's table says what each does.
 
@@ -568,10 +569,22 @@ def cmd_score(args) -> int:
         align_tracks,
         load_score_config,
         parse_map,
+        read_reference_artifact,
         read_track,
         score_tracks,
         write_score,
     )
+
+    if (args.reference is None) == (args.reference_artifact is None):
+        raise PosekitError(
+            "give the reference as a file (REFERENCE) or as a study's reference artifact "
+            "(--reference-artifact KEY [--store URL]), "
+            + ("not both" if args.reference is not None else "one of them")
+        )
+    if args.store is not None and args.reference_artifact is None:
+        raise PosekitError("--store is read only with --reference-artifact KEY")
+    if args.reference_artifact is not None and args.reference_names:
+        raise PosekitError("--reference-names is for a COCO JSON reference file, not an artifact")
 
     for flag, count in (("--phase-window", args.phase_window), ("--max-lag", args.max_lag)):
         if count is not None and count < 0:
@@ -615,7 +628,11 @@ def cmd_score(args) -> int:
     reference_from = (
         "--reference-names" if args.reference_names else f"reference_names in {args.config}"
     )
-    reference = read_track(args.reference, reference_names, reference_from)
+    if args.reference_artifact is not None:
+        store = _existing_store(args.store if args.store is not None else DEFAULT_STORE)
+        reference = read_reference_artifact(store, args.reference_artifact)
+    else:
+        reference = read_track(args.reference, reference_names, reference_from)
     track, reference = align_tracks(track, reference, mapping, body_set)
     result = score_tracks(track, reference, options)  # every check passed: now write
     written = write_score(result, args.out)
@@ -815,17 +832,37 @@ def build_parser() -> argparse.ArgumentParser:
         "score",
         help=cmd_score.__doc__,
         description=(cmd_score.__doc__ or "")
-        + " Tracks are CSV or Parquet (columns frame, keypoint, x, y and optionally confidence)"
-        " or COCO-style keypoint JSON (per frame, keypoints: [x, y, c, ...]; c = 0 is absent)."
+        + " Tracks are CSV or Parquet (columns frame, keypoint, x, y, or x, z as posekit stores"
+        " keypoints, and optionally confidence) or COCO-style keypoint JSON (per frame,"
+        " keypoints: [x, y, c, ...]; c = 0 is absent). The reference is a file or, with"
+        " --reference-artifact KEY, a study's reference artifact in --store (its"
+        " keypoints.parquet, checked against its manifest's sha256)."
         " A track keypoint is missing where its row is absent or its confidence is below"
         " --min-confidence; frame-number gaps are frames with every keypoint missing. The"
-        " reference must hold every keypoint in every frame. Coordinates are used as given"
-        " (pixels or metres, the same in both files): --root and --scale optionally normalise"
-        " them. Writes per_frame.csv/.parquet, per_keypoint.csv/.parquet and score.png to"
-        " --out; a malformed file exits with status 2, naming its rows and columns.",
+        " reference must hold every keypoint in every frame. Under --rule masked a frame with"
+        " no visible keypoint is not scored: NaN error and reward, left out of the means."
+        " Coordinates are used as given (pixels or metres, the same in both files): --root"
+        " and --scale optionally normalise them. Writes per_frame.csv/.parquet,"
+        " per_keypoint.csv/.parquet and score.png to --out; a malformed file exits with"
+        " status 2, naming its rows and columns.",
     )
     p.add_argument("track", help="the recorded track: .csv, .parquet or COCO-style .json")
-    p.add_argument("reference", help="the reference track, in any of the same formats")
+    p.add_argument(
+        "reference",
+        nargs="?",
+        help="the reference track, in any of the same formats (or give --reference-artifact)",
+    )
+    p.add_argument(
+        "--reference-artifact",
+        metavar="KEY",
+        help="instead of REFERENCE: a study's reference artifact, by its key or a unique "
+        "prefix (`posekit ls` lists them), read from --store",
+    )
+    p.add_argument(
+        "--store",
+        help="with --reference-artifact: the "
+        + STORE_HELP.replace("%(default)s", DEFAULT_STORE.replace("%", "%%")),
+    )
     p.add_argument(
         "--map",
         action="append",

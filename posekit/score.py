@@ -9,12 +9,18 @@ Inputs, both files in any of three formats (by suffix):
 
 - CSV (``.csv``) or Parquet (``.parquet``, ``.pq``): one row per frame and keypoint, columns
   ``frame`` (an integer), ``keypoint`` (a name), ``x``, ``y`` and optionally ``confidence``
-  (1 for every row when the column is absent); other columns are ignored.
+  (1 for every row when the column is absent); other columns are ignored. A table with ``x``
+  and ``z`` but no ``y`` (posekit's own keypoint tables: root-relative x-z body centres in
+  MuJoCo's sagittal plane) uses ``z`` as the second coordinate.
 - COCO-style keypoint JSON (``.json``): a list of per-frame objects, or an object with an
   ``annotations`` list, each holding ``keypoints: [x1, y1, c1, x2, y2, c2, ...]``. The frame
   number is the object's ``frame``, else its ``image_id``, else its position in the list
   (from 0). The names come from the caller (``--names``), else ``categories[0].keypoints``. A
   triple with ``c == 0`` is absent (COCO's "not labelled", whose x and y are 0).
+
+The reference can also be a study's reference artifact (:func:`read_reference_artifact`):
+its ``keypoints.parquet``, read through the :class:`~posekit.store.ArtifactStore` and checked
+against the sha256 its manifest records.
 
 Choices (docs/method.md, "Scoring a recorded track"):
 
@@ -30,8 +36,11 @@ Choices (docs/method.md, "Scoring a recorded track"):
 - Rules: ``zero`` puts a missing keypoint at (0, 0); ``hold`` keeps the last value seen, and
   before a keypoint is first seen it holds its first seen value (a keypoint never seen is an
   error); ``masked`` leaves it out of the error, which becomes the weighted mean over the
-  visible keypoints (0 when none is, the reward's own formula: the ``visible`` column says so).
-  ``zero`` and ``hold`` use the sum form, as the study's reward does.
+  visible keypoints. ``zero`` and ``hold`` use the sum form, as the study's reward does.
+- A frame whose weighted mean has nothing to average (under ``masked``, no visible keypoint;
+  with confidence weighting, also every keypoint that enters at confidence 0) is not scored:
+  its error and reward are NaN, not the reward formula's 0 and 1, and it is left out of the
+  means. A track with no scored frame is an error.
 - Confidence weighting (off by default) uses the weighted-mean form with ``c_k`` the track's
   confidence; a filled-in keypoint weighs 1 under ``zero`` (a zeroed keypoint is meant to
   cost) and the confidence it was held with under ``hold``.
@@ -57,6 +66,8 @@ Example:
 
 from __future__ import annotations
 
+import hashlib
+import io
 import json
 import math
 from collections.abc import Mapping, Sequence
@@ -79,6 +90,8 @@ from posekit.reward import DEFAULT_ALPHA, pose_error, pose_reward
 if TYPE_CHECKING:
     from matplotlib.figure import Figure
 
+    from posekit.store import ArtifactStore
+
 __all__ = [
     "Track",
     "ScoreConfig",
@@ -86,6 +99,7 @@ __all__ = [
     "ScoreResult",
     "REQUIRED_COLUMNS",
     "read_track",
+    "read_reference_artifact",
     "track_from_table",
     "track_from_coco",
     "load_score_config",
@@ -97,6 +111,8 @@ __all__ = [
 ]
 
 REQUIRED_COLUMNS = ("frame", "keypoint", "x", "y")
+#: the second coordinate's column when a table has no ``y``: posekit's keypoints are x-z
+ALTERNATE_SECOND = "z"
 #: problems listed per file before "... and N more"
 MAX_PROBLEMS = 20
 #: a problem line is cut to this many characters
@@ -212,7 +228,9 @@ def _shown(value: Any) -> str:
 
 
 def track_from_table(table: pd.DataFrame, source: str = "track", *, csv: bool = False) -> Track:
-    """A track from rows ``frame, keypoint, x, y[, confidence]``, every row checked.
+    """A track from rows ``frame, keypoint, x, y[, confidence]``, every row checked; rows
+    ``frame, keypoint, x, z[, confidence]`` (posekit's own keypoint tables) when there is no
+    ``y`` column.
 
     :param source: the file's name, for messages
     :param csv: the table was read from a CSV file with a header line, so messages name a row
@@ -221,12 +239,13 @@ def track_from_table(table: pd.DataFrame, source: str = "track", *, csv: bool = 
         in the file, 1-based, and column) and per duplicate ``(frame, keypoint)``
     """
     columns = [str(c) for c in table.columns]
-    missing = [c for c in REQUIRED_COLUMNS if c not in columns]
+    second = ALTERNATE_SECOND if "y" not in columns and ALTERNATE_SECOND in columns else "y"
+    missing = [c for c in (*REQUIRED_COLUMNS[:3], second) if c not in columns]
     if missing:
         raise PosekitError(
             f"{source}: missing column{'s' if len(missing) > 1 else ''} {', '.join(missing)} "
             f"(columns found: {', '.join(columns) or 'none'}); a track has columns "
-            f"{', '.join(REQUIRED_COLUMNS)} and optionally confidence"
+            f"{', '.join(REQUIRED_COLUMNS)} (or x, {ALTERNATE_SECOND}) and optionally confidence"
         )
     if len(table) == 0:
         raise PosekitError(f"{source}: the track is empty (no data rows)")
@@ -263,7 +282,7 @@ def track_from_table(table: pd.DataFrame, source: str = "track", *, csv: bool = 
             "keypoint name"
         )
     values = {}
-    for column in ("x", "y", "confidence"):
+    for column in ("x", second, "confidence"):
         if column not in columns:
             continue
         v = pd.to_numeric(table[column], errors="coerce").to_numpy(dtype=float)
@@ -298,7 +317,7 @@ def track_from_table(table: pd.DataFrame, source: str = "track", *, csv: bool = 
         order,
         frame_values.astype(np.int64),
         np.array([index[n] for n in names], dtype=np.int64),
-        np.stack([values["x"], values["y"]], axis=-1),
+        np.stack([values["x"], values[second]], axis=-1),
         confidence,
     )
 
@@ -506,6 +525,106 @@ def read_track(
     return track_from_coco(data, source, names, names_from)
 
 
+#: the store stage whose artifacts ``--reference-artifact`` reads, and their keypoint file
+REFERENCE_STAGE = "reference"
+REFERENCE_FILE = "keypoints.parquet"
+#: the characters of an artifact key (a hex digest)
+KEY_DIGITS = "0123456789abcdef"
+
+
+def _reference_key(store: ArtifactStore, key: str) -> str:
+    """The committed reference key that is ``key`` or that ``key`` uniquely starts."""
+    where = store.url
+    if not key or not set(key) <= set(KEY_DIGITS):
+        raise PosekitError(
+            f"reference key {key!r} is not a key: a key (or its prefix) is hexadecimal digits, "
+            "0-9 and a-f (`posekit ls` lists a store's keys)"
+        )
+    try:
+        keys = store.keys(REFERENCE_STAGE)
+    except OSError as exc:
+        raise PosekitError(f"store {where!r} cannot be listed: {exc}") from None
+    if key in keys:
+        return key
+    hits = [k for k in keys if k.startswith(key)]
+    if len(hits) == 1:
+        return hits[0]
+    if not hits:
+        raise PosekitError(
+            f"no reference artifact with key {key!r} in {where} "
+            f"({_plural(len(keys), 'reference artifact')} there; `posekit ls` lists them)"
+        )
+    shown = ", ".join(hits[:5]) + (f" and {len(hits) - 5} more" if len(hits) > 5 else "")
+    raise PosekitError(f"reference key prefix {key!r} is ambiguous in {where}: it starts {shown}")
+
+
+def read_reference_artifact(store: ArtifactStore, key: str) -> Track:
+    """The keypoints of a study's reference artifact (``reference/KEY/keypoints.parquet``:
+    columns ``frame, keypoint, x, z``), as a :class:`Track` named ``reference/KEY``.
+
+    The file is read through ``store`` and its bytes are checked against the sha256 the
+    artifact's manifest records before they are parsed (as Parquet: nothing is unpickled).
+
+    :param key: the artifact's key, or a prefix that starts exactly one reference key
+    :raise PosekitError: one line: no such key, an ambiguous prefix, a damaged artifact (an
+        unreadable manifest, the file missing, of another size or sha256 than recorded), or
+        a file that does not parse as a keypoint table
+    """
+    key = _reference_key(store, key)
+    source = f"{REFERENCE_STAGE}/{key}"
+    damaged = f"{source} in {store.url} is damaged"
+    problem = store.manifest_problem(REFERENCE_STAGE, key)
+    if problem is not None:
+        raise PosekitError(f"{damaged}: {problem}")
+    manifest = store.manifest(REFERENCE_STAGE, key)
+    if manifest is None:  # removed since it was listed
+        raise PosekitError(f"no reference artifact with key {key!r} in {store.url}")
+    record = manifest.files.get(REFERENCE_FILE)
+    if record is None:
+        raise PosekitError(f"{damaged}: its manifest records no {REFERENCE_FILE}")
+    path = store.path(REFERENCE_STAGE, key, REFERENCE_FILE)
+    try:
+        size = store.fs.size(path)
+    except FileNotFoundError:
+        raise PosekitError(f"{damaged}: {REFERENCE_FILE} is missing") from None
+    except OSError as exc:
+        raise PosekitError(f"{source}: {REFERENCE_FILE} cannot be read: {exc}") from None
+    if size != record.get("bytes"):
+        raise PosekitError(
+            f"{damaged}: {REFERENCE_FILE} is {size} bytes, its manifest records "
+            f"{record.get('bytes')} (`posekit verify` checks every artifact)"
+        )
+    if size > MAX_TRACK_BYTES:
+        raise PosekitError(
+            f"{source}: {size:,} bytes; a track file is at most {MAX_TRACK_BYTES:,} bytes"
+        )
+    try:
+        blob = store.read_bytes(REFERENCE_STAGE, key, REFERENCE_FILE)
+    except FileNotFoundError:
+        raise PosekitError(f"{damaged}: {REFERENCE_FILE} is missing") from None
+    except OSError as exc:
+        raise PosekitError(f"{source}: {REFERENCE_FILE} cannot be read: {exc}") from None
+    if hashlib.sha256(blob).hexdigest() != record.get("sha256"):
+        raise PosekitError(
+            f"{damaged}: {REFERENCE_FILE} does not match the sha256 its manifest records "
+            "(`posekit verify` checks every artifact)"
+        )
+    try:
+        import pyarrow.parquet as pq
+
+        parquet = pq.ParquetFile(io.BytesIO(blob))
+        if parquet.metadata.num_rows > MAX_ROWS:
+            raise PosekitError(
+                f"{source}: {parquet.metadata.num_rows:,} rows; a track holds at most {MAX_ROWS:,}"
+            )
+        table = parquet.read().to_pandas()
+    except PosekitError:
+        raise
+    except (OSError, ValueError) as exc:  # pyarrow's errors are both
+        raise PosekitError(f"{source}: {REFERENCE_FILE} cannot be read as parquet: {exc}") from None
+    return track_from_table(table, source)
+
+
 class ScoreConfig(BaseModel):
     """What ``posekit score --config FILE`` reads (YAML or JSON); every key optional.
 
@@ -673,7 +792,8 @@ class ScoreResult:
     """Per-frame and per-keypoint tables of one scored track, and what produced them.
 
     ``per_frame``: ``frame`` (the track's), ``reference_frame`` (the reference's frame it was
-    scored against), ``error``, ``reward``, ``visible`` (keypoints not missing).
+    scored against), ``error``, ``reward`` (both NaN at a frame that is not scored),
+    ``visible`` (keypoints not missing).
     ``per_keypoint``: ``keypoint``, ``mse`` (mean squared distance ``||p - p*||^2`` over the
     frames where the keypoint enters the error: all of them under ``zero`` and ``hold``, its
     visible ones under ``masked``; NaN if none), ``missing`` (frames), ``missing_rate``,
@@ -687,18 +807,45 @@ class ScoreResult:
     reference: str
     reference_frames: int
 
+    @property
+    def unscored(self) -> np.ndarray:
+        """``(N,)``: the frames not scored (NaN error)."""
+        return self.per_frame["error"].isna().to_numpy()
+
+    def unscored_notes(self) -> list[str]:
+        """Why frames are not scored, one sentence per cause (empty when every frame is)."""
+        unscored = self.unscored
+        nothing = unscored & (self.per_frame["visible"] == 0).to_numpy()
+        notes = []
+        if nothing.any():
+            n = int(nothing.sum())
+            notes.append(
+                f"{_plural(n, 'frame')} had no visible keypoint and {'is' if n == 1 else 'are'} "
+                "not scored"
+            )
+        weightless = int((unscored & ~nothing).sum())
+        if weightless:
+            notes.append(
+                f"{_plural(weightless, 'frame')} had only keypoints of confidence 0 (no weight "
+                f"with confidence weighting) and {'is' if weightless == 1 else 'are'} not scored"
+            )
+        return notes
+
     def summary(self) -> dict[str, Any]:
+        """The summary numbers; the means are over the scored frames only."""
         frames = len(self.per_frame)
         missing = int(self.per_keypoint["missing"].sum())
+        scored = self.per_frame[~self.unscored]
         return {
             "track": self.track,
             "reference": self.reference,
             "frames": frames,
+            "frames_scored": len(scored),
             "reference_frames": self.reference_frames,
             "rule": self.options.rule,
             "indexing": self.options.indexing,
-            "mean_error": float(self.per_frame["error"].mean()),
-            "mean_reward": float(self.per_frame["reward"].mean()),
+            "mean_error": float(scored["error"].mean()) if len(scored) else math.nan,
+            "mean_reward": float(scored["reward"].mean()) if len(scored) else math.nan,
             "missing_rate": missing / (frames * len(self.per_keypoint)),
             "frames_nothing_visible": int((self.per_frame["visible"] == 0).sum()),
         }
@@ -706,21 +853,25 @@ class ScoreResult:
     def summary_text(self) -> str:
         s = self.summary()
         weighting = ", confidence-weighted" if self.options.confidence_weighting else ""
+        some = s["frames_scored"] < s["frames"]
+        count = f"{s['frames_scored']} of {s['frames']}" if some else str(s["frames"])
+        over = f" (over the {_plural(s['frames_scored'], 'scored frame')})" if some else ""
         lines = [
-            f"scored {s['frames']} frames of {s['track']} against {s['reference_frames']} "
+            f"scored {count} frames of {s['track']} against {s['reference_frames']} "
             f"frames of {s['reference']} (rule {s['rule']}{weighting}, {s['indexing']}, "
             f"alpha {self.options.alpha:g})",
-            f"mean error {s['mean_error']:.6g}, mean reward {s['mean_reward']:.4f}, "
+            f"mean error {s['mean_error']:.6g}, mean reward {s['mean_reward']:.4f}{over}, "
             f"missing rate {100 * s['missing_rate']:.1f}% of keypoint-frames",
         ]
-        if s["frames_nothing_visible"]:
+        lines += [
+            f"{note} (NaN error and reward in per_frame, left out of the means)"
+            for note in self.unscored_notes()
+        ]
+        blind = int(((self.per_frame["visible"] == 0).to_numpy() & ~self.unscored).sum())
+        if blind:  # zero and hold score them on filled-in keypoints
             lines.append(
-                f"{s['frames_nothing_visible']} frame(s) with no keypoint visible"
-                + (
-                    " (error 0 there under masked: see the visible column)"
-                    if s["rule"] == "masked"
-                    else ""
-                )
+                f"{blind} frame(s) with no keypoint visible (scored on "
+                f"{'zeroed' if s['rule'] == 'zero' else 'held'} keypoints)"
             )
         return "\n".join(lines)
 
@@ -751,9 +902,28 @@ def _segment_length(xy: np.ndarray, seen: np.ndarray, a: int, b: int, source: st
     return length
 
 
+def _nothing_scored(source: str, options: ScoreOptions, nothing_visible: bool) -> str:
+    """Why no frame of ``source`` can be scored, in one line."""
+    if nothing_visible:
+        above = f" with confidence >= {options.min_confidence:g}" if options.min_confidence else ""
+        why = f"no frame has a visible keypoint{above}"
+    else:
+        why = "every frame's keypoints weigh 0 (confidence 0, with --confidence-weighting)"
+    return (
+        f"{source}: no frame can be scored: {why}, and rule {options.rule} leaves such a frame "
+        "unscored" + (" (--rule zero or hold scores it)" if options.rule == "masked" else "")
+    )
+
+
 def score_tracks(track: Track, reference: Track, options: ScoreOptions) -> ScoreResult:
     """Score ``track`` against ``reference`` frame by frame (both as :func:`align_tracks`
-    returns them: the same keypoint names in the same order)."""
+    returns them: the same keypoint names in the same order).
+
+    A frame whose weighted mean has nothing to average (under ``masked``, no keypoint
+    visible) is not scored: NaN error and reward.
+
+    :raise PosekitError: besides the checks above, no frame can be scored
+    """
     if track.names != reference.names:
         raise PosekitError(
             f"{track.source} and {reference.source} have different keypoints "
@@ -808,18 +978,25 @@ def score_tracks(track: Track, reference: Track, options: ScoreOptions) -> Score
     else:
         observed = Observed(xy, conf if options.confidence_weighting else None)
         p, mask = xy, apply_missing(observed, missing, "masked", zeros)[0].confidence
+    visible = (~missing).sum(axis=1)
+    # a weighted mean over nothing (masked with no keypoint visible, or every weight 0) is no
+    # score: the reward's formula would call it a perfect 0
+    unscored = np.zeros(n, bool) if mask is None else ~(np.sum(mask, axis=1) > 0)
+    if unscored.all():
+        raise PosekitError(_nothing_scored(track.source, options, bool((visible == 0).all())))
     if options.phase is None:
         index = np.minimum(np.arange(n), len(reference) - 1)
         errors = pose_error(p, ref[index], None, mask)
     else:
         errors, index = phase_errors(p, ref, options.phase, None, mask)
+    errors = np.where(unscored, np.nan, errors)
     per_frame = pd.DataFrame(
         {
             "frame": track.frames,
             "reference_frame": reference.frames[index],
             "error": errors,
             "reward": pose_reward(errors, options.alpha),
-            "visible": (~missing).sum(axis=1),
+            "visible": visible,
         }
     )
     sq = np.sum((p - ref[index]) ** 2, axis=-1)
@@ -859,7 +1036,28 @@ def score_figure(result: ScoreResult) -> Figure:
     colour = RULE_COLOURS.get(result.options.rule, "#1f77b4")
     frame = result.per_frame
     e = scale_exponent(frame["error"])
-    top.plot(frame["frame"], frame["error"] / 10.0**e, color=colour, lw=1.2)
+    frames = frame["frame"].to_numpy()
+    shown = frame["error"].to_numpy() / 10.0**e
+    top.plot(frames, shown, color=colour, lw=1.2)  # NaN (not scored) breaks the line
+    unscored = result.unscored
+    if unscored.any():
+        # a scored frame with no scored neighbour has no segment to draw: mark it
+        before = np.concatenate([[True], unscored[:-1]])
+        after = np.concatenate([unscored[1:], [True]])
+        alone = ~unscored & before & after
+        top.plot(frames[alone], shown[alone], ls="none", marker="o", ms=3, color=colour)
+        starts = np.flatnonzero(unscored & ~np.concatenate([[False], unscored[:-1]]))
+        ends = np.flatnonzero(unscored & ~np.concatenate([unscored[1:], [False]]))
+        for i, (a, b) in enumerate(zip(starts, ends, strict=True)):
+            top.axvspan(
+                frames[a] - 0.5,
+                frames[b] + 0.5,
+                color="0.85",
+                lw=0,
+                zorder=0,
+                label="; ".join(result.unscored_notes()) if i == 0 else None,
+            )
+        top.legend(loc="upper right", fontsize=7, framealpha=0.9)
     top.set_xlabel("track frame")
     top.set_ylabel(scaled_label("pose error", "units²", e))
     top.ticklabel_format(axis="both", style="plain", useOffset=False)

@@ -9,6 +9,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 import pytest
+from matplotlib.patches import Rectangle
 
 from posekit.errors import PosekitError
 from posekit.flows.cli import main
@@ -19,11 +20,14 @@ from posekit.score import (
     align_tracks,
     load_score_config,
     parse_map,
+    read_reference_artifact,
     read_track,
+    score_figure,
     score_tracks,
     track_from_coco,
     track_from_table,
 )
+from posekit.store import ArtifactStore
 
 #: frame -> keypoint -> (x, y, confidence); a keypoint left out of a frame is absent
 Frames = Mapping[int, Mapping[str, tuple[float, float, float]]]
@@ -167,7 +171,7 @@ def test_confidence_weighting_weights_each_keypoint_by_its_confidence(rule, expe
 def test_a_confidence_below_the_threshold_is_missing():
     # min 0.6: frame 1 has nothing visible (a at 0.5, b absent), frame 2 loses b (0.5)
     per_frame, per_keypoint = score(SMALL_TRACK, SMALL_REFERENCE, rule="masked", min_confidence=0.6)
-    assert per_frame["error"].tolist() == [0.0, 0.0, 0.0]  # masked with nothing visible: 0
+    np.testing.assert_array_equal(per_frame["error"], [0.0, np.nan, 0.0])  # nothing visible
     assert per_frame["visible"].tolist() == [2, 0, 1]
     assert per_keypoint["missing"].tolist() == [1, 2]
     # hold: frame 1 a holds (0,0) (0), b holds (1,0) vs (1,1) (1); frame 2 b holds it vs (1,2)
@@ -316,7 +320,7 @@ def test_missing_columns_are_listed_with_the_columns_found(tmp_path):
     text = csv_error(tmp_path, "frame,name,x\n0,a,1.0\n")
     assert text == (
         f"{tmp_path / 'track.csv'}: missing columns keypoint, y (columns found: frame, name, x); "
-        "a track has columns frame, keypoint, x, y and optionally confidence"
+        "a track has columns frame, keypoint, x, y (or x, z) and optionally confidence"
     )
 
 
@@ -475,6 +479,7 @@ def test_score_help_names_the_formats_and_the_outputs(capsys):
     text = " ".join(capsys.readouterr().out.split())
     assert "COCO-style keypoint JSON" in text and "per_keypoint.csv/.parquet and score.png" in text
     assert "(default masked)" in text and "--min-confidence" in text
+    assert "--reference-artifact KEY" in text and "columns frame, keypoint, x, y, or x, z" in text
 
 
 @pytest.mark.parametrize(
@@ -512,3 +517,243 @@ def test_track_select_keeps_frames_and_renames():
     picked = track.select(["b", "a"], ["B", "A"])
     assert isinstance(picked, Track) and picked.names == ("B", "A")
     np.testing.assert_array_equal(picked.xy[:, 0], track.xy[:, 1])
+
+
+# --- frames with nothing to score -----------------------------------------------------------
+
+# Five frames of a and b against SMALL_REFERENCE's pattern; under masked with min confidence
+# 0.5, frames 1 (no rows: a gap) and 3 (both below 0.5) have no visible keypoint.
+GAPPY_REFERENCE: Frames = {f: {"a": (0, 0, 1), "b": (1, f, 1)} for f in range(5)}
+GAPPY_TRACK: Frames = {
+    0: {"a": (0, 0, 1.0), "b": (1, 0, 1.0)},  # exact: 0
+    2: {"a": (1, 0, 1.0), "b": (1, 2, 0.2)},  # a one unit off, b too unsure: 1 / 1
+    3: {"a": (5, 5, 0.1), "b": (9, 9, 0.1)},  # nothing visible (and far off)
+    4: {"a": (0, 0, 1.0), "b": (1, 6, 1.0)},  # b two units off: (0 + 4) / 2
+}
+GAPPY_ERRORS = [0.0, np.nan, 1.0, np.nan, 2.0]
+
+
+def test_a_masked_frame_with_no_visible_keypoint_is_nan_not_a_perfect_match(tmp_path, capsys):
+    track = write(tmp_path / "track.csv", GAPPY_TRACK)
+    reference = write(tmp_path / "reference.parquet", GAPPY_REFERENCE)
+    out = tmp_path / "out"
+    args = ["score", str(track), str(reference), "--min-confidence", "0.5", "--out", str(out)]
+    assert main(args) == 0
+    for written in (pd.read_csv(out / "per_frame.csv"), pd.read_parquet(out / "per_frame.parquet")):
+        assert written["visible"].tolist() == [2, 0, 1, 0, 2]
+        np.testing.assert_allclose(written["error"], GAPPY_ERRORS, atol=1e-7)
+        np.testing.assert_allclose(written["reward"], np.exp(-5.0 * np.array(GAPPY_ERRORS)))
+        assert written["error"].isna().tolist() == [False, True, False, True, False]
+        assert written["reward"].isna().tolist() == [False, True, False, True, False]
+    printed = capsys.readouterr().out
+    # the means are over frames 0, 2 and 4 only: (0 + 1 + 2) / 3 and the mean of their rewards
+    mean_reward = (1 + np.exp(-5.0) + np.exp(-10.0)) / 3
+    assert "scored 3 of 5 frames of" in printed
+    assert f"mean error 1, mean reward {mean_reward:.4f} (over the 3 scored frames)" in printed
+    assert "2 frames had no visible keypoint and are not scored" in printed
+    assert "mean error nan" not in printed and "mean reward nan" not in printed
+
+
+def test_the_summary_means_skip_the_unscored_frames_and_the_figure_breaks_its_line():
+    t, r = align_tracks(
+        track_from_table(table(GAPPY_TRACK)), track_from_table(table(GAPPY_REFERENCE))
+    )
+    result = score_tracks(t, r, ScoreOptions(rule="masked", min_confidence=0.5))
+    summary = result.summary()
+    assert summary["frames_scored"] == 3 and summary["frames_nothing_visible"] == 2
+    assert summary["mean_error"] == pytest.approx((0.0 + 1.0 + 2.0) / 3)
+    assert summary["mean_reward"] == pytest.approx((1 + np.exp(-5.0) + np.exp(-10.0)) / 3)
+    assert result.unscored_notes() == ["2 frames had no visible keypoint and are not scored"]
+    top = score_figure(result).axes[0]
+    line = top.lines[0]
+    np.testing.assert_array_equal(np.asarray(line.get_xdata(), float), [0, 1, 2, 3, 4])
+    drawn = np.asarray(line.get_ydata(), float)
+    np.testing.assert_allclose(drawn, GAPPY_ERRORS, atol=1e-7)  # NaN at 1 and 3
+    assert np.isnan(drawn).tolist() == [False, True, False, True, False]
+    # a scored frame with no scored neighbour has no segment to draw: it is marked
+    np.testing.assert_array_equal(np.asarray(top.lines[1].get_xdata(), float), [0, 2, 4])
+    # a light band over each run of unscored frames (here two runs of one frame)
+    bands = [patch.get_x() for patch in top.patches if isinstance(patch, Rectangle)]
+    assert len(top.patches) == 2 and sorted(bands) == [0.5, 2.5]
+    legend = top.get_legend()
+    assert legend is not None
+    assert [text.get_text() for text in legend.get_texts()] == [
+        "2 frames had no visible keypoint and are not scored"
+    ]
+
+
+def test_zero_and_hold_still_score_a_frame_with_no_visible_keypoint():
+    t, r = align_tracks(
+        track_from_table(table(GAPPY_TRACK)), track_from_table(table(GAPPY_REFERENCE))
+    )
+    for rule in ("zero", "hold"):
+        result = score_tracks(t, r, ScoreOptions(rule=rule, min_confidence=0.5))
+        assert result.per_frame["error"].notna().all()
+        assert "2 frame(s) with no keypoint visible" in result.summary_text()
+
+
+def test_confidence_weighting_leaves_a_frame_whose_weights_are_all_0_unscored():
+    track = {0: SMALL_REFERENCE[0], 1: {"a": (1, 0, 0.0), "b": (1, 1, 0.0)}, 2: SMALL_TRACK[2]}
+    per_frame, _ = score(track, SMALL_REFERENCE, rule="masked", confidence_weighting=True)
+    np.testing.assert_allclose(per_frame["error"], [0.0, np.nan, 0.5 / 1.5], atol=1e-7)
+    assert per_frame["visible"].tolist() == [2, 2, 2]
+
+
+def test_a_track_with_no_frame_to_score_exits_2_with_one_line(tmp_path, capsys):
+    track = write(tmp_path / "track.csv", {f: GAPPY_TRACK[3] for f in range(3)})
+    reference = write(tmp_path / "reference.csv", GAPPY_REFERENCE)
+    out = tmp_path / "out"
+    args = ["score", str(track), str(reference), "--min-confidence", "0.5", "--out", str(out)]
+    assert main(args) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "Traceback" not in err
+    assert "no frame can be scored: no frame has a visible keypoint with confidence >= 0.5" in err
+    assert not out.exists()
+
+
+# --- the reference as posekit stores it: x, z columns, or a study's artifact ----------------
+
+
+@pytest.mark.parametrize("suffix", [".csv", ".parquet"])
+def test_a_reference_with_x_z_columns_scores_as_the_same_data_named_x_y(tmp_path, suffix):
+    as_xy = write(tmp_path / f"xy{suffix}", REFERENCE)
+    as_xz = tmp_path / f"xz{suffix}"
+    renamed = table(REFERENCE).rename(columns={"y": "z"}).drop(columns="confidence")
+    if suffix == ".csv":
+        renamed.to_csv(as_xz, index=False)
+    else:
+        renamed.to_parquet(as_xz, index=False)
+    # the track: the reference 0.1 off in x, its knee absent at frame 1
+    moved = {
+        f: {name: (x + 0.1, y, c) for name, (x, y, c) in kps.items() if (f, name) != (1, "knee")}
+        for f, kps in REFERENCE.items()
+    }
+    track = read_track(write(tmp_path / "track.json", moved))
+    for rule in ("zero", "hold", "masked"):
+        by_xy, by_xz = (
+            score_tracks(*align_tracks(track, read_track(r)), ScoreOptions(rule=rule)).per_frame
+            for r in (as_xy, as_xz)
+        )
+        pd.testing.assert_frame_equal(by_xz, by_xy)
+        assert by_xz["error"].gt(0).all()
+    np.testing.assert_array_equal(read_track(as_xz).xy, read_track(as_xy).xy)
+    # a table with both y and z keeps using y, as before
+    table(REFERENCE).assign(z=99.0).to_csv(tmp_path / "both.csv", index=False)
+    np.testing.assert_array_equal(read_track(tmp_path / "both.csv").xy, read_track(as_xy).xy)
+
+
+def test_a_bad_z_cell_is_named_by_its_column(tmp_path):
+    text = csv_error(tmp_path, "frame,keypoint,x,z\n0,a,0,0\n1,a,0,oops\n")
+    assert "row 2 (line 3), column z (frame 1, keypoint 'a'): 'oops' is not a finite number" in text
+
+
+def reference_store(
+    folder: Path, reference, key: str = "0123456789abcdef01234567"
+) -> ArtifactStore:
+    """A store holding one reference artifact, written as the reference stage writes one."""
+    store = ArtifactStore(folder)
+    with store.writer("reference", key) as w:
+        w.write_table("keypoints", reference.keypoint_table())
+        w.write_table("frames", reference.frame_table())
+        w.commit(params={"env": reference.env_id, "seed": reference.seed})
+    return store
+
+
+def test_score_reads_a_study_reference_artifact_through_its_store(
+    tmp_path, short_reference, capsys
+):
+    reference = short_reference("Hopper-v5", length=8)
+    store = reference_store(tmp_path / "store", reference)
+    stored = reference.keypoint_table()
+    assert list(stored.columns) == ["frame", "keypoint", "x", "z"]  # what posekit stores
+    as_file = tmp_path / "reference.csv"
+    stored.rename(columns={"z": "y"}).to_csv(as_file, index=False)
+    # the track: the reference shifted by a known amount, one keypoint dropped at frame 2
+    moved = stored.rename(columns={"z": "y"}).assign(x=stored["x"] + 0.1)
+    track = tmp_path / "track.parquet"
+    moved.drop(index=[2 * 4 + 1]).to_parquet(track, index=False)
+    outs = {}
+    for name, source in [
+        ("file", [str(as_file)]),
+        ("artifact", ["--reference-artifact", "0123456789ab", "--store", str(store.url)]),
+    ]:
+        outs[name] = tmp_path / name
+        assert main(["score", str(track), *source, "--out", str(outs[name])]) == 0
+    printed = capsys.readouterr().out
+    assert "frames of reference/0123456789abcdef01234567 (rule masked" in printed
+    for table_name in ("per_frame", "per_keypoint"):
+        by_file = pd.read_parquet(outs["file"] / f"{table_name}.parquet")
+        by_artifact = pd.read_parquet(outs["artifact"] / f"{table_name}.parquet")
+        pd.testing.assert_frame_equal(by_artifact, by_file)
+    errors = pd.read_parquet(outs["artifact"] / "per_frame.parquet")["error"]
+    np.testing.assert_allclose(errors, 0.01, rtol=1e-6)  # every visible keypoint 0.1 off in x
+    direct = read_reference_artifact(store, "0123456789abcdef01234567")
+    np.testing.assert_array_equal(direct.xy, reference.keypoints)
+
+
+def _damage(store: ArtifactStore, how: str) -> None:
+    key = "0123456789abcdef01234567"
+    path = Path(store.path("reference", key, "keypoints.parquet"))
+    if how == "edited":
+        blob = bytearray(path.read_bytes())
+        blob[len(blob) // 2] ^= 0xFF
+        path.write_bytes(bytes(blob))
+    elif how == "truncated":
+        path.write_bytes(path.read_bytes()[:100])
+    elif how == "removed":
+        path.unlink()
+    elif how == "manifest":
+        Path(store.path("reference", key, "manifest.json")).write_text("{not json")
+    elif how == "second":  # makes the prefix 0123 ambiguous
+        with store.writer("reference", "0123ffffffffffffffffffff") as w:
+            w.write_table("keypoints", pd.DataFrame({"frame": [0], "keypoint": ["a"], "x": [0.0]}))
+            w.commit()
+
+
+@pytest.mark.parametrize(
+    "how, key, expected",
+    [
+        ("", "fedcba", "no reference artifact with key 'fedcba' in "),
+        ("", "../x", "reference key '../x' is not a key: a key (or its prefix) is hexadecimal"),
+        ("second", "0123", "reference key prefix '0123' is ambiguous in "),
+        ("edited", "0123456789ab", "is damaged: keypoints.parquet does not match the sha256"),
+        ("truncated", "0123456789ab", "is damaged: keypoints.parquet is 100 bytes, its manifest"),
+        ("removed", "0123456789ab", "is damaged: keypoints.parquet is missing"),
+        ("manifest", "0123456789ab", "is damaged: manifest of reference/0123456789abcdef01234567"),
+    ],
+)
+def test_a_bad_key_or_a_damaged_reference_artifact_exits_2_with_one_line(
+    tmp_path, short_reference, capsys, how, key, expected
+):
+    store = reference_store(tmp_path / "store", short_reference("Hopper-v5", length=8))
+    _damage(store, how)
+    track = tmp_path / "track.parquet"
+    short_reference("Hopper-v5", length=8).keypoint_table().to_parquet(track, index=False)
+    out = tmp_path / "out"
+    code = main(
+        ["score", str(track), "--reference-artifact", key, "--store", store.url, "--out", str(out)]
+    )
+    err = capsys.readouterr().err
+    assert code == 2 and err.startswith("posekit score: ") and expected in err
+    assert err.count("\n") == 1 and "Traceback" not in err
+    assert not out.exists()
+
+
+@pytest.mark.parametrize(
+    "args, expected",
+    [
+        (["REFERENCE", "--reference-artifact", "abc"], "not both"),
+        ([], "give the reference as a file (REFERENCE) or as a study's reference artifact"),
+        (["REFERENCE", "--store", "STORE"], "--store is read only with --reference-artifact KEY"),
+        (["--reference-artifact", "abc", "--store", "NOWHERE"], "there is no store at"),
+    ],
+)
+def test_score_takes_one_reference_file_or_artifact(tmp_path, capsys, args, expected):
+    track = write(tmp_path / "track.csv", SMALL_REFERENCE)
+    reference = str(write(tmp_path / "reference.csv", SMALL_REFERENCE))
+    args = [reference if a == "REFERENCE" else a for a in args]
+    args = [str(tmp_path / "nowhere") if a == "NOWHERE" else a for a in args]
+    args = [str(tmp_path) if a == "STORE" else a for a in args]
+    assert main(["score", str(track), *args, "--out", str(tmp_path / "out")]) == 2
+    err = capsys.readouterr().err
+    assert expected in err and err.count("\n") == 1 and "Traceback" not in err
