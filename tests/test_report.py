@@ -31,6 +31,7 @@ from posekit.config import (
 from posekit.plan import build_plan
 from posekit.report import stats
 from posekit.report.aggregate import KEY, aggregate
+from posekit.report.figures import IQM_VISIBLE
 from posekit.report.formatting import cell_text
 from posekit.store import ArtifactStore, Manifest
 
@@ -186,17 +187,28 @@ def test_markdown_and_html_show_every_section_and_embed_the_figures(smoke):
     assert "http://" not in page and "https://" not in page  # self-contained
 
 
-def test_sections_the_study_lacks_are_left_out_without_a_placeholder(smoke):
-    """smoke has no follow-up (mitigation) group and no Humanoid: no mitigation table, no arm
-    figure, and no word of either."""
+def test_sections_the_study_lacks_are_left_out_and_the_report_says_why(smoke):
+    """smoke has no follow-up (mitigation) group and no Humanoid: no mitigation table and no
+    arm figure, and a section near the end names each with why; nothing else is listed."""
     _, store, _, node = smoke
     md = store.read_bytes("report", node.key, "report.md").decode()
-    absent = ("mitigation", "fig6", "followup", "Humanoid", "not part of this study", "Table 3)")
-    for word in absent:
-        assert word not in md, word
     built = _build(node, store)
     assert "table_mitigation" not in built.tables and "fig_humanoid_arm" not in built.figures
+    assert "Table 3)" not in md and "## Walker2d-v5 mitigation" not in md
+    left_out = md.split("## Left out of this report\n\n", 1)[1].split("\n## ", 1)[0]
+    listed = [line for line in left_out.splitlines() if line.startswith("- ")]
+    assert listed == [
+        "- the mitigation table (Walker2d-v5, group followup): the study has no cell of group "
+        "followup in Walker2d-v5 under clean, dropout-zero p=0.3 and dropout-masked p=0.3",
+        "- the figure fig_humanoid_arm (Humanoid-v5, arm trajectories): the study has no "
+        "Humanoid-v5",
+    ]
+    assert _headings(built)[-2:] == ["Left out of this report", "Missing or failed cells"]
     assert built.markdown == md
+
+    # a study that has every configured section lists none
+    config = ReportConfig(mitigation=None, trajectories=[])
+    assert "Left out" not in _build(node, store, config).markdown
 
 
 def test_the_report_config_drives_the_sections(smoke):
@@ -469,7 +481,12 @@ def test_a_hopper_only_study_has_one_sweep_panel_and_nothing_of_walker(smoke):
         assert (built.tables["cells"]["status"] == "ok").all()
         sweep = built.figures["fig_sweep"]
         assert [ax.get_title() for ax in sweep.axes] == ["Hopper-v5"]  # one panel
-        assert "Walker" not in built.markdown
+        shown, left_out = built.markdown.split("## Left out of this report", 1)
+        assert "Walker" not in shown  # only where the configured Walker2d sections are listed
+        assert (
+            "the figure fig_walker_feet (Walker2d-v5, foot trajectories (both feet)): the "
+            "study has no Walker2d-v5" in left_out
+        )
         assert "fig_walker_feet" not in built.figures and "table_mitigation" not in built.tables
         assert set(built.tables["differences"]["env"]) == {"Hopper-v5"}
         assert set(built.figures) == {
@@ -569,6 +586,17 @@ def test_a_paired_difference_is_the_interval_of_per_seed_differences():
     ).confidence_interval
     assert (d.low, d.high) == (expected.low, expected.high)
     assert d.std == pytest.approx(np.std(diffs, ddof=1))
+
+
+def test_the_differences_figure_caption_says_when_the_iqm_is_drawn(smoke):
+    _, store, _, node = smoke
+    built = _build(node, store)
+    (caption,) = [b.text for b in built.blocks if b.figure == "fig_differences"]
+    assert "95% bootstrap interval" in caption
+    assert f"more than {IQM_VISIBLE:.0%} of the panel's x span from the mean's" in caption
+    # 2 seeds: the IQM is the mean, so only the mean is drawn
+    gids = {line.get_gid() for ax in built.figures["fig_differences"].axes for line in ax.lines}
+    assert gids == {None, "mean", "mean-interval"}
 
 
 def test_the_differences_table_pairs_cells_by_seed(smoke):
@@ -932,3 +960,23 @@ def test_distance_and_falls_come_from_the_stored_states(smoke):
     none_known["falls"] = pd.array([pd.NA] * len(none_known), dtype="Int64")
     empty = report.tables.with_falls(matrix.reset_index()[KEY], none_known, KEY)
     assert empty["falls"].isna().all() and report.tables.falls_text(empty) == ["—"] * len(empty)
+
+
+def test_table_1_says_how_many_selection_evaluations_ran_and_why_fewer_than_asked(smoke):
+    """smoke's experts ask for 20 evaluations over 2,048 steps (one every 102), but an
+    evaluation waits for a rollout start and their rollouts are 512 steps: 4 ran (at 512,
+    1,024, 1,536 and the end), which Table 1 counts from the expert's own record and a
+    sentence below it explains with those numbers."""
+    _, store, _, node = smoke
+    built = _build(node, store)
+    t1 = built.tables["table_experts"].set_index("env")
+    for env in ("Hopper-v5", "Walker2d-v5"):
+        assert t1.loc[env, "selection_evaluations"] == 4
+        assert t1.loc[env, "selection_every"] == 2048 // 20
+        assert t1.loc[env, "rollout_steps"] == 512
+        assert (
+            f"{env}'s expert ran 4 selection evaluations where its interval of 102 steps over "
+            "2,048 asks for 20: an evaluation waits for the next rollout start, and its "
+            "rollouts are 512 steps long" in built.markdown
+        )
+    assert built.markdown.count("(best of 4 evaluations)") == 2

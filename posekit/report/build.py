@@ -89,6 +89,9 @@ def _experts(data: StudyData, built: BuiltReport) -> None:
     built.add_table(shown, prose.EXPERTS_CAPTION, "Table 1")
     short = data_table[data_table["short"]]
     built.add(paragraph(prose.references(list(short["env"]))))
+    fewer = prose.fewer_evaluations(data_table[~data_table["other"]].to_dict("records"))
+    if fewer:
+        built.add(paragraph(fewer))
     curves, selection = data.expert_curves, data.selection
     if len(curves):
         keep = ["env", "iteration", "timesteps"]
@@ -144,9 +147,12 @@ def _differences(data: StudyData, built: BuiltReport, s: Sections) -> None:
             "fig_differences",
             _draw().differences_figure(data_table),
             "the differences of the table above as a forest plot, a panel per metric and a row "
-            "per env, group and pair: the mean difference with its bootstrap interval (filled "
-            "marker) and the interquartile mean with its interval (hollow, below it); the "
-            "grey line is no difference.",
+            "per env, group and pair a − b. On every row, the mean difference with its "
+            f"{s.statistics.level:.0%} bootstrap interval (filled marker, thick line). Only on "
+            "rows where the interquartile mean (IQM) or an end of its interval is more than "
+            f"{_draw().IQM_VISIBLE:.0%} of the panel's x span from the mean's, the IQM with its "
+            "interval (hollow marker, thin line, just below the mean); below 4 seeds the IQM is "
+            "the mean, so it is never drawn there. The grey line is no difference.",
             None,
         )
 
@@ -278,6 +284,11 @@ def _videos(data: StudyData, built: BuiltReport, s: Sections) -> None:
             built.add(paragraph(prose.VIDEOS_MISSING), items(absent))
 
 
+def _left_out(built: BuiltReport, s: Sections) -> None:
+    if s.left_out:
+        built.add(heading(prose.LEFT_OUT), paragraph(prose.LEFT_OUT_TEXT), items(list(s.left_out)))
+
+
 def _missing(data: StudyData, built: BuiltReport) -> None:
     built.add(heading(prose.MISSING))
     bad = data.cells[data.cells["status"] != "ok"]
@@ -346,6 +357,7 @@ def build_report(
     for name in ORDER:
         _section(data, built, name, sections, colours)
     _videos(data, built, sections)
+    _left_out(built, sections)
     _missing(data, built)
     built.markdown = to_markdown(built)
     return built

@@ -370,6 +370,7 @@ def _load_experts(
         expert = None if expert_key is None else store.manifest("expert", expert_key)
         if expert is not None:
             row["expert_summary"] = expert.summary
+            row["expert_params"] = expert.data.get("params", {})
         ref_key = inputs[f"reference/{tag}"]
         manifest = store.manifest("reference", ref_key)
         if manifest is None:

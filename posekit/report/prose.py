@@ -9,6 +9,8 @@ from __future__ import annotations
 
 from typing import TYPE_CHECKING
 
+import pandas as pd
+
 from posekit.config import Statistics
 from posekit.params import ReportParams
 from posekit.report.data import Provenance, StudyData, Video
@@ -95,6 +97,11 @@ VIDEOS_TEXT = (
 )
 VIDEOS_MISSING = "Not rendered:"
 MISSING = "Missing or failed cells"
+LEFT_OUT = "Left out of this report"
+LEFT_OUT_TEXT = (
+    "The report config asks for these, but the study has no cells for them, so the report "
+    "leaves them out:"
+)
 MISSING_ARTIFACTS = "missing expert-side artifacts and why"
 MISSING_CELLS = "cells that are missing or failed, and why"
 NOT_UNDER_PREFECT = "not run under Prefect"
@@ -197,6 +204,28 @@ def references(short: list[str]) -> str:
         f"{len(short)} reference(s) are shorter than requested because the expert fell: "
         f"{', '.join(short)}. Their cells imitate the shorter reference."
     )
+
+
+def fewer_evaluations(rows: list[dict]) -> str:
+    """Why an expert ran fewer selection evaluations than its interval asks for, from what
+    ran (``env``, ``budget``, ``selection_evaluations``, ``selection_every``,
+    ``rollout_steps`` of Table 1's rows); empty if none did."""
+    said = []
+    for r in rows:
+        names = ("selection_evaluations", "selection_every", "budget", "rollout_steps")
+        values = [r.get(k) for k in names]
+        if any(v is None or pd.isna(v) for v in values):
+            continue
+        ran, every, budget, rollout = (int(v) for v in values)  # type: ignore[arg-type]
+        asked = budget // every
+        if ran < asked and rollout > every:
+            said.append(
+                f"{r['env']}'s expert ran {ran} selection evaluations where its interval of "
+                f"{every:,} steps over {budget:,} asks for {asked}: an evaluation waits "
+                f"for the next rollout start, and its rollouts are {rollout:,} steps long, "
+                "so evaluations due within one rollout are one."
+            )
+    return " ".join(said)
 
 
 def experts_caption(selected: bool, eval_length: int) -> str:

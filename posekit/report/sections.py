@@ -120,6 +120,8 @@ class Sections:
     :param clips: the labels of the cells with a clip (the Videos section, if any)
     :param comparisons: the comparisons across groups that have cells of a pair's both sides
     :param camera: how the camera-rate sweep is shown (if the sweep has camera rates)
+    :param left_out: what the report config asks for that the study has no cells for, each
+        with why (the report lists them in a section of their own)
     """
 
     envs: tuple[str, ...]
@@ -135,6 +137,7 @@ class Sections:
     clips: tuple[str, ...] = ()
     comparisons: tuple[Comparison, ...] = ()
     camera: CameraSection = CameraSection()
+    left_out: tuple[str, ...] = ()
 
     def following(self, section: str) -> tuple[Trajectory, ...]:
         """The trajectory figures placed after ``section`` (one of :data:`ORDER`)."""
@@ -266,21 +269,69 @@ def derive_sections(params: ReportParams, config: ReportConfig | None = None) ->
     # a trajectory figure draws the env's reference: only groups on the env's own expert
     own = [g for g in groups if all(c.expert_seed is None for c in planned if c.group == g)]
     trajectories = [_trajectory(f, planned, own) for f in config.trajectories]
+    pairs = _pairs(config, planned, envs)
+    comparisons = tuple(c for c in config.comparisons if _compared(c, planned))
+    conditions = any(c.group not in excluded for c in planned)
+    left_out = [
+        *_mitigation_left_out(config, planned),
+        *(
+            _trajectory_left_out(f, planned, envs)
+            for f, t in zip(config.trajectories, trajectories)
+            if t is None or t.env not in envs
+        ),
+        *(
+            f"the difference {d.a} − {d.b}: no group of the study has cells of both"
+            for d in config.differences
+            if not _pairs(config.model_copy(update={"differences": [d]}), planned, envs)
+        ),
+        *(
+            f"the comparison {c.name} ({c.title}): no env has cells of both sides of a pair"
+            for c in config.comparisons
+            if c not in comparisons
+        ),
+    ]
+    if planned and not conditions:
+        left_out.append(
+            "the per-condition table and figures: every group of the study is excluded "
+            f"from them ({words(list(excluded))})"
+        )
     return Sections(
         envs=tuple(envs),
         mitigation=_mitigation(config, planned),
-        differences=tuple(_pairs(config, planned, envs)),
+        differences=tuple(pairs),
         excluded=excluded,
-        conditions=any(c.group not in excluded for c in planned),
+        conditions=conditions,
         matrix_envs=tuple(e for e in envs if any(c.env == e for c in planned)),
         trajectories=tuple(t for t in trajectories if t is not None and t.env in envs),
         curves=tuple(config.learning_curves),
         statistics=config.statistics,
         notice=config.notice,
         clips=tuple(c for c in getattr(params, "clips", ()) if c in {p.label for p in planned}),
-        comparisons=tuple(c for c in config.comparisons if _compared(c, planned)),
+        comparisons=comparisons,
         camera=config.camera,
+        left_out=tuple(left_out),
     )
+
+
+def _mitigation_left_out(config: ReportConfig, planned: list[CellEntry]) -> list[str]:
+    m = config.mitigation
+    if m is None or _mitigation(config, planned) is not None:
+        return []
+    return [
+        f"the mitigation table ({m.env}, group {m.group}): the study has no cell of group "
+        f"{m.group} in {m.env} under {words(list(m.conditions))}"
+    ]
+
+
+def _trajectory_left_out(
+    figure: TrajectoryFigure, planned: list[CellEntry], envs: list[str]
+) -> str:
+    what = f"the figure {figure.name} ({figure.env}, {figure.title or 'trajectories'})"
+    if figure.env not in envs:
+        return f"{what}: the study has no {figure.env}"
+    conditions = {c.condition for c in planned if c.env == figure.env}
+    lacking = [p for p in figure.conditions if not any(_matches(p, c) for c in conditions)]
+    return f"{what}: the study has no {figure.env} cell trained with {words(lacking)}"
 
 
 def _compared(comparison: Comparison, planned: list[CellEntry]) -> bool:

@@ -52,15 +52,28 @@ _BY_CONDITION = ["group", "condition", "env"]
 _NAN = float("nan")
 
 
-def _selected(data: StudyData, env: str, summary: dict) -> tuple[int | None, int | None]:
-    """The kept model's step and the number of selection evaluations, where recorded."""
+def _selected(data: StudyData, expert: dict) -> tuple[int | None, int | None]:
+    """The kept model's step and the number of selection evaluations that ran, where
+    recorded: the rows of the selection table (loaded for the env's own expert only), else
+    the count in the expert's summary."""
+    summary = expert.get("expert_summary", {})
     chosen = summary.get("selected_timesteps")
-    sel = data.selection[data.selection["env"] == env] if len(data.selection) else None
-    evaluations = len(sel) if sel is not None and len(sel) else None
+    env, own = expert["env"], not expert.get("other", False)
+    sel = data.selection[data.selection["env"] == env] if own and len(data.selection) else None
+    evaluations = len(sel) if sel is not None and len(sel) else summary.get("n_evaluations")
     if chosen is None and sel is not None and evaluations and "selected" in sel.columns:
         kept = sel[sel["selected"].astype(bool)]
         chosen = int(kept["timesteps"].iloc[0]) if len(kept) else None
     return (None if chosen is None else int(chosen)), evaluations
+
+
+def _rollout_steps(expert: dict) -> int | None:
+    """The steps of one PPO rollout of the expert's training run (None: not PPO, or not
+    recorded)."""
+    params = expert.get("expert_params") or {}
+    if params.get("algo", "ppo") != "ppo" or expert.get("source") != "train":
+        return None
+    return (params.get("ppo") or {}).get("n_steps")
 
 
 def _kept_text(source: str, status: str, chosen: int | None, evaluations: int | None) -> str:
@@ -82,7 +95,7 @@ def table_experts(data: StudyData) -> tuple[pd.DataFrame, pd.DataFrame]:
         requested = s.get("requested_length", data.params.reference_length)
         short = length is not None and length < requested
         fell = bool(s.get("terminated", False))
-        chosen, evaluations = _selected(data, e["env"], e.get("expert_summary", {}))
+        chosen, evaluations = _selected(data, e)
         if e["status"] != "ok":
             note = e["reason"]
         elif short:
@@ -100,6 +113,8 @@ def table_experts(data: StudyData) -> tuple[pd.DataFrame, pd.DataFrame]:
                 "budget": e["budget"],
                 "selected_timesteps": chosen,
                 "selection_evaluations": evaluations,
+                "selection_every": (e.get("expert_params") or {}).get("selection", {}).get("every"),
+                "rollout_steps": _rollout_steps(e),
                 "reference_length": length,
                 "requested_length": requested,
                 "reference_return": s.get("env_return"),
@@ -116,6 +131,8 @@ def table_experts(data: StudyData) -> tuple[pd.DataFrame, pd.DataFrame]:
             "budget",
             "selected_timesteps",
             "selection_evaluations",
+            "selection_every",
+            "rollout_steps",
             "reference_length",
             "requested_length",
         )
