@@ -130,7 +130,7 @@ def _configure_prefect_env(api_url: str | None) -> None:
 
 def cmd_run(args) -> int:
     """Run the study flow; prints where the report is."""
-    from posekit.plan import build_plan
+    from posekit.plan import build_plan, decide
 
     cfg = _resolve(args)
     if args.workers is not None and args.workers < 1:
@@ -138,8 +138,9 @@ def cmd_run(args) -> int:
     tensorboard = _tensorboard_folder(args.tensorboard) if args.tensorboard else None
     store_url = absolute_url(args.store)  # the flow run records where the store is
     store = _store(store_url)
-    store.check_writable()
     nodes = build_plan(cfg)
+    if any(d.status == "run" for d in decide(nodes, store)):
+        store.check_writable()  # a fully cached run only reads: a read-only store will do
     api_url = os.environ.get("PREFECT_API_URL")
     if not api_url:
         from posekit.flows.server import ensure_server
@@ -147,7 +148,11 @@ def cmd_run(args) -> int:
         api_url = ensure_server()
     _configure_prefect_env(api_url)
     from posekit.flows.resources import task_runner
-    from posekit.flows.server import expected_task_runs, wait_for_task_runs
+    from posekit.flows.server import crash_orphaned_run, expected_task_runs, wait_for_task_runs
+
+    crashed = crash_orphaned_run(store.run_record(nodes[-1].key))
+    if crashed:
+        print(crashed)
 
     task_runner(args.workers, args.runner, args.address)  # a bad choice fails here
     from posekit.flows.study import study

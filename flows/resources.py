@@ -4,6 +4,9 @@ from __future__ import annotations
 
 import importlib
 import os
+import sys
+import threading
+import time
 from concurrent.futures import ThreadPoolExecutor
 
 from prefect.task_runners import ProcessPoolTaskRunner, ThreadPoolTaskRunner
@@ -20,7 +23,8 @@ def resolve_config(profile: str | None, config_path: str | None) -> StudyConfig:
 
 def _init_worker() -> None:
     """Worker initialiser: one torch thread per process (two per process on 2 cores was
-    measured to slow SB3 PPO more than tenfold), and a quick exit.
+    measured to slow SB3 PPO more than tenfold), an exit with the flow process
+    (:func:`exit_with_parent`), and a quick exit.
 
     A worker that has run PPO holds millions of Python objects (torch, SB3, Prefect's
     pydantic models); the interpreter's last garbage collections at exit took about 3 s,
@@ -35,7 +39,42 @@ def _init_worker() -> None:
     import torch
 
     torch.set_num_threads(1)
+    exit_with_parent()
     atexit.register(gc.freeze)
+
+
+#: seconds between a worker's looks at whether the flow process that started it is alive
+PARENT_POLL = 0.5
+
+
+def exit_with_parent(poll: float = PARENT_POLL) -> threading.Thread:
+    """Exit this process soon after the process that started it is gone.
+
+    A worker of a killed flow (``SIGKILL`` leaves it no way to stop its pool) would otherwise
+    finish the node it holds and then sit idle, its results going nowhere; its lease on the
+    node expires and the next run resumes the node from its newest checkpoint. A daemon
+    thread compares the parent's pid with the spawning process's every ``poll`` seconds (so a
+    worker whose parent died while it started up exits too) and, once the process has been
+    adopted by another, says so on stderr and exits at once
+    (``os._exit``: nothing of the orphaned work is worth a clean shutdown).
+    """
+    import multiprocessing
+
+    started_by = multiprocessing.parent_process()  # as spawned: the flow process, alive or not
+    parent = started_by.pid if started_by is not None and started_by.pid else os.getppid()
+
+    def watch() -> None:
+        while os.getppid() == parent:
+            time.sleep(poll)
+        sys.stderr.write(
+            f"posekit worker {os.getpid()}: the flow process {parent} is gone; exiting\n"
+        )
+        sys.stderr.flush()
+        os._exit(70)
+
+    thread = threading.Thread(target=watch, name="posekit-exit-with-parent", daemon=True)
+    thread.start()
+    return thread
 
 
 #: threads that wait for a submission's upstream futures (created only when needed)

@@ -302,7 +302,7 @@ def _wait_until_gone(pid: int, started: str, timeout: float) -> bool:
 
 def expected_task_runs(nodes: Sequence[Node], runs: Sequence[Any]) -> int:
     """How many task runs a flow run of the plan ``nodes`` records, given the final ``runs``
-    read so far: one per node and one for publishing, less the nodes that never start
+    read so far: one per node, less the nodes that never start
     because a node upstream of them failed (the report starts whatever failed). A runner
     that does record such a node (as a failed run) has it counted again.
     """
@@ -319,7 +319,7 @@ def expected_task_runs(nodes: Sequence[Node], runs: Sequence[Any]) -> int:
         if any(up.name in failed or id(up) in skipped for up in node.inputs.values()):
             skipped.add(id(node))
     unrecorded = [n for n in nodes if id(n) in skipped and n.name not in recorded]
-    return len(nodes) + 1 - len(unrecorded)
+    return len(nodes) - len(unrecorded)
 
 
 def wait_for_task_runs(
@@ -354,3 +354,45 @@ def wait_for_task_runs(
             if len(done) >= want or time.monotonic() > deadline:
                 return runs
             time.sleep(0.2)
+
+
+def crash_orphaned_run(record: dict[str, Any] | None) -> str | None:
+    """Mark the flow run of a study's previous run Crashed, with its task runs that never
+    finished, if its flow process on this host is gone (killed: nothing told Prefect) while
+    Prefect still has it running; returns what was done, for the terminal (``None``: nothing
+    to do).
+
+    :param record: the store's record of the study's latest run
+        (:meth:`posekit.store.ArtifactStore.run_record`)
+    """
+    if not record or record.get("host") != socket.gethostname():
+        return None  # another host's process cannot be looked at from here
+    pid, run_id = record.get("pid"), record.get("flow_run_id")
+    if not isinstance(pid, int) or not run_id or process_identity(pid) is not None:
+        return None
+    from prefect.client.orchestration import get_client
+    from prefect.client.schemas.filters import FlowRunFilter, FlowRunFilterId
+    from prefect.states import Crashed
+
+    message = f"its flow process (pid {pid} on {record['host']}) is gone"
+    with get_client(sync_client=True) as client:
+        try:
+            run = client.read_flow_run(run_id)
+        except Exception:  # noqa: BLE001 - a run of another server, or deleted
+            return None
+        if run.state is None or run.state.is_final():
+            return None
+        client.set_flow_run_state(run.id, Crashed(message=message), force=True)
+        open_tasks = [
+            t
+            for t in client.read_task_runs(
+                flow_run_filter=FlowRunFilter(id=FlowRunFilterId(any_=[run.id]))
+            )
+            if t.state is None or not t.state.is_final()
+        ]
+        for t in open_tasks:
+            client.set_task_run_state(t.id, Crashed(message=message), force=True)
+    return (
+        f"marked flow run {run.name} Crashed, with {len(open_tasks)} unfinished task run(s): "
+        f"{message}"
+    )

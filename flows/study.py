@@ -2,14 +2,17 @@
 (and the dropout sweep) -> report, as one DAG of cached Prefect tasks.
 
 The flow reads like the plan it runs: resolve the config, plan every node against the store,
-submit each node with its upstream futures (so the UI draws the DAG), then publish.
+submit each node with its upstream futures (so the UI draws the DAG), then publish the study's
+artifacts from the flow itself, so they belong to the flow run (:mod:`posekit.tasks.publish`;
+a progress bar of the whole study is updated in place meanwhile).
 
 Run-only options go into each node's :class:`~posekit.params.RunOptions` as it is submitted,
 never into its key: the TensorBoard folder (``tensorboard``: training nodes log one run each,
 named after their cell) and this flow run's UI address (``flow_run_url``: the report's header
 links it). Before anything runs, the flow records in the store which nodes it sets out to
 compute (:meth:`ArtifactStore.record_run`), so ``posekit status`` can tell them from the
-cached ones.
+cached ones. A run with nothing to compute writes nothing to the store, so a fully cached
+study also runs on a store it can only read.
 """
 
 from __future__ import annotations
@@ -29,7 +32,7 @@ from prefect.utilities.engine import collect_task_run_inputs_sync
 from posekit.flows.resources import resolve_config, task_runner
 from posekit.plan import Decision, build_plan, decide
 from posekit.store import ArtifactStore, DamagedArtifact, absolute_url
-from posekit.tasks.publish import publish_results
+from posekit.tasks.publish import publish_results, study_progress
 from posekit.tasks.stages import STAGE_TASKS
 
 
@@ -99,7 +102,6 @@ def study(
     cfg = resolve_config(profile, config_path)
     store_url = absolute_url(store_url)  # workers may run in another folder
     store = ArtifactStore(store_url)
-    store.check_writable()
     decisions = decide(build_plan(cfg), store, verify=True)
     for d in decisions:
         if any(r.startswith("damaged") for r in d.reasons):
@@ -107,6 +109,8 @@ def study(
                 "%s %s is damaged, recomputing: %s", d.node.stage, d.node.key, "; ".join(d.reasons)
             )
     to_run = sum(d.status == "run" for d in decisions)
+    if to_run:
+        store.check_writable()  # a fully cached run only reads, and records nothing
     logger.info(
         "study %s: %d nodes, %d to run, %d cached",
         cfg.name,
@@ -118,24 +122,27 @@ def study(
     # when its turn comes was committed meanwhile by a concurrent run of the same study
     planned = {id(d.node): manifest_id(store, d) for d in decisions if d.status == "run"}
     url = flow_run_url()
-    store.record_run(
-        decisions[-1].node.key,
-        {
-            "study": cfg.name,
-            "started": time.time(),
-            "host": socket.gethostname(),
-            "pid": os.getpid(),
-            "flow_run_url": url,
-            "to_run": [d.node.key for d in decisions if d.status == "run"],
-        },
-    )
+    if to_run:
+        store.record_run(
+            decisions[-1].node.key,
+            {
+                "study": cfg.name,
+                "started": time.time(),
+                "host": socket.gethostname(),
+                "pid": os.getpid(),
+                "flow_run_url": url,
+                "flow_run_id": this_flow_run_id(),
+                "to_run": [d.node.key for d in decisions if d.status == "run"],
+            },
+        )
     options = {"tensorboard": tensorboard or None, "flow_run_url": url}
-    with task_runner(workers, runner, address) as pool:
+    nodes = [d.node for d in decisions]
+    with study_progress(nodes, store, cfg.name), task_runner(workers, runner, address) as pool:
         logger.info("task runner: %s", type(pool).__name__)
         report = _run(pool, decisions, planned, store_url, cfg, options)
         if isinstance(report, PrefectFuture):  # wait before the pool shuts down
             report = report.result()
-    path = publish_results(report, store_url, cfg.name)
+    path = publish_results(report, store_url, cfg.name)  # the flow run's own artifacts
     logger.info("report: %s", path)
     return path
 
@@ -147,6 +154,16 @@ def flow_run_url() -> str | None:
     try:
         return flow_run.ui_url or None
     except Exception:  # noqa: BLE001 - a missing link must not stop the study
+        return None
+
+
+def this_flow_run_id() -> str | None:
+    """This flow run's id (``None`` outside a flow run)."""
+    from prefect.runtime import flow_run
+
+    try:
+        return str(flow_run.id) if flow_run.id else None
+    except Exception:  # noqa: BLE001 - a missing id must not stop the study
         return None
 
 

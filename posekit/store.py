@@ -525,6 +525,7 @@ class ArtifactStore:
                 log.info("reusing %s: computed by another run meanwhile", label)
                 return found, False
             log.info("computing %s (%s)", label, key)
+            self._drop_staged(stage, key)
             try:
                 with self.writer(stage, key, guard=lock.ensure_held) as out:
                     manifest = out.commit(**compute(out))
@@ -559,16 +560,51 @@ class ArtifactStore:
     def writer(
         self, stage: str, key: str, guard: Callable[[], None] | None = None
     ) -> Iterator[ArtifactWriter]:
-        """Stage files in a local temporary folder; :meth:`ArtifactWriter.commit` publishes.
+        """Stage files in a folder of the store's own (:meth:`staging_dir`), removed when the
+        writer closes; :meth:`ArtifactWriter.commit` publishes.
+
+        A process killed while it writes leaves its folder there, not in the system temp dir;
+        the next run that computes the node removes it (:meth:`compute_once`).
 
         :param guard: called before the commit writes anything and again before it writes the
             manifest; raising there stops the commit (:meth:`compute_once` checks its lease)
         """
-        with tempfile.TemporaryDirectory(prefix=f"posekit-{stage}-") as tmp:
-            writer = ArtifactWriter(self, stage, key, Path(tmp), guard)
+        base = self.staging_dir()
+        base.mkdir(parents=True, exist_ok=True, mode=0o700)
+        owner = f"{socket.gethostname()}-{os.getpid()}"
+        tmp = Path(tempfile.mkdtemp(prefix=f"{stage}-{key}-{owner}-", dir=base))
+        try:
+            writer = ArtifactWriter(self, stage, key, tmp, guard)
             yield writer
             if not writer.committed:
                 raise PosekitError(f"artifact {stage}/{key} was written but never committed")
+        finally:
+            shutil.rmtree(tmp, ignore_errors=True)
+
+    def staging_dir(self) -> Path:
+        """Where writers stage files: ``{store}/.staging`` for a local store; for a remote one
+        a folder of the user's cache dir (``$XDG_CACHE_HOME`` or ``~/.cache``) named after
+        the store's URL."""
+        if self._local:
+            return Path(self.root) / ".staging"
+        cache = Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache")
+        name = hashlib.sha256(self.url.encode()).hexdigest()[:16]
+        return cache / "posekit" / "staging" / name
+
+    def _drop_staged(self, stage: str, key: str) -> None:
+        """Remove what writers of ``stage/key`` on this host whose process is gone left
+        (called under the key's lease; a live writer that lost the lease keeps its files)."""
+        host = socket.gethostname()
+        for folder in self.staging_dir().glob(f"{stage}-{key}-{host}-*"):
+            pid = folder.name[len(f"{stage}-{key}-{host}-") :].split("-", 1)[0]
+            if not folder.is_dir() or folder.is_symlink() or not pid.isdigit():
+                continue
+            try:
+                os.kill(int(pid), 0)
+            except ProcessLookupError:
+                shutil.rmtree(folder, ignore_errors=True)
+            except OSError:
+                pass  # another user's process: alive
 
     def _put_file(self, local: Path, remote: str) -> None:
         tmp = f"{remote}.tmp-{uuid.uuid4().hex}"

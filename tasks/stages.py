@@ -5,24 +5,22 @@ there gets its task here. Each returns a small :class:`ArtifactRef`. Prefect's c
 by the same content key as the store (``{stage}-{key}``), so the UI shows reused work as
 Cached; the flow passes ``refresh_cache=True`` for nodes the plan says must run.
 
-A training node (expert and cell) reports its progress two ways while it trains, at most once
-every :data:`posekit.status.PROGRESS_INTERVAL` seconds (and at its first and last rollout): a
-progress record in the store (:class:`posekit.status.ProgressRecorder`, read by ``posekit
-status`` without a server) and a Prefect progress artifact on its task run (percent of its
-budget), which the UI draws as a progress bar.
+A training node (expert and cell) keeps a progress record in the store while it trains, at
+most once every :data:`posekit.status.PROGRESS_INTERVAL` seconds (and at its first and last
+rollout): :class:`posekit.status.ProgressRecorder`, read by ``posekit status`` without a
+server and by the flow's one study progress bar in the UI (:mod:`posekit.tasks.publish`). Its
+training log lines reach the task run's logs.
 """
 
 from __future__ import annotations
 
 import logging
-import re
 from collections.abc import Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass, field
 from typing import Any
 
 from prefect import get_run_logger, task
-from prefect.artifacts import create_progress_artifact, update_progress_artifact
 from prefect.context import TaskRunContext
 from prefect.tasks import Task
 
@@ -75,31 +73,18 @@ def run_node(
                 "waiting for %s: another run (%s pid %s) is computing it", spec.name, host, pid
             )
 
-        hook = progress_hook(spec, store, logger)
+        hook = progress_hook(spec, store)
         summary = execute(spec, store, hook, force=force, planned_id=planned_id, on_wait=waiting)
     return ArtifactRef(spec.stage, spec.key, spec.cell, summary)
-
-
-def progress_artifact_key(spec: NodeSpec) -> str:
-    """The Prefect artifact key of a node's progress bar: its name as lowercase letters,
-    digits and dashes (what Prefect allows), and the start of its content key."""
-    slug = re.sub(r"[^a-z0-9]+", "-", spec.name.lower()).strip("-")
-    return f"progress-{slug}-{spec.key[:8]}"
 
 
 def progress_hook(
     spec: NodeSpec,
     store: ArtifactStore,
-    logger: logging.Logger | logging.LoggerAdapter | None = None,
     interval: float = PROGRESS_INTERVAL,
 ) -> ProgressHook:
-    """The ``on_progress`` hook of one node: each progress record the store gets (throttled
-    by :class:`ProgressRecorder` to one every ``interval`` seconds) also creates, then
-    updates, the node's Prefect progress artifact (``100 * steps / budget`` percent).
-
-    A Prefect artifact that cannot be written (the server out of reach) is logged once;
-    training goes on.
-    """
+    """The ``on_progress`` hook of one node: its progress record in the store, throttled by
+    :class:`ProgressRecorder` to one every ``interval`` seconds."""
     recorder = ProgressRecorder(
         store,
         spec.stage,
@@ -108,27 +93,9 @@ def progress_hook(
         checkpoints=store.checkpoint_dir(spec.stage, spec.key),
         interval=interval,
     )
-    state: dict[str, Any] = {"id": None, "warned": False}
 
     def on_progress(steps: int, budget: int, steps_per_s: float) -> None:
-        if recorder(steps, budget, steps_per_s) is None:
-            return
-        percent = min(100.0, 100.0 * steps / budget) if budget > 0 else 0.0
-        rate = f", {steps_per_s:,.0f} steps/s" if steps_per_s > 0 else ""
-        description = f"{spec.name}: {steps:,} of {budget:,} steps{rate}"
-        try:
-            if state["id"] is None:
-                state["id"] = create_progress_artifact(
-                    percent, key=progress_artifact_key(spec), description=description
-                )
-            else:
-                update_progress_artifact(state["id"], percent, description=description)
-        except Exception as exc:  # noqa: BLE001 - a progress bar must never stop training
-            if not state["warned"] and logger is not None:
-                logger.warning(
-                    "%s: cannot update its Prefect progress artifact: %s", spec.name, exc
-                )
-            state["warned"] = True
+        recorder(steps, budget, steps_per_s)
 
     return on_progress
 

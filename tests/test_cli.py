@@ -312,7 +312,7 @@ def test_the_task_runs_a_run_records_leave_out_what_a_failure_stops():
 
     nodes = build_plan(load_profile("smoke"))
     by_name = {n.name: n for n in nodes}
-    everything = len(nodes) + 1  # and the publish task
+    everything = len(nodes)  # the flow itself publishes: no task run of its own
     assert expected_task_runs(nodes, []) == everything
     cell = "Hopper-v5 | clean | seed 0 | main"
     assert {f"evaluate {cell}", f"align {cell}"} <= set(by_name)

@@ -45,6 +45,49 @@ def test_commit_writes_files_then_a_manifest_with_their_sha256(tmp_path):
     assert not list(tmp_path.glob("**/*.tmp-*"))
 
 
+def test_a_writer_stages_in_the_store_and_a_killed_ones_files_go_with_the_next_compute(
+    tmp_path, monkeypatch
+):
+    """Files are staged under the store's .staging, never in the system temp dir, and removed
+    when the writer closes; what a killed writer left is removed by the next computation of
+    its key (under its lease), and another key's is left alone."""
+    import tempfile
+
+    system_temp = tmp_path / "system-temp"
+    system_temp.mkdir()
+    monkeypatch.setattr(tempfile, "tempdir", str(system_temp))
+    store = ArtifactStore(tmp_path / "store")
+    with store.writer("demo", "k1") as w:
+        staged = list((tmp_path / "store" / ".staging").iterdir())
+        assert len(staged) == 1 and staged[0].name.startswith("demo-k1-")
+        w.file("blob.bin").write_bytes(b"abc")
+        w.commit(params={}, cell="c")
+    assert list((tmp_path / "store" / ".staging").iterdir()) == []
+    import socket
+
+    dead = subprocess.run(
+        [sys.executable, "-c", "import os; print(os.getpid())"],
+        text=True,
+        capture_output=True,
+        check=True,
+    ).stdout.strip()
+    host = socket.gethostname()
+    left = store.staging_dir() / f"demo-k2-{host}-{dead}-abcd"  # a writer that is gone
+    live = store.staging_dir() / f"demo-k2-{host}-{os.getpid()}-abcd"  # one that is alive
+    other = store.staging_dir() / f"demo-k3-{host}-{dead}-abcd"  # another key's
+    for folder in (left, live, other):
+        folder.mkdir()
+        (folder / "partial.bin").write_bytes(b"x")
+
+    def compute(out):
+        out.file("blob.bin").write_bytes(b"abc")
+        return {"params": {}, "cell": "c"}
+
+    store.compute_once("demo", "k2", compute)
+    assert not left.exists() and live.exists() and other.exists()
+    assert list(system_temp.iterdir()) == []
+
+
 def test_an_artifact_without_a_manifest_does_not_exist(tmp_path):
     store = ArtifactStore(tmp_path)
     with pytest.raises(RuntimeError):

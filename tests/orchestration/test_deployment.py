@@ -138,8 +138,7 @@ def test_deploy_the_smoke_study_and_run_it_twice_on_a_worker(server, smoke_study
             from posekit.flows.server import wait_for_task_runs
 
             # task-run states reach the server as events, after the flow run's own state
-            second_runs = wait_for_task_runs(second.id, expected=len(after_first) + 1)
-            stage_runs = [r for r in second_runs if not r.name.startswith("publish")]
+            stage_runs = wait_for_task_runs(second.id, expected=len(after_first))
             assert len(stage_runs) == len(after_first)
             assert all(r.state.name == "Cached" for r in stage_runs), sorted(
                 {r.state.name for r in stage_runs}

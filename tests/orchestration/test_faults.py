@@ -76,6 +76,69 @@ def test_a_run_killed_mid_cell_resumes_it_and_reuses_everything_finished(prefect
     assert manifest["summary"]["num_timesteps"] >= 8192
 
 
+def _children(pid: int) -> list[int]:
+    out = subprocess.run(["ps", "--ppid", str(pid), "-o", "pid="], capture_output=True, text=True)
+    return [int(p) for p in out.stdout.split()]
+
+
+def test_a_killed_flow_takes_its_workers_and_the_next_run_marks_it_crashed(prefect_env, tmp_path):
+    """SIGKILL of the flow process alone: its pool workers exit within seconds instead of
+    finishing orphaned work, and the next `posekit run` marks the killed flow run and its
+    unfinished task runs Crashed in Prefect (nothing else could tell it), then resumes."""
+    from prefect.client.orchestration import get_client
+    from prefect.client.schemas.filters import FlowRunFilter, FlowRunFilterId
+    from prefect.settings import PREFECT_API_URL, temporary_settings
+
+    from posekit.flows.server import process_identity
+
+    cfg = copy.deepcopy(TINY)
+    cfg["groups"] = [{"name": "long", "budget": 8192, "conditions": ["clean"]}]
+    cfg["training"] = {"checkpoint_every": 1024, "log_every": 1024}
+    config = write_config(tmp_path / "orphan.yaml", cfg)
+    store = tmp_path / "store"
+    plan = plan_json(prefect_env, config, store)
+    train = next(d for d in plan if d["stage"] == "train")
+    checkpoints = store / ".checkpoints" / "train" / train["key"]
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "posekit.flows.cli", "run", str(config), "--store", str(store)],
+        env=prefect_env,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+        start_new_session=True,
+    )
+    deadline = time.monotonic() + 300
+    while newest_checkpoint(checkpoints) < 1024 and time.monotonic() < deadline:
+        time.sleep(0.1)
+    workers = [
+        p
+        for p in _children(proc.pid)
+        if "spawn_main" in " ".join(getattr(process_identity(p), "cmdline", ()))
+    ]
+    assert workers, "no worker process was training"
+    os.kill(proc.pid, signal.SIGKILL)  # the flow process only
+    proc.wait()
+    deadline = time.monotonic() + 20
+    while any(process_identity(p) for p in workers) and time.monotonic() < deadline:
+        time.sleep(0.2)
+    assert not any(process_identity(p) for p in workers), "the workers outlived their flow"
+
+    record = json.loads(next((store / ".runs").glob("*.json")).read_text())
+    out = posekit(prefect_env, "run", str(config), "--store", str(store))
+    assert out.returncode == 0, out.stderr[-2000:]
+    assert "marked flow run " in out.stdout and "Crashed" in out.stdout
+    assert f"its flow process (pid {proc.pid} on " in out.stdout
+    with temporary_settings({PREFECT_API_URL: prefect_env["PREFECT_API_URL"]}):
+        with get_client(sync_client=True) as client:
+            killed = client.read_flow_run(record["flow_run_id"])
+            tasks = client.read_task_runs(
+                flow_run_filter=FlowRunFilter(id=FlowRunFilterId(any_=[killed.id]))
+            )
+    assert killed.state is not None and killed.state.type.value == "CRASHED"
+    assert tasks and all(t.state is not None and t.state.is_final() for t in tasks)
+    manifest = json.loads((store / "train" / train["key"] / "manifest.json").read_text())
+    assert manifest["summary"]["resumed_from"] >= 1024
+
+
 def test_a_failing_cell_does_not_stop_the_study_and_the_report_shows_it(prefect_env, tmp_path):
     cfg = copy.deepcopy(TINY)
     cfg["groups"].append(

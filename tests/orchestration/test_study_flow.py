@@ -8,7 +8,10 @@ from __future__ import annotations
 
 import copy
 import json
+import os
 import shutil
+import subprocess
+import sys
 from pathlib import Path
 
 import pytest
@@ -73,49 +76,46 @@ def test_first_run_runs_every_stage_and_records_the_whole_graph(study):
     runs = task_runs_of(study["env"]["PREFECT_API_URL"], flow_run_id(study["out"]))
     by_id = {r.id: r for r in runs}
     names = {r.name for r in runs}
-    assert names == {d["name"] for d in plan} | {next(n for n in names if n.startswith("publish"))}
+    assert names == {d["name"] for d in plan}
     assert all(r.state.is_final() and r.state.is_completed() for r in runs)
     expected_edges = _expected_edges(study["config"])
     for r in runs:
-        if r.name.startswith("publish"):
-            continue
         upstream = {by_id[i.id].name for i in r.task_inputs.get("upstream", [])}
         assert upstream == expected_edges[r.name], r.name
 
 
 def test_training_nodes_show_progress_log_to_tensorboard_and_the_report_links_the_run(study):
-    """Each training node's task run has a Prefect progress artifact at 100%, and a progress
-    record kept as done in the store; each wrote one TensorBoard run named after its cell; the
-    flow run recorded the store's absolute path, and the report's header links the flow run;
-    `posekit status` (no server) lists every node as done by this run."""
+    """The flow run owns the study's artifacts (report, cells, sweep) and one progress bar of
+    the whole study, updated in place to 100%; no task run has an artifact of its own (a
+    paper run's Artifacts tab is four cards, not one per training node). Each training node
+    kept a progress record as done in the store; each wrote one TensorBoard run named after
+    its cell; the flow run recorded the store's absolute path, and the report's header links
+    the flow run; `posekit status` (no server) lists every node as done by this run."""
     from prefect.client.orchestration import get_client
-    from prefect.client.schemas.filters import (
-        ArtifactFilter,
-        ArtifactFilterFlowRunId,
-        ArtifactFilterType,
-    )
+    from prefect.client.schemas.filters import ArtifactFilter, ArtifactFilterFlowRunId
     from prefect.settings import PREFECT_API_URL, temporary_settings
 
     run_id = flow_run_id(study["out"])
     training = {d["name"]: d for d in study["plan"] if d["stage"] in ("expert", "train")}
     assert len(training) == 3
-    runs = {r.id: r.name for r in task_runs_of(study["env"]["PREFECT_API_URL"], run_id)}
     with temporary_settings({PREFECT_API_URL: study["env"]["PREFECT_API_URL"]}):
         with get_client(sync_client=True) as client:
             artifacts = client.read_artifacts(
-                artifact_filter=ArtifactFilter(
-                    flow_run_id=ArtifactFilterFlowRunId(any_=[run_id]),
-                    type=ArtifactFilterType(any_=["progress"]),
-                )
+                artifact_filter=ArtifactFilter(flow_run_id=ArtifactFilterFlowRunId(any_=[run_id]))
             )
             parameters = client.read_flow_run(run_id).parameters
-    progress = {runs[a.task_run_id]: a for a in artifacts}
-    assert set(progress) == set(training)
-    assert all(isinstance(a.data, float | int) and a.data == 100.0 for a in progress.values())
-    assert all(
-        (a.key or "").startswith("progress-") and name in (a.description or "")
-        for name, a in progress.items()
-    )
+    shown = [a for a in artifacts if a.type != "result"]
+    assert sorted(str(a.key) for a in shown) == [
+        "tiny-cells",
+        "tiny-progress",
+        "tiny-report",
+        "tiny-sweep",
+    ]
+    assert all(a.task_run_id is None for a in shown)
+    progress = next(a for a in shown if a.type == "progress")
+    assert progress.data == 100.0
+    nodes = len(study["plan"])
+    assert (progress.description or "").startswith(f"{nodes} of {nodes} nodes committed")
 
     store = study["store"]
     for d in training.values():
@@ -156,6 +156,64 @@ def test_rerun_with_nothing_changed_is_all_cached_and_byte_identical(study):
     assert "Cached" in out.stdout + out.stderr
     assert ran_between(before, manifest_ids(store)) == set()
     assert {p: p.read_bytes() for p in store.glob("report/*/*.parquet")} == tables
+
+
+def _read_only_copy(store: Path, folder: Path) -> tuple[Path, list[str]]:
+    """A copy of ``store`` with every file and folder read-only, and the command prefix
+    under which the owner cannot override that: as root, the capabilities that ignore file
+    permissions dropped (``setpriv``)."""
+    copy_ = folder / "store"
+    shutil.copytree(store, copy_)
+    for path in [copy_, *copy_.rglob("*")]:
+        path.chmod(0o555 if path.is_dir() else 0o444)
+    if os.geteuid() == 0:
+        drop = "-dac_override,-dac_read_search,-fowner"
+        return copy_, ["setpriv", "--bounding-set", drop, "--"]
+    return copy_, []
+
+
+def _state(store: Path) -> dict[str, tuple[int, float]]:
+    return {str(p): (p.stat().st_size, p.stat().st_mtime) for p in sorted(store.rglob("*"))}
+
+
+@pytest.fixture
+def writable_again(tmp_path):
+    """``tmp_path``, whose read-only folders are made writable again for its clean-up."""
+    yield tmp_path
+    for path in tmp_path.rglob("*"):
+        if path.is_dir() and not path.is_symlink():
+            path.chmod(0o755)
+
+
+def test_a_fully_cached_run_only_reads_and_works_on_a_read_only_store(study, writable_again):
+    """Every node cached: `posekit run` on a store it cannot write answers from it, prints
+    the report, and leaves every file as it was; with one node to run, the same store is
+    refused before anything starts, in one line."""
+    tmp_path = writable_again
+    store, prefix = _read_only_copy(study["store"], tmp_path)
+    home = tmp_path / "home"
+    config = tmp_path / "tiny.yaml"
+    shutil.copy(study["config"], config)
+    env = study["env"] | {"PREFECT_HOME": str(home / "prefect"), "MPLCONFIGDIR": str(home)}
+    before = _state(store)
+    cli = [sys.executable, "-m", "posekit.flows.cli", "run", str(config), "--store", str(store)]
+    out = subprocess.run(
+        [*prefix, *cli], env=env, capture_output=True, text=True, timeout=600, cwd=ROOT
+    )
+    assert out.returncode == 0, out.stdout[-3000:] + out.stderr[-3000:]
+    assert out.stdout.split("report: ")[-1].strip() == str(next(store.glob("report/*/report.md")))
+    assert _state(store) == before
+
+    cfg = copy.deepcopy(TINY)
+    cfg["seeds"] = [0, 1]  # one seed's cells to run
+    cli[4] = str(write_config(tmp_path / "two.yaml", cfg))
+    out = subprocess.run(
+        [*prefix, *cli], env=env, capture_output=True, text=True, timeout=600, cwd=ROOT
+    )
+    assert out.returncode == 2, out.stdout[-3000:] + out.stderr[-3000:]
+    assert out.stderr.strip().startswith(f"posekit run: store '{store}' cannot be written")
+    assert len(out.stderr.strip().splitlines()) == 1 and "Traceback" not in out.stderr
+    assert _state(store) == before
 
 
 def test_adding_a_seed_runs_exactly_that_seeds_cells(study):
@@ -270,7 +328,7 @@ def test_the_smoke_profile_end_to_end_with_independent_nodes_in_parallel(smoke_r
     from posekit.plan import build_plan
 
     nodes = build_plan(load_profile("smoke"))
-    assert len(runs) == len(nodes) + 1  # and publish
+    assert len(runs) == len(nodes)  # publishing is the flow's own, not a task run
     assert all(r.state.is_completed() for r in runs)
     experts = [r for r in runs if r.name.startswith("expert ")]
     assert len(experts) == 2

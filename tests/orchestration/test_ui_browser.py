@@ -62,10 +62,20 @@ CLICK_TAB = """(name => {
   return true;
 })"""
 
+#: Tables of the page whose right edge is past the right edge of the page's content
+#: (cut off where the UI hides the overflow), with their widths
+CUT_TABLES = """[...document.querySelectorAll('table')]
+  .map(t => [t.getBoundingClientRect().right, t.parentElement.getBoundingClientRect().right])
+  .filter(([table, box]) => table > Math.min(box, document.documentElement.clientWidth) + 1)"""
+
 #: The figures of the page that have loaded, by their alt text (a broken image has no width).
 SHOWN_FIGURES = """[...document.images]
   .filter(i => i.alt.startsWith('Figure ') && i.complete && i.naturalWidth > 0)
   .map(i => i.alt)"""
+
+
+#: The artifacts of a smoke run, all of its flow run
+ARTIFACT_KEYS = ("smoke-report", "smoke-cells", "smoke-sweep", "smoke-progress")
 
 
 class Page:
@@ -180,8 +190,9 @@ def test_the_printed_address_shows_the_smoke_run_and_its_report_in_chromium(
 ):
     """In Chromium, from the address `posekit ui` printed: the Runs page lists the smoke
     run; its page, in both of Prefect's UIs, shows its name, its task-run count and a task run
-    named after a cell; its {study}-report artifact shows every figure of the report; and
-    the page asked no other server for anything."""
+    named after a cell; its {study}-report artifact shows every figure of the report, with
+    no table cut off; the flow run's Artifacts tab holds the study's four artifacts, the
+    report first, and no task run's; and the page asked no other server for anything."""
     store, out, api_url = smoke_run
     run_id = flow_run_id(out)
     name = _get(f"{api_url}/flow_runs/{run_id}")["name"]
@@ -193,6 +204,12 @@ def test_the_printed_address_shows_the_smoke_run_and_its_report_in_chromium(
         {"artifacts": {"key": {"any_": ["smoke-report"]}, "flow_run_id": {"any_": [str(run_id)]}}},
     )
     assert len(artifact) == 1
+    owned = _get(
+        f"{api_url}/artifacts/filter", {"artifacts": {"flow_run_id": {"any_": [str(run_id)]}}}
+    )
+    shown = [a for a in owned if a["type"] != "result"]
+    assert sorted(a["key"] for a in shown) == sorted(ARTIFACT_KEYS)
+    assert all(a["task_run_id"] is None for a in shown)  # the flow run's own
     report = Path(out.stdout.split("report: ")[-1].strip())
     figures = sorted(re.findall(r"!\[(Figure \d+)\]\(", report.read_text()))
     assert figures, "the smoke report has no figures to look for"
@@ -220,6 +237,17 @@ def test_the_printed_address_shows_the_smoke_run_and_its_report_in_chromium(
         )
         assert sorted(shown) == figures
         page.wait_for_text(f"{ui}-artifact", "smoke-report", str(report.with_name("report.html")))
+        assert page.js("document.querySelectorAll('table').length") > 0
+        assert page.js(CUT_TABLES) == [], f"{ui}: tables cut off at the right"
+
+        # the flow run's Artifacts tab: the study's four artifacts, and none of a task run
+        page.goto(f"{base}/runs/flow-run/{run_id}")
+        page.wait_for("the Artifacts tab", lambda: page.js(f"{CLICK_TAB}('Artifacts')"), ui)
+        page.wait_for_text(f"{ui}-artifacts", *ARTIFACT_KEYS)
+        text = page.text()
+        assert "progress-" not in text  # no progress card of a task run
+        first = min(ARTIFACT_KEYS, key=text.index)
+        assert first == "smoke-report", f"{ui}: the first card is {first}"
 
     # Prefect's v2 UI also asks its analytics vendor for a configuration, on the internet,
     # whatever PREFECT_SERVER_ANALYTICS_ENABLED says; no other Prefect server is asked
@@ -378,3 +406,70 @@ def test_the_report_artifact_embeds_figures_and_says_where_the_rest_is(monkeypat
     monkeypatch.setattr(publish, "EMBED_BUDGET", 100)  # too small for the figure
     out = publish.report_for_the_ui(markdown, files, lambda _: figure, where)
     assert "*Figure 1: in the HTML report (`/store/report/k/fig1.png`)*" in out
+
+
+def test_a_wide_table_is_split_into_parts_that_repeat_its_label_columns():
+    """A table wider than the UI shows becomes parts no wider than the limit, each repeating
+    the leading columns that tell its rows apart; every cell keeps its text, in order; a
+    narrow table and the text around the tables stay as they were."""
+    from posekit.tasks.publish import UI_TABLE_CHARS, split_wide_tables
+
+    numbers = "0.0123 ± 0.0045 [0.0100, 0.0150] (n=10)"
+    header = ["env", "group", "metric", *(f"condition {i}" for i in range(6))]
+    rows = [
+        [env, group, "keypoint MSE", *(numbers.replace("45", f"{i}{j}") for j in range(6))]
+        for i, (env, group) in enumerate(
+            [("Walker2d-v5", "main"), ("Walker2d-v5", "followup"), ("Hopper-v5", "main")]
+        )
+    ]
+    table = ["| " + " | ".join(header) + " |", "|" + "|".join(":---" for _ in header) + "|"]
+    table += ["| " + " | ".join(r) + " |" for r in rows]
+    narrow = "| a | b |\n|:--|:--|\n| x | y \\| z |"
+    markdown = "*Table 1: wide*\n\n" + "\n".join(table) + "\n\ntext\n\n" + narrow + "\n"
+
+    out = split_wide_tables(markdown, width=140)
+    assert out.startswith("*Table 1: wide*\n\n*columns 1-5 of 9*\n\n")
+    assert out.endswith("\n\ntext\n\n" + narrow + "\n")  # narrow: untouched
+    parts = re.findall(r"\*columns ([\d, -]+) of 9\*\n\n((?:\|.*\n?)+)", out)
+    assert [columns for columns, _ in parts] == ["1-5", "1-2, 6-7", "1-2, 8-9"]
+    seen: list[str] = []
+    for _, part in parts:
+        lines = part.strip().split("\n")
+        cells = [[c.strip() for c in line.strip("|").split(" | ")] for line in lines]
+        assert all(len(" | ".join(c)) + 4 <= 140 for c in cells[2:])
+        assert cells[0][:2] == ["env", "group"]  # env alone repeats; env and group tell apart
+        assert [c[:2] for c in cells[2:]] == [r[:2] for r in rows]
+        seen += cells[0][2:]
+    assert seen == header[2:]
+    assert split_wide_tables(markdown) != out  # the default is narrower
+    assert all(len(line) <= UI_TABLE_CHARS for line in split_wide_tables(markdown).splitlines())
+
+
+def test_a_table_whose_labels_leave_no_room_is_grouped_by_its_first_labels():
+    """Label columns that with one value column are wider than the limit: the rows are
+    grouped by as few leading labels as make each part fit, each group under a bold line."""
+    from posekit.tasks.publish import split_wide_tables
+
+    header = ["env", "pair", "metric", "difference", "IQM"]
+    rows = [
+        [env, pair, metric, f"{i}.25 ± 0.125 [0.0625, 0.4375] (n=10 paired)", f"{i}.5"]
+        for i, (env, pair, metric) in enumerate(
+            (e, p, m)
+            for e in ("Walker2d-v5", "Hopper-v5")
+            for p in ("dropout-masked p=0.3 − dropout-zero p=0.3",)
+            for m in ("keypoint MSE", "env return")
+        )
+    ]
+    table = "\n".join(
+        ["| " + " | ".join(header) + " |", "|:--|:--|:--|:--|:--|"]
+        + ["| " + " | ".join(r) + " |" for r in rows]
+    )
+    out = split_wide_tables(table, width=80)
+    assert all(len(line) <= 81 for line in out.splitlines())
+    assert (
+        out.split("\n\n")[0]
+        == "**env: Walker2d-v5, pair: dropout-masked p=0.3 − dropout-zero p=0.3**"
+    )
+    assert out.count("**env: ") == 2  # one group per env and pair
+    assert "| metric | difference | IQM |\n|:--|:--|:--|\n| keypoint MSE | 0.25 ± 0.125" in out
+    assert out.count("*columns 3-5 of 5*") == 2
