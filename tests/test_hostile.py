@@ -477,13 +477,19 @@ def test_run_recomputes_a_node_whose_manifest_is_malformed(smoke_copy):
 
 
 # -- one rule for --store -----------------------------------------------------------------
-@pytest.mark.parametrize("command", ["ls", "verify", "status", "plan", "show", "gc", "report"])
+@pytest.mark.parametrize(
+    "command", ["ls", "verify", "status", "plan", "show", "gc", "report", "run", "score"]
+)
 def test_a_store_that_is_a_file_exits_2_with_one_line(tmp_path, capsys, command):
     from posekit.flows.cli import main
 
     file = tmp_path / "store.txt"
     file.write_text("not a store")
+    track = tmp_path / "track.csv"
+    track.write_text("frame,keypoint,x,y\n0,a,0,0\n")
     extra = {
+        "run": ["--profile", "smoke"],  # refused before a server starts or anything runs
+        "score": [str(track), "--reference-artifact", "abc"],
         "status": ["--profile", "smoke"],
         "plan": ["--profile", "smoke"],
         "show": ["abc"],
@@ -495,11 +501,14 @@ def test_a_store_that_is_a_file_exits_2_with_one_line(tmp_path, capsys, command)
     assert len(err) == 1 and "is a file, not a store folder" in err[0], err
 
 
-@pytest.mark.parametrize("command", ["ls", "verify", "status", "show", "gc", "report"])
+@pytest.mark.parametrize("command", ["ls", "verify", "status", "show", "gc", "report", "score"])
 def test_a_missing_store_exits_2_for_the_commands_that_read_one(tmp_path, capsys, command):
     from posekit.flows.cli import main
 
+    track = tmp_path / "track.csv"
+    track.write_text("frame,keypoint,x,y\n0,a,0,0\n")
     extra = {
+        "score": [str(track), "--reference-artifact", "abc"],
         "status": ["--profile", "smoke"],
         "show": ["abc"],
         "gc": ["--profile", "smoke"],
