@@ -432,6 +432,30 @@ def test_a_report_never_uses_an_artifact_whose_sha256_does_not_match(smoke_copy)
     assert "every expert-side artifact are complete" not in md
 
 
+@pytest.mark.parametrize("content", [b'{"stage": "evaluate", "files": {', b"[]", b'{"files": 3}'])
+def test_a_report_names_an_input_whose_manifest_is_broken_and_goes_on(smoke_copy, content):
+    """An input's manifest that is not JSON, not an object or without file records: the
+    report is built, that input is named as damaged and not used, and the study is not
+    called complete."""
+    from posekit import report
+    from posekit.params import ReportParams
+    from posekit.plan import build_plan
+
+    nodes = build_plan(load_profile("smoke"))
+    node = nodes[-1]
+    evaluate = next(n for n in nodes if n.stage == "evaluate" and " | clean | seed 0 |" in n.name)
+    smoke_copy.local_path("evaluate", evaluate.key, "manifest.json").write_bytes(content)
+    inputs = {role: up.key for role, up in node.inputs.items()}
+    assert isinstance(node.params, ReportParams)
+    built = report.build_report(node.params, inputs, smoke_copy)
+    md = built.markdown
+    assert f"damaged artifact {evaluate.key[:12]}: manifest of evaluate/{evaluate.key}" in md
+    cells = built.tables["cells"].set_index("label")
+    assert cells.loc[evaluate.cell, "status"] != "ok"
+    assert "every expert-side artifact are complete" not in md
+    report.close_figures(built)
+
+
 # -- a damaged manifest is damaged, never a traceback ------------------------------------
 @pytest.mark.parametrize(
     "content", [b'{"stage": "sweep", "files": {', b"[]", b"null", b'{"files": "abc"}']

@@ -27,7 +27,7 @@ from posekit.errors import PosekitError
 from posekit.evaluation import METRICS, OUTCOMES, episode_outcomes
 from posekit.params import DETECT_RAW_TABLES, DETECT_TABLES, ReportParams
 from posekit.report.aggregate import KEY
-from posekit.store import ArtifactStore, Manifest
+from posekit.store import MANIFEST, ArtifactStore, Manifest
 
 __all__ = [
     "StudyData",
@@ -180,6 +180,10 @@ class VerifiedStore(ArtifactStore):
         """The files of ``stage/key`` that are missing or do not match (none if it is not
         committed: it is simply absent then)."""
         if (stage, key) not in self._checked:
+            problem = self._store.manifest_problem(stage, key)
+            if problem is not None:  # not JSON, not an object, no file records
+                self._checked[stage, key] = [f"{MANIFEST} ({problem})"]
+                return self._checked[stage, key]
             manifest = self._store.manifest(stage, key)
             bad = []
             for name, record in ({} if manifest is None else manifest.files).items():
@@ -238,6 +242,8 @@ def _sha(blob: bytes) -> str:
 
 
 def _damage(key: str, names: list[str]) -> str:
+    if len(names) == 1 and names[0].startswith(f"{MANIFEST} ("):
+        return f"damaged artifact {key[:12]}: {names[0][len(MANIFEST) + 2 : -1]}; not used"
     verb = "does" if len(names) == 1 else "do"
     return (
         f"damaged artifact {key[:12]}: {', '.join(names)} {verb} not match the sha256 its "
