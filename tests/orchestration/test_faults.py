@@ -36,6 +36,22 @@ def newest_checkpoint(folder: Path) -> int:
     return 0 if found is None else found[0]
 
 
+def run_until_checkpoint(env: dict, config: Path, store: Path, checkpoints: Path, steps: int):
+    """`posekit run` in a session of its own, returned once ``checkpoints`` holds a
+    checkpoint at ``steps`` or more (or after 300 s)."""
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "posekit.flows.cli", "run", str(config), "--store", str(store)],
+        env=env,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+        start_new_session=True,
+    )
+    deadline = time.monotonic() + 300
+    while newest_checkpoint(checkpoints) < steps and time.monotonic() < deadline:
+        time.sleep(0.1)
+    return proc
+
+
 def test_a_run_killed_mid_cell_resumes_it_and_reuses_everything_finished(prefect_env, tmp_path):
     cfg = copy.deepcopy(TINY)
     cfg["groups"] = [
@@ -48,16 +64,7 @@ def test_a_run_killed_mid_cell_resumes_it_and_reuses_everything_finished(prefect
     plan = plan_json(prefect_env, config, store)
     long_train = next(d for d in plan if d["stage"] == "train" and "long" in d["cell"])
     checkpoints = store / ".checkpoints" / "train" / long_train["key"]
-    proc = subprocess.Popen(
-        [sys.executable, "-m", "posekit.flows.cli", "run", str(config), "--store", str(store)],
-        env=prefect_env,
-        stdout=subprocess.DEVNULL,
-        stderr=subprocess.DEVNULL,
-        start_new_session=True,
-    )
-    deadline = time.monotonic() + 300
-    while newest_checkpoint(checkpoints) < 2048 and time.monotonic() < deadline:
-        time.sleep(0.1)
+    proc = run_until_checkpoint(prefect_env, config, store, checkpoints, 2048)
     os.killpg(proc.pid, signal.SIGKILL)  # the CLI and its worker processes
     proc.wait()
     finished = manifest_ids(store)
@@ -99,16 +106,7 @@ def test_a_killed_flow_takes_its_workers_and_the_next_run_marks_it_crashed(prefe
     plan = plan_json(prefect_env, config, store)
     train = next(d for d in plan if d["stage"] == "train")
     checkpoints = store / ".checkpoints" / "train" / train["key"]
-    proc = subprocess.Popen(
-        [sys.executable, "-m", "posekit.flows.cli", "run", str(config), "--store", str(store)],
-        env=prefect_env,
-        stdout=subprocess.DEVNULL,
-        stderr=subprocess.DEVNULL,
-        start_new_session=True,
-    )
-    deadline = time.monotonic() + 300
-    while newest_checkpoint(checkpoints) < 1024 and time.monotonic() < deadline:
-        time.sleep(0.1)
+    proc = run_until_checkpoint(prefect_env, config, store, checkpoints, 1024)
     workers = [
         p
         for p in _children(proc.pid)
