@@ -22,16 +22,17 @@ def resolve_config(profile: str | None, config_path: str | None) -> StudyConfig:
 
 
 def _init_worker() -> None:
-    """Worker initialiser: one torch thread per process (two per process on 2 cores was
-    measured to slow SB3 PPO more than tenfold), an exit with the flow process
+    """Worker initialiser: one torch thread per process (more threads per process slow SB3
+    PPO on a small machine: docs/performance.md), an exit with the flow process
     (:func:`exit_with_parent`), and a quick exit.
 
     A worker that has run PPO holds millions of Python objects (torch, SB3, Prefect's
-    pydantic models); the interpreter's last garbage collections at exit took about 3 s,
-    during which the flow waited for the pool to shut down. The exit handler registered here
-    runs before the interpreter's shutdown and freezes the heap, so those collections skip it;
-    every other exit handler still runs (the worker's results and log lines have gone back
-    to the flow process by then), and the operating system frees the memory.
+    pydantic models), so the interpreter's last garbage collections at exit are slow, and the
+    flow waits for them while the pool shuts down (docs/performance.md). The exit handler
+    registered here runs before the interpreter's shutdown and freezes the heap, so those
+    collections skip it; every other exit handler still runs (the worker's results and log
+    lines have gone back to the flow process by then), and the operating system frees the
+    memory.
     """
     import atexit
     import gc
@@ -87,9 +88,9 @@ class DagProcessPoolTaskRunner(ProcessPoolTaskRunner):
     Prefect 3.9's ``ProcessPoolTaskRunner`` waits for each submission's upstream futures on a
     thread pool as large as the process pool. The study flow submits every node at once, so
     the first nodes that wait for their inputs hold every one of those threads and nodes that
-    are ready queue behind them: a 2-worker run of the quick study kept one worker busy while
-    the second expert waited. Here the waiting threads are not bounded; the process pool still
-    is, so at most ``max_workers`` tasks run at a time.
+    are ready queue behind them, leaving workers idle (docs/architecture.md). Here the waiting
+    threads are not bounded; the process pool still is, so at most ``max_workers`` tasks run
+    at a time.
     """
 
     def __enter__(self):

@@ -1,9 +1,9 @@
 """A local Prefect server that ``posekit run`` starts once and reuses.
 
-Prefect's temporary (ephemeral) server starts in each process that needs one, takes 17 to
-20 s to start here, and was seen to drop most task-run records when the process exits right
-after the flow. So ``posekit run`` with no ``PREFECT_API_URL`` starts ``prefect server start``
-on a free loopback port (SQLite in ``PREFECT_HOME``), records it in
+Prefect's temporary (ephemeral) server starts in each process that needs one, so every run
+waits for its slow start, and it can lose task-run records when the process exits right
+after the flow (docs/performance.md). So ``posekit run`` with no ``PREFECT_API_URL`` starts
+``prefect server start`` on a free loopback port (SQLite in ``PREFECT_HOME``), records it in
 ``$PREFECT_HOME/posekit-server.json`` and reuses it on later runs; worker processes inherit
 its URL. ``posekit ui`` prints its address; ``posekit ui --stop`` stops it. The server's UI
 is told its own API URL (:func:`server_settings`): by default Prefect's UI talks to port 4200.
@@ -49,12 +49,12 @@ __all__ = [
 
 
 #: The server's task-run recorder writes the task-run states it receives as events. By
-#: default it writes them one at a time (batch size 1), so a study of 206 nodes (some 600
-#: state events) took 7 to 9 s after its flow returned before the UI showed every task run.
-#: Batches of up to 200, flushed at least every second, record the same events within about a
-#: second (docs/performance.md). The flush interval must be a whole number of seconds: Prefect
-#: 3.9 truncates it to an int, and 0 makes the recorder's flush loop spin on a core. Only
-#: servers that posekit starts get these, and an environment variable of the same name wins.
+#: default it writes them one at a time (batch size 1), so the UI shows a study's last task
+#: runs long after its flow has returned. Batches of up to 200, flushed at least every second,
+#: record the same events within about a second (docs/performance.md). The flush interval
+#: must be a whole number of seconds: Prefect 3.9 truncates it to an int, and 0 makes the
+#: recorder's flush loop spin on a core. Only servers that posekit starts get these, and an
+#: environment variable of the same name wins.
 RECORDER_SETTINGS = {
     "PREFECT_SERVER_SERVICES_TASK_RUN_RECORDER_BATCH_SIZE": "200",
     "PREFECT_SERVER_SERVICES_TASK_RUN_RECORDER_FLUSH_INTERVAL": "1",
@@ -93,9 +93,10 @@ def server_settings(port: int) -> dict[str, str]:
     The UI is a page in the browser that asks ``/ui-settings`` where the API is. Prefect
     answers with ``PREFECT_SERVER_UI_API_URL``, which defaults to ``PREFECT_API_URL`` or else to
     ``PREFECT_SERVER_API_HOST``:``PREFECT_SERVER_API_PORT`` (4200) - not to the ``--port`` the
-    server was started with. So a server on a free port sent the browser to port 4200: "Can't
-    connect to Server API", or another server's runs where one listens there. These win over
-    the user's own settings (environment or profile), which name some other server.
+    server was started with. So without these a server on a free port sends the browser to
+    port 4200: "Can't connect to Server API", or another server's runs where one listens
+    there (docs/architecture.md). These win over the user's own settings (environment or
+    profile), which name some other server.
     """
     api_url = f"http://127.0.0.1:{port}/api"
     return {

@@ -74,7 +74,7 @@ FORMAT = 1
 
 _NAME = re.compile(r"^checkpoint_(\d+)\.pt$")
 _TEMP = re.compile(r"^\.checkpoint_\d+\.pt\.tmp")
-# what posekit's earlier SB3 CheckpointCallback wrote; never resumable by this code
+# what SB3's CheckpointCallback writes (docs/architecture.md); never resumable by this code
 _LEGACY = re.compile(r"^ppo_(vecnormalize_)?\d+_steps\.(zip|pkl)$")
 
 
@@ -144,8 +144,8 @@ def drop_partial(folder: Path) -> list[Path]:
     """Remove what a killed run can leave in a checkpoint folder; returns what it removed.
 
     That is the temporary file of a save cut short (``.checkpoint_*.pt.tmp*``), and the SB3
-    zips and VecNormalize pickles that posekit's earlier ``CheckpointCallback`` wrote
-    (``ppo_*_steps.zip``, ``ppo_vecnormalize_*_steps.pkl``), which this code never resumes
+    zips and VecNormalize pickles of SB3's ``CheckpointCallback`` (``ppo_*_steps.zip``,
+    ``ppo_vecnormalize_*_steps.pkl``; docs/architecture.md), which this code never resumes
     from. Complete checkpoints are kept (they are whole by construction, see :func:`save`).
     """
     folder = Path(folder)

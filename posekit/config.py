@@ -144,8 +144,8 @@ class SACConfig(_Model):
 class ExpertSelection(_Model):
     """Which of a training run's models becomes the expert (RL Baselines3 Zoo's practice).
 
-    The final model of a single run is a lottery: a Walker2d expert's reference was measured
-    to swing between 143 and 1000 frames from one 100k-step checkpoint to the next. So the run
+    The final model of a single run is a lottery: the reference of one checkpoint may be far
+    shorter or longer than the next one's (docs/method.md, "Expert selection"). So the run
     is evaluated ``evaluations`` times at even intervals (and once at its end), one
     deterministic episode per seed, capped at the reference length, and the model with the
     highest mean env return is kept (ties keep the earlier).

@@ -434,9 +434,9 @@ _SCENE_FLAGS = {
 }
 
 
-#: shadow map size (MuJoCo's default is 4096): with software GL the 4096 map costs most of a
-#: frame (480 x 480 Walker2d, one run: 21 frames/s at 4096, 52 at 1024), and at clip sizes
-#: the shadows look the same; shadows off is 2-3x faster again (``shadows=False``)
+#: shadow map size (MuJoCo's default is 4096): with software GL a 4096 map costs most of a
+#: frame, and at clip sizes the shadows look the same with this one (docs/performance.md);
+#: ``shadows=False`` skips the shadow pass altogether
 SHADOW_SIZE = 512
 
 
@@ -456,7 +456,8 @@ class StateRenderer:
     :param env_id: a gymnasium MuJoCo env with a keypoint body set
     :param width: and ``height``: image size in pixels, both even
     :param camera: the camera; by default :func:`default_camera`
-    :param shadows: draw shadows (a second pass; ``False`` renders 2-3x faster in software)
+    :param shadows: draw shadows (a second pass; ``False`` skips it, the faster choice in
+        software rendering)
     :param model: the ``MjModel`` to draw (default: ``gym.make(env_id)``'s); its offscreen
         buffer is enlarged to the image size if needed and its shadow map set to
         :data:`SHADOW_SIZE`
@@ -907,7 +908,8 @@ def episode_states(
     """Play one deterministic clean episode exactly as :func:`posekit.rollout.rollout` does
     (same wrapper, seed and end rule) and keep each step's ``qpos``/``qvel`` and keypoints.
 
-    This is for rendering the policy side until the evaluation artifact records states itself.
+    A replay for rendering a policy's side where no evaluation artifact holds the episode's
+    states (the render stage reads the states an evaluation artifact stores).
     """
     from posekit.wrappers import PoseRewardWrapper
 

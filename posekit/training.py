@@ -33,8 +33,8 @@ puts all of it back and calls ``learn(budget - num_timesteps, reset_num_timestep
 it continues exactly as if it had never stopped (same parameters, learning curve and
 evaluation, bit for bit on the same machine and library versions; tested with SIGKILL).
 
-**Model selection.** The final parameters of one PPO run are a lottery (a Walker2d expert's
-deterministic reference went from 1000 frames at 700k steps to 293 at 1M), so with a
+**Model selection.** The final parameters of one PPO run are a lottery (the final model's
+reference may be far shorter than an earlier one's: docs/method.md), so with a
 :class:`Selection` ``train_ppo`` does what RL Baselines3 Zoo does with SB3's
 ``EvalCallback``: it evaluates the policy every ``Selection.every`` env steps (at the first
 rollout start at or after each multiple, like checkpoints, and once more on the final model
@@ -739,8 +739,8 @@ def train_ppo(
         (0: no checkpoints)
     :param checkpoint_keep: how many of the newest checkpoints to keep (0: all)
     :param log_every: interval of the progress log lines, in env steps
-    :param torch_threads: torch intra-op threads; 1 per worker process (more slows PPO on
-        a loaded machine by an order of magnitude)
+    :param torch_threads: torch intra-op threads; 1 per worker process (more threads per
+        process slow PPO on a small machine: docs/performance.md)
     :param callbacks: more SB3 callbacks, called after posekit's own
     :param on_progress: called as ``on_progress(steps_done, budget, steps_per_s)`` at the end
         of every rollout, and once as a resumed run starts (``steps_done`` = the checkpoint's

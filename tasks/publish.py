@@ -64,8 +64,8 @@ UI_TABLE_CHARS = 100
 #: At most this many leading columns are repeated in each part of a split table
 MAX_LABEL_COLUMNS = 4
 
-#: Seconds between updates of the study's progress bar (reading a 752-node study's state from
-#: a local store takes about a second)
+#: Seconds between updates of the study's progress bar (each update reads the whole study's
+#: state from the store, which takes a while for a large study: docs/performance.md)
 STUDY_INTERVAL = max(30.0, PROGRESS_INTERVAL)
 
 #: A Markdown table's cell separator (a ``|`` not escaped)

@@ -212,7 +212,7 @@ def _learning(data: StudyData, built: BuiltReport, s: Sections, colours: Colours
     table = learning_curves(data.curves, s.curves)
     envs = [e for e in s.matrix_envs if e in set(table["env"])]
     if not envs:
-        return  # no training node stored a learning curve (artifacts made before they did)
+        return  # no training node stored a learning curve (docs/architecture.md)
     built.tables["learning_curves"] = table
     built.add(heading(prose.LEARNING))
     draw = _draw()
