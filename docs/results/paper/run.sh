@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # Runs parts of the paper study from the clone this script lives in, into one store
-# (see docs/results/paper/README.md, "How it ran"). Each argument is a part: walker2d,
+# (see docs/results/paper/ten-seeds.md, "How it runs"). Each argument is a part: walker2d,
 # hopper or humanoid (docs/results/paper/configs/PART.yaml, the paper profile's nodes of one
 # env), or paper (the whole profile, which then finds every node but the report cached, and
 # its report). Two processes run parts side by side, each on one worker, with a Prefect home
