@@ -47,7 +47,7 @@ from posekit.params import (
     TrainParams,
 )
 from posekit.phase import PhaseWindow
-from posekit.store import CURRENT, ArtifactStore, ArtifactWriter, PlannedId
+from posekit.store import CURRENT, ArtifactStore, ArtifactWriter, PlannedId, VerifiedStore
 
 if TYPE_CHECKING:
     from posekit.corruption.detector import Binding
@@ -750,8 +750,9 @@ def execute(
             from posekit import checkpoint
 
             checkpoint.drop_partial(folder)
+        inputs = VerifiedStore(store, strict=True)  # every input checked against its sha256
         summary = stage.run(
-            spec.params, spec.inputs, store, out, RunContext(spec.options, on_progress)
+            spec.params, spec.inputs, inputs, out, RunContext(spec.options, on_progress)
         )
         return dict(**manifest_fields(spec), summary=summary)
 

@@ -71,6 +71,7 @@ from posekit.lock import DEFAULT_LEASE, LeaseLock, LeaseLost
 __all__ = [
     "ArtifactStore",
     "ArtifactWriter",
+    "VerifiedStore",
     "Manifest",
     "DamagedArtifact",
     "LeaseLost",
@@ -615,6 +616,148 @@ class ArtifactStore:
         else:
             self.fs.put_file(str(local), tmp)
             self.fs.mv(tmp, remote)
+
+
+class VerifiedStore(ArtifactStore):
+    """A view of a store through which an artifact is used only if it can be trusted: its
+    manifest reads as one, every file it lists is a plain name inside the artifact's folder
+    (for a local store, resolved: no symlink or ``..`` leads out of the store), and every
+    file matches the sha256 the manifest records, checked once when the artifact is first
+    asked for and again for each file read. The stages read their inputs through it
+    (:func:`posekit.stages.execute`), and so does the report.
+
+    A damaged artifact does not exist through the view: :meth:`exists` and :meth:`manifest`
+    say it is absent (with ``strict``, the stages' view, they raise
+    :class:`DamagedArtifact` saying why instead), its failure record says which files did not
+    match (so whatever needs it says why), reading one of its files raises
+    :class:`DamagedArtifact`, and :meth:`damaged` lists them. Everything else is the store's
+    own.
+    """
+
+    def __init__(self, store: ArtifactStore, strict: bool = False) -> None:
+        self._store, self._strict = store, strict  # a view of store: no super().__init__
+        self._checked: dict[tuple[str, str], list[str]] = {}
+
+    def __getattr__(self, name: str) -> Any:
+        if name.startswith("__") or name in ("_store", "_checked", "_strict"):
+            raise AttributeError(name)
+        return getattr(self._store, name)
+
+    def _refuse(self, stage: str, key: str) -> bool:
+        """Whether ``stage/key`` is damaged; raises if the view is strict."""
+        bad = self._bad(stage, key)
+        if bad and self._strict:
+            raise DamagedArtifact(f"{stage} {key}: {damage_text(key, bad)}")
+        return bool(bad)
+
+    def _bad(self, stage: str, key: str) -> list[str]:
+        """The files of ``stage/key`` that are missing, outside it or do not match (none if
+        it is not committed: it is simply absent then)."""
+        if (stage, key) not in self._checked:
+            problem = self._store.manifest_problem(stage, key)
+            if problem is not None:  # not JSON, not an object, no file records
+                self._checked[stage, key] = [f"{MANIFEST} ({problem})"]
+                return self._checked[stage, key]
+            manifest = self._store.manifest(stage, key)
+            bad = []
+            for name, record in ({} if manifest is None else manifest.files).items():
+                if not self._inside(stage, key, name):
+                    bad.append(name)
+                    continue
+                try:
+                    blob = self._store.read_bytes(stage, key, name)
+                except (FileNotFoundError, IsADirectoryError):
+                    bad.append(name)
+                    continue
+                if _sha256(blob) != record.get("sha256"):
+                    bad.append(name)
+            self._checked[stage, key] = bad
+        return self._checked[stage, key]
+
+    def _inside(self, stage: str, key: str, name: str) -> bool:
+        """Whether file ``name`` of ``stage/key`` is a plain name whose file (for a local
+        store, with every symlink resolved) is inside the artifact's folder."""
+        if not name or "/" in name or "\\" in name or name in (".", ".."):
+            return False
+        if not self._store._local:
+            return True
+        root = Path(self._store.root).resolve()
+        folder = Path(self._store.path(stage, key))
+        target = Path(self._store.path(stage, key, name))
+        try:
+            inside = folder.resolve() == root / stage / key
+            return inside and target.resolve().parent == root / stage / key
+        except OSError:
+            return False
+
+    def exists(self, stage: str, key: str) -> bool:
+        return self._store.exists(stage, key) and not self._refuse(stage, key)
+
+    def manifest(self, stage: str, key: str) -> Manifest | None:
+        return None if self._refuse(stage, key) else self._store.manifest(stage, key)
+
+    def failure(self, stage: str, key: str) -> dict[str, str] | None:
+        bad = self._bad(stage, key)
+        if bad:
+            return {"stage": stage, "error": damage_text(key, bad)}
+        return self._store.failure(stage, key)
+
+    def read_table(self, stage: str, key: str, name: str) -> pd.DataFrame:
+        return pd.read_parquet(io.BytesIO(self.read_bytes(stage, key, f"{name}.parquet")))
+
+    def read_bytes(self, stage: str, key: str, name: str) -> bytes:
+        record = self._record(stage, key, name)
+        blob = self._store.read_bytes(stage, key, name)
+        if _sha256(blob) != record.get("sha256"):
+            self._checked[stage, key] = [name]
+            raise DamagedArtifact(f"{stage} {key}: {damage_text(key, [name])}")
+        return blob
+
+    def local_path(self, stage: str, key: str, name: str) -> Path:
+        """The file's local path (a remote store's cached copy), once the file there matches
+        the manifest's sha256."""
+        record = self._record(stage, key, name)
+        path = self._store.local_path(stage, key, name)
+        if _sha256(path.read_bytes()) != record.get("sha256"):
+            self._checked[stage, key] = [name]
+            raise DamagedArtifact(f"{stage} {key}: {damage_text(key, [name])}")
+        return path
+
+    def _record(self, stage: str, key: str, name: str) -> dict[str, Any]:
+        manifest = self.manifest(stage, key)
+        if manifest is None:
+            raise DamagedArtifact(f"{stage} {key} is not a trusted artifact of the store")
+        record = manifest.files.get(name)
+        if record is None:
+            raise DamagedArtifact(f"{stage} {key} has no file {name!r} in its manifest")
+        return record
+
+    def __repr__(self) -> str:
+        return f"VerifiedStore({self._store!r})"
+
+    def damaged(self) -> list[dict[str, str]]:
+        """The artifacts found damaged so far, each with why."""
+        return [
+            {"what": f"{stage} {key[:12]}", "reason": damage_text(key, bad)}
+            for (stage, key), bad in sorted(self._checked.items())
+            if bad
+        ]
+
+
+def _sha256(blob: bytes) -> str:
+    return hashlib.sha256(blob).hexdigest()
+
+
+def damage_text(key: str, names: list[str]) -> str:
+    """Why artifact ``key`` is not used: its manifest's problem, or the files that do not
+    match."""
+    if len(names) == 1 and names[0].startswith(f"{MANIFEST} ("):
+        return f"damaged artifact {key[:12]}: {names[0][len(MANIFEST) + 2 : -1]}; not used"
+    verb = "does" if len(names) == 1 else "do"
+    return (
+        f"damaged artifact {key[:12]}: {', '.join(names)} {verb} not match the sha256 its "
+        "manifest records; not used"
+    )
 
 
 class ArtifactWriter:

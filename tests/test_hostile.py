@@ -456,6 +456,48 @@ def test_a_report_names_an_input_whose_manifest_is_broken_and_goes_on(smoke_copy
     report.close_figures(built)
 
 
+def _evaluate_node(name_part: str):
+    from posekit.plan import build_plan
+
+    nodes = build_plan(load_profile("smoke"))
+    return next(n for n in nodes if n.stage == "evaluate" and name_part in n.name)
+
+
+def test_a_stage_never_reads_an_input_whose_sha256_does_not_match(smoke_copy):
+    """An evaluate node's trained model with one byte appended (the zip still opens): the
+    node refuses it, naming the file, before the model is loaded; with the byte gone it
+    computes."""
+    from posekit.stages import execute
+    from posekit.store import DamagedArtifact
+
+    node = _evaluate_node(" | clean | seed 0 |")
+    train = node.inputs["train"]
+    model = smoke_copy.local_path("train", train.key, "model.zip")
+    original = model.read_bytes()
+    model.write_bytes(original + b"\0")
+    with pytest.raises(DamagedArtifact, match="model.zip does not match the sha256"):
+        execute(node.spec(), smoke_copy, force=True)
+    assert "model.zip does not match" in (smoke_copy.failure("evaluate", node.key) or {})["error"]
+    model.write_bytes(original)
+    assert isinstance(execute(node.spec(), smoke_copy, force=True), dict)
+
+
+def test_a_stage_never_follows_an_input_file_out_of_the_store(smoke_copy, tmp_path):
+    """A trained model replaced by a symlink to a file outside the store, with the very
+    bytes the manifest records: refused as outside the artifact, never read."""
+    from posekit.stages import execute
+    from posekit.store import DamagedArtifact
+
+    node = _evaluate_node(" | clean | seed 1 |")
+    model = smoke_copy.local_path("train", node.inputs["train"].key, "model.zip")
+    outside = tmp_path / "elsewhere.zip"
+    outside.write_bytes(model.read_bytes())
+    model.unlink()
+    model.symlink_to(outside)
+    with pytest.raises(DamagedArtifact, match="model.zip does not match"):
+        execute(node.spec(), smoke_copy, force=True)
+
+
 # -- a damaged manifest is damaged, never a traceback ------------------------------------
 @pytest.mark.parametrize(
     "content", [b'{"stage": "sweep", "files": {', b"[]", b"null", b'{"files": "abc"}']

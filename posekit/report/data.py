@@ -14,8 +14,6 @@ an expert's ``selection.parquet``) is simply absent.
 
 from __future__ import annotations
 
-import hashlib
-import io
 import re
 from dataclasses import dataclass, field
 from datetime import UTC, datetime
@@ -23,11 +21,10 @@ from typing import Any
 
 import pandas as pd
 
-from posekit.errors import PosekitError
 from posekit.evaluation import METRICS, OUTCOMES, episode_outcomes
 from posekit.params import DETECT_RAW_TABLES, DETECT_TABLES, ReportParams
 from posekit.report.aggregate import KEY
-from posekit.store import MANIFEST, ArtifactStore, Manifest
+from posekit.store import ArtifactStore, VerifiedStore
 
 __all__ = [
     "StudyData",
@@ -163,92 +160,6 @@ class StudyData:
 
     def ok(self) -> pd.DataFrame:
         return self.cells[self.cells["status"] == "ok"]
-
-
-class VerifiedStore(ArtifactStore):
-    """The report's view of a store: an artifact is used only if every file of it matches the
-    sha256 its manifest records, checked once when the report first asks for it and again
-    for every file it reads. A damaged artifact does not exist for the report: its failure
-    record says which files did not match (so every cell or expert that needs it says why),
-    and :meth:`damaged` lists them for the report's problems."""
-
-    def __init__(self, store: ArtifactStore) -> None:  # a view of store: no super().__init__
-        self._store = store
-        self._checked: dict[tuple[str, str], list[str]] = {}
-
-    def _bad(self, stage: str, key: str) -> list[str]:
-        """The files of ``stage/key`` that are missing or do not match (none if it is not
-        committed: it is simply absent then)."""
-        if (stage, key) not in self._checked:
-            problem = self._store.manifest_problem(stage, key)
-            if problem is not None:  # not JSON, not an object, no file records
-                self._checked[stage, key] = [f"{MANIFEST} ({problem})"]
-                return self._checked[stage, key]
-            manifest = self._store.manifest(stage, key)
-            bad = []
-            for name, record in ({} if manifest is None else manifest.files).items():
-                try:
-                    blob = self._store.read_bytes(stage, key, name)
-                except FileNotFoundError:
-                    bad.append(name)
-                    continue
-                if not isinstance(record, dict) or _sha(blob) != record.get("sha256"):
-                    bad.append(name)
-            self._checked[stage, key] = bad
-        return self._checked[stage, key]
-
-    def exists(self, stage: str, key: str) -> bool:
-        return self._store.exists(stage, key) and not self._bad(stage, key)
-
-    def manifest(self, stage: str, key: str) -> Manifest | None:
-        return None if self._bad(stage, key) else self._store.manifest(stage, key)
-
-    def failure(self, stage: str, key: str) -> Record | None:
-        bad = self._bad(stage, key)
-        if bad:
-            return {"stage": stage, "error": _damage(key, bad)}
-        return self._store.failure(stage, key)
-
-    def failures(self, stage: str) -> dict[str, Record]:
-        return self._store.failures(stage)
-
-    def read_table(self, stage: str, key: str, name: str) -> pd.DataFrame:
-        return pd.read_parquet(io.BytesIO(self.read_bytes(stage, key, f"{name}.parquet")))
-
-    def read_bytes(self, stage: str, key: str, name: str) -> bytes:
-        manifest = self.manifest(stage, key)
-        if manifest is None:
-            raise PosekitError(f"{stage} {key} is not a trusted artifact of the store")
-        blob = self._store.read_bytes(stage, key, name)
-        if _sha(blob) != manifest.files.get(name, {}).get("sha256"):
-            self._checked[stage, key] = [name]
-            raise PosekitError(f"{stage} {key}: {_damage(key, [name])}")
-        return blob
-
-    def __repr__(self) -> str:
-        return f"VerifiedStore({self._store!r})"
-
-    def damaged(self) -> list[dict[str, str]]:
-        """The artifacts found damaged, as the report's problems."""
-        return [
-            {"what": f"{stage} {key[:12]}", "reason": _damage(key, bad)}
-            for (stage, key), bad in sorted(self._checked.items())
-            if bad
-        ]
-
-
-def _sha(blob: bytes) -> str:
-    return hashlib.sha256(blob).hexdigest()
-
-
-def _damage(key: str, names: list[str]) -> str:
-    if len(names) == 1 and names[0].startswith(f"{MANIFEST} ("):
-        return f"damaged artifact {key[:12]}: {names[0][len(MANIFEST) + 2 : -1]}; not used"
-    verb = "does" if len(names) == 1 else "do"
-    return (
-        f"damaged artifact {key[:12]}: {', '.join(names)} {verb} not match the sha256 its "
-        "manifest records; not used"
-    )
 
 
 def _failure_text(record: Record | None) -> str | None:
