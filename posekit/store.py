@@ -588,9 +588,7 @@ class ArtifactStore:
         the store's URL."""
         if self._local:
             return Path(self.root) / ".staging"
-        cache = Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache")
-        name = hashlib.sha256(self.url.encode()).hexdigest()[:16]
-        return cache / "posekit" / "staging" / name
+        return user_cache(self.url) / "staging"
 
     def _drop_staged(self, stage: str, key: str) -> None:
         """Remove what writers of ``stage/key`` on this host whose process is gone left
@@ -714,10 +712,20 @@ class VerifiedStore(ArtifactStore):
         return blob
 
     def local_path(self, stage: str, key: str, name: str) -> Path:
-        """The file's local path (a remote store's cached copy), once the file there matches
-        the manifest's sha256."""
+        """The file's local path, once the file there matches the manifest's sha256: in the
+        store for a local one; for a remote one a copy in the user's cache dir, one folder
+        per store URL (:func:`user_cache`), downloaded again whenever the copy there does
+        not match."""
         record = self._record(stage, key, name)
-        path = self._store.local_path(stage, key, name)
+        if self._store._local:
+            path = Path(self._store.path(stage, key, name))
+        else:
+            path = user_cache(self._store.url) / "files" / stage / key / name
+            if not (path.is_file() and _sha256(path.read_bytes()) == record.get("sha256")):
+                path.parent.mkdir(parents=True, exist_ok=True, mode=0o700)
+                tmp = path.with_name(f".{name}.{uuid.uuid4().hex}")
+                self._store.fs.get(self._store.path(stage, key, name), str(tmp))
+                os.replace(tmp, path)
         if _sha256(path.read_bytes()) != record.get("sha256"):
             self._checked[stage, key] = [name]
             raise DamagedArtifact(f"{stage} {key}: {damage_text(key, [name])}")
@@ -742,6 +750,17 @@ class VerifiedStore(ArtifactStore):
             for (stage, key), bad in sorted(self._checked.items())
             if bad
         ]
+
+
+def user_cache(url: str) -> Path:
+    """This user's local folder for the remote store at ``url`` (mode 0700):
+    ``$XDG_CACHE_HOME/posekit/stores/`` (or ``~/.cache/...``) and 16 hex digits of the URL's
+    sha256."""
+    base = Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache") / "posekit"
+    folder = base / "stores" / hashlib.sha256(url.encode()).hexdigest()[:16]
+    for level in (base, base / "stores", folder):
+        level.mkdir(exist_ok=True, mode=0o700, parents=level is base)
+    return folder
 
 
 def _sha256(blob: bytes) -> str:

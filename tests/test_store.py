@@ -303,3 +303,37 @@ def test_the_store_and_config_validation_import_no_torch_or_sb3(tmp_path):
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
     assert out.returncode == 0, out.stderr
     assert out.stdout.strip() == "[]", out.stdout
+
+
+def test_a_remote_stores_files_are_cached_per_store_under_the_users_cache_and_checked(
+    tmp_path, monkeypatch
+):
+    """A stage's local copy of a remote store's file lives in the user's cache dir, one
+    folder per store URL, mode 0700 (never the system temp dir); a copy planted there that
+    does not match the manifest is downloaded again; a store file that does not match is
+    refused."""
+    import stat
+    import uuid
+
+    from posekit.store import DamagedArtifact, VerifiedStore, user_cache
+
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "cache"))
+    url = f"memory://posekit-test-{uuid.uuid4().hex}"
+    store = ArtifactStore(url)
+    commit(store, key="k1")
+    view = VerifiedStore(store, strict=True)
+    path = view.local_path("demo", "k1", "blob.bin")
+    folder = user_cache(store.url)
+    assert path == folder / "files" / "demo" / "k1" / "blob.bin"
+    assert path.read_bytes() == b"abc"
+    assert stat.S_IMODE(folder.stat().st_mode) == 0o700
+    assert user_cache("memory://another") != folder
+
+    path.write_bytes(b"planted")  # what another user of the machine could have put there
+    assert VerifiedStore(store, strict=True).local_path("demo", "k1", "blob.bin").read_bytes() == (
+        b"abc"
+    )
+    with store.fs.open(store.path("demo", "k1", "blob.bin"), "wb") as f:
+        f.write(b"abd")  # the store's own copy, edited
+    with pytest.raises(DamagedArtifact, match="blob.bin does not match the sha256"):
+        VerifiedStore(store, strict=True).local_path("demo", "k1", "blob.bin")
