@@ -25,7 +25,6 @@ from __future__ import annotations
 import argparse
 import atexit
 import gc
-import hashlib
 import importlib.util
 import json
 import math
@@ -48,7 +47,7 @@ from posekit.config import (
 )
 from posekit.corruption import RULES
 from posekit.errors import PosekitError
-from posekit.store import ArtifactStore, absolute_url
+from posekit.store import ArtifactStore, VerifiedStore, absolute_url
 
 DEFAULT_STORE = os.environ.get("POSEKIT_STORE", "./artifacts")
 #: the profile a study command works on when given neither CONFIG nor --profile
@@ -271,26 +270,26 @@ def cmd_report(args) -> int:
         store = _existing_store(args.store)
         return _rebuild_report(cfg, node, store, out, args)
     store = _existing_store(args.store)
+    problem = store.manifest_problem(node.stage, node.key)
+    if problem is not None:
+        raise PosekitError(f"report {node.key} in {args.store}: {problem}; nothing copied")
     manifest = store.manifest(node.stage, node.key)
     if manifest is None:
         raise PosekitError(
             f"study {cfg.name} has no report in {args.store} for its current config and code "
             f"(key {node.key}); run `posekit run` first, or `--rebuild` from an older report"
         )
-    chosen = {name: record for name, record in manifest.files.items() if _wanted(name, args.only)}
-    blobs, damaged = {}, []
-    for name in sorted(chosen):  # every file checked against its manifest before any is written
-        blob = store.read_bytes(node.stage, node.key, name)
-        expected = chosen[name].get("sha256") if isinstance(chosen[name], dict) else None
-        if hashlib.sha256(blob).hexdigest() != expected:
-            damaged.append(name)
-        blobs[name] = blob
+    # every file checked (a plain name inside the artifact, its sha256) before any is written
+    damaged = VerifiedStore(store).damaged_files(node.stage, node.key)
     if damaged:
         raise PosekitError(
             f"report {node.key} in {args.store}: {', '.join(damaged)} "
-            f"{'does' if len(damaged) == 1 else 'do'} not match the sha256 the manifest records; "
-            "nothing copied (`posekit verify` lists the damage; `posekit run` rebuilds the report)"
+            f"{'does' if len(damaged) == 1 else 'do'} not match the sha256 the manifest records "
+            "or lead out of the store; nothing copied (`posekit verify` lists the damage; "
+            "`posekit run` rebuilds the report)"
         )
+    chosen = [name for name in manifest.files if _wanted(name, args.only)]
+    blobs = {name: store.read_bytes(node.stage, node.key, name) for name in sorted(chosen)}
     out.mkdir(parents=True, exist_ok=True)
     for name, blob in blobs.items():
         (out / name).write_bytes(blob)

@@ -245,23 +245,12 @@ class ArtifactStore:
         return None
 
     def verify(self, stage: str, key: str) -> list[str]:
-        """Names of files that are missing or whose sha256 differs from the manifest
-        (``manifest.json`` itself when it is unreadable or malformed)."""
-        if self.manifest_problem(stage, key) is not None:
+        """Names of files that are missing, lead out of the artifact's folder (a symlink, a
+        name with a path) or whose sha256 differs from the manifest (``manifest.json`` itself
+        when it is unreadable or malformed)."""
+        if self.manifest_problem(stage, key) is not None or self.manifest(stage, key) is None:
             return [MANIFEST]
-        manifest = self.manifest(stage, key)
-        if manifest is None:
-            return [MANIFEST]
-        damaged = []
-        for name, record in manifest.files.items():
-            try:
-                digest = hashlib.sha256(self.read_bytes(stage, key, name)).hexdigest()
-            except FileNotFoundError:
-                damaged.append(name)
-                continue
-            if digest != record.get("sha256"):
-                damaged.append(name)
-        return damaged
+        return VerifiedStore(self).damaged_files(stage, key)  # never reads out of the store
 
     def stages(self) -> list[str]:
         if not self.fs.exists(self.root):
@@ -687,6 +676,12 @@ class VerifiedStore(ArtifactStore):
             return inside and target.resolve().parent == root / stage / key
         except OSError:
             return False
+
+    def damaged_files(self, stage: str, key: str) -> list[str]:
+        """The files of ``stage/key`` that are missing, lead out of the artifact's folder or
+        do not match their sha256 (``manifest.json (...)`` if the manifest itself is
+        broken); none for an artifact that is whole, or absent."""
+        return list(self._bad(stage, key))
 
     def exists(self, stage: str, key: str) -> bool:
         return self._store.exists(stage, key) and not self._refuse(stage, key)

@@ -369,6 +369,37 @@ def _planted(store_root, key, outside):
     return store
 
 
+@pytest.mark.parametrize("kind", ["dotdot", "symlink"])
+def test_verify_never_reads_out_of_the_store_and_calls_such_a_file_damaged(tmp_path, capsys, kind):
+    """A manifest that names ``../../outside.txt`` with that file's true sha256, or a file
+    that is a symlink to a file elsewhere with the same bytes: `verify` calls it damaged
+    (it leads out of the store) and does not read it."""
+    import hashlib
+    import json
+
+    from posekit.flows.cli import main
+
+    outside = tmp_path / "outside"
+    outside.mkdir()
+    store = _planted(tmp_path / "store", "c" * 24, outside)
+    folder = tmp_path / "store" / "train" / ("c" * 24)
+    manifest = json.loads((folder / "manifest.json").read_text())
+    secret = outside / "precious.txt"
+    digest = hashlib.sha256(secret.read_bytes()).hexdigest()
+    if kind == "dotdot":
+        name = "../../../outside/precious.txt"
+        manifest["files"][name] = {"sha256": digest, "size": secret.stat().st_size}
+        (folder / "manifest.json").write_text(json.dumps(manifest))
+    else:
+        name = "model.zip"
+        (folder / name).unlink()
+        (folder / name).symlink_to(outside / "model.zip")
+        (outside / "model.zip").write_bytes(b"x")
+    assert store.verify("train", "c" * 24) == [name]
+    assert main(["verify", "--store", str(store.root)]) == 1
+    assert name in capsys.readouterr().out
+
+
 def test_gc_unlinks_a_symlinked_artifact_folder_and_never_follows_it(tmp_path, capsys):
     import shutil
 
