@@ -20,6 +20,7 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from functools import cache, cached_property
 from importlib import metadata
+from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 import gymnasium as gym
@@ -706,6 +707,19 @@ def manifest_fields(spec: NodeSpec) -> dict[str, Any]:
     }
 
 
+def _refuse_a_way_out(store: ArtifactStore, folder: Path, name: str) -> None:
+    """Raise if a local store's checkpoint folder (or a folder above it) is a symlink that
+    leads out of the store: training would write, and clean up, where the link points."""
+    if not store._local or not (folder.exists() or folder.is_symlink()):
+        return
+    root = Path(store.root).resolve()
+    if folder.resolve() != root / folder.relative_to(store.root):
+        raise PosekitError(
+            f"{name}: its checkpoint folder {folder} leads out of the store (a symlink); "
+            "remove it to train the node"
+        )
+
+
 def execute(
     spec: NodeSpec,
     store: ArtifactStore,
@@ -746,6 +760,7 @@ def execute(
     def compute(out: ArtifactWriter) -> dict[str, Any]:
         # inside the lease: only the run computing the node touches its checkpoints
         folder = store.checkpoint_dir(spec.stage, spec.key)
+        _refuse_a_way_out(store, folder, spec.name)
         if folder.is_dir():  # a run killed while saving a checkpoint left a temporary file
             from posekit import checkpoint
 

@@ -400,6 +400,28 @@ def test_verify_never_reads_out_of_the_store_and_calls_such_a_file_damaged(tmp_p
     assert name in capsys.readouterr().out
 
 
+def test_a_checkpoint_folder_linked_out_of_the_store_is_refused_before_training(
+    smoke_copy, tmp_path
+):
+    """A train node's checkpoint folder replaced by a symlink to a folder elsewhere: the node
+    refuses to train (training would write there, and its clean-up delete there), and what
+    is there is left as it was."""
+    from posekit.errors import PosekitError
+    from posekit.plan import build_plan
+    from posekit.stages import execute
+
+    node = next(n for n in build_plan(load_profile("smoke")) if n.stage == "train")
+    elsewhere = tmp_path / "elsewhere"
+    elsewhere.mkdir()
+    (elsewhere / "ppo_1_steps.zip").write_bytes(b"the user's own file")
+    folder = smoke_copy.checkpoint_dir("train", node.key)
+    folder.parent.mkdir(parents=True, exist_ok=True)
+    folder.symlink_to(elsewhere, target_is_directory=True)
+    with pytest.raises(PosekitError, match="leads out of the store"):
+        execute(node.spec(), smoke_copy, force=True)
+    assert [p.name for p in elsewhere.iterdir()] == ["ppo_1_steps.zip"]
+
+
 def test_gc_unlinks_a_symlinked_artifact_folder_and_never_follows_it(tmp_path, capsys):
     import shutil
 
