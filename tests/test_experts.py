@@ -16,6 +16,7 @@ import pytest
 import torch
 import yaml
 from stable_baselines3 import PPO
+from stable_baselines3.common.logger import Logger
 from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
 
 from posekit import checkpoint
@@ -34,6 +35,7 @@ def user_expert(tmp_path_factory):
     folder = tmp_path_factory.mktemp("user-expert")
     venv = VecNormalize(DummyVecEnv([lambda: gym.make("Hopper-v5")]), norm_reward=False)
     model = PPO("MlpPolicy", venv, n_steps=128, batch_size=64, n_epochs=1, seed=0, device="cpu")
+    model.set_logger(Logger(None, []))  # SB3's default logger makes a folder in the temp dir
     model.learn(256)
     model.save(folder / "expert.zip")
     venv.save(str(folder / "vecnormalize.pkl"))
