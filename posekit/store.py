@@ -225,6 +225,21 @@ class ArtifactStore:
     def read_table(self, stage: str, key: str, name: str) -> pd.DataFrame:
         return pd.read_parquet(io.BytesIO(self.read_bytes(stage, key, f"{name}.parquet")))
 
+    def file_inside(self, stage: str, key: str, name: str) -> bool:
+        """Whether file ``name`` of ``stage/key`` is a plain name whose file (for a local
+        store, with every symlink resolved) is inside the artifact's folder."""
+        if not name or "/" in name or "\\" in name or name in (".", ".."):
+            return False
+        if not self._local:
+            return True
+        root = Path(self.root).resolve()
+        try:
+            folder = Path(self.path(stage, key)).resolve()
+            target = Path(self.path(stage, key, name)).resolve()
+        except OSError:
+            return False
+        return folder == root / stage / key and target.parent == folder
+
     def manifest_problem(self, stage: str, key: str) -> str | None:
         """What is wrong with a present artifact's manifest (not JSON, not an object, its
         ``files`` not a mapping of records), or ``None`` if it reads as one."""
@@ -648,7 +663,7 @@ class VerifiedStore(ArtifactStore):
             manifest = self._store.manifest(stage, key)
             bad = []
             for name, record in ({} if manifest is None else manifest.files).items():
-                if not self._inside(stage, key, name):
+                if not self._store.file_inside(stage, key, name):
                     bad.append(name)
                     continue
                 try:
@@ -660,22 +675,6 @@ class VerifiedStore(ArtifactStore):
                     bad.append(name)
             self._checked[stage, key] = bad
         return self._checked[stage, key]
-
-    def _inside(self, stage: str, key: str, name: str) -> bool:
-        """Whether file ``name`` of ``stage/key`` is a plain name whose file (for a local
-        store, with every symlink resolved) is inside the artifact's folder."""
-        if not name or "/" in name or "\\" in name or name in (".", ".."):
-            return False
-        if not self._store._local:
-            return True
-        root = Path(self._store.root).resolve()
-        folder = Path(self._store.path(stage, key))
-        target = Path(self._store.path(stage, key, name))
-        try:
-            inside = folder.resolve() == root / stage / key
-            return inside and target.resolve().parent == root / stage / key
-        except OSError:
-            return False
 
     def damaged_files(self, stage: str, key: str) -> list[str]:
         """The files of ``stage/key`` that are missing, lead out of the artifact's folder or

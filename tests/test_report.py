@@ -69,7 +69,16 @@ class PublicStore:
     """A store that offers only the :class:`ArtifactStore` methods a reader calls: the
     report must not reach the filesystem behind the store (``fs``, ``root``, paths)."""
 
-    ALLOWED = {"exists", "manifest", "read_table", "read_bytes", "failure", "failures"}
+    ALLOWED = {
+        "exists",
+        "manifest",
+        "manifest_problem",
+        "file_inside",
+        "read_table",
+        "read_bytes",
+        "failure",
+        "failures",
+    }
 
     def __init__(self, store: ArtifactStore) -> None:
         self._store = store

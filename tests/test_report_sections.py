@@ -250,3 +250,12 @@ def test_a_difference_with_an_unknown_channel_is_refused():
         ReportConfig.model_validate(
             {"differences": [{"a": "obsrvation: dropout-zero", "b": "clean"}]}
         )
+
+
+def test_every_report_section_has_exactly_one_builder():
+    """A section added to the config's list without a builder (or a builder without its
+    section) fails here, not in a study's report."""
+    from posekit.report.build import SECTIONS
+    from posekit.report.sections import ORDER
+
+    assert list(SECTIONS) == list(ORDER)

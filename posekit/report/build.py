@@ -8,6 +8,7 @@ sections the study has; the videos (if the study has clips) come after the full 
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from pathlib import Path
 from types import ModuleType
 
@@ -30,7 +31,7 @@ from posekit.report.data import (
 from posekit.report.formatting import display
 from posekit.report.html import to_html
 from posekit.report.markdown import to_markdown
-from posekit.report.sections import ORDER, Mitigation, Sections, Trajectory, derive_sections
+from posekit.report.sections import ORDER, Sections, Trajectory, derive_sections
 from posekit.report.tables import (
     FALLS,
     differences,
@@ -47,7 +48,7 @@ from posekit.report.tables import (
 )
 from posekit.store import ArtifactStore
 
-__all__ = ["build_report", "close_figures", "save"]
+__all__ = ["SECTIONS", "build_report", "close_figures", "save"]
 
 Colours = dict[str, str]
 
@@ -82,7 +83,7 @@ def _header(
     built.tables["episodes"] = data.episodes.reset_index(drop=True)
 
 
-def _experts(data: StudyData, built: BuiltReport) -> None:
+def _experts(data: StudyData, built: BuiltReport, s: Sections, colours: Colours) -> None:
     data_table, shown = table_experts(data)
     built.tables["table_experts"] = data_table
     built.add(heading(prose.EXPERTS))
@@ -115,7 +116,7 @@ def _experts(data: StudyData, built: BuiltReport) -> None:
     built.add_figure("fig_experts", figure, caption, None)
 
 
-def _sweep(data: StudyData, built: BuiltReport, s: Sections) -> None:
+def _sweep(data: StudyData, built: BuiltReport, s: Sections, colours: Colours) -> None:
     data_table, shown = table_sweep(beyond.simulator_rows(data.sweep), s.statistics)
     built.tables["sweep_raw"] = data.sweep.reset_index(drop=True)
     built.tables["table_sweep"] = data_table
@@ -130,14 +131,19 @@ def _sweep(data: StudyData, built: BuiltReport, s: Sections) -> None:
     built.add_figure("fig_sweep", figure, prose.sweep_caption(envs, missing), "Figure 2")
 
 
-def _mitigation(data: StudyData, built: BuiltReport, m: Mitigation, s: Sections) -> None:
+def _mitigation(data: StudyData, built: BuiltReport, s: Sections, colours: Colours) -> None:
+    m = s.mitigation
+    if m is None:
+        return
     data_table, shown = table_mitigation(data, m, s.statistics)
     built.tables["table_mitigation"] = data_table
     built.add(heading(prose.mitigation_heading(m)), paragraph(prose.mitigation_text(m)))
     built.add_table(shown, prose.mitigation_caption(m), m.reference)
 
 
-def _differences(data: StudyData, built: BuiltReport, s: Sections) -> None:
+def _differences(data: StudyData, built: BuiltReport, s: Sections, colours: Colours) -> None:
+    if not s.differences:
+        return
     data_table, shown = differences(data, s.differences, s.statistics)
     built.tables["differences"] = data_table
     built.add(heading(prose.DIFFERENCES), paragraph(prose.differences_text()))
@@ -158,6 +164,8 @@ def _differences(data: StudyData, built: BuiltReport, s: Sections) -> None:
 
 
 def _conditions(data: StudyData, built: BuiltReport, s: Sections, colours: Colours) -> None:
+    if not s.conditions:
+        return
     data_table, shown = table_spearman(data, s.excluded, s.statistics)
     built.tables["table_spearman"] = data_table
     built.add(heading(prose.CONDITIONS), paragraph(prose.conditions_text(s.excluded)))
@@ -222,7 +230,7 @@ def _learning(data: StudyData, built: BuiltReport, s: Sections, colours: Colours
         built.add_figure(f"fig_learning_{env}", figure, prose.learning_caption(env, columns), None)
 
 
-def _matrices(data: StudyData, built: BuiltReport, s: Sections) -> None:
+def _matrices(data: StudyData, built: BuiltReport, s: Sections, colours: Colours) -> None:
     parts = []
     if s.matrix_envs:
         built.add(heading(prose.MATRICES), paragraph(prose.MATRICES_TEXT))
@@ -303,28 +311,40 @@ def _missing(data: StudyData, built: BuiltReport) -> None:
         built.add_table(shown, prose.MISSING_CELLS, None)
 
 
+def _camera(data: StudyData, built: BuiltReport, s: Sections, colours: Colours) -> None:
+    if beyond.has_camera_rows(data.sweep):
+        beyond.add_camera(data, built, s)
+
+
+def _detector(data: StudyData, built: BuiltReport, s: Sections, colours: Colours) -> None:
+    if detector.has_detectors(data):
+        detector.add_detector(data, built)
+
+
+def _comparisons(data: StudyData, built: BuiltReport, s: Sections, colours: Colours) -> None:
+    if s.comparisons:
+        beyond.add_comparisons(data, built, s)
+
+
+#: each section of :data:`ORDER` by name: it adds its blocks, tables and figures, or nothing
+#: where the study lacks it (:class:`Sections` says which it has)
+SECTIONS: dict[str, Callable[[StudyData, BuiltReport, Sections, Colours], None]] = {
+    "experts": _experts,
+    "sweep": _sweep,
+    "camera": _camera,
+    "detector": _detector,
+    "mitigation": _mitigation,
+    "differences": _differences,
+    "comparisons": _comparisons,
+    "conditions": _conditions,
+    "learning": _learning,
+    "matrices": _matrices,
+}
+
+
 def _section(data: StudyData, built: BuiltReport, name: str, s: Sections, colours: Colours):
     """Section ``name`` if the study has it, then the trajectory figures that follow it."""
-    if name == "experts":
-        _experts(data, built)
-    elif name == "sweep":
-        _sweep(data, built, s)
-    elif name == "camera" and beyond.has_camera_rows(data.sweep):
-        beyond.add_camera(data, built, s)
-    elif name == "detector" and detector.has_detectors(data):
-        detector.add_detector(data, built)
-    elif name == "comparisons" and s.comparisons:
-        beyond.add_comparisons(data, built, s)
-    elif name == "mitigation" and s.mitigation is not None:
-        _mitigation(data, built, s.mitigation, s)
-    elif name == "differences" and s.differences:
-        _differences(data, built, s)
-    elif name == "conditions" and s.conditions:
-        _conditions(data, built, s, colours)
-    elif name == "learning":
-        _learning(data, built, s, colours)
-    elif name == "matrices":
-        _matrices(data, built, s)
+    SECTIONS[name](data, built, s, colours)
     for t in s.following(name):
         _trajectory(data, built, t, colours)
 
