@@ -225,6 +225,12 @@ class ArtifactStore:
     def read_table(self, stage: str, key: str, name: str) -> pd.DataFrame:
         return pd.read_parquet(io.BytesIO(self.read_bytes(stage, key, f"{name}.parquet")))
 
+    def forget_listings(self, stage: str, key: str) -> None:
+        """Drop what this process has cached of ``stage/key``'s listing (a remote store's
+        filesystem caches listings; another process may have written since)."""
+        if not self._local:
+            self.fs.invalidate_cache(self.path(stage, key))
+
     def file_inside(self, stage: str, key: str, name: str) -> bool:
         """Whether file ``name`` of ``stage/key`` is a plain name whose file (for a local
         store, with every symlink resolved) is inside the artifact's folder."""
@@ -656,6 +662,7 @@ class VerifiedStore(ArtifactStore):
         """The files of ``stage/key`` that are missing, outside it or do not match (none if
         it is not committed: it is simply absent then)."""
         if (stage, key) not in self._checked:
+            self._store.forget_listings(stage, key)  # what this process listed may be stale
             problem = self._store.manifest_problem(stage, key)
             if problem is not None:  # not JSON, not an object, no file records
                 self._checked[stage, key] = [f"{MANIFEST} ({problem})"]

@@ -74,6 +74,7 @@ class PublicStore:
         "manifest",
         "manifest_problem",
         "file_inside",
+        "forget_listings",
         "read_table",
         "read_bytes",
         "failure",

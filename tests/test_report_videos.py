@@ -30,7 +30,17 @@ class PublicStore:
     """Only the store's reading API (the report must not reach the files behind it); a
     render key in ``hidden`` looks as if it was never committed, and failed."""
 
-    ALLOWED = {"exists", "manifest", "read_table", "read_bytes", "failure", "failures"}
+    ALLOWED = {
+        "exists",
+        "manifest",
+        "manifest_problem",
+        "file_inside",
+        "forget_listings",
+        "read_table",
+        "read_bytes",
+        "failure",
+        "failures",
+    }
 
     def __init__(self, store: ArtifactStore, hidden: frozenset[str] = frozenset()) -> None:
         self._store, self._hidden = store, hidden
@@ -82,7 +92,8 @@ def test_a_study_with_clips_has_a_videos_section_grouped_by_env(study):
     headings = [(b.text, b.level) for b in built.blocks if b.kind == "heading"]
     start = headings.index(("Videos", 2))
     assert headings[start + 1 : start + 3] == [(env, 3) for env in ENVS]
-    assert headings[start + 3] == ("Missing or failed cells", 2)  # after the matrices
+    # after the matrices, then the closing sections: what was left out, what is missing
+    assert headings[start + 3 :] == [("Left out of this report", 2), ("Missing or failed cells", 2)]
     videos = _videos(built)
     assert [b.label for b in videos] == [f"Video {i}" for i in range(1, 5)]
     # one clip per env and condition, grouped by env in the study's order

@@ -67,6 +67,12 @@ def _selected(data: StudyData, expert: dict) -> tuple[int | None, int | None]:
     return (None if chosen is None else int(chosen)), evaluations
 
 
+def _selection_every(expert: dict) -> int | None:
+    """The steps between the expert's selection evaluations (None: no selection)."""
+    selection = (expert.get("expert_params") or {}).get("selection") or {}
+    return selection.get("every")
+
+
 def _rollout_steps(expert: dict) -> int | None:
     """The steps of one PPO rollout of the expert's training run (None: not PPO, or not
     recorded)."""
@@ -113,7 +119,7 @@ def table_experts(data: StudyData) -> tuple[pd.DataFrame, pd.DataFrame]:
                 "budget": e["budget"],
                 "selected_timesteps": chosen,
                 "selection_evaluations": evaluations,
-                "selection_every": (e.get("expert_params") or {}).get("selection", {}).get("every"),
+                "selection_every": _selection_every(e),
                 "rollout_steps": _rollout_steps(e),
                 "reference_length": length,
                 "requested_length": requested,
