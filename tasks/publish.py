@@ -40,7 +40,7 @@ from prefect.artifacts import (
 
 from posekit.plan import Node
 from posekit.status import PROGRESS_INTERVAL, study_status
-from posekit.store import ArtifactStore
+from posekit.store import ArtifactStore, VerifiedStore
 from posekit.tasks.stages import ArtifactRef
 
 __all__ = ["publish_results", "report_for_the_ui", "split_wide_tables", "study_progress"]
@@ -245,8 +245,9 @@ def _ranges(numbers: list[int]) -> str:
 def publish_results(report: ArtifactRef, store_url: str, study: str) -> str:
     """Post the per-cell metrics, the sweep table and the report as Prefect artifacts of the
     current flow run (called from the flow itself, not from a task); returns the report's
-    ``report.md``."""
-    store = ArtifactStore(store_url)
+    ``report.md``. Every file is read through the verifying view: one whose sha256 does not
+    match is refused, never shown."""
+    store = VerifiedStore(ArtifactStore(store_url), strict=True)
     manifest = store.manifest("report", report.key)
     if manifest is None:
         raise RuntimeError(f"report {report.key} has no manifest")  # it just committed
