@@ -26,21 +26,14 @@ from tests.studies import CONDITIONS, ENVS
 LINK = re.compile(r"\[(Video \d+): [^\]]*\]\((video_[^)]+\.mp4)\)")
 
 
+from tests import test_report  # noqa: E402
+
+
 class PublicStore:
     """Only the store's reading API (the report must not reach the files behind it); a
     render key in ``hidden`` looks as if it was never committed, and failed."""
 
-    ALLOWED = {
-        "exists",
-        "manifest",
-        "manifest_problem",
-        "file_inside",
-        "forget_listings",
-        "read_table",
-        "read_bytes",
-        "failure",
-        "failures",
-    }
+    ALLOWED = test_report.PublicStore.ALLOWED  # one list of the reading API
 
     def __init__(self, store: ArtifactStore, hidden: frozenset[str] = frozenset()) -> None:
         self._store, self._hidden = store, hidden
