@@ -93,9 +93,9 @@ def main() -> None:
 
     def make_policy(steps: int):
         if args.expert is not None:
-            from posekit.audit import load_sb3_expert
+            from posekit.sb3zip import load_expert
 
-            return load_sb3_expert(args.expert, ENV_ID)
+            return load_expert(args.expert, ENV_ID)
         return ActionReplay(rng.uniform(-args.action_scale, args.action_scale, (steps, action_dim)))
 
     ref_policy = make_policy(args.length)  # the reference comes from the same kind of policy

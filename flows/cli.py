@@ -479,9 +479,10 @@ def cmd_gc(args) -> int:
 
 def cmd_sweep(args) -> int:
     """Audit a pose reward without training: the dropout sweep on an expert's own rollouts."""
-    from posekit.audit import audit_reward, check_expert_files, load_sb3_expert
+    from posekit.audit import audit_reward
     from posekit.keypoints import known_envs
     from posekit.reference import Reference
+    from posekit.sb3zip import check_expert_files, load_expert
 
     for flag, value in (
         ("--episodes", args.episodes),
@@ -513,7 +514,7 @@ def cmd_sweep(args) -> int:
             )
     vecnormalize = Path(args.vecnormalize) if args.vecnormalize else None
     check_expert_files(Path(args.expert), args.env, vecnormalize)  # without torch, before work
-    expert = load_sb3_expert(Path(args.expert), args.env, vecnormalize)
+    expert = load_expert(Path(args.expert), args.env, vecnormalize)
     reference = None
     if args.reference:
         import pandas as pd

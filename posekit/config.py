@@ -186,7 +186,7 @@ class ExpertConfig(_Model):
             if file is not None and not Path(file).is_file():
                 raise ValueError(f"{name} {str(file)!r} is not a file")
         if self.path is not None:
-            from posekit.audit import check_sb3_zip
+            from posekit.sb3zip import check_sb3_zip
 
             try:
                 check_sb3_zip(self.path)
@@ -900,7 +900,7 @@ class StudyConfig(_Model):
             if env not in self.envs:
                 raise ValueError(f"experts.{env}: not one of the study's envs {self.envs}")
             if expert.path is not None:
-                from posekit.audit import check_expert_files
+                from posekit.sb3zip import check_expert_files
 
                 try:
                     check_expert_files(expert.path, env, expert.vecnormalize)

@@ -222,23 +222,22 @@ def load_reference(store: ArtifactStore, key: str) -> reference.Reference:
 
 
 def load_policy(store: ArtifactStore, stage: str, key: str) -> policy.Policy:
-    """An expert's or a cell's policy, with frozen VecNormalize statistics if it has them."""
-    import pickle
-
-    import stable_baselines3
+    """An expert's or a cell's policy, with frozen VecNormalize statistics if it has them,
+    nothing in its files unpickled (:func:`posekit.sb3zip.load_expert`)."""
+    from posekit import sb3zip
 
     manifest = store.manifest(stage, key)
     if manifest is None:
         raise PosekitError(f"{stage} {key} is not in {store.url}")
-    # an expert's learner is in its parameters (SB3 names its algorithms in capitals)
-    algorithm = getattr(stable_baselines3, str(manifest.params.get("algo", "ppo")).upper())
-    model = algorithm.load(str(store.local_path(stage, key, "model.zip")), device="cpu")
+    stats = None
     if "vecnormalize.pkl" in manifest.files:
-        # a VecNormalize pickle from the store the user named (see docs/security)
-        with open(store.local_path(stage, key, "vecnormalize.pkl"), "rb") as f:
-            stats = pickle.load(f)  # noqa: S301
-        return policy.NormalizedPolicy.from_vecnormalize(model, stats)
-    return model
+        stats = store.local_path(stage, key, "vecnormalize.pkl")
+    return sb3zip.load_expert(
+        store.local_path(stage, key, "model.zip"),
+        manifest.params["env"],
+        stats,
+        str(manifest.params.get("algo", "ppo")),
+    )
 
 
 def load_rollout(store: ArtifactStore, key: str) -> rollout.Rollout:
@@ -271,6 +270,9 @@ def run_expert(
     if params.source == "file":
         if run.options.path is None:
             raise PosekitError(f"expert {params.env}: a file expert needs its path")
+        from posekit.sb3zip import check_expert_files
+
+        check_expert_files(run.options.path, params.env, run.options.vecnormalize)
         shutil.copyfile(run.options.path, out.file("model.zip"))
         if run.options.vecnormalize:
             shutil.copyfile(run.options.vecnormalize, out.file("vecnormalize.pkl"))

@@ -179,27 +179,20 @@ class ArtifactStore:
         return "/".join(parts)
 
     def local_path(self, stage: str, key: str, name: str) -> Path:
-        """A local path to an artifact file (downloaded to a cache for remote stores)."""
-        if self._local:
-            return Path(self.path(stage, key, name))
-        cache = Path(tempfile.gettempdir()) / "posekit-cache" / stage / key
-        target = cache / name
-        if not target.exists():
-            cache.mkdir(parents=True, exist_ok=True)
-            tmp = cache / f".{name}.{uuid.uuid4().hex}"
-            self.fs.get(self.path(stage, key, name), str(tmp))
-            os.replace(tmp, target)
-        return target
+        """A local path to an artifact file that matches its manifest's sha256 (for a remote
+        store, a checked copy in the user's cache dir: :meth:`VerifiedStore.local_path`)."""
+        return VerifiedStore(self).local_path(stage, key, name)
 
     def checkpoint_dir(self, stage: str, key: str) -> Path:
         """A local folder for a stage's training checkpoints (kept until the artifact commits).
 
-        Under the root for a local store; in the local temp folder for a remote one, so a
-        remote-store cell resumes only on the machine that started it.
+        Under the root for a local store; for a remote one in the user's cache dir, one folder
+        per store URL (:func:`user_cache`), so a remote-store cell resumes only on the machine
+        and for the user that started it.
         """
         if self._local:
             return Path(self.root) / ".checkpoints" / stage / key
-        return Path(tempfile.gettempdir()) / "posekit-checkpoints" / stage / key
+        return user_cache(self.url) / "checkpoints" / stage / key
 
     # -- reading ---------------------------------------------------------------
     def exists(self, stage: str, key: str) -> bool:

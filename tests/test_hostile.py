@@ -7,6 +7,7 @@ import copy
 import subprocess
 import sys
 import textwrap
+from pathlib import Path
 
 import pytest
 import yaml
@@ -279,7 +280,7 @@ def _serialized(obj) -> dict:
 
 
 def test_a_payload_in_a_known_entry_of_a_zip_is_never_unpickled(ppo_zip, tmp_path):
-    from posekit.audit import load_sb3_expert
+    from posekit.sb3zip import load_expert
 
     marker = tmp_path / "ran"
     hostile = tmp_path / "hostile.zip"
@@ -288,7 +289,7 @@ def test_a_payload_in_a_known_entry_of_a_zip_is_never_unpickled(ppo_zip, tmp_pat
         hostile,
         lambda d: d["lr_schedule"].update(_serialized(_Payload(marker))),
     )
-    policy = load_sb3_expert(hostile, "Hopper-v5")
+    policy = load_expert(hostile, "Hopper-v5")
     assert policy.predict(__import__("numpy").zeros(11))[0].shape == (3,)
     assert not marker.exists()
 
@@ -332,11 +333,75 @@ def test_a_hostile_statistics_file_is_refused_by_sweep_and_by_plan(ppo_zip, tmp_
     assert not marker.exists()
 
 
-def test_real_statistics_still_load_through_the_restricted_reader(ppo_zip):
-    from posekit.audit import load_sb3_expert
-    from posekit.policy import NormalizedPolicy
+def _store_expert(store, key, zip_path, stats=None):
+    """An expert artifact in ``store`` made of these files (its manifest's sha256 match)."""
+    import shutil
 
-    policy = load_sb3_expert(ppo_zip / "expert.zip", "Hopper-v5", ppo_zip / "stats.pkl")
+    with store.writer("expert", key) as w:
+        shutil.copyfile(zip_path, w.file("model.zip"))
+        if stats is not None:
+            shutil.copyfile(stats, w.file("vecnormalize.pkl"))
+        w.commit(params={"env": "Hopper-v5", "algo": "ppo"})
+
+
+def test_a_stored_model_is_loaded_without_unpickling_its_data_or_its_statistics(ppo_zip, tmp_path):
+    """The store's own files go through the same reader as a user's: a payload in a known
+    entry never runs; one in an unknown entry, or in the statistics, is refused in one line."""
+    import pickle
+
+    from posekit.errors import PosekitError
+    from posekit.policy import NormalizedPolicy
+    from posekit.stages import load_policy
+    from posekit.store import ArtifactStore
+
+    store = ArtifactStore(tmp_path / "store")
+    marker = tmp_path / "ran"
+    known, unknown = tmp_path / "known.zip", tmp_path / "unknown.zip"
+    _with_data(
+        ppo_zip / "expert.zip",
+        known,
+        lambda d: d["lr_schedule"].update(_serialized(_Payload(marker))),
+    )
+    _with_data(
+        ppo_zip / "expert.zip", unknown, lambda d: d.update(extra=_serialized(_Payload(marker)))
+    )
+    stats = tmp_path / "stats.pkl"
+    stats.write_bytes(pickle.dumps(_Payload(marker)))
+    _store_expert(store, "known", known, ppo_zip / "stats.pkl")
+    _store_expert(store, "unknown", unknown)
+    _store_expert(store, "stats", ppo_zip / "expert.zip", stats)
+
+    assert isinstance(load_policy(store, "expert", "known"), NormalizedPolicy)
+    with pytest.raises(PosekitError, match="holds a pickled 'extra'"):
+        load_policy(store, "expert", "unknown")
+    with pytest.raises(PosekitError, match="is not VecNormalize statistics: it names posix.system"):
+        load_policy(store, "expert", "stats")
+    assert not marker.exists()
+
+
+def test_plan_refuses_a_file_expert_whose_data_holds_an_unknown_pickle(ppo_zip, tmp_path, capsys):
+    from posekit.flows.cli import main
+
+    marker = tmp_path / "ran"
+    hostile = tmp_path / "hostile.zip"
+    _with_data(
+        ppo_zip / "expert.zip", hostile, lambda d: d.update(extra=_serialized(_Payload(marker)))
+    )
+    data = copy.deepcopy(BASE)
+    data["experts"] = {"Hopper-v5": {"path": str(hostile)}}
+    config = tmp_path / "study.yaml"
+    config.write_text(yaml.safe_dump(data))
+    assert main(["plan", str(config), "--store", str(tmp_path / "store")]) == 2
+    err = capsys.readouterr().err
+    assert "holds a pickled 'extra'" in err and "Traceback" not in err
+    assert not marker.exists()
+
+
+def test_real_statistics_still_load_through_the_restricted_reader(ppo_zip):
+    from posekit.policy import NormalizedPolicy
+    from posekit.sb3zip import load_expert
+
+    policy = load_expert(ppo_zip / "expert.zip", "Hopper-v5", ppo_zip / "stats.pkl")
     assert isinstance(policy, NormalizedPolicy) and policy.obs_rms.mean.shape == (11,)
 
 
@@ -346,7 +411,7 @@ def test_report_copies_nothing_when_a_file_does_not_match_its_sha256(smoke_copy,
     from posekit.plan import build_plan
 
     node = build_plan(load_profile("smoke"))[-1]
-    table = smoke_copy.local_path("report", node.key, "table_sweep.csv")
+    table = Path(smoke_copy.path("report", node.key, "table_sweep.csv"))
     table.write_text(table.read_text().replace("0.", "0.9", 1))  # still parses as CSV
     out = tmp_path / "out"
     args = ["report", "--profile", "smoke", "--store", str(smoke_copy.root), "--out", str(out)]
@@ -467,7 +532,7 @@ def test_a_report_never_uses_an_artifact_whose_sha256_does_not_match(smoke_copy)
     (sweep,) = [
         n for n in nodes if n.stage == "sweep" and n.params.model_dump()["env"] == "Hopper-v5"
     ]
-    path = smoke_copy.local_path("sweep", sweep.key, "sweep.parquet")
+    path = Path(smoke_copy.path("sweep", sweep.key, "sweep.parquet"))
     import pandas as pd
 
     table = pd.read_parquet(path)
@@ -497,7 +562,7 @@ def test_a_report_names_an_input_whose_manifest_is_broken_and_goes_on(smoke_copy
     nodes = build_plan(load_profile("smoke"))
     node = nodes[-1]
     evaluate = next(n for n in nodes if n.stage == "evaluate" and " | clean | seed 0 |" in n.name)
-    smoke_copy.local_path("evaluate", evaluate.key, "manifest.json").write_bytes(content)
+    Path(smoke_copy.path("evaluate", evaluate.key, "manifest.json")).write_bytes(content)
     inputs = {role: up.key for role, up in node.inputs.items()}
     assert isinstance(node.params, ReportParams)
     built = report.build_report(node.params, inputs, smoke_copy)
@@ -525,7 +590,7 @@ def test_a_stage_never_reads_an_input_whose_sha256_does_not_match(smoke_copy):
 
     node = _evaluate_node(" | clean | seed 0 |")
     train = node.inputs["train"]
-    model = smoke_copy.local_path("train", train.key, "model.zip")
+    model = Path(smoke_copy.path("train", train.key, "model.zip"))
     original = model.read_bytes()
     model.write_bytes(original + b"\0")
     with pytest.raises(DamagedArtifact, match="model.zip does not match the sha256"):
@@ -542,7 +607,7 @@ def test_a_stage_never_follows_an_input_file_out_of_the_store(smoke_copy, tmp_pa
     from posekit.store import DamagedArtifact
 
     node = _evaluate_node(" | clean | seed 1 |")
-    model = smoke_copy.local_path("train", node.inputs["train"].key, "model.zip")
+    model = Path(smoke_copy.path("train", node.inputs["train"].key, "model.zip"))
     outside = tmp_path / "elsewhere.zip"
     outside.write_bytes(model.read_bytes())
     model.unlink()
@@ -563,7 +628,7 @@ def test_a_broken_manifest_is_listed_planned_and_recomputed(smoke_copy, capsys, 
     (sweep,) = [
         n for n in nodes if n.stage == "sweep" and n.params.model_dump()["env"] == "Hopper-v5"
     ]
-    smoke_copy.local_path("sweep", sweep.key, "manifest.json").write_bytes(content)
+    Path(smoke_copy.path("sweep", sweep.key, "manifest.json")).write_bytes(content)
     store = ["--store", str(smoke_copy.root)]
     assert main(["verify", *store]) == 1
     out = capsys.readouterr().out
@@ -587,7 +652,7 @@ def test_run_recomputes_a_node_whose_manifest_is_malformed(smoke_copy):
     (sweep,) = [
         n for n in nodes if n.stage == "sweep" and n.params.model_dump()["env"] == "Hopper-v5"
     ]
-    smoke_copy.local_path("sweep", sweep.key, "manifest.json").write_bytes(b"[]")
+    Path(smoke_copy.path("sweep", sweep.key, "manifest.json")).write_bytes(b"[]")
     (decision,) = [d for d in decide(nodes, smoke_copy) if d.node is sweep]
     summary = execute(sweep.spec(), smoke_copy, force=False)
     assert decision.status == "run" and isinstance(summary, dict)

@@ -5,6 +5,7 @@ the smoke study computed by `posekit run` with the one computed in this process.
 from __future__ import annotations
 
 import errno
+from pathlib import Path
 
 import pandas as pd
 import pytest
@@ -22,7 +23,7 @@ from posekit.store import ArtifactStore
 def test_a_damaged_artifact_is_found_and_recomputed(smoke_study, smoke_copy):
     nodes, a = smoke_study.nodes, smoke_copy
     sweep = next(n for n in nodes if n.stage == "sweep")
-    path = a.local_path("sweep", sweep.key, "sweep.parquet")
+    path = Path(a.path("sweep", sweep.key, "sweep.parquet"))
     original = path.read_bytes()
     path.write_bytes(original[: len(original) // 2])  # truncated after it was written
     decisions = {d.node.key: d for d in decide(nodes, a, verify=True)}

@@ -337,3 +337,32 @@ def test_a_remote_stores_files_are_cached_per_store_under_the_users_cache_and_ch
         f.write(b"abd")  # the store's own copy, edited
     with pytest.raises(DamagedArtifact, match="blob.bin does not match the sha256"):
         VerifiedStore(store, strict=True).local_path("demo", "k1", "blob.bin")
+
+
+def test_a_remote_stores_checkpoints_and_local_copies_never_go_to_the_system_temp_dir(
+    tmp_path, monkeypatch
+):
+    """A remote store's checkpoint folder is in the user's cache dir, one folder per store
+    URL; the plain store's local path is the checked copy too, and refuses a file that does
+    not match its manifest."""
+    import uuid
+
+    from posekit.store import DamagedArtifact, user_cache
+
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "cache"))
+    store = ArtifactStore(f"memory://posekit-test-{uuid.uuid4().hex}")
+    commit(store, key="k1")
+    checkpoints = store.checkpoint_dir("train", "k1")
+    assert checkpoints == user_cache(store.url) / "checkpoints" / "train" / "k1"
+    copy = store.local_path("demo", "k1", "blob.bin")
+    assert copy.is_relative_to(user_cache(store.url))
+    with store.fs.open(store.path("demo", "k1", "blob.bin"), "wb") as f:
+        f.write(b"abd")
+    with pytest.raises(DamagedArtifact):
+        store.local_path("demo", "k1", "blob.bin")
+
+    local = ArtifactStore(tmp_path / "local")
+    commit(local, key="k2")
+    (tmp_path / "local" / "demo" / "k2" / "blob.bin").write_bytes(b"abd")
+    with pytest.raises(DamagedArtifact):
+        local.local_path("demo", "k2", "blob.bin")

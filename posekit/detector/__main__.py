@@ -79,9 +79,9 @@ def main(argv: list[str] | None = None) -> int:
         for env_id in envs:
             every = frame_stride(env_id, args.fps)
             if args.expert is not None:
-                from posekit.audit import load_sb3_expert
+                from posekit.sb3zip import load_expert
 
-                expert = load_sb3_expert(args.expert, env_id, args.vecnormalize)
+                expert = load_expert(args.expert, env_id, args.vecnormalize)
 
                 def the_expert(episode: int, policy: Policy = expert) -> Policy:
                     return policy

@@ -207,9 +207,9 @@ def test_the_printed_address_shows_the_smoke_run_and_its_report_in_chromium(
     owned = _get(
         f"{api_url}/artifacts/filter", {"artifacts": {"flow_run_id": {"any_": [str(run_id)]}}}
     )
-    shown = [a for a in owned if a["type"] != "result"]
-    assert sorted(a["key"] for a in shown) == sorted(ARTIFACT_KEYS)
-    assert all(a["task_run_id"] is None for a in shown)  # the flow run's own
+    listed = [a for a in owned if a["type"] != "result"]
+    assert sorted(a["key"] for a in listed) == sorted(ARTIFACT_KEYS)
+    assert all(a["task_run_id"] is None for a in listed)  # the flow run's own
     report = Path(out.stdout.split("report: ")[-1].strip())
     figures = sorted(re.findall(r"!\[(Figure \d+)\]\(", report.read_text()))
     assert figures, "the smoke report has no figures to look for"
@@ -246,9 +246,11 @@ def test_the_printed_address_shows_the_smoke_run_and_its_report_in_chromium(
         page.wait_for_text(f"{ui}-artifacts", *ARTIFACT_KEYS)
         text = page.text()
         assert "progress-" not in text  # no progress card of a task run
-        if ui == "v2":  # v2 lists a flow run's artifacts by id, highest first; v1 may not
-            first = min(ARTIFACT_KEYS, key=text.index)
-            assert first == "smoke-report", f"{ui}: the first card is {first}"
+        # both UIs list them by id, highest first (v2 asks for ID_DESC, v1 for the server's
+        # default order, which is the same)
+        by_id = [a["key"] for a in sorted(listed, key=lambda a: a["id"], reverse=True)]
+        order = sorted(ARTIFACT_KEYS, key=text.index)
+        assert order[0] == "smoke-report", f"{ui}: the cards read {order}; by id {by_id}"
 
     # Prefect's v2 UI also asks its analytics vendor for a configuration, on the internet,
     # whatever PREFECT_SERVER_ANALYTICS_ENABLED says; no other Prefect server is asked

@@ -1,0 +1,387 @@
+"""SB3 model zips and VecNormalize statistics, read without unpickling anything.
+
+An SB3 zip keeps its tensors in ``policy.pth`` (read with ``weights_only=True``) and its
+settings in a JSON ``data`` entry whose non-JSON values are base64 pickles. :func:`load_model`
+supplies every pickled value instead of unpickling it (SB3's ``custom_objects``): spaces from
+the env, the policy class and its keyword arguments from the readable fields SB3 writes beside
+each pickle, schedules as constants, buffers as nothing. A value it cannot supply is refused
+with one line naming the file, the entry and what it holds. VecNormalize statistics are read
+through an unpickler that admits numpy's reconstructors and nothing else that runs
+(:func:`read_statistics`).
+
+Every model posekit loads, a user's file or one from the store, is read this way.
+"""
+
+from __future__ import annotations
+
+import json
+import pickle
+import zipfile
+from pathlib import Path
+from typing import Any
+
+import gymnasium as gym
+
+from posekit.errors import PosekitError
+from posekit.keypoints import keypoint_spec
+from posekit.policy import NormalizedPolicy, Policy
+
+__all__ = [
+    "ALGORITHMS",
+    "check_expert_files",
+    "check_sb3_zip",
+    "check_vecnormalize",
+    "load_expert",
+    "load_model",
+    "read_statistics",
+    "sb3_custom_objects",
+]
+
+#: the SB3 algorithms posekit loads, by the name an expert's ``algo`` gives them
+ALGORITHMS = ("ppo", "sac")
+
+
+def check_sb3_zip(path: Path) -> None:
+    if not Path(path).is_file():
+        raise PosekitError(f"expert {str(path)!r} does not exist")
+    if not zipfile.is_zipfile(path):
+        raise PosekitError(f"expert {str(path)!r} is not an SB3 zip (not a zip file)")
+    with zipfile.ZipFile(path) as z:
+        missing = {"data", "policy.pth"} - set(z.namelist())
+    if missing:
+        raise PosekitError(f"expert {str(path)!r} is not an SB3 zip (no {', '.join(missing)})")
+
+
+def zip_observation_shape(path: Path) -> tuple[int, ...] | None:
+    """The observation shape an SB3 zip records in its JSON ``data`` (no unpickling)."""
+    with zipfile.ZipFile(path) as z:
+        try:
+            data = json.loads(z.read("data"))
+        except ValueError:
+            return None
+    shape = data.get("observation_space", {}).get("_shape")
+    return None if shape is None else tuple(shape)
+
+
+class _Statistics:
+    """Stands in for any stable-baselines3 or gymnasium class while reading VecNormalize
+    statistics: a record of the attributes the pickle gives it, nothing run."""
+
+    def __init__(self, *args: Any, **kwargs: Any) -> None:
+        pass
+
+    def __setstate__(self, state: Any) -> None:
+        if isinstance(state, dict):
+            self.__dict__.update(state)
+
+
+#: what a VecNormalize pickle may name besides stable-baselines3's and gymnasium's classes
+#: (which become :class:`_Statistics` records): numpy's array, dtype, scalar and generator
+#: reconstructors, and plain containers. Anything else (``os.system``, ``builtins.eval``...)
+#: is refused before it is looked up.
+_NUMERIC = frozenset(
+    {
+        ("numpy", "ndarray"),
+        ("numpy", "dtype"),
+        ("numpy.core.multiarray", "_reconstruct"),
+        ("numpy._core.multiarray", "_reconstruct"),
+        ("numpy.core.multiarray", "scalar"),
+        ("numpy._core.multiarray", "scalar"),
+        ("numpy.random._pickle", "__generator_ctor"),
+        ("numpy.random._pickle", "__bit_generator_ctor"),
+        ("numpy.random._pickle", "__randomstate_ctor"),
+        ("numpy.random._generator", "Generator"),
+        ("numpy.random._pcg64", "PCG64"),
+        ("numpy.random._pcg64", "PCG64DXSM"),
+        ("numpy.random._mt19937", "MT19937"),
+        ("numpy.random._philox", "Philox"),
+        ("numpy.random._sfc64", "SFC64"),
+        ("numpy.random.bit_generator", "SeedSequence"),
+        ("numpy.random.bit_generator", "__pyx_unpickle_SeedSequence"),
+        ("collections", "OrderedDict"),
+        ("collections", "deque"),
+    }
+)
+
+
+class _StatisticsUnpickler(pickle.Unpickler):
+    """Reads a VecNormalize pickle without running anything but numpy's reconstructors:
+    stable-baselines3's and gymnasium's classes become :class:`_Statistics` records, and any
+    other global is refused (:data:`_NUMERIC`)."""
+
+    def find_class(self, module: str, name: str) -> Any:
+        if module.split(".")[0] in ("stable_baselines3", "gymnasium"):
+            return _Statistics
+        if (module, name) in _NUMERIC:
+            return super().find_class(module, name)
+        raise pickle.UnpicklingError(f"it names {module}.{name}, which statistics never need")
+
+
+def read_statistics(path: Path) -> Any:
+    """VecNormalize statistics as plain records (``obs_rms.mean`` ...), read through the
+    restricted :class:`_StatisticsUnpickler`."""
+    with open(path, "rb") as f:
+        return _StatisticsUnpickler(f).load()  # noqa: S301 - restricted to numeric classes
+
+
+#: the activations and optimisers a user's PPO zip may name (by SB3's readable type string)
+_ACTIVATIONS = ("ReLU", "Tanh", "ELU", "LeakyReLU", "SiLU", "GELU")
+#: the policy_kwargs a user's PPO zip may give, besides those two
+_POLICY_KWARGS = frozenset(
+    {
+        "net_arch",
+        "log_std_init",
+        "ortho_init",
+        "squash_output",
+        "full_std",
+        "use_expln",
+        "share_features_extractor",
+        "normalize_images",
+        "optimizer_kwargs",
+    }
+)
+
+
+def _zip_data(path: Path) -> dict[str, Any]:
+    with zipfile.ZipFile(path) as z:
+        try:
+            data = json.loads(z.read("data"))
+        except ValueError as exc:
+            raise PosekitError(f"expert {str(path)!r}: its 'data' is not JSON ({exc})") from None
+    if not isinstance(data, dict):
+        raise PosekitError(f"expert {str(path)!r}: its 'data' is not a JSON object")
+    return data
+
+
+def _policy_kwargs(path: Path, readable: dict[str, Any]) -> dict[str, Any]:
+    """``policy_kwargs`` rebuilt from the readable fields SB3 writes beside their pickle."""
+    import re
+
+    import torch
+
+    kwargs: dict[str, Any] = {}
+    for key, value in readable.items():
+        if key in (":type:", ":serialized:"):
+            continue
+        if key == "activation_fn":
+            found = re.fullmatch(r"<class 'torch\.nn\.modules\.activation\.(\w+)'>", str(value))
+            if found is None or found.group(1) not in _ACTIVATIONS:
+                raise PosekitError(
+                    f"expert {str(path)!r}: policy_kwargs.activation_fn is {str(value)[:80]!r}; "
+                    f"posekit loads {', '.join(_ACTIVATIONS)}"
+                )
+            kwargs[key] = getattr(torch.nn, found.group(1))
+        elif key == "optimizer_class":
+            if str(value) != "<class 'torch.optim.adam.Adam'>":
+                raise PosekitError(
+                    f"expert {str(path)!r}: policy_kwargs.optimizer_class is "
+                    f"{str(value)[:80]!r}; posekit loads Adam"
+                )
+            kwargs[key] = torch.optim.Adam
+        elif key in _POLICY_KWARGS and not isinstance(value, str):
+            kwargs[key] = value
+        else:
+            raise PosekitError(
+                f"expert {str(path)!r}: policy_kwargs.{key} is {str(value)[:80]!r}, which posekit "
+                "does not load"
+            )
+    return kwargs
+
+
+def _constant(readable: dict[str, Any]) -> float:
+    """A constant schedule's value from SB3's readable ``value_schedule`` (0.0 otherwise:
+    schedules only matter for training, which a loaded expert is not)."""
+    import re
+
+    found = re.search(r"ConstantSchedule\(val=([-+0-9.eE]+)\)", str(readable.get("value_schedule")))
+    return float(found.group(1)) if found else 0.0
+
+
+#: the policy class each algorithm's zip may name: (its module, the class posekit supplies)
+_POLICIES = {
+    "ppo": ("stable_baselines3.common.policies", "ActorCriticPolicy"),
+    "sac": ("stable_baselines3.sac.policies", "SACPolicy"),
+}
+
+
+def _policy_class(algo: str) -> Any:
+    from stable_baselines3.common.policies import ActorCriticPolicy
+    from stable_baselines3.sac.policies import SACPolicy
+
+    return {"ppo": ActorCriticPolicy, "sac": SACPolicy}[algo]
+
+
+def _supplied(path: Path, algo: str) -> dict[str, Any]:
+    """What stands in for each pickled entry of the zip's ``data``: a kind
+    (``"space"``, ``"policy"``, ``"buffer"``, ``"train_freq"``, ``"nothing"``) or a value
+    read from SB3's readable fields; imports neither torch nor stable-baselines3 unless the
+    policy's keyword arguments name a torch class.
+
+    :raise PosekitError: an entry posekit cannot supply (one line: the file, the entry and
+        what it holds)
+    """
+    if algo not in _POLICIES:
+        raise PosekitError(f"posekit loads {', '.join(ALGORITHMS)} zips, not {algo!r}")
+    supplied: dict[str, Any] = {}
+    for key, value in _zip_data(path).items():
+        if not (isinstance(value, dict) and ":serialized:" in value):
+            continue
+        kind = str(value.get(":type:"))[:80]
+        if key in ("observation_space", "action_space"):
+            supplied[key] = ("space", value.get("_shape"))
+        elif key == "policy_class":
+            module = _POLICIES[algo][0]
+            if value.get("__module__") != module:
+                raise PosekitError(
+                    f"expert {str(path)!r}: its policy_class is from "
+                    f"{str(value.get('__module__'))[:80]!r}; posekit loads {algo.upper()} "
+                    f"policies from {module}"
+                )
+            supplied[key] = ("policy",)
+        elif key == "policy_kwargs":
+            supplied[key] = ("value", _policy_kwargs(path, value))
+        elif key in ("clip_range", "clip_range_vf", "learning_rate"):
+            supplied[key] = ("value", _constant(value))
+        elif key == "lr_schedule" or key.startswith("_last_"):
+            supplied[key] = ("value", None)  # the schedule is rebuilt from learning_rate
+        elif key in ("ep_info_buffer", "ep_success_buffer"):
+            supplied[key] = ("value", None)
+        elif key == ("rollout_buffer_class" if algo == "ppo" else "replay_buffer_class"):
+            supplied[key] = ("buffer",)
+        elif key in ("rollout_buffer_kwargs", "replay_buffer_kwargs"):
+            supplied[key] = ("value", {})
+        elif key == "train_freq" and algo == "sac":
+            supplied[key] = ("train_freq",)
+        else:
+            raise PosekitError(
+                f"expert {str(path)!r}: its data holds a pickled {key!r} ({kind}), which posekit "
+                "does not unpickle"
+            )
+    return supplied
+
+
+def sb3_custom_objects(path: Path, env: gym.Env, algo: str = "ppo") -> dict[str, Any]:
+    """Every pickled entry of an SB3 ``algo`` zip's ``data``, supplied instead of unpickled:
+    the spaces from ``env`` (their shapes checked), the policy class and its keyword arguments
+    from SB3's readable fields, schedules as constants, buffers and the last observations as
+    nothing (a loaded model acts; it is not trained further).
+
+    :raise PosekitError: an entry posekit cannot supply this way (one line: the file, the
+        entry and what it holds)
+    """
+    from stable_baselines3.common.buffers import ReplayBuffer, RolloutBuffer
+    from stable_baselines3.common.type_aliases import TrainFreq, TrainFrequencyUnit
+
+    custom: dict[str, Any] = {}
+    for key, (kind, *value) in _supplied(path, algo).items():
+        if kind == "space":
+            space = getattr(env, key)
+            if value[0] != list(space.shape):
+                raise PosekitError(
+                    f"expert {str(path)!r}: its {key} has shape {value[0]}, but the "
+                    f"env's is {list(space.shape)}"
+                )
+            custom[key] = space
+        elif kind == "policy":
+            custom[key] = _policy_class(algo)
+        elif kind == "buffer":
+            custom[key] = RolloutBuffer if algo == "ppo" else ReplayBuffer
+        elif kind == "train_freq":
+            custom[key] = TrainFreq(1, TrainFrequencyUnit.STEP)  # used only to train
+        else:
+            custom[key] = value[0]
+    if algo == "sac":
+        custom["buffer_size"] = 1  # the replay buffer a loaded model would allocate
+    return custom
+
+
+def load_model(path: Path, env: gym.Env, algo: str = "ppo") -> Any:
+    """The SB3 ``algo`` model in the zip at ``path``, for ``env``'s spaces, nothing in it
+    unpickled (:func:`sb3_custom_objects`; SB3 reads the tensors with ``weights_only=True``).
+
+    :raise PosekitError: the file is not such a zip, or holds what posekit does not unpickle
+    """
+    import stable_baselines3
+
+    check_sb3_zip(path)
+    custom = sb3_custom_objects(path, env, algo)
+    algorithm = getattr(stable_baselines3, algo.upper())
+    try:
+        return algorithm.load(str(path), device="cpu", custom_objects=custom)
+    except PosekitError:
+        raise
+    except (ValueError, RuntimeError, KeyError, TypeError, zipfile.BadZipFile) as exc:
+        message = f"expert {str(path)!r} cannot be loaded as SB3 {algo.upper()}: {exc}"
+        raise PosekitError(message[:400]) from None
+
+
+def check_expert_files(
+    path: Path, env_id: str, vecnormalize: Path | None = None, algo: str = "ppo"
+) -> None:
+    """Raise unless ``path`` is an SB3 ``algo`` zip for ``env_id``'s observations whose
+    pickled entries posekit can supply, and ``vecnormalize`` (if given) holds statistics of
+    that shape; loads no model."""
+    check_sb3_zip(path)
+    _supplied(path, algo)
+    keypoint_spec(env_id)
+    expected = _observation_shape(env_id)
+    shape = zip_observation_shape(path)
+    if shape is not None and shape != expected:
+        raise PosekitError(
+            f"expert {str(path)!r} observes shape {list(shape)}, but {env_id} observes {expected}"
+        )
+    if vecnormalize is not None:
+        _statistics(vecnormalize, env_id)
+
+
+def _observation_shape(env_id: str) -> tuple[int, ...]:
+    """The shape of ``env_id``'s observations (every env posekit knows has a ``Box`` space)."""
+    shape = gym.make(env_id).observation_space.shape
+    if shape is None:
+        raise PosekitError(f"{env_id}'s observation space has no shape")
+    return shape
+
+
+def check_vecnormalize(stats: Any, env_id: str) -> None:
+    """Raise unless ``stats`` is VecNormalize statistics for ``env_id``'s observations."""
+    shape = _observation_shape(env_id)
+    rms = getattr(stats, "obs_rms", None)
+    if rms is None or not hasattr(rms, "mean"):
+        raise PosekitError("the VecNormalize file holds no observation statistics (obs_rms)")
+    if tuple(rms.mean.shape) != shape:
+        raise PosekitError(
+            f"VecNormalize statistics are for observations of shape {tuple(rms.mean.shape)}, "
+            f"but {env_id} observes {shape}"
+        )
+
+
+def _statistics(path: Path, env_id: str) -> Any:
+    if not Path(path).is_file():
+        raise PosekitError(f"VecNormalize statistics {str(path)!r} do not exist")
+    try:
+        stats = read_statistics(path)
+    except (pickle.UnpicklingError, EOFError, AttributeError, ImportError, ValueError) as exc:
+        raise PosekitError(f"{str(path)!r} is not VecNormalize statistics: {exc}") from None
+    check_vecnormalize(stats, env_id)
+    return stats
+
+
+def load_expert(
+    path: Path, env_id: str, vecnormalize: Path | None = None, algo: str = "ppo"
+) -> Policy:
+    """An SB3 ``algo`` zip for ``env_id`` as a policy, with its VecNormalize statistics if
+    given, nothing in either unpickled (:func:`load_model`, :func:`read_statistics`).
+
+    :raise PosekitError: either file is not what it should be, or is for other observations
+    """
+    keypoint_spec(env_id)
+    model = load_model(path, gym.make(env_id), algo)
+    expected = _observation_shape(env_id)
+    if model.observation_space.shape != expected:
+        raise PosekitError(
+            f"expert {str(path)!r} observes shape {model.observation_space.shape}, "
+            f"but {env_id} observes {expected}"
+        )
+    if vecnormalize is None:
+        return model
+    return NormalizedPolicy.from_vecnormalize(model, _statistics(vecnormalize, env_id))
