@@ -272,7 +272,8 @@ def run_expert(
             raise PosekitError(f"expert {params.env}: a file expert needs its path")
         from posekit.sb3zip import check_expert_files
 
-        check_expert_files(run.options.path, params.env, run.options.vecnormalize)
+        stats = run.options.vecnormalize
+        check_expert_files(Path(run.options.path), params.env, Path(stats) if stats else None)
         shutil.copyfile(run.options.path, out.file("model.zip"))
         if run.options.vecnormalize:
             shutil.copyfile(run.options.vecnormalize, out.file("vecnormalize.pkl"))
