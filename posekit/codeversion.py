@@ -10,6 +10,12 @@ definition that nothing reaches (a new helper) never enters one. Library code is
 followed: the library versions that matter are part of a node's key on their own
 (:mod:`posekit.stages`).
 
+Where a definition lives is not part of the version: each one is hashed under its name
+(its module too only when two reached definitions share the name), and in its AST an
+attribute chain through posekit modules (``corruption.text.parse``) is replaced by the name it
+reaches, an import from posekit by the definitions it binds. Moving definitions between
+modules, or renaming a module, changes no version; editing what runs does.
+
 Calls through objects (``store.read_table(...)``, ``self.corruption.start(...)``) are
 resolved by name, since the static type of ``store`` is unknown: a reached class contributes
 the methods whose names the reached code accesses as attributes anywhere, every dunder
@@ -30,7 +36,9 @@ Example:
 from __future__ import annotations
 
 import ast
+import copy
 import hashlib
+from collections import Counter
 from collections.abc import Iterable, Iterator
 from dataclasses import dataclass, field
 from functools import lru_cache
@@ -40,7 +48,7 @@ from typing import TypeGuard, TypeVar
 __all__ = ["Covered", "code_version", "reach", "SCHEME"]
 
 #: the version of this derivation; a key made by another scheme is reported as such
-SCHEME = 3
+SCHEME = 4
 
 #: bases that call no method of their subclasses by name (a class with only these, or
 #: posekit classes, as bases contributes only the methods posekit code reaches)
@@ -282,7 +290,8 @@ class _Reach:
         self.attributes: set[str] = set()
         self.by_name: dict[tuple[str, str], ast.ClassDef] = {}
         self.queue: list[tuple[str, ast.AST]] = []
-        self.parts: dict[str, str] = {}
+        #: label -> (module, node) of every part hashed; a label starts ``module:name``
+        self.parts: dict[str, tuple[str, ast.AST]] = {}
 
     # -- entering definitions --------------------------------------------------------------
     def add_definition(self, module: str, name: str) -> None:
@@ -304,7 +313,7 @@ class _Reach:
                     body=header,
                     decorator_list=stmt.decorator_list,
                 )
-                self.parts[f"{module}:{name}:header"] = ast.dump(shell)
+                self.parts[f"{module}:{name}:header"] = (module, shell)
                 self.add_methods(module, name)
             else:
                 if isinstance(stmt, ast.ClassDef):
@@ -334,7 +343,7 @@ class _Reach:
                 self.add_definition(module, name)
 
     def enqueue(self, module: str, label: str, node: ast.AST) -> None:
-        self.parts[label] = ast.dump(node)
+        self.parts[label] = (module, node)
         self.queue.append((module, node))
 
     def add_methods(self, module: str, name: str) -> None:
@@ -430,6 +439,71 @@ class _Reach:
                     self.add_methods(module_name, name)
 
 
+class _Placeless(ast.NodeTransformer):
+    """A definition's AST with where things live taken out: an attribute chain through
+    posekit modules (``corruption.text.parse``) becomes the name it ends at (``parse``), an
+    import from posekit names ``posekit`` and the definitions it binds, never a module path;
+    a name that two reached definitions share keeps its module (``checkpoint.model_state``),
+    so a call that moves from one to the other still changes the version."""
+
+    def __init__(self, package: Package, module: str, node: ast.AST, shared: set[str]) -> None:
+        self.package, self.module, self.shared = package, module, shared
+        self.node = copy.deepcopy(node)
+        walker = _Walker()
+        walker.visit(node)
+        self.local: dict[str, tuple[str, ...]] = {}
+        for stmt in walker.local_imports:
+            _bind_imports(package.modules[module], stmt, self.local)
+
+    def dump(self) -> str:
+        return ast.dump(self.visit(self.node))
+
+    def _resolve(self, name: str) -> tuple[str, ...] | None:
+        if name in self.local:
+            return self.package._follow(self.local[name], 0)
+        return self.package.resolve(self.module, name)
+
+    def _name(self, module: str, name: str) -> str:
+        return f"{module}.{name}" if name in self.shared else name
+
+    def visit_Attribute(self, node: ast.Attribute) -> ast.AST:
+        chain: list[str] = []
+        value: ast.expr = node
+        while isinstance(value, ast.Attribute):
+            chain.append(value.attr)
+            value = value.value
+        if isinstance(value, ast.Name):
+            target = self._resolve(value.id)
+            attrs = list(reversed(chain))
+            if target is not None and target[0] == "module":
+                while attrs and target is not None and target[0] == "module":
+                    target = self.package.resolve(target[1], attrs.pop(0))
+                if target is not None and target[0] == "def":
+                    new: ast.expr = ast.Name(id=self._name(target[1], target[2]), ctx=ast.Load())
+                    for attr in attrs:
+                        new = ast.Attribute(value=new, attr=attr, ctx=ast.Load())
+                    return ast.copy_location(new, node)
+        return self.generic_visit(node)
+
+    def visit_Import(self, node: ast.Import) -> ast.AST:
+        kept = [a for a in node.names if a.name.split(".")[0] != "posekit"]
+        placed = [a for a in node.names if a.name.split(".")[0] == "posekit"]
+        names = kept + [ast.alias(name="posekit", asname=None) for _ in placed[:1]]
+        return ast.copy_location(ast.Import(names=names), node)
+
+    def visit_ImportFrom(self, node: ast.ImportFrom) -> ast.AST:
+        source = _absolute(self.package.modules[self.module], node)
+        if source.split(".")[0] != "posekit":
+            return node
+        names = []
+        for alias in node.names:
+            target = self.package._follow(("from", source, alias.name), 0)
+            if target is None or target[0] == "module":
+                continue  # a module: its uses are rewritten to what they reach
+            names.append(ast.alias(name=self._name(target[1], target[2]), asname=alias.asname))
+        return ast.copy_location(ast.ImportFrom(module="posekit", names=names, level=0), node)
+
+
 def reach(
     module: str,
     name: str,
@@ -444,13 +518,25 @@ def reach(
         ``module.name`` looks up by name when it runs, if it reaches a lookup; ``None``: all of
         them
     """
-    walk = _Reach(_package(_root(root)), registered)
+    package = _package(_root(root))
+    walk = _Reach(package, registered)
     walk.add_definition(module, name)
     walk.run()
+    names = Counter(name for _, name in walk.covered.definitions)
+    shared = {name for name, count in names.items() if count > 1}
+    hashed: dict[str, str] = {}
+    for label, (where, node) in walk.parts.items():
+        _, rest = label.split(":", 1)
+        head = rest.split(":", 1)[0].split(".", 1)[0]
+        text = _Placeless(package, where, node, shared).dump()
+        if rest.startswith("<module>:"):
+            hashed[f"<module>:{text}"] = ""  # a statement run on import, wherever it is
+        else:
+            hashed[f"{where}:{rest}" if head in shared else rest] = text
     digest = hashlib.sha256()
-    for label in sorted(walk.parts):
+    for label in sorted(hashed):
         digest.update(label.encode())
-        digest.update(walk.parts[label].encode())
+        digest.update(hashed[label].encode())
     walk.covered.digest = digest.hexdigest()[:16]
     return walk.covered
 

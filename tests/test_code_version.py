@@ -364,3 +364,56 @@ def test_a_sac_expert_covers_the_off_policy_code_and_a_ppo_expert_does_not():
     assert ("posekit.offpolicy", "train_sac") not in ppo.definitions
     assert ("posekit.training", "train_ppo") in ppo.definitions
     assert ("posekit.learners.sac", "SACLearner") not in ppo.definitions
+
+
+def _copy(tmp_path: Path) -> Path:
+    shutil.copytree(PACKAGE, tmp_path / "posekit", ignore=shutil.ignore_patterns("__pycache__"))
+    return tmp_path / "posekit"
+
+
+def test_renaming_a_module_rekeys_nothing(baseline, tmp_path):
+    """A module renamed, with every import and use of it renamed too, runs the same code."""
+    package = _copy(tmp_path)
+    (package / "sb3zip.py").rename(package / "policyfiles.py")
+    for path in package.rglob("*.py"):
+        text = path.read_text()
+        if "sb3zip" in text:
+            path.write_text(text.replace("sb3zip", "policyfiles"))
+    assert plan_of(tmp_path)["keys"] == baseline["keys"]
+
+
+def test_moving_definitions_to_another_module_rekeys_nothing(baseline, tmp_path):
+    """``pose_error`` and its constant moved out of reward.py into a module of their own,
+    imported back: the same code runs, so every key stays; an edit of the moved function
+    still re-keys what runs it."""
+    package = _copy(tmp_path)
+    source = (package / "reward.py").read_text()
+    tree = ast.parse(source)
+    lines = source.splitlines(keepends=True)
+    moved = [
+        stmt
+        for stmt in tree.body
+        if (isinstance(stmt, ast.FunctionDef) and stmt.name == "pose_error")
+        or (isinstance(stmt, ast.Assign) and ast.unparse(stmt.targets[0]) == "MASK_EPS")
+    ]
+    assert len(moved) == 2
+    taken = set()
+    for stmt in moved:
+        taken |= set(range(stmt.lineno - 1, stmt.end_lineno or stmt.lineno))
+    body = "".join(lines[i] for i in sorted(taken))
+    (package / "poseerror.py").write_text(
+        f"from __future__ import annotations\n\nimport numpy as np\n\n{body}"
+    )
+    kept = "".join(line for i, line in enumerate(lines) if i not in taken)
+    kept = kept.replace(
+        "from __future__ import annotations\n",
+        "from __future__ import annotations\n\n"
+        "from posekit.poseerror import MASK_EPS, pose_error\n",
+        1,
+    )
+    (package / "reward.py").write_text(kept)
+    assert plan_of(tmp_path)["keys"] == baseline["keys"]
+
+    poseerror = package / "poseerror.py"
+    poseerror.write_text(_append_statement(poseerror.read_text(), "pose_error", "n = 1"))
+    assert "train" in changed_stages(baseline, plan_of(tmp_path))

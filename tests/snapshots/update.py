@@ -1,7 +1,9 @@
-"""Regenerate the smoke plan snapshot: ``python -m tests.snapshots.update``.
+"""Regenerate the plan snapshots: ``python -m tests.snapshots.update``.
 
-The snapshot lists (stage, cell, key) of every node of the smoke profile. A change to code
-or parameters that invalidates cached artifacts changes keys here, so it shows up in review.
+Each snapshot lists (stage, cell, key) of every node of one profile (smoke, quick, paper).
+A change to code or parameters that invalidates cached artifacts changes keys here, so it
+shows up in review; a pure refactoring (moving or renaming definitions and modules) changes
+none.
 """
 
 from __future__ import annotations
@@ -12,15 +14,20 @@ from pathlib import Path
 from posekit.config import load_profile
 from posekit.plan import build_plan
 
-SNAPSHOT = Path(__file__).with_name("smoke_plan.json")
+PROFILES = ("smoke", "quick", "paper")
 
 
-def current() -> list[dict[str, str]]:
+def snapshot(profile: str) -> Path:
+    return Path(__file__).with_name(f"{profile}_plan.json")
+
+
+def current(profile: str) -> list[dict[str, str]]:
     return [
-        {"stage": n.stage, "cell": n.cell, "key": n.key} for n in build_plan(load_profile("smoke"))
+        {"stage": n.stage, "cell": n.cell, "key": n.key} for n in build_plan(load_profile(profile))
     ]
 
 
 if __name__ == "__main__":
-    SNAPSHOT.write_text(json.dumps(current(), indent=1) + "\n")
-    print(f"wrote {SNAPSHOT}")
+    for name in PROFILES:
+        snapshot(name).write_text(json.dumps(current(name), indent=1) + "\n")
+        print(f"wrote {snapshot(name)}")
