@@ -2,15 +2,18 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, ClassVar
+
+import gymnasium as gym
 
 from posekit.errors import PosekitError
 
 if TYPE_CHECKING:
     from posekit.params import ExpertParams, RunOptions
     from posekit.store import ArtifactWriter
-    from posekit.training import ProgressHook
+    from posekit.training import ProgressHook, TrainResult
 
 __all__ = ["LEARNERS", "Learner", "learner"]
 
@@ -22,7 +25,8 @@ LEARNERS: dict[str, type[Learner]] = {}
 class Learner:
     """Trains a default-reward expert and writes its artifact.
 
-    A subclass sets ``algo`` (an expert's ``algo`` names it) and implements :meth:`train`.
+    A subclass sets ``algo`` (an expert's ``algo`` names it, and the expert's settings are
+    its parameters' field of that name) and implements :meth:`fit`.
     """
 
     #: the expert config's ``algo`` that selects this learner (empty: not a learner)
@@ -45,9 +49,43 @@ class Learner:
         options: RunOptions,
         on_progress: ProgressHook | None,
     ) -> dict[str, Any]:
-        """Train the expert of ``params`` (resuming from ``checkpoints``), write
-        ``model.zip`` (and ``vecnormalize.pkl``, the learning curve and the selection
+        """Train the expert of ``params`` (resuming from ``checkpoints``) with :meth:`fit`,
+        write ``model.zip`` (and ``vecnormalize.pkl``, the learning curve and the selection
         tables) to ``out``, and return the node's summary."""
+        from posekit import training
+
+        settings = getattr(params, cls.algo)
+        assert params.budget is not None and params.seed is not None and settings is not None
+        env_id = params.env
+        result = cls.fit(
+            lambda: gym.make(env_id),
+            params.budget,
+            params.seed,
+            settings.sb3_kwargs(),
+            options,
+            normalize=params.normalize,
+            norm_reward=params.norm_reward,
+            checkpoint_dir=checkpoints,
+            checkpoint_every=options.checkpoint_every,
+            log_every=options.log_every,
+            label=f"expert {env_id}",
+            on_progress=on_progress,
+            selection=training.selection_of(params.selection),
+        )
+        return training.write_expert(result, params.budget, out)
+
+    @classmethod
+    def fit(
+        cls,
+        make_env: Callable[[], gym.Env],
+        budget: int,
+        seed: int,
+        hyperparameters: dict[str, Any],
+        options: RunOptions,
+        **common: Any,
+    ) -> TrainResult:
+        """Train on ``make_env``'s own reward; ``common`` holds the keyword arguments every
+        learner's training function takes (those of :func:`posekit.training.train_ppo`)."""
         raise NotImplementedError
 
 

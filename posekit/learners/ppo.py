@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from pathlib import Path
+from collections.abc import Callable
 from typing import TYPE_CHECKING, Any, ClassVar
 
 import gymnasium as gym
@@ -10,9 +10,8 @@ import gymnasium as gym
 from posekit.learners.base import Learner
 
 if TYPE_CHECKING:
-    from posekit.params import ExpertParams, RunOptions
-    from posekit.store import ArtifactWriter
-    from posekit.training import ProgressHook
+    from posekit.params import RunOptions
+    from posekit.training import TrainResult
 
 __all__ = ["PPOLearner"]
 
@@ -23,32 +22,23 @@ class PPOLearner(Learner):
     algo: ClassVar[str] = "ppo"
 
     @classmethod
-    def train(
+    def fit(
         cls,
-        params: ExpertParams,
-        checkpoints: Path,
-        out: ArtifactWriter,
+        make_env: Callable[[], gym.Env],
+        budget: int,
+        seed: int,
+        hyperparameters: dict[str, Any],
         options: RunOptions,
-        on_progress: ProgressHook | None,
-    ) -> dict[str, Any]:
+        **common: Any,
+    ) -> TrainResult:
         from posekit import training
 
-        assert params.budget is not None and params.seed is not None and params.ppo is not None
-        env_id = params.env
-        result = training.train_ppo(
-            lambda: gym.make(env_id),
-            params.budget,
-            params.seed,
-            params.ppo.sb3_kwargs(),
-            normalize=params.normalize,
-            norm_reward=params.norm_reward,
-            checkpoint_dir=checkpoints,
-            checkpoint_every=options.checkpoint_every,
-            log_every=options.log_every,
-            label=f"expert {env_id}",
-            on_progress=on_progress,
+        return training.train_ppo(
+            make_env,
+            budget,
+            seed,
+            hyperparameters,
             tensorboard_log=options.tensorboard,
-            tb_log_name=f"expert {env_id}",
-            selection=training.selection_of(params.selection),
+            tb_log_name=common["label"],
+            **common,
         )
-        return training.write_expert(result, params.budget, out)
