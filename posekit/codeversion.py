@@ -11,7 +11,7 @@ followed: the library versions that matter are part of a node's key on their own
 (:mod:`posekit.stages`).
 
 Where a definition lives is not part of the version: each one is hashed under its name
-(its module too only when two reached definitions share the name), and in its AST an
+(and, when two reached definitions share the name, a hash of its own content), and in its AST an
 attribute chain through posekit modules (``corruption.text.parse``) is replaced by the name it
 reaches, an import from posekit by the definitions it binds. Moving definitions between
 modules, or renaming a module, changes no version; editing what runs does.
@@ -57,7 +57,7 @@ INERT_BASES = frozenset(
 )
 
 #: Registries looked up by name, which static reach cannot follow, by their lookup function:
-#: ``posekit.corruption.text._family`` finds a family by its text name in ``FAMILIES``, filled
+#: ``posekit.corruption.text.family_named`` finds a family by its text name in ``FAMILIES``, filled
 #: by defining a subclass of ``Corruption`` with a ``family`` (``posekit.corruption.base``).
 #: Reaching the lookup reaches the registered classes a node names (``registered`` of
 #: :func:`reach`: a train cell's version covers the families of its condition, so a new or
@@ -67,7 +67,7 @@ INERT_BASES = frozenset(
 #: ``posekit.learners.base.learner`` finds an expert's learner by its ``algo`` the same way
 #: (an expert's version covers the learner it names).
 REGISTRIES: dict[tuple[str, str], tuple[str, str]] = {
-    ("posekit.corruption.text", "_family"): ("posekit.corruption", "family"),
+    ("posekit.corruption.text", "family_named"): ("posekit.corruption", "family"),
     ("posekit.learners.base", "learner"): ("posekit.learners", "algo"),
 }
 
@@ -439,15 +439,23 @@ class _Reach:
                     self.add_methods(module_name, name)
 
 
+def _head(label: str) -> str:
+    """The top-level name a part's label is of (``module:Class.method`` -> ``Class``)."""
+    return label.split(":", 1)[1].split(":", 1)[0].split(".", 1)[0]
+
+
 class _Placeless(ast.NodeTransformer):
     """A definition's AST with where things live taken out: an attribute chain through
     posekit modules (``corruption.text.parse``) becomes the name it ends at (``parse``), an
     import from posekit names ``posekit`` and the definitions it binds, never a module path;
-    a name that two reached definitions share keeps its module (``checkpoint.model_state``),
-    so a call that moves from one to the other still changes the version."""
+    a name that two reached definitions share carries a tag of the definition it reaches
+    (``model_state#<hash>``), so a call that moves from one to the other still changes the
+    version."""
 
-    def __init__(self, package: Package, module: str, node: ast.AST, shared: set[str]) -> None:
-        self.package, self.module, self.shared = package, module, shared
+    def __init__(
+        self, package: Package, module: str, node: ast.AST, tags: dict[tuple[str, str], str]
+    ) -> None:
+        self.package, self.module, self.tags = package, module, tags
         self.node = copy.deepcopy(node)
         walker = _Walker()
         walker.visit(node)
@@ -464,7 +472,8 @@ class _Placeless(ast.NodeTransformer):
         return self.package.resolve(self.module, name)
 
     def _name(self, module: str, name: str) -> str:
-        return f"{module}.{name}" if name in self.shared else name
+        tag = self.tags.get((module, name))
+        return name if tag is None else f"{name}#{tag}"
 
     def visit_Attribute(self, node: ast.Attribute) -> ast.AST:
         chain: list[str] = []
@@ -519,20 +528,41 @@ def reach(
         them
     """
     package = _package(_root(root))
+    for lookup_module, lookup in REGISTRIES:
+        if lookup not in package.modules.get(lookup_module, _Module("", False)).defs:
+            raise LookupError(
+                f"codeversion.REGISTRIES names {lookup_module}.{lookup}, which is not defined: "
+                "a version would silently stop covering what it looks up; name the lookup "
+                "function there"
+            )
     walk = _Reach(package, registered)
     walk.add_definition(module, name)
     walk.run()
     names = Counter(name for _, name in walk.covered.definitions)
     shared = {name for name, count in names.items() if count > 1}
+    # a name that two reached definitions share is told apart by what each one is (a hash
+    # of its parts with names left bare), never by its module
+    contents: dict[tuple[str, str], list[str]] = {}
+    for label, (where, node) in walk.parts.items():
+        head = _head(label)
+        if head in shared:
+            contents.setdefault((where, head), []).append(
+                _Placeless(package, where, node, {}).dump()
+            )
+    tags = {
+        key: hashlib.sha256("\n".join(sorted(texts)).encode()).hexdigest()[:12]
+        for key, texts in contents.items()
+    }
     hashed: dict[str, str] = {}
     for label, (where, node) in walk.parts.items():
-        _, rest = label.split(":", 1)
-        head = rest.split(":", 1)[0].split(".", 1)[0]
-        text = _Placeless(package, where, node, shared).dump()
+        rest = label.split(":", 1)[1]
+        text = _Placeless(package, where, node, tags).dump()
         if rest.startswith("<module>:"):
             hashed[f"<module>:{text}"] = ""  # a statement run on import, wherever it is
         else:
-            hashed[f"{where}:{rest}" if head in shared else rest] = text
+            head = _head(label)
+            tag = tags.get((where, head))
+            hashed[rest if tag is None else f"{head}#{tag}{rest[len(head) :]}"] = text
     digest = hashlib.sha256()
     for label in sorted(hashed):
         digest.update(label.encode())

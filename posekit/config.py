@@ -1005,7 +1005,7 @@ class StudyConfig(_Model):
 
     def _check_detector(self) -> None:
         """Detector conditions need a ``detector:`` section that covers their env."""
-        from posekit.corruption.detector import needs_detector
+        from posekit.corruption.base import binds_to
 
         detector = self.detector
         if detector is not None:
@@ -1023,7 +1023,7 @@ class StudyConfig(_Model):
         for i, group in enumerate(self.groups):
             for env in group.envs or self.envs:
                 for text in group.conditions:
-                    if not needs_detector(parse_condition(text).corruption):
+                    if "detector" not in binds_to(parse_condition(text).corruption):
                         continue
                     if detector is None:
                         raise ValueError(

@@ -28,7 +28,7 @@ import posekit
 from posekit.codeversion import SCHEME
 from posekit.condition import parse_condition
 from posekit.config import ExpertConfig, StudyConfig, load_profile, profile_names
-from posekit.corruption.detector import needs_detector
+from posekit.corruption.base import binds_to
 from posekit.params import (
     AlignParams,
     CellEntry,
@@ -329,7 +329,7 @@ def build_plan(cfg: StudyConfig) -> list[Node]:
         ref = references[tag]
         weights = cfg.weights(cell.env)
         # a condition bound to the estimator's measurement reads the env's detect node
-        measured = needs_detector(parse_condition(cell.condition).corruption)
+        measured = "detector" in binds_to(parse_condition(cell.condition).corruption)
         detector = {"detector": detects[cell.env]} if measured else {}
         train = Node(
             "train",

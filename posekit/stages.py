@@ -21,7 +21,7 @@ from dataclasses import dataclass, field
 from functools import cache, cached_property
 from importlib import metadata
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import gymnasium as gym
 import numpy as np
@@ -49,9 +49,6 @@ from posekit.params import (
 )
 from posekit.phase import PhaseWindow
 from posekit.store import CURRENT, ArtifactStore, ArtifactWriter, PlannedId, VerifiedStore
-
-if TYPE_CHECKING:
-    from posekit.corruption.detector import Binding
 
 __all__ = [
     "Stage",
@@ -309,37 +306,42 @@ def _phase(config: PhaseConfig | None) -> PhaseWindow | None:
     return None if config is None else PhaseWindow(config.window, config.max_lag)
 
 
+#: the stage of each input role whose name is not its stage's
+INPUT_STAGES = {"detector": "detect"}
+
+
 def _bound_condition(
     condition: Condition,
     inputs: Inputs,
     store: ArtifactStore,
     env_id: str,
     camera_hz: float | None,
-) -> tuple[Condition, Binding | None]:
-    """``condition`` with its detector parts bound to the node's ``detector`` input (the env's
-    detect node), called once per simulator step or, with ``camera_hz``, per camera frame;
-    unchanged (and no binding) when it has none."""
-    from posekit.corruption.detector import bind, needs_detector, needs_track
-
-    if not needs_detector(condition.corruption):
-        return condition, None
-    key = inputs.get("detector")
-    if key is None:
-        raise PosekitError(
-            f"condition {condition.text()!r} needs the detect node of {env_id} as its "
-            "'detector' input (a study with a detector: section gives it)"
-        )
-    from posekit.detector.fit import fit_from_table, replay_track
+) -> tuple[Condition, dict[str, Any]]:
+    """``condition`` with every part bound to the node's inputs (the detector families to the
+    env's detect node), called once per simulator step or, with ``camera_hz``, per camera
+    frame, and what the node's summary says of the binding; unchanged (and nothing said)
+    when no part binds to anything."""
+    from posekit.corruption.base import BindContext, bind, binds_to
     from posekit.framerate import step_seconds
 
-    fit = fit_from_table(store.read_table("detect", key, "fitted"))
-    track = None
-    if needs_track(condition.corruption):
-        track = replay_track(store.read_table("detect", key, "track"), env_id, fit.frame_seconds)
+    roles = binds_to(condition.corruption)
+    if not roles:
+        return condition, {}
+    missing = [role for role in roles if inputs.get(role) is None]
+    if missing:
+        raise PosekitError(
+            f"condition {condition.text()!r} needs the detect node of {env_id} as its "
+            f"{missing[0]!r} input (a study with a detector: section gives it)"
+        )
     dt = step_seconds(env_id)
     call_seconds = dt if camera_hz is None else max(dt, 1.0 / camera_hz)
-    binding = bind(condition.corruption, keypoint_spec(env_id), fit, track, call_seconds)
-    return Condition(binding.corruption, condition.channel), binding
+
+    def read_table(role: str, name: str) -> Any:
+        return store.read_table(INPUT_STAGES.get(role, role), inputs[role], name)
+
+    context = BindContext(keypoint_spec(env_id), call_seconds, read_table)
+    corruption, said = bind(condition.corruption, context)
+    return Condition(corruption, condition.channel), said
 
 
 def run_train(
@@ -395,7 +397,7 @@ def run_train(
     result.model.save(out.file("model.zip"))
     out.write_table("learning_curve", result.learning_curve)
     summary = training.training_summary(result)
-    return summary if binding is None else summary | binding.summary()
+    return summary | binding
 
 
 def run_evaluate(
@@ -461,7 +463,7 @@ def run_align(
         params.camera_hz,
     )
     out.write_table("alignment", pd.DataFrame([metrics]))
-    return metrics if binding is None else metrics | binding.summary()
+    return metrics | binding
 
 
 def run_sweep(

@@ -34,17 +34,17 @@ from posekit.plan import build_plan
 from posekit.stages import STAGES, RunContext, manifest_fields
 assert posekit.__file__.startswith({root!r}), posekit.__file__
 print(json.dumps({{
-    "keys": {{f"{{n.stage}}|{{n.cell}}": n.key for n in build_plan(load_profile("smoke"))}},
+    "keys": {{f"{{n.stage}}|{{n.cell}}": n.key for n in build_plan(load_profile({profile!r}))}},
     "code": {{name: s.code_version for name, s in STAGES.items()}},
 }}))
 """
 
 
-def plan_of(root: Path) -> dict:
-    """The smoke plan's keys and the stages' code versions, computed from ``root/posekit``."""
+def plan_of(root: Path, profile: str = "smoke") -> dict:
+    """A profile's plan keys and the stages' code versions, computed from ``root/posekit``."""
     env = {**os.environ, "PYTHONPATH": str(root)}
     out = subprocess.run(
-        [sys.executable, "-c", _KEYS.format(root=str(root))],
+        [sys.executable, "-c", _KEYS.format(root=str(root), profile=profile)],
         capture_output=True,
         text=True,
         env=env,
@@ -127,6 +127,7 @@ from posekit.corruption.base import Corruption
 @dataclass(frozen=True)
 class Scale(Corruption):
     family: ClassVar[str] = "scale"
+    examples: ClassVar[tuple[str, ...]] = ("scale factor=2.0",)
     factor: float
 
     def start(self, spec, rng, initial):
@@ -417,3 +418,145 @@ def test_moving_definitions_to_another_module_rekeys_nothing(baseline, tmp_path)
     poseerror = package / "poseerror.py"
     poseerror.write_text(_append_statement(poseerror.read_text(), "pose_error", "n = 1"))
     assert "train" in changed_stages(baseline, plan_of(tmp_path))
+
+
+def test_an_edit_in_swap_rekeys_exactly_the_cells_that_name_swap_or_a_detector_family(tmp_path):
+    """The corruption package is opaque to a node's version but for the families its
+    condition names: in the detector profile, an edit of the swap episode re-keys the
+    detector-fitted and detector-replay cells (their fit composes swap) and no clean, jitter
+    or dropout cell."""
+    before = plan_of(_copy(tmp_path / "a").parent, "detector")
+    package = _copy(tmp_path / "b")
+    swap = package / "corruption" / "swap.py"
+    swap.write_text(_append_method_statement(swap.read_text(), "_SwapEpisode", "__call__", "n = 1"))
+    after = plan_of(package.parent, "detector")
+    cells = {n for n in before["keys"] if n.split("|")[0] in ("train", "align")}
+    moved = {n for n in cells if before["keys"][n] != after["keys"][n]}
+    named = {n for n in cells if "swap" in n or "detector-" in n}
+    assert named and moved == named
+    assert any("| clean |" in n for n in cells - moved)
+
+
+def test_a_registry_lookup_renamed_without_its_entry_stops_every_version(tmp_path):
+    """Renaming the family lookup without updating ``REGISTRIES`` fails loudly instead of
+    silently dropping the families from train and align versions."""
+    package = _copy(tmp_path)
+    text = package / "corruption" / "text.py"
+    text.write_text(text.read_text().replace("family_named", "find_family"))
+    with pytest.raises(LookupError, match="REGISTRIES names posekit.corruption.text.family_named"):
+        codeversion.reach("posekit.stages", "run_train", tmp_path)
+
+
+def test_every_reader_of_a_registry_is_its_registered_lookup():
+    """Code that reads ``FAMILIES`` or ``LEARNERS`` to find a class is the lookup that
+    ``REGISTRIES`` names (or only lists names, or registers): a new way to look a family up
+    cannot bypass the versions."""
+    package = codeversion.Package(PACKAGE.parent)
+    registries = {"FAMILIES": "posekit.corruption.base", "LEARNERS": "posekit.learners.base"}
+    allowed = set(codeversion.REGISTRIES) | {
+        ("posekit.corruption.text", "known_names"),  # names and variants only
+        ("posekit.corruption.base", "Corruption"),  # registers (__init_subclass__)
+        ("posekit.learners.base", "Learner"),
+        ("posekit.learners.base", "LEARNERS"),
+        ("posekit.corruption.base", "FAMILIES"),
+        ("posekit.corruption", "<module>"),
+    }
+    readers = set()
+    for module_name, module in package.modules.items():
+        for name, stmts in module.defs.items():
+            for stmt in stmts:
+                used = {n.id for n in ast.walk(stmt) if isinstance(n, ast.Name)}
+                for registry, home in registries.items():
+                    if registry in used and package.resolve(module_name, registry) == (
+                        "def",
+                        home,
+                        registry,
+                    ):
+                        readers.add((module_name, name))
+    assert readers and readers <= allowed, sorted(readers - allowed)
+
+
+def _walker_measurement():
+    """Walker2d-v5's keypoint spec and a small detect measurement of it (a fit and a 20-frame
+    track), for binding the detector families."""
+    import numpy as np
+
+    from posekit.corruption.detector import DetectorFit, ReplayTrack
+    from posekit.keypoints import keypoint_spec
+
+    spec = keypoint_spec("Walker2d-v5")
+    k = len(spec.names)
+    fit = DetectorFit("Walker2d-v5", np.zeros((k, 2)), 0.05, 0.81, 0.2, 3.0, 0.1, 2.0, 1 / 30)
+    frames = 20
+    track = ReplayTrack(
+        "Walker2d-v5",
+        np.full((frames, k, 2), 0.01),
+        np.tile(np.arange(k), (frames, 1)),
+        np.ones((frames, k), dtype=bool),
+        np.zeros(frames, dtype=int),
+        1 / 30,
+    )
+    return spec, {"fit": fit, "track": track}
+
+
+@pytest.mark.parametrize(
+    "family, text",
+    [
+        (name, text)
+        for name, cls in __import__("posekit.corruption", fromlist=["FAMILIES"]).FAMILIES.items()
+        for text in cls.examples[:1]
+    ],
+)
+def test_every_family_runs_only_code_the_version_of_a_cell_naming_it_covers(family, text):
+    """For every registered family: parsing its example, binding it, and running an episode
+    of it execute only posekit code that the train version of a cell naming it covers."""
+    import numpy as np
+
+    from posekit.corruption import FAMILIES, Observed, parse
+    from posekit.corruption.base import BindContext, bind
+
+    spec, measured = _walker_measurement()
+
+    def no_tables(role, name):
+        raise AssertionError(f"the example asked for {role} {name}")
+
+    def run() -> None:
+        context = BindContext(spec, 0.008, no_tables, dict(measured))
+        corruption = bind(parse(text), context)[0]
+        k = len(spec.names)
+        episode = corruption.start(spec, np.random.default_rng(0), np.zeros((k, 2)))
+        episode(Observed(np.zeros((5, k, 2)), None))
+
+    ran = {(m, q) for m, q in _executed(run) if m.startswith("posekit.corruption")}
+    cls = FAMILIES[family]
+    covered = codeversion.reach(
+        "posekit.stages", "run_train", registered=[(cls.__module__, cls.__qualname__)]
+    )
+    assert ran
+    outside = sorted(f"{m}:{q}" for m, q in ran if not covered.covers(m, q))
+    assert not outside, f"{family}: ran code a cell's version does not cover: {outside}"
+
+
+def test_renaming_a_module_that_shares_a_definition_name_with_another_rekeys_nothing(tmp_path):
+    """``offpolicy.model_state`` shares its name with ``checkpoint.model_state``; renaming
+    ``offpolicy`` keeps the paper profile's keys (its Humanoid-v5 expert is SAC), and a call
+    moved from one ``model_state`` to the other still re-keys."""
+    before = plan_of(_copy(tmp_path / "a").parent, "paper")
+    package = _copy(tmp_path / "b")
+    (package / "offpolicy.py").rename(package / "sactraining.py")
+    for path in package.rglob("*.py"):
+        text = path.read_text()
+        if "offpolicy" in text:
+            path.write_text(text.replace("offpolicy", "sactraining"))
+    assert plan_of(package.parent, "paper")["keys"] == before["keys"]
+
+    sac = package / "sactraining.py"
+    text = sac.read_text()
+    assert '"model": model_state(model),' in text
+    sac.write_text(
+        text.replace('"model": model_state(model),', '"model": checkpoint.model_state(model),')
+    )
+    after = plan_of(package.parent, "paper")
+    sac_experts = {n for n in before["keys"] if n.startswith("expert|Humanoid-v5")}
+    assert sac_experts
+    assert {n for n in after["keys"] if after["keys"][n] != before["keys"][n]} >= sac_experts

@@ -9,6 +9,7 @@ from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
 from posekit.corruption import (
+    FAMILIES,
     GROUPS,
     RULES,
     Bias,
@@ -24,19 +25,26 @@ from posekit.corruption import (
 )
 from posekit.errors import PosekitError
 
+#: every registered family's examples (each family gives one for every name it writes),
+#: edge values, and compositions
 EVERY_FAMILY = [
     Clean(),
-    Jitter(0.05),
+    *(parse(text) for cls in FAMILIES.values() for text in cls.examples),
     Jitter(0.0),
-    ConfidenceWeighting(0.1),
-    *(Dropout(p, rule) for rule in RULES for p in (0.0, 0.3, 1.0)),
-    *(BurstDropout(0.3, 5.0, rule) for rule in RULES),
+    *(Dropout(p, rule) for rule in RULES for p in (0.0, 1.0)),
     BurstDropout(0.0, 1.0),
     *(Bias(b, group) for group in GROUPS for b in (0.05, -0.1, 0.0)),
     compose(Jitter(0.05), Dropout(0.3, "masked")),
     compose(Jitter(1e-3), Dropout(0.3, "hold"), Bias(0.1, "arms")),
     compose(ConfidenceWeighting(0.2), BurstDropout(0.2, 3.0, "masked"), Jitter(0.01)),
 ]
+
+
+def test_every_name_a_family_writes_has_an_example_of_that_family():
+    for cls in FAMILIES.values():
+        assert cls.examples and all(type(parse(text)) is cls for text in cls.examples)
+    written = {text.split()[0] for cls in FAMILIES.values() for text in cls.examples}
+    assert written == set(known_names())
 
 
 @pytest.mark.parametrize("corruption", EVERY_FAMILY, ids=str)

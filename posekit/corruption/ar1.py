@@ -54,6 +54,7 @@ class AR1Jitter(Corruption):
     """
 
     family: ClassVar[str] = "ar1"
+    examples: ClassVar[tuple[str, ...]] = ("ar1 sigma=0.05 rho=0.9",)
 
     sigma: float
     rho: float

@@ -14,7 +14,7 @@ from __future__ import annotations
 import math
 from abc import ABC, abstractmethod
 from collections.abc import Callable, Mapping
-from dataclasses import dataclass, fields
+from dataclasses import dataclass, field, fields
 from typing import Any, ClassVar, NamedTuple
 
 import numpy as np
@@ -24,6 +24,9 @@ from posekit.keypoints import KeypointSpec
 
 __all__ = [
     "FAMILIES",
+    "BindContext",
+    "bind",
+    "binds_to",
     "Corruption",
     "CorruptionEpisode",
     "DrawBuffer",
@@ -106,11 +109,17 @@ class Corruption(ABC):
 
     #: the family's name in text forms (empty: not a family of its own)
     family: ClassVar[str] = ""
+    #: text forms of instances, at least one for every name the family writes (the
+    #: round-trip and code-version tests run each)
+    examples: ClassVar[tuple[str, ...]] = ()
     #: at most one field encoded in the name, with its allowed values
     variants: ClassVar[dict[str, tuple[str, ...]]] = {}
     #: the reward multiplies the corrupted error by the sum of the keypoint weights (the
     #: weighted mean over visible keypoints then has the clean sum's scale)
     rescales: ClassVar[bool] = False
+    #: the node inputs this family is bound to when a node runs (:meth:`bind`); a family that
+    #: names one makes its train and align nodes take that input
+    binds_to: ClassVar[tuple[str, ...]] = ()
 
     def __init_subclass__(cls, **kwargs: object) -> None:
         super().__init_subclass__(**kwargs)
@@ -120,6 +129,8 @@ class Corruption(ABC):
             raise TypeError(f"corruption family {cls.family!r} is defined twice")
         if len(cls.variants) > 1:
             raise TypeError(f"{cls.__name__}: at most one field may be encoded in the name")
+        if "examples" not in cls.__dict__:
+            raise TypeError(f"{cls.__name__}: a family gives its text forms as examples")
         FAMILIES[cls.family] = cls
 
     @property
@@ -141,6 +152,11 @@ class Corruption(ABC):
         """The components applied in order (a single corruption is its own only part)."""
         return (self,)
 
+    def bind(self, context: BindContext) -> tuple[tuple[Corruption, ...], dict[str, Any]]:
+        """The parts this one stands for once its node's inputs are known, and what the node's
+        summary says of them; itself and nothing for a family that :attr:`binds_to` nothing."""
+        return (self,), {}
+
     def text(self) -> str:
         """The stable text form, e.g. ``dropout-zero p=0.3``; :func:`parse` reads it back."""
         params = [
@@ -153,6 +169,57 @@ class Corruption(ABC):
 
     def __str__(self) -> str:
         return self.text()
+
+
+@dataclass(eq=False)
+class BindContext:
+    """What a node's condition is bound to when it runs: the env's keypoints, how often the
+    corruption is called, and the node's inputs' tables (each read once, on first use).
+
+    :param call_seconds: simulated seconds between two calls of the corruption (a simulator
+        step, or a camera frame)
+    :param read_table: ``(role, name)`` -> that input's table
+    :param known: values a caller has already (the bound parts of a family cache theirs here)
+    """
+
+    spec: KeypointSpec
+    call_seconds: float
+    read_table: Callable[[str, str], Any]
+    known: dict[str, Any] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        if not self.call_seconds > 0:
+            raise PosekitError(f"seconds per call must be > 0, got {self.call_seconds}")
+
+    def table(self, role: str, name: str) -> Any:
+        """The table ``name`` of the node's ``role`` input, read once."""
+        key = f"table:{role}:{name}"
+        if key not in self.known:
+            self.known[key] = self.read_table(role, name)
+        return self.known[key]
+
+
+def binds_to(corruption: Corruption) -> tuple[str, ...]:
+    """The node inputs any part of ``corruption`` is bound to, sorted (empty: none)."""
+    return tuple(sorted({role for part in corruption.parts for role in part.binds_to}))
+
+
+def bind(corruption: Corruption, context: BindContext) -> tuple[Corruption, dict[str, Any]]:
+    """``corruption`` with every part bound (:meth:`Corruption.bind`), and the node summary's
+    account of it: ``resolved_condition`` (the bound text) and what the parts said (lists
+    from several parts are joined in part order)."""
+    parts: list[Corruption] = []
+    said: dict[str, Any] = {}
+    for part in corruption.parts:
+        bound, summary = part.bind(context)
+        parts += bound
+        for key, value in summary.items():
+            if isinstance(value, list):
+                said.setdefault(key, []).extend(value)
+            else:
+                said[key] = value
+    result = compose(*parts)
+    return result, {"resolved_condition": result.text(), **said}
 
 
 def _format_number(value: float) -> str:

@@ -30,6 +30,7 @@ class Bias(Corruption):
     """
 
     family: ClassVar[str] = "bias"
+    examples: ClassVar[tuple[str, ...]] = ("bias-feet b=0.05", "bias-arms b=-0.1")
     variants: ClassVar[dict[str, tuple[str, ...]]] = {"group": GROUPS}
 
     b: float

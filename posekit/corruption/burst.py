@@ -47,6 +47,11 @@ class BurstDropout(Corruption):
     """
 
     family: ClassVar[str] = "burst"
+    examples: ClassVar[tuple[str, ...]] = (
+        "burst-zero p=0.3 length=5.0",
+        "burst-hold p=0.3 length=5.0",
+        "burst-masked p=0.2 length=3.0",
+    )
     variants: ClassVar[dict[str, tuple[str, ...]]] = {"rule": RULES}
 
     p: float

@@ -39,6 +39,7 @@ class ConfidenceWeighting(Corruption):
     """
 
     family: ClassVar[str] = "confidence"
+    examples: ClassVar[tuple[str, ...]] = ("confidence sigma=0.1",)
 
     sigma: float
 

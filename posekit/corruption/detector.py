@@ -38,14 +38,17 @@ import numpy as np
 
 from posekit.corruption.ar1 import AR1Jitter
 from posekit.corruption.base import (
+    BindContext,
     Corruption,
     CorruptionEpisode,
     DrawBuffer,
     Observed,
+    binds_to,
     compose,
     rng_state,
     set_rng_state,
 )
+from posekit.corruption.base import bind as bind_parts
 from posekit.corruption.burst import BurstDropout
 from posekit.corruption.dropout import apply_missing
 from posekit.corruption.swap import PAIRS, Swap
@@ -74,10 +77,12 @@ _SLACK = 1e-9
 
 
 class DetectorPart(Corruption):
-    """A family that stands for a detect node's measurement; bound by :func:`bind`."""
+    """A family that stands for a detect node's measurement: bound at run time to the node's
+    ``detector`` input (:meth:`bind`)."""
 
     #: how missing keypoints are treated (``zero``, ``hold`` or ``masked``)
     rule: ClassVar[str] = "masked"
+    binds_to: ClassVar[tuple[str, ...]] = ("detector",)
 
     def start(
         self, spec: KeypointSpec, rng: np.random.Generator, initial: np.ndarray
@@ -88,6 +93,25 @@ class DetectorPart(Corruption):
             "'detector' input); it cannot start unbound: bind it first "
             "(posekit.corruption.detector.bind)"
         )
+
+    @staticmethod
+    def _fit(context: BindContext) -> DetectorFit:
+        """The detect node's fit (its ``fitted`` table), for ``context``'s env."""
+        if "fit" not in context.known:
+            from posekit.detector.fit import fit_from_table
+
+            context.known["fit"] = fit_from_table(context.table("detector", "fitted"))
+        fit: DetectorFit = context.known["fit"]
+        if fit.env_id != context.spec.env_id:
+            raise PosekitError(
+                f"the detector was measured on {fit.env_id}, not {context.spec.env_id}"
+            )
+        return fit
+
+    def _offsets(self, context: BindContext) -> dict[str, list[float]]:
+        """The fit's offsets by keypoint name (what a summary says of a bound offset)."""
+        offsets = np.asarray(self._fit(context).offsets)
+        return {name: [float(x), float(z)] for name, (x, z) in zip(context.spec.names, offsets)}
 
 
 @dataclass(frozen=True)
@@ -100,6 +124,11 @@ class Offset(DetectorPart):
     """
 
     family: ClassVar[str] = "offset"
+    examples: ClassVar[tuple[str, ...]] = ("offset",)
+
+    def bind(self, context: BindContext) -> tuple[tuple[Corruption, ...], dict[str, Any]]:
+        bound = BoundOffset(np.array(self._fit(context).offsets, dtype=float))
+        return (bound,), {"detector_offsets": self._offsets(context)}
 
 
 @dataclass(frozen=True)
@@ -112,17 +141,25 @@ class DetectorFitted(DetectorPart):
     """
 
     family: ClassVar[str] = "detector-fitted"
+    examples: ClassVar[tuple[str, ...]] = ("detector-fitted",)
+
+    def bind(self, context: BindContext) -> tuple[tuple[Corruption, ...], dict[str, Any]]:
+        fit = self._fit(context)
+        parts = fit.parts(self.rule, fit.frame_seconds / context.call_seconds)
+        return tuple(parts), {"detector_offsets": self._offsets(context)}
 
 
 @dataclass(frozen=True)
 class DetectorFittedZero(DetectorFitted):
     family: ClassVar[str] = "detector-fitted-zero"
+    examples: ClassVar[tuple[str, ...]] = ("detector-fitted-zero",)
     rule: ClassVar[str] = "zero"
 
 
 @dataclass(frozen=True)
 class DetectorFittedHold(DetectorFitted):
     family: ClassVar[str] = "detector-fitted-hold"
+    examples: ClassVar[tuple[str, ...]] = ("detector-fitted-hold",)
     rule: ClassVar[str] = "hold"
 
 
@@ -131,6 +168,7 @@ class DetectorFittedMasked(DetectorFitted):
     """The same as ``detector-fitted``, under the rule's name."""
 
     family: ClassVar[str] = "detector-fitted-masked"
+    examples: ClassVar[tuple[str, ...]] = ("detector-fitted-masked",)
     rule: ClassVar[str] = "masked"
 
 
@@ -150,6 +188,7 @@ class DetectorReplay(DetectorPart):
     """
 
     family: ClassVar[str] = "detector-replay"
+    examples: ClassVar[tuple[str, ...]] = ("detector-replay block=10.0",)
 
     block: float
 
@@ -161,16 +200,35 @@ class DetectorReplay(DetectorPart):
                 f"{self.family} block must be a whole number >= 1, got {self.block!r}"
             )
 
+    def bind(self, context: BindContext) -> tuple[tuple[Corruption, ...], dict[str, Any]]:
+        if "track" not in context.known:
+            from posekit.detector.fit import replay_track
+
+            table = context.table("detector", "track")
+            frame_seconds = self._fit(context).frame_seconds
+            context.known["track"] = replay_track(table, context.spec.env_id, frame_seconds)
+        track: ReplayTrack | None = context.known["track"]
+        if track is None:
+            raise PosekitError(f"{self.text()} needs the detect node's measured track")
+        if track.env_id != context.spec.env_id:
+            raise PosekitError(
+                f"the track was measured on {track.env_id}, not {context.spec.env_id}"
+            )
+        replay = BoundReplay(self, track, track.frame_seconds / context.call_seconds)
+        return (replay,), {"replay_blocks": [replay.block]}
+
 
 @dataclass(frozen=True)
 class DetectorReplayZero(DetectorReplay):
     family: ClassVar[str] = "detector-replay-zero"
+    examples: ClassVar[tuple[str, ...]] = ("detector-replay-zero block=5.0",)
     rule: ClassVar[str] = "zero"
 
 
 @dataclass(frozen=True)
 class DetectorReplayHold(DetectorReplay):
     family: ClassVar[str] = "detector-replay-hold"
+    examples: ClassVar[tuple[str, ...]] = ("detector-replay-hold block=5.0",)
     rule: ClassVar[str] = "hold"
 
 
@@ -179,6 +237,7 @@ class DetectorReplayMasked(DetectorReplay):
     """The same as ``detector-replay``, under the rule's name."""
 
     family: ClassVar[str] = "detector-replay-masked"
+    examples: ClassVar[tuple[str, ...]] = ("detector-replay-masked block=5.0",)
     rule: ClassVar[str] = "masked"
 
 
@@ -206,7 +265,7 @@ def needs_detector(corruption: Corruption) -> bool:
         >>> needs_detector(parse("swap p=0.1 length=2"))
         False
     """
-    return any(isinstance(part, DetectorPart) for part in corruption.parts)
+    return "detector" in binds_to(corruption)
 
 
 def needs_track(corruption: Corruption) -> bool:
@@ -547,35 +606,15 @@ def bind(
         ...      0.008).text
         'offset + ar1 sigma=0.05 rho=0.9487 + burst-hold p=0.2 length=12.0'
     """
-    if not call_seconds > 0:
-        raise PosekitError(f"seconds per call must be > 0, got {call_seconds}")
-    if fit.env_id != spec.env_id:
-        raise PosekitError(f"the detector was measured on {fit.env_id}, not {spec.env_id}")
-    q = fit.frame_seconds / call_seconds
-    parts: list[Corruption] = []
-    blocks: list[int] = []
-    offsets = False
-    for part in corruption.parts:
-        if isinstance(part, Offset):
-            parts.append(BoundOffset(np.array(fit.offsets, dtype=float)))
-            offsets = True
-        elif isinstance(part, DetectorFitted):
-            parts += fit.parts(part.rule, q)
-            offsets = True
-        elif isinstance(part, DetectorReplay):
-            if track is None:
-                raise PosekitError(f"{part.text()} needs the detect node's measured track")
-            if track.env_id != spec.env_id:
-                raise PosekitError(f"the track was measured on {track.env_id}, not {spec.env_id}")
-            replay = BoundReplay(part, track, track.frame_seconds / call_seconds)
-            parts.append(replay)
-            blocks.append(replay.block)
-        else:
-            parts.append(part)
-    bound = compose(*parts)
-    named = None
-    if offsets:
-        named = {
-            name: [float(x), float(z)] for name, (x, z) in zip(spec.names, np.asarray(fit.offsets))
-        }
-    return Binding(bound, bound.text(), named, tuple(blocks))
+
+    def no_tables(role: str, name: str) -> Any:
+        raise PosekitError(f"binding was given no {role} table {name!r}")
+
+    context = BindContext(spec, call_seconds, no_tables, {"fit": fit, "track": track})
+    bound, said = bind_parts(corruption, context)
+    return Binding(
+        bound,
+        said["resolved_condition"],
+        said.get("detector_offsets"),
+        tuple(said.get("replay_blocks", ())),
+    )

@@ -78,6 +78,11 @@ class Dropout(Corruption):
     """
 
     family: ClassVar[str] = "dropout"
+    examples: ClassVar[tuple[str, ...]] = (
+        "dropout-zero p=0.3",
+        "dropout-hold p=0.3",
+        "dropout-masked p=1.0",
+    )
     variants: ClassVar[dict[str, tuple[str, ...]]] = {"rule": RULES}
 
     p: float

@@ -37,6 +37,7 @@ class Jitter(Corruption):
     """
 
     family: ClassVar[str] = "jitter"
+    examples: ClassVar[tuple[str, ...]] = ("jitter sigma=0.05",)
 
     sigma: float
 

@@ -37,6 +37,7 @@ class RescaledDropout(Corruption):
     """
 
     family: ClassVar[str] = "dropout-rescaled"
+    examples: ClassVar[tuple[str, ...]] = ("dropout-rescaled p=0.3",)
     rescales: ClassVar[bool] = True
 
     p: float

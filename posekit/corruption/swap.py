@@ -87,6 +87,7 @@ class Swap(Corruption):
     """
 
     family: ClassVar[str] = "swap"
+    examples: ClassVar[tuple[str, ...]] = ("swap p=0.1 length=2.0",)
 
     p: float
     length: float

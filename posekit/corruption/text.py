@@ -24,7 +24,7 @@ from dataclasses import fields
 from posekit.corruption.base import FAMILIES, Clean, Corruption, compose
 from posekit.errors import PosekitError
 
-__all__ = ["parse", "known_names"]
+__all__ = ["family_named", "known_names", "parse"]
 
 
 def known_names() -> list[str]:
@@ -38,7 +38,7 @@ def known_names() -> list[str]:
     return names
 
 
-def _family(name: str) -> tuple[type[Corruption], dict[str, str]] | None:
+def family_named(name: str) -> tuple[type[Corruption], dict[str, str]] | None:
     """The registered family that writes its first word as ``name``, with its variant."""
     for family, cls in FAMILIES.items():
         if not cls.variants and name == family:
@@ -78,7 +78,7 @@ def _parse_part(tokens: list[str], text: str) -> Corruption:
     if not tokens:
         raise PosekitError(f"empty part in condition {text!r} (a '+' with nothing on one side)")
     name, *assignments = tokens
-    found = _family(name)
+    found = family_named(name)
     if found is None:
         raise PosekitError(
             f"unknown corruption {name!r} in {text!r}; known: clean, {', '.join(known_names())}"
