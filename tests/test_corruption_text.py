@@ -240,3 +240,10 @@ def test_any_text_parses_and_round_trips_or_raises_posekit_error(text):
     again = parse(corruption.text())
     assert again == corruption
     assert again.text() == corruption.text()
+
+
+def test_the_package_exports_every_registered_family():
+    import posekit.corruption as package
+
+    for cls in FAMILIES.values():
+        assert cls.__name__ in package.__all__ and getattr(package, cls.__name__) is cls

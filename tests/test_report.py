@@ -383,6 +383,20 @@ def test_colours_are_consistent_per_rule_and_family():
     assert colours["jitter sigma=0.05"] != colours["jitter sigma=0.1"]
 
 
+def test_every_registered_family_has_its_own_colour_in_every_figure():
+    """Derived from the registry: each name a family writes has a colour, no two alike, and
+    the same whichever other conditions a figure shows."""
+    from posekit.corruption import known_names
+    from posekit.report.colours import family_colour
+
+    names = ["clean", *known_names()]
+    colours = [family_colour(n) for n in names]
+    assert None not in colours and len(set(colours)) == len(names)
+    alone = report.condition_colours(["swap p=0.1 length=2.0"])
+    together = report.condition_colours(["ar1 sigma=0.1 rho=0.9", "swap p=0.1 length=2.0"])
+    assert alone["swap p=0.1 length=2.0"] == together["swap p=0.1 length=2.0"]
+
+
 def test_posekit_report_copies_the_report_files(smoke, tmp_path, capsys):
     from posekit.flows.cli import main
 

@@ -8,7 +8,8 @@ Example:
 
 A family is registered by defining it: a module of this package that defines a subclass of
 :class:`Corruption` with a ``family`` is imported here by discovery, and the class registers
-itself in :data:`FAMILIES`, which the parser looks names up in.
+itself in :data:`FAMILIES`, which the parser looks names up in. Every registered family class
+is exported here under its class name (``from posekit.corruption import Swap``).
 """
 
 import importlib
@@ -32,22 +33,19 @@ from posekit.corruption.text import known_names, parse
 
 for _module in pkgutil.iter_modules(__path__):
     importlib.import_module(f"{__name__}.{_module.name}")
+globals().update({cls.__name__: cls for cls in FAMILIES.values()})
 
 __all__ = [
-    "Bias",
-    "BurstDropout",
     "Clean",
     "Composite",
-    "ConfidenceWeighting",
     "Corruption",
     "CorruptionEpisode",
-    "Dropout",
     "FAMILIES",
     "GROUPS",
-    "Jitter",
     "Observed",
     "RULES",
     "compose",
     "known_names",
     "parse",
+    *sorted(cls.__name__ for cls in FAMILIES.values()),
 ]

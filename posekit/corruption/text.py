@@ -2,12 +2,9 @@
 
 Grammar: ``clean``, or one or more parts joined by `` + ``, each part a name followed by
 ``key=value`` parameters, e.g. ``jitter sigma=0.05 + dropout-masked p=0.3``. The names are
-those of the registered families (:data:`posekit.corruption.base.FAMILIES`; :func:`known_names`
-gives the full list): ``jitter``, ``ar1``, ``dropout-{zero,hold,masked}``,
-``burst-{zero,hold,masked}``, ``swap``, ``bias-{feet,arms}``, ``confidence``, and the
-real-estimator families of :mod:`posekit.corruption.detector`: ``offset``,
-``detector-fitted`` and ``detector-fitted-{zero,hold,masked}``, ``detector-replay`` and
-``detector-replay-{zero,hold,masked}``. ``parse(c.text()) == c`` for every corruption ``c``.
+those the registered families write (:data:`posekit.corruption.base.FAMILIES`;
+:func:`known_names` lists them, and each family's ``examples`` show its text forms).
+``parse(c.text()) == c`` for every corruption ``c``.
 
 Example:
     >>> parse("dropout-zero p=0.3")
