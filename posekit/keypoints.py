@@ -18,11 +18,13 @@ Example:
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from functools import cache
 from typing import TYPE_CHECKING, cast
 
 import gymnasium as gym
 import numpy as np
 
+from posekit.envs import ENVS, env_profile
 from posekit.errors import PosekitError
 
 if TYPE_CHECKING:
@@ -75,49 +77,16 @@ class KeypointSpec:
         return tuple(self.index(name) for name in self.groups[group])
 
 
-_WALKER = ("torso", "thigh", "leg", "foot", "thigh_left", "leg_left", "foot_left")
-_HOPPER = ("torso", "thigh", "leg", "foot")
-_HUMANOID_ARMS = ("right_upper_arm", "right_lower_arm", "left_upper_arm", "left_lower_arm")
-_HUMANOID = (
-    "torso",
-    "lwaist",
-    "pelvis",
-    "right_thigh",
-    "right_shin",
-    "right_foot",
-    "left_thigh",
-    "left_shin",
-    "left_foot",
-    *_HUMANOID_ARMS,
-)
-
-_SPECS: dict[str, KeypointSpec] = {
-    spec.env_id: spec
-    for spec in (
-        KeypointSpec("Walker2d-v5", _WALKER, {"feet": ("foot", "foot_left")}),
-        KeypointSpec("Hopper-v5", _HOPPER, {"feet": ("foot",)}),
-        KeypointSpec(
-            "Humanoid-v5",
-            _HUMANOID,
-            {"feet": ("right_foot", "left_foot"), "arms": _HUMANOID_ARMS},
-        ),
-    )
-}
-
-
 def known_envs() -> tuple[str, ...]:
-    """Environment ids that have a keypoint body set."""
-    return tuple(_SPECS)
+    """The ids of the registered envs (:mod:`posekit.envs`)."""
+    return tuple(ENVS)
 
 
+@cache
 def keypoint_spec(env_id: str) -> KeypointSpec:
-    """The keypoint body set of ``env_id`` (docs/method.md)."""
-    try:
-        return _SPECS[env_id]
-    except KeyError:
-        raise PosekitError(
-            f"no keypoint body set for env {env_id!r}; known envs are {', '.join(_SPECS)}"
-        ) from None
+    """The keypoint body set of ``env_id``, from its profile (:mod:`posekit.envs`)."""
+    profile = env_profile(env_id)
+    return KeypointSpec(profile.env_id, profile.bodies, dict(profile.groups))
 
 
 def mujoco_env(env: gym.Env) -> MujocoEnv:

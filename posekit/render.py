@@ -79,6 +79,7 @@ import mujoco
 import numpy as np
 from PIL import Image, ImageDraw, ImageFont
 
+from posekit.envs import CameraSpec, env_profile
 from posekit.errors import PosekitError
 from posekit.framerate import step_seconds
 from posekit.keypoints import keypoint_spec, mujoco_env
@@ -258,45 +259,6 @@ def _gl_context(backend: str, width: int, height: int) -> Any:
 # -- camera --------------------------------------------------------------------------------
 
 
-@dataclass(frozen=True)
-class CameraSpec:
-    """A side camera that tracks a body.
-
-    :param distance: metres from the lookat point to the camera
-    :param elevation: degrees; negative looks down on the lookat point from above
-    :param azimuth: degrees about the vertical axis; 90 puts the camera on -y looking along +y
-        (world x to the right, z up: the keypoints' x-z plane)
-    :param height: the lookat point's fixed height (world z) in metres; ``None`` follows the
-        tracked point's height too
-    :param lookat_offset: added to the lookat point (world frame, metres), after ``height``
-    :param body: the tracked body (its ``subtree_com``, as ``mjCAMERA_TRACKING``); ``None``
-        is the env's root keypoint body (``torso`` in all three envs)
-    """
-
-    distance: float
-    elevation: float = -10.0
-    azimuth: float = 90.0
-    height: float | None = None
-    lookat_offset: tuple[float, float, float] = (0.0, 0.0, 0.0)
-    body: str | None = None
-
-    def __post_init__(self) -> None:
-        if not self.distance > 0:
-            raise PosekitError(f"camera distance must be > 0, got {self.distance}")
-        if not -90 < self.elevation < 90:
-            raise PosekitError(f"camera elevation must be in (-90, 90), got {self.elevation}")
-        if len(self.lookat_offset) != 3:
-            raise PosekitError(f"lookat_offset must be 3 numbers, got {self.lookat_offset!r}")
-
-
-#: per-env cameras: the whole body, standing or fallen, in a square frame at fovy 45
-_CAMERAS: dict[str, CameraSpec] = {
-    "Walker2d-v5": CameraSpec(distance=3.0, elevation=-10.0, height=0.85),
-    "Hopper-v5": CameraSpec(distance=3.0, elevation=-10.0, height=0.85),
-    "Humanoid-v5": CameraSpec(distance=3.0, elevation=-10.0, height=0.85),
-}
-
-
 def default_camera(env_id: str) -> CameraSpec:
     """The side camera posekit renders ``env_id`` with unless told otherwise.
 
@@ -305,7 +267,7 @@ def default_camera(env_id: str) -> CameraSpec:
         90.0
     """
     keypoint_spec(env_id)  # an unknown env raises with the known ones
-    return _CAMERAS[env_id]
+    return env_profile(env_id).camera
 
 
 @dataclass(frozen=True, eq=False)

@@ -11,13 +11,15 @@ import numpy as np
 import pytest
 
 from posekit.config import StudyConfig, load_profile
+from posekit.envs import ENVS
 from posekit.policy import ActionReplay
 from posekit.reference import Reference, collect_reference
 from posekit.store import ArtifactStore
 from tests.studies import VIDEOS, Study, compute_study, copy_store, files_of
 
 #: env id -> keypoint count
-NUM_KEYPOINTS = {"Walker2d-v5": 7, "Hopper-v5": 4, "Humanoid-v5": 13}
+#: keypoints per env, as the registry gives them
+NUM_KEYPOINTS = {env_id: len(profile.bodies) for env_id, profile in ENVS.items()}
 
 
 def small_actions(env_id: str, length: int, seed: int = 123, scale: float = 0.1) -> np.ndarray:

@@ -459,7 +459,7 @@ def test_every_reader_of_a_registry_is_its_registered_lookup():
         ("posekit.learners.base", "Learner"),
         ("posekit.learners.base", "LEARNERS"),
         ("posekit.corruption.base", "FAMILIES"),
-        ("posekit.corruption", "<module>"),
+        ("posekit.corruption", "__all__"),  # the exports: names only
     }
     readers = set()
     for module_name, module in package.modules.items():

@@ -15,7 +15,8 @@ import pytest
 
 from posekit.corruption import Composite, Dropout, Jitter, Observed, compose, parse
 from posekit.corruption.ar1 import AR1Jitter
-from posekit.corruption.swap import PAIRS, Swap, swap_pairs
+from posekit.corruption.swap import Swap, swap_pairs
+from posekit.envs import ENVS, env_profile
 from posekit.errors import PosekitError
 from posekit.keypoints import KeypointSpec, keypoint_spec, known_envs
 
@@ -134,15 +135,15 @@ class ScriptedRng:
 
 
 def test_every_env_has_its_left_right_pairs():
-    assert set(PAIRS) == set(known_envs())
+    assert set(ENVS) == set(known_envs())
     for env in known_envs():
         spec = keypoint_spec(env)
-        paired = [name for pair in PAIRS[env] for name in pair]
+        paired = [name for pair in env_profile(env).pairs for name in pair]
         assert len(paired) == len(set(paired)), env
         # every body named as a left (or right) one is in a pair, with its partner by name
         sided = [n for n in spec.names if "left" in n or "right" in n]
         assert sorted(sided) == sorted(n for n in paired if "left" in n or "right" in n), env
-        for right, left in PAIRS[env]:
+        for right, left in env_profile(env).pairs:
             assert right == left.replace("left_", "right_").removesuffix("_left"), env
             spec.index(right), spec.index(left)
     assert swap_pairs(WALKER) == ((1, 4), (2, 5), (3, 6))
@@ -157,7 +158,7 @@ def test_every_env_has_its_left_right_pairs():
 
 
 def test_hopper_has_no_pairs_and_swap_is_refused_there():
-    assert PAIRS["Hopper-v5"] == ()
+    assert env_profile("Hopper-v5").pairs == ()
     message = r"swap needs left/right keypoint pairs, and Hopper-v5 has none"
     with pytest.raises(PosekitError, match=message):
         swap_pairs(HOPPER)
@@ -167,7 +168,7 @@ def test_hopper_has_no_pairs_and_swap_is_refused_there():
         parse("jitter sigma=0.05 + swap p=0.05 length=5").check(HOPPER)
     with pytest.raises(PosekitError, match=message):
         Swap(0.05, 5.0).start(HOPPER, np.random.default_rng(0), np.zeros((4, 2)))
-    with pytest.raises(PosekitError, match="Toy-v0 has none"):
+    with pytest.raises(PosekitError, match="no profile for env .Toy-v0."):
         Swap(0.05, 5.0).check(KeypointSpec("Toy-v0", ("root", "hand")))
     Swap(0.05, 5.0).check(WALKER)
     Swap(0.05, 5.0).check(HUMANOID)
@@ -192,7 +193,7 @@ def test_swap_by_hand():
     np.testing.assert_array_equal(kp[untouched], keypoints[untouched])
     np.testing.assert_array_equal(conf[untouched], confidence[untouched])
     i = WALKER.index
-    for right, left in PAIRS["Walker2d-v5"]:
+    for right, left in env_profile("Walker2d-v5").pairs:
         np.testing.assert_array_equal(kp[swapped, i(right)], keypoints[swapped, i(left)])
         np.testing.assert_array_equal(kp[swapped, i(left)], keypoints[swapped, i(right)])
         np.testing.assert_array_equal(conf[swapped, i(right)], confidence[swapped, i(left)])

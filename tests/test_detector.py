@@ -21,6 +21,7 @@ from posekit.detector import detection as det
 from posekit.detector import geometry, landmarks, measure
 from posekit.detector.__main__ import main as detector_main
 from posekit.detector.estimator import PoseEstimator
+from posekit.envs import env_profile
 from posekit.errors import PosekitError
 from posekit.keypoints import KeypointExtractor, keypoint_spec, known_envs, mujoco_env
 from posekit.render import CameraInfo, StateRenderer, project
@@ -109,7 +110,7 @@ def test_the_landmark_table_covers_each_body_set_once(env_id):
         assert all(w > 0 for _, w in recipe), body
     weights = landmarks.landmark_weights(env_id)
     np.testing.assert_allclose(weights.sum(axis=1), 1.0)
-    for right, left in landmarks.SWAP_PAIRS[env_id]:
+    for right, left in env_profile(env_id).pairs:
         assert right in spec.names and left in spec.names
         # the pair's landmarks mirror each other: right_* for the right body, left_* for the left
         mirrored = {n.replace("right_", "left_"): w for n, w in table[right]}

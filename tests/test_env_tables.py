@@ -1,49 +1,43 @@
-"""Every per-env table covers the same envs as the keypoint body sets: adding an env means
-editing each of them, and this test names the one that was missed."""
+"""Every registered env has every part posekit needs, and everything per env reads from the
+registry: adding an env is one profile (docs/architecture.md)."""
 
 from __future__ import annotations
 
+import gymnasium as gym
 import pytest
 
 from posekit import keypoints, render
-from posekit.corruption import swap
+from posekit.envs import ENVS, CameraSpec, EnvProfile, env_profile
+from posekit.errors import PosekitError
 from tests.conftest import NUM_KEYPOINTS
 
 
-def _tables() -> dict[str, set[str]]:
-    tables = {
-        "posekit.render._CAMERAS (the env's camera)": set(render._CAMERAS),
-        "posekit.corruption.swap.PAIRS (left/right keypoint pairs)": set(swap.PAIRS),
-        "tests.conftest.NUM_KEYPOINTS": set(NUM_KEYPOINTS),
-    }
-    try:
-        from posekit.detector import landmarks
-    except ImportError:  # the detector extra is not installed: its table cannot be read
-        return tables
-    tables["posekit.detector.landmarks.LANDMARK_TABLE (pose-estimator landmarks)"] = set(
-        landmarks.LANDMARK_TABLE
-    )
-    return tables
+@pytest.mark.parametrize("env_id", list(ENVS))
+def test_every_registered_env_has_every_part(env_id):
+    profile = env_profile(env_id)
+    assert profile.bodies and profile.bodies[0] == "torso"
+    assert isinstance(profile.camera, CameraSpec)
+    assert set(profile.landmarks) == set(profile.bodies)
+    model = keypoints.mujoco_env(gym.make(env_id)).model
+    bodies = {model.body(i).name for i in range(model.nbody)}
+    assert set(profile.bodies) <= bodies, "a keypoint body the MuJoCo model does not have"
+    # every per-env reader answers from the profile
+    assert keypoints.keypoint_spec(env_id).names == profile.bodies
+    assert render.default_camera(env_id) is profile.camera
+    assert NUM_KEYPOINTS[env_id] == len(profile.bodies)
 
 
-@pytest.mark.parametrize("table", sorted(_tables()))
-def test_every_per_env_table_has_exactly_the_envs_with_keypoints(table):
-    envs = set(keypoints.known_envs())
-    have = _tables()[table]
-    assert have == envs, (
-        f"{table}: missing {sorted(envs - have)}, extra {sorted(have - envs)} "
-        "(an env is added to every per-env table: docs/architecture.md)"
-    )
+def test_a_profile_that_names_a_body_it_lacks_or_misses_a_recipe_is_refused():
+    camera = CameraSpec(distance=3.0)
+    recipe: dict[str, tuple[tuple[str, float], ...]] = {"torso": (("nose", 1.0),)}
+    with pytest.raises(PosekitError, match="groups or pairs name bodies it lacks"):
+        EnvProfile("X-v0", ("torso",), {"feet": ("foot",)}, (), camera, recipe)
+    with pytest.raises(PosekitError, match="landmark recipes for"):
+        EnvProfile("X-v0", ("torso", "foot"), {}, (), camera, recipe)
+    with pytest.raises(PosekitError, match="do not sum to 1"):
+        EnvProfile("X-v0", ("torso",), {}, (), camera, {"torso": (("nose", 0.5),)})
 
 
-def test_each_tables_keypoints_are_the_envs_own():
-    """A swap pair and a landmark recipe name keypoints of the env's own body set."""
-    for env in keypoints.known_envs():
-        bodies = set(keypoints.keypoint_spec(env).names)
-        assert {b for pair in swap.PAIRS[env] for b in pair} <= bodies, env
-        assert NUM_KEYPOINTS[env] == len(bodies), env
-        try:
-            from posekit.detector import landmarks
-        except ImportError:
-            continue
-        assert set(landmarks.LANDMARK_TABLE[env]) == bodies, env
+def test_an_unregistered_env_is_named_with_the_known_ones():
+    with pytest.raises(PosekitError, match="no profile for env 'Ant-v5'; known envs are Walker2d"):
+        keypoints.keypoint_spec("Ant-v5")

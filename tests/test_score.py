@@ -491,7 +491,7 @@ def test_score_help_names_the_formats_and_the_outputs(capsys):
         (["--phase-window", "-1"], "--phase-window must be >= 0 frames, got -1"),
         (["--scale", "a"], "--scale 'a': expected two keypoint names, A,B"),
         (["--map", "a"], "--map 'a': expected TRACK_NAME=REFERENCE_NAME"),
-        (["--body-set", "Walker3d-v5"], "no keypoint body set for env 'Walker3d-v5'"),
+        (["--body-set", "Walker3d-v5"], "no profile for env 'Walker3d-v5'"),
         (["--map", "b=c"], "ref.parquet but not in "),
         (["--root", "knee"], "'knee' (--root / --scale) is not a keypoint of both tracks"),
         (["BAD"], "row 2 (line 3), column x (frame 0, keypoint 'b'): 'nan' is not a finite"),

@@ -24,11 +24,13 @@ from posekit.corruption.base import (
     Observed,
     compose,
 )
-from posekit.corruption.bias import GROUPS, Bias
-from posekit.corruption.burst import BurstDropout
-from posekit.corruption.confidence import ConfidenceWeighting
-from posekit.corruption.dropout import RULES, Dropout
-from posekit.corruption.jitter import Jitter
+from posekit.corruption.bias import GROUPS
+from posekit.corruption.bias import Bias as Bias
+from posekit.corruption.burst import BurstDropout as BurstDropout
+from posekit.corruption.confidence import ConfidenceWeighting as ConfidenceWeighting
+from posekit.corruption.dropout import RULES
+from posekit.corruption.dropout import Dropout as Dropout
+from posekit.corruption.jitter import Jitter as Jitter
 from posekit.corruption.text import known_names, parse
 
 for _module in pkgutil.iter_modules(__path__):

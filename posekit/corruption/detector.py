@@ -51,7 +51,8 @@ from posekit.corruption.base import (
 from posekit.corruption.base import bind as bind_parts
 from posekit.corruption.burst import BurstDropout
 from posekit.corruption.dropout import apply_missing
-from posekit.corruption.swap import PAIRS, Swap
+from posekit.corruption.swap import Swap
+from posekit.envs import env_profile
 from posekit.errors import PosekitError
 from posekit.keypoints import KeypointSpec
 
@@ -326,7 +327,7 @@ class DetectorFit:
             rho = min(max(self.rho if math.isfinite(self.rho) else 0.0, 0.0), 0.999)
             parts.append(AR1Jitter(_round(sigma), min(_round(rho ** (1.0 / q)), 0.9999)))
         pi = self.swap_rate if math.isfinite(self.swap_rate) else 0.0
-        if PAIRS.get(self.env_id) and pi > 0:
+        if env_profile(self.env_id).pairs and pi > 0:
             pi = _round(min(pi, 0.999))
             # the mean swapped run in calls; a chain whose unswapped runs last >= 1 call and
             # whose bursts last >= 1 call cannot swap a share pi in runs under 1 / (1 - pi):

@@ -1,9 +1,10 @@
 """Left-right swaps: the estimator labels the left limbs as the right ones, for bursts of frames.
 
-During a swap burst every left/right keypoint pair of the env's body set (:data:`PAIRS`)
-exchanges its position and its confidence, if any: what the reward sees for ``foot`` is the
-true ``foot_left`` and the other way round. One burst swaps every pair at once (a pose
-estimator that confuses the sides does so for the whole body).
+During a swap burst every left/right keypoint pair of the env
+(:attr:`posekit.envs.EnvProfile.pairs`) exchanges its position and its confidence, if any:
+what the reward sees for ``foot`` is the true ``foot_left`` and the other way round. One burst
+swaps every pair at once (a pose estimator that confuses the sides does so for the whole
+body).
 
 Bursts: at every step that is not in a burst, a burst begins with probability ``p``, that step
 included; its length is geometric with mean ``length`` steps (it goes on after each step with
@@ -34,24 +35,11 @@ from posekit.corruption.base import (
     rng_state,
     set_rng_state,
 )
+from posekit.envs import env_profile
 from posekit.errors import PosekitError
 from posekit.keypoints import KeypointSpec
 
-__all__ = ["PAIRS", "Swap", "swap_pairs"]
-
-#: each env's left/right keypoint pairs, as (right, left) body names of its keypoint spec
-#: (:mod:`posekit.keypoints`); Walker2d's unsuffixed leg is its right one
-PAIRS: dict[str, tuple[tuple[str, str], ...]] = {
-    "Walker2d-v5": (("thigh", "thigh_left"), ("leg", "leg_left"), ("foot", "foot_left")),
-    "Hopper-v5": (),
-    "Humanoid-v5": (
-        ("right_thigh", "left_thigh"),
-        ("right_shin", "left_shin"),
-        ("right_foot", "left_foot"),
-        ("right_upper_arm", "left_upper_arm"),
-        ("right_lower_arm", "left_lower_arm"),
-    ),
-}
+__all__ = ["Swap", "swap_pairs"]
 
 
 def swap_pairs(spec: KeypointSpec) -> tuple[tuple[int, int], ...]:
@@ -62,12 +50,11 @@ def swap_pairs(spec: KeypointSpec) -> tuple[tuple[int, int], ...]:
         >>> swap_pairs(keypoint_spec("Walker2d-v5"))
         ((1, 4), (2, 5), (3, 6))
     """
-    pairs = PAIRS.get(spec.env_id, ())
+    pairs = env_profile(spec.env_id).pairs
     if not pairs:
-        why = "declares none" if spec.env_id in PAIRS else "has no entry"
         raise PosekitError(
             f"swap needs left/right keypoint pairs, and {spec.env_id} has none (its keypoint "
-            f"bodies are {', '.join(spec.names)}; posekit.corruption.swap.PAIRS {why} for it)"
+            f"bodies are {', '.join(spec.names)}; its posekit.envs profile declares none)"
         )
     return tuple((spec.index(right), spec.index(left)) for right, left in pairs)
 

@@ -16,7 +16,7 @@ package does not import it either.
 from posekit.detector.detection import Detections, detect, match
 from posekit.detector.estimator import MODES, PoseEstimator, PoseLandmarks
 from posekit.detector.geometry import PLANES, backproject, backproject_keypoints, true_keypoints
-from posekit.detector.landmarks import LANDMARK_NAMES, LANDMARK_TABLE, SWAP_PAIRS
+from posekit.detector.landmarks import LANDMARK_NAMES, landmark_table
 from posekit.detector.measure import ErrorTables, detection_summary, measure_errors
 
 __all__ = [
@@ -31,8 +31,7 @@ __all__ = [
     "backproject_keypoints",
     "true_keypoints",
     "LANDMARK_NAMES",
-    "LANDMARK_TABLE",
-    "SWAP_PAIRS",
+    "landmark_table",
     "ErrorTables",
     "detection_summary",
     "measure_errors",

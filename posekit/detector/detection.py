@@ -13,7 +13,7 @@ The truth is the rendered state's body centres (``mj_forward`` of the stored ``q
 :attr:`posekit.render.Frame.xpos`), not the keypoints a reference stored, which gymnasium reads
 one physics substep earlier (see :mod:`posekit.render`).
 
-**Left-right swaps.** For each pair of :data:`~posekit.detector.landmarks.SWAP_PAIRS` (right
+**Left-right swaps.** For each pair of :attr:`~posekit.envs.EnvProfile.pairs` (right
 body R, left body L) and each frame with a pose, the labelled assignment's error
 ``|R_hat - R| + |L_hat - L|`` is compared with the swapped one's ``|L_hat - R| + |R_hat - L|``,
 on the x-z positions taken relative to each pair's midpoint (``R - (R + L) / 2``, and the
@@ -40,7 +40,8 @@ import pandas as pd
 
 from posekit.detector.estimator import MODES, PoseEstimator
 from posekit.detector.geometry import backproject, body_plane, true_keypoints
-from posekit.detector.landmarks import LANDMARK_NAMES, SWAP_PAIRS, keypoint_pixels
+from posekit.detector.landmarks import LANDMARK_NAMES, keypoint_pixels
+from posekit.envs import env_profile
 from posekit.errors import PosekitError
 from posekit.keypoints import XZ, keypoint_spec
 from posekit.policy import ActionReplay, Policy
@@ -353,9 +354,9 @@ def match(
     names = keypoint_spec(env_id).names
     k = len(names)
     index = {name: i for i, name in enumerate(names)}
-    pairs = [(index[r], index[left]) for r, left in SWAP_PAIRS[env_id]]
+    pairs = [(index[r], index[left]) for r, left in env_profile(env_id).pairs]
     pair_of = np.array([""] * k, dtype=object)
-    for right_body, left_body in SWAP_PAIRS[env_id]:
+    for right_body, left_body in env_profile(env_id).pairs:
         label = f"{right_body} / {left_body}"
         pair_of[index[right_body]] = pair_of[index[left_body]] = label
     frames = detections.frames.reset_index(drop=True)

@@ -1,11 +1,12 @@
-"""MediaPipe Pose's 33 landmarks and the one table that maps them to posekit's body sets.
+"""MediaPipe Pose's 33 landmarks, and how posekit's keypoints are made of them.
 
-A keypoint's pixel is a fixed weighted mean of landmark pixels (:data:`LANDMARK_TABLE`), and
+A keypoint's pixel is a fixed weighted mean of landmark pixels (its env's recipes,
+:attr:`posekit.envs.EnvProfile.landmarks`; :func:`landmark_table`), and
 its confidence the smallest visibility among the landmarks it uses (a midpoint is only as
 good as its worse end). Every body of every body set (:mod:`posekit.keypoints`) has exactly
 one row, and the weights of a row sum to 1 (``tests/test_detector.py`` checks both).
 
-What a keypoint is decides the table: posekit's keypoints are MuJoCo body *frame origins*
+What a keypoint is decides the recipes: posekit's keypoints are MuJoCo body *frame origins*
 (``data.xpos``), root-relative, in world x-z. Those origins are not where a person's joints
 are in every model, so each row names the landmarks whose anatomical point is nearest the
 body's origin in the model at rest:
@@ -36,12 +37,13 @@ shows their right side to the camera (Humanoid-v5's right limbs are the ones on 
 the camera), so the estimator, when it reads the figure as facing its direction of travel,
 labels the visible leg right.
 
-Left-right swaps are looked for in :data:`SWAP_PAIRS` (right body, left body).
+Left-right swaps are looked for in the env's pairs (right body, left body;
+:attr:`posekit.envs.EnvProfile.pairs`, the ``swap`` corruption's too).
 
 Example:
     >>> LANDMARK_NAMES[11], LANDMARK_NAMES[24], len(LANDMARK_NAMES)
     ('left_shoulder', 'right_hip', 33)
-    >>> dict(LANDMARK_TABLE["Hopper-v5"]["leg"])
+    >>> dict(landmark_table("Hopper-v5")["leg"])
     {'right_knee': 0.5, 'right_ankle': 0.5}
     >>> landmark_weights("Hopper-v5").shape
     (4, 33)
@@ -53,14 +55,12 @@ from functools import cache
 
 import numpy as np
 
-from posekit.corruption.swap import PAIRS
+from posekit.envs import Recipe, env_profile
 from posekit.errors import PosekitError
 from posekit.keypoints import keypoint_spec
 
 __all__ = [
     "LANDMARK_NAMES",
-    "LANDMARK_TABLE",
-    "SWAP_PAIRS",
     "landmark_index",
     "landmark_weights",
     "landmark_table",
@@ -105,66 +105,6 @@ LANDMARK_NAMES: tuple[str, ...] = (
     "right_foot_index",
 )
 
-#: a keypoint's recipe: (landmark, weight) pairs, weights summing to 1
-Recipe = tuple[tuple[str, float], ...]
-
-
-def _trunk(shoulders: float) -> Recipe:
-    """A point on the shoulder-midpoint-to-hip-midpoint segment, ``shoulders`` of the way
-    from the hips (1 = the shoulder midpoint)."""
-    s, h = shoulders / 2, (1 - shoulders) / 2
-    return (("left_shoulder", s), ("right_shoulder", s), ("left_hip", h), ("right_hip", h))
-
-
-def _one(name: str) -> Recipe:
-    return ((name, 1.0),)
-
-
-def _mean(*names: str) -> Recipe:
-    return tuple((name, 1.0 / len(names)) for name in names)
-
-
-def _leg(body: str, side: str) -> dict[str, Recipe]:
-    """Walker2d's and Hopper's leg on ``side``: thigh, leg and foot named ``thigh{body}``..."""
-    return {
-        f"thigh{body}": _one(f"{side}_hip"),
-        f"leg{body}": _mean(f"{side}_knee", f"{side}_ankle"),
-        f"foot{body}": _mean(f"{side}_ankle", f"{side}_foot_index"),
-    }
-
-
-#: env id -> keypoint body -> its recipe; the module docstring says why each row is what it is
-LANDMARK_TABLE: dict[str, dict[str, Recipe]] = {
-    "Walker2d-v5": {
-        "torso": _trunk(0.5),
-        **_leg("", "right"),
-        **_leg("_left", "left"),
-    },
-    "Hopper-v5": {
-        "torso": _trunk(0.5),
-        **_leg("", "right"),
-    },
-    "Humanoid-v5": {
-        "torso": _trunk(0.89),
-        "lwaist": _trunk(0.39),
-        "pelvis": _trunk(0.08),
-        "right_thigh": _one("right_hip"),
-        "right_shin": _one("right_knee"),
-        "right_foot": _one("right_ankle"),
-        "left_thigh": _one("left_hip"),
-        "left_shin": _one("left_knee"),
-        "left_foot": _one("left_ankle"),
-        "right_upper_arm": _one("right_shoulder"),
-        "right_lower_arm": _one("right_elbow"),
-        "left_upper_arm": _one("left_shoulder"),
-        "left_lower_arm": _one("left_elbow"),
-    },
-}
-
-#: env id -> (right body, left body) pairs whose labels the estimator may swap: the envs'
-#: left/right pairs, one table with the ``swap`` corruption's
-SWAP_PAIRS: dict[str, tuple[tuple[str, str], ...]] = PAIRS
-
 
 def landmark_index(name: str) -> int:
     """The position of landmark ``name`` in MediaPipe's output."""
@@ -177,11 +117,9 @@ def landmark_index(name: str) -> int:
 
 
 def landmark_table(env_id: str) -> dict[str, Recipe]:
-    """The rows of :data:`LANDMARK_TABLE` for ``env_id``, in its body set's order."""
+    """``env_id``'s landmark recipe of each keypoint body, in its body set's order."""
     spec = keypoint_spec(env_id)
-    table = LANDMARK_TABLE.get(env_id)
-    if table is None or set(table) != set(spec.names):
-        raise PosekitError(f"no landmark table covering the body set of {env_id}")
+    table = env_profile(env_id).landmarks
     return {name: table[name] for name in spec.names}
 
 
