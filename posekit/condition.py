@@ -17,12 +17,22 @@ Example:
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Literal
+from dataclasses import fields as dataclass_fields
+from typing import Annotated, Literal
+
+from pydantic import PlainSerializer, PlainValidator, WithJsonSchema
 
 from posekit.corruption import Clean, Corruption, parse
 from posekit.errors import PosekitError
 
-__all__ = ["CHANNELS", "Channel", "Condition", "parse_condition"]
+__all__ = [
+    "CHANNELS",
+    "Channel",
+    "Condition",
+    "ConditionField",
+    "parse_condition",
+    "split_channel",
+]
 
 Channel = Literal["reward", "observation", "both"]
 CHANNELS: tuple[Channel, ...] = ("reward", "observation", "both")
@@ -51,20 +61,67 @@ class Condition:
         return self.channel != "reward" and self.corruption.text() != "clean"
 
     def text(self) -> str:
+        """The canonical text form (``reward:`` is left out); :func:`parse_condition` reads it."""
         body = self.corruption.text()
         return body if self.channel == "reward" or body == "clean" else f"{self.channel}: {body}"
+
+    def __str__(self) -> str:
+        return self.text()
+
+    @property
+    def family(self) -> str:
+        """The condition without its numbers: ``observation: dropout-zero``,
+        ``jitter + dropout-masked``."""
+        body = " + ".join(part.name for part in self.corruption.parts)
+        return body if self.channel == "reward" or body == "clean" else f"{self.channel}: {body}"
+
+    @property
+    def fields(self) -> tuple[tuple[str, float], ...]:
+        """The numbers of its parts, in order: ``burst-masked p=0.3 length=10`` ->
+        ``(("p", 0.3), ("length", 10.0))``."""
+        return tuple(
+            (f.name, float(getattr(part, f.name)))
+            for part in self.corruption.parts
+            # every concrete Corruption is a dataclass
+            for f in dataclass_fields(part)  # type: ignore[arg-type]
+            if f.name not in part.variants
+        )
+
+
+def split_channel(text: str) -> tuple[str, str]:
+    """``observation: dropout-zero p=0.3`` -> ``("observation", "dropout-zero p=0.3")``; a
+    text with no channel is the reward's. The channel is not checked here."""
+    head, sep, rest = text.partition(":")
+    return (head.strip(), rest.strip()) if sep else ("reward", text.strip())
 
 
 def parse_condition(text: str) -> Condition:
     """``[CHANNEL:] CORRUPTION``; raises :class:`PosekitError` on anything else."""
     if not isinstance(text, str):
         raise PosekitError(f"a condition must be a string, got {text!r}")
-    head, sep, rest = text.partition(":")
-    if not sep:
-        return Condition(parse(text))
-    for channel in CHANNELS:
-        if head.strip() == channel:
-            return Condition(parse(rest.strip()), channel)
+    channel, body = split_channel(text)
+    for known in CHANNELS:
+        if channel == known:
+            return Condition(parse(body), known)
     raise PosekitError(
-        f"unknown channel {head.strip()!r} in {text!r}; channels are {', '.join(CHANNELS)}"
+        f"unknown channel {channel!r} in {text!r}; channels are {', '.join(CHANNELS)}"
     )
+
+
+def _validate(value: object) -> Condition:
+    if isinstance(value, Condition):
+        return value
+    try:
+        return parse_condition(value)  # type: ignore[arg-type]
+    except PosekitError as exc:
+        raise ValueError(str(exc)) from None
+
+
+#: a :class:`Condition` as a field of a pydantic model: given and stored as its text form,
+#: parsed once when the model is made, an object from then on
+ConditionField = Annotated[
+    Condition,
+    PlainValidator(_validate),
+    PlainSerializer(lambda condition: condition.text(), return_type=str),
+    WithJsonSchema({"type": "string"}),
+]

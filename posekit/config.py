@@ -479,16 +479,15 @@ def _condition_or_family(text: str) -> str:
         ...
         ValueError: 'obsrvation: jitter': unknown channel 'obsrvation'; channels are ...
     """
-    from posekit.condition import CHANNELS
-    from posekit.corruption.text import known_names
+    from posekit.condition import CHANNELS, split_channel
+    from posekit.corruption.text import known_names, split_parts
 
-    head, sep, rest = text.partition(":")
-    channel, body = (head.strip(), rest) if sep else ("reward", text)
+    channel, body = split_channel(text)
     if channel not in CHANNELS:
         raise ValueError(
             f"{text!r}: unknown channel {channel!r}; channels are {', '.join(CHANNELS)}"
         )
-    parts = [p.strip() for p in body.split("+")]
+    parts = [" ".join(tokens) for tokens in split_parts(body)]
     if all(p == "clean" or p in known_names() for p in parts):
         joined = " + ".join(parts)
         return joined if channel == "reward" or joined == "clean" else f"{channel}: {joined}"

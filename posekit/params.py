@@ -23,6 +23,7 @@ from typing import Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field
 
+from posekit.condition import ConditionField
 from posekit.config import HybridConfig, PhaseConfig, PPOConfig, ReportConfig, SACConfig
 
 __all__ = [
@@ -149,7 +150,7 @@ class TrainParams(_Indexed):
     """One PPO cell on the (corrupted) pose reward."""
 
     env: str
-    condition: str
+    condition: ConditionField
     seed: int
     budget: int = Field(gt=0)
     ppo: PPOConfig
@@ -158,7 +159,7 @@ class TrainParams(_Indexed):
     observe: Observe = _observe()
 
     def conditions(self) -> tuple[str, ...]:
-        return (self.condition,)
+        return (self.condition.text(),)
 
 
 class EvaluateParams(_Scored):
@@ -170,11 +171,11 @@ class EvaluateParams(_Scored):
 
 class AlignParams(_Indexed):
     env: str
-    condition: str
+    condition: ConditionField
     seed: int
 
     def conditions(self) -> tuple[str, ...]:
-        return (self.condition,)
+        return (self.condition.text(),)
 
 
 class SweepParams(_Scored):

@@ -328,8 +328,9 @@ def build_plan(cfg: StudyConfig) -> list[Node]:
         )
         ref = references[tag]
         weights = cfg.weights(cell.env)
+        condition = parse_condition(cell.condition)  # the cell's, as its nodes carry it
         # a condition bound to the estimator's measurement reads the env's detect node
-        measured = "detector" in binds_to(parse_condition(cell.condition).corruption)
+        measured = "detector" in binds_to(condition.corruption)
         detector = {"detector": detects[cell.env]} if measured else {}
         train = Node(
             "train",
@@ -337,7 +338,7 @@ def build_plan(cfg: StudyConfig) -> list[Node]:
             f"train {cell.label}",
             TrainParams(
                 env=cell.env,
-                condition=cell.condition,
+                condition=condition,
                 seed=cell.seed,
                 budget=cell.budget,
                 ppo=cell.ppo,
@@ -365,7 +366,7 @@ def build_plan(cfg: StudyConfig) -> list[Node]:
             f"align {cell.label}",
             AlignParams(
                 env=cell.env,
-                condition=cell.condition,
+                condition=condition,
                 seed=cell.seed,
                 alpha=alpha,
                 weights=weights,

@@ -356,7 +356,7 @@ def run_train(
 
     ref = load_reference(store, inputs["reference"])
     condition, binding = _bound_condition(
-        parse_condition(params.condition), inputs, store, params.env, params.camera_hz
+        params.condition, inputs, store, params.env, params.camera_hz
     )
     hybrid = params.hybrid
 
@@ -450,7 +450,7 @@ def run_align(
     ref = load_reference(store, inputs["reference"])
     played = load_rollout(store, inputs["evaluation"])
     condition, binding = _bound_condition(
-        parse_condition(params.condition), inputs, store, params.env, params.camera_hz
+        params.condition, inputs, store, params.env, params.camera_hz
     )
     metrics = alignment.alignment(
         played,

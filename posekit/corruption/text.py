@@ -21,7 +21,7 @@ from dataclasses import fields
 from posekit.corruption.base import FAMILIES, Clean, Corruption, compose
 from posekit.errors import PosekitError
 
-__all__ = ["family_named", "known_names", "parse"]
+__all__ = ["family_named", "known_names", "parse", "split_parts"]
 
 
 def known_names() -> list[str]:
@@ -57,18 +57,24 @@ def parse(text: str) -> Corruption:
     """Parse a condition's text form; raises :class:`PosekitError` on anything else."""
     if not isinstance(text, str):
         raise PosekitError(f"a condition must be a string, got {text!r}")
-    tokens = text.split()
-    if tokens == ["clean"]:
+    parts = split_parts(text)
+    if parts == [["clean"]]:
         return Clean()
-    if not tokens:
+    if parts == [[]]:
         raise PosekitError("empty condition; write 'clean' for no corruption")
+    return compose(*(_parse_part(part, text) for part in parts))
+
+
+def split_parts(text: str) -> list[list[str]]:
+    """The tokens of each `` + ``-joined part: ``"jitter sigma=0.1 + swap"`` ->
+    ``[["jitter", "sigma=0.1"], ["swap"]]`` (nothing is checked here)."""
     parts: list[list[str]] = [[]]
-    for token in tokens:
+    for token in text.split():
         if token == "+":
             parts.append([])
         else:
             parts[-1].append(token)
-    return compose(*(_parse_part(part, text) for part in parts))
+    return parts
 
 
 def _parse_part(tokens: list[str], text: str) -> Corruption:

@@ -9,9 +9,12 @@ has says of how many (``(n=2 of 3)``).
 from __future__ import annotations
 
 import math
-import re
+from functools import lru_cache
 
 import pandas as pd
+
+from posekit.condition import Condition, parse_condition
+from posekit.errors import PosekitError
 
 __all__ = [
     "mean_std",
@@ -149,16 +152,27 @@ def steps(n: float | None) -> str:
     return "—" if n is None or pd.isna(n) else f"{int(n):,}"
 
 
+@lru_cache(maxsize=4096)
+def _condition(text: str) -> Condition | None:
+    """``text`` parsed as a condition, None for a family name without numbers
+    (``bias-arms``, which a report config may give for every level of it)."""
+    try:
+        return parse_condition(text)
+    except PosekitError:
+        return None
+
+
 def family(condition: str) -> str:
-    """A condition without its numbers: ``dropout-zero p=0.3`` -> ``dropout-zero``."""
-    if condition == "clean":
-        return "clean"
-    return " ".join(t for t in condition.split() if "=" not in t)
+    """A condition without its numbers: ``dropout-zero p=0.3`` -> ``dropout-zero``; a family
+    name is its own (:attr:`posekit.condition.Condition.family`)."""
+    parsed = _condition(condition)
+    return condition if parsed is None else parsed.family
 
 
 def level(condition: str) -> tuple[float, ...]:
     """A condition's numbers, in order: ``burst-masked p=0.3 length=10`` -> ``(0.3, 10.0)``."""
-    return tuple(float(v) for v in re.findall(r"=([-+0-9.eE]+)", condition))
+    parsed = _condition(condition)
+    return () if parsed is None else tuple(value for _, value in parsed.fields)
 
 
 def words(items: list[str]) -> str:
@@ -170,7 +184,11 @@ def words(items: list[str]) -> str:
 
 def setting(conditions: list[str]) -> str:
     """``" at p = 0.3"`` when every corrupted condition has that one setting, else ``""``."""
-    found = {tuple(re.findall(r"(\w+)=(\S+)", c)) for c in conditions if c != "clean"}
+    found = {
+        tuple((name, repr(value)) for name, value in parsed.fields)
+        for c in conditions
+        if c != "clean" and (parsed := _condition(c)) is not None
+    }
     if len(found) != 1:
         return ""
     (only,) = found

@@ -31,6 +31,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+from posekit.condition import split_channel
 from posekit.config import (
     REPORT_SECTIONS,
     CameraSection,
@@ -210,20 +211,13 @@ def _counterpart(condition: str, d: Difference) -> str | None:
     if d.b == "clean" or "=" in d.b:
         return d.b
     # a condition compared with a family: the family at its settings, on b's channel
-    named = family(_channel(d.a)[1])
-    b_channel, b_body = _channel(d.b)
-    tokens = _channel(condition)[1].split()
+    named = family(split_channel(d.a)[1])
+    b_channel, b_body = split_channel(d.b)
+    tokens = split_channel(condition)[1].split()
     if named not in tokens:
         return None
     body = " ".join(b_body if t == named else t for t in tokens)
     return body if b_channel == "reward" else f"{b_channel}: {body}"
-
-
-def _channel(text: str) -> tuple[str, str]:
-    """``observation: dropout-masked`` -> ``("observation", "dropout-masked")``; a text with
-    no channel is the reward's."""
-    head, sep, rest = text.partition(":")
-    return (head.strip(), rest.strip()) if sep else ("reward", text)
 
 
 def _pairs(config: ReportConfig, planned: list[CellEntry], envs: list[str]) -> list[Pair]:

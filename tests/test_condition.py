@@ -1,0 +1,58 @@
+"""A condition is parsed once, into one typed object that nodes carry and the report reads."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+from pydantic import ValidationError
+
+from posekit.condition import Condition, parse_condition, split_channel
+from posekit.config import PPOConfig
+from posekit.corruption import Dropout, Jitter, compose
+from posekit.params import AlignParams, TrainParams
+from posekit.report.formatting import family, level, setting
+
+
+def _train(condition) -> TrainParams:
+    return TrainParams(
+        env="Hopper-v5", condition=condition, seed=0, budget=1000, alpha=2.0, ppo=PPOConfig()
+    )
+
+
+def test_a_node_carries_the_condition_as_an_object_and_hashes_its_canonical_text():
+    params = _train("observation:  jitter sigma=0.05 +   dropout-masked p=0.3")
+    assert params.condition == Condition(
+        compose(Jitter(0.05), Dropout(0.3, "masked")), "observation"
+    )
+    text = "observation: jitter sigma=0.05 + dropout-masked p=0.3"
+    assert params.model_dump(mode="json")["condition"] == text
+    assert params.conditions() == (text,)
+    # built from the object or from any spelling of it: the same parameters, the same JSON
+    again = _train(params.condition)
+    assert again == params and again.model_dump_json() == params.model_dump_json()
+    assert TrainParams.model_validate(json.loads(params.model_dump_json())) == params
+
+
+def test_a_bad_condition_is_refused_where_the_node_is_made():
+    with pytest.raises(ValidationError, match="unknown corruption 'jiter'"):
+        _train("jiter sigma=0.05")
+    with pytest.raises(ValidationError, match="unknown channel 'obs'"):
+        AlignParams(env="Hopper-v5", condition="obs: jitter sigma=0.1", seed=0, alpha=2.0)
+
+
+def test_the_report_reads_families_and_numbers_from_the_parsed_condition():
+    parsed = parse_condition("observation: burst-masked p=0.3 length=10")
+    assert parsed.family == "observation: burst-masked"
+    assert parsed.fields == (("p", 0.3), ("length", 10.0))
+    assert family("jitter sigma=0.05 + dropout-masked p=0.3") == "jitter + dropout-masked"
+    assert family("bias-arms") == "bias-arms"  # a family name is its own family
+    assert level("burst-masked p=0.3 length=10") == (0.3, 10.0)
+    assert level("clean") == ()
+    assert setting(["clean", "dropout-zero p=0.3", "dropout-masked p=0.3"]) == " at p = 0.3"
+    assert setting(["dropout-zero p=0.3", "dropout-zero p=0.1"]) == ""
+
+
+def test_one_channel_grammar():
+    assert split_channel("both: swap p=0.1 length=2") == ("both", "swap p=0.1 length=2")
+    assert split_channel("jitter sigma=0.1") == ("reward", "jitter sigma=0.1")
