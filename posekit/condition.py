@@ -72,7 +72,7 @@ class Condition:
     def family(self) -> str:
         """The condition without its numbers: ``observation: dropout-zero``,
         ``jitter + dropout-masked``."""
-        body = " + ".join(part.name for part in self.corruption.parts)
+        body = " + ".join(part.name for part in self.corruption.parts) or "clean"
         return body if self.channel == "reward" or body == "clean" else f"{self.channel}: {body}"
 
     @property

@@ -47,6 +47,7 @@ def test_the_report_reads_families_and_numbers_from_the_parsed_condition():
     assert parsed.fields == (("p", 0.3), ("length", 10.0))
     assert family("jitter sigma=0.05 + dropout-masked p=0.3") == "jitter + dropout-masked"
     assert family("bias-arms") == "bias-arms"  # a family name is its own family
+    assert family("clean") == "clean" and family("observation: clean") == "clean"
     assert level("burst-masked p=0.3 length=10") == (0.3, 10.0)
     assert level("clean") == ()
     assert setting(["clean", "dropout-zero p=0.3", "dropout-masked p=0.3"]) == " at p = 0.3"
