@@ -5,7 +5,7 @@ PY ?= python
 # bench_rerun.py times a fully cached rerun of a finished `quick` study: its store
 QUICK_STORE ?= /work/runs/quick-store
 
-.PHONY: check lint format test bench
+.PHONY: check lint format test test-fast bench
 check: lint test
 
 lint:
@@ -20,6 +20,10 @@ format:
 
 test:
 	$(PY) -m pytest -q
+
+# the edit loop's tier: what needs no whole study, no training and no Prefect server
+test-fast:
+	$(PY) -m pytest -q -m "not slow and not heavy"
 
 # the runs docs/performance.md reports, with its flags
 bench:

@@ -73,3 +73,19 @@ def videos_study(tmp_path_factory) -> Iterator[Study]:
     render node per evaluated cell), computed once per session. Shared: read it."""
     folder = tmp_path_factory.mktemp("videos-study") / "store"
     yield from _shared(compute_study(StudyConfig.from_dict(VIDEOS), folder))
+
+
+#: fixtures that run a whole study, train, or recompute plans in subprocesses: a test that
+#: uses one is left out of the fast tier (``make test-fast``)
+HEAVY_FIXTURES = frozenset(
+    {"smoke_study", "smoke_copy", "videos_study", "baseline", "study", "quick", "user_expert"}
+)
+
+
+def pytest_collection_modifyitems(config, items):
+    """Mark ``heavy`` what the fast tier leaves out: orchestration tests (a real Prefect
+    server), and tests that use a :data:`HEAVY_FIXTURES` fixture."""
+    for item in items:
+        used = set(getattr(item, "fixturenames", ()))
+        if "orchestration" in item.path.parts or used & HEAVY_FIXTURES:
+            item.add_marker(pytest.mark.heavy)

@@ -420,6 +420,7 @@ def test_moving_definitions_to_another_module_rekeys_nothing(baseline, tmp_path)
     assert "train" in changed_stages(baseline, plan_of(tmp_path))
 
 
+@pytest.mark.heavy
 def test_an_edit_in_swap_rekeys_exactly_the_cells_that_name_swap_or_a_detector_family(tmp_path):
     """The corruption package is opaque to a node's version but for the families its
     condition names: in the detector profile, an edit of the swap episode re-keys the
@@ -537,6 +538,7 @@ def test_every_family_runs_only_code_the_version_of_a_cell_naming_it_covers(fami
     assert not outside, f"{family}: ran code a cell's version does not cover: {outside}"
 
 
+@pytest.mark.heavy
 def test_renaming_a_module_that_shares_a_definition_name_with_another_rekeys_nothing(tmp_path):
     """``offpolicy.model_state`` shares its name with ``checkpoint.model_state``; renaming
     ``offpolicy`` keeps the paper profile's keys (its Humanoid-v5 expert is SAC), and a call

@@ -173,6 +173,7 @@ print(json.dumps(execute(train.spec(), store)), flush=True)
 """
 
 
+@pytest.mark.slow
 def test_a_cell_killed_during_training_resumes_exactly_from_its_checkpoint(tmp_path):
     """The train node killed with SIGKILL the moment a checkpoint is on disk, then computed
     again by ``execute``: it resumes from that checkpoint and ends with exactly the

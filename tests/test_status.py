@@ -285,6 +285,7 @@ execute(train.spec(), store, hook)
 """
 
 
+@pytest.mark.slow
 def test_a_real_training_reads_running_then_interrupted_once_killed(tmp_path, capsys):
     """A real cell trains in another process (lease of 3 s) and is SIGKILLed right after a
     checkpoint: while it lives it is running with its steps; once its lease has expired it is
