@@ -38,7 +38,9 @@ def test_a_bad_condition_is_refused_where_the_node_is_made():
     with pytest.raises(ValidationError, match="unknown corruption 'jiter'"):
         _train("jiter sigma=0.05")
     with pytest.raises(ValidationError, match="unknown channel 'obs'"):
-        AlignParams(env="Hopper-v5", condition="obs: jitter sigma=0.1", seed=0, alpha=2.0)
+        AlignParams.model_validate(
+            {"env": "Hopper-v5", "condition": "obs: jitter sigma=0.1", "seed": 0, "alpha": 2.0}
+        )
 
 
 def test_the_report_reads_families_and_numbers_from_the_parsed_condition():
