@@ -94,7 +94,7 @@ def node(study: Study, stage: str, condition: str | None = None):
         n
         for n in study.nodes
         if n.stage == stage
-        and (condition is None or getattr(n.params, "condition", "") == condition)
+        and (condition is None or str(getattr(n.params, "condition", "")) == condition)
     ]
     return found
 
