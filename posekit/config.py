@@ -525,6 +525,14 @@ REPORT_METRICS = (
 )
 
 
+def _known_metrics(value: list[str]) -> list[str]:
+    """``value`` if every metric is one the report knows (:data:`REPORT_METRICS`)."""
+    unknown = [m for m in value if m not in REPORT_METRICS]
+    if unknown:
+        raise ValueError(f"unknown metrics {unknown}; known: {', '.join(REPORT_METRICS)}")
+    return value
+
+
 class MitigationTable(_Model):
     """Table 3: one env's clean evaluation under a few conditions of one group."""
 
@@ -658,13 +666,7 @@ class Difference(_Model):
     def _condition(cls, value: str) -> str:
         return _condition_or_family(value)
 
-    @field_validator("metrics")
-    @classmethod
-    def _metrics(cls, value: list[str]) -> list[str]:
-        unknown = [m for m in value if m not in REPORT_METRICS]
-        if unknown:
-            raise ValueError(f"unknown metrics {unknown}; known: {', '.join(REPORT_METRICS)}")
-        return value
+    _metrics = field_validator("metrics")(_known_metrics)
 
 
 class Arm(_Model):
@@ -730,13 +732,7 @@ class Comparison(_Model):
     )
     envs: list[str] | None = Field(None, description="default: every env with cells of both")
 
-    @field_validator("metrics")
-    @classmethod
-    def _metrics(cls, value: list[str]) -> list[str]:
-        unknown = [m for m in value if m not in REPORT_METRICS]
-        if unknown:
-            raise ValueError(f"unknown metrics {unknown}; known: {', '.join(REPORT_METRICS)}")
-        return value
+    _metrics = field_validator("metrics")(_known_metrics)
 
 
 class CameraSection(_Model):
