@@ -17,6 +17,36 @@ from posekit.plan import Node, build_plan, decide
 from posekit.stages import execute
 from posekit.store import ArtifactStore
 
+#: the smallest whole study on Hopper-v5: an expert of 256 steps, a 20-frame reference, one
+#: clean cell of 64 steps, one evaluation episode, a one-rate sweep
+TINY_STUDY: dict[str, Any] = {
+    "name": "tiny",
+    "envs": ["Hopper-v5"],
+    "experts": {"Hopper-v5": {"budget": 256, "ppo": {"n_steps": 128, "n_epochs": 1}}},
+    "reference": {"length": 20, "seed": 0},
+    "seeds": [0],
+    "ppo": {"n_steps": 64, "batch_size": 32, "n_epochs": 1},
+    "groups": [{"name": "main", "budget": 64, "conditions": ["clean"]}],
+    "evaluation": {"seeds": [10000]},
+    "sweep": {"rules": ["zero"], "rates": [0.3], "seeds": [0]},
+}
+
+#: the tiny study at twice the sizes (an expert of 512 steps, a 30-frame reference, cells of
+#: 256 steps with PPO rollouts of 128), for tests whose training must log and checkpoint
+LARGER_TINY_SIZES: dict[str, Any] = {
+    "experts": {"Hopper-v5": {"budget": 512, "ppo": {"n_steps": 256, "n_epochs": 1}}},
+    "reference": {"length": 30, "seed": 0},
+    "ppo": {"n_steps": 128, "batch_size": 64, "n_epochs": 1},
+}
+
+
+def tiny_study(**sections: Any) -> dict[str, Any]:
+    """A copy of :data:`TINY_STUDY` with whole top-level sections replaced or added."""
+    import copy
+
+    return copy.deepcopy({**TINY_STUDY, **sections})
+
+
 #: two envs, two conditions and 64x64 clips: the report's Videos section has something to show
 ENVS = ["Hopper-v5", "Walker2d-v5"]
 CONDITIONS = ["clean", "dropout-hold p=0.3"]

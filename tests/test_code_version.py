@@ -24,6 +24,7 @@ from posekit.config import load_profile
 from posekit.plan import build_plan, decide
 from posekit.stages import STAGES, RunContext, manifest_fields
 from posekit.store import ArtifactStore
+from tests.studies import tiny_study
 
 PACKAGE = Path(posekit.__file__).resolve().parent
 
@@ -258,18 +259,10 @@ def test_a_store_of_the_older_scheme_says_so(tmp_path):
 
 
 # -- what a stage runs is what its version covers ------------------------------------------
-TINY = {
-    "name": "tiny",
-    "envs": ["Hopper-v5"],
-    "experts": {"Hopper-v5": {"budget": 256, "ppo": {"n_steps": 128, "n_epochs": 1}}},
-    "reference": {"length": 20, "seed": 0},
-    "seeds": [0],
-    "ppo": {"n_steps": 64, "batch_size": 32, "n_epochs": 1},
-    "groups": [{"name": "main", "budget": 128, "conditions": ["dropout-hold p=0.3"]}],
-    "evaluation": {"seeds": [10000]},
-    "sweep": {"rules": ["zero"], "rates": [0.3], "seeds": [0]},
-    "videos": {"enabled": True, "width": 64, "height": 64},
-}
+TINY = tiny_study(
+    groups=[{"name": "main", "budget": 128, "conditions": ["dropout-hold p=0.3"]}],
+    videos={"enabled": True, "width": 64, "height": 64},
+)
 
 
 def _executed(run: Callable[[], object]) -> set[tuple[str, str]]:

@@ -10,6 +10,7 @@ import torch
 from posekit.config import SACConfig
 from posekit.offpolicy import train_sac
 from posekit.training import WALL_CLOCK_COLUMNS, Selection
+from tests.studies import tiny_study
 
 TINY = SACConfig(
     learning_starts=100, buffer_size=1000, batch_size=32, net_arch=[16, 16]
@@ -69,10 +70,9 @@ def test_a_checkpoint_of_another_run_is_refused(tmp_path):
         _train(tmp_path, budget=900, selection=False)
 
 
-SAC_STUDY = {
-    "name": "sac",
-    "envs": ["Hopper-v5"],
-    "experts": {
+SAC_STUDY = tiny_study(
+    name="sac",
+    experts={
         "Hopper-v5": {
             "algo": "sac",
             "budget": 300,
@@ -85,13 +85,7 @@ SAC_STUDY = {
             "selection": {"evaluations": 2},
         }
     },
-    "reference": {"length": 20, "seed": 0},
-    "seeds": [0],
-    "ppo": {"n_steps": 64, "batch_size": 32, "n_epochs": 1},
-    "groups": [{"name": "main", "budget": 64, "conditions": ["clean"]}],
-    "evaluation": {"seeds": [10000]},
-    "sweep": {"rules": ["zero"], "rates": [0.3], "seeds": [0]},
-}
+)
 
 
 @pytest.mark.slow

@@ -9,16 +9,11 @@ import pytest
 from posekit.config import StudyConfig
 from posekit.params import ExpertParams
 from posekit.plan import build_plan
-from tests.studies import compute_study
+from tests.studies import compute_study, tiny_study
 
-STUDY: dict[str, Any] = {
-    "name": "experts",
-    "envs": ["Hopper-v5"],
-    "experts": {"Hopper-v5": {"budget": 256, "ppo": {"n_steps": 128, "n_epochs": 1}}},
-    "reference": {"length": 20, "seed": 0},
-    "seeds": [0],
-    "ppo": {"n_steps": 64, "batch_size": 32, "n_epochs": 1},
-    "groups": [
+STUDY: dict[str, Any] = tiny_study(
+    name="experts",
+    groups=[
         {"name": "main", "budget": 64, "conditions": ["clean", "dropout-zero p=0.3"]},
         {
             "name": "expert1",
@@ -28,9 +23,7 @@ STUDY: dict[str, Any] = {
             "seeds": [0, 1],
         },
     ],
-    "evaluation": {"seeds": [10000]},
-    "sweep": {"rules": ["zero"], "rates": [0.3], "seeds": [0]},
-}
+)
 
 
 def test_another_expert_adds_its_own_nodes_and_moves_no_other():

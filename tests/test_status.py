@@ -24,19 +24,13 @@ from posekit.status import (
     study_status,
 )
 from posekit.store import ArtifactStore
+from tests.studies import LARGER_TINY_SIZES, tiny_study
 
 #: one env, an expert of 512 steps and two cells of 256: 1024 training steps in all
-TINY = {
-    "name": "tiny",
-    "envs": ["Hopper-v5"],
-    "experts": {"Hopper-v5": {"budget": 512, "ppo": {"n_steps": 256, "n_epochs": 1}}},
-    "reference": {"length": 30, "seed": 0},
-    "seeds": [0],
-    "ppo": {"n_steps": 128, "batch_size": 64, "n_epochs": 1},
-    "groups": [{"name": "main", "budget": 256, "conditions": ["clean", "dropout-zero p=0.3"]}],
-    "evaluation": {"seeds": [10000]},
-    "sweep": {"rules": ["zero"], "rates": [0.3], "seeds": [0]},
-}
+TINY = tiny_study(
+    **LARGER_TINY_SIZES,
+    groups=[{"name": "main", "budget": 256, "conditions": ["clean", "dropout-zero p=0.3"]}],
+)
 
 
 @pytest.fixture(scope="module")

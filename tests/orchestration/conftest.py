@@ -18,20 +18,15 @@ import pytest
 import yaml
 
 from posekit.flows.server import _free_port, process_identity
+from tests.studies import LARGER_TINY_SIZES, tiny_study
 
-TINY: dict[str, Any] = {
-    "name": "tiny",
-    "envs": ["Hopper-v5"],
-    "experts": {"Hopper-v5": {"budget": 512, "ppo": {"n_steps": 256, "n_epochs": 1}}},
-    "reference": {"length": 30, "seed": 0},
-    "reward": {"alpha": 5.0},
-    "seeds": [0],
-    "ppo": {"n_steps": 128, "batch_size": 64, "n_epochs": 1},
-    "groups": [{"name": "main", "budget": 256, "conditions": ["clean", "dropout-zero p=0.3"]}],
-    "evaluation": {"seeds": [10000]},
-    "sweep": {"rules": ["zero", "hold"], "rates": [0.3], "seeds": [0]},
-    "training": {"log_every": 128},
-}
+TINY: dict[str, Any] = tiny_study(
+    **LARGER_TINY_SIZES,
+    reward={"alpha": 5.0},
+    groups=[{"name": "main", "budget": 256, "conditions": ["clean", "dropout-zero p=0.3"]}],
+    sweep={"rules": ["zero", "hold"], "rates": [0.3], "seeds": [0]},
+    training={"log_every": 128},
+)
 
 
 #: the stages of a study without videos (TINY and the smoke profile): all but render
