@@ -260,7 +260,9 @@ def _supplied(path: Path, algo: str) -> dict[str, Any]:
     return supplied
 
 
-def sb3_custom_objects(path: Path, env: gym.Env, algo: str = "ppo") -> dict[str, Any]:
+def sb3_custom_objects(
+    path: Path, env: gym.Env, algo: str = "ppo", observation_space: gym.Space | None = None
+) -> dict[str, Any]:
     """Every pickled entry of an SB3 ``algo`` zip's ``data``, supplied instead of unpickled:
     the spaces from ``env`` (their shapes checked), the policy class and its keyword arguments
     from SB3's readable fields, schedules as constants, buffers and the last observations as
@@ -276,6 +278,8 @@ def sb3_custom_objects(path: Path, env: gym.Env, algo: str = "ppo") -> dict[str,
     for key, (kind, *value) in _supplied(path, algo).items():
         if kind == "space":
             space = getattr(env, key)
+            if key == "observation_space" and observation_space is not None:
+                space = observation_space
             if value[0] != list(space.shape):
                 raise PosekitError(
                     f"expert {str(path)!r}: its {key} has shape {value[0]}, but the "
@@ -295,16 +299,20 @@ def sb3_custom_objects(path: Path, env: gym.Env, algo: str = "ppo") -> dict[str,
     return custom
 
 
-def load_model(path: Path, env: gym.Env, algo: str = "ppo") -> Any:
+def load_model(
+    path: Path, env: gym.Env, algo: str = "ppo", observation_space: gym.Space | None = None
+) -> Any:
     """The SB3 ``algo`` model in the zip at ``path``, for ``env``'s spaces, nothing in it
-    unpickled (:func:`sb3_custom_objects`; SB3 reads the tensors with ``weights_only=True``).
+    unpickled (:func:`sb3_custom_objects`; SB3 reads the tensors with ``weights_only=True``);
+    ``observation_space`` stands for the env's where the policy observed more (a cell that
+    observes keypoints).
 
     :raise PosekitError: the file is not such a zip, or holds what posekit does not unpickle
     """
     import stable_baselines3
 
     check_sb3_zip(path)
-    custom = sb3_custom_objects(path, env, algo)
+    custom = sb3_custom_objects(path, env, algo, observation_space)
     algorithm = getattr(stable_baselines3, algo.upper())
     try:
         return algorithm.load(str(path), device="cpu", custom_objects=custom)
@@ -367,16 +375,21 @@ def _statistics(path: Path, env_id: str) -> Any:
 
 
 def load_expert(
-    path: Path, env_id: str, vecnormalize: Path | None = None, algo: str = "ppo"
+    path: Path,
+    env_id: str,
+    vecnormalize: Path | None = None,
+    algo: str = "ppo",
+    observation_space: gym.spaces.Box | None = None,
 ) -> Policy:
     """An SB3 ``algo`` zip for ``env_id`` as a policy, with its VecNormalize statistics if
-    given, nothing in either unpickled (:func:`load_model`, :func:`read_statistics`).
+    given, nothing in either unpickled (:func:`load_model`, :func:`read_statistics`);
+    ``observation_space`` is what the policy observes if not ``env_id``'s observation.
 
     :raise PosekitError: either file is not what it should be, or is for other observations
     """
     keypoint_spec(env_id)
-    model = load_model(path, gym.make(env_id), algo)
-    expected = _observation_shape(env_id)
+    model = load_model(path, gym.make(env_id), algo, observation_space)
+    expected = _observation_shape(env_id) if observation_space is None else observation_space.shape
     if model.observation_space.shape != expected:
         raise PosekitError(
             f"expert {str(path)!r} observes shape {model.observation_space.shape}, "
@@ -384,4 +397,6 @@ def load_expert(
         )
     if vecnormalize is None:
         return model
+    if observation_space is not None:  # posekit's cells, the only such policies, never have any
+        raise PosekitError(f"expert {str(path)!r}: statistics for what it observes beside {env_id}")
     return NormalizedPolicy.from_vecnormalize(model, _statistics(vecnormalize, env_id))

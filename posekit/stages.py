@@ -229,11 +229,18 @@ def load_policy(store: ArtifactStore, stage: str, key: str) -> policy.Policy:
     stats = None
     if "vecnormalize.pkl" in manifest.files:
         stats = store.local_path(stage, key, "vecnormalize.pkl")
+    env_id = manifest.params["env"]
+    observed = None
+    if manifest.params.get("observe") == "keypoints":  # a cell that observed its keypoints
+        space = gym.make(env_id).observation_space
+        assert isinstance(space, gym.spaces.Box)
+        observed = wrappers.observed_space(space, keypoint_spec(env_id).num_keypoints)
     return sb3zip.load_expert(
         store.local_path(stage, key, "model.zip"),
-        manifest.params["env"],
+        env_id,
         stats,
         str(manifest.params.get("algo", "ppo")),
+        observed,
     )
 
 

@@ -45,7 +45,7 @@ from posekit.phase import PhaseTracker, PhaseWindow
 from posekit.reference import Reference
 from posekit.reward import DEFAULT_ALPHA, squared_distances, step_error
 
-__all__ = ["PoseRewardWrapper", "Hybrid", "episode_rng", "observed_features"]
+__all__ = ["PoseRewardWrapper", "Hybrid", "episode_rng", "observed_features", "observed_space"]
 
 
 class Hybrid(NamedTuple):
@@ -57,6 +57,12 @@ class Hybrid(NamedTuple):
 
     def __call__(self, pose: float, env_reward: float) -> float:
         return self.w_pose * pose + self.w_task * env_reward / self.scale
+
+
+def observed_space(space: gym.spaces.Box, num_keypoints: int) -> gym.spaces.Box:
+    """The observation space of ``observe="keypoints"``: ``space``'s features, then each
+    keypoint's coordinates and visibility (:func:`observed_features`)."""
+    return gym.spaces.Box(-np.inf, np.inf, (space.shape[0] + 3 * num_keypoints,), np.float64)
 
 
 def observed_features(observed: Observed) -> np.ndarray:
@@ -193,10 +199,7 @@ class PoseRewardWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
             space = env.observation_space
             if not isinstance(space, gym.spaces.Box) or len(space.shape) != 1:
                 raise PosekitError("observe='keypoints' needs a flat Box observation")
-            k = self.extract.spec.num_keypoints
-            self.observation_space = gym.spaces.Box(
-                -np.inf, np.inf, (space.shape[0] + 3 * k,), np.float64
-            )
+            self.observation_space = observed_space(space, self.extract.spec.num_keypoints)
 
     def reset(
         self, *, seed: int | None = None, options: dict[str, Any] | None = None

@@ -347,3 +347,30 @@ def test_the_tracker_state_is_only_j_and_t():
     assert (tracker.j, tracker.t) == (1, 1)
     tracker.reset()
     assert (tracker.j, tracker.t) == (0, 0)
+
+
+def test_a_cell_that_observes_its_keypoints_loads_with_that_observation(short_reference, tmp_path):
+    """A stored cell trained on keypoint observations loads (read without unpickling) with
+    the wrapper's observation space, not the env's, and acts on what the wrapper observes."""
+    import gymnasium as gym
+    from stable_baselines3 import PPO
+
+    from posekit.stages import load_policy
+    from posekit.store import ArtifactStore
+    from posekit.wrappers import PoseRewardWrapper
+
+    env = PoseRewardWrapper(
+        gym.make("Hopper-v5"), short_reference("Hopper-v5"), observe="keypoints"
+    )
+    model = PPO("MlpPolicy", env, n_steps=64, batch_size=32, seed=0, device="cpu")
+    store = ArtifactStore(tmp_path / "store")
+    with store.writer("train", "k") as out:
+        model.save(out.file("model.zip"))
+        out.commit(params={"env": "Hopper-v5", "observe": "keypoints"})
+    policy = load_policy(store, "train", "k")
+    obs, _ = env.reset(seed=0)
+    assert isinstance(policy, PPO)
+    assert policy.observation_space.shape == env.observation_space.shape != (11,)
+    action, _ = policy.predict(obs, deterministic=True)
+    expected, _ = model.predict(obs, deterministic=True)
+    assert action.shape == (3,) and (action == expected).all()
