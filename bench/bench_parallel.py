@@ -39,10 +39,10 @@ from pathlib import Path
 
 import yaml
 
-from posekit.config import load_config
-from posekit.plan import build_plan, decide
-from posekit.stages import execute
-from posekit.store import ArtifactStore
+from posekit.pipeline.config import load_config
+from posekit.pipeline.plan import build_plan, decide
+from posekit.pipeline.stages import execute
+from posekit.pipeline.store import ArtifactStore
 
 
 def config(folder: Path, seeds: list[int], budget: int) -> Path:

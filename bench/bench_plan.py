@@ -5,8 +5,8 @@ Builds a study config with ``--cells`` training cells (one env, Hopper-v5; ``--c
 it as YAML to a temporary folder, and fills a temporary :class:`ArtifactStore` with committed
 fake artifacts: for every other cell its train, evaluate and align nodes, and the env's
 expert, reference, expert evaluation and sweep nodes. Each fake artifact holds one tiny file
-and the manifest :func:`posekit.stages.execute` writes (cell, name, params, inputs,
-code_version, seed, summary), at the node's (stage, key), so :func:`posekit.plan.decide`
+and the manifest :func:`posekit.pipeline.stages.execute` writes (cell, name, params, inputs,
+code_version, seed, summary), at the node's (stage, key), so :func:`posekit.pipeline.plan.decide`
 treats it as cached. About half the nodes are then cached; the other cells' nodes and the
 report run (reason ``new``).
 
@@ -16,7 +16,7 @@ Then it times, ``--repeats`` times each:
   ``python -m posekit.flows.cli plan CONFIG --store STORE --json``; its JSON is checked (node count,
   exactly the expected nodes cached, about half);
 * the interpreter start-up and imports alone
-  (``python -c "import posekit.flows.cli, posekit.plan"``), to show how much of the command
+  (``python -c "import posekit.flows.cli, posekit.pipeline.plan"``), to show how much of the command
   is fixed cost;
 * in this process: loading and validating the YAML (``load_config``), ``build_plan`` and
   ``decide`` on a fresh store object;
@@ -40,10 +40,10 @@ import tempfile
 import time
 from pathlib import Path
 
-from posekit.config import StudyConfig, load_config
-from posekit.plan import build_plan, decide
-from posekit.stages import manifest_fields
-from posekit.store import ArtifactStore
+from posekit.pipeline.config import StudyConfig, load_config
+from posekit.pipeline.plan import build_plan, decide
+from posekit.pipeline.stages import manifest_fields
+from posekit.pipeline.store import ArtifactStore
 
 ENV_ID = "Hopper-v5"
 ROOT = Path(__file__).resolve().parents[1]
@@ -166,7 +166,7 @@ def main() -> None:
             str(store_path),
             "--json",
         ]
-        statement = "import posekit.flows.cli, posekit.plan"
+        statement = "import posekit.flows.cli, posekit.pipeline.plan"
         imports = [sys.executable, "-c", statement]
         t_cli, t_imports, t_load, t_build, t_decide = [], [], [], [], []
         output = ""

@@ -39,8 +39,8 @@ import numpy as np
 import torch
 from stable_baselines3 import PPO
 
-from posekit.config import PPOConfig
 from posekit.corruption import parse
+from posekit.pipeline.config import PPOConfig
 from posekit.policy import ActionReplay
 from posekit.reference import collect_reference
 from posekit.training import make_vec_env

@@ -82,7 +82,7 @@ def posekit_command() -> list[str]:
 
 
 def artifact_count(store_url: str) -> dict[str, int]:
-    from posekit.store import ArtifactStore
+    from posekit.pipeline.store import ArtifactStore
 
     store = ArtifactStore(store_url)
     return {stage: len(store.keys(stage)) for stage in store.stages()}

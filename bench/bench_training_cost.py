@@ -21,8 +21,8 @@ from collections import defaultdict
 import gymnasium as gym
 import numpy as np
 
-from posekit.config import load_profile
 from posekit.corruption import parse
+from posekit.pipeline.config import load_profile
 from posekit.policy import ActionReplay
 from posekit.reference import collect_reference
 from posekit.training import train_ppo

@@ -37,7 +37,9 @@ from pathlib import Path
 
 from pydantic import ValidationError
 
-from posekit.config import (
+from posekit.corruption import RULES
+from posekit.errors import PosekitError
+from posekit.pipeline.config import (
     StudyConfig,
     SweepConfig,
     format_validation_error,
@@ -45,9 +47,7 @@ from posekit.config import (
     load_profile,
     profile_names,
 )
-from posekit.corruption import RULES
-from posekit.errors import PosekitError
-from posekit.store import ArtifactStore, VerifiedStore, absolute_url
+from posekit.pipeline.store import ArtifactStore, VerifiedStore, absolute_url
 
 DEFAULT_STORE = os.environ.get("POSEKIT_STORE", "./artifacts")
 #: the profile a study command works on when given neither CONFIG nor --profile
@@ -129,7 +129,7 @@ def _configure_prefect_env(api_url: str | None) -> None:
 
 def cmd_run(args) -> int:
     """Run the study flow; prints where the report is."""
-    from posekit.plan import build_plan, decide
+    from posekit.pipeline.plan import build_plan, decide
 
     cfg = _resolve(args)
     if args.workers is not None and args.workers < 1:
@@ -203,7 +203,7 @@ def cmd_run(args) -> int:
 
 def cmd_plan(args) -> int:
     """List every node with its key, and whether it is cached or will run, and why."""
-    from posekit.plan import build_plan, decide
+    from posekit.pipeline.plan import build_plan, decide
 
     cfg = _resolve(args)
     decisions = decide(build_plan(cfg), _store(args.store), verify=args.verify)
@@ -223,8 +223,8 @@ def cmd_status(args) -> int:
     with its state (running with its steps, interrupted, failed with its error, waiting, done),
     the share done and an ETA. Works during a run, after it was killed, and from any machine
     that reaches the store."""
-    from posekit.plan import build_plan
-    from posekit.status import study_status
+    from posekit.pipeline.plan import build_plan
+    from posekit.pipeline.status import study_status
 
     cfg = _resolve(args)
     store = _existing_store(args.store)
@@ -261,7 +261,7 @@ def cmd_report(args) -> int:
     With --rebuild, build it instead with this posekit's report code from the artifacts an
     existing report node of the study read (a store written by an older posekit, whose keys
     this one does not reuse); nothing is recomputed or written to the store."""
-    from posekit.plan import build_plan
+    from posekit.pipeline.plan import build_plan
 
     cfg = _resolve(args)
     node = build_plan(cfg)[-1]
@@ -444,7 +444,7 @@ def cmd_verify(args) -> int:
     print(f"checked {checked} artifact(s) in {store.url}: {damaged} damaged")
     if other is None:
         return 1 if damaged else 0
-    from posekit.verify import common_keys, compare_stores
+    from posekit.pipeline.verify import common_keys, compare_stores
 
     findings = compare_stores(store, other)
     for finding in findings:
@@ -458,7 +458,7 @@ def cmd_verify(args) -> int:
 
 def cmd_gc(args) -> int:
     """Remove artifacts that no given config reaches (--dry-run lists them)."""
-    from posekit.plan import build_plan
+    from posekit.pipeline.plan import build_plan
 
     if not args.configs and not args.profile:
         raise PosekitError("gc needs the configs to keep: CONFIG files and/or --profile NAMEs")

@@ -32,7 +32,7 @@ from typing import TYPE_CHECKING, Any
 from posekit.errors import PosekitError
 
 if TYPE_CHECKING:
-    from posekit.plan import Node
+    from posekit.pipeline.plan import Node
 
 __all__ = [
     "ensure_server",
@@ -364,7 +364,7 @@ def crash_orphaned_run(record: dict[str, Any] | None) -> str | None:
     to do).
 
     :param record: the store's record of the study's latest run
-        (:meth:`posekit.store.ArtifactStore.run_record`)
+        (:meth:`posekit.pipeline.store.ArtifactStore.run_record`)
     """
     if not record or record.get("host") != socket.gethostname():
         return None  # another host's process cannot be looked at from here

@@ -6,7 +6,8 @@ submit each node with its upstream futures (so the UI draws the DAG), then publi
 artifacts from the flow itself, so they belong to the flow run (:mod:`posekit.tasks.publish`;
 a progress bar of the whole study is updated in place meanwhile).
 
-Run-only options go into each node's :class:`~posekit.params.RunOptions` as it is submitted,
+Run-only options go into each node's :class:`~posekit.pipeline.params.RunOptions` as it is
+submitted,
 never into its key: the TensorBoard folder (``tensorboard``: training nodes log one run each,
 named after their cell) and this flow run's UI address (``flow_run_url``: the report's header
 links it). Before anything runs, the flow records in the store which nodes it sets out to
@@ -30,8 +31,8 @@ from prefect.utilities.engine import collect_task_run_inputs_sync
 # Absolute imports: Prefect loads a deployment's entrypoint (flows/study.py:study) as a file,
 # not as posekit.flows.study, so relative imports would not resolve there.
 from posekit.flows.resources import resolve_config, task_runner
-from posekit.plan import Decision, build_plan, decide
-from posekit.store import ArtifactStore, DamagedArtifact, absolute_url
+from posekit.pipeline.plan import Decision, build_plan, decide
+from posekit.pipeline.store import ArtifactStore, DamagedArtifact, absolute_url
 from posekit.tasks.publish import publish_results, study_progress
 from posekit.tasks.stages import STAGE_TASKS
 

@@ -19,7 +19,8 @@ Inputs, both files in any of three formats (by suffix):
   triple with ``c == 0`` is absent (COCO's "not labelled", whose x and y are 0).
 
 The reference can also be a study's reference artifact (:func:`read_reference_artifact`):
-its ``keypoints.parquet``, read through the :class:`~posekit.store.ArtifactStore` and checked
+its ``keypoints.parquet``, read through the :class:`~posekit.pipeline.store.ArtifactStore` and
+checked
 against the sha256 its manifest records.
 
 Choices (docs/method.md, "Scoring a recorded track"):
@@ -80,17 +81,17 @@ import pandas as pd
 import yaml
 from pydantic import BaseModel, ConfigDict, ValidationError
 
-from posekit.config import format_validation_error
 from posekit.corruption.base import Observed
 from posekit.corruption.dropout import apply_missing, check_rule
 from posekit.errors import PosekitError
 from posekit.phase import PhaseWindow, phase_errors
+from posekit.pipeline.config import format_validation_error
 from posekit.reward import DEFAULT_ALPHA, pose_error, pose_reward
 
 if TYPE_CHECKING:
     from matplotlib.figure import Figure
 
-    from posekit.store import ArtifactStore
+    from posekit.pipeline.store import ArtifactStore
 
 __all__ = [
     "Track",

@@ -89,8 +89,8 @@ from posekit.errors import PosekitError
 from posekit.policy import NormalizedPolicy, Policy
 
 if TYPE_CHECKING:
-    from posekit.params import SelectionParams
-    from posekit.store import ArtifactWriter
+    from posekit.pipeline.params import SelectionParams
+    from posekit.pipeline.store import ArtifactWriter
 
 __all__ = [
     "TrainResult",

@@ -38,9 +38,9 @@ from prefect.artifacts import (
     update_progress_artifact,
 )
 
-from posekit.plan import Node
-from posekit.status import PROGRESS_INTERVAL, study_status
-from posekit.store import ArtifactStore, VerifiedStore
+from posekit.pipeline.plan import Node
+from posekit.pipeline.status import PROGRESS_INTERVAL, study_status
+from posekit.pipeline.store import ArtifactStore, VerifiedStore
 from posekit.tasks.stages import ArtifactRef
 
 __all__ = ["publish_results", "report_for_the_ui", "split_wide_tables", "study_progress"]

@@ -1,13 +1,15 @@
-"""One Prefect task per study stage, each a thin shell around :func:`posekit.stages.execute`.
+"""One Prefect task per study stage, each a thin shell around
+:func:`posekit.pipeline.stages.execute`.
 
-The tasks are derived from the stage registry (:data:`posekit.stages.STAGES`): a stage added
+The tasks are derived from the stage registry (:data:`posekit.pipeline.stages.STAGES`): a stage
+added
 there gets its task here. Each returns a small :class:`ArtifactRef`. Prefect's cache is keyed
 by the same content key as the store (``{stage}-{key}``), so the UI shows reused work as
 Cached; the flow passes ``refresh_cache=True`` for nodes the plan says must run.
 
 A training node (expert and cell) keeps a progress record in the store while it trains, at
-most once every :data:`posekit.status.PROGRESS_INTERVAL` seconds (and at its first and last
-rollout): :class:`posekit.status.ProgressRecorder`, read by ``posekit status`` without a
+most once every :data:`posekit.pipeline.status.PROGRESS_INTERVAL` seconds (and at its first and last
+rollout): :class:`posekit.pipeline.status.ProgressRecorder`, read by ``posekit status`` without a
 server and by the flow's one study progress bar in the UI (:mod:`posekit.tasks.publish`). Its
 training log lines reach the task run's logs.
 """
@@ -24,9 +26,9 @@ from prefect import get_run_logger, task
 from prefect.context import TaskRunContext
 from prefect.tasks import Task
 
-from posekit.stages import STAGES, NodeSpec, ProgressHook, execute
-from posekit.status import PROGRESS_INTERVAL, ProgressRecorder
-from posekit.store import ArtifactStore
+from posekit.pipeline.stages import STAGES, NodeSpec, ProgressHook, execute
+from posekit.pipeline.status import PROGRESS_INTERVAL, ProgressRecorder
+from posekit.pipeline.store import ArtifactStore
 
 __all__ = ["ArtifactRef", "STAGE_TASKS", "content_cache_key", "progress_hook", "run_node"]
 
@@ -56,7 +58,7 @@ def run_node(
 ) -> ArtifactRef:
     """Reuse the node's artifact if the store has it (and ``force`` is off), else compute it.
 
-    :func:`posekit.stages.execute` computes it through :meth:`ArtifactStore.compute_once`,
+    :func:`posekit.pipeline.stages.execute` computes it through :meth:`ArtifactStore.compute_once`,
     so of two runs that want the same artifact at the same time one computes it and the
     other waits, then reuses it: after the wait, an artifact whose manifest is not the one
     seen when this run planned (``planned_id``) was committed by the other run.

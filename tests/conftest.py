@@ -10,11 +10,11 @@ import gymnasium as gym
 import numpy as np
 import pytest
 
-from posekit.config import StudyConfig, load_profile
 from posekit.envs import ENVS
+from posekit.pipeline.config import StudyConfig, load_profile
+from posekit.pipeline.store import ArtifactStore
 from posekit.policy import ActionReplay
 from posekit.reference import Reference, collect_reference
-from posekit.store import ArtifactStore
 from tests.studies import VIDEOS, Study, compute_study, copy_store, files_of
 
 #: env id -> keypoint count

@@ -12,10 +12,10 @@ from collections.abc import Iterable
 from pathlib import Path
 from typing import Any, NamedTuple
 
-from posekit.config import StudyConfig
-from posekit.plan import Node, build_plan, decide
-from posekit.stages import execute
-from posekit.store import ArtifactStore
+from posekit.pipeline.config import StudyConfig
+from posekit.pipeline.plan import Node, build_plan, decide
+from posekit.pipeline.stages import execute
+from posekit.pipeline.store import ArtifactStore
 
 #: the smallest whole study on Hopper-v5: an expert of 256 steps, a 20-frame reference, one
 #: clean cell of 64 steps, one evaluation episode, a one-rate sweep

@@ -11,11 +11,11 @@ import pytest
 from posekit.alignment import matched_rewards
 from posekit.checkpoint import env_state, set_env_state
 from posekit.condition import parse_condition
-from posekit.config import StudyConfig
 from posekit.corruption import Clean, parse
 from posekit.errors import ConfigError, PosekitError
 from posekit.framerate import camera_frames, captures, step_seconds
 from posekit.phase import PhaseTracker, PhaseWindow, phase_errors
+from posekit.pipeline.config import StudyConfig
 from posekit.reward import pose_error
 from posekit.rollout import Rollout
 from posekit.wrappers import Hybrid, PoseRewardWrapper
@@ -355,8 +355,8 @@ def test_a_cell_that_observes_its_keypoints_loads_with_that_observation(short_re
     import gymnasium as gym
     from stable_baselines3 import PPO
 
-    from posekit.stages import load_policy
-    from posekit.store import ArtifactStore
+    from posekit.pipeline.stages import load_policy
+    from posekit.pipeline.store import ArtifactStore
     from posekit.wrappers import PoseRewardWrapper
 
     env = PoseRewardWrapper(

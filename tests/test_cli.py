@@ -13,11 +13,11 @@ from pathlib import Path
 import pytest
 import yaml
 
-from posekit.config import StudyConfig, load_profile
 from posekit.errors import PosekitError
 from posekit.flows.cli import build_parser, main
-from posekit.plan import build_plan
-from posekit.store import ArtifactStore
+from posekit.pipeline.config import StudyConfig, load_profile
+from posekit.pipeline.plan import build_plan
+from posekit.pipeline.store import ArtifactStore
 from tests.studies import copy_store, files_of
 
 COMMANDS = [
@@ -290,7 +290,7 @@ def test_run_rejects_a_tensorboard_folder_it_cannot_create(tmp_path, capsys, fak
 def test_a_bad_argument_is_not_called_a_study_config():
     from pydantic import ValidationError
 
-    from posekit.config import SweepConfig, format_validation_error
+    from posekit.pipeline.config import SweepConfig, format_validation_error
 
     with pytest.raises(ValidationError) as info:
         SweepConfig(rates=[2.0])
@@ -464,7 +464,7 @@ def test_report_rebuild_names_where_the_report_code_failed(
 
 
 def test_report_rebuild_compares_clips_as_a_set():
-    from posekit.params import ReportParams
+    from posekit.pipeline.params import ReportParams
     from posekit.report.rebuild import _grid_differences
 
     params = ReportParams(

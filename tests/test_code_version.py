@@ -1,4 +1,5 @@
-"""Code versions follow the code a stage runs (posekit.codeversion), and library versions are
+"""Code versions follow the code a stage runs (posekit.pipeline.codeversion), and library versions
+are
 in the keys.
 
 The edit tests copy the real posekit package to a temporary folder, edit the copy, and
@@ -19,20 +20,20 @@ from pathlib import Path
 import pytest
 
 import posekit
-from posekit import codeversion
-from posekit.config import load_profile
-from posekit.plan import build_plan, decide
-from posekit.stages import STAGES, RunContext, manifest_fields
-from posekit.store import ArtifactStore
+from posekit.pipeline import codeversion
+from posekit.pipeline.config import load_profile
+from posekit.pipeline.plan import build_plan, decide
+from posekit.pipeline.stages import STAGES, RunContext, manifest_fields
+from posekit.pipeline.store import ArtifactStore
 from tests.studies import tiny_study
 
 PACKAGE = Path(posekit.__file__).resolve().parent
 
 _KEYS = """
 import json, posekit
-from posekit.config import load_profile
-from posekit.plan import build_plan
-from posekit.stages import STAGES, RunContext, manifest_fields
+from posekit.pipeline.config import load_profile
+from posekit.pipeline.plan import build_plan
+from posekit.pipeline.stages import STAGES, RunContext, manifest_fields
 assert posekit.__file__.startswith({root!r}), posekit.__file__
 print(json.dumps({{
     "keys": {{f"{{n.stage}}|{{n.cell}}": n.key for n in build_plan(load_profile({profile!r}))}},
@@ -114,7 +115,7 @@ _TYPE_CHECKING_IMPORT = """
 from typing import TYPE_CHECKING
 
 if TYPE_CHECKING:
-    from posekit.store import ArtifactStore
+    from posekit.pipeline.store import ArtifactStore
 """
 
 #: a new registered corruption family, which no condition of the smoke study names
@@ -230,7 +231,7 @@ def _commit(store: ArtifactStore, node) -> None:
 
 
 def test_a_library_upgrade_rekeys_the_stages_it_counts_for(tmp_path, monkeypatch):
-    from posekit import stages
+    from posekit.pipeline import stages
 
     store = ArtifactStore(tmp_path / "store")
     before = build_plan(load_profile("smoke"))
@@ -288,7 +289,7 @@ def _executed(run: Callable[[], object]) -> set[tuple[str, str]]:
 
 @pytest.mark.slow
 def test_every_posekit_function_a_stage_runs_is_in_its_code_version(tmp_path):
-    from posekit.config import StudyConfig
+    from posekit.pipeline.config import StudyConfig
 
     store = ArtifactStore(tmp_path / "store")
     executed: dict[str, set[tuple[str, str]]] = {}
@@ -315,9 +316,9 @@ def test_every_posekit_function_a_stage_runs_is_in_its_code_version(tmp_path):
     # the check has teeth: another stage's version does not cover what train runs, and the
     # train cell's own stage without the family its condition names does not either
     train = next(n for n in nodes if n.stage == "train")
-    reference = codeversion.reach("posekit.stages", "run_reference")
+    reference = codeversion.reach("posekit.pipeline.stages", "run_reference")
     assert any(not reference.covers(m, q) for m, q in executed[train.name])
-    bare = codeversion.reach("posekit.stages", "run_train", registered=())
+    bare = codeversion.reach("posekit.pipeline.stages", "run_train", registered=())
     assert ("posekit.corruption.dropout", "Dropout.start") in executed[train.name]
     assert not bare.covers("posekit.corruption.dropout", "Dropout.start")
 
@@ -350,10 +351,14 @@ def test_an_edit_in_the_sac_learner_rekeys_no_ppo_expert(baseline, tmp_path):
 
 
 def test_a_sac_expert_covers_the_off_policy_code_and_a_ppo_expert_does_not():
-    from posekit.stages import learner_classes
+    from posekit.pipeline.stages import learner_classes
 
-    sac = codeversion.reach("posekit.stages", "run_expert", registered=learner_classes(("sac",)))
-    ppo = codeversion.reach("posekit.stages", "run_expert", registered=learner_classes(("ppo",)))
+    sac = codeversion.reach(
+        "posekit.pipeline.stages", "run_expert", registered=learner_classes(("sac",))
+    )
+    ppo = codeversion.reach(
+        "posekit.pipeline.stages", "run_expert", registered=learner_classes(("ppo",))
+    )
     assert ("posekit.offpolicy", "train_sac") in sac.definitions
     assert ("posekit.offpolicy", "train_sac") not in ppo.definitions
     assert ("posekit.training", "train_ppo") in ppo.definitions
@@ -438,7 +443,7 @@ def test_a_registry_lookup_renamed_without_its_entry_stops_every_version(tmp_pat
     text = package / "corruption" / "text.py"
     text.write_text(text.read_text().replace("family_named", "find_family"))
     with pytest.raises(LookupError, match="REGISTRIES names posekit.corruption.text.family_named"):
-        codeversion.reach("posekit.stages", "run_train", tmp_path)
+        codeversion.reach("posekit.pipeline.stages", "run_train", tmp_path)
 
 
 def test_every_reader_of_a_registry_is_its_registered_lookup():
@@ -524,7 +529,7 @@ def test_every_family_runs_only_code_the_version_of_a_cell_naming_it_covers(fami
     ran = {(m, q) for m, q in _executed(run) if m.startswith("posekit.corruption")}
     cls = FAMILIES[family]
     covered = codeversion.reach(
-        "posekit.stages", "run_train", registered=[(cls.__module__, cls.__qualname__)]
+        "posekit.pipeline.stages", "run_train", registered=[(cls.__module__, cls.__qualname__)]
     )
     assert ran
     outside = sorted(f"{m}:{q}" for m, q in ran if not covered.covers(m, q))

@@ -8,9 +8,9 @@ import pytest
 from pydantic import ValidationError
 
 from posekit.condition import Condition, parse_condition, split_channel
-from posekit.config import PPOConfig
 from posekit.corruption import Dropout, Jitter, compose
-from posekit.params import AlignParams, TrainParams
+from posekit.pipeline.config import PPOConfig
+from posekit.pipeline.params import AlignParams, TrainParams
 from posekit.report.formatting import family, level, setting
 
 

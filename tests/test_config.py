@@ -5,8 +5,8 @@ from __future__ import annotations
 import pytest
 import yaml
 
-from posekit.config import StudyConfig, load_config, load_profile, profile_names
 from posekit.errors import ConfigError
+from posekit.pipeline.config import StudyConfig, load_config, load_profile, profile_names
 
 BASE = yaml.safe_load(load_profile("smoke").to_yaml())
 

@@ -62,7 +62,7 @@ def humanoid_found(humanoid) -> dict[str, det.Detections]:
 
 _NO_MEDIAPIPE = """
 import json, sys
-import posekit, posekit.stages, posekit.config, posekit.detector
+import posekit, posekit.pipeline.stages, posekit.pipeline.config, posekit.detector
 import posekit.detector.estimator, posekit.detector.measure, posekit.detector.__main__
 print(json.dumps(sorted(m for m in sys.modules if m.split(".")[0] in ("mediapipe", "cv2"))))
 """

@@ -21,8 +21,6 @@ import pytest
 import torch
 from stable_baselines3 import PPO
 
-from posekit import codeversion
-from posekit.config import StudyConfig, load_profile
 from posekit.corruption import parse
 from posekit.corruption.ar1 import AR1Jitter
 from posekit.corruption.burst import BurstDropout
@@ -40,10 +38,11 @@ from posekit.detector.fit import fit_detector, fit_from_table, fitted_table, rep
 from posekit.detector.measure import measure_errors
 from posekit.errors import ConfigError, PosekitError
 from posekit.keypoints import keypoint_spec
-from posekit.params import AlignParams, DetectParams, ReportParams, TrainParams
-from posekit.plan import build_plan, decide
-from posekit.report.data import load_study
-from posekit.stages import (
+from posekit.pipeline import codeversion
+from posekit.pipeline.config import StudyConfig, load_profile
+from posekit.pipeline.params import AlignParams, DetectParams, ReportParams, TrainParams
+from posekit.pipeline.plan import build_plan, decide
+from posekit.pipeline.stages import (
     DETECT_TABLES,
     STAGES,
     RunContext,
@@ -51,7 +50,8 @@ from posekit.stages import (
     execute,
     manifest_fields,
 )
-from posekit.store import ArtifactStore
+from posekit.pipeline.store import ArtifactStore
+from posekit.report.data import load_study
 from posekit.training import WALL_CLOCK_COLUMNS
 from tests.studies import Study, compute_study, copy_store
 from tests.test_code_version import _executed

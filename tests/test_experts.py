@@ -20,13 +20,13 @@ from stable_baselines3.common.logger import Logger
 from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
 
 from posekit import checkpoint
-from posekit.config import StudyConfig, load_profile
 from posekit.errors import ConfigError
 from posekit.flows.cli import main
-from posekit.params import ExpertParams
-from posekit.plan import build_plan
-from posekit.stages import execute, load_reference
-from posekit.store import ArtifactStore
+from posekit.pipeline.config import StudyConfig, load_profile
+from posekit.pipeline.params import ExpertParams
+from posekit.pipeline.plan import build_plan
+from posekit.pipeline.stages import execute, load_reference
+from posekit.pipeline.store import ArtifactStore
 
 
 @pytest.fixture(scope="module")
@@ -156,10 +156,10 @@ def test_sweep_rejects_bad_arguments_cleanly(tmp_path, user_expert, capsys):
 
 KILLABLE = """
 import sys
-from posekit.config import StudyConfig
-from posekit.plan import build_plan
-from posekit.stages import execute
-from posekit.store import ArtifactStore
+from posekit.pipeline.config import StudyConfig
+from posekit.pipeline.plan import build_plan
+from posekit.pipeline.stages import execute
+from posekit.pipeline.store import ArtifactStore
 import json
 cfg = StudyConfig.from_dict(json.loads(sys.argv[1]))
 store = ArtifactStore(sys.argv[2])

@@ -12,8 +12,8 @@ from pathlib import Path
 import pytest
 import yaml
 
-from posekit.config import MAX_CONFIG_BYTES, StudyConfig, load_config, load_profile
 from posekit.errors import ConfigError
+from posekit.pipeline.config import MAX_CONFIG_BYTES, StudyConfig, load_config, load_profile
 
 BASE = yaml.safe_load(load_profile("smoke").to_yaml())
 
@@ -61,7 +61,7 @@ def test_values_that_cannot_run_are_refused(change, message):
 
 
 def test_every_profile_is_within_the_bounds():
-    from posekit.config import profile_names
+    from posekit.pipeline.config import profile_names
 
     for name in profile_names():
         load_profile(name)
@@ -188,7 +188,7 @@ def test_a_lock_without_a_lease_record_is_taken_over_after_a_lease(tmp_path, con
 
     import fsspec
 
-    from posekit.lock import LeaseLock
+    from posekit.pipeline.lock import LeaseLock
 
     path = str(tmp_path / "k.json")
     (tmp_path / "k.json").write_bytes(content)
@@ -209,7 +209,7 @@ def test_creating_a_lock_never_leaves_an_empty_file(tmp_path, monkeypatch):
 
     import fsspec
 
-    from posekit.lock import LeaseLock
+    from posekit.pipeline.lock import LeaseLock
 
     path = str(tmp_path / "k.json")
     lock = LeaseLock(fsspec.filesystem("file"), path, lease=5)
@@ -350,9 +350,9 @@ def test_a_stored_model_is_loaded_without_unpickling_its_data_or_its_statistics(
     import pickle
 
     from posekit.errors import PosekitError
+    from posekit.pipeline.stages import load_policy
+    from posekit.pipeline.store import ArtifactStore
     from posekit.policy import NormalizedPolicy
-    from posekit.stages import load_policy
-    from posekit.store import ArtifactStore
 
     store = ArtifactStore(tmp_path / "store")
     marker = tmp_path / "ran"
@@ -408,7 +408,7 @@ def test_real_statistics_still_load_through_the_restricted_reader(ppo_zip):
 # -- nothing damaged is served --------------------------------------------------------------
 def test_report_copies_nothing_when_a_file_does_not_match_its_sha256(smoke_copy, tmp_path, capsys):
     from posekit.flows.cli import main
-    from posekit.plan import build_plan
+    from posekit.pipeline.plan import build_plan
 
     node = build_plan(load_profile("smoke"))[-1]
     table = Path(smoke_copy.path("report", node.key, "table_sweep.csv"))
@@ -424,7 +424,7 @@ def test_report_copies_nothing_when_a_file_does_not_match_its_sha256(smoke_copy,
 # -- nothing outside the store is touched ------------------------------------------------
 def _planted(store_root, key, outside):
     """An artifact ``train/KEY`` that commits like any other, with a file linked outside."""
-    from posekit.store import ArtifactStore
+    from posekit.pipeline.store import ArtifactStore
 
     store = ArtifactStore(store_root)
     with store.writer("train", key) as w:
@@ -472,8 +472,8 @@ def test_a_checkpoint_folder_linked_out_of_the_store_is_refused_before_training(
     refuses to train (training would write there, and its clean-up delete there), and what
     is there is left as it was."""
     from posekit.errors import PosekitError
-    from posekit.plan import build_plan
-    from posekit.stages import execute
+    from posekit.pipeline.plan import build_plan
+    from posekit.pipeline.stages import execute
 
     node = next(n for n in build_plan(load_profile("smoke")) if n.stage == "train")
     elsewhere = tmp_path / "elsewhere"
@@ -525,7 +525,7 @@ def test_a_report_never_uses_an_artifact_whose_sha256_does_not_match(smoke_copy)
     """A byte flipped in a committed sweep table (it still parses): the report names it as
     damaged, uses none of it, and does not call the study complete."""
     from posekit import report
-    from posekit.plan import build_plan
+    from posekit.pipeline.plan import build_plan
 
     nodes = build_plan(load_profile("smoke"))
     node = nodes[-1]
@@ -539,7 +539,7 @@ def test_a_report_never_uses_an_artifact_whose_sha256_does_not_match(smoke_copy)
     table.loc[0, "spearman"] = 0.4054
     table.to_parquet(path)  # a valid table, with another number
     inputs = {role: up.key for role, up in node.inputs.items()}
-    from posekit.params import ReportParams
+    from posekit.pipeline.params import ReportParams
 
     assert isinstance(node.params, ReportParams)
     built = report.build_report(node.params, inputs, smoke_copy)
@@ -556,8 +556,8 @@ def test_a_report_names_an_input_whose_manifest_is_broken_and_goes_on(smoke_copy
     report is built, that input is named as damaged and not used, and the study is not
     called complete."""
     from posekit import report
-    from posekit.params import ReportParams
-    from posekit.plan import build_plan
+    from posekit.pipeline.params import ReportParams
+    from posekit.pipeline.plan import build_plan
 
     nodes = build_plan(load_profile("smoke"))
     node = nodes[-1]
@@ -575,7 +575,7 @@ def test_a_report_names_an_input_whose_manifest_is_broken_and_goes_on(smoke_copy
 
 
 def _evaluate_node(name_part: str):
-    from posekit.plan import build_plan
+    from posekit.pipeline.plan import build_plan
 
     nodes = build_plan(load_profile("smoke"))
     return next(n for n in nodes if n.stage == "evaluate" and name_part in n.name)
@@ -585,8 +585,8 @@ def test_a_stage_never_reads_an_input_whose_sha256_does_not_match(smoke_copy):
     """An evaluate node's trained model with one byte appended (the zip still opens): the
     node refuses it, naming the file, before the model is loaded; with the byte gone it
     computes."""
-    from posekit.stages import execute
-    from posekit.store import DamagedArtifact
+    from posekit.pipeline.stages import execute
+    from posekit.pipeline.store import DamagedArtifact
 
     node = _evaluate_node(" | clean | seed 0 |")
     train = node.inputs["train"]
@@ -603,8 +603,8 @@ def test_a_stage_never_reads_an_input_whose_sha256_does_not_match(smoke_copy):
 def test_a_stage_never_follows_an_input_file_out_of_the_store(smoke_copy, tmp_path):
     """A trained model replaced by a symlink to a file outside the store, with the very
     bytes the manifest records: refused as outside the artifact, never read."""
-    from posekit.stages import execute
-    from posekit.store import DamagedArtifact
+    from posekit.pipeline.stages import execute
+    from posekit.pipeline.store import DamagedArtifact
 
     node = _evaluate_node(" | clean | seed 1 |")
     model = Path(smoke_copy.path("train", node.inputs["train"].key, "model.zip"))
@@ -622,7 +622,7 @@ def test_a_stage_never_follows_an_input_file_out_of_the_store(smoke_copy, tmp_pa
 )
 def test_a_broken_manifest_is_listed_planned_and_recomputed(smoke_copy, capsys, content):
     from posekit.flows.cli import main
-    from posekit.plan import build_plan, decide
+    from posekit.pipeline.plan import build_plan, decide
 
     nodes = build_plan(load_profile("smoke"))
     (sweep,) = [
@@ -645,8 +645,8 @@ def test_a_broken_manifest_is_listed_planned_and_recomputed(smoke_copy, capsys, 
 
 
 def test_run_recomputes_a_node_whose_manifest_is_malformed(smoke_copy):
-    from posekit.plan import build_plan, decide
-    from posekit.stages import execute
+    from posekit.pipeline.plan import build_plan, decide
+    from posekit.pipeline.stages import execute
 
     nodes = build_plan(load_profile("smoke"))
     (sweep,) = [

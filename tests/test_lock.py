@@ -14,14 +14,14 @@ import time
 import fsspec
 import pytest
 
-from posekit.lock import LeaseLock, LeaseLost, LockTimeout
-from posekit.store import ArtifactStore
+from posekit.pipeline.lock import LeaseLock, LeaseLost, LockTimeout
+from posekit.pipeline.store import ArtifactStore
 
 LEASE = 1.5
 
 HOLDER = textwrap.dedent("""
     import sys, time, fsspec
-    from posekit.lock import LeaseLock
+    from posekit.pipeline.lock import LeaseLock
     lock = LeaseLock(fsspec.filesystem("file"), sys.argv[1], lease=float(sys.argv[2]))
     lock.acquire()
     print("held", flush=True)

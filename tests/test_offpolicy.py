@@ -7,8 +7,8 @@ import numpy as np
 import pytest
 import torch
 
-from posekit.config import SACConfig
 from posekit.offpolicy import train_sac
+from posekit.pipeline.config import SACConfig
 from posekit.training import WALL_CLOCK_COLUMNS, Selection
 from tests.studies import tiny_study
 
@@ -94,8 +94,8 @@ def test_a_sac_expert_through_the_study(tmp_path):
     cells train PPO on that reference, as for a PPO expert."""
     from stable_baselines3 import SAC
 
-    from posekit.config import StudyConfig
-    from posekit.stages import load_policy
+    from posekit.pipeline.config import StudyConfig
+    from posekit.pipeline.stages import load_policy
     from tests.studies import compute_study
 
     study = compute_study(StudyConfig.from_dict(SAC_STUDY), tmp_path / "store")
@@ -112,7 +112,7 @@ def test_a_sac_expert_through_the_study(tmp_path):
     assert study.store.manifest("report", study.report.key) is not None
     # a PPO expert of the same study has another key, and no algo in its parameters
     ppo = StudyConfig.from_dict({**SAC_STUDY, "experts": {}})
-    from posekit.plan import build_plan
+    from posekit.pipeline.plan import build_plan
 
     (ppo_expert,) = [n for n in build_plan(ppo) if n.stage == "expert"]
     assert "algo" not in ppo_expert.params.model_dump(mode="json")

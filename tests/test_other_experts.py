@@ -6,9 +6,9 @@ from typing import Any
 
 import pytest
 
-from posekit.config import StudyConfig
-from posekit.params import ExpertParams
-from posekit.plan import build_plan
+from posekit.pipeline.config import StudyConfig
+from posekit.pipeline.params import ExpertParams
+from posekit.pipeline.plan import build_plan
 from tests.studies import compute_study, tiny_study
 
 STUDY: dict[str, Any] = tiny_study(

@@ -6,9 +6,9 @@ from collections import Counter
 
 import yaml
 
-from posekit.config import StudyConfig, load_profile
-from posekit.params import ExpertParams
-from posekit.plan import build_plan
+from posekit.pipeline.config import StudyConfig, load_profile
+from posekit.pipeline.params import ExpertParams
+from posekit.pipeline.plan import build_plan
 from tests.scripts import ROOT, load_script
 
 PARTS = ("walker2d", "hopper", "humanoid")

@@ -13,11 +13,11 @@ import yaml
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from posekit.config import StudyConfig, load_profile
 from posekit.errors import ConfigError
-from posekit.plan import decide
-from posekit.stages import execute
-from posekit.store import ArtifactStore
+from posekit.pipeline.config import StudyConfig, load_profile
+from posekit.pipeline.plan import decide
+from posekit.pipeline.stages import execute
+from posekit.pipeline.store import ArtifactStore
 
 
 def test_a_damaged_artifact_is_found_and_recomputed(smoke_study, smoke_copy):

@@ -20,7 +20,7 @@ import pytest
 from scipy import stats as scipy_stats
 
 from posekit import report
-from posekit.config import (
+from posekit.pipeline.config import (
     MitigationTable,
     ReportConfig,
     Statistics,
@@ -28,12 +28,12 @@ from posekit.config import (
     TrajectoryFigure,
     load_profile,
 )
-from posekit.plan import build_plan
+from posekit.pipeline.plan import build_plan
+from posekit.pipeline.store import ArtifactStore, Manifest
 from posekit.report import stats
 from posekit.report.aggregate import KEY, aggregate
 from posekit.report.figures import IQM_VISIBLE
 from posekit.report.formatting import cell_text
-from posekit.store import ArtifactStore, Manifest
 
 #: smoke has Walker2d dropout cells but no follow-up group (so no mitigation table) and no
 #: Humanoid (so no arm figure)

@@ -7,14 +7,14 @@ import math
 import pandas as pd
 import pytest
 
-from posekit.config import (
+from posekit.errors import ConfigError
+from posekit.pipeline.config import (
     CameraSection,
     Comparison,
     Statistics,
     StudyConfig,
     load_profile,
 )
-from posekit.errors import ConfigError
 from posekit.report.beyond import (
     camera_tables,
     camera_text,

@@ -7,15 +7,15 @@ from typing import Any
 
 import pytest
 
-from posekit.config import (
+from posekit.errors import ConfigError
+from posekit.pipeline.config import (
     MitigationTable,
     ReportConfig,
     StudyConfig,
     TrajectoryFigure,
     load_profile,
 )
-from posekit.errors import ConfigError
-from posekit.plan import build_plan
+from posekit.pipeline.plan import build_plan
 from posekit.report import prose
 from posekit.report.formatting import family, setting, words
 from posekit.report.sections import derive_sections, report_config

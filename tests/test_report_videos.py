@@ -16,11 +16,11 @@ import pandas as pd
 import pytest
 
 from posekit import report
-from posekit.params import RunOptions
+from posekit.pipeline.params import RunOptions
+from posekit.pipeline.stages import STAGES, RunContext
+from posekit.pipeline.store import ArtifactStore
 from posekit.report import prose
 from posekit.report.data import Video, video_file
-from posekit.stages import STAGES, RunContext
-from posekit.store import ArtifactStore
 from tests.studies import CONDITIONS, ENVS
 
 LINK = re.compile(r"\[(Video \d+): [^\]]*\]\((video_[^)]+\.mp4)\)")

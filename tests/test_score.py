@@ -14,6 +14,7 @@ from matplotlib.patches import Rectangle
 from posekit.errors import PosekitError
 from posekit.flows.cli import main
 from posekit.phase import PhaseWindow
+from posekit.pipeline.store import ArtifactStore
 from posekit.score import (
     ScoreOptions,
     Track,
@@ -27,7 +28,6 @@ from posekit.score import (
     track_from_coco,
     track_from_table,
 )
-from posekit.store import ArtifactStore
 
 #: frame -> keypoint -> (x, y, confidence); a keypoint left out of a frame is absent
 Frames = Mapping[int, Mapping[str, tuple[float, float, float]]]

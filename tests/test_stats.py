@@ -15,7 +15,7 @@ import pytest
 from scipy import integrate
 from scipy import stats as scipy_stats
 
-from posekit.config import Statistics
+from posekit.pipeline.config import Statistics
 from posekit.report import prose
 from posekit.report.data import StudyData
 from posekit.report.sections import Pair
@@ -408,6 +408,6 @@ def test_a_power_analysis_beyond_its_search_says_so():
 
 
 def test_every_report_metric_has_a_direction():
-    from posekit.config import REPORT_METRICS
+    from posekit.pipeline.config import REPORT_METRICS
 
     assert set(REPORT_METRICS) <= set(BETTER) and BETTER["keypoint_mse"] == "lower"

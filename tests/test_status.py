@@ -14,16 +14,16 @@ import time
 import pytest
 import yaml
 
-from posekit.config import StudyConfig, load_profile
 from posekit.flows.cli import main
-from posekit.plan import build_plan
-from posekit.status import (
+from posekit.pipeline.config import StudyConfig, load_profile
+from posekit.pipeline.plan import build_plan
+from posekit.pipeline.status import (
     ProgressRecorder,
     format_duration,
     latest_checkpoint_steps,
     study_status,
 )
-from posekit.store import ArtifactStore
+from posekit.pipeline.store import ArtifactStore
 from tests.studies import LARGER_TINY_SIZES, tiny_study
 
 #: one env, an expert of 512 steps and two cells of 256: 1024 training steps in all
@@ -49,7 +49,7 @@ def commit(store, node):
 
 
 def lease(store, node, expires_in, host=None, pid=None):
-    """A lease record as :class:`posekit.lock.LeaseLock` writes it."""
+    """A lease record as :class:`posekit.pipeline.lock.LeaseLock` writes it."""
     path = store.root + f"/.locks/{node.stage}/{node.key}.json"
     os.makedirs(os.path.dirname(path), exist_ok=True)
     now = time.time()
@@ -260,11 +260,11 @@ def test_durations_read_naturally():
 
 KILLABLE = """
 import json, sys
-from posekit.config import StudyConfig
-from posekit.plan import build_plan
-from posekit.stages import execute
-from posekit.status import ProgressRecorder
-from posekit.store import ArtifactStore
+from posekit.pipeline.config import StudyConfig
+from posekit.pipeline.plan import build_plan
+from posekit.pipeline.stages import execute
+from posekit.pipeline.status import ProgressRecorder
+from posekit.pipeline.store import ArtifactStore
 cfg = StudyConfig.from_dict(json.loads(sys.argv[1]))
 store = ArtifactStore(sys.argv[2])
 nodes = build_plan(cfg)

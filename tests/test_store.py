@@ -15,8 +15,8 @@ import pandas as pd
 import pytest
 
 from posekit.errors import PosekitError
-from posekit.lock import LeaseLost
-from posekit.store import ArtifactStore
+from posekit.pipeline.lock import LeaseLost
+from posekit.pipeline.store import ArtifactStore
 
 LEASE = 1.5
 
@@ -216,8 +216,8 @@ def test_a_failing_compute_is_recorded_and_commits_nothing(tmp_path):
 
 PAUSED_HOLDER = textwrap.dedent("""
     import pathlib, sys, time
-    from posekit.lock import LeaseLost
-    from posekit.store import ArtifactStore
+    from posekit.pipeline.lock import LeaseLost
+    from posekit.pipeline.store import ArtifactStore
 
     store, go = ArtifactStore(sys.argv[1]), pathlib.Path(sys.argv[2])
 
@@ -289,10 +289,10 @@ def test_the_store_and_config_validation_import_no_torch_or_sb3(tmp_path):
     and committing an artifact must not import torch or stable-baselines3."""
     code = textwrap.dedent(f"""
         import sys, yaml
-        import posekit.config, posekit.store
-        cfg = posekit.config.load_profile("smoke")
-        posekit.config.StudyConfig.from_dict(yaml.safe_load(cfg.to_yaml()))
-        store = posekit.store.ArtifactStore({str(tmp_path)!r})
+        import posekit.pipeline.config, posekit.pipeline.store
+        cfg = posekit.pipeline.config.load_profile("smoke")
+        posekit.pipeline.config.StudyConfig.from_dict(yaml.safe_load(cfg.to_yaml()))
+        store = posekit.pipeline.store.ArtifactStore({str(tmp_path)!r})
         def compute(out):
             out.file("x").write_bytes(b"1")
             return {{"cell": "c"}}
@@ -315,7 +315,7 @@ def test_a_remote_stores_files_are_cached_per_store_under_the_users_cache_and_ch
     import stat
     import uuid
 
-    from posekit.store import DamagedArtifact, VerifiedStore, user_cache
+    from posekit.pipeline.store import DamagedArtifact, VerifiedStore, user_cache
 
     monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "cache"))
     url = f"memory://posekit-test-{uuid.uuid4().hex}"
@@ -347,7 +347,7 @@ def test_a_remote_stores_checkpoints_and_local_copies_never_go_to_the_system_tem
     not match its manifest."""
     import uuid
 
-    from posekit.store import DamagedArtifact, user_cache
+    from posekit.pipeline.store import DamagedArtifact, user_cache
 
     monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "cache"))
     store = ArtifactStore(f"memory://posekit-test-{uuid.uuid4().hex}")

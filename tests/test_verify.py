@@ -1,4 +1,4 @@
-"""posekit.verify: two stores' copies of one key are compared by content."""
+"""posekit.pipeline.verify: two stores' copies of one key are compared by content."""
 
 from __future__ import annotations
 
@@ -6,8 +6,8 @@ import gymnasium as gym
 import pandas as pd
 import pytest
 
-from posekit.store import ArtifactStore
-from posekit.verify import VOLATILE_COLUMNS, compare_stores
+from posekit.pipeline.store import ArtifactStore
+from posekit.pipeline.verify import VOLATILE_COLUMNS, compare_stores
 
 PROVENANCE = {
     "cell": "c",

@@ -1,7 +1,7 @@
 """Corruptions from a real pose estimator's measured errors, bound at run time.
 
 Three families name what a study's ``detect`` node measured (:mod:`posekit.detector`; the
-stage is :func:`posekit.stages.run_detect`), and hold no numbers of their own:
+stage is :func:`posekit.pipeline.stages.run_detect`), and hold no numbers of their own:
 
 - ``offset``: each keypoint shifted by the estimator's measured bias, its own ``(x, z)``;
 - ``detector-fitted`` (``detector-fitted-{zero,hold,masked}``): the parametric composition
@@ -17,7 +17,7 @@ composition of them with other families (``detector-replay block=10 + jitter sig
 Unbound they cannot start: :func:`bind` turns each into the corruption it stands for, given
 the detect node's fit and track (``run_train`` and ``run_align`` do this, from the cell's
 ``detector`` input). A study refuses them without a ``detector:`` section
-(:class:`posekit.config.StudyConfig`).
+(:class:`posekit.pipeline.config.StudyConfig`).
 
 **Time.** The measurement is in camera frames (``frame_seconds`` each: the detect stage renders
 every ``every``-th simulator step), a corruption is called once per *call*: every simulator

@@ -3,7 +3,7 @@
 A learner is registered by defining it: a module of this package that defines a subclass of
 :class:`Learner` with an ``algo`` is imported here by discovery, and the class registers
 itself in :data:`LEARNERS`, where :func:`learner` finds it. An expert node's code version
-covers only the learner its ``algo`` names (:data:`posekit.codeversion.REGISTRIES`), so
+covers only the learner its ``algo`` names (:data:`posekit.pipeline.codeversion.REGISTRIES`), so
 editing one algorithm's module re-keys no expert trained by another.
 
 Example:

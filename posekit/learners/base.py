@@ -11,8 +11,8 @@ import gymnasium as gym
 from posekit.errors import PosekitError
 
 if TYPE_CHECKING:
-    from posekit.params import ExpertParams, RunOptions
-    from posekit.store import ArtifactWriter
+    from posekit.pipeline.params import ExpertParams, RunOptions
+    from posekit.pipeline.store import ArtifactWriter
     from posekit.training import ProgressHook, TrainResult
 
 __all__ = ["LEARNERS", "Learner", "learner"]

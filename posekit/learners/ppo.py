@@ -10,7 +10,7 @@ import gymnasium as gym
 from posekit.learners.base import Learner
 
 if TYPE_CHECKING:
-    from posekit.params import RunOptions
+    from posekit.pipeline.params import RunOptions
     from posekit.training import TrainResult
 
 __all__ = ["PPOLearner"]

@@ -14,8 +14,9 @@ from types import ModuleType
 
 import pandas as pd
 
-from posekit.config import ReportConfig
-from posekit.params import ReportParams
+from posekit.pipeline.config import ReportConfig
+from posekit.pipeline.params import ReportParams
+from posekit.pipeline.store import ArtifactStore
 from posekit.report import beyond, detector, prose
 from posekit.report.aggregate import KEY, MATRIX_METRICS, aggregate
 from posekit.report.blocks import BuiltReport, heading, items, notice, paragraph
@@ -46,7 +47,6 @@ from posekit.report.tables import (
     table_sweep,
     with_falls,
 )
-from posekit.store import ArtifactStore
 
 __all__ = ["SECTIONS", "build_report", "close_figures", "save"]
 
@@ -359,11 +359,11 @@ def build_report(
 ) -> BuiltReport:
     """Every table, figure and the Markdown of the report node ``params`` / ``inputs``.
 
-    :param params: the report node's parameters (:class:`posekit.params.ReportParams`)
+    :param params: the report node's parameters (:class:`posekit.pipeline.params.ReportParams`)
     :param inputs: the report node's input keys by role
     :param store: the store the inputs are read from (through its API only)
     :param config: which sections to build (default: the one ``params`` carries, else
-        :class:`~posekit.config.ReportConfig`'s defaults)
+        :class:`~posekit.pipeline.config.ReportConfig`'s defaults)
     :param flow_run_url: the Prefect flow run computing the report, for its header (None:
         "not run under Prefect"); it changes the Markdown, never a table
     :param notice: a notice before the study's own (a rebuilt report's provenance:

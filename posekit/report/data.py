@@ -4,10 +4,10 @@ fall), the training nodes' learning curves, the experts' selection evaluations, 
 study rendered (their manifests and the evaluated episode's states) and every input's manifest
 (for the report's provenance).
 
-Every read goes through the :class:`~posekit.store.ArtifactStore` API. A cell or an
+Every read goes through the :class:`~posekit.pipeline.store.ArtifactStore` API. A cell or an
 expert-side artifact the store lacks is kept with why: the failure the store recorded for it
-(:meth:`~posekit.store.ArtifactStore.failure`, and for training, whose keys the report's
-inputs do not hold, :meth:`~posekit.store.ArtifactStore.failures` by node name), a missing
+(:meth:`~posekit.pipeline.store.ArtifactStore.failure`, and for training, whose keys the report's
+inputs do not hold, :meth:`~posekit.pipeline.store.ArtifactStore.failures` by node name), a missing
 upstream artifact, or "not run yet". A file the store's artifacts predate (a learning curve,
 an expert's ``selection.parquet``) is simply absent.
 """
@@ -22,9 +22,9 @@ from typing import Any
 import pandas as pd
 
 from posekit.evaluation import METRICS, OUTCOMES, episode_outcomes
-from posekit.params import DETECT_RAW_TABLES, DETECT_TABLES, ReportParams
+from posekit.pipeline.params import DETECT_RAW_TABLES, DETECT_TABLES, ReportParams
+from posekit.pipeline.store import ArtifactStore, VerifiedStore
 from posekit.report.aggregate import KEY
-from posekit.store import ArtifactStore, VerifiedStore
 
 __all__ = [
     "StudyData",
@@ -110,7 +110,7 @@ class Video:
 class StudyData:
     """What the report reads from the store, once.
 
-    :param params: the report node's parameters (:class:`posekit.params.ReportParams`)
+    :param params: the report node's parameters (:class:`posekit.pipeline.params.ReportParams`)
     :param inputs: the report node's input keys by role
     :param experts: per env: env, source, budget, status, reason, the reference summary and
         the reference's ``distance`` (m, NaN if unknown)
@@ -130,7 +130,7 @@ class StudyData:
     :param videos: the study's clips (:class:`Video`), by env in the study's order, then in
         the order of ``params.clips``; empty for a study without clips
     :param detectors: per env with a detect node whose artifact exists, its tables by name
-        (those of :data:`posekit.params.DETECT_TABLES` but the raw per-frame ones:
+        (those of :data:`posekit.pipeline.params.DETECT_TABLES` but the raw per-frame ones:
         ``track``, ``keypoints``, ``bursts``, ``swaps``, ``pitch``, ``confidence``,
         ``summary``, ``fitted``, ``alignment``); empty for a study without ``detector:``
     """
@@ -511,7 +511,7 @@ def load_study(params: ReportParams, inputs: dict[str, str], store: ArtifactStor
     """Read the report node's inputs from ``store``.
 
     :param params: the report node's parameters: ``experts`` and ``cells`` entries, ``study``,
-        ``reference_length``, ``eval_episodes`` (:class:`posekit.params.ReportParams`)
+        ``reference_length``, ``eval_episodes`` (:class:`posekit.pipeline.params.ReportParams`)
     :param inputs: the report node's input keys by role (``evaluate/{label}``, ...)
     """
     store = store if isinstance(store, VerifiedStore) else VerifiedStore(store)

@@ -31,8 +31,8 @@ from __future__ import annotations
 from typing import Any
 
 from posekit.errors import PosekitError
-from posekit.params import ReportParams
-from posekit.store import ArtifactStore, Manifest
+from posekit.pipeline.params import ReportParams
+from posekit.pipeline.store import ArtifactStore, Manifest
 
 __all__ = ["GRID", "newest_report", "source_inputs", "rebuilt_params", "rebuild_notice"]
 

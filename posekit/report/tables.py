@@ -11,7 +11,7 @@ from typing import Any
 
 import pandas as pd
 
-from posekit.config import Statistics
+from posekit.pipeline.config import Statistics
 from posekit.report.aggregate import KEY, aggregate
 from posekit.report.data import StudyData
 from posekit.report.formatting import (

@@ -15,8 +15,8 @@ from collections import Counter
 import pytest
 
 from posekit.flows.server import _free_port
-from posekit.store import ArtifactStore
-from posekit.verify import common_keys, compare_stores
+from posekit.pipeline.store import ArtifactStore
+from posekit.pipeline.verify import common_keys, compare_stores
 from tests.orchestration.conftest import (
     STUDY_STAGES,
     TINY,

@@ -140,8 +140,8 @@ def test_training_nodes_show_progress_log_to_tensorboard_and_the_report_links_th
 
 
 def _expected_edges(config) -> dict[str, set[str]]:
-    from posekit.config import load_config
-    from posekit.plan import build_plan
+    from posekit.pipeline.config import load_config
+    from posekit.pipeline.plan import build_plan
 
     return {n.name: {up.name for up in n.inputs.values()} for n in build_plan(load_config(config))}
 
@@ -324,8 +324,8 @@ def test_the_smoke_profile_end_to_end_with_independent_nodes_in_parallel(smoke_r
     assert Path(out.stdout.split("report: ")[-1].strip()).is_file()
     # on the server `posekit run` started for itself
     runs = task_runs_of(api_url, flow_run_id(out))
-    from posekit.config import load_profile
-    from posekit.plan import build_plan
+    from posekit.pipeline.config import load_profile
+    from posekit.pipeline.plan import build_plan
 
     nodes = build_plan(load_profile("smoke"))
     assert len(runs) == len(nodes)  # publishing is the flow's own, not a task run
@@ -345,8 +345,8 @@ def test_posekit_run_and_an_in_process_run_give_identical_results(smoke_run, smo
     import torch
     from stable_baselines3 import PPO
 
-    from posekit.store import ArtifactStore
-    from posekit.verify import VOLATILE_COLUMNS
+    from posekit.pipeline.store import ArtifactStore
+    from posekit.pipeline.verify import VOLATILE_COLUMNS
 
     a, b = ArtifactStore(smoke_run[0]), smoke_study.store
     compared = 0
@@ -382,8 +382,8 @@ def test_corrupted_reward_streams_are_reproducible(smoke_run, smoke_study):
 
     from posekit.alignment import matched_rewards
     from posekit.corruption import parse
-    from posekit.stages import load_reference, load_rollout
-    from posekit.store import ArtifactStore
+    from posekit.pipeline.stages import load_reference, load_rollout
+    from posekit.pipeline.store import ArtifactStore
 
     align = next(n for n in smoke_study.of("align") if "dropout-zero" in n.cell)
     streams = []
@@ -416,7 +416,7 @@ def test_the_server_posekit_starts_is_idle_between_runs(study, prefect_env):
 
 
 def test_there_is_one_prefect_task_per_registered_stage():
-    from posekit.stages import STAGES
+    from posekit.pipeline.stages import STAGES
     from posekit.tasks.stages import STAGE_TASKS
 
     assert list(STAGE_TASKS) == list(STAGES)
@@ -424,10 +424,10 @@ def test_there_is_one_prefect_task_per_registered_stage():
 
 
 def test_the_planned_id_of_a_new_node_is_none_without_reading_the_store(tmp_path):
-    from posekit.config import load_profile
     from posekit.flows.study import manifest_id
-    from posekit.plan import Decision, build_plan
-    from posekit.store import ArtifactStore
+    from posekit.pipeline.config import load_profile
+    from posekit.pipeline.plan import Decision, build_plan
+    from posekit.pipeline.store import ArtifactStore
 
     node = build_plan(load_profile("smoke"))[0]
 

@@ -11,8 +11,8 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-from posekit.config import load_profile
-from posekit.plan import build_plan
+from posekit.pipeline.config import load_profile
+from posekit.pipeline.plan import build_plan
 
 PROFILES = ("smoke", "quick", "paper")
 

@@ -18,8 +18,8 @@ import numpy as np
 from PIL import Image, ImageDraw
 
 from posekit.render import render_states
-from posekit.stages import load_reference
-from posekit.store import ArtifactStore
+from posekit.pipeline.stages import load_reference
+from posekit.pipeline.store import ArtifactStore
 
 
 def main() -> None:

@@ -6,7 +6,8 @@ and says which state it is in:
 - ``done``: its artifact is committed, and the latest run of the study (its run record,
   :meth:`ArtifactStore.record_run`) set out to compute it; a node that was committed before
   that run (or with no run record at all) is ``cached`` and not listed;
-- ``running``: a live lease (:mod:`posekit.lock`) is on its key; a training node says how far
+- ``running``: a live lease (:mod:`posekit.pipeline.lock`) is on its key; a training node says how
+far
   it is, from its progress record (when the lease holder wrote it) or its latest checkpoint;
 - ``interrupted``: not committed, no live lease, but a progress record, an expired lease or a
   checkpoint says a run was computing it and stopped (killed, or its machine went away): "at
@@ -21,7 +22,8 @@ so it assumes as many workers stay busy; with nothing training, the median rate 
 study's progress records, for one worker.
 
 Progress records are written by :class:`ProgressRecorder`, the ``on_progress`` hook that
-``tasks/`` passes to :func:`posekit.stages.execute` (``{root}/.progress/{stage}/{key}.json``,
+``tasks/`` passes to :func:`posekit.pipeline.stages.execute`
+(``{root}/.progress/{stage}/{key}.json``,
 see :meth:`ArtifactStore.write_progress`). Checkpoints of a remote store live on the machine
 that trained (:meth:`ArtifactStore.checkpoint_dir`): where the folder is not here, the
 progress record's ``checkpoint`` (the newest one when the record was written) says where a
@@ -29,9 +31,9 @@ resume would start, on that machine.
 
 Example:
     >>> import tempfile
-    >>> from posekit.config import load_profile
-    >>> from posekit.plan import build_plan
-    >>> from posekit.store import ArtifactStore
+    >>> from posekit.pipeline.config import load_profile
+    >>> from posekit.pipeline.plan import build_plan
+    >>> from posekit.pipeline.store import ArtifactStore
     >>> status = study_status(build_plan(load_profile("smoke")), ArtifactStore(tempfile.mkdtemp()))
     >>> {n.state for n in status.nodes}, status.share_nodes
     ({'waiting'}, 0.0)
@@ -53,11 +55,11 @@ from datetime import UTC, datetime
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from posekit.lock import parse_record
-from posekit.store import ArtifactStore
+from posekit.pipeline.lock import parse_record
+from posekit.pipeline.store import ArtifactStore
 
 if TYPE_CHECKING:
-    from posekit.plan import Node
+    from posekit.pipeline.plan import Node
 
 __all__ = [
     "PROGRESS_INTERVAL",

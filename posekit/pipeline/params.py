@@ -1,9 +1,10 @@
 """Typed parameters of each stage: one frozen model per stage, hashed into its nodes' keys.
 
-A node's key hashes ``params.model_dump(mode="json")`` (:func:`posekit.plan.content_key`), so
+A node's key hashes ``params.model_dump(mode="json")`` (:func:`posekit.pipeline.plan.content_key`),
+so
 a parameter is either in the model, and changes the key, or among the run-only
-:class:`RunOptions`, and does not. :mod:`posekit.plan` builds these from the study config;
-:mod:`posekit.stages` and :mod:`posekit.report` read them as attributes.
+:class:`RunOptions`, and does not. :mod:`posekit.pipeline.plan` builds these from the study config;
+:mod:`posekit.pipeline.stages` and :mod:`posekit.report` read them as attributes.
 
 Example:
     >>> p = ReferenceParams(env="Hopper-v5", seed=0, length=30)
@@ -24,7 +25,7 @@ from typing import Any, Literal
 from pydantic import BaseModel, ConfigDict, Field
 
 from posekit.condition import ConditionField
-from posekit.config import HybridConfig, PhaseConfig, PPOConfig, ReportConfig, SACConfig
+from posekit.pipeline.config import HybridConfig, PhaseConfig, PPOConfig, ReportConfig, SACConfig
 
 __all__ = [
     "StageParams",
@@ -52,12 +53,12 @@ class StageParams(BaseModel):
     def conditions(self) -> tuple[str, ...] | None:
         """The condition texts the node parses when it runs, if its stage says which: its code
         version covers the corruption families they name (``None``: every family, for a stage
-        that does not say; :func:`posekit.stages.Stage.node_code_version`)."""
+        that does not say; :func:`posekit.pipeline.stages.Stage.node_code_version`)."""
         return None
 
     def learners(self) -> tuple[str, ...] | None:
         """The expert learners (``algo``) the node trains with, if its stage says which: its
-        code version covers only those (:meth:`posekit.stages.Stage.node_code_version`)."""
+        code version covers only those (:meth:`posekit.pipeline.stages.Stage.node_code_version`)."""
         return None
 
 
@@ -223,7 +224,8 @@ DETECT_RAW_TABLES = ("frames", "landmarks")
 
 class DetectParams(_Scored):
     """The real pose estimator on renders of the expert's clean evaluation episodes of ``env``
-    (:class:`posekit.config.DetectorConfig`); ``alpha`` and ``weights`` score its alignment."""
+    (:class:`posekit.pipeline.config.DetectorConfig`); ``alpha`` and ``weights`` score its
+    alignment."""
 
     env: str
     width: int = Field(gt=0)

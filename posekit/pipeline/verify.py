@@ -13,7 +13,7 @@ when and how long). Everything else is compared by sha256.
 
 Example:
     >>> import tempfile
-    >>> from posekit.store import ArtifactStore
+    >>> from posekit.pipeline.store import ArtifactStore
     >>> a, b = ArtifactStore(tempfile.mkdtemp()), ArtifactStore(tempfile.mkdtemp())
     >>> compare_stores(a, b)
     []
@@ -27,7 +27,7 @@ from dataclasses import dataclass
 
 import pandas as pd
 
-from posekit.store import ArtifactStore, Manifest
+from posekit.pipeline.store import ArtifactStore, Manifest
 
 __all__ = ["Finding", "compare_stores", "VOLATILE_FILES", "VOLATILE_COLUMNS"]
 

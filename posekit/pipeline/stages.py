@@ -1,10 +1,10 @@
 """The study's stages: what each node of the DAG computes, declared once in :data:`STAGES`.
 
-A stage function takes the node's typed parameters (:mod:`posekit.params`), its resolved
+A stage function takes the node's typed parameters (:mod:`posekit.pipeline.params`), its resolved
 inputs (artifact keys by role), the store, a writer for its artifact and the run-only
 options, and returns a small summary. It knows nothing of Prefect: ``tasks/`` builds one
 Prefect task per entry of :data:`STAGES`. A stage's code version is derived from the code
-its function can reach (:mod:`posekit.codeversion`); the versions of the libraries that
+its function can reach (:mod:`posekit.pipeline.codeversion`); the versions of the libraries that
 change its numbers are part of its nodes' keys too (:attr:`Stage.libraries`).
 
 Heavy libraries (torch, stable-baselines3, scipy, matplotlib) are imported inside the stage
@@ -28,12 +28,13 @@ import numpy as np
 import pandas as pd
 
 from posekit import evaluation, policy, reference, rollout, wrappers
-from posekit.codeversion import SCHEME, code_version
 from posekit.condition import Condition, parse_condition
-from posekit.config import PhaseConfig
 from posekit.errors import PosekitError
 from posekit.keypoints import keypoint_spec
-from posekit.params import (
+from posekit.phase import PhaseWindow
+from posekit.pipeline.codeversion import SCHEME, code_version
+from posekit.pipeline.config import PhaseConfig
+from posekit.pipeline.params import (
     DETECT_TABLES,
     AlignParams,
     DetectParams,
@@ -47,8 +48,7 @@ from posekit.params import (
     SweepParams,
     TrainParams,
 )
-from posekit.phase import PhaseWindow
-from posekit.store import CURRENT, ArtifactStore, ArtifactWriter, PlannedId, VerifiedStore
+from posekit.pipeline.store import CURRENT, ArtifactStore, ArtifactWriter, PlannedId, VerifiedStore
 
 __all__ = [
     "Stage",

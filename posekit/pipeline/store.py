@@ -11,16 +11,17 @@ The root is any fsspec URL: a local folder (the default, ``./artifacts``), ``s3:
 Local and remote stores differ only in that URL.
 
 :meth:`ArtifactStore.compute_once` is the one way the study computes an artifact: it holds
-the key's lease (:mod:`posekit.lock`) from the last check that the artifact is missing until
+the key's lease (:mod:`posekit.pipeline.lock`) from the last check that the artifact is missing
+until
 its manifest is written, so concurrent runs compute each artifact once, and a run that lost
 its lease meanwhile writes nothing.
 
 Beside the artifacts, the store keeps small JSON records under dot-folders, which
-:meth:`ArtifactStore.keys` never lists: ``.locks/`` (leases, :mod:`posekit.lock`),
+:meth:`ArtifactStore.keys` never lists: ``.locks/`` (leases, :mod:`posekit.pipeline.lock`),
 ``.failures/`` (why a node failed, cleared when it commits), ``.progress/`` (how far a
 training node is: :meth:`ArtifactStore.write_progress`, kept and marked done when it commits)
 and ``.runs/`` (what the latest run of a study set out to compute). ``posekit status``
-(:mod:`posekit.status`) reads them, with no Prefect server, from any machine that reaches
+(:mod:`posekit.pipeline.status`) reads them, with no Prefect server, from any machine that reaches
 the store.
 
 Example:
@@ -66,7 +67,7 @@ import fsspec
 import pandas as pd
 
 from posekit.errors import PosekitError
-from posekit.lock import DEFAULT_LEASE, LeaseLock, LeaseLost
+from posekit.pipeline.lock import DEFAULT_LEASE, LeaseLock, LeaseLost
 
 __all__ = [
     "ArtifactStore",
@@ -373,7 +374,7 @@ class ArtifactStore:
     def write_progress(self, stage: str, key: str, record: dict[str, Any]) -> None:
         """Record how far the training node ``stage/key`` is (atomically replaced).
 
-        The record is what :class:`posekit.status.ProgressRecorder` writes: ``steps``,
+        The record is what :class:`posekit.pipeline.status.ProgressRecorder` writes: ``steps``,
         ``budget``, ``steps_per_s``, ``updated`` (Unix time), ``host``, ``pid``, ``name``,
         and the latest local ``checkpoint``'s steps. When the artifact commits, the record is
         kept with ``done: true`` (its rate still measures the machine, for an ETA); removing
@@ -467,7 +468,8 @@ class ArtifactStore:
         on_wait: Callable[[dict[str, Any]], None] | None = None,
     ) -> LeaseLock:
         """The lock that makes one run at a time compute artifact ``stage/key``
-        (:mod:`posekit.lock`); ``lease`` seconds default to ``$POSEKIT_LEASE_SECONDS`` or 60."""
+        (:mod:`posekit.pipeline.lock`); ``lease`` seconds default to ``$POSEKIT_LEASE_SECONDS`` or
+        60."""
         if lease is None:
             lease = float(os.environ.get("POSEKIT_LEASE_SECONDS", DEFAULT_LEASE))
         path = f"{self.root}/.locks/{stage}/{key}.json"
@@ -625,7 +627,7 @@ class VerifiedStore(ArtifactStore):
     (for a local store, resolved: no symlink or ``..`` leads out of the store), and every
     file matches the sha256 the manifest records, checked once when the artifact is first
     asked for and again for each file read. The stages read their inputs through it
-    (:func:`posekit.stages.execute`), and so does the report.
+    (:func:`posekit.pipeline.stages.execute`), and so does the report.
 
     A damaged artifact does not exist through the view: :meth:`exists` and :meth:`manifest`
     say it is absent (with ``strict``, the stages' view, they raise

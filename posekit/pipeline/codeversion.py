@@ -8,7 +8,7 @@ names those use, to a fixed point. Each definition reached is hashed as its AST 
 docstrings removed, so comments, docstrings and formatting never change a version, and a
 definition that nothing reaches (a new helper) never enters one. Library code is not
 followed: the library versions that matter are part of a node's key on their own
-(:mod:`posekit.stages`).
+(:mod:`posekit.pipeline.stages`).
 
 Where a definition lives is not part of the version: each one is hashed under its name
 (and, when two reached definitions share the name, a hash of its own content), and in its AST an
@@ -25,7 +25,7 @@ pydantic model) is included whole, because the library calls its methods by name
 posekit code never spells.
 
 Example:
-    >>> from posekit.codeversion import reach
+    >>> from posekit.pipeline.codeversion import reach
     >>> covered = reach("posekit.evaluation", "episode_metrics")
     >>> ("posekit.reward", "pose_error") in covered.definitions
     True
@@ -585,7 +585,7 @@ def code_version(
 def _root(root: Path | None) -> Path:
     if root is not None:
         return Path(root)
-    return Path(__file__).resolve().parent.parent
+    return Path(__file__).resolve().parent.parent.parent
 
 
 @lru_cache(maxsize=4)

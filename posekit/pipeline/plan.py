@@ -1,7 +1,7 @@
 """The study as a DAG of content-addressed nodes, and what a run would do with a given store.
 
 Each node's key is the sha256 of its stage name, the stage's code version
-(:mod:`posekit.codeversion`), the versions of the libraries that change its numbers, its
+(:mod:`posekit.pipeline.codeversion`), the versions of the libraries that change its numbers, its
 canonical parameters and the keys of its inputs. Run-only options (log interval, checkpoint
 interval, a user file's path) are kept out of the key. A node is *cached* when its artifact is
 in the store and none of its inputs will run; otherwise it *runs*, for one or more reasons:
@@ -10,7 +10,7 @@ in the store and none of its inputs will run; otherwise it *runs*, for one or mo
 changed`` (that artifact's key was made by an older derivation), or ``inputs rerun``.
 
 Example:
-    >>> from posekit.config import load_profile
+    >>> from posekit.pipeline.config import load_profile
     >>> nodes = build_plan(load_profile("smoke"))
     >>> sorted({n.stage for n in nodes})
     ['align', 'evaluate', 'expert', 'reference', 'report', 'sweep', 'train']
@@ -25,11 +25,11 @@ from pathlib import Path
 from typing import Any
 
 import posekit
-from posekit.codeversion import SCHEME
 from posekit.condition import parse_condition
-from posekit.config import ExpertConfig, StudyConfig, load_profile, profile_names
 from posekit.corruption.base import binds_to
-from posekit.params import (
+from posekit.pipeline.codeversion import SCHEME
+from posekit.pipeline.config import ExpertConfig, StudyConfig, load_profile, profile_names
+from posekit.pipeline.params import (
     AlignParams,
     CellEntry,
     DetectParams,
@@ -46,8 +46,8 @@ from posekit.params import (
     SweepParams,
     TrainParams,
 )
-from posekit.stages import STAGES, NodeSpec
-from posekit.store import MANIFEST, ArtifactStore, Manifest
+from posekit.pipeline.stages import STAGES, NodeSpec
+from posekit.pipeline.store import MANIFEST, ArtifactStore, Manifest
 
 __all__ = ["Node", "Decision", "build_plan", "decide", "canonical_json", "content_key"]
 
