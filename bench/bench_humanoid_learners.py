@@ -53,7 +53,7 @@ def offpolicy_rate(name: str, warmup: int, steps: int) -> float:
 
 
 def ppo_rate(steps: int) -> float:
-    from posekit.pipeline.config import load_profile
+    from posekit.pipeline.loading import load_profile
     from posekit.training import train_ppo
 
     ex = load_profile("paper").experts["Humanoid-v5"]

@@ -40,7 +40,8 @@ import tempfile
 import time
 from pathlib import Path
 
-from posekit.pipeline.config import StudyConfig, load_config
+from posekit.pipeline.config import StudyConfig
+from posekit.pipeline.loading import load_config
 from posekit.pipeline.plan import build_plan, decide
 from posekit.pipeline.stages import manifest_fields
 from posekit.pipeline.store import ArtifactStore

@@ -22,7 +22,7 @@ import gymnasium as gym
 import numpy as np
 
 from posekit.corruption import parse
-from posekit.pipeline.config import load_profile
+from posekit.pipeline.loading import load_profile
 from posekit.policy import ActionReplay
 from posekit.reference import collect_reference
 from posekit.training import train_ppo

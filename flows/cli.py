@@ -39,15 +39,10 @@ from pydantic import ValidationError
 
 from posekit.corruption import RULES
 from posekit.errors import PosekitError
-from posekit.pipeline.config import (
-    StudyConfig,
-    SweepConfig,
-    format_validation_error,
-    load_config,
-    load_profile,
-    profile_names,
-)
+from posekit.pipeline.config import StudyConfig, SweepConfig
+from posekit.pipeline.loading import load_config, load_profile, profile_names
 from posekit.pipeline.store import ArtifactStore, VerifiedStore, absolute_url
+from posekit.pipeline.validation import format_validation_error
 
 DEFAULT_STORE = os.environ.get("POSEKIT_STORE", "./artifacts")
 #: the profile a study command works on when given neither CONFIG nor --profile

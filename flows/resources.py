@@ -12,7 +12,8 @@ from concurrent.futures import ThreadPoolExecutor
 from prefect.task_runners import ProcessPoolTaskRunner, ThreadPoolTaskRunner
 
 from posekit.errors import PosekitError
-from posekit.pipeline.config import StudyConfig, load_config, load_profile
+from posekit.pipeline.config import StudyConfig
+from posekit.pipeline.loading import load_config, load_profile
 
 
 def resolve_config(profile: str | None, config_path: str | None) -> StudyConfig:

@@ -85,7 +85,7 @@ from posekit.corruption.base import Observed
 from posekit.corruption.dropout import apply_missing, check_rule
 from posekit.errors import PosekitError
 from posekit.phase import PhaseWindow, phase_errors
-from posekit.pipeline.config import format_validation_error
+from posekit.pipeline.validation import format_validation_error
 from posekit.reward import DEFAULT_ALPHA, pose_error, pose_reward
 
 if TYPE_CHECKING:

@@ -11,7 +11,8 @@ import numpy as np
 import pytest
 
 from posekit.envs import ENVS
-from posekit.pipeline.config import StudyConfig, load_profile
+from posekit.pipeline.config import StudyConfig
+from posekit.pipeline.loading import load_profile
 from posekit.pipeline.store import ArtifactStore
 from posekit.policy import ActionReplay
 from posekit.reference import Reference, collect_reference

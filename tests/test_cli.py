@@ -15,7 +15,8 @@ import yaml
 
 from posekit.errors import PosekitError
 from posekit.flows.cli import build_parser, main
-from posekit.pipeline.config import StudyConfig, load_profile
+from posekit.pipeline.config import StudyConfig
+from posekit.pipeline.loading import load_profile
 from posekit.pipeline.plan import build_plan
 from posekit.pipeline.store import ArtifactStore
 from tests.studies import copy_store, files_of
@@ -290,7 +291,8 @@ def test_run_rejects_a_tensorboard_folder_it_cannot_create(tmp_path, capsys, fak
 def test_a_bad_argument_is_not_called_a_study_config():
     from pydantic import ValidationError
 
-    from posekit.pipeline.config import SweepConfig, format_validation_error
+    from posekit.pipeline.config import SweepConfig
+    from posekit.pipeline.validation import format_validation_error
 
     with pytest.raises(ValidationError) as info:
         SweepConfig(rates=[2.0])

@@ -21,7 +21,7 @@ import pytest
 
 import posekit
 from posekit.pipeline import codeversion
-from posekit.pipeline.config import load_profile
+from posekit.pipeline.loading import load_profile
 from posekit.pipeline.plan import build_plan, decide
 from posekit.pipeline.stages import STAGES, RunContext, manifest_fields
 from posekit.pipeline.store import ArtifactStore
@@ -31,7 +31,7 @@ PACKAGE = Path(posekit.__file__).resolve().parent
 
 _KEYS = """
 import json, posekit
-from posekit.pipeline.config import load_profile
+from posekit.pipeline.loading import load_profile
 from posekit.pipeline.plan import build_plan
 from posekit.pipeline.stages import STAGES, RunContext, manifest_fields
 assert posekit.__file__.startswith({root!r}), posekit.__file__

@@ -6,7 +6,8 @@ import pytest
 import yaml
 
 from posekit.errors import ConfigError
-from posekit.pipeline.config import StudyConfig, load_config, load_profile, profile_names
+from posekit.pipeline.config import StudyConfig
+from posekit.pipeline.loading import load_config, load_profile, profile_names
 
 BASE = yaml.safe_load(load_profile("smoke").to_yaml())
 

@@ -39,7 +39,8 @@ from posekit.detector.measure import measure_errors
 from posekit.errors import ConfigError, PosekitError
 from posekit.keypoints import keypoint_spec
 from posekit.pipeline import codeversion
-from posekit.pipeline.config import StudyConfig, load_profile
+from posekit.pipeline.config import StudyConfig
+from posekit.pipeline.loading import load_profile
 from posekit.pipeline.params import AlignParams, DetectParams, ReportParams, TrainParams
 from posekit.pipeline.plan import build_plan, decide
 from posekit.pipeline.stages import (

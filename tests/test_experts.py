@@ -22,7 +22,8 @@ from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
 from posekit import checkpoint
 from posekit.errors import ConfigError
 from posekit.flows.cli import main
-from posekit.pipeline.config import StudyConfig, load_profile
+from posekit.pipeline.config import StudyConfig
+from posekit.pipeline.loading import load_profile
 from posekit.pipeline.params import ExpertParams
 from posekit.pipeline.plan import build_plan
 from posekit.pipeline.stages import execute, load_reference

@@ -13,7 +13,8 @@ import pytest
 import yaml
 
 from posekit.errors import ConfigError
-from posekit.pipeline.config import MAX_CONFIG_BYTES, StudyConfig, load_config, load_profile
+from posekit.pipeline.config import StudyConfig
+from posekit.pipeline.loading import MAX_CONFIG_BYTES, load_config, load_profile
 
 BASE = yaml.safe_load(load_profile("smoke").to_yaml())
 
@@ -61,7 +62,7 @@ def test_values_that_cannot_run_are_refused(change, message):
 
 
 def test_every_profile_is_within_the_bounds():
-    from posekit.pipeline.config import profile_names
+    from posekit.pipeline.loading import profile_names
 
     for name in profile_names():
         load_profile(name)

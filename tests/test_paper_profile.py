@@ -6,7 +6,8 @@ from collections import Counter
 
 import yaml
 
-from posekit.pipeline.config import StudyConfig, load_profile
+from posekit.pipeline.config import StudyConfig
+from posekit.pipeline.loading import load_profile
 from posekit.pipeline.params import ExpertParams
 from posekit.pipeline.plan import build_plan
 from tests.scripts import ROOT, load_script

@@ -14,7 +14,8 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from posekit.errors import ConfigError
-from posekit.pipeline.config import StudyConfig, load_profile
+from posekit.pipeline.config import StudyConfig
+from posekit.pipeline.loading import load_profile
 from posekit.pipeline.plan import decide
 from posekit.pipeline.stages import execute
 from posekit.pipeline.store import ArtifactStore

@@ -20,18 +20,13 @@ import pytest
 from scipy import stats as scipy_stats
 
 from posekit import report
-from posekit.pipeline.config import (
-    MitigationTable,
-    ReportConfig,
-    Statistics,
-    StudyConfig,
-    TrajectoryFigure,
-    load_profile,
-)
+from posekit.pipeline.config import StudyConfig
+from posekit.pipeline.loading import load_profile
 from posekit.pipeline.plan import build_plan
 from posekit.pipeline.store import ArtifactStore, Manifest
 from posekit.report import stats
 from posekit.report.aggregate import KEY, aggregate
+from posekit.report.config import MitigationTable, ReportConfig, Statistics, TrajectoryFigure
 from posekit.report.figures import IQM_VISIBLE
 from posekit.report.formatting import cell_text
 

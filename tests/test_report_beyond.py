@@ -8,13 +8,8 @@ import pandas as pd
 import pytest
 
 from posekit.errors import ConfigError
-from posekit.pipeline.config import (
-    CameraSection,
-    Comparison,
-    Statistics,
-    StudyConfig,
-    load_profile,
-)
+from posekit.pipeline.config import StudyConfig
+from posekit.pipeline.loading import load_profile
 from posekit.report.beyond import (
     camera_tables,
     camera_text,
@@ -24,6 +19,7 @@ from posekit.report.beyond import (
     simulator_rows,
     verdict,
 )
+from posekit.report.config import CameraSection, Comparison, Statistics
 
 STATS = Statistics(resamples=999)
 

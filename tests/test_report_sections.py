@@ -8,15 +8,11 @@ from typing import Any
 import pytest
 
 from posekit.errors import ConfigError
-from posekit.pipeline.config import (
-    MitigationTable,
-    ReportConfig,
-    StudyConfig,
-    TrajectoryFigure,
-    load_profile,
-)
+from posekit.pipeline.config import StudyConfig
+from posekit.pipeline.loading import load_profile
 from posekit.pipeline.plan import build_plan
 from posekit.report import prose
+from posekit.report.config import MitigationTable, ReportConfig, TrajectoryFigure
 from posekit.report.formatting import family, setting, words
 from posekit.report.sections import derive_sections, report_config
 

@@ -15,8 +15,8 @@ import pytest
 from scipy import integrate
 from scipy import stats as scipy_stats
 
-from posekit.pipeline.config import Statistics
 from posekit.report import prose
+from posekit.report.config import Statistics
 from posekit.report.data import StudyData
 from posekit.report.sections import Pair
 from posekit.report.stats import (
@@ -408,6 +408,6 @@ def test_a_power_analysis_beyond_its_search_says_so():
 
 
 def test_every_report_metric_has_a_direction():
-    from posekit.pipeline.config import REPORT_METRICS
+    from posekit.report.config import REPORT_METRICS
 
     assert set(REPORT_METRICS) <= set(BETTER) and BETTER["keypoint_mse"] == "lower"

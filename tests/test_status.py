@@ -15,7 +15,8 @@ import pytest
 import yaml
 
 from posekit.flows.cli import main
-from posekit.pipeline.config import StudyConfig, load_profile
+from posekit.pipeline.config import StudyConfig
+from posekit.pipeline.loading import load_profile
 from posekit.pipeline.plan import build_plan
 from posekit.pipeline.status import (
     ProgressRecorder,

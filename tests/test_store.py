@@ -289,8 +289,8 @@ def test_the_store_and_config_validation_import_no_torch_or_sb3(tmp_path):
     and committing an artifact must not import torch or stable-baselines3."""
     code = textwrap.dedent(f"""
         import sys, yaml
-        import posekit.pipeline.config, posekit.pipeline.store
-        cfg = posekit.pipeline.config.load_profile("smoke")
+        import posekit.pipeline.loading, posekit.pipeline.store
+        cfg = posekit.pipeline.loading.load_profile("smoke")
         posekit.pipeline.config.StudyConfig.from_dict(yaml.safe_load(cfg.to_yaml()))
         store = posekit.pipeline.store.ArtifactStore({str(tmp_path)!r})
         def compute(out):

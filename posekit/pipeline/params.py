@@ -25,7 +25,8 @@ from typing import Any, Literal
 from pydantic import BaseModel, ConfigDict, Field
 
 from posekit.condition import ConditionField
-from posekit.pipeline.config import HybridConfig, PhaseConfig, PPOConfig, ReportConfig, SACConfig
+from posekit.pipeline.config import HybridConfig, PhaseConfig, PPOConfig, SACConfig
+from posekit.report.config import ReportConfig
 
 __all__ = [
     "StageParams",

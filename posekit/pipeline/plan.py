@@ -10,7 +10,7 @@ in the store and none of its inputs will run; otherwise it *runs*, for one or mo
 changed`` (that artifact's key was made by an older derivation), or ``inputs rerun``.
 
 Example:
-    >>> from posekit.pipeline.config import load_profile
+    >>> from posekit.pipeline.loading import load_profile
     >>> nodes = build_plan(load_profile("smoke"))
     >>> sorted({n.stage for n in nodes})
     ['align', 'evaluate', 'expert', 'reference', 'report', 'sweep', 'train']
@@ -28,7 +28,8 @@ import posekit
 from posekit.condition import parse_condition
 from posekit.corruption.base import binds_to
 from posekit.pipeline.codeversion import SCHEME
-from posekit.pipeline.config import ExpertConfig, StudyConfig, load_profile, profile_names
+from posekit.pipeline.config import ExpertConfig, StudyConfig
+from posekit.pipeline.loading import load_profile, profile_names
 from posekit.pipeline.params import (
     AlignParams,
     CellEntry,

@@ -31,7 +31,7 @@ resume would start, on that machine.
 
 Example:
     >>> import tempfile
-    >>> from posekit.pipeline.config import load_profile
+    >>> from posekit.pipeline.loading import load_profile
     >>> from posekit.pipeline.plan import build_plan
     >>> from posekit.pipeline.store import ArtifactStore
     >>> status = study_status(build_plan(load_profile("smoke")), ArtifactStore(tempfile.mkdtemp()))

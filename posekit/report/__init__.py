@@ -53,16 +53,42 @@ built), :mod:`~posekit.report.prose`, :mod:`~posekit.report.sections`,
 
 from __future__ import annotations
 
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-from posekit.report.blocks import Block, BuiltReport
-from posekit.report.build import build_report, close_figures, save
-from posekit.report.colours import FAMILY_COLOURS, RULE_COLOURS, condition_colours
-from posekit.report.data import StudyData, Video, load_study, video_file
-from posekit.report.formatting import mean_std
-from posekit.report.html import to_html
-from posekit.report.markdown import to_markdown
-from posekit.report.sections import Sections, derive_sections
+if TYPE_CHECKING:
+    from posekit.report.blocks import Block, BuiltReport
+    from posekit.report.build import build_report, close_figures, save
+    from posekit.report.colours import FAMILY_COLOURS, RULE_COLOURS, condition_colours
+    from posekit.report.data import StudyData, Video, load_study, video_file
+    from posekit.report.figures import sweep_figure, sweep_panels
+    from posekit.report.formatting import mean_std
+    from posekit.report.html import to_html
+    from posekit.report.markdown import to_markdown
+    from posekit.report.sections import Sections, derive_sections
+
+#: where each public name lives; imported on first use, so that reading the report's config
+#: (:mod:`posekit.report.config`, part of the study config) imports none of the rest
+_EXPORTS = {
+    "Block": "blocks",
+    "BuiltReport": "blocks",
+    "build_report": "build",
+    "close_figures": "build",
+    "save": "build",
+    "FAMILY_COLOURS": "colours",
+    "RULE_COLOURS": "colours",
+    "condition_colours": "colours",
+    "StudyData": "data",
+    "Video": "data",
+    "load_study": "data",
+    "video_file": "data",
+    "mean_std": "formatting",
+    "to_html": "html",
+    "to_markdown": "markdown",
+    "Sections": "sections",
+    "derive_sections": "sections",
+    "sweep_figure": "figures",
+    "sweep_panels": "figures",
+}
 
 __all__ = [
     "BuiltReport",
@@ -88,10 +114,10 @@ __all__ = [
 
 
 def __getattr__(name: str) -> Any:
-    """``sweep_figure`` and ``sweep_panels`` from :mod:`posekit.report.figures`, imported (with
-    matplotlib) on use."""
-    if name in ("sweep_figure", "sweep_panels"):
-        from posekit.report import figures
+    """The public names of :data:`_EXPORTS`, imported from their module on first use
+    (``sweep_figure`` and ``sweep_panels`` bring matplotlib)."""
+    if name in _EXPORTS:
+        from importlib import import_module
 
-        return getattr(figures, name)
+        return getattr(import_module(f"posekit.report.{_EXPORTS[name]}"), name)
     raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

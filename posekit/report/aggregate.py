@@ -13,7 +13,7 @@ from __future__ import annotations
 import numpy as np
 import pandas as pd
 
-from posekit.pipeline.config import REPORT_METRICS, Statistics
+from posekit.report.config import REPORT_METRICS, Statistics
 from posekit.report.stats import interval, sample_std
 
 __all__ = ["aggregate", "KEY", "MATRIX_METRICS", "STATS", "stat_columns"]
@@ -44,7 +44,7 @@ def aggregate(
 
     :param cells: one row per cell, with ``status``, ``seed`` and the metric columns
     :param by: the columns that make a group
-    :param stats: how intervals are made (default: :class:`~posekit.pipeline.config.Statistics`)
+    :param stats: how intervals are made (default: :class:`~posekit.report.config.Statistics`)
     """
     stats = stats or Statistics()
     columns = stat_columns(metrics)

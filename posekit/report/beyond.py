@@ -20,8 +20,8 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from posekit.pipeline.config import CameraSection, Comparison, Statistics
 from posekit.report.blocks import BuiltReport, heading, paragraph
+from posekit.report.config import CameraSection, Comparison, Statistics
 from posekit.report.data import StudyData
 from posekit.report.formatting import LABELS, _decimals, words
 from posekit.report.sections import Sections

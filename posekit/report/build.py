@@ -14,13 +14,13 @@ from types import ModuleType
 
 import pandas as pd
 
-from posekit.pipeline.config import ReportConfig
 from posekit.pipeline.params import ReportParams
 from posekit.pipeline.store import ArtifactStore
 from posekit.report import beyond, detector, prose
 from posekit.report.aggregate import KEY, MATRIX_METRICS, aggregate
 from posekit.report.blocks import BuiltReport, heading, items, notice, paragraph
 from posekit.report.colours import condition_colours
+from posekit.report.config import ReportConfig
 from posekit.report.data import (
     StudyData,
     Video,
@@ -363,7 +363,7 @@ def build_report(
     :param inputs: the report node's input keys by role
     :param store: the store the inputs are read from (through its API only)
     :param config: which sections to build (default: the one ``params`` carries, else
-        :class:`~posekit.pipeline.config.ReportConfig`'s defaults)
+        :class:`~posekit.report.config.ReportConfig`'s defaults)
     :param flow_run_url: the Prefect flow run computing the report, for its header (None:
         "not run under Prefect"); it changes the Markdown, never a table
     :param notice: a notice before the study's own (a rebuilt report's provenance:

@@ -27,8 +27,8 @@ from matplotlib.figure import Figure  # noqa: E402
 from matplotlib.lines import Line2D  # noqa: E402
 from matplotlib.ticker import Formatter, MaxNLocator  # noqa: E402
 
-from posekit.pipeline.config import Statistics  # noqa: E402
 from posekit.report.colours import RULE_COLOURS, SPARE_COLOURS  # noqa: E402
+from posekit.report.config import Statistics
 from posekit.report.formatting import CURVE_LABELS, LABELS  # noqa: E402
 
 __all__ = [

@@ -11,8 +11,8 @@ from typing import TYPE_CHECKING
 
 import pandas as pd
 
-from posekit.pipeline.config import Statistics
 from posekit.pipeline.params import ReportParams
+from posekit.report.config import Statistics
 from posekit.report.data import Provenance, StudyData, Video
 from posekit.report.formatting import CURVE_LABELS, duration, family, setting, words
 from posekit.report.sections import Mitigation, Trajectory

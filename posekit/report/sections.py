@@ -3,7 +3,7 @@
 The report always has its provenance header, its introduction, the experts (table and
 training figure), the dropout sweep (table and one figure panel per env) and the list of
 missing or failed cells. The other sections are declared by the study's
-:class:`posekit.pipeline.config.ReportConfig` and are in the report only if the study has what they
+:class:`posekit.report.config.ReportConfig` and are in the report only if the study has what they
 show: the mitigation table if the study has cells of its group, env and conditions; the
 differences between conditions if it has cells of both conditions of a difference in one env
 and group; the per-condition table and figures if it has cells outside the excluded groups; a
@@ -17,7 +17,7 @@ Whether the cells are complete is another matter: that comes from the store, and
 says what it lacks.
 
 Example:
-    >>> from posekit.pipeline.config import load_profile
+    >>> from posekit.pipeline.loading import load_profile
     >>> from posekit.pipeline.plan import build_plan
     >>> report = [n for n in build_plan(load_profile("smoke")) if n.stage == "report"][0]
     >>> s = derive_sections(report.params)
@@ -33,7 +33,8 @@ from dataclasses import dataclass
 
 from posekit.condition import split_channel
 from posekit.keypoints import keypoint_spec
-from posekit.pipeline.config import (
+from posekit.pipeline.params import CellEntry, ReportParams
+from posekit.report.config import (
     REPORT_SECTIONS,
     CameraSection,
     Comparison,
@@ -42,7 +43,6 @@ from posekit.pipeline.config import (
     Statistics,
     TrajectoryFigure,
 )
-from posekit.pipeline.params import CellEntry, ReportParams
 from posekit.report.formatting import family, setting, words
 
 __all__ = [

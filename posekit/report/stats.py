@@ -3,7 +3,7 @@ claim statistics of a difference between two conditions.
 
 Every interval is :func:`scipy.stats.bootstrap` of its statistic (the mean, the interquartile
 mean, the probability of improvement), with the method, level and resample count of the
-study's :class:`posekit.pipeline.config.Statistics` and a fresh generator
+study's :class:`posekit.report.config.Statistics` and a fresh generator
 ``numpy.random.default_rng(seed)`` per interval, so the same values always give the same
 interval, whatever else the report computes. Fewer than two values give no interval (NaN).
 A BCa interval that scipy cannot compute (identical values, a degenerate bootstrap
@@ -31,7 +31,7 @@ resampled separately). Beside the mean and its interval, a :class:`Difference` c
   ``|mean| / std`` (the std of the per-seed differences, or the pooled std).
 
 Example:
-    >>> from posekit.pipeline.config import Statistics
+    >>> from posekit.report.config import Statistics
     >>> i = interval([1.0, 2.0, 4.0], Statistics())
     >>> (round(i.low, 3), round(i.high, 3), i.method)
     (1.0, 4.0, 'percentile')
@@ -56,7 +56,7 @@ from typing import Literal
 
 import numpy as np
 
-from posekit.pipeline.config import Statistics
+from posekit.report.config import Statistics
 
 __all__ = [
     "DDOF",

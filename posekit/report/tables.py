@@ -11,8 +11,8 @@ from typing import Any
 
 import pandas as pd
 
-from posekit.pipeline.config import Statistics
 from posekit.report.aggregate import KEY, aggregate
+from posekit.report.config import Statistics
 from posekit.report.data import StudyData
 from posekit.report.formatting import (
     DIGITS,

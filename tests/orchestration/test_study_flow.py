@@ -140,7 +140,7 @@ def test_training_nodes_show_progress_log_to_tensorboard_and_the_report_links_th
 
 
 def _expected_edges(config) -> dict[str, set[str]]:
-    from posekit.pipeline.config import load_config
+    from posekit.pipeline.loading import load_config
     from posekit.pipeline.plan import build_plan
 
     return {n.name: {up.name for up in n.inputs.values()} for n in build_plan(load_config(config))}
@@ -324,7 +324,7 @@ def test_the_smoke_profile_end_to_end_with_independent_nodes_in_parallel(smoke_r
     assert Path(out.stdout.split("report: ")[-1].strip()).is_file()
     # on the server `posekit run` started for itself
     runs = task_runs_of(api_url, flow_run_id(out))
-    from posekit.pipeline.config import load_profile
+    from posekit.pipeline.loading import load_profile
     from posekit.pipeline.plan import build_plan
 
     nodes = build_plan(load_profile("smoke"))
@@ -425,7 +425,7 @@ def test_there_is_one_prefect_task_per_registered_stage():
 
 def test_the_planned_id_of_a_new_node_is_none_without_reading_the_store(tmp_path):
     from posekit.flows.study import manifest_id
-    from posekit.pipeline.config import load_profile
+    from posekit.pipeline.loading import load_profile
     from posekit.pipeline.plan import Decision, build_plan
     from posekit.pipeline.store import ArtifactStore
 

@@ -11,7 +11,7 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-from posekit.pipeline.config import load_profile
+from posekit.pipeline.loading import load_profile
 from posekit.pipeline.plan import build_plan
 
 PROFILES = ("smoke", "quick", "paper")

@@ -151,7 +151,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from posekit.pipeline.config import Statistics
+from posekit.report.config import Statistics
 from posekit.report.stats import difference, interval
 
 ENVS = ("Walker2d-v5", "Hopper-v5", "Humanoid-v5")

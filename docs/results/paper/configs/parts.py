@@ -13,7 +13,7 @@ from pathlib import Path
 
 import yaml
 
-from posekit.pipeline.config import load_profile
+from posekit.pipeline.loading import load_profile
 
 PARTS = {"walker2d": "Walker2d-v5", "hopper": "Hopper-v5", "humanoid": "Humanoid-v5"}
 
