@@ -39,9 +39,9 @@ from pathlib import Path
 
 import yaml
 
+from posekit.pipeline.execute import execute
 from posekit.pipeline.loading import load_config
 from posekit.pipeline.plan import build_plan, decide
-from posekit.pipeline.stages import execute
 from posekit.pipeline.store import ArtifactStore
 
 

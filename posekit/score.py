@@ -1030,7 +1030,7 @@ def score_figure(result: ScoreResult) -> Figure:
     from matplotlib.figure import Figure
 
     from posekit.report.colours import RULE_COLOURS
-    from posekit.report.figures import scale_exponent, scaled_label
+    from posekit.report.plotting import scale_exponent, scaled_label
 
     fig = Figure(figsize=(7.5, 7.0), layout="constrained")
     top, bottom = fig.subplots(2, 1)

@@ -1,5 +1,5 @@
 """One Prefect task per study stage, each a thin shell around
-:func:`posekit.pipeline.stages.execute`.
+:func:`posekit.pipeline.execute.execute`.
 
 The tasks are derived from the stage registry (:data:`posekit.pipeline.stages.STAGES`): a stage
 added
@@ -26,7 +26,8 @@ from prefect import get_run_logger, task
 from prefect.context import TaskRunContext
 from prefect.tasks import Task
 
-from posekit.pipeline.stages import STAGES, NodeSpec, ProgressHook, execute
+from posekit.pipeline.execute import NodeSpec, execute
+from posekit.pipeline.stages import STAGES, ProgressHook
 from posekit.pipeline.status import PROGRESS_INTERVAL, ProgressRecorder
 from posekit.pipeline.store import ArtifactStore
 
@@ -58,7 +59,7 @@ def run_node(
 ) -> ArtifactRef:
     """Reuse the node's artifact if the store has it (and ``force`` is off), else compute it.
 
-    :func:`posekit.pipeline.stages.execute` computes it through :meth:`ArtifactStore.compute_once`,
+    :func:`posekit.pipeline.execute.execute` computes it through :meth:`ArtifactStore.compute_once`,
     so of two runs that want the same artifact at the same time one computes it and the
     other waits, then reuses it: after the wait, an artifact whose manifest is not the one
     seen when this run planned (``planned_id``) was committed by the other run.

@@ -21,9 +21,10 @@ import pytest
 
 import posekit
 from posekit.pipeline import codeversion
+from posekit.pipeline.execute import manifest_fields
 from posekit.pipeline.loading import load_profile
 from posekit.pipeline.plan import build_plan, decide
-from posekit.pipeline.stages import STAGES, RunContext, manifest_fields
+from posekit.pipeline.stages import STAGES, RunContext
 from posekit.pipeline.store import ArtifactStore
 from tests.studies import tiny_study
 
@@ -33,7 +34,8 @@ _KEYS = """
 import json, posekit
 from posekit.pipeline.loading import load_profile
 from posekit.pipeline.plan import build_plan
-from posekit.pipeline.stages import STAGES, RunContext, manifest_fields
+from posekit.pipeline.execute import manifest_fields
+from posekit.pipeline.stages import STAGES, RunContext
 assert posekit.__file__.startswith({root!r}), posekit.__file__
 print(json.dumps({{
     "keys": {{f"{{n.stage}}|{{n.cell}}": n.key for n in build_plan(load_profile({profile!r}))}},
@@ -98,7 +100,7 @@ def test_a_semantic_edit_rekeys_its_stage_and_downstream_only(baseline, tmp_path
 def test_an_edit_in_sb3_kwargs_rekeys_expert_and_train(baseline, tmp_path):
     other = edited(
         tmp_path,
-        "config.py",
+        "pipeline/config.py",
         lambda s: s.replace(
             "        kwargs = self.model_dump()\n",
             "        kwargs = self.model_dump()\n        kwargs['seed'] = 1\n",
@@ -231,7 +233,7 @@ def _commit(store: ArtifactStore, node) -> None:
 
 
 def test_a_library_upgrade_rekeys_the_stages_it_counts_for(tmp_path, monkeypatch):
-    from posekit.pipeline import stages
+    from posekit.pipeline.stages import base as stages
 
     store = ArtifactStore(tmp_path / "store")
     before = build_plan(load_profile("smoke"))
@@ -316,9 +318,9 @@ def test_every_posekit_function_a_stage_runs_is_in_its_code_version(tmp_path):
     # the check has teeth: another stage's version does not cover what train runs, and the
     # train cell's own stage without the family its condition names does not either
     train = next(n for n in nodes if n.stage == "train")
-    reference = codeversion.reach("posekit.pipeline.stages", "run_reference")
+    reference = codeversion.reach("posekit.pipeline.stages.reference", "run_reference")
     assert any(not reference.covers(m, q) for m, q in executed[train.name])
-    bare = codeversion.reach("posekit.pipeline.stages", "run_train", registered=())
+    bare = codeversion.reach("posekit.pipeline.stages.train", "run_train", registered=())
     assert ("posekit.corruption.dropout", "Dropout.start") in executed[train.name]
     assert not bare.covers("posekit.corruption.dropout", "Dropout.start")
 
@@ -354,10 +356,10 @@ def test_a_sac_expert_covers_the_off_policy_code_and_a_ppo_expert_does_not():
     from posekit.pipeline.stages import learner_classes
 
     sac = codeversion.reach(
-        "posekit.pipeline.stages", "run_expert", registered=learner_classes(("sac",))
+        "posekit.pipeline.stages.expert", "run_expert", registered=learner_classes(("sac",))
     )
     ppo = codeversion.reach(
-        "posekit.pipeline.stages", "run_expert", registered=learner_classes(("ppo",))
+        "posekit.pipeline.stages.expert", "run_expert", registered=learner_classes(("ppo",))
     )
     assert ("posekit.offpolicy", "train_sac") in sac.definitions
     assert ("posekit.offpolicy", "train_sac") not in ppo.definitions
@@ -443,7 +445,7 @@ def test_a_registry_lookup_renamed_without_its_entry_stops_every_version(tmp_pat
     text = package / "corruption" / "text.py"
     text.write_text(text.read_text().replace("family_named", "find_family"))
     with pytest.raises(LookupError, match="REGISTRIES names posekit.corruption.text.family_named"):
-        codeversion.reach("posekit.pipeline.stages", "run_train", tmp_path)
+        codeversion.reach("posekit.pipeline.stages.train", "run_train", tmp_path)
 
 
 def test_every_reader_of_a_registry_is_its_registered_lookup():
@@ -529,7 +531,9 @@ def test_every_family_runs_only_code_the_version_of_a_cell_naming_it_covers(fami
     ran = {(m, q) for m, q in _executed(run) if m.startswith("posekit.corruption")}
     cls = FAMILIES[family]
     covered = codeversion.reach(
-        "posekit.pipeline.stages", "run_train", registered=[(cls.__module__, cls.__qualname__)]
+        "posekit.pipeline.stages.train",
+        "run_train",
+        registered=[(cls.__module__, cls.__qualname__)],
     )
     assert ran
     outside = sorted(f"{m}:{q}" for m, q in ran if not covered.covers(m, q))

@@ -23,10 +23,11 @@ from posekit import checkpoint
 from posekit.errors import ConfigError
 from posekit.flows.cli import main
 from posekit.pipeline.config import StudyConfig
+from posekit.pipeline.execute import execute
 from posekit.pipeline.loading import load_profile
 from posekit.pipeline.params import ExpertParams
 from posekit.pipeline.plan import build_plan
-from posekit.pipeline.stages import execute, load_reference
+from posekit.pipeline.stages import load_reference
 from posekit.pipeline.store import ArtifactStore
 
 
@@ -159,7 +160,7 @@ KILLABLE = """
 import sys
 from posekit.pipeline.config import StudyConfig
 from posekit.pipeline.plan import build_plan
-from posekit.pipeline.stages import execute
+from posekit.pipeline.execute import execute
 from posekit.pipeline.store import ArtifactStore
 import json
 cfg = StudyConfig.from_dict(json.loads(sys.argv[1]))

@@ -18,8 +18,12 @@ from matplotlib.axes import Axes  # noqa: E402
 from matplotlib.figure import Figure  # noqa: E402
 from matplotlib.text import Text  # noqa: E402
 
-from posekit.report import figures  # noqa: E402
-from posekit.report.figures import IQM_VISIBLE, differences_figure  # noqa: E402
+from posekit.report import plotting  # noqa: E402
+from posekit.report.sections import differences_figure as forest  # noqa: E402
+from posekit.report.sections.differences_figure import (  # noqa: E402
+    IQM_VISIBLE,
+    differences_figure,
+)
 
 ENVS = ("Hopper-v5", "Walker2d-v5", "HalfCheetah-v5")
 GROUPS = ("main", "followup")
@@ -86,7 +90,7 @@ def draw():
         return fig
 
     yield _draw
-    figures.close(drawn)
+    plotting.close(drawn)
 
 
 def _lines(ax: Axes, gid: str) -> list:
@@ -173,10 +177,10 @@ def test_too_many_x_ticks_are_thinned_until_they_do_not_overlap():
     fig, ax = plt.subplots(figsize=(1.2, 1.0))
     try:
         ax.set_xlim(-9000, 9000)
-        figures._x_ticks(ax, 12)
+        forest._x_ticks(ax, 12)
         fig.canvas.draw()
-        assert figures._x_labels_overlap(ax)  # 1.2 inches cannot hold "−9,000" ... "9,000"
-        figures._untangle_x_ticks(fig, ax, 12)
+        assert forest._x_labels_overlap(ax)  # 1.2 inches cannot hold "−9,000" ... "9,000"
+        forest._untangle_x_ticks(fig, ax, 12)
         boxes = [t.get_window_extent() for t in _shown_x_labels(ax)]
         assert len(boxes) >= 2
         assert not any(a.overlaps(b) for a, b in itertools.combinations(boxes, 2))
@@ -218,7 +222,7 @@ def test_a_row_without_a_value_says_so(draw):
 
 
 def test_tick_labels_are_plain_with_thousands_separators():
-    formatter = figures._PlainFormatter()
+    formatter = forest.plain_formatter()
     assert formatter.format_ticks([-1000.0, 0.0, 1000.0, 2500.0]) == [
         "\N{MINUS SIGN}1,000",
         "0",

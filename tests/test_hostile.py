@@ -473,8 +473,8 @@ def test_a_checkpoint_folder_linked_out_of_the_store_is_refused_before_training(
     refuses to train (training would write there, and its clean-up delete there), and what
     is there is left as it was."""
     from posekit.errors import PosekitError
+    from posekit.pipeline.execute import execute
     from posekit.pipeline.plan import build_plan
-    from posekit.pipeline.stages import execute
 
     node = next(n for n in build_plan(load_profile("smoke")) if n.stage == "train")
     elsewhere = tmp_path / "elsewhere"
@@ -586,7 +586,7 @@ def test_a_stage_never_reads_an_input_whose_sha256_does_not_match(smoke_copy):
     """An evaluate node's trained model with one byte appended (the zip still opens): the
     node refuses it, naming the file, before the model is loaded; with the byte gone it
     computes."""
-    from posekit.pipeline.stages import execute
+    from posekit.pipeline.execute import execute
     from posekit.pipeline.store import DamagedArtifact
 
     node = _evaluate_node(" | clean | seed 0 |")
@@ -604,7 +604,7 @@ def test_a_stage_never_reads_an_input_whose_sha256_does_not_match(smoke_copy):
 def test_a_stage_never_follows_an_input_file_out_of_the_store(smoke_copy, tmp_path):
     """A trained model replaced by a symlink to a file outside the store, with the very
     bytes the manifest records: refused as outside the artifact, never read."""
-    from posekit.pipeline.stages import execute
+    from posekit.pipeline.execute import execute
     from posekit.pipeline.store import DamagedArtifact
 
     node = _evaluate_node(" | clean | seed 1 |")
@@ -646,8 +646,8 @@ def test_a_broken_manifest_is_listed_planned_and_recomputed(smoke_copy, capsys, 
 
 
 def test_run_recomputes_a_node_whose_manifest_is_malformed(smoke_copy):
+    from posekit.pipeline.execute import execute
     from posekit.pipeline.plan import build_plan, decide
-    from posekit.pipeline.stages import execute
 
     nodes = build_plan(load_profile("smoke"))
     (sweep,) = [

@@ -27,8 +27,9 @@ from posekit.pipeline.store import ArtifactStore, Manifest
 from posekit.report import stats
 from posekit.report.aggregate import KEY, aggregate
 from posekit.report.config import MitigationTable, ReportConfig, Statistics, TrajectoryFigure
-from posekit.report.figures import IQM_VISIBLE
 from posekit.report.formatting import cell_text
+from posekit.report.outcomes import falls_text, with_falls
+from posekit.report.sections.differences_figure import IQM_VISIBLE
 
 #: smoke has Walker2d dropout cells but no follow-up group (so no mitigation table) and no
 #: Humanoid (so no arm figure)
@@ -314,7 +315,13 @@ def test_failed_and_missing_cells_are_shown_with_their_reason(smoke, smoke_copy)
 
 
 def test_importing_the_report_does_not_import_matplotlib():
-    code = "import posekit.report, sys; print('matplotlib' in sys.modules)"
+    """Not the package, nor any of its modules: a figure imports matplotlib when drawn."""
+    code = (
+        "import importlib, pkgutil, sys, posekit.report as r\n"
+        "for m in pkgutil.walk_packages(r.__path__, 'posekit.report.'):\n"
+        "    importlib.import_module(m.name)\n"
+        "print('matplotlib' in sys.modules)"
+    )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.strip() == "False"
 
@@ -679,8 +686,7 @@ def _curve(group, condition, seed, offset, steps=(100_000, 200_000, 300_000)):
 
 
 def test_the_learning_curve_figure_has_a_line_per_condition():
-    from posekit.report.figures import learning_figure
-    from posekit.report.tables import learning_curves
+    from posekit.report.sections.learning import learning_curves, learning_figure
 
     curves = pd.concat(
         [
@@ -972,13 +978,13 @@ def test_distance_and_falls_come_from_the_stored_states(smoke):
     # a failed cell's episodes are not counted, even where its falls are known
     failed = built.tables["cells"].copy()
     failed.loc[failed["label"] == a.label, "status"] = "failed"
-    counted = report.tables.with_falls(matrix.reset_index()[KEY], failed, KEY)
+    counted = with_falls(matrix.reset_index()[KEY], failed, KEY)
     assert counted.set_index("condition").loc["clean", "falls"] is pd.NA
     # no cell with known falls: the count is unknown, not 0
     none_known = built.tables["cells"].copy()
     none_known["falls"] = pd.array([pd.NA] * len(none_known), dtype="Int64")
-    empty = report.tables.with_falls(matrix.reset_index()[KEY], none_known, KEY)
-    assert empty["falls"].isna().all() and report.tables.falls_text(empty) == ["—"] * len(empty)
+    empty = with_falls(matrix.reset_index()[KEY], none_known, KEY)
+    assert empty["falls"].isna().all() and falls_text(empty) == ["—"] * len(empty)
 
 
 def test_table_1_says_how_many_selection_evaluations_ran_and_why_fewer_than_asked(smoke):

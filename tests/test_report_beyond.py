@@ -10,16 +10,11 @@ import pytest
 from posekit.errors import ConfigError
 from posekit.pipeline.config import StudyConfig
 from posekit.pipeline.loading import load_profile
-from posekit.report.beyond import (
-    camera_tables,
-    camera_text,
-    comparison_tables,
-    comparison_text,
-    has_camera_rows,
-    simulator_rows,
-    verdict,
-)
 from posekit.report.config import CameraSection, Comparison, Statistics
+from posekit.report.formatting import verdict
+from posekit.report.sections.camera import camera_tables, camera_text, has_camera_rows
+from posekit.report.sections.comparisons import comparison_tables, comparison_text
+from posekit.report.sections.sweep import simulator_rows
 
 STATS = Statistics(resamples=999)
 

@@ -5,7 +5,7 @@ from __future__ import annotations
 import pandas as pd
 import pytest
 
-from posekit.report.detector import alignment_table, pitch_table, summary_table
+from posekit.report.sections.detector import alignment_table, pitch_table, summary_table
 
 
 def test_the_pitch_table_weights_the_error_by_each_keypoints_used_frames():

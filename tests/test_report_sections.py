@@ -11,10 +11,19 @@ from posekit.errors import ConfigError
 from posekit.pipeline.config import StudyConfig
 from posekit.pipeline.loading import load_profile
 from posekit.pipeline.plan import build_plan
-from posekit.report import prose
-from posekit.report.config import MitigationTable, ReportConfig, TrajectoryFigure
+from posekit.report.config import (
+    REPORT_SECTIONS,
+    MitigationTable,
+    ReportConfig,
+    TrajectoryFigure,
+)
 from posekit.report.formatting import family, setting, words
-from posekit.report.sections import derive_sections, report_config
+from posekit.report.outcomes import OUTCOMES_TEXT
+from posekit.report.sections import SECTIONS, derive_sections, report_config
+from posekit.report.sections.conditions import conditions_text
+from posekit.report.sections.matrices import MATRICES_TEXT
+from posekit.report.sections.mitigation import mitigation_heading, mitigation_text
+from posekit.report.sections.trajectories import trajectory_caption, trajectory_heading
 
 FOLLOWUP = ("clean", "dropout-zero p=0.3", "dropout-masked p=0.3")
 
@@ -190,26 +199,26 @@ def test_the_smoke_profile_warns_that_its_numbers_mean_nothing():
 def test_sentences_name_what_the_sections_show(quick):
     s = derive_sections(quick)
     assert s.mitigation is not None
-    assert prose.mitigation_heading(s.mitigation) == (
+    assert mitigation_heading(s.mitigation) == (
         "Walker2d-v5 mitigation at p = 0.3 (followup group)"
     )
-    assert prose.mitigation_text(s.mitigation) == (
+    assert mitigation_text(s.mitigation) == (
         "Clean evaluation of Walker2d-v5 policies trained in the 'followup' group with clean, "
-        "dropout-zero and dropout-masked rewards. " + prose.OUTCOMES_TEXT
+        "dropout-zero and dropout-masked rewards. " + OUTCOMES_TEXT
     )
-    assert "distance" in prose.MATRICES_TEXT and prose.OUTCOMES_TEXT in prose.MATRICES_TEXT
+    assert "distance" in MATRICES_TEXT and OUTCOMES_TEXT in MATRICES_TEXT
     fig5, fig6 = s.trajectories
-    assert prose.trajectory_heading(fig5) == "Walker2d-v5 foot trajectories (both feet)"
-    assert prose.trajectory_caption(fig6, ["bias-arms b=0.1"]) == (
+    assert trajectory_heading(fig5) == "Walker2d-v5 foot trajectories (both feet)"
+    assert trajectory_caption(fig6, ["bias-arms b=0.1"]) == (
         "Humanoid-v5 right lower arm keypoint: x (top) and z (bottom) relative to the torso "
         "against step in the first evaluation episode, clean vs arm-bias training, with the "
         "reference. Not drawn (no complete cell): bias-arms b=0.1."
     )
-    assert prose.trajectory_caption(fig5, []).startswith(
+    assert trajectory_caption(fig5, []).startswith(
         "Walker2d-v5 foot and foot left keypoints (a column each)"
     )
-    assert prose.conditions_text(("a", "b")).endswith("(groups other than 'a' and 'b').")
-    assert prose.conditions_text(()).endswith("own clean states.")
+    assert conditions_text(("a", "b")).endswith("(groups other than 'a' and 'b').")
+    assert conditions_text(()).endswith("own clean states.")
 
 
 def test_condition_words():
@@ -248,10 +257,11 @@ def test_a_difference_with_an_unknown_channel_is_refused():
         )
 
 
-def test_every_report_section_has_exactly_one_builder():
-    """A section added to the config's list without a builder (or a builder without its
-    section) fails here, not in a study's report."""
-    from posekit.report.build import SECTIONS
-    from posekit.report.sections import ORDER
-
-    assert list(SECTIONS) == list(ORDER)
+def test_the_sections_a_figure_can_follow_are_registered_in_report_order():
+    """A section added to the config's list without a registry entry (or out of the
+    registry's order) fails here, not in a study's report."""
+    names = [section.name for section in SECTIONS]
+    assert len(set(names)) == len(names)
+    assert [n for n in names if n in REPORT_SECTIONS] == list(REPORT_SECTIONS)
+    # after them, the sections no figure follows: the clips and the report's closing lists
+    assert names[len(REPORT_SECTIONS) :] == ["videos", "left_out", "missing"]

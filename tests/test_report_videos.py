@@ -19,8 +19,8 @@ from posekit import report
 from posekit.pipeline.params import RunOptions
 from posekit.pipeline.stages import STAGES, RunContext
 from posekit.pipeline.store import ArtifactStore
-from posekit.report import prose
 from posekit.report.data import Video, video_file
+from posekit.report.sections.videos import video_caption
 from tests.studies import CONDITIONS, ENVS
 
 LINK = re.compile(r"\[(Video \d+): [^\]]*\]\((video_[^)]+\.mp4)\)")
@@ -227,13 +227,13 @@ def test_a_caption_says_when_the_policy_fell_and_file_names_are_flat():
         reference_steps=160,
         reference_fell=True,
     )
-    text = prose.video_caption(v)
+    text = video_caption(v)
     assert "Walker2d-v5, trained with jitter sigma=0.1 (main group, seed 1)" in text
     assert "the policy fell after 143 steps, 1.14 s." in text
     assert "The reference has 160 frames (the expert fell while recording it)." in text
     assert "40 frames of 640×320 pixels (two panels) at 31.25 fps, one every 4 env steps." in text
     unknown = Video("c", "Hopper-v5", "main", "clean", 0, "k", "f.mp4")
-    assert "whether the policy fell is not recorded" in prose.video_caption(unknown)
+    assert "whether the policy fell is not recorded" in video_caption(unknown)
     name = video_file("Humanoid-v5", "follow up", "bias-arms b=0.1 + dropout-zero p=0.3")
     assert name == "video_Humanoid-v5_follow-up_bias-arms-b-0.1-dropout-zero-p-0.3.mp4"
     assert "/" not in video_file("Hopper-v5", "a/b", "../c")

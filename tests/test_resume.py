@@ -118,7 +118,7 @@ class _Kill(BaseCallback):
 def run(case: str, folder: str, out: str, kill: tuple[str, int] | None) -> None:
     """One training process: resume from ``folder`` if it holds a checkpoint, train, save."""
     folder_path, out_path = Path(folder), Path(out)
-    checkpoint.drop_partial(folder_path)  # what posekit.pipeline.stages.execute does before a node
+    checkpoint.drop_partial(folder_path)  # what posekit.pipeline.execute.execute does before a node
     callbacks: list[BaseCallback] = []
     if kill is not None:
         how, at = kill

@@ -15,10 +15,14 @@ import pytest
 from scipy import integrate
 from scipy import stats as scipy_stats
 
-from posekit.report import prose
 from posekit.report.config import Statistics
 from posekit.report.data import StudyData
 from posekit.report.sections import Pair
+from posekit.report.sections.differences import (
+    DIFFERENCE_COLUMNS,
+    differences,
+    differences_caption,
+)
 from posekit.report.stats import (
     BETTER,
     difference,
@@ -31,7 +35,6 @@ from posekit.report.stats import (
     power_of,
     seeds_for_power,
 )
-from posekit.report.tables import DIFFERENCE_COLUMNS, differences
 
 # -- the bootstrap interval's coverage -------------------------------------------------------
 
@@ -376,7 +379,7 @@ def test_the_differences_table_takes_any_number_of_seeds_per_group():
     assert s("mixed", "Δ mean ± std [CI]").endswith("(n=3 vs 2, unpaired)")
     assert s("five", "P(a better) [CI]") == "1.00 [1.00, 1.00]"
 
-    caption = prose.differences_caption(table, config)
+    caption = differences_caption(table, config)
     assert "two-sided" in caption and "exact in every row" in caption and "8 to 32" in caption
     assert "80% power" in caption and "α = 0.05" in caption and "lower keypoint MSE" in caption
 
@@ -395,16 +398,14 @@ def test_a_power_analysis_beyond_its_search_says_so():
     assert shown["seeds for 80% power"].iloc[0] == "> 10000"
     few = Statistics(permutations=99)  # 2^6 = 64 sign flips: exact
     assert "exact in every row (every distinct permutation once: 64)" in (
-        prose.differences_caption(differences(data, (pair,), few)[0], few)
+        differences_caption(differences(data, (pair,), few)[0], few)
     )
     rows = _cells("g", "dropout-masked p=0.3", list(range(7)), list(np.arange(7.0)))
     rows += _cells("g", "dropout-zero p=0.3", list(range(7)), [0.0] * 7)
     data = cast(StudyData, _Cells(pd.DataFrame(rows)))
     table, _ = differences(data, (pair,), few)  # 2^7 = 128 > 99: Monte Carlo
     assert not table["exact"].iloc[0] and table["permutations"].iloc[0] == 99
-    assert "Monte Carlo in every row (99 random permutations" in prose.differences_caption(
-        table, few
-    )
+    assert "Monte Carlo in every row (99 random permutations" in differences_caption(table, few)
 
 
 def test_every_report_metric_has_a_direction():

@@ -263,7 +263,7 @@ KILLABLE = """
 import json, sys
 from posekit.pipeline.config import StudyConfig
 from posekit.pipeline.plan import build_plan
-from posekit.pipeline.stages import execute
+from posekit.pipeline.execute import execute
 from posekit.pipeline.status import ProgressRecorder
 from posekit.pipeline.store import ArtifactStore
 cfg = StudyConfig.from_dict(json.loads(sys.argv[1]))

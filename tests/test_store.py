@@ -38,9 +38,8 @@ def test_commit_writes_files_then_a_manifest_with_their_sha256(tmp_path):
     assert data["files"]["blob.bin"]["sha256"] == (
         "ba7816bf8f01cfea414140de5dae2223b00361a396177a9cb410ff61f20015ad"
     )
-    for field in ("stage", "key", "params", "versions", "created", "duration_s", "host"):
+    for field in ("stage", "key", "params", "created", "duration_s", "host"):
         assert field in data
-    assert set(data["versions"]) == {"mujoco", "gymnasium", "stable-baselines3", "torch", "numpy"}
     assert manifest.params == {"rows": 3}
     assert not list(tmp_path.glob("**/*.tmp-*"))
 

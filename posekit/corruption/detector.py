@@ -1,7 +1,7 @@
 """Corruptions from a real pose estimator's measured errors, bound at run time.
 
 Three families name what a study's ``detect`` node measured (:mod:`posekit.detector`; the
-stage is :func:`posekit.pipeline.stages.run_detect`), and hold no numbers of their own:
+stage is :func:`posekit.pipeline.stages.detect.run_detect`), and hold no numbers of their own:
 
 - ``offset``: each keypoint shifted by the estimator's measured bias, its own ``(x, z)``;
 - ``detector-fitted`` (``detector-fitted-{zero,hold,masked}``): the parametric composition

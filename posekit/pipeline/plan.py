@@ -29,6 +29,7 @@ from posekit.condition import parse_condition
 from posekit.corruption.base import binds_to
 from posekit.pipeline.codeversion import SCHEME
 from posekit.pipeline.config import ExpertConfig, StudyConfig
+from posekit.pipeline.execute import NodeSpec
 from posekit.pipeline.loading import load_profile, profile_names
 from posekit.pipeline.params import (
     AlignParams,
@@ -47,7 +48,7 @@ from posekit.pipeline.params import (
     SweepParams,
     TrainParams,
 )
-from posekit.pipeline.stages import STAGES, NodeSpec
+from posekit.pipeline.stages import STAGES
 from posekit.pipeline.store import MANIFEST, ArtifactStore, Manifest
 
 __all__ = ["Node", "Decision", "build_plan", "decide", "canonical_json", "content_key"]

@@ -22,7 +22,7 @@ so it assumes as many workers stay busy; with nothing training, the median rate 
 study's progress records, for one worker.
 
 Progress records are written by :class:`ProgressRecorder`, the ``on_progress`` hook that
-``tasks/`` passes to :func:`posekit.pipeline.stages.execute`
+``tasks/`` passes to :func:`posekit.pipeline.execute.execute`
 (``{root}/.progress/{stage}/{key}.json``,
 see :meth:`ArtifactStore.write_progress`). Checkpoints of a remote store live on the machine
 that trained (:meth:`ArtifactStore.checkpoint_dir`): where the folder is not here, the

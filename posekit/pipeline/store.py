@@ -59,7 +59,6 @@ from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass
 from datetime import UTC, datetime
-from importlib import metadata
 from pathlib import Path
 from typing import Any
 
@@ -78,30 +77,11 @@ __all__ = [
     "LeaseLost",
     "CURRENT",
     "PlannedId",
-    "library_versions",
     "absolute_url",
 ]
 
 MANIFEST = "manifest.json"
 log = logging.getLogger(__name__)
-
-#: distributions whose versions change results, recorded in every manifest
-RESULT_LIBRARIES = ("mujoco", "gymnasium", "stable-baselines3", "torch", "numpy")
-
-
-def library_versions() -> dict[str, str | None]:
-    """Installed versions of the libraries that change results (``None`` if not installed).
-
-    Read from the distributions' metadata, not by importing them: committing an artifact
-    must not import torch into a process that never needed it (the report's, the CLI's).
-    """
-    found: dict[str, str | None] = {}
-    for name in RESULT_LIBRARIES:
-        try:
-            found[name] = metadata.version(name)
-        except metadata.PackageNotFoundError:
-            found[name] = None
-    return found
 
 
 def absolute_url(url: str | os.PathLike[str]) -> str:
@@ -627,7 +607,7 @@ class VerifiedStore(ArtifactStore):
     (for a local store, resolved: no symlink or ``..`` leads out of the store), and every
     file matches the sha256 the manifest records, checked once when the artifact is first
     asked for and again for each file read. The stages read their inputs through it
-    (:func:`posekit.pipeline.stages.execute`), and so does the report.
+    (:func:`posekit.pipeline.execute.execute`), and so does the report.
 
     A damaged artifact does not exist through the view: :meth:`exists` and :meth:`manifest`
     say it is absent (with ``strict``, the stages' view, they raise
@@ -822,7 +802,6 @@ class ArtifactWriter:
             "key": self.key,
             "id": uuid.uuid4().hex,
             **fields,
-            "versions": library_versions(),
             "created": datetime.now(UTC).isoformat(timespec="seconds"),
             "duration_s": round(time.perf_counter() - self._t0, 3),
             "host": socket.gethostname(),

@@ -23,7 +23,8 @@ per env with cells) and ``cell_matrix`` (every env's matrix in one table). Figur
 ``fig_experts``, ``fig_sweep`` (a panel per env), ``fig_spearman``, ``fig_keypoint_mse``,
 ``fig_learning_{env}`` and the trajectory figures (``fig_walker_feet``,
 ``fig_humanoid_arm`` by default). Which of the optional sections a study has follows from
-its report config (:mod:`posekit.report.sections`); one it lacks is left out.
+its report config and its plan (:func:`~posekit.report.sections.derive_sections`) and, for
+the camera rates and the real pose estimator, from its artifacts; one it lacks is left out.
 
 Videos (a study with ``videos.enabled``): a "Videos" section after the full
 matrices, grouped by env and numbered ``Video 1``..., one clip per group, env and condition
@@ -44,11 +45,14 @@ enter a mean; every other cell is listed with why it is missing. The same store 
 give byte-identical tables and Markdown (the Prefect flow-run link aside).
 
 Modules, one concern each: :mod:`~posekit.report.data` (reading the store),
-:mod:`~posekit.report.stats`, :mod:`~posekit.report.aggregate`, :mod:`~posekit.report.tables`,
-:mod:`~posekit.report.figures` (the only one that imports matplotlib, when a report is
-built), :mod:`~posekit.report.prose`, :mod:`~posekit.report.sections`,
+:mod:`~posekit.report.stats`, :mod:`~posekit.report.aggregate`,
+:mod:`~posekit.report.outcomes`, :mod:`~posekit.report.formatting` and
+:mod:`~posekit.report.colours` (shared by the sections), :mod:`~posekit.report.plotting`
+(what every figure shares; matplotlib is imported when a figure is drawn, in every module),
+:mod:`~posekit.report.sections` (one module per section, holding its tables, figures and
+sentences, and the registry that lists them in report order), :mod:`~posekit.report.blocks`,
 :mod:`~posekit.report.markdown`, :mod:`~posekit.report.html`, and
-:mod:`~posekit.report.build`, which puts them together.
+:mod:`~posekit.report.build`, which reads the study and builds each section it has.
 """
 
 from __future__ import annotations
@@ -60,11 +64,11 @@ if TYPE_CHECKING:
     from posekit.report.build import build_report, close_figures, save
     from posekit.report.colours import FAMILY_COLOURS, RULE_COLOURS, condition_colours
     from posekit.report.data import StudyData, Video, load_study, video_file
-    from posekit.report.figures import sweep_figure, sweep_panels
     from posekit.report.formatting import mean_std
     from posekit.report.html import to_html
     from posekit.report.markdown import to_markdown
-    from posekit.report.sections import Sections, derive_sections
+    from posekit.report.sections import SECTIONS, Section, Sections, derive_sections
+    from posekit.report.sections.sweep import sweep_figure, sweep_panels
 
 #: where each public name lives; imported on first use, so that reading the report's config
 #: (:mod:`posekit.report.config`, part of the study config) imports none of the rest
@@ -84,10 +88,12 @@ _EXPORTS = {
     "mean_std": "formatting",
     "to_html": "html",
     "to_markdown": "markdown",
+    "SECTIONS": "sections",
+    "Section": "sections",
     "Sections": "sections",
     "derive_sections": "sections",
-    "sweep_figure": "figures",
-    "sweep_panels": "figures",
+    "sweep_figure": "sections.sweep",
+    "sweep_panels": "sections.sweep",
 }
 
 __all__ = [
@@ -108,14 +114,15 @@ __all__ = [
     "Video",
     "video_file",
     "load_study",
+    "SECTIONS",
+    "Section",
     "Sections",
     "derive_sections",
 ]
 
 
 def __getattr__(name: str) -> Any:
-    """The public names of :data:`_EXPORTS`, imported from their module on first use
-    (``sweep_figure`` and ``sweep_panels`` bring matplotlib)."""
+    """The public names of :data:`_EXPORTS`, imported from their module on first use."""
     if name in _EXPORTS:
         from importlib import import_module
 

@@ -4,7 +4,9 @@ fall), the training nodes' learning curves, the experts' selection evaluations, 
 study rendered (their manifests and the evaluated episode's states) and every input's manifest
 (for the report's provenance).
 
-Every read goes through the :class:`~posekit.pipeline.store.ArtifactStore` API. A cell or an
+Every read goes through the :class:`~posekit.pipeline.store.ArtifactStore` API, and every file
+read is one its stage declares (:class:`~posekit.pipeline.stages.Output`: the catalog of what
+each stage's artifact holds). A cell or an
 expert-side artifact the store lacks is kept with why: the failure the store recorded for it
 (:meth:`~posekit.pipeline.store.ArtifactStore.failure`, and for training, whose keys the report's
 inputs do not hold, :meth:`~posekit.pipeline.store.ArtifactStore.failures` by node name), a missing
@@ -22,7 +24,9 @@ from typing import Any
 import pandas as pd
 
 from posekit.evaluation import METRICS, OUTCOMES, episode_outcomes
-from posekit.pipeline.params import DETECT_RAW_TABLES, DETECT_TABLES, ReportParams
+from posekit.pipeline import stages
+from posekit.pipeline.params import DETECT_RAW_TABLES, ReportParams
+from posekit.pipeline.stages.base import Output
 from posekit.pipeline.store import ArtifactStore, VerifiedStore
 from posekit.report.aggregate import KEY
 
@@ -219,7 +223,7 @@ def _load_cells(
         row |= {"falls": pd.NA} | {m: float("nan") for m in (*CELL_METRICS, *ALIGN_COLUMNS)}
         ev_key, al_key = inputs[f"evaluate/{entry.label}"], inputs[f"align/{entry.label}"]
         if store.exists("evaluate", ev_key):
-            ev = _with_outcomes(store, ev_key, store.read_table("evaluate", ev_key, "episodes"))
+            ev = _with_outcomes(store, ev_key, stages.evaluate.EPISODES.read(store, ev_key))
             evaluated[entry.label] = ev
             row |= {m: float(ev[m].mean()) for m in CELL_METRICS} | {"n_episodes": len(ev)}
             if ev["fell"].notna().all():
@@ -227,7 +231,7 @@ def _load_cells(
             if status == "ok":
                 episodes.append(ev.assign(**{k: fields[k] for k in (*KEY, "seed")}))
         if store.exists("align", al_key):
-            al = store.read_table("align", al_key, "alignment").iloc[0]
+            al = stages.align.ALIGNMENT.read(store, al_key).iloc[0]
             row |= {m: float(al[m]) for m in ALIGN_COLUMNS}
         rows.append(row)
     columns = [
@@ -255,19 +259,19 @@ def _with_outcomes(store: ArtifactStore, key: str, episodes: pd.DataFrame) -> pd
     """``episodes`` of evaluation ``key`` with each one's ``distance`` and ``fell``
     (:func:`posekit.evaluation.episode_outcomes`); NaN and NA where it kept no states."""
     manifest = store.manifest("evaluate", key)
-    if manifest is None or "states.parquet" not in manifest.files:
+    if manifest is None or not stages.evaluate.STATES.held_by(manifest.files):
         unknown = pd.array([pd.NA] * len(episodes), dtype="boolean")
         return episodes.assign(distance=float("nan"), fell=unknown)
-    outcomes = episode_outcomes(store.read_table("evaluate", key, "states"))
+    outcomes = episode_outcomes(stages.evaluate.STATES.read(store, key))
     merged = episodes.merge(outcomes, on="episode", how="left")
     return merged.astype({"fell": "boolean"})
 
 
 def _reference_distance(store: ArtifactStore, key: str, files: list[str]) -> float:
     """The root's displacement along x over the reference's frames (m; NaN without them)."""
-    if "frames.parquet" not in files:
+    if not stages.reference.FRAMES.held_by(files):
         return float("nan")
-    frames = store.read_table("reference", key, "frames")
+    frames = stages.reference.FRAMES.read(store, key)
     if "qpos_0" not in frames.columns or not len(frames):
         return float("nan")
     return float(frames["qpos_0"].iloc[-1] - frames["qpos_0"].iloc[0])
@@ -307,7 +311,7 @@ def _load_experts(
             continue
         sweep_key = inputs[f"sweep/{env}"]
         if store.exists("sweep", sweep_key):
-            sweeps.append(store.read_table("sweep", sweep_key, "sweep"))
+            sweeps.append(stages.sweep.SWEEP.read(store, sweep_key))
         else:
             expert_eval = inputs[f"evaluate/{env} | expert"]
             reason = (
@@ -322,14 +326,15 @@ def _load_experts(
     return experts, sweep, problems
 
 
-def _curve(store: ArtifactStore, stage: str, key: str | None) -> pd.DataFrame | None:
-    """The node's ``learning_curve`` table, None if the artifact or the file is absent."""
+def _curve(store: ArtifactStore, curve: Output, key: str | None) -> pd.DataFrame | None:
+    """The node's ``curve`` (its stage's learning curve), None if the artifact or the file is
+    absent."""
     if key is None:
         return None
-    manifest = store.manifest(stage, key)
-    if manifest is None or "learning_curve.parquet" not in manifest.files:
+    manifest = store.manifest(curve.stage, key)
+    if manifest is None or not curve.held_by(manifest.files):
         return None
-    return store.read_table(stage, key, "learning_curve")
+    return curve.read(store, key)
 
 
 def _load_curves(
@@ -338,18 +343,19 @@ def _load_curves(
     """Every cell's and expert's learning curve and the experts' selection evaluations."""
     cells, experts, selections = [], [], []
     for entry in params.cells:
-        curve = _curve(store, "train", inputs.get(f"train/{entry.label}"))
+        curve = _curve(store, stages.train.LEARNING_CURVE, inputs.get(f"train/{entry.label}"))
         if curve is not None and len(curve):
             fields = {k: getattr(entry, k) for k in ("label", *KEY, "seed")}
             cells.append(curve.assign(**fields))
     for expert in (e for e in params.experts if not e.other):
         key = inputs.get(f"expert/{expert.env}")
-        curve = _curve(store, "expert", key)
+        curve = _curve(store, stages.expert.LEARNING_CURVE, key)
         if curve is not None and len(curve):
             experts.append(curve.assign(env=expert.env))
         manifest = None if key is None else store.manifest("expert", key)
-        if key is not None and manifest is not None and "selection.parquet" in manifest.files:
-            selection = store.read_table("expert", key, "selection")
+        held = manifest is not None and stages.expert.SELECTION.held_by(manifest.files)
+        if key is not None and held:
+            selection = stages.expert.SELECTION.read(store, key)
             scalar = [c for c in selection.columns if selection[c].dtype != object]
             selections.append(selection[scalar].assign(env=expert.env))
 
@@ -500,9 +506,9 @@ def _load_detectors(
             problems.append({"what": f"detect {env}", "reason": reason})
             continue
         detectors[env] = {
-            name: store.read_table("detect", key, name)
-            for name in DETECT_TABLES
-            if name not in DETECT_RAW_TABLES and f"{name}.parquet" in manifest.files
+            name: table.read(store, key)
+            for name, table in stages.detect.TABLES.items()
+            if name not in DETECT_RAW_TABLES and table.held_by(manifest.files)
         }
     return detectors, problems
 
@@ -562,7 +568,7 @@ def reference_track(
     key = data.inputs[f"reference/{env}"]
     if not data.store.exists("reference", key):
         return None, "root"
-    frames = data.store.read_table("reference", key, "keypoints")
+    frames = stages.reference.KEYPOINTS.read(data.store, key)
     root = str(frames["keypoint"].iloc[0])  # keypoints are root-relative, root first
     chosen = frames[frames["keypoint"].isin(keypoints)]
     return chosen.sort_values(["keypoint", "frame"], kind="stable"), root
@@ -571,6 +577,6 @@ def reference_track(
 def episode_track(data: StudyData, label: str, keypoints: list[str]) -> pd.DataFrame:
     """``keypoint``, ``step``, ``x``, ``z`` rows of ``keypoints`` in the first evaluation
     episode of cell ``label``."""
-    kp = data.store.read_table("evaluate", data.inputs[f"evaluate/{label}"], "keypoints")
+    kp = stages.evaluate.KEYPOINTS.read(data.store, data.inputs[f"evaluate/{label}"])
     chosen = kp[(kp["episode"] == 0) & kp["keypoint"].isin(keypoints)]
     return chosen.sort_values(["keypoint", "step"], kind="stable")

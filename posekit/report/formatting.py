@@ -3,7 +3,9 @@
 Numbers are the mean, the sample std over seeds and a bootstrap interval, with the seed
 count: ``12.3 ± 1.2 [11.0, 13.5] (n=3)``; a group with missing cells says how many
 (``(n=1, 1 missing)``), and a metric that is finite for fewer of the group's seeds than it
-has says of how many (``(n=2 of 3)``).
+has says of how many (``(n=2 of 3)``). A mean with only its interval is ``0.615 [0.60, 0.63]``
+(:func:`with_ci`), and a difference's interval reads as a verdict: ``above 0``, ``below 0`` or
+``not settled`` (:func:`verdict`).
 """
 
 from __future__ import annotations
@@ -18,6 +20,8 @@ from posekit.errors import PosekitError
 
 __all__ = [
     "mean_std",
+    "with_ci",
+    "verdict",
     "cell_text",
     "display",
     "LABELS",
@@ -103,6 +107,34 @@ def mean_std(
     text = f"{mean:.{d}f}" + (f" ± {std:.{d}f}" if n > 1 and _finite(std) else "")
     text += f" [{low:.{d}f}, {high:.{d}f}]" if interval else ""
     return f"{text} (n={n})"
+
+
+def _num(value: float, digits: int | None = None) -> str:
+    if not math.isfinite(value):
+        return "—"
+    return f"{value:.{_decimals(value) if digits is None else digits}f}"
+
+
+def with_ci(mean: float, low: float, high: float, digits: int | None = None) -> str:
+    """``0.615 [0.600, 0.630]``: three significant figures of the mean unless ``digits``; the
+    mean alone without a finite interval, ``—`` without a mean."""
+    if not math.isfinite(mean):
+        return "—"
+    d = _decimals(mean) if digits is None else digits
+    if not (math.isfinite(low) and math.isfinite(high)):
+        return _num(mean, d)
+    return f"{_num(mean, d)} [{_num(low, d)}, {_num(high, d)}]"
+
+
+def verdict(low: float, high: float) -> str:
+    """``above 0``, ``below 0`` or ``not settled`` (an interval containing 0, or none)."""
+    if not (math.isfinite(low) and math.isfinite(high)):
+        return "not settled"
+    if low > 0:
+        return "above 0"
+    if high < 0:
+        return "below 0"
+    return "not settled"
 
 
 def cell_text(row: pd.Series, metric: str) -> str:

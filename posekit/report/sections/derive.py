@@ -1,20 +1,16 @@
-"""Which sections a study's report has, derived from its report config and its cells.
+"""What a study's report has, derived from its report config and its plan (no store).
 
-The report always has its provenance header, its introduction, the experts (table and
-training figure), the dropout sweep (table and one figure panel per env) and the list of
-missing or failed cells. The other sections are declared by the study's
-:class:`posekit.report.config.ReportConfig` and are in the report only if the study has what they
-show: the mitigation table if the study has cells of its group, env and conditions; the
-differences between conditions if it has cells of both conditions of a difference in one env
+:func:`derive_sections` reads the report node's parameters: the cells the study plans and its
+:class:`posekit.report.config.ReportConfig`. Its :class:`Sections` say which of the optional
+parts the study has cells for: the mitigation table if the study has cells of its group, env
+and conditions; the differences between conditions it has cells of both sides of, in one env
 and group; the per-condition table and figures if it has cells outside the excluded groups; a
 trajectory figure if its env has cells of each of its conditions; a comparison across groups
-(``comparisons``) if some env has cells of both sides of one of its pairs; the camera-rate
-sweep if the sweep has camera rates; learning curves and a full
-matrix per env with cells; the videos if the study rendered clips (``videos.enabled``: one
-per group, env and condition), after the full matrices. A section the study lacks is left
-out, not replaced by a note.
-Whether the cells are complete is another matter: that comes from the store, and a section
-says what it lacks.
+if some env has cells of both sides of one of its pairs; a full matrix and learning curves
+per env with cells; the clips. What the config asks for and the study lacks is listed, with
+why, in :attr:`Sections.left_out`. Each section's registry entry reads these
+(:data:`posekit.report.sections.SECTIONS`); whether the cells are complete comes from the
+store, and a section says what it lacks.
 
 Example:
     >>> from posekit.pipeline.loading import load_profile
@@ -35,7 +31,6 @@ from posekit.condition import split_channel
 from posekit.keypoints import keypoint_spec
 from posekit.pipeline.params import CellEntry, ReportParams
 from posekit.report.config import (
-    REPORT_SECTIONS,
     CameraSection,
     Comparison,
     Difference,
@@ -52,11 +47,7 @@ __all__ = [
     "Pair",
     "derive_sections",
     "report_config",
-    "ORDER",
 ]
-
-#: the report's sections in order; a trajectory figure follows the one it names
-ORDER = REPORT_SECTIONS
 
 
 @dataclass(frozen=True)
@@ -141,7 +132,8 @@ class Sections:
     left_out: tuple[str, ...] = ()
 
     def following(self, section: str) -> tuple[Trajectory, ...]:
-        """The trajectory figures placed after ``section`` (one of :data:`ORDER`)."""
+        """The trajectory figures placed after section ``section`` (a name of
+        :data:`posekit.report.config.REPORT_SECTIONS`)."""
         return tuple(t for t in self.trajectories if t.after == section)
 
 

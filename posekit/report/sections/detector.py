@@ -1,11 +1,14 @@
-"""The report's section on the real pose estimator (MediaPipe Pose on rendered bodies).
+"""The real pose estimator's section (MediaPipe Pose on rendered bodies).
 
-For every env with a ``detect`` node: how often a pose was found and at what cost, the
+For every env with a ``detect`` artifact: how often a pose was found and at what cost, the
 measured errors per keypoint (bias, jitter and its autocorrelation, missing rate, swap rate,
 confidence), the real estimator's reward alignment beside that of the corruption models
 fitted to it, figures of the error distributions and of the errors over one episode, and the
 domain gap, stated. The numbers come from the detect artifacts' tables
-(:mod:`posekit.detector`); nothing is recomputed here.
+(:mod:`posekit.detector`); nothing is recomputed here. Tables: ``detector_summary``,
+``detector_keypoints``, ``detector_alignment``, ``detector_pitch``, ``detector_fitted``;
+figures: ``fig_detector_errors``, ``fig_detector_timeline``. A report has the section when the
+study has a detect artifact.
 """
 
 from __future__ import annotations
@@ -18,14 +21,18 @@ import pandas as pd
 
 from posekit.report.blocks import BuiltReport, heading, paragraph
 from posekit.report.data import StudyData
+from posekit.report.plotting import pyplot
+from posekit.report.sections.base import Colours, Section
+from posekit.report.sections.derive import Sections
 
 __all__ = [
-    "add_detector",
-    "has_detectors",
     "keypoint_table",
     "summary_table",
     "alignment_table",
     "pitch_table",
+    "error_figure",
+    "timeline_figure",
+    "SECTION",
 ]
 
 HEADING = "A real pose estimator: MediaPipe Pose on the rendered bodies"
@@ -38,10 +45,6 @@ DOMAIN_GAP = (
     "trained on photographs of people, so these errors measure this domain gap as much as "
     "the estimator, and say nothing directly about its errors on human video."
 )
-
-
-def has_detectors(data: StudyData) -> bool:
-    return bool(data.detectors)
 
 
 def _f(value: Any, digits: int = 3) -> str:
@@ -204,10 +207,8 @@ def pitch_table(
 def error_figure(detectors: dict[str, dict[str, pd.DataFrame]]) -> Any:
     """Per env: the distribution of each keypoint's error over the frames it was visible and
     unswapped (box plots, metres), with the swapped frames' errors as crosses."""
-    import matplotlib.pyplot as plt
-
     envs = [env for env, t in detectors.items() if "track" in t]
-    fig, axes = plt.subplots(len(envs), 1, figsize=(9, 2.8 * len(envs)), squeeze=False)
+    fig, axes = pyplot().subplots(len(envs), 1, figsize=(9, 2.8 * len(envs)), squeeze=False)
     for ax, env in zip(axes[:, 0], envs):
         track = detectors[env]["track"]
         names = list(dict.fromkeys(track["keypoint"]))
@@ -230,10 +231,8 @@ def error_figure(detectors: dict[str, dict[str, pd.DataFrame]]) -> Any:
 def timeline_figure(detectors: dict[str, dict[str, pd.DataFrame]]) -> Any:
     """Per env, its first rendered episode: each keypoint's error against step (x top, z
     bottom), missing frames left blank and swapped frames marked."""
-    import matplotlib.pyplot as plt
-
     envs = [env for env, t in detectors.items() if "track" in t]
-    fig, axes = plt.subplots(2, len(envs), figsize=(4.6 * len(envs), 5.2), squeeze=False)
+    fig, axes = pyplot().subplots(2, len(envs), figsize=(4.6 * len(envs), 5.2), squeeze=False)
     for j, env in enumerate(envs):
         track = detectors[env]["track"]
         first = track[track["episode"] == track["episode"].min()]
@@ -254,7 +253,7 @@ def timeline_figure(detectors: dict[str, dict[str, pd.DataFrame]]) -> Any:
     return fig
 
 
-def add_detector(data: StudyData, built: BuiltReport) -> None:
+def build(data: StudyData, built: BuiltReport, s: Sections, colours: Colours) -> None:
     """The real estimator's section: summary, per-keypoint errors, alignment, figures."""
     detectors = data.detectors
     built.add(heading(HEADING), paragraph(DOMAIN_GAP))
@@ -335,3 +334,11 @@ def add_detector(data: StudyData, built: BuiltReport) -> None:
             "keypoint was missing, crosses swapped frames.",
             None,
         )
+
+
+def present(data: StudyData, s: Sections) -> bool:
+    """Whether the report has this section."""
+    return bool(data.detectors)
+
+
+SECTION = Section("detector", present=present, build=build)
