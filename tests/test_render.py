@@ -15,7 +15,7 @@ import pytest
 
 from posekit import render
 from posekit.errors import PosekitError
-from posekit.keypoints import mujoco_env
+from posekit.keypoints import keypoint_spec, mujoco_env
 from posekit.policy import ActionReplay
 from posekit.rollout import rollout
 from tests.conftest import small_actions
@@ -205,7 +205,7 @@ def test_a_marker_is_drawn_where_project_puts_it(env_id, size):
         # in front of the body (towards the camera, -y), off the image centre
         points = [
             plain.xpos[names.index(body)] + np.array([dx, -0.5, 0.0])
-            for body, dx in (("torso", 0.4), (render.keypoint_spec(env_id).groups["feet"][0], -0.5))
+            for body, dx in (("torso", 0.4), (keypoint_spec(env_id).groups["feet"][0], -0.5))
         ]
         for point in points:
             marked = renderer.render(qpos, markers=point[None], marker_radius=0.04)
