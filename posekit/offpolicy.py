@@ -36,8 +36,16 @@ from stable_baselines3.common.callbacks import BaseCallback, CallbackList
 from stable_baselines3.common.logger import Logger
 
 from posekit import checkpoint, training
+from posekit.callbacks import (
+    LearningCurve,
+    ProgressCallback,
+    ProgressHook,
+    _Checkpointer,
+    _EpisodeReturns,
+)
 from posekit.errors import PosekitError
-from posekit.training import PolicySnapshot, ProgressCallback, ProgressHook, Selection, TrainResult
+from posekit.selection import PolicySnapshot, Selection, Selector, _box_obs_rms
+from posekit.training import TrainResult
 
 __all__ = ["train_sac", "model_state", "set_model_state", "SACSnapshot"]
 
@@ -78,7 +86,7 @@ class SACSnapshot(PolicySnapshot):
             int(timesteps),
             copy.deepcopy(model.policy.state_dict()),
             state,
-            None if vecnormalize is None else copy.deepcopy(training._box_obs_rms(vecnormalize)),
+            None if vecnormalize is None else copy.deepcopy(_box_obs_rms(vecnormalize)),
             None if vecnormalize is None else copy.deepcopy(vecnormalize.ret_rms),
         )
 
@@ -198,15 +206,13 @@ def train_sac(
         )
     venv = training.make_vec_env(make_env, normalize, norm_reward, hyperparameters["gamma"])
     model = SAC("MlpPolicy", venv, seed=seed, device="cpu", verbose=0, **hyperparameters)
-    curve = training.LearningCurve()
+    curve = LearningCurve()
     logger = Logger(folder=None, output_formats=[curve])
     model.set_logger(logger)
-    returns = training._EpisodeReturns(model._stats_window_size)
+    returns = _EpisodeReturns(model._stats_window_size)
     progress = _Progress(log_every, label, total_timesteps, on_progress)
     selector = (
-        None
-        if selection is None
-        else training.Selector(selection, make_env, label, snapshot=SACSnapshot)
+        None if selection is None else Selector(selection, make_env, label, snapshot=SACSnapshot)
     )
 
     def capture() -> dict[str, Any]:
@@ -229,7 +235,7 @@ def train_sac(
 
     checkpointer = None
     if checkpoint_dir is not None and checkpoint_every > 0:
-        checkpointer = training._Checkpointer(
+        checkpointer = _Checkpointer(
             Path(checkpoint_dir), checkpoint_every, checkpoint_keep, capture
         )
     resumed_from = 0

@@ -21,6 +21,7 @@ import pytest
 import torch
 from stable_baselines3 import PPO
 
+from posekit.callbacks import WALL_CLOCK_COLUMNS
 from posekit.corruption import parse
 from posekit.corruption.ar1 import AR1Jitter
 from posekit.corruption.burst import BurstDropout
@@ -47,7 +48,6 @@ from posekit.pipeline.plan import build_plan, decide
 from posekit.pipeline.stages import DETECT_TABLES, STAGES, RunContext, condition_families
 from posekit.pipeline.store import ArtifactStore
 from posekit.report.data import load_study
-from posekit.training import WALL_CLOCK_COLUMNS
 from tests.studies import Study, compute_study, copy_store
 from tests.test_code_version import _executed
 

@@ -7,9 +7,10 @@ import numpy as np
 import pytest
 import torch
 
+from posekit.callbacks import WALL_CLOCK_COLUMNS
 from posekit.offpolicy import train_sac
 from posekit.pipeline.config import SACConfig
-from posekit.training import WALL_CLOCK_COLUMNS, Selection
+from posekit.selection import Selection
 from tests.studies import tiny_study
 
 TINY = SACConfig(

@@ -35,11 +35,13 @@ from stable_baselines3 import PPO
 from stable_baselines3.common.callbacks import BaseCallback
 
 from posekit import checkpoint
+from posekit.callbacks import WALL_CLOCK_COLUMNS
 from posekit.corruption import parse
 from posekit.keypoints import keypoint_spec
 from posekit.policy import ActionReplay
 from posekit.reference import collect_reference
-from posekit.training import WALL_CLOCK_COLUMNS, Selection, train_ppo
+from posekit.selection import Selection
+from posekit.training import train_ppo
 from posekit.wrappers import PoseRewardWrapper
 
 BUDGET = 384  # six rollouts of 64 steps

@@ -21,17 +21,13 @@ import pytest
 import torch
 from stable_baselines3 import PPO
 
-from posekit import checkpoint, training
+from posekit import checkpoint
+from posekit.callbacks import WALL_CLOCK_COLUMNS
 from posekit.errors import PosekitError
 from posekit.policy import NormalizedPolicy
 from posekit.reference import collect_reference
-from posekit.training import (
-    WALL_CLOCK_COLUMNS,
-    PolicySnapshot,
-    Selection,
-    evaluate_episodes,
-    train_ppo,
-)
+from posekit.selection import PolicySnapshot, Selection, evaluate_episodes
+from posekit.training import train_ppo
 
 torch.set_num_threads(1)
 
@@ -213,7 +209,7 @@ def test_the_returned_model_and_statistics_are_the_selected_ones(normalized, tmp
 
 
 def test_without_vecnormalize_the_kept_model_replays_its_row(tmp_path, caplog):
-    caplog.set_level(logging.INFO, logger="posekit.training")
+    caplog.set_level(logging.INFO, logger="posekit")
     budget = 384
     result = train_ppo(make_env, budget, PLAIN_SEED, HYPER, selection=SELECTION, label="expert x")
     without = train_ppo(make_env, budget, PLAIN_SEED, HYPER)
@@ -254,7 +250,9 @@ def test_a_tie_keeps_the_earlier_evaluation(monkeypatch):
             {"eval_seed": s, "env_return": value, "length": 5, "terminated": True} for s in seeds
         ]
 
-    monkeypatch.setattr(training, "evaluate_episodes", scripted)
+    from posekit import selection as selection_module
+
+    monkeypatch.setattr(selection_module, "evaluate_episodes", scripted)
     selection = Selection(every=64, seeds=(7, 8))
     result = train_ppo(make_env, 256, 0, HYPER, selection=selection)
     curve, final = result.selection, result.final

@@ -83,6 +83,6 @@ def test_sb3_zips_compare_by_their_tensors(stores, tmp_path):
 
 
 def test_the_volatile_columns_are_the_training_wall_clock_ones():
-    from posekit.training import WALL_CLOCK_COLUMNS
+    from posekit.callbacks import WALL_CLOCK_COLUMNS
 
     assert set(WALL_CLOCK_COLUMNS) <= set(VOLATILE_COLUMNS)

@@ -11,9 +11,10 @@ import gymnasium as gym
 from posekit.errors import PosekitError
 
 if TYPE_CHECKING:
+    from posekit.callbacks import ProgressHook
     from posekit.pipeline.params import ExpertParams, RunOptions
     from posekit.pipeline.store import ArtifactWriter
-    from posekit.training import ProgressHook, TrainResult
+    from posekit.training import TrainResult
 
 __all__ = ["LEARNERS", "Learner", "learner"]
 
