@@ -7,13 +7,12 @@ artifacts from the flow itself, so they belong to the flow run (:mod:`posekit.ta
 a progress bar of the whole study is updated in place meanwhile).
 
 Run-only options go into each node's :class:`~posekit.pipeline.params.RunOptions` as it is
-submitted,
-never into its key: the TensorBoard folder (``tensorboard``: training nodes log one run each,
-named after their cell) and this flow run's UI address (``flow_run_url``: the report's header
-links it). Before anything runs, the flow records in the store which nodes it sets out to
-compute (:meth:`ArtifactStore.record_run`), so ``posekit status`` can tell them from the
-cached ones. A run with nothing to compute writes nothing to the store, so a fully cached
-study also runs on a store it can only read.
+submitted, never into its key: the TensorBoard folder (``tensorboard``: training nodes log one run
+each, named after their cell) and this flow run's UI address (``flow_run_url``: the report's header
+links it). Before anything runs, the flow records in the store which nodes it sets out to compute
+(:meth:`ArtifactStore.record_run`), so ``posekit status`` can tell them from the cached ones. A run
+with nothing to compute writes nothing to the store, so a fully cached study also runs on a store it
+can only read.
 """
 
 from __future__ import annotations

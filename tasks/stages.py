@@ -2,10 +2,9 @@
 :func:`posekit.pipeline.execute.execute`.
 
 The tasks are derived from the stage registry (:data:`posekit.pipeline.stages.STAGES`): a stage
-added
-there gets its task here. Each returns a small :class:`ArtifactRef`. Prefect's cache is keyed
-by the same content key as the store (``{stage}-{key}``), so the UI shows reused work as
-Cached; the flow passes ``refresh_cache=True`` for nodes the plan says must run.
+added there gets its task here. Each returns a small :class:`ArtifactRef`. Prefect's cache is keyed
+by the same content key as the store (``{stage}-{key}``), so the UI shows reused work as Cached; the
+flow passes ``refresh_cache=True`` for nodes the plan says must run.
 
 A training node (expert and cell) keeps a progress record in the store while it trains, at
 most once every :data:`posekit.pipeline.status.PROGRESS_INTERVAL` seconds (and at its first and last

@@ -1,6 +1,5 @@
 """Code versions follow the code a stage runs (posekit.pipeline.codeversion), and library versions
-are
-in the keys.
+are in the keys.
 
 The edit tests copy the real posekit package to a temporary folder, edit the copy, and
 recompute the smoke plan's keys in a subprocess that imports the copy.

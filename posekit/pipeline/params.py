@@ -1,8 +1,7 @@
 """Typed parameters of each stage: one frozen model per stage, hashed into its nodes' keys.
 
 A node's key hashes ``params.model_dump(mode="json")`` (:func:`posekit.pipeline.plan.content_key`),
-so
-a parameter is either in the model, and changes the key, or among the run-only
+so a parameter is either in the model, and changes the key, or among the run-only
 :class:`RunOptions`, and does not. :mod:`posekit.pipeline.plan` builds these from the study config;
 :mod:`posekit.pipeline.stages` and :mod:`posekit.report` read them as attributes.
 

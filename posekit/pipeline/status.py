@@ -7,8 +7,7 @@ and says which state it is in:
   :meth:`ArtifactStore.record_run`) set out to compute it; a node that was committed before
   that run (or with no run record at all) is ``cached`` and not listed;
 - ``running``: a live lease (:mod:`posekit.pipeline.lock`) is on its key; a training node says how
-far
-  it is, from its progress record (when the lease holder wrote it) or its latest checkpoint;
+far it is, from its progress record (when the lease holder wrote it) or its latest checkpoint;
 - ``interrupted``: not committed, no live lease, but a progress record, an expired lease or a
   checkpoint says a run was computing it and stopped (killed, or its machine went away): "at
   N of the budget, resumes from the checkpoint at M";

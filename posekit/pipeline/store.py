@@ -12,8 +12,7 @@ Local and remote stores differ only in that URL.
 
 :meth:`ArtifactStore.compute_once` is the one way the study computes an artifact: it holds
 the key's lease (:mod:`posekit.pipeline.lock`) from the last check that the artifact is missing
-until
-its manifest is written, so concurrent runs compute each artifact once, and a run that lost
+until its manifest is written, so concurrent runs compute each artifact once, and a run that lost
 its lease meanwhile writes nothing.
 
 Beside the artifacts, the store keeps small JSON records under dot-folders, which
