@@ -128,9 +128,9 @@ def _score(tmp_path, track, capsys) -> tuple[int, str]:
 
 
 def test_score_refuses_a_file_above_its_size_bound_unread(tmp_path, capsys, monkeypatch):
-    from posekit import score
+    from posekit.score import tracks
 
-    monkeypatch.setattr(score, "MAX_TRACK_BYTES", 1000)
+    monkeypatch.setattr(tracks, "MAX_TRACK_BYTES", 1000)
     track = tmp_path / "big.csv"
     track.write_text("frame,keypoint,x,y\n" * 200)
     code, err = _score(tmp_path, track, capsys)
@@ -138,9 +138,9 @@ def test_score_refuses_a_file_above_its_size_bound_unread(tmp_path, capsys, monk
 
 
 def test_score_refuses_more_rows_than_its_bound(tmp_path, capsys, monkeypatch):
-    from posekit import score
+    from posekit.score import tracks
 
-    monkeypatch.setattr(score, "MAX_ROWS", 50)
+    monkeypatch.setattr(tracks, "MAX_ROWS", 50)
     track = tmp_path / "long.csv"
     track.write_text("frame,keypoint,x,y\n" + "".join(f"{i},a,0,0\n" for i in range(100)))
     code, err = _score(tmp_path, track, capsys)

@@ -1,0 +1,63 @@
+"""What the ``posekit`` commands share: the default store and profile, the study a command
+works on, and the store it reads."""
+
+from __future__ import annotations
+
+import os
+import sys
+
+from posekit.errors import PosekitError
+from posekit.pipeline.config import StudyConfig
+from posekit.pipeline.loading import load_config, load_profile
+from posekit.pipeline.store import ArtifactStore, absolute_url
+
+#: the store a command works on without --store
+DEFAULT_STORE = os.environ.get("POSEKIT_STORE", "./artifacts")
+#: the profile a study command works on when given neither CONFIG nor --profile
+DEFAULT_PROFILE = "smoke"
+
+
+def resolve_study(args) -> StudyConfig:
+    """The study a command works on: its CONFIG file or --profile, else the default profile
+    (which it says on stderr)."""
+    if args.config and args.profile:
+        raise PosekitError("give a CONFIG file or --profile, not both")
+    if args.config:
+        return load_config(args.config)
+    if not args.profile:
+        print(
+            f"posekit {args.command}: no CONFIG or --profile given: using the "
+            f"{DEFAULT_PROFILE!r} profile",
+            file=sys.stderr,
+        )
+    return load_profile(args.profile or DEFAULT_PROFILE)
+
+
+def open_store(url: str) -> ArtifactStore:
+    """The store at ``url``; a local path that is there must be a folder (every command)."""
+    store = ArtifactStore(absolute_url(url))
+    if store.fs.exists(store.root) and not store.fs.isdir(store.root):
+        raise PosekitError(f"--store {url!r} is a file, not a store folder")
+    return store
+
+
+def existing_store(url: str) -> ArtifactStore:
+    """The store at ``url``, which must be there (a command that reads one)."""
+    store = open_store(url)
+    if not store.fs.exists(store.root):
+        raise PosekitError(f"there is no store at {url!r} (nothing has run there)")
+    return store
+
+
+def find_artifact(store: ArtifactStore, key: str, stages: list[str] | None = None):
+    """The (stage, key) of the one artifact whose key starts with ``key``, among ``stages``
+    (default: every stage)."""
+    hits = [(s, k) for s in stages or store.stages() for k in store.keys(s) if k.startswith(key)]
+    kind = "artifact" if stages is None else f"{' or '.join(stages)} node"
+    if not hits:
+        raise PosekitError(f"no {kind} with key {key!r} in {store.url}")
+    if len(hits) > 1:
+        shown = "\n".join(f"  {stage}/{k}" for stage, k in hits[:20])
+        more = f"\n  ... and {len(hits) - 20} more" if len(hits) > 20 else ""
+        raise PosekitError(f"key prefix {key!r} is ambiguous; it starts:\n{shown}{more}")
+    return hits[0]

@@ -1,0 +1,140 @@
+"""``posekit report``: a study's report copied from the store, or rebuilt (``--rebuild``) with
+this posekit's report code from the artifacts an existing report node read."""
+
+from __future__ import annotations
+
+import os
+import shlex
+import traceback
+from pathlib import Path
+
+from posekit.errors import PosekitError
+from posekit.flows.commands_common import existing_store, find_artifact, resolve_study
+from posekit.pipeline.config import StudyConfig
+from posekit.pipeline.store import ArtifactStore, VerifiedStore
+
+#: ``--rebuild`` without a key: the study's newest report that matches its config
+NEWEST = "newest"
+
+
+def cmd_report(args) -> int:
+    """Copy a study's report (Markdown, HTML, figures, tables as CSV and Parquet) to a folder.
+    With --rebuild, build it instead with this posekit's report code from the artifacts an
+    existing report node of the study read (a store written by an older posekit, whose keys
+    this one does not reuse); nothing is recomputed or written to the store."""
+    from posekit.pipeline.plan import build_plan
+
+    cfg = resolve_study(args)
+    node = build_plan(cfg)[-1]
+    out = Path(args.out)
+    if args.rebuild is not None:
+        store = existing_store(args.store)
+        return _rebuild_report(cfg, node, store, out, args)
+    store = existing_store(args.store)
+    problem = store.manifest_problem(node.stage, node.key)
+    if problem is not None:
+        raise PosekitError(f"report {node.key} in {args.store}: {problem}; nothing copied")
+    manifest = store.manifest(node.stage, node.key)
+    if manifest is None:
+        raise PosekitError(
+            f"study {cfg.name} has no report in {args.store} for its current config and code "
+            f"(key {node.key}); run `posekit run` first, or `--rebuild` from an older report"
+        )
+    # every file checked (a plain name inside the artifact, its sha256) before any is written
+    damaged = VerifiedStore(store).damaged_files(node.stage, node.key)
+    if damaged:
+        raise PosekitError(
+            f"report {node.key} in {args.store}: {', '.join(damaged)} "
+            f"{'does' if len(damaged) == 1 else 'do'} not match the sha256 the manifest records "
+            "or lead out of the store; nothing copied (`posekit verify` lists the damage; "
+            "`posekit run` rebuilds the report)"
+        )
+    chosen = [name for name in manifest.files if _wanted(name, args.only)]
+    blobs = {name: store.read_bytes(node.stage, node.key, name) for name in sorted(chosen)}
+    out.mkdir(parents=True, exist_ok=True)
+    for name, blob in blobs.items():
+        (out / name).write_bytes(blob)
+    print(f"report of {cfg.name} ({node.key}) copied to {out}")
+    return 0
+
+
+def _wanted(name: str, only: list[str] | None) -> bool:
+    return not only or name.endswith(tuple(only))
+
+
+def _rebuild_report(cfg: StudyConfig, node, store: ArtifactStore, out: Path, args) -> int:
+    import tempfile
+
+    from posekit import report
+    from posekit.report.rebuild import (
+        newest_report,
+        rebuild_notice,
+        rebuilt_params,
+        source_inputs,
+    )
+
+    if args.rebuild == NEWEST:
+        source = newest_report(store, node.params)
+    else:
+        source = _rebuild_source(store, args.rebuild)
+    inputs = source_inputs(node.params, source)
+    study = ["--profile", args.profile] if args.profile else [args.config] if args.config else []
+    command = ["posekit", "report", *study, "--store", str(args.store), "--out", str(out)]
+    params = rebuilt_params(node.params, shlex.join([*command, "--rebuild", source.key]))
+    made = _writable_folder(out)  # before the build: a bad --out fails before any figure is drawn
+    print(f"rebuilding the report of {cfg.name} from report {source.key} ({len(inputs)} inputs)")
+    try:
+        built = report.build_report(params, inputs, store, notice=rebuild_notice(params, source))
+    except BaseException as failed:
+        for folder in reversed(made):  # a failed build leaves no empty --out behind
+            if not any(folder.iterdir()):
+                folder.rmdir()
+        if isinstance(failed, PosekitError) or not isinstance(
+            failed, (KeyError, ValueError, TypeError, AttributeError)
+        ):
+            raise
+        where = traceback.extract_tb(failed.__traceback__)[-1]
+        raise PosekitError(
+            f"this posekit's report code could not read the artifacts report {source.key} "
+            f"read: {type(failed).__name__}: {failed} (in {Path(where.filename).name}:"
+            f"{where.lineno}, {where.name}); artifacts older than this report code may lack "
+            "what it reads"
+        ) from failed
+    with tempfile.TemporaryDirectory() as tmp:
+        report.save(built, Path(tmp))
+        for path in sorted(Path(tmp).iterdir()):
+            if _wanted(path.name, args.only):
+                (out / path.name).write_bytes(path.read_bytes())
+    print(f"report of {cfg.name} rebuilt from {source.key} into {out}")
+    return 0
+
+
+def _rebuild_source(store: ArtifactStore, key: str):
+    """The report node ``--rebuild KEY`` names (a key prefix, among report nodes only)."""
+    if not key:
+        raise PosekitError("--rebuild= needs a KEY; without one, write --rebuild alone")
+    if key.endswith((".yaml", ".yml")) or Path(key).is_file():
+        raise PosekitError(
+            f"--rebuild took {key!r} as a report key: put the study config before --rebuild, "
+            "or write --rebuild=KEY"
+        )
+    if not any(k.startswith(key) for k in store.keys("report")):
+        other = [s for s in store.stages() for k in store.keys(s) if k.startswith(key)]
+        if other:
+            raise PosekitError(f"{key!r} is not a report node but a {other[0]} node")
+    manifest = store.manifest(*find_artifact(store, key, ["report"]))  # none, or ambiguous: it says
+    assert manifest is not None  # keys() lists committed artifacts
+    return manifest
+
+
+def _writable_folder(out: Path) -> list[Path]:
+    """Make ``out`` (and its parents) or fail with a PosekitError if files cannot go there.
+    Returns the folders it made, outermost first."""
+    made = [folder for folder in [*reversed(out.parents), out] if not folder.exists()]
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as failed:
+        raise PosekitError(f"--out {out}: cannot write there ({failed.strerror})") from failed
+    if not os.access(out, os.W_OK | os.X_OK):
+        raise PosekitError(f"--out {out}: cannot write there (permission denied)")
+    return made

@@ -1,0 +1,102 @@
+"""``posekit sweep``: the dropout sweep on an expert's own rollouts, without training."""
+
+from __future__ import annotations
+
+import math
+import sys
+import time
+from pathlib import Path
+
+from pydantic import ValidationError
+
+from posekit.errors import PosekitError
+from posekit.pipeline.config import SweepConfig
+from posekit.pipeline.validation import format_validation_error
+
+
+def cmd_sweep(args) -> int:
+    """Audit a pose reward without training: the dropout sweep on an expert's own rollouts."""
+    from posekit.audit import audit_reward
+    from posekit.keypoints import known_envs
+    from posekit.reference import Reference
+    from posekit.sb3zip import check_expert_files, load_expert
+
+    for flag, value in (
+        ("--episodes", args.episodes),
+        ("--seeds", args.seeds),
+        ("--reference-length", args.reference_length),
+    ):
+        if value < 1:
+            raise PosekitError(f"{flag} must be >= 1, got {value}")
+    if not (args.alpha > 0 and math.isfinite(args.alpha)):
+        raise PosekitError(f"--alpha must be a finite number > 0, got {args.alpha}")
+    if args.env not in known_envs():
+        raise PosekitError(
+            f"--env: unknown env {args.env!r}; known envs are {', '.join(known_envs())}"
+        )
+    try:
+        sweep = SweepConfig(rules=args.rules, rates=args.rates, seeds=list(range(args.seeds)))
+    except ValidationError as exc:
+        names = {"rules": "--rules", "rates": "--rates", "seeds": "--seeds"}
+        raise PosekitError(
+            format_validation_error(exc, "sweep", heading="bad arguments:", names=names)
+        ) from None
+    if args.reference:
+        folder = Path(args.reference)
+        missing = [n for n in ("keypoints.parquet", "frames.parquet") if not (folder / n).is_file()]
+        if missing:
+            raise PosekitError(
+                f"--reference {args.reference!r} has no {' or '.join(missing)} "
+                "(give a posekit reference artifact's folder)"
+            )
+    vecnormalize = Path(args.vecnormalize) if args.vecnormalize else None
+    check_expert_files(Path(args.expert), args.env, vecnormalize)  # without torch, before work
+    expert = load_expert(Path(args.expert), args.env, vecnormalize)
+    reference = None
+    if args.reference:
+        import pandas as pd
+
+        folder = Path(args.reference)
+        reference = Reference.from_tables(
+            args.env,
+            0,
+            pd.read_parquet(folder / "keypoints.parquet"),
+            pd.read_parquet(folder / "frames.parquet"),
+        )
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    t0 = time.perf_counter()
+    reference, table = audit_reward(
+        args.env,
+        expert,
+        reference,
+        reference_length=args.reference_length,
+        eval_seeds=[10_000 + i for i in range(args.episodes)],
+        rules=sweep.rules,
+        rates=sweep.rates,
+        seeds=sweep.seeds,
+        alpha=args.alpha,
+    )
+    table.to_parquet(out / "sweep.parquet", index=False)
+    table.to_csv(out / "sweep.csv", index=False)
+    reference.keypoint_table().to_parquet(out / "reference_keypoints.parquet", index=False)
+    from posekit import report
+
+    figure = report.sweep_figure(table, args.env)
+    figure.savefig(out / "sweep.png", dpi=120, bbox_inches="tight")
+    summary = table.groupby(["rule", "p"])["spearman"].mean().unstack("p")
+    print(f"reference: {reference.length} frames (return {reference.env_return:.1f})")
+    if not args.reference and reference.length < args.reference_length:
+        why = "the expert fell" if reference.terminated else "its episode ended"
+        print(
+            f"warning: the reference is shorter than asked: {why} after {reference.length} "
+            f"of the {args.reference_length} frames asked, so the sweep scores "
+            f"{reference.length} frames",
+            file=sys.stderr,
+        )
+    print(f"Spearman (mean over {len(sweep.seeds)} seeds), rows: rule, columns: p")
+    print(summary.round(3).to_string())
+    print(
+        f"wrote {out / 'sweep.parquet'} and {out / 'sweep.png'} in {time.perf_counter() - t0:.1f} s"
+    )
+    return 0
