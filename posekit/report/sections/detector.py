@@ -257,51 +257,44 @@ def build(data: StudyData, built: BuiltReport, s: Sections, colours: Colours) ->
     """The real estimator's section: summary, per-keypoint errors, alignment, figures."""
     detectors = data.detectors
     built.add(heading(HEADING), paragraph(DOMAIN_GAP))
-    table, shown = summary_table(detectors)
-    built.tables["detector_summary"] = table
-    if len(shown):
-        built.add_table(
-            shown,
-            "the estimator on each env's rendered expert frames: frames rendered, frames in "
-            "which it found a pose, seconds per frame, the mean keypoint error over visible, "
-            "unswapped keypoints (the root's is 0 by construction) and frames with a left-right "
-            "swap.",
-            None,
-        )
-    table, shown = keypoint_table(detectors)
-    built.tables["detector_keypoints"] = table
-    if len(shown):
-        built.add_table(
-            shown,
+    for name, make, caption in (
+        (
+            "detector_summary",
+            summary_table,
+            "the estimator on each env's rendered expert frames: frames rendered, frames in which"
+            " it found a pose, seconds per frame, the mean keypoint error over visible, unswapped"
+            " keypoints (the root's is 0 by construction) and frames with a left-right swap.",
+        ),
+        (
+            "detector_keypoints",
+            keypoint_table,
             "the estimator's errors per keypoint (estimate minus truth, root-relative x-z, "
             "metres): bias (mean offset, and as a fraction of the segment length), jitter (std "
             "after the bias, ddof = 1) and its lag-1 autocorrelation at the camera rate, over "
-            "visible and unswapped frames; missing (no pose, or visibility under the "
-            "threshold); swapped (share of compared frames); mean visibility and its Spearman "
-            "correlation with the error (docs/detector.md defines each).",
-            None,
-        )
-    table, shown = alignment_table(detectors)
-    built.tables["detector_alignment"] = table
-    if len(shown):
-        built.add_table(
-            shown,
-            "reward alignment on the rendered frames of the expert's clean evaluation "
-            "episodes: Spearman (Pearson, Kendall) between the clean pose reward and the pose "
-            "reward from the real estimator's keypoints, and from the corruption models fitted "
-            "to it (detector-fitted, detector-replay; mean ± std over corruption seeds).",
-            None,
-        )
-    table, shown = pitch_table(detectors)
-    built.tables["detector_pitch"] = table
-    if len(shown):
-        built.add_table(
-            shown,
-            "the estimator's errors by the torso's pitch (bins of 15°, by their left edge; "
-            "only bins with frames): frames, the share with a pose, the mean share of keypoints "
+            "visible and unswapped frames; missing (no pose, or visibility under the threshold); "
+            "swapped (share of compared frames); mean visibility and its Spearman correlation "
+            "with the error (docs/detector.md defines each).",
+        ),
+        (
+            "detector_alignment",
+            alignment_table,
+            "reward alignment on the rendered frames of the expert's clean evaluation episodes: "
+            "Spearman (Pearson, Kendall) between the clean pose reward and the pose reward from "
+            "the real estimator's keypoints, and from the corruption models fitted to it "
+            "(detector-fitted, detector-replay; mean ± std over corruption seeds).",
+        ),
+        (
+            "detector_pitch",
+            pitch_table,
+            "the estimator's errors by the torso's pitch (bins of 15°, by their left edge; only "
+            "bins with frames): frames, the share with a pose, the mean share of keypoints "
             "missing, and the mean error over visible, unswapped keypoints.",
-            None,
-        )
+        ),
+    ):
+        table, shown = make(detectors)
+        built.tables[name] = table
+        if len(shown):
+            built.add_table(shown, caption, None)
     fitted = [t["fitted"].assign(env=env) for env, t in detectors.items() if "fitted" in t]
     if fitted:
         table = pd.concat(fitted, ignore_index=True)
