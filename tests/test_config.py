@@ -37,7 +37,7 @@ def test_paper_profile_is_the_spec_grid():
     assert cfg.envs == ["Walker2d-v5", "Hopper-v5", "Humanoid-v5"]
     by_group: dict[str, set] = {}
     for cell in cfg.cells():
-        by_group.setdefault(cell.group, set()).add((cell.env, cell.condition, cell.seed))
+        by_group.setdefault(cell.group, set()).add((cell.env, cell.condition.text(), cell.seed))
     # the reference grid (3 envs x 9 conditions x 3 seeds), 7 more seeds of the 3 conditions
     # the training claims compare, and the rescaled control on Walker2d-v5 (10 seeds)
     assert len(by_group["main"]) == 3 * 9 * 3 + 3 * 3 * 7 + 10
@@ -90,8 +90,14 @@ def test_paper_profile_is_the_spec_grid():
             {"experts__Hopper-v5__budgett": 5},
             "experts.Hopper-v5.budgett: Extra inputs are not permitted; did you mean 'budget'?",
         ),
-        ({"groups__0__conditions": ["clean", "wobble x=1"]}, "conditions: item 1 ('wobble x=1')"),
-        ({"groups__0__conditions": ["jitter sigma=-1"]}, "conditions: item 0 ('jitter sigma=-1')"),
+        (
+            {"groups__0__conditions": ["clean", "wobble x=1"]},
+            "groups.0.conditions.1: unknown corruption 'wobble'",
+        ),
+        (
+            {"groups__0__conditions": ["jitter sigma=-1"]},
+            "groups.0.conditions.0: jitter sigma must be >= 0",
+        ),
         ({"reward__weights": {"Hopper-v5": {"toe": 2.0}}}, "'toe'"),
         ({"reward__weights": {"Hopper-v5": {"foot": -1.0}}}, "reward.weights.Hopper-v5.foot"),
         ({"evaluation__seeds": []}, "evaluation.seeds"),

@@ -31,7 +31,7 @@ def test_the_parts_are_the_paper_profile_node_for_node():
 
 def test_ten_seeds_where_the_claims_rest_and_three_elsewhere():
     cells = load_profile("paper").cells()
-    seeds = Counter((c.group, c.env, c.condition) for c in cells)
+    seeds = Counter((c.group, c.env, c.condition.text()) for c in cells)
     for env in ("Walker2d-v5", "Hopper-v5", "Humanoid-v5"):
         for condition in ("clean", "dropout-zero p=0.3", "dropout-masked p=0.3"):
             assert seeds["main", env, condition] == 10

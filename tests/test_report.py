@@ -125,7 +125,7 @@ def test_every_table_and_figure_file_is_written(smoke):
 def test_one_row_per_cell_with_the_right_columns(smoke):
     cfg, store, _, node = smoke
     cells = store.read_table("report", node.key, "cells")
-    expected = {(c.env, c.condition, c.seed) for c in cfg.cells()}
+    expected = {(c.env, c.condition.text(), c.seed) for c in cfg.cells()}
     assert len(cells) == len(expected) == 2 * 3 * 2
     assert set(zip(cells["env"], cells["condition"], cells["seed"])) == expected
     columns = {"label", "group", "status", "reason", "pose_return", "env_return", "length"}
@@ -901,7 +901,7 @@ def test_distance_and_falls_come_from_the_stored_states(smoke):
         mine = episodes[
             (episodes["env"] == cell.env)
             & (episodes["group"] == cell.group)
-            & (episodes["condition"] == cell.condition)
+            & (episodes["condition"] == cell.condition.text())
             & (episodes["seed"] == cell.seed)
         ].set_index("episode")
         assert mine["distance"].to_numpy() == pytest.approx(
@@ -921,7 +921,7 @@ def test_distance_and_falls_come_from_the_stored_states(smoke):
     # hand-made states for one cell's two episodes: episode 0 goes 0.5 -> 2.5 m and stays
     # up, episode 1 goes back 0.75 m and falls; another cell's evaluation has no states
     assert len(cfg.evaluation.seeds) == 2
-    a, b = [c for c in cfg.cells() if c.env == "Hopper-v5" and c.condition == "clean"]
+    a, b = [c for c in cfg.cells() if c.env == "Hopper-v5" and c.condition.text() == "clean"]
     made = pd.DataFrame(
         {
             "episode": [0, 0, 0, 1, 1],

@@ -24,7 +24,7 @@ from typing import Any, Literal
 import yaml
 from pydantic import Field, ValidationError, field_validator, model_validator
 
-from posekit.condition import parse_condition
+from posekit.condition import Condition, ConditionField, parse_condition
 from posekit.errors import ConfigError, PosekitError
 from posekit.keypoints import keypoint_spec, known_envs
 from posekit.pipeline.fields import _is_none, _Model
@@ -225,7 +225,9 @@ class CellGroup(_Model):
     name: str = Field(pattern=r"^[A-Za-z0-9_.-]+$")
     budget: int = Field(gt=0, description="PPO env steps per cell")
     envs: list[str] | None = Field(None, description="default: every study env")
-    conditions: list[str] = Field(min_length=1, description="conditions in their text form")
+    conditions: list[ConditionField] = Field(
+        min_length=1, description="conditions in their text form, parsed when the config is read"
+    )
     seeds: list[int] | None = Field(None, description="default: the study's seeds")
     condition_seeds: dict[str, list[int]] = Field(
         default_factory=dict,
@@ -253,17 +255,17 @@ class CellGroup(_Model):
 
     @field_validator("conditions")
     @classmethod
-    def _parse_conditions(cls, value: list[str]) -> list[str]:
-        texts = []
-        for i, text in enumerate(value):
-            try:
-                texts.append(parse_condition(text).text())
-            except PosekitError as exc:
-                raise ValueError(f"item {i} ({text!r}): {exc}") from None
+    def _distinct_conditions(cls, value: list[Condition]) -> list[Condition]:
+        texts = [c.text() for c in value]
         duplicates = sorted({t for t in texts if texts.count(t) > 1})
         if duplicates:
             raise ValueError(f"duplicate conditions {duplicates}")
-        return texts
+        return value
+
+    @property
+    def condition_texts(self) -> list[str]:
+        """The canonical text form of each of :attr:`conditions`."""
+        return [c.text() for c in self.conditions]
 
     @model_validator(mode="after")
     def _condition_seeds(self) -> CellGroup:
@@ -274,7 +276,7 @@ class CellGroup(_Model):
                 name = parse_condition(text).text()
             except PosekitError as exc:
                 raise ValueError(f"condition_seeds {text!r}: {exc}") from None
-            if name not in self.conditions:
+            if name not in self.condition_texts:
                 raise ValueError(f"condition_seeds {text!r} is not one of the group's conditions")
             if not seeds or len(set(seeds)) != len(seeds) or any(s < 0 for s in seeds):
                 raise ValueError(f"condition_seeds {text!r}: distinct seeds >= 0, got {seeds}")
@@ -287,7 +289,7 @@ class CellGroup(_Model):
                 name = parse_condition(text).text()
             except PosekitError as exc:
                 raise ValueError(f"condition_envs {text!r}: {exc}") from None
-            if name not in self.conditions:
+            if name not in self.condition_texts:
                 raise ValueError(f"condition_envs {text!r} is not one of the group's conditions")
             if not chosen or len(set(chosen)) != len(chosen):
                 raise ValueError(f"condition_envs {text!r}: distinct envs, got {chosen}")
@@ -297,19 +299,19 @@ class CellGroup(_Model):
         self.__dict__["condition_envs"] = envs
         return self
 
-    def runs(self, condition: str, env: str) -> bool:
+    def runs(self, condition: Condition, env: str) -> bool:
         """Whether the group has cells of ``condition`` on ``env`` (one of its envs)."""
-        chosen = self.condition_envs.get(condition)
+        chosen = self.condition_envs.get(condition.text())
         return chosen is None or env in chosen
 
-    def seeds_of(self, condition: str, default: list[int]) -> list[int]:
+    def seeds_of(self, condition: Condition, default: list[int]) -> list[int]:
         """The seeds of ``condition``'s cells: its own, else the group's, else ``default``."""
-        return self.condition_seeds.get(condition) or self.seeds or default
+        return self.condition_seeds.get(condition.text()) or self.seeds or default
 
     @model_validator(mode="after")
     def _observed(self) -> CellGroup:
         if self.observe == "plain":
-            needs = [t for t in self.conditions if parse_condition(t).observes]
+            needs = [c.text() for c in self.conditions if c.observes]
             if needs:
                 raise ValueError(
                     f"conditions {needs} corrupt the observation, which needs observe: keypoints"
@@ -445,7 +447,7 @@ class Cell:
 
     group: str
     env: str
-    condition: str
+    condition: Condition
     seed: int
     budget: int
     ppo: PPOConfig
@@ -456,7 +458,7 @@ class Cell:
 
     @property
     def label(self) -> str:
-        return f"{self.env} | {self.condition} | seed {self.seed} | {self.group}"
+        return f"{self.env} | {self.condition.text()} | seed {self.seed} | {self.group}"
 
 
 class StudyConfig(_Model):
@@ -534,11 +536,11 @@ class StudyConfig(_Model):
                 if env not in self.envs:
                     raise ValueError(f"groups.{i}.envs: {env!r} is not one of {self.envs}")
             for env in group.envs or self.envs:
-                for text in group.conditions:
+                for condition in group.conditions:
                     try:
-                        parse_condition(text).corruption.check(keypoint_spec(env))
+                        condition.corruption.check(keypoint_spec(env))
                     except PosekitError as exc:
-                        message = f"groups.{i}.conditions {text!r} on {env}: {exc}"
+                        message = f"groups.{i}.conditions {condition.text()!r} on {env}: {exc}"
                         raise ValueError(message) from None
             seeds = group.seeds or self.seeds
             if len(set(seeds)) != len(seeds):
@@ -562,7 +564,7 @@ class StudyConfig(_Model):
                     f"experts.{env}.selection.seeds {sorted(chosen)} must differ from the "
                     f"reference seed {self.reference.seed} and the evaluation seeds"
                 )
-        conditions = {g.name: set(g.conditions) for g in self.groups}
+        conditions = {g.name: set(g.condition_texts) for g in self.groups}
         for i, comparison in enumerate(self.report.comparisons):
             for pair in comparison.pairs:
                 for arm in (pair.a, pair.b):
@@ -634,9 +636,10 @@ class StudyConfig(_Model):
         measured = self.detector_envs
         for i, group in enumerate(self.groups):
             for env in group.envs or self.envs:
-                for text in group.conditions:
-                    if "detector" not in binds_to(parse_condition(text).corruption):
+                for condition in group.conditions:
+                    if "detector" not in binds_to(condition.corruption):
                         continue
+                    text = condition.text()
                     if detector is None:
                         raise ValueError(
                             f"groups.{i}.conditions {text!r}: the detector families "

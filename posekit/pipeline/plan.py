@@ -25,7 +25,6 @@ from pathlib import Path
 from typing import Any
 
 import posekit
-from posekit.condition import parse_condition
 from posekit.corruption.base import binds_to
 from posekit.pipeline.codeversion import SCHEME
 from posekit.pipeline.config import ExpertConfig, StudyConfig
@@ -330,7 +329,7 @@ def build_plan(cfg: StudyConfig) -> list[Node]:
         )
         ref = references[tag]
         weights = cfg.weights(cell.env)
-        condition = parse_condition(cell.condition)  # the cell's, as its nodes carry it
+        condition = cell.condition
         # a condition bound to the estimator's measurement reads the env's detect node
         measured = "detector" in binds_to(condition.corruption)
         detector = {"detector": detects[cell.env]} if measured else {}
@@ -378,16 +377,16 @@ def build_plan(cfg: StudyConfig) -> list[Node]:
             {"evaluation": ev, "reference": ref, **detector},
         )
         nodes += [train, ev, al]
-        first = (cell.group, cell.env, cell.condition) not in rendered
+        first = (cell.group, cell.env, condition.text()) not in rendered
         if cfg.videos.enabled and first:
-            rendered.add((cell.group, cell.env, cell.condition))
+            rendered.add((cell.group, cell.env, condition.text()))
             clip = Node(
                 "render",
                 cell.label,
                 f"render {cell.label}",
                 RenderParams(
                     env=cell.env,
-                    caption=f"{cell.condition} (seed {cell.seed}, {cell.group})",
+                    caption=f"{condition.text()} (seed {cell.seed}, {cell.group})",
                     width=cfg.videos.width,
                     height=cfg.videos.height,
                     fps=cfg.videos.fps,
@@ -408,7 +407,7 @@ def build_plan(cfg: StudyConfig) -> list[Node]:
                 label=cell.label,
                 group=cell.group,
                 env=cell.env,
-                condition=cell.condition,
+                condition=condition.text(),
                 seed=cell.seed,
                 budget=cell.budget,
                 expert_seed=cell.expert_seed,
