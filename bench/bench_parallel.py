@@ -39,9 +39,10 @@ from pathlib import Path
 
 import yaml
 
+from posekit.pipeline.decide import decide
 from posekit.pipeline.execute import execute
 from posekit.pipeline.loading import load_config
-from posekit.pipeline.plan import build_plan, decide
+from posekit.pipeline.plan import build_plan
 from posekit.pipeline.store import ArtifactStore
 
 

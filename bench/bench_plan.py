@@ -6,7 +6,7 @@ it as YAML to a temporary folder, and fills a temporary :class:`ArtifactStore` w
 fake artifacts: for every other cell its train, evaluate and align nodes, and the env's
 expert, reference, expert evaluation and sweep nodes. Each fake artifact holds one tiny file
 and the manifest :func:`posekit.pipeline.execute.execute` writes (cell, name, params, inputs,
-code_version, seed, summary), at the node's (stage, key), so :func:`posekit.pipeline.plan.decide`
+code_version, seed, summary), at the node's (stage, key), so :func:`posekit.pipeline.decide.decide`
 treats it as cached. About half the nodes are then cached; the other cells' nodes and the
 report run (reason ``new``).
 
@@ -41,9 +41,10 @@ import time
 from pathlib import Path
 
 from posekit.pipeline.config import StudyConfig
+from posekit.pipeline.decide import decide
 from posekit.pipeline.execute import manifest_fields
 from posekit.pipeline.loading import load_config
-from posekit.pipeline.plan import build_plan, decide
+from posekit.pipeline.plan import build_plan
 from posekit.pipeline.store import ArtifactStore
 
 ENV_ID = "Hopper-v5"

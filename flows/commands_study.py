@@ -49,7 +49,8 @@ def _configure_prefect_env(api_url: str | None) -> None:
 
 def cmd_run(args) -> int:
     """Run the study flow; prints where the report is."""
-    from posekit.pipeline.plan import build_plan, decide
+    from posekit.pipeline.decide import decide
+    from posekit.pipeline.plan import build_plan
 
     cfg = resolve_study(args)
     if args.workers is not None and args.workers < 1:
@@ -123,7 +124,8 @@ def cmd_run(args) -> int:
 
 def cmd_plan(args) -> int:
     """List every node with its key, and whether it is cached or will run, and why."""
-    from posekit.pipeline.plan import build_plan, decide
+    from posekit.pipeline.decide import decide
+    from posekit.pipeline.plan import build_plan
 
     cfg = resolve_study(args)
     decisions = decide(build_plan(cfg), open_store(args.store), verify=args.verify)

@@ -30,7 +30,8 @@ from prefect.utilities.engine import collect_task_run_inputs_sync
 # Absolute imports: Prefect loads a deployment's entrypoint (flows/study.py:study) as a file,
 # not as posekit.flows.study, so relative imports would not resolve there.
 from posekit.flows.resources import resolve_config, task_runner
-from posekit.pipeline.plan import Decision, build_plan, decide
+from posekit.pipeline.decide import Decision, decide
+from posekit.pipeline.plan import build_plan
 from posekit.pipeline.store import ArtifactStore, DamagedArtifact, absolute_url
 from posekit.tasks.publish import publish_results, study_progress
 from posekit.tasks.stages import STAGE_TASKS

@@ -13,8 +13,9 @@ from pathlib import Path
 from typing import Any, NamedTuple
 
 from posekit.pipeline.config import StudyConfig
+from posekit.pipeline.decide import decide
 from posekit.pipeline.execute import execute
-from posekit.pipeline.plan import Node, build_plan, decide
+from posekit.pipeline.plan import Node, build_plan
 from posekit.pipeline.store import ArtifactStore
 
 #: the smallest whole study on Hopper-v5: an expert of 256 steps, a 20-frame reference, one

@@ -20,9 +20,10 @@ import pytest
 
 import posekit
 from posekit.pipeline import codeversion
+from posekit.pipeline.decide import decide
 from posekit.pipeline.execute import manifest_fields
 from posekit.pipeline.loading import load_profile
-from posekit.pipeline.plan import build_plan, decide
+from posekit.pipeline.plan import build_plan
 from posekit.pipeline.stages import STAGES, RunContext
 from posekit.pipeline.store import ArtifactStore
 from tests.studies import tiny_study

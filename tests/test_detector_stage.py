@@ -41,10 +41,11 @@ from posekit.errors import ConfigError, PosekitError
 from posekit.keypoints import keypoint_spec
 from posekit.pipeline import codeversion
 from posekit.pipeline.config import StudyConfig
+from posekit.pipeline.decide import decide
 from posekit.pipeline.execute import execute, manifest_fields
 from posekit.pipeline.loading import load_profile
 from posekit.pipeline.params import AlignParams, DetectParams, ReportParams, TrainParams
-from posekit.pipeline.plan import build_plan, decide
+from posekit.pipeline.plan import build_plan
 from posekit.pipeline.stages import DETECT_TABLES, STAGES, RunContext, condition_families
 from posekit.pipeline.store import ArtifactStore
 from posekit.report.data import load_study

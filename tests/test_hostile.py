@@ -623,7 +623,8 @@ def test_a_stage_never_follows_an_input_file_out_of_the_store(smoke_copy, tmp_pa
 )
 def test_a_broken_manifest_is_listed_planned_and_recomputed(smoke_copy, capsys, content):
     from posekit.flows.cli import main
-    from posekit.pipeline.plan import build_plan, decide
+    from posekit.pipeline.decide import decide
+    from posekit.pipeline.plan import build_plan
 
     nodes = build_plan(load_profile("smoke"))
     (sweep,) = [
@@ -646,8 +647,9 @@ def test_a_broken_manifest_is_listed_planned_and_recomputed(smoke_copy, capsys, 
 
 
 def test_run_recomputes_a_node_whose_manifest_is_malformed(smoke_copy):
+    from posekit.pipeline.decide import decide
     from posekit.pipeline.execute import execute
-    from posekit.pipeline.plan import build_plan, decide
+    from posekit.pipeline.plan import build_plan
 
     nodes = build_plan(load_profile("smoke"))
     (sweep,) = [

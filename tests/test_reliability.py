@@ -15,9 +15,9 @@ from hypothesis import strategies as st
 
 from posekit.errors import ConfigError
 from posekit.pipeline.config import StudyConfig
+from posekit.pipeline.decide import decide
 from posekit.pipeline.execute import execute
 from posekit.pipeline.loading import load_profile
-from posekit.pipeline.plan import decide
 from posekit.pipeline.store import ArtifactStore
 
 

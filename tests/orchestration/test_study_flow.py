@@ -425,8 +425,9 @@ def test_there_is_one_prefect_task_per_registered_stage():
 
 def test_the_planned_id_of_a_new_node_is_none_without_reading_the_store(tmp_path):
     from posekit.flows.study import manifest_id
+    from posekit.pipeline.decide import Decision
     from posekit.pipeline.loading import load_profile
-    from posekit.pipeline.plan import Decision, build_plan
+    from posekit.pipeline.plan import build_plan
     from posekit.pipeline.store import ArtifactStore
 
     node = build_plan(load_profile("smoke"))[0]
