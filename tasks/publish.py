@@ -39,7 +39,8 @@ from prefect.artifacts import (
 )
 
 from posekit.pipeline.plan import Node
-from posekit.pipeline.status import PROGRESS_INTERVAL, study_status
+from posekit.pipeline.progress import PROGRESS_INTERVAL
+from posekit.pipeline.status import study_status
 from posekit.pipeline.store import ArtifactStore, VerifiedStore
 from posekit.tasks.stages import ArtifactRef
 

@@ -6,11 +6,11 @@ added there gets its task here. Each returns a small :class:`ArtifactRef`. Prefe
 by the same content key as the store (``{stage}-{key}``), so the UI shows reused work as Cached; the
 flow passes ``refresh_cache=True`` for nodes the plan says must run.
 
-A training node (expert and cell) keeps a progress record in the store while it trains, at
-most once every :data:`posekit.pipeline.status.PROGRESS_INTERVAL` seconds (and at its first and last
-rollout): :class:`posekit.pipeline.status.ProgressRecorder`, read by ``posekit status`` without a
-server and by the flow's one study progress bar in the UI (:mod:`posekit.tasks.publish`). Its
-training log lines reach the task run's logs.
+A training node (expert and cell) keeps a progress record in the store while it trains, at most
+once every :data:`posekit.pipeline.progress.PROGRESS_INTERVAL` seconds (and at its first and
+last rollout): :class:`posekit.pipeline.progress.ProgressRecorder`, read by ``posekit status``
+without a server and by the flow's one study progress bar in the UI
+(:mod:`posekit.tasks.publish`). Its training log lines reach the task run's logs.
 """
 
 from __future__ import annotations
@@ -26,8 +26,8 @@ from prefect.context import TaskRunContext
 from prefect.tasks import Task
 
 from posekit.pipeline.execute import NodeSpec, execute
+from posekit.pipeline.progress import PROGRESS_INTERVAL, ProgressRecorder
 from posekit.pipeline.stages import STAGES, ProgressHook
-from posekit.pipeline.status import PROGRESS_INTERVAL, ProgressRecorder
 from posekit.pipeline.store import ArtifactStore
 
 __all__ = ["ArtifactRef", "STAGE_TASKS", "content_cache_key", "progress_hook", "run_node"]

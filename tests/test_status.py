@@ -18,12 +18,8 @@ from posekit.flows.cli import main
 from posekit.pipeline.config import StudyConfig
 from posekit.pipeline.loading import load_profile
 from posekit.pipeline.plan import build_plan
-from posekit.pipeline.status import (
-    ProgressRecorder,
-    format_duration,
-    latest_checkpoint_steps,
-    study_status,
-)
+from posekit.pipeline.progress import ProgressRecorder, latest_checkpoint_steps
+from posekit.pipeline.status import format_duration, study_status
 from posekit.pipeline.store import ArtifactStore
 from tests.studies import LARGER_TINY_SIZES, tiny_study
 
@@ -264,7 +260,7 @@ import json, sys
 from posekit.pipeline.config import StudyConfig
 from posekit.pipeline.plan import build_plan
 from posekit.pipeline.execute import execute
-from posekit.pipeline.status import ProgressRecorder
+from posekit.pipeline.progress import ProgressRecorder
 from posekit.pipeline.store import ArtifactStore
 cfg = StudyConfig.from_dict(json.loads(sys.argv[1]))
 store = ArtifactStore(sys.argv[2])

@@ -353,7 +353,7 @@ class ArtifactStore:
     def write_progress(self, stage: str, key: str, record: dict[str, Any]) -> None:
         """Record how far the training node ``stage/key`` is (atomically replaced).
 
-        The record is what :class:`posekit.pipeline.status.ProgressRecorder` writes: ``steps``,
+        The record is what :class:`posekit.pipeline.progress.ProgressRecorder` writes: ``steps``,
         ``budget``, ``steps_per_s``, ``updated`` (Unix time), ``host``, ``pid``, ``name``,
         and the latest local ``checkpoint``'s steps. When the artifact commits, the record is
         kept with ``done: true`` (its rate still measures the machine, for an ETA); removing
