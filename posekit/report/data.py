@@ -33,9 +33,6 @@ from posekit.report.aggregate import KEY
 __all__ = [
     "StudyData",
     "load_study",
-    "pick_cell",
-    "reference_track",
-    "episode_track",
     "ALIGN_COLUMNS",
     "Provenance",
     "Video",
@@ -542,41 +539,3 @@ def load_study(params: ReportParams, inputs: dict[str, str], store: ArtifactStor
         videos,
         detectors,
     )
-
-
-def pick_cell(data: StudyData, env: str, condition: str, groups: list[str]) -> pd.Series | None:
-    """The complete cell of ``env`` and ``condition`` in the first of ``groups`` that has
-    one, lowest seed first; None if no group has one."""
-    cells = data.cells
-    for group in groups:
-        found = cells[
-            (cells["env"] == env)
-            & (cells["condition"] == condition)
-            & (cells["group"] == group)
-            & (cells["status"] == "ok")
-        ]
-        if len(found):
-            return found.sort_values("seed", kind="stable").iloc[0]
-    return None
-
-
-def reference_track(
-    data: StudyData, env: str, keypoints: list[str]
-) -> tuple[pd.DataFrame | None, str]:
-    """The reference's ``keypoint``, ``frame``, ``x``, ``z`` rows of ``keypoints`` (None
-    without a reference), and the name of the root body the keypoints are relative to."""
-    key = data.inputs[f"reference/{env}"]
-    if not data.store.exists("reference", key):
-        return None, "root"
-    frames = stages.reference.KEYPOINTS.read(data.store, key)
-    root = str(frames["keypoint"].iloc[0])  # keypoints are root-relative, root first
-    chosen = frames[frames["keypoint"].isin(keypoints)]
-    return chosen.sort_values(["keypoint", "frame"], kind="stable"), root
-
-
-def episode_track(data: StudyData, label: str, keypoints: list[str]) -> pd.DataFrame:
-    """``keypoint``, ``step``, ``x``, ``z`` rows of ``keypoints`` in the first evaluation
-    episode of cell ``label``."""
-    kp = stages.evaluate.KEYPOINTS.read(data.store, data.inputs[f"evaluate/{label}"])
-    chosen = kp[(kp["episode"] == 0) & kp["keypoint"].isin(keypoints)]
-    return chosen.sort_values(["keypoint", "step"], kind="stable")
