@@ -5,7 +5,9 @@ A study lists its envs, one expert per env (trained by posekit, or a user's SB3 
 reference, the pose reward, groups of cells (env x condition x seed, each group with its own
 PPO budget), the clean evaluation and the dropout sweep. ``StudyConfig.from_dict`` rejects a bad
 file before anything runs, with the field's path and what is allowed
-(:mod:`posekit.pipeline.loading` reads one from YAML).
+(:mod:`posekit.pipeline.loading` reads one from YAML). The expert's and the learners'
+settings are in :mod:`posekit.pipeline.learning`, the cell groups in
+:mod:`posekit.pipeline.groups`.
 
 Example:
     >>> from posekit.pipeline.loading import load_profile
@@ -17,17 +19,16 @@ Example:
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
-from pathlib import Path
 from typing import Any, Literal
 
 import yaml
 from pydantic import Field, ValidationError, field_validator, model_validator
 
-from posekit.condition import Condition, ConditionField, parse_condition
 from posekit.errors import ConfigError, PosekitError
 from posekit.keypoints import keypoint_spec, known_envs
 from posekit.pipeline.fields import _is_none, _Model
+from posekit.pipeline.groups import Cell, CellGroup, CellReward, HybridConfig, PhaseConfig
+from posekit.pipeline.learning import ExpertConfig, ExpertSelection, PPOConfig, SACConfig
 from posekit.pipeline.validation import _refuse_booleans, format_validation_error
 from posekit.report.config import ReportConfig
 
@@ -47,134 +48,6 @@ __all__ = [
 ]
 
 
-class PPOConfig(_Model):
-    """SB3 PPO settings (the method's defaults, docs/method.md)."""
-
-    n_steps: int = Field(1024, gt=0)
-    batch_size: int = Field(64, gt=0)
-    n_epochs: int = Field(10, gt=0)
-    learning_rate: float = Field(3e-4, gt=0)
-    gamma: float = Field(0.99, gt=0, le=1)
-    gae_lambda: float = Field(0.95, ge=0, le=1)
-    clip_range: float = Field(0.2, gt=0)
-    ent_coef: float = Field(0.0, ge=0)
-    vf_coef: float = Field(0.5, ge=0)
-    max_grad_norm: float = Field(0.5, gt=0)
-    policy_kwargs: dict[str, Any] = Field(
-        default_factory=dict,
-        description="net_arch, log_std_init, ortho_init, activation_fn (relu | tanh)",
-    )
-
-    def sb3_kwargs(self) -> dict[str, Any]:
-        """Keyword arguments for ``stable_baselines3.PPO``."""
-        kwargs = self.model_dump()
-        policy_kwargs = dict(kwargs.pop("policy_kwargs"))
-        if "activation_fn" in policy_kwargs:
-            import torch.nn as nn
-
-            policy_kwargs["activation_fn"] = {"relu": nn.ReLU, "tanh": nn.Tanh}[
-                policy_kwargs["activation_fn"]
-            ]
-        if policy_kwargs:
-            kwargs["policy_kwargs"] = policy_kwargs
-        return kwargs
-
-    @field_validator("policy_kwargs")
-    @classmethod
-    def _known_policy_kwargs(cls, value: dict[str, Any]) -> dict[str, Any]:
-        allowed = {"net_arch", "log_std_init", "ortho_init", "activation_fn"}
-        unknown = set(value) - allowed
-        if unknown:
-            raise ValueError(f"unknown policy_kwargs {sorted(unknown)}; allowed {sorted(allowed)}")
-        if value.get("activation_fn", "relu") not in ("relu", "tanh"):
-            raise ValueError("activation_fn must be 'relu' or 'tanh'")
-        return value
-
-
-class SACConfig(_Model):
-    """SB3 SAC settings: SB3's defaults, but for ``learning_starts`` (RL Baselines3 Zoo's
-    MuJoCo entries, Humanoid's among them, warm up for 10,000 random steps)."""
-
-    learning_rate: float = Field(3e-4, gt=0)
-    buffer_size: int = Field(1_000_000, gt=0, le=10_000_000, description="replay buffer steps")
-    learning_starts: int = Field(10_000, ge=0, description="random steps before learning")
-    batch_size: int = Field(256, gt=0)
-    tau: float = Field(0.005, gt=0, le=1)
-    gamma: float = Field(0.99, gt=0, le=1)
-    train_freq: int = Field(1, gt=0, description="env steps between updates")
-    gradient_steps: int = Field(1, gt=0, description="gradient steps per update")
-    net_arch: list[int] = Field(
-        default_factory=lambda: [256, 256], description="hidden layers of actor and critics"
-    )
-
-    @field_validator("net_arch")
-    @classmethod
-    def _net_arch(cls, value: list[int]) -> list[int]:
-        if not value or any(not 0 < n <= 4096 for n in value) or len(value) > 8:
-            raise ValueError("net_arch must be 1 to 8 layers of 1 to 4096 units")
-        return value
-
-    def sb3_kwargs(self) -> dict[str, Any]:
-        """Keyword arguments for ``stable_baselines3.SAC``."""
-        kwargs = self.model_dump()
-        kwargs["policy_kwargs"] = {"net_arch": kwargs.pop("net_arch")}
-        return kwargs
-
-
-class ExpertSelection(_Model):
-    """Which of a training run's models becomes the expert (RL Baselines3 Zoo's practice).
-
-    The final model of a single run is a lottery: the reference of one checkpoint may be far
-    shorter or longer than the next one's (docs/method.md, "Expert selection"). So the run
-    is evaluated ``evaluations`` times at even intervals (and once at its end), one
-    deterministic episode per seed, capped at the reference length, and the model with the
-    highest mean env return is kept (ties keep the earlier).
-    """
-
-    evaluations: int = Field(20, ge=0, description="evaluations over the budget (0: final model)")
-    seeds: list[int] = Field(
-        default_factory=lambda: [20_000 + i for i in range(5)],
-        min_length=1,
-        description="reset seeds of the evaluation episodes; not the reference's",
-    )
-
-
-class ExpertConfig(_Model):
-    """A default-reward expert: trained with PPO (the method's recipe) or SAC, or loaded from
-    a user's SB3 PPO zip."""
-
-    budget: int = Field(1_000_000, gt=0, description="training env steps (ignored with path)")
-    seed: int = Field(0, ge=0)
-    algo: Literal["ppo", "sac"] = Field("ppo", description="the learner: ppo or sac")
-    ppo: PPOConfig = Field(default_factory=PPOConfig, description="used with algo: ppo")
-    sac: SACConfig = Field(default_factory=SACConfig, description="used with algo: sac")
-    normalize: bool = Field(False, description="VecNormalize observation normalisation")
-    norm_reward: bool = Field(False, description="also normalise rewards under VecNormalize")
-    selection: ExpertSelection = Field(default_factory=ExpertSelection)
-    deviation: str = Field(
-        "", description="why this expert departs from the method's recipe (shown in Table 1)"
-    )
-    path: Path | None = Field(None, description="a user's SB3 PPO zip; replaces training")
-    vecnormalize: Path | None = Field(None, description="VecNormalize statistics for path")
-
-    @model_validator(mode="after")
-    def _files_exist(self) -> ExpertConfig:
-        if self.vecnormalize is not None and self.path is None:
-            raise ValueError("vecnormalize is given without an expert path")
-        for name in ("path", "vecnormalize"):
-            file = getattr(self, name)
-            if file is not None and not Path(file).is_file():
-                raise ValueError(f"{name} {str(file)!r} is not a file")
-        if self.path is not None:
-            from posekit.sb3zip import check_sb3_zip
-
-            try:
-                check_sb3_zip(self.path)
-            except PosekitError as exc:
-                raise ValueError(str(exc)) from None
-        return self
-
-
 class ReferenceConfig(_Model):
     length: int = Field(1000, gt=0, description="at most this many frames")
     seed: int = Field(0, ge=0, description="reset seed of the expert's reference rollout")
@@ -186,137 +59,6 @@ class RewardConfig(_Model):
         None, description="per-body weights by env id, e.g. {Walker2d-v5: {foot: 2.0}}"
     )
     terminate_on_reference_end: bool = True
-
-
-class PhaseConfig(_Model):
-    """The phase-aligned reference index (:mod:`posekit.phase`): step ``t`` is scored against
-    the best-matching frame in ``[j, j + window]`` after the last matched frame ``j``."""
-
-    window: int = Field(ge=0, description="frames the index may advance per step")
-    max_lag: int | None = Field(
-        None, ge=0, description="also keep the index within this many frames of the clock"
-    )
-
-
-class HybridConfig(_Model):
-    """``reward = w_pose * pose_reward + w_task * env_reward / scale``."""
-
-    w_pose: float = Field(1.0, ge=0, description="weight of the (corrupted) pose reward")
-    w_task: float = Field(ge=0, description="weight of the env's own reward")
-    scale: float = Field(1.0, gt=0, description="the env reward is divided by this")
-
-
-class CellReward(_Model):
-    """A cell group's reward options beyond the reference setting (all off by default)."""
-
-    phase: PhaseConfig | None = Field(None, description="phase-aligned index (null: fixed)")
-    camera_hz: float | None = Field(
-        None,
-        gt=0,
-        description="the reward's keypoints are refreshed at this camera rate and held in "
-        "between; corruption applies per camera frame (null: every simulator step)",
-    )
-    hybrid: HybridConfig | None = Field(None, description="add the env reward (null: pose only)")
-
-
-class CellGroup(_Model):
-    """Cells that share a PPO budget: envs x conditions x seeds."""
-
-    name: str = Field(pattern=r"^[A-Za-z0-9_.-]+$")
-    budget: int = Field(gt=0, description="PPO env steps per cell")
-    envs: list[str] | None = Field(None, description="default: every study env")
-    conditions: list[ConditionField] = Field(
-        min_length=1, description="conditions in their text form, parsed when the config is read"
-    )
-    seeds: list[int] | None = Field(None, description="default: the study's seeds")
-    condition_seeds: dict[str, list[int]] = Field(
-        default_factory=dict,
-        description="seeds of particular conditions, by condition text (default: the group's)",
-    )
-    condition_envs: dict[str, list[str]] = Field(
-        default_factory=dict,
-        description="envs of particular conditions, by condition text (default: the group's)",
-    )
-    expert_seed: int | None = Field(
-        None,
-        ge=0,
-        description="train the group's cells on another expert of each env, trained the "
-        "same way with this training seed (null: the env's expert)",
-    )
-    ppo: PPOConfig | None = Field(None, description="default: the study's ppo settings")
-    reward: CellReward = Field(
-        default_factory=CellReward, description="phase index, camera rate, hybrid reward"
-    )
-    observe: Literal["plain", "keypoints"] = Field(
-        "plain",
-        description="what the policy observes: the env's observation (plain), or that with "
-        "the root-relative keypoints and their visibility appended (keypoints)",
-    )
-
-    @field_validator("conditions")
-    @classmethod
-    def _distinct_conditions(cls, value: list[Condition]) -> list[Condition]:
-        texts = [c.text() for c in value]
-        duplicates = sorted({t for t in texts if texts.count(t) > 1})
-        if duplicates:
-            raise ValueError(f"duplicate conditions {duplicates}")
-        return value
-
-    @property
-    def condition_texts(self) -> list[str]:
-        """The canonical text form of each of :attr:`conditions`."""
-        return [c.text() for c in self.conditions]
-
-    @model_validator(mode="after")
-    def _condition_seeds(self) -> CellGroup:
-        given = dict(self.condition_seeds)
-        canonical: dict[str, list[int]] = {}
-        for text, seeds in given.items():
-            try:
-                name = parse_condition(text).text()
-            except PosekitError as exc:
-                raise ValueError(f"condition_seeds {text!r}: {exc}") from None
-            if name not in self.condition_texts:
-                raise ValueError(f"condition_seeds {text!r} is not one of the group's conditions")
-            if not seeds or len(set(seeds)) != len(seeds) or any(s < 0 for s in seeds):
-                raise ValueError(f"condition_seeds {text!r}: distinct seeds >= 0, got {seeds}")
-            canonical[name] = list(seeds)
-        # the canonical text forms as keys (the model is frozen: set through the dict)
-        self.__dict__["condition_seeds"] = canonical
-        envs: dict[str, list[str]] = {}
-        for text, chosen in self.condition_envs.items():
-            try:
-                name = parse_condition(text).text()
-            except PosekitError as exc:
-                raise ValueError(f"condition_envs {text!r}: {exc}") from None
-            if name not in self.condition_texts:
-                raise ValueError(f"condition_envs {text!r} is not one of the group's conditions")
-            if not chosen or len(set(chosen)) != len(chosen):
-                raise ValueError(f"condition_envs {text!r}: distinct envs, got {chosen}")
-            if self.envs is not None and set(chosen) - set(self.envs):
-                raise ValueError(f"condition_envs {text!r}: {chosen} are not all of {self.envs}")
-            envs[name] = list(chosen)
-        self.__dict__["condition_envs"] = envs
-        return self
-
-    def runs(self, condition: Condition, env: str) -> bool:
-        """Whether the group has cells of ``condition`` on ``env`` (one of its envs)."""
-        chosen = self.condition_envs.get(condition.text())
-        return chosen is None or env in chosen
-
-    def seeds_of(self, condition: Condition, default: list[int]) -> list[int]:
-        """The seeds of ``condition``'s cells: its own, else the group's, else ``default``."""
-        return self.condition_seeds.get(condition.text()) or self.seeds or default
-
-    @model_validator(mode="after")
-    def _observed(self) -> CellGroup:
-        if self.observe == "plain":
-            needs = [c.text() for c in self.conditions if c.observes]
-            if needs:
-                raise ValueError(
-                    f"conditions {needs} corrupt the observation, which needs observe: keypoints"
-                )
-        return self
 
 
 class EvaluationConfig(_Model):
@@ -439,26 +181,6 @@ class DetectorConfig(_Model):
         if any(s < 0 for s in value) or len(set(value)) != len(value):
             raise ValueError(f"alignment seeds must be distinct and >= 0, got {value}")
         return value
-
-
-@dataclass(frozen=True)
-class Cell:
-    """One PPO training cell of the grid."""
-
-    group: str
-    env: str
-    condition: Condition
-    seed: int
-    budget: int
-    ppo: PPOConfig
-    reward: CellReward = CellReward()
-    observe: Literal["plain", "keypoints"] = "plain"
-    #: the training seed of the other expert it trains on (None: the env's expert)
-    expert_seed: int | None = None
-
-    @property
-    def label(self) -> str:
-        return f"{self.env} | {self.condition.text()} | seed {self.seed} | {self.group}"
 
 
 class StudyConfig(_Model):
