@@ -100,7 +100,7 @@ def test_a_semantic_edit_rekeys_its_stage_and_downstream_only(baseline, tmp_path
 def test_an_edit_in_sb3_kwargs_rekeys_expert_and_train(baseline, tmp_path):
     other = edited(
         tmp_path,
-        "pipeline/config.py",
+        "pipeline/learning.py",
         lambda s: s.replace(
             "        kwargs = self.model_dump()\n",
             "        kwargs = self.model_dump()\n        kwargs['seed'] = 1\n",

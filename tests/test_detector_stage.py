@@ -25,15 +25,8 @@ from posekit.callbacks import WALL_CLOCK_COLUMNS
 from posekit.corruption import parse
 from posekit.corruption.ar1 import AR1Jitter
 from posekit.corruption.burst import BurstDropout
-from posekit.corruption.detector import (
-    BoundOffset,
-    DetectorFit,
-    DetectorFitted,
-    DetectorReplay,
-    ReplayTrack,
-    bind,
-    needs_detector,
-)
+from posekit.corruption.detector import DetectorFitted, DetectorReplay, needs_detector
+from posekit.corruption.measured import BoundOffset, DetectorFit, ReplayTrack, bind
 from posekit.corruption.swap import Swap
 from posekit.detector.fit import fit_detector, fit_from_table, fitted_table, replay_track
 from posekit.detector.measure import measure_errors

@@ -29,14 +29,9 @@ import pandas as pd
 
 from posekit.alignment import alignment, alignment_metrics
 from posekit.corruption import Observed
-from posekit.corruption.detector import (
-    DetectorFit,
-    ReplayTrack,
-    bind,
-    fitted_condition,
-    replay_condition,
-)
+from posekit.corruption.detector import fitted_condition, replay_condition
 from posekit.corruption.dropout import RULES, apply_missing
+from posekit.corruption.measured import DetectorFit, ReplayTrack, bind
 from posekit.errors import PosekitError
 from posekit.keypoints import keypoint_spec
 from posekit.reference import Reference

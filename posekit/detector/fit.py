@@ -2,7 +2,7 @@
 
 :func:`fit_detector` turns the measurement (:func:`posekit.detector.detection.match`'s track and
 :func:`posekit.detector.measure.measure_errors`'s tables) into a
-:class:`~posekit.corruption.detector.DetectorFit`, the parameters of ``detector-fitted``, in
+:class:`~posekit.corruption.measured.DetectorFit`, the parameters of ``detector-fitted``, in
 camera frames:
 
 - **offset**: each keypoint's bias ``(bias_x, bias_z)`` over its used frames (0 where it has
@@ -30,7 +30,7 @@ import math
 import numpy as np
 import pandas as pd
 
-from posekit.corruption.detector import DetectorFit, ReplayTrack
+from posekit.corruption.measured import DetectorFit, ReplayTrack
 from posekit.detector.measure import ErrorTables, burst_lengths
 from posekit.errors import PosekitError
 from posekit.keypoints import keypoint_spec
