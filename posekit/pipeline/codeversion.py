@@ -43,7 +43,9 @@ from collections.abc import Iterable, Iterator
 from dataclasses import dataclass, field
 from functools import lru_cache
 from pathlib import Path
-from typing import TypeGuard, TypeVar
+from typing import TypeGuard
+
+from posekit.pipeline.sourceindex import Module, Package, absolute_source, bind_imports
 
 __all__ = ["Covered", "code_version", "reach", "SCHEME"]
 
@@ -70,139 +72,6 @@ REGISTRIES: dict[tuple[str, str], tuple[str, str]] = {
     ("posekit.corruption.text", "family_named"): ("posekit.corruption", "family"),
     ("posekit.learners.base", "learner"): ("posekit.learners", "algo"),
 }
-
-
-@dataclass
-class _Module:
-    """One posekit module's top level: what each name is bound to."""
-
-    name: str
-    is_package: bool
-    defs: dict[str, list[ast.stmt]] = field(default_factory=dict)
-    #: local name -> ("module", dotted) or ("from", module, attribute)
-    imports: dict[str, tuple[str, ...]] = field(default_factory=dict)
-    #: statements that run on import and bind no name (``matplotlib.use("Agg")``)
-    other: list[ast.stmt] = field(default_factory=list)
-
-
-_Tree = TypeVar("_Tree", bound=ast.AST)
-
-
-def _strip_docstrings(tree: _Tree) -> _Tree:
-    for node in ast.walk(tree):
-        if isinstance(node, ast.Module | ast.ClassDef | ast.FunctionDef | ast.AsyncFunctionDef):
-            body = node.body
-            if (
-                body
-                and isinstance(body[0], ast.Expr)
-                and isinstance(body[0].value, ast.Constant)
-                and isinstance(body[0].value.value, str)
-            ):
-                node.body = body[1:] or [ast.Pass()]
-    return tree
-
-
-def _absolute(module: _Module, node: ast.ImportFrom) -> str:
-    if not node.level:
-        return node.module or ""
-    parts = module.name.split(".")
-    base = parts if module.is_package else parts[:-1]
-    base = base[: len(base) - (node.level - 1)]
-    return ".".join(base + ([node.module] if node.module else []))
-
-
-def _bind_imports(module: _Module, node: ast.stmt, into: dict[str, tuple[str, ...]]) -> None:
-    if isinstance(node, ast.Import):
-        for alias in node.names:
-            if alias.name.split(".")[0] != "posekit":
-                continue
-            if alias.asname:
-                into[alias.asname] = ("module", alias.name)
-            else:
-                into["posekit"] = ("module", "posekit")
-    elif isinstance(node, ast.ImportFrom):
-        source = _absolute(module, node)
-        if source.split(".")[0] != "posekit":
-            return
-        for alias in node.names:
-            into[alias.asname or alias.name] = ("from", source, alias.name)
-
-
-def _type_checking_only(stmt: ast.If) -> bool:
-    """``if TYPE_CHECKING:`` (or ``typing.TYPE_CHECKING``) with no ``else``: false at run time."""
-    test = stmt.test
-    name = test.id if isinstance(test, ast.Name) else getattr(test, "attr", None)
-    return name == "TYPE_CHECKING" and not stmt.orelse
-
-
-def _index_body(module: _Module, body: Iterable[ast.stmt]) -> None:
-    for stmt in body:
-        if isinstance(stmt, ast.FunctionDef | ast.AsyncFunctionDef | ast.ClassDef):
-            module.defs.setdefault(stmt.name, []).append(stmt)
-        elif isinstance(stmt, ast.Import | ast.ImportFrom):
-            _bind_imports(module, stmt, module.imports)
-        elif isinstance(stmt, ast.Assign | ast.AnnAssign | ast.AugAssign):
-            targets = stmt.targets if isinstance(stmt, ast.Assign) else [stmt.target]
-            names = [n.id for t in targets for n in ast.walk(t) if isinstance(n, ast.Name)]
-            for name in names:
-                module.defs.setdefault(name, []).append(stmt)
-            if not names:
-                module.other.append(stmt)
-        elif isinstance(stmt, ast.If) and _type_checking_only(stmt):
-            # ``if TYPE_CHECKING:`` never runs: its imports bind names for resolution only
-            _index_body(module, stmt.body)
-        elif isinstance(stmt, ast.If | ast.Try):
-            # ``if sys.version_info ...:`` / ``try: import x``: the bodies bind names; the test
-            # runs
-            module.other.append(stmt)
-            _index_body(module, stmt.body)
-            _index_body(module, stmt.orelse)
-            for handler in getattr(stmt, "handlers", []):
-                _index_body(module, handler.body)
-            _index_body(module, getattr(stmt, "finalbody", []))
-        else:
-            module.other.append(stmt)
-
-
-class Package:
-    """The posekit source under ``root`` (the folder that holds ``posekit/``), parsed once."""
-
-    def __init__(self, root: Path) -> None:
-        self.root = Path(root)
-        self.modules: dict[str, _Module] = {}
-        for path in sorted((self.root / "posekit").rglob("*.py")):
-            rel = path.relative_to(self.root).with_suffix("")
-            parts = list(rel.parts)
-            is_package = parts[-1] == "__init__"
-            if is_package:
-                parts = parts[:-1]
-            module = _Module(".".join(parts), is_package)
-            tree = _strip_docstrings(ast.parse(path.read_text(encoding="utf-8"), str(path)))
-            _index_body(module, tree.body)
-            self.modules[module.name] = module
-
-    def resolve(self, module: str, name: str, depth: int = 0) -> tuple[str, ...] | None:
-        """What ``name`` means at the top level of ``module``: ``("def", module, name)``,
-        ``("module", dotted)``, or None (a builtin or a library name)."""
-        mod = self.modules.get(module)
-        if mod is None or depth > 20:
-            return None
-        if name in mod.defs:
-            return ("def", module, name)
-        bound = mod.imports.get(name)
-        if bound is None:
-            if f"{module}.{name}" in self.modules:  # a submodule, bound by being imported
-                return ("module", f"{module}.{name}")
-            return None
-        return self._follow(bound, depth)
-
-    def _follow(self, bound: tuple[str, ...], depth: int) -> tuple[str, ...] | None:
-        if bound[0] == "module":
-            return bound if bound[1] in self.modules else None
-        _, source, attr = bound
-        if f"{source}.{attr}" in self.modules:
-            return ("module", f"{source}.{attr}")
-        return self.resolve(source, attr, depth + 1)
 
 
 @dataclass
@@ -403,7 +272,7 @@ class _Reach:
         self, module: str, name: str, local: dict[str, tuple[str, ...]]
     ) -> tuple[str, ...] | None:
         if name in local:
-            return self.package._follow(local[name], 0)
+            return self.package.follow(local[name], 0)
         return self.package.resolve(module, name)
 
     def _use(self, target: tuple[str, ...] | None) -> None:
@@ -423,7 +292,7 @@ class _Reach:
             walker.visit(node)
             local: dict[str, tuple[str, ...]] = {}
             for stmt in walker.local_imports:
-                _bind_imports(self.package.modules[module], stmt, local)
+                bind_imports(self.package.modules[module], stmt, local)
             for name in walker.names:
                 self._use(self._resolve_name(module, name, local))
             for head, *attrs in walker.chains:
@@ -461,14 +330,14 @@ class _Placeless(ast.NodeTransformer):
         walker.visit(node)
         self.local: dict[str, tuple[str, ...]] = {}
         for stmt in walker.local_imports:
-            _bind_imports(package.modules[module], stmt, self.local)
+            bind_imports(package.modules[module], stmt, self.local)
 
     def dump(self) -> str:
         return ast.dump(self.visit(self.node))
 
     def _resolve(self, name: str) -> tuple[str, ...] | None:
         if name in self.local:
-            return self.package._follow(self.local[name], 0)
+            return self.package.follow(self.local[name], 0)
         return self.package.resolve(self.module, name)
 
     def _name(self, module: str, name: str) -> str:
@@ -501,12 +370,12 @@ class _Placeless(ast.NodeTransformer):
         return ast.copy_location(ast.Import(names=names), node)
 
     def visit_ImportFrom(self, node: ast.ImportFrom) -> ast.AST:
-        source = _absolute(self.package.modules[self.module], node)
+        source = absolute_source(self.package.modules[self.module], node)
         if source.split(".")[0] != "posekit":
             return node
         names = []
         for alias in node.names:
-            target = self.package._follow(("from", source, alias.name), 0)
+            target = self.package.follow(("from", source, alias.name), 0)
             if target is None or target[0] == "module":
                 continue  # a module: its uses are rewritten to what they reach
             names.append(ast.alias(name=self._name(target[1], target[2]), asname=alias.asname))
@@ -529,7 +398,7 @@ def reach(
     """
     package = _package(_root(root))
     for lookup_module, lookup in REGISTRIES:
-        if lookup not in package.modules.get(lookup_module, _Module("", False)).defs:
+        if lookup not in package.modules.get(lookup_module, Module("", False)).defs:
             raise LookupError(
                 f"codeversion.REGISTRIES names {lookup_module}.{lookup}, which is not defined: "
                 "a version would silently stop covering what it looks up; name the lookup "
