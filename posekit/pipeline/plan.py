@@ -184,6 +184,27 @@ def build_plan(cfg: StudyConfig) -> list[Node]:
             observe=observe,
         )
 
+    def expert_side(
+        env: str, tag: str, params: ExpertParams, options: RunOptions, reference: ReferenceParams
+    ) -> tuple[Node, Node, Node]:
+        """An expert of ``env`` (``tag`` names it), its reference and their clean evaluation,
+        added to the plan and to the report's inputs."""
+        expert = Node("expert", tag, f"expert {tag}", params, {}, options)
+        ref = Node("reference", tag, f"reference {tag}", reference, {"expert": expert})
+        ev = Node(
+            "evaluate",
+            f"{tag} | expert",
+            f"evaluate {tag} | expert",
+            evaluation(env),
+            {"expert": expert, "reference": ref},
+        )
+        nodes.extend((expert, ref, ev))
+        references[tag] = ref
+        report_inputs.update(
+            {f"expert/{tag}": expert, f"reference/{tag}": ref, f"evaluate/{tag} | expert": ev}
+        )
+        return expert, ref, ev
+
     for env in cfg.envs:
         ex = cfg.expert(env)
         if ex.path is not None:
@@ -210,22 +231,9 @@ def build_plan(cfg: StudyConfig) -> list[Node]:
                 selection=_selection(ex, cfg.reference.length),
             )
             options = run_opts
-        expert = Node("expert", env, f"expert {env}", params, {}, options)
-        ref = Node(
-            "reference",
-            env,
-            f"reference {env}",
-            ReferenceParams(env=env, seed=cfg.reference.seed, length=cfg.reference.length),
-            {"expert": expert},
-        )
+        reference = ReferenceParams(env=env, seed=cfg.reference.seed, length=cfg.reference.length)
+        expert, ref, expert_eval = expert_side(env, env, params, options, reference)
         weights = cfg.weights(env)
-        expert_eval = Node(
-            "evaluate",
-            f"{env} | expert",
-            f"evaluate {env} | expert",
-            evaluation(env),
-            {"expert": expert, "reference": ref},
-        )
         sweep = Node(
             "sweep",
             env,
@@ -241,8 +249,7 @@ def build_plan(cfg: StudyConfig) -> list[Node]:
             ),
             {"evaluation": expert_eval, "reference": ref},
         )
-        nodes += [expert, ref, expert_eval, sweep]
-        references[env] = ref
+        nodes.append(sweep)
         if cfg.detector is not None and env in cfg.detector_envs:
             d = cfg.detector
             detect = Node(
@@ -270,12 +277,7 @@ def build_plan(cfg: StudyConfig) -> list[Node]:
             nodes.append(detect)
             detects[env] = detect
             report_inputs[f"detect/{env}"] = detect
-        report_inputs |= {
-            f"expert/{env}": expert,
-            f"reference/{env}": ref,
-            f"evaluate/{env} | expert": expert_eval,
-            f"sweep/{env}": sweep,
-        }
+        report_inputs[f"sweep/{env}"] = sweep
         entry = ExpertEntry(
             env=env,
             source=params.source,
@@ -288,35 +290,7 @@ def build_plan(cfg: StudyConfig) -> list[Node]:
         for seed in cfg.expert_seeds(env):
             # another expert trained the same way, with another training seed
             tag = f"{env} | expert seed {seed}"
-            other = Node(
-                "expert",
-                tag,
-                f"expert {tag}",
-                params.model_copy(update={"seed": seed}),
-                {},
-                options,
-            )
-            other_ref = Node(
-                "reference",
-                tag,
-                f"reference {tag}",
-                ref.params,
-                {"expert": other},
-            )
-            other_eval = Node(
-                "evaluate",
-                f"{tag} | expert",
-                f"evaluate {tag} | expert",
-                evaluation(env),
-                {"expert": other, "reference": other_ref},
-            )
-            nodes += [other, other_ref, other_eval]
-            references[tag] = other_ref
-            report_inputs |= {
-                f"expert/{tag}": other,
-                f"reference/{tag}": other_ref,
-                f"evaluate/{tag} | expert": other_eval,
-            }
+            expert_side(env, tag, params.model_copy(update={"seed": seed}), options, reference)
             experts.append(entry.model_copy(update={"seed": seed, "other": True}))
 
     for cell in cfg.cells():
