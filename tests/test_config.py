@@ -67,6 +67,10 @@ def test_paper_profile_is_the_spec_grid():
         ({"groups__0__condition_seeds": {"jitter sigma=9": [0]}}, "not one of the group's"),
         ({"groups__0__condition_seeds": {"clean": [1, 1]}}, "distinct seeds >= 0"),
         ({"groups__0__condition_envs": {"clean": ["Ant-v5"]}}, "is not one of"),
+        ({"groups__0__condition_envs": {"wobble x=1": ["Hopper-v5"]}}, "unknown corruption"),
+        ({"groups__0__condition_envs": {"jitter sigma=9": ["Hopper-v5"]}}, "not one of the"),
+        ({"groups__0__condition_envs": {"clean": []}}, "condition_envs 'clean': distinct envs"),
+        ({"groups__0__condition_seeds": {"wobble x=1": [0]}}, "condition_seeds 'wobble x=1'"),
         ({"groups__0__expert_seed": 0}, "is the training seed of the Hopper-v5 expert"),
         ({"groups__0__conditions": ["wobble x=1"]}, "unknown corruption 'wobble'"),
         ({"groups__0__conditions": ["clean", "clean"]}, "duplicate conditions"),
@@ -144,3 +148,23 @@ def test_a_misspelt_key_in_a_file_names_the_file_and_the_nearest_key(tmp_path):
         load_config(config)
     assert str(info.value).startswith(f"{config} is not a valid study config:")
     assert "seedz: Extra inputs are not permitted; did you mean 'seeds'?" in str(info.value)
+
+
+def test_a_groups_per_condition_seeds_and_envs_are_keyed_by_the_canonical_condition():
+    from posekit.pipeline.groups import CellGroup
+
+    group = CellGroup(
+        name="g",
+        budget=10,
+        envs=["Hopper-v5", "Walker2d-v5"],
+        conditions=["clean", "dropout-zero p=0.3"],
+        condition_seeds={"dropout-zero   p=.3": [4, 5]},
+        condition_envs={"dropout-zero p=0.30": ["Hopper-v5"]},
+    )
+    assert group.condition_seeds == {"dropout-zero p=0.3": [4, 5]}
+    assert group.condition_envs == {"dropout-zero p=0.3": ["Hopper-v5"]}
+    dropout = group.conditions[1]
+    assert group.seeds_of(dropout, [0]) == [4, 5] and group.seeds_of(group.conditions[0], [0]) == [
+        0
+    ]
+    assert group.runs(dropout, "Hopper-v5") and not group.runs(dropout, "Walker2d-v5")

@@ -11,8 +11,9 @@ Example:
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Literal
+from typing import Literal, TypeVar
 
 from pydantic import Field, field_validator, model_validator
 
@@ -22,6 +23,8 @@ from posekit.pipeline.fields import _Model
 from posekit.pipeline.learning import PPOConfig
 
 __all__ = ["CellGroup", "Cell", "CellReward", "PhaseConfig", "HybridConfig"]
+
+_T = TypeVar("_T")
 
 
 class PhaseConfig(_Model):
@@ -105,35 +108,41 @@ class CellGroup(_Model):
 
     @model_validator(mode="after")
     def _condition_seeds(self) -> CellGroup:
-        given = dict(self.condition_seeds)
-        canonical: dict[str, list[int]] = {}
-        for text, seeds in given.items():
-            try:
-                name = parse_condition(text).text()
-            except PosekitError as exc:
-                raise ValueError(f"condition_seeds {text!r}: {exc}") from None
-            if name not in self.condition_texts:
-                raise ValueError(f"condition_seeds {text!r} is not one of the group's conditions")
+        def seeds_ok(text: str, seeds: list[int]) -> None:
             if not seeds or len(set(seeds)) != len(seeds) or any(s < 0 for s in seeds):
                 raise ValueError(f"condition_seeds {text!r}: distinct seeds >= 0, got {seeds}")
-            canonical[name] = list(seeds)
-        # the canonical text forms as keys (the model is frozen: set through the dict)
-        self.__dict__["condition_seeds"] = canonical
-        envs: dict[str, list[str]] = {}
-        for text, chosen in self.condition_envs.items():
-            try:
-                name = parse_condition(text).text()
-            except PosekitError as exc:
-                raise ValueError(f"condition_envs {text!r}: {exc}") from None
-            if name not in self.condition_texts:
-                raise ValueError(f"condition_envs {text!r} is not one of the group's conditions")
+
+        def envs_ok(text: str, chosen: list[str]) -> None:
             if not chosen or len(set(chosen)) != len(chosen):
                 raise ValueError(f"condition_envs {text!r}: distinct envs, got {chosen}")
             if self.envs is not None and set(chosen) - set(self.envs):
                 raise ValueError(f"condition_envs {text!r}: {chosen} are not all of {self.envs}")
-            envs[name] = list(chosen)
-        self.__dict__["condition_envs"] = envs
+
+        # the canonical text forms as keys (the model is frozen: set through the dict)
+        self.__dict__["condition_seeds"] = self._by_condition(
+            "condition_seeds", self.condition_seeds, seeds_ok
+        )
+        self.__dict__["condition_envs"] = self._by_condition(
+            "condition_envs", self.condition_envs, envs_ok
+        )
         return self
+
+    def _by_condition(
+        self, name: str, given: dict[str, list[_T]], check: Callable[[str, list[_T]], None]
+    ) -> dict[str, list[_T]]:
+        """``given`` keyed by the canonical text of each condition it names, each value
+        checked; a key that is no condition of the group is refused."""
+        canonical: dict[str, list[_T]] = {}
+        for text, values in given.items():
+            try:
+                condition = parse_condition(text).text()
+            except PosekitError as exc:
+                raise ValueError(f"{name} {text!r}: {exc}") from None
+            if condition not in self.condition_texts:
+                raise ValueError(f"{name} {text!r} is not one of the group's conditions")
+            check(text, values)
+            canonical[condition] = list(values)
+        return canonical
 
     def runs(self, condition: Condition, env: str) -> bool:
         """Whether the group has cells of ``condition`` on ``env`` (one of its envs)."""
