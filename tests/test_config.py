@@ -153,13 +153,15 @@ def test_a_misspelt_key_in_a_file_names_the_file_and_the_nearest_key(tmp_path):
 def test_a_groups_per_condition_seeds_and_envs_are_keyed_by_the_canonical_condition():
     from posekit.pipeline.groups import CellGroup
 
-    group = CellGroup(
-        name="g",
-        budget=10,
-        envs=["Hopper-v5", "Walker2d-v5"],
-        conditions=["clean", "dropout-zero p=0.3"],
-        condition_seeds={"dropout-zero   p=.3": [4, 5]},
-        condition_envs={"dropout-zero p=0.30": ["Hopper-v5"]},
+    group = CellGroup.model_validate(
+        {
+            "name": "g",
+            "budget": 10,
+            "envs": ["Hopper-v5", "Walker2d-v5"],
+            "conditions": ["clean", "dropout-zero p=0.3"],
+            "condition_seeds": {"dropout-zero   p=.3": [4, 5]},
+            "condition_envs": {"dropout-zero p=0.30": ["Hopper-v5"]},
+        }
     )
     assert group.condition_seeds == {"dropout-zero p=0.3": [4, 5]}
     assert group.condition_envs == {"dropout-zero p=0.3": ["Hopper-v5"]}

@@ -63,13 +63,19 @@ def _pct(value: Any) -> str:
     return "—" if not math.isfinite(v) else f"{100 * v:.0f}%"
 
 
+def _stacked(detectors: dict[str, dict[str, pd.DataFrame]], name: str) -> pd.DataFrame:
+    """Every env's detect table ``name`` with an ``env`` column, one under the other (empty
+    when no env has it)."""
+    parts = [t[name].assign(env=env) for env, t in detectors.items() if name in t]
+    return pd.concat(parts, ignore_index=True) if parts else pd.DataFrame()
+
+
 def summary_table(
     detectors: dict[str, dict[str, pd.DataFrame]],
 ) -> tuple[pd.DataFrame, pd.DataFrame]:
     """One row per env: frames, poses found, detection rate, seconds per frame, mean error
     (metres, over visible unswapped keypoints but the root), swaps."""
-    parts = [t["summary"].assign(env=env) for env, t in detectors.items() if "summary" in t]
-    table = pd.concat(parts, ignore_index=True) if parts else pd.DataFrame()
+    table = _stacked(detectors, "summary")
     if table.empty:
         return table, table
     shown = pd.DataFrame(
@@ -101,8 +107,7 @@ def keypoint_table(
 ) -> tuple[pd.DataFrame, pd.DataFrame]:
     """One row per env and keypoint: bias, jitter, lag-1 autocorrelation, missing and swap
     rates, mean confidence (the columns of :func:`posekit.detector.measure.measure_errors`)."""
-    parts = [t["keypoints"].assign(env=env) for env, t in detectors.items() if "keypoints" in t]
-    table = pd.concat(parts, ignore_index=True) if parts else pd.DataFrame()
+    table = _stacked(detectors, "keypoints")
     if table.empty:
         return table, table
     shown = pd.DataFrame(
@@ -134,8 +139,7 @@ def alignment_table(
     detectors: dict[str, dict[str, pd.DataFrame]],
 ) -> tuple[pd.DataFrame, pd.DataFrame]:
     """The real estimator's reward alignment beside the fitted models', per env."""
-    parts = [t["alignment"].assign(env=env) for env, t in detectors.items() if "alignment" in t]
-    table = pd.concat(parts, ignore_index=True) if parts else pd.DataFrame()
+    table = _stacked(detectors, "alignment")
     if table.empty:
         return table, table
     keys = [c for c in ("env", "source", "condition", "rule") if c in table.columns]
