@@ -37,7 +37,9 @@ from stable_baselines3.common.callbacks import BaseCallback
 from posekit import checkpoint
 from posekit.callbacks import WALL_CLOCK_COLUMNS
 from posekit.corruption import parse
-from posekit.keypoints import keypoint_spec
+from posekit.corruption.base import FAMILIES
+from posekit.errors import PosekitError
+from posekit.keypoints import KeypointSpec, keypoint_spec, known_envs
 from posekit.policy import ActionReplay
 from posekit.reference import collect_reference
 from posekit.selection import Selection
@@ -352,24 +354,26 @@ def test_a_run_with_model_selection_killed_and_resumed_is_bit_identical(tmp_path
 
 
 # -- the state pieces, without training ---------------------------------------------------
-@pytest.mark.parametrize(
-    "text",
-    [
-        "clean",
-        "jitter sigma=0.05",
-        "dropout-zero p=0.3",
-        "dropout-hold p=0.3",
-        "dropout-masked p=0.3",
-        "burst-hold p=0.3 length=5.0",
-        "burst-masked p=0.2 length=3.0",
-        "bias-feet b=0.05",
-        "confidence sigma=0.05",
-        "jitter sigma=0.05 + dropout-hold p=0.3 + burst-zero p=0.2 length=4.0 + confidence "
-        "sigma=0.1",
-    ],
-)
+def _applies(text: str, spec: KeypointSpec) -> bool:
+    try:
+        parse(text).check(spec)
+    except PosekitError:
+        return False
+    return True
+
+
+#: every registered family's examples that start unbound (the detector families resume as
+#: their bound forms, tests/test_detector_stage.py), clean, and one composition
+STARTABLE = [
+    "clean",
+    *(text for _, cls in sorted(FAMILIES.items()) if not cls.binds_to for text in cls.examples),
+    "jitter sigma=0.05 + dropout-hold p=0.3 + burst-zero p=0.2 length=4.0 + confidence sigma=0.1",
+]
+
+
+@pytest.mark.parametrize("text", STARTABLE)
 def test_a_corruption_episode_continues_exactly_from_its_state(text):
-    spec = keypoint_spec("Walker2d-v5")
+    spec = next(spec for spec in map(keypoint_spec, known_envs()) if _applies(text, spec))
     clean = np.random.default_rng(0).normal(size=(300, spec.num_keypoints, 2))
     corruption = parse(text)
     episode = corruption.start(spec, np.random.default_rng([3, 4]), clean[0])
@@ -388,7 +392,7 @@ def test_a_corruption_episode_continues_exactly_from_its_state(text):
             assert np.array_equal(e.confidence, g.confidence)
 
 
-@pytest.mark.parametrize("env_id", ["Hopper-v5", "Walker2d-v5", "Humanoid-v5"])
+@pytest.mark.parametrize("env_id", known_envs())
 def test_an_env_continues_exactly_from_its_state(env_id):
     """MuJoCo state with its derived quantities, np_random, TimeLimit and the pose wrapper."""
     dim = action_dim(env_id)
@@ -503,8 +507,6 @@ def test_reward_normalisation_discounts_with_ppos_gamma():
 
 
 def test_a_checkpoint_of_another_run_is_refused(tmp_path):
-    from posekit.errors import PosekitError
-
     make = make_env_fn("expert")
     train_ppo(make, 128, 0, HYPER, checkpoint_dir=tmp_path, checkpoint_every=64)
     with pytest.raises(PosekitError, match="is of another run"):
