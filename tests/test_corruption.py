@@ -20,7 +20,7 @@ from posekit.corruption import (
     compose,
     parse,
 )
-from posekit.corruption.base import DrawBuffer
+from posekit.corruption.base import FAMILIES, DrawBuffer
 from posekit.errors import PosekitError
 from posekit.keypoints import KeypointSpec, keypoint_spec
 from posekit.reward import MASK_EPS, pose_error, pose_reward
@@ -224,7 +224,29 @@ def test_fixed_seed_reproduces_and_other_seed_differs(condition):
     assert differs
 
 
-@pytest.mark.parametrize("condition", CONDITIONS)
+def _applies_to_walker(text: str) -> bool:
+    try:
+        parse(text).check(WALKER)
+    except PosekitError:
+        return False
+    return True
+
+
+#: every registered family's examples that start unbound and apply to Walker2d-v5, and
+#: the compositions above
+EVERY_FAMILY = [
+    *(
+        text
+        for _, cls in sorted(FAMILIES.items())
+        if not cls.binds_to
+        for text in cls.examples
+        if _applies_to_walker(text)
+    ),
+    *(c for c in CONDITIONS if "+" in c),
+]
+
+
+@pytest.mark.parametrize("condition", EVERY_FAMILY)
 def test_stepwise_equals_whole_episode(condition):
     """The wrapper corrupts one step at a time, alignment a whole episode: same numbers."""
     initial, steps = random_episode(n=300)
