@@ -274,13 +274,13 @@ def _pooled_evidence(d: _Pooled) -> str:
     )
 
 
-def _missing(claim: int, env: str, what: str) -> dict:
+def _missing(claim: int, env: str, what: str, measure: str = "") -> dict:
     """A row that says what the tables lack."""
     nan = math.nan
     return {
         "claim": claim,
         "env": env,
-        "measure": "",
+        "measure": measure,
         "value": nan,
         "ci_low": nan,
         "ci_high": nan,
@@ -416,7 +416,8 @@ def _experts(
     for seed, group in EXPERTS:
         left, right = _cells(cells, env, group, a), _cells(cells, env, group, b)
         if left.empty or right.empty:
-            rows.append(_missing(claim, f"{env} (expert {seed})", f"no finished {a} or {b} cell"))
+            where, what = f"{env} (expert {seed})", f"no finished {a} or {b} cell"
+            rows.append(_missing(claim, where, what, measure))
             continue
         per[seed] = _paired(left, right, metric)
         if seed == 0:
@@ -425,7 +426,8 @@ def _experts(
         verdict = _verdict([_settled(d)], [wanted])
         rows.append(_row(claim, f"{env} (expert {seed}, 200k)", measure, d, verdict, _evidence(d)))
     if len(per) < len(EXPERTS):
-        rows.append(_missing(claim, f"{env} (experts pooled, 200k)", "an expert has no cells"))
+        where = f"{env} (experts pooled, 200k)"
+        rows.append(_missing(claim, where, "an expert has no cells", measure))
         return rows
     pooled = _Pooled(per)
     direction = _direction(pooled.low, pooled.high) if pooled.test.p_value < MIN_P else 0
@@ -452,7 +454,8 @@ def claim3(cells: pd.DataFrame) -> list[dict]:
             clean = _cells(cells, "Walker2d-v5", group, "clean")
             where = f"Walker2d-v5 ({group})"
             if zero.empty or clean.empty:
-                rows.append(_missing(3, where, f"no finished {ZERO} or clean cell"))
+                what = f"no finished {ZERO} or clean cell"
+                rows.append(_missing(3, where, what, f"{name} zero − clean"))
                 continue
             d = difference(_seeds(zero, metric), _seeds(clean, metric), STATS, False)
             verdict = _verdict([_settled(d)], [1])
@@ -483,10 +486,11 @@ def claim4(cells: pd.DataFrame) -> list[dict]:
         for a, b, wanted in ((RESCALED, ZERO, 1), (MASKED, RESCALED, 0)):
             left, right = _cells(cells, env, group, a), _cells(cells, env, group, b)
             where = f"{env} ({group}, control)"
-            if left.empty or right.empty:
-                rows.append(_missing(4, where, f"no finished {a} or {b} cell"))
-                continue
             short = {RESCALED: "rescaled", ZERO: "zero", MASKED: "masked"}
+            if left.empty or right.empty:
+                what, measure = f"no finished {a} or {b} cell", f"{short[a]} − {short[b]}"
+                rows.append(_missing(4, where, what, measure))
+                continue
             ret = difference(_seeds(left, "env_return"), _seeds(right, "env_return"), STATS)
             mse = difference(_seeds(left, HORIZON), _seeds(right, HORIZON), STATS, False)
             directions = [_settled(ret), _settled(mse)]
