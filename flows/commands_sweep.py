@@ -39,7 +39,9 @@ def cmd_sweep(args) -> int:
     except ValidationError as exc:
         names = {"rules": "--rules", "rates": "--rates", "seeds": "--seeds"}
         raise PosekitError(
-            format_validation_error(exc, "sweep", heading="bad arguments:", names=names)
+            format_validation_error(
+                exc, "sweep", heading="bad arguments:", model=SweepConfig, names=names
+            )
         ) from None
     if args.reference:
         folder = Path(args.reference)

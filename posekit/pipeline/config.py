@@ -438,7 +438,7 @@ class StudyConfig(_Model):
         try:
             return cls.model_validate(data)
         except ValidationError as exc:
-            raise ConfigError(format_validation_error(exc, source)) from None
+            raise ConfigError(format_validation_error(exc, source, model=cls)) from None
 
 
 #: bounds on numbers that pass their types but cannot run on one machine (docs/method.md)

@@ -24,12 +24,10 @@ def format_validation_error(
     is not allowed, the nearest allowed one (``seedz: ... did you mean 'seeds'?``).
 
     :param heading: the first line (default: ``{source} is not a valid study config:``)
-    :param model: the model validated, for the allowed keys (default: :class:`StudyConfig`)
+    :param model: the model validated, for the allowed keys (none given: no suggestion)
     :param names: how to show a path's first field (``{"rates": "--rates"}`` for a command's
         arguments)
     """
-    from posekit.pipeline.config import StudyConfig
-
     lines = [heading or f"{source} is not a valid study config:"]
     for error in exc.errors():
         loc = list(error["loc"])
@@ -37,8 +35,8 @@ def format_validation_error(
             loc[0] = names[str(loc[0])]
         path = ".".join(str(part) for part in loc) or "(top level)"
         message = error["msg"].removeprefix("Value error, ")
-        if error["type"] == "extra_forbidden" and error["loc"]:
-            allowed = _allowed_keys(model or StudyConfig, list(error["loc"][:-1]))
+        if error["type"] == "extra_forbidden" and error["loc"] and model is not None:
+            allowed = _allowed_keys(model, list(error["loc"][:-1]))
             nearest = difflib.get_close_matches(str(error["loc"][-1]), allowed, n=1, cutoff=0.6)
             if nearest:
                 message += f"; did you mean {nearest[0]!r}?"
