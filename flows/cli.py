@@ -47,7 +47,7 @@ from posekit.flows.commands_study import cmd_config, cmd_plan, cmd_run, cmd_stat
 from posekit.flows.commands_sweep import cmd_sweep
 from posekit.pipeline.config import SweepConfig
 from posekit.pipeline.loading import profile_names
-from posekit.pipeline.validation import format_validation_error
+from posekit.validation import format_validation_error
 
 #: what ``--store`` says in every command's help
 STORE_HELP = "artifact store: a folder or an fsspec URL (default %(default)s, or $POSEKIT_STORE)"

@@ -11,7 +11,7 @@ from pydantic import ValidationError
 
 from posekit.errors import PosekitError
 from posekit.pipeline.config import SweepConfig
-from posekit.pipeline.validation import format_validation_error
+from posekit.validation import format_validation_error
 
 
 def cmd_sweep(args) -> int:

@@ -292,7 +292,7 @@ def test_a_bad_argument_is_not_called_a_study_config():
     from pydantic import ValidationError
 
     from posekit.pipeline.config import SweepConfig
-    from posekit.pipeline.validation import format_validation_error
+    from posekit.validation import format_validation_error
 
     with pytest.raises(ValidationError) as info:
         SweepConfig(rates=[2.0])

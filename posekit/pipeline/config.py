@@ -29,8 +29,8 @@ from posekit.keypoints import keypoint_spec, known_envs
 from posekit.pipeline.fields import _is_none, _Model
 from posekit.pipeline.groups import Cell, CellGroup, CellReward, HybridConfig, PhaseConfig
 from posekit.pipeline.learning import ExpertConfig, ExpertSelection, PPOConfig, SACConfig
-from posekit.pipeline.validation import _refuse_booleans, format_validation_error
 from posekit.report.config import ReportConfig
+from posekit.validation import _refuse_booleans, format_validation_error
 
 __all__ = [
     "StudyConfig",

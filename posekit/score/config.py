@@ -8,7 +8,7 @@ import yaml
 from pydantic import BaseModel, ConfigDict, ValidationError
 
 from posekit.errors import PosekitError
-from posekit.pipeline.validation import format_validation_error
+from posekit.validation import format_validation_error
 
 
 class ScoreConfig(BaseModel):
