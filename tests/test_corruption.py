@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import math
-from typing import cast
 
 import numpy as np
 import pytest
@@ -25,26 +24,10 @@ from posekit.errors import PosekitError
 from posekit.keypoints import KeypointSpec, keypoint_spec
 from posekit.reward import MASK_EPS, pose_error, pose_reward
 from posekit.wrappers import episode_rng
+from tests.rngs import scripted
 
 TOY = KeypointSpec("Toy-v0", ("root", "hand"), {"feet": ("hand",)})
 WALKER = keypoint_spec("Walker2d-v5")
-
-
-class ScriptedRng:
-    """A generator whose ``random`` draws come, in order, from a fixed list (then 0.99)."""
-
-    def __init__(self, values):
-        self.values = list(values)
-
-    def random(self, size):
-        n = math.prod(np.atleast_1d(size))
-        out, self.values = self.values[:n], self.values[n:]
-        return np.array(out + [0.99] * (n - len(out))).reshape(size)
-
-
-def scripted(values) -> np.random.Generator:
-    """A :class:`ScriptedRng` where corruptions take a generator (they only call ``random``)."""
-    return cast(np.random.Generator, ScriptedRng(values))
 
 
 def run_steps(episode, steps):

@@ -19,6 +19,7 @@ from posekit.corruption.swap import Swap, swap_pairs
 from posekit.envs import ENVS, env_profile
 from posekit.errors import PosekitError
 from posekit.keypoints import KeypointSpec, keypoint_spec, known_envs
+from tests.rngs import ScriptedRng
 
 WALKER = keypoint_spec("Walker2d-v5")
 HUMANOID = keypoint_spec("Humanoid-v5")
@@ -120,18 +121,6 @@ def test_ar1_sigma0_is_clean():
 
 
 # --- left-right swaps -------------------------------------------------------------------------
-
-
-class ScriptedRng:
-    """A generator whose ``random`` draws come, in order, from a fixed list (then 0.99)."""
-
-    def __init__(self, values):
-        self.values = list(values)
-
-    def random(self, size):
-        n = math.prod(np.atleast_1d(size))
-        out, self.values = self.values[:n], self.values[n:]
-        return np.array(out + [0.99] * (n - len(out))).reshape(size)
 
 
 def test_every_env_has_its_left_right_pairs():
