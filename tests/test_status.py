@@ -153,13 +153,15 @@ def test_share_done_and_eta_on_a_hand_case(tmp_path, nodes):
     assert f"done: 62% of the study's 1,024 training steps; 1 of {len(nodes)} nodes" in text
     assert "ETA: 6 s: 384 training steps left at 64 steps/s" in text
 
-    # the other cell running too, at 32 steps/s: 384 left at the summed 96 steps/s is 4 s
+    # the other cell running too, at 32 steps/s: its 256 steps take 8 s, more than the 10 s
+    # of work (2 s + 8 s) shared over the 2 workers training now
     dropout = node_of(nodes, "train", "dropout")
     ProgressRecorder(store, "train", dropout.key, dropout.name, interval=0)(0, 256, 32.0)
     lease(store, dropout, expires_in=30)
     eta = study_status(nodes, store).estimate
-    assert (eta.remaining, eta.rate, eta.seconds) == (384, 96.0, 4.0)
-    assert "the 2 nodes training now (assumes 2 workers stay busy" in eta.basis
+    assert (eta.remaining, eta.rate, eta.seconds) == (384, 48.0, 8.0)
+    assert "assumes 2 workers stay busy (as many as train now)" in eta.basis
+    assert f"the longest chain of training, up to {dropout.name}, takes 8 s" in eta.basis
 
     # nothing running (leases gone): the median recorded rate, for one worker
     for node in (clean, dropout):
@@ -167,6 +169,32 @@ def test_share_done_and_eta_on_a_hand_case(tmp_path, nodes):
     eta = study_status(nodes, store).estimate
     assert eta.rate == 48.0 and eta.remaining == 512  # no checkpoints: both start over
     assert "for one worker" in eta.basis
+
+
+def test_the_eta_waits_for_the_longest_chain_and_guesses_unmeasured_kinds(tmp_path, nodes):
+    """The expert running at 64 steps/s (0 of 512: 8 s) and, for the formula's sake, the
+    clean cell too (0 of 256 at 64: 4 s); the waiting dropout cell at its kind's rate, the
+    clean cell's (4 s). Work 16 s over 2 workers is 8 s; the chain expert, then the dropout
+    cell, is 12 s."""
+    store = ArtifactStore(tmp_path)
+    expert = node_of(nodes, "expert")
+    clean, dropout = node_of(nodes, "train", "clean"), node_of(nodes, "train", "dropout")
+    for node, budget in ((expert, 512), (clean, 256)):
+        ProgressRecorder(store, node.stage, node.key, node.name, interval=0)(0, budget, 64.0)
+        lease(store, node, expires_in=30)
+    eta = study_status(nodes, store).estimate
+    assert (eta.remaining, eta.seconds) == (1024, 12.0)
+    assert f"the longest chain of training, up to {dropout.name}, takes 12 s" in eta.basis
+    assert "not measured yet" not in eta.basis
+
+    # without the clean cell's rate, the train kind is unmeasured: both cells at the median
+    # of every rate measured (the expert's 64): 8 s + 4 s + 4 s on one worker
+    os.remove(store.root + f"/.locks/train/{clean.key}.json")
+    os.remove(store.root + f"/.progress/train/{clean.key}.json")
+    eta = study_status(nodes, store).estimate
+    assert (eta.remaining, eta.seconds) == (1024, 16.0)
+    assert "(train Hopper-v5 not measured yet: at the median)" in eta.basis
+    assert "assumes 1 worker stays busy (as many as train now)" in eta.basis
 
 
 def test_progress_records_are_throttled_and_kept_as_done_on_commit(tmp_path, nodes):

@@ -15,10 +15,12 @@ far it is, from its progress record (when the lease holder wrote it) or its late
 - ``waiting``: nothing of it yet.
 
 The study's share done is counted two ways: by training steps (each training node weighs its
-budget; a node not committed counts the steps a resume keeps) and by nodes. The ETA divides
-the training steps left by the measured rate: the summed steps/s of the nodes training now,
-so it assumes as many workers stay busy; with nothing training, the median rate of the
-study's progress records, for one worker.
+budget; a node not committed counts the steps a resume keeps) and by nodes. The ETA gives
+each training node its steps left at its own rate (a running node's) or the median rate of
+its kind (stage, env and an expert's learner, from the study's progress records; a kind not
+measured yet at the median of all), shares that work over as many workers as train now (one
+if none does), and waits at least for the longest chain of training nodes that wait on one
+another (a Humanoid-v5 expert, then its cells).
 
 Progress records are written by :class:`posekit.pipeline.progress.ProgressRecorder`. Checkpoints
 of a remote store live on the machine that trained (:meth:`ArtifactStore.checkpoint_dir`): where
@@ -97,6 +99,8 @@ class NodeStatus:
     error: str | None = None
     duration_s: float | None = None
     inputs_waiting: tuple[str, ...] = ()
+    #: nodes of one kind train at about one rate: stage, env and (for an expert) learner
+    kind: str | None = None
 
     @property
     def training(self) -> bool:
@@ -278,7 +282,7 @@ def study_status(
             )
         )
     counts = {s: sum(n.state == s for n in out) for s in STATES}
-    estimate = _estimate(out, progress, now)
+    estimate = _estimate(nodes, out, progress)
     return StudyStatus(study, store.url, out, estimate, now, run, counts)
 
 
@@ -296,6 +300,10 @@ def _node_status(
     base: dict[str, Any] = dict(
         stage=node.stage, cell=node.cell, name=node.name, key=node.key, budget=budget
     )
+    if budget is not None:
+        algo = getattr(node.params, "algo", None) if node.stage == "expert" else None
+        env = getattr(node.params, "env", None)
+        base["kind"] = " ".join(str(x) for x in (node.stage, env, algo) if x)
     if committed:
         readable = in_run and store.manifest_problem(node.stage, node.key) is None
         manifest = store.manifest(node.stage, node.key) if readable else None
@@ -374,36 +382,71 @@ def _node_status(
 
 
 def _estimate(
-    nodes: list[NodeStatus], records: dict[str, dict[str, dict[str, Any]]], now: float
+    plan: Sequence[Node], nodes: list[NodeStatus], records: dict[str, dict[str, dict[str, Any]]]
 ) -> Estimate:
+    """The time the training left takes: each node's steps left at its own rate (a running
+    node's) or its kind's (the median of the kind's measured rates; a kind not measured yet at
+    the median of all), shared over as many workers as train now (one if none does), and
+    never less than the longest chain of training nodes that wait on one another."""
     remaining = sum((n.budget or 0) - n.steps_kept for n in nodes)
     if remaining == 0:
         return Estimate(0, None, 0.0, "")
-    running = [n.steps_per_s for n in nodes if n.state == "running" and n.steps_per_s]
-    if running:
-        rate = float(sum(running))
-        k = len(running)
-        who = f"the summed rate of the {k} nodes" if k > 1 else "the rate of the 1 node"
-        basis = (
-            f"{who} training now (assumes {k} worker{'s stay' if k > 1 else ' stays'} "
-            "busy; evaluation, alignment and the report not counted)"
-        )
-        return Estimate(remaining, rate, remaining / rate, basis)
-    keys = {(n.stage, n.key) for n in nodes if n.training}
-    measured = [
-        float(r["steps_per_s"])
-        for stage, by_key in records.items()
-        for key, r in by_key.items()
-        if (stage, key) in keys and r.get("steps_per_s")
-    ]
+    keys = {(n.stage, n.key): n for n in nodes if n.training}
+    by_kind: dict[str, list[float]] = {}
+    for stage, by_key in records.items():
+        for key, record in by_key.items():
+            status = keys.get((stage, key))
+            if status is not None and status.kind and record.get("steps_per_s"):
+                by_kind.setdefault(status.kind, []).append(float(record["steps_per_s"]))
+    running = [n for n in nodes if n.state == "running" and n.training]
+    for n in running:
+        if n.steps_per_s and n.kind:
+            by_kind.setdefault(n.kind, []).append(float(n.steps_per_s))
+    measured = [rate for rates in by_kind.values() for rate in rates]
     if not measured:
         return Estimate(remaining, None, None, "no rate measured yet (nothing has trained)")
-    rate = statistics.median(measured)
-    basis = (
-        f"the median rate of {len(measured)} progress record(s), for one worker (nothing "
-        "trains now; n workers take about 1/n of it)"
-    )
-    return Estimate(remaining, rate, remaining / rate, basis)
+    fallback = statistics.median(measured)
+    guessed = set()
+
+    def seconds(n: NodeStatus) -> float:
+        left = (n.budget or 0) - n.steps_kept
+        if left <= 0:
+            return 0.0
+        if n.state == "running" and n.steps_per_s:
+            return left / float(n.steps_per_s)
+        rates = by_kind.get(n.kind or "")
+        if not rates:
+            guessed.add(n.kind)
+        return left / (statistics.median(rates) if rates else fallback)
+
+    own = [seconds(n) for n in nodes]
+    workers = max(1, len(running))
+    # the longest chain: a node starts once the training nodes it waits on are done (a
+    # running node has started)
+    index = {id(planned): i for i, planned in enumerate(plan)}
+    chain = [0.0] * len(plan)
+    for i, planned in enumerate(plan):
+        ups = () if nodes[i].state == "running" else planned.inputs.values()
+        before = [chain[index[id(up)]] for up in ups if id(up) in index]
+        chain[i] = own[i] + max(before, default=0.0)
+    longest = max(range(len(plan)), key=chain.__getitem__)
+    total = max(sum(own) / workers, chain[longest])
+    if running:
+        basis = (
+            f"assumes {workers} worker{'s stay' if workers > 1 else ' stays'} busy (as many as "
+            "train now), each node at its own rate or its kind's measured one"
+        )
+    else:
+        basis = "for one worker (nothing trains now), each node at its kind's measured rate"
+    if guessed:
+        basis += f" ({', '.join(sorted(k for k in guessed if k))} not measured yet: at the median)"
+    if chain[longest] >= sum(own) / workers:
+        basis += (
+            f"; the longest chain of training, up to {nodes[longest].name}, "
+            f"takes {format_duration(chain[longest])}"
+        )
+    basis += "; evaluation, alignment and the report not counted"
+    return Estimate(remaining, remaining / total if total else None, total, basis)
 
 
 def _describe_run(run: dict[str, Any]) -> str:
