@@ -1,7 +1,7 @@
 """Off-policy training: SB3 SAC on the env's own reward, with selection and exact resume.
 
 One env in ``DummyVecEnv`` and ``VecMonitor`` (``VecNormalize`` where asked), SB3
-``SAC("MlpPolicy")`` on CPU, one torch thread, with :class:`posekit.pipeline.config.SACConfig`'s
+``SAC("MlpPolicy")`` on CPU, one torch thread, with :class:`posekit.pipeline.learning.SACConfig`'s
 settings. Model selection, the learning curve, progress and checkpoints are those of the PPO
 path (:mod:`posekit.training`), with what differs for an off-policy learner:
 
@@ -182,7 +182,7 @@ def train_sac(
     the newest checkpoint in ``checkpoint_dir`` if there is one (see the module docstring).
 
     The parameters are those of :func:`posekit.training.train_ppo`, with SAC's keyword
-    arguments in ``hyperparameters`` (:meth:`posekit.pipeline.config.SACConfig.sb3_kwargs`).
+    arguments in ``hyperparameters`` (:meth:`posekit.pipeline.learning.SACConfig.sb3_kwargs`).
 
     :raises PosekitError: if a checkpoint is of another run
     """

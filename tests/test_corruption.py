@@ -21,7 +21,7 @@ from posekit.corruption import (
 )
 from posekit.corruption.base import FAMILIES, DrawBuffer
 from posekit.errors import PosekitError
-from posekit.keypoints import KeypointSpec, keypoint_spec
+from posekit.keypoints import KeypointSpec, keypoint_spec, known_envs
 from posekit.reward import MASK_EPS, pose_error, pose_reward
 from posekit.wrappers import episode_rng
 from tests.rngs import scripted
@@ -180,8 +180,8 @@ CONDITIONS = [
 ]
 
 
-def observe(condition, seed, initial, steps, chunks=None):
-    episode = parse(condition).start(WALKER, np.random.default_rng(seed), initial)
+def observe(condition, seed, initial, steps, chunks=None, spec=WALKER):
+    episode = parse(condition).start(spec, np.random.default_rng(seed), initial)
     chunks = chunks or [1] * len(steps)
     kp, conf, t = [], [], 0
     for n in chunks:
@@ -207,35 +207,35 @@ def test_fixed_seed_reproduces_and_other_seed_differs(condition):
     assert differs
 
 
-def _applies_to_walker(text: str) -> bool:
-    try:
-        parse(text).check(WALKER)
-    except PosekitError:
-        return False
-    return True
+def _first_env(text: str) -> KeypointSpec:
+    """The first registered env ``text`` applies to."""
+    for spec in map(keypoint_spec, known_envs()):
+        try:
+            parse(text).check(spec)
+        except PosekitError:
+            continue
+        return spec
+    raise AssertionError(f"{text!r} applies to no registered env")
 
 
-#: every registered family's examples that start unbound and apply to Walker2d-v5, and
-#: the compositions above
+#: every registered family's examples that start unbound, masked dropout at a rate where
+#: its draws matter (its example is p=1.0), and the compositions above
 EVERY_FAMILY = [
-    *(
-        text
-        for _, cls in sorted(FAMILIES.items())
-        if not cls.binds_to
-        for text in cls.examples
-        if _applies_to_walker(text)
-    ),
+    *(text for _, cls in sorted(FAMILIES.items()) if not cls.binds_to for text in cls.examples),
+    "dropout-masked p=0.3",
     *(c for c in CONDITIONS if "+" in c),
 ]
 
 
 @pytest.mark.parametrize("condition", EVERY_FAMILY)
 def test_stepwise_equals_whole_episode(condition):
-    """The wrapper corrupts one step at a time, alignment a whole episode: same numbers."""
-    initial, steps = random_episode(n=300)
-    whole = observe(condition, 9, initial, steps, chunks=[300])
-    stepwise = observe(condition, 9, initial, steps)
-    uneven = observe(condition, 9, initial, steps, chunks=[1, 15, 3, 40, 200, 41])
+    """The wrapper corrupts one step at a time, alignment a whole episode: same numbers (on
+    the first env the condition applies to)."""
+    spec = _first_env(condition)
+    initial, steps = random_episode(k=spec.num_keypoints, n=300)
+    whole = observe(condition, 9, initial, steps, chunks=[300], spec=spec)
+    stepwise = observe(condition, 9, initial, steps, spec=spec)
+    uneven = observe(condition, 9, initial, steps, chunks=[1, 15, 3, 40, 200, 41], spec=spec)
     for other in (stepwise, uneven):
         np.testing.assert_array_equal(other[0], whole[0])
         if whole[1] is not None:

@@ -363,10 +363,12 @@ def _applies(text: str, spec: KeypointSpec) -> bool:
 
 
 #: every registered family's examples that start unbound (the detector families resume as
-#: their bound forms, tests/test_detector_stage.py), clean, and one composition
+#: their bound forms, tests/test_detector_stage.py), clean, masked dropout at a rate where its
+#: draws matter (its example is p=1.0), and one composition
 STARTABLE = [
     "clean",
     *(text for _, cls in sorted(FAMILIES.items()) if not cls.binds_to for text in cls.examples),
+    "dropout-masked p=0.3",
     "jitter sigma=0.05 + dropout-hold p=0.3 + burst-zero p=0.2 length=4.0 + confidence sigma=0.1",
 ]
 

@@ -197,6 +197,20 @@ def test_the_eta_waits_for_the_longest_chain_and_guesses_unmeasured_kinds(tmp_pa
     assert "assumes 1 worker stays busy (as many as train now)" in eta.basis
 
 
+def test_an_interrupted_node_is_priced_at_the_median_of_its_kinds_rates(tmp_path, nodes):
+    """The clean cell interrupted at 100 steps/s (its record, no lease, no checkpoint: 256
+    steps left), the dropout cell running at 50: the kind's median is 75 (each node's rate
+    once), so 256 / 75 + 256 / 50 s on the one worker training now."""
+    store = ArtifactStore(tmp_path)
+    commit(store, nodes[0])
+    clean, dropout = node_of(nodes, "train", "clean"), node_of(nodes, "train", "dropout")
+    ProgressRecorder(store, "train", clean.key, clean.name, interval=0)(0, 256, 100.0)
+    ProgressRecorder(store, "train", dropout.key, dropout.name, interval=0)(0, 256, 50.0)
+    lease(store, dropout, expires_in=30)
+    eta = study_status(nodes, store).estimate
+    assert eta.seconds == pytest.approx(256 / 75 + 256 / 50)
+
+
 def test_progress_records_are_throttled_and_kept_as_done_on_commit(tmp_path, nodes):
     store = ArtifactStore(tmp_path)
     train = node_of(nodes, "train", "clean")

@@ -15,7 +15,6 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from posekit.corruption import detector
 from posekit.corruption.ar1 import AR1Jitter
 from posekit.corruption.base import (
     BindContext,
@@ -389,3 +388,8 @@ def bind(
         said.get("detector_offsets"),
         tuple(said.get("replay_blocks", ())),
     )
+
+
+# last: posekit.corruption.detector imports this module's names at its top, and this module
+# needs the family classes only when a bound form is used
+from posekit.corruption import detector  # noqa: E402

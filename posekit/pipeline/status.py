@@ -40,7 +40,6 @@ Example:
 from __future__ import annotations
 
 import json
-import logging
 import math
 import os
 import socket
@@ -65,8 +64,6 @@ __all__ = [
     "study_status",
     "format_duration",
 ]
-
-log = logging.getLogger(__name__)
 
 
 #: the order states are listed in
@@ -162,7 +159,8 @@ class NodeStatus:
 
 @dataclass(frozen=True)
 class Estimate:
-    """Time left: ``remaining`` training steps at ``rate`` steps/s (``None``: unknown)."""
+    """Time left: ``remaining`` training steps in ``seconds`` (``None``: unknown), which is
+    ``rate`` steps/s overall: the study's effective rate, not one node's."""
 
     remaining: int
     rate: float | None
@@ -398,10 +396,8 @@ def _estimate(
             status = keys.get((stage, key))
             if status is not None and status.kind and record.get("steps_per_s"):
                 by_kind.setdefault(status.kind, []).append(float(record["steps_per_s"]))
+    # a running node's rate is in its own progress record, counted above
     running = [n for n in nodes if n.state == "running" and n.training]
-    for n in running:
-        if n.steps_per_s and n.kind:
-            by_kind.setdefault(n.kind, []).append(float(n.steps_per_s))
     measured = [rate for rates in by_kind.values() for rate in rates]
     if not measured:
         return Estimate(remaining, None, None, "no rate measured yet (nothing has trained)")
@@ -419,6 +415,8 @@ def _estimate(
             guessed.add(n.kind)
         return left / (statistics.median(rates) if rates else fallback)
 
+    if len(plan) != len(nodes):
+        raise ValueError(f"{len(nodes)} node states for a plan of {len(plan)} nodes")
     own = [seconds(n) for n in nodes]
     workers = max(1, len(running))
     # the longest chain: a node starts once the training nodes it waits on are done (a
@@ -446,7 +444,7 @@ def _estimate(
             f"takes {format_duration(chain[longest])}"
         )
     basis += "; evaluation, alignment and the report not counted"
-    return Estimate(remaining, remaining / total if total else None, total, basis)
+    return Estimate(remaining, remaining / total, total, basis)
 
 
 def _describe_run(run: dict[str, Any]) -> str:

@@ -469,7 +469,10 @@ def claim4(cells: pd.DataFrame) -> list[dict]:
     masked = _cells(cells, env, "followup", MASKED)
     zero = _cells(cells, env, "followup", ZERO)
     if masked.empty or zero.empty:
-        rows.append(_missing(4, f"{env} (followup)", f"no finished {MASKED} or {ZERO} cell"))
+        for metric in MSE_METRICS:
+            measure = f"env return masked − zero (with {METRIC_NAMES[metric]})"
+            what = f"no finished {MASKED} or {ZERO} cell"
+            rows.append(_missing(4, f"{env} (followup)", what, measure))
     else:
         ret = difference(_seeds(masked, "env_return"), _seeds(zero, "env_return"), STATS)
         for metric in MSE_METRICS:
@@ -488,7 +491,10 @@ def claim4(cells: pd.DataFrame) -> list[dict]:
             where = f"{env} ({group}, control)"
             short = {RESCALED: "rescaled", ZERO: "zero", MASKED: "masked"}
             if left.empty or right.empty:
-                what, measure = f"no finished {a} or {b} cell", f"{short[a]} − {short[b]}"
+                what, measure = (
+                    f"no finished {a} or {b} cell",
+                    f"env return {short[a]} − {short[b]}",
+                )
                 rows.append(_missing(4, where, what, measure))
                 continue
             ret = difference(_seeds(left, "env_return"), _seeds(right, "env_return"), STATS)
@@ -577,8 +583,10 @@ def claim6(cells: pd.DataFrame, reference_length: float = math.nan) -> list[dict
     env = "Humanoid-v5"
     main = cells[(cells.env == env) & (cells.group == "main") & (cells.status == "ok")]
     if main.empty:
-        return [_missing(6, f"{env} (a)", "no finished main-group cell")] + [
-            _missing(6, f"{env} (b)", "no finished main-group cell")
+        what = "no finished main-group cell"
+        return [_missing(6, f"{env} (a)", what, "longest mean evaluation length, ρ >= 0.8")] + [
+            _missing(6, f"{env} (b)", what, f"{METRIC_NAMES[metric]} masked − clean")
+            for metric in MSE_METRICS
         ]
     rows = []
     by = main.groupby("condition").agg(spearman=("spearman", "mean"), length=("length", "mean"))
@@ -608,11 +616,11 @@ def claim6(cells: pd.DataFrame, reference_length: float = math.nan) -> list[dict
     )
     masked, clean = main[main.condition == MASKED], main[main.condition == "clean"]
     for metric in MSE_METRICS:
+        measure = f"{METRIC_NAMES[metric]} masked − clean"
         if masked.empty or clean.empty:
-            rows.append(_missing(6, f"{env} (b)", f"no finished {MASKED} or clean cell"))
+            rows.append(_missing(6, f"{env} (b)", f"no finished {MASKED} or clean cell", measure))
             continue
         m = difference(_seeds(masked, metric), _seeds(clean, metric), STATS, False)
-        measure = f"{METRIC_NAMES[metric]} masked − clean"
         rows.append(_row(6, f"{env} (b)", measure, m, _verdict([_settled(m)], [1]), _evidence(m)))
     return rows
 
