@@ -71,6 +71,10 @@ def test_paper_profile_is_the_spec_grid():
         ({"groups__0__condition_envs": {"jitter sigma=9": ["Hopper-v5"]}}, "not one of the"),
         ({"groups__0__condition_envs": {"clean": []}}, "condition_envs 'clean': distinct envs"),
         ({"groups__0__condition_seeds": {"wobble x=1": [0]}}, "condition_seeds 'wobble x=1'"),
+        (
+            {"groups__0__condition_seeds": {"clean": [1], "  clean": [2]}},
+            "condition_seeds names 'clean' twice",
+        ),
         ({"groups__0__expert_seed": 0}, "is the training seed of the Hopper-v5 expert"),
         ({"groups__0__conditions": ["wobble x=1"]}, "unknown corruption 'wobble'"),
         ({"groups__0__conditions": ["clean", "clean"]}, "duplicate conditions"),

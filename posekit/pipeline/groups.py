@@ -141,6 +141,8 @@ class CellGroup(_Model):
             if condition not in self.condition_texts:
                 raise ValueError(f"{name} {text!r} is not one of the group's conditions")
             check(text, values)
+            if condition in canonical:
+                raise ValueError(f"{name} names {condition!r} twice")
             canonical[condition] = list(values)
         return canonical
 
