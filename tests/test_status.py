@@ -171,6 +171,16 @@ def test_share_done_and_eta_on_a_hand_case(tmp_path, nodes):
     assert "for one worker" in eta.basis
 
 
+def test_a_live_lease_without_a_rate_gives_no_eta(tmp_path, nodes):
+    """An expert that has just started (its lease live, no progress record yet): no rate
+    is measured, so there is no ETA, and the basis says why."""
+    store = ArtifactStore(tmp_path)
+    lease(store, nodes[0], expires_in=30)
+    eta = study_status(nodes, store).estimate
+    assert eta.seconds is None and eta.rate is None
+    assert eta.basis == "no rate measured yet (no training node has reported one)"
+
+
 def test_the_eta_waits_for_the_longest_chain_and_guesses_unmeasured_kinds(tmp_path, nodes):
     """The expert running at 64 steps/s (0 of 512: 8 s) and, for the formula's sake, the
     clean cell too (0 of 256 at 64: 4 s); the waiting dropout cell at its kind's rate, the

@@ -400,7 +400,9 @@ def _estimate(
     running = [n for n in nodes if n.state == "running" and n.training]
     measured = [rate for rates in by_kind.values() for rate in rates]
     if not measured:
-        return Estimate(remaining, None, None, "no rate measured yet (nothing has trained)")
+        return Estimate(
+            remaining, None, None, "no rate measured yet (no training node has reported one)"
+        )
     fallback = statistics.median(measured)
     guessed = set()
 
