@@ -30,7 +30,10 @@ __all__ = [
     "Channel",
     "Condition",
     "ConditionField",
+    "Pattern",
+    "PatternField",
     "parse_condition",
+    "parse_pattern",
     "split_channel",
 ]
 
@@ -123,5 +126,88 @@ ConditionField = Annotated[
     Condition,
     PlainValidator(_validate),
     PlainSerializer(lambda condition: condition.text(), return_type=str),
+    WithJsonSchema({"type": "string"}),
+]
+
+
+@dataclass(frozen=True)
+class Pattern:
+    """A condition, or a family standing for every condition of it (``bias-arms`` for each
+    ``bias-arms b=...``, ``observation: dropout-masked``), as a report config names them.
+
+    :param text: the canonical text (:meth:`Condition.text`, or :attr:`Condition.family`'s
+        form for a family)
+    :param condition: the condition; ``None`` for a family
+    """
+
+    text: str
+    condition: Condition | None = None
+
+    def matches(self, condition: Condition) -> bool:
+        """Whether ``condition`` is this one, or of this family.
+
+        Example:
+            >>> family = parse_pattern("bias-arms")
+            >>> family.matches(parse_condition("bias-arms b=0.1")), family.condition
+            (True, None)
+            >>> parse_pattern("dropout-zero p=0.3").matches(parse_condition("dropout-zero p=0.5"))
+            False
+        """
+        return condition.text() == self.text or condition.family == self.text
+
+    def __str__(self) -> str:
+        return self.text
+
+
+def parse_pattern(text: str) -> Pattern:
+    """A condition in its text form, or a family name with its channel, as
+    :class:`Pattern`; raises :class:`PosekitError` on anything else.
+
+    Example:
+        >>> parse_pattern("observation:  dropout-masked").text
+        'observation: dropout-masked'
+        >>> parse_pattern("reward: jitter sigma=0.05").condition
+        Condition(corruption=Jitter(sigma=0.05), channel='reward')
+        >>> parse_pattern("obsrvation: jitter")  # doctest: +ELLIPSIS
+        Traceback (most recent call last):
+        ...
+        posekit.errors.PosekitError: 'obsrvation: jitter': unknown channel 'obsrvation'; ...
+    """
+    from posekit.corruption.text import known_names, split_parts
+
+    if not isinstance(text, str):
+        raise PosekitError(f"a condition or family must be a string, got {text!r}")
+    channel, body = split_channel(text)
+    if channel not in CHANNELS:
+        raise PosekitError(
+            f"{text!r}: unknown channel {channel!r}; channels are {', '.join(CHANNELS)}"
+        )
+    parts = [" ".join(tokens) for tokens in split_parts(body)]
+    if all(p == "clean" or p in known_names() for p in parts):
+        joined = " + ".join(parts)
+        if joined == "clean":
+            return Pattern("clean", parse_condition("clean"))
+        return Pattern(joined if channel == "reward" else f"{channel}: {joined}")
+    try:
+        condition = parse_condition(text)
+    except PosekitError as exc:
+        raise PosekitError(f"{text!r} is neither a condition nor a family: {exc}") from None
+    return Pattern(condition.text(), condition)
+
+
+def _validate_pattern(value: object) -> Pattern:
+    if isinstance(value, Pattern):
+        return value
+    try:
+        return parse_pattern(value)  # type: ignore[arg-type]
+    except PosekitError as exc:
+        raise ValueError(str(exc)) from None
+
+
+#: a :class:`Pattern` as a field of a pydantic model, given and stored as its text
+PatternField = Annotated[
+    Pattern,
+    PlainValidator(_validate_pattern),
+    PlainSerializer(lambda pattern: pattern.text, return_type=str),
     WithJsonSchema({"type": "string"}),
 ]

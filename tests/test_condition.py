@@ -7,11 +7,12 @@ import json
 import pytest
 from pydantic import ValidationError
 
-from posekit.condition import Condition, parse_condition, split_channel
+from posekit.condition import Condition, parse_condition, parse_pattern, split_channel
 from posekit.corruption import Dropout, Jitter, compose
+from posekit.errors import PosekitError
 from posekit.pipeline.config import PPOConfig
 from posekit.pipeline.params import AlignParams, TrainParams
-from posekit.report.formatting import family, level, setting
+from posekit.report.formatting import level, setting
 
 
 def _train(condition) -> TrainParams:
@@ -47,13 +48,32 @@ def test_the_report_reads_families_and_numbers_from_the_parsed_condition():
     parsed = parse_condition("observation: burst-masked p=0.3 length=10")
     assert parsed.family == "observation: burst-masked"
     assert parsed.fields == (("p", 0.3), ("length", 10.0))
-    assert family("jitter sigma=0.05 + dropout-masked p=0.3") == "jitter + dropout-masked"
-    assert family("bias-arms") == "bias-arms"  # a family name is its own family
-    assert family("clean") == "clean" and family("observation: clean") == "clean"
-    assert level("burst-masked p=0.3 length=10") == (0.3, 10.0)
-    assert level("clean") == ()
-    assert setting(["clean", "dropout-zero p=0.3", "dropout-masked p=0.3"]) == " at p = 0.3"
-    assert setting(["dropout-zero p=0.3", "dropout-zero p=0.1"]) == ""
+    c = parse_condition
+    assert c("jitter sigma=0.05 + dropout-masked p=0.3").family == "jitter + dropout-masked"
+    assert c("clean").family == "clean" and c("observation: clean").family == "clean"
+    assert level(c("burst-masked p=0.3 length=10")) == (0.3, 10.0)
+    assert level(c("clean")) == ()
+    texts = ["clean", "dropout-zero p=0.3", "dropout-masked p=0.3"]
+    assert setting([c(t) for t in texts]) == " at p = 0.3"
+    assert setting([c("dropout-zero p=0.3"), c("dropout-zero p=0.1")]) == ""
+
+
+def test_a_pattern_is_a_condition_or_a_family_of_them():
+    family = parse_pattern("bias-arms")  # a family name stands for each of its levels
+    assert (family.text, family.condition) == ("bias-arms", None)
+    assert family.matches(parse_condition("bias-arms b=0.1"))
+    assert not family.matches(parse_condition("bias-feet b=0.1"))
+    on_channel = parse_pattern("observation:  dropout-masked")
+    assert on_channel.text == "observation: dropout-masked"
+    assert on_channel.matches(parse_condition("observation: dropout-masked p=0.3"))
+    assert not on_channel.matches(parse_condition("dropout-masked p=0.3"))
+    exact = parse_pattern("reward: dropout-zero p=0.3")
+    assert exact.text == "dropout-zero p=0.3" and exact.condition is not None
+    assert exact.matches(parse_condition("dropout-zero p=0.3"))
+    assert not exact.matches(parse_condition("dropout-zero p=0.5"))
+    assert parse_pattern("clean").matches(parse_condition("clean"))
+    with pytest.raises(PosekitError, match="neither a condition nor a family"):
+        parse_pattern("dropout-zero q=0.3")
 
 
 def test_one_channel_grammar():

@@ -20,6 +20,7 @@ import pytest
 from scipy import stats as scipy_stats
 
 from posekit import report
+from posekit.condition import parse_condition, parse_pattern
 from posekit.pipeline.config import StudyConfig
 from posekit.pipeline.loading import load_profile
 from posekit.pipeline.plan import build_plan
@@ -228,7 +229,8 @@ def test_the_report_config_drives_the_sections(smoke):
                 name="fig_hopper_foot",
                 env="Hopper-v5",
                 keypoints=["foot"],
-                conditions=["clean", "dropout-masked"],  # a family: every dropout-masked level
+                # a family: every dropout-masked level
+                conditions=[parse_pattern("clean"), parse_pattern("dropout-masked")],
                 after="sweep",
             )
         ],
@@ -377,7 +379,8 @@ def test_a_metric_undefined_for_a_seed_says_how_many_seeds_it_is_over():
 
 def test_colours_are_consistent_per_rule_and_family():
     conditions = ["clean", "dropout-zero p=0.3", "dropout-masked p=0.3"]
-    colours = report.condition_colours([*conditions, "jitter sigma=0.05", "jitter sigma=0.1"])
+    texts = [*conditions, "jitter sigma=0.05", "jitter sigma=0.1"]
+    colours = report.condition_colours([parse_condition(t) for t in texts])
     assert colours["dropout-zero p=0.3"] == report.RULE_COLOURS["zero"]
     assert colours["dropout-masked p=0.3"] == report.RULE_COLOURS["masked"]
     # a family's strongest level has the family colour, a weaker one a lighter shade of it
@@ -394,8 +397,9 @@ def test_every_registered_family_has_its_own_colour_in_every_figure():
     names = ["clean", *known_names()]
     colours = [family_colour(n) for n in names]
     assert None not in colours and len(set(colours)) == len(names)
-    alone = report.condition_colours(["swap p=0.1 length=2.0"])
-    together = report.condition_colours(["ar1 sigma=0.1 rho=0.9", "swap p=0.1 length=2.0"])
+    swap, ar1 = parse_condition("swap p=0.1 length=2.0"), parse_condition("ar1 sigma=0.1 rho=0.9")
+    alone = report.condition_colours([swap])
+    together = report.condition_colours([ar1, swap])
     assert alone["swap p=0.1 length=2.0"] == together["swap p=0.1 length=2.0"]
 
 
@@ -705,7 +709,7 @@ def test_the_learning_curve_figure_has_a_line_per_condition():
     clean = table[(table["condition"] == "clean") & (table["group"] == "main")]
     first = clean[clean["metric"] == columns[0]].iloc[0]
     assert (first["mean"], first["min"], first["max"], first["n_seeds"]) == (11.0, 10.0, 12.0, 2)
-    colours = report.condition_colours(list(curves["condition"]))
+    colours = report.condition_colours([parse_condition(t) for t in curves["condition"]])
     figure = learning_figure(table, "Hopper-v5", columns, colours)
     try:
         assert len(figure.axes) == 2  # a panel per column

@@ -7,6 +7,7 @@ from typing import Any
 
 import pytest
 
+from posekit.condition import parse_condition
 from posekit.errors import ConfigError
 from posekit.pipeline.config import StudyConfig
 from posekit.pipeline.loading import load_profile
@@ -17,7 +18,7 @@ from posekit.report.config import (
     ReportConfig,
     TrajectoryFigure,
 )
-from posekit.report.formatting import family, setting, words
+from posekit.report.formatting import setting, words
 from posekit.report.outcomes import OUTCOMES_TEXT
 from posekit.report.sections import SECTIONS, derive_sections, report_config
 from posekit.report.sections.conditions import conditions_text
@@ -43,7 +44,8 @@ def test_the_default_config_gives_the_papers_sections(profile):
     s = derive_sections(_params(load_profile(profile)))
     assert s.envs == ("Walker2d-v5", "Hopper-v5", "Humanoid-v5")  # the sweep's panels
     assert s.mitigation is not None
-    assert (s.mitigation.group, s.mitigation.env, s.mitigation.conditions) == (
+    rows = tuple(c.text() for c in s.mitigation.conditions)
+    assert (s.mitigation.group, s.mitigation.env, rows) == (
         "followup",
         "Walker2d-v5",
         FOLLOWUP,
@@ -222,10 +224,11 @@ def test_sentences_name_what_the_sections_show(quick):
 
 
 def test_condition_words():
-    assert family("jitter sigma=0.05 + dropout-hold p=0.3") == "jitter + dropout-hold"
+    c = parse_condition
     assert words(["a"]) == "a" and words(["a", "b", "c"]) == "a, b and c"
-    assert setting(["clean", "dropout-zero p=0.3", "dropout-masked p=0.3"]) == " at p = 0.3"
-    assert setting(["dropout-zero p=0.3", "dropout-zero p=0.5"]) == ""
+    texts = ["clean", "dropout-zero p=0.3", "dropout-masked p=0.3"]
+    assert setting([c(t) for t in texts]) == " at p = 0.3"
+    assert setting([c("dropout-zero p=0.3"), c("dropout-zero p=0.5")]) == ""
 
 
 def test_a_family_on_a_channel_pairs_with_the_other_family_on_its_channel():

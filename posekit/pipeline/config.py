@@ -290,10 +290,10 @@ class StudyConfig(_Model):
         for i, comparison in enumerate(self.report.comparisons):
             for pair in comparison.pairs:
                 for arm in (pair.a, pair.b):
-                    if arm.condition not in conditions.get(arm.group, set()):
+                    if arm.condition.text() not in conditions.get(arm.group, set()):
                         raise ValueError(
                             f"report.comparisons.{i} ({comparison.name}): the study has no "
-                            f"group {arm.group!r} with condition {arm.condition!r}"
+                            f"group {arm.group!r} with condition {arm.condition.text()!r}"
                         )
         self._check_detector()
         self._check_bounds()

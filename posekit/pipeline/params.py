@@ -268,7 +268,7 @@ class CellEntry(StageParams):
     label: str
     group: str
     env: str
-    condition: str
+    condition: ConditionField
     seed: int
     budget: int
     #: the training seed of the other expert it trained on (None: the env's expert)

@@ -377,7 +377,7 @@ def build_plan(cfg: StudyConfig) -> list[Node]:
                 label=cell.label,
                 group=cell.group,
                 env=cell.env,
-                condition=condition.text(),
+                condition=condition,
                 seed=cell.seed,
                 budget=cell.budget,
                 expert_seed=cell.expert_seed,

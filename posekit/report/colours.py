@@ -9,7 +9,8 @@ colour conversions are imported when colours are computed, not with the package.
 
 from __future__ import annotations
 
-from posekit.report.formatting import family, level
+from posekit.condition import Condition
+from posekit.report.formatting import level
 
 __all__ = ["RULE_COLOURS", "FAMILY_COLOURS", "SPARE_COLOURS", "condition_colours", "family_colour"]
 
@@ -50,18 +51,18 @@ def family_colour(name: str) -> str | None:
     return to_hex(palette(others.index(name) % palette.N))
 
 
-def condition_colours(conditions: list[str]) -> dict[str, str]:
+def condition_colours(conditions: list[Condition]) -> dict[str, str]:
     """A colour per condition: its family's colour, lighter for a family's lower levels.
 
-    :param conditions: condition text forms (duplicates are fine)
-    :return: a hex colour per condition
+    :param conditions: the conditions (duplicates are fine)
+    :return: a hex colour per condition's text form
     """
     import numpy as np
     from matplotlib.colors import to_hex, to_rgb
 
-    families: dict[str, list[str]] = {}
-    for c in dict.fromkeys(conditions):
-        families.setdefault(family(c), []).append(c)
+    families: dict[str, list[Condition]] = {}
+    for c in {c.text(): c for c in conditions}.values():
+        families.setdefault(c.family, []).append(c)
     spare = iter(SPARE_COLOURS * (1 + len(families)))
     colours = {}
     for name, members in sorted(families.items()):
@@ -69,5 +70,5 @@ def condition_colours(conditions: list[str]) -> dict[str, str]:
         members = sorted(members, key=level)
         for rank, c in enumerate(members):
             lighten = 0.55 * (len(members) - 1 - rank) / max(1, len(members) - 1)
-            colours[c] = to_hex(tuple(base + (1 - base) * lighten))
+            colours[c.text()] = to_hex(tuple(base + (1 - base) * lighten))
     return colours

@@ -8,10 +8,16 @@ from typing import Any, Literal, get_args
 
 from pydantic import Field, field_validator, model_validator
 
-from posekit.condition import parse_condition
+from posekit.condition import (
+    Condition,
+    ConditionField,
+    PatternField,
+    parse_condition,
+    parse_pattern,
+)
 from posekit.errors import PosekitError
 from posekit.keypoints import keypoint_spec
-from posekit.pipeline.fields import _condition_or_family, _known_env, _Model
+from posekit.pipeline.fields import _known_env, _Model
 
 #: a report section; REPORT_SECTIONS lists them in order (a trajectory figure follows the one
 #: it names)
@@ -73,8 +79,11 @@ class MitigationTable(_Model):
 
     group: str = Field("followup", description="the cell group the table reads")
     env: str = Field("Walker2d-v5", description="the env whose cells it shows")
-    conditions: list[str] = Field(
-        default_factory=lambda: ["clean", "dropout-zero p=0.3", "dropout-masked p=0.3"],
+    conditions: list[ConditionField] = Field(
+        default_factory=lambda: [
+            parse_condition(text)
+            for text in ("clean", "dropout-zero p=0.3", "dropout-masked p=0.3")
+        ],
         min_length=1,
         description="the table's rows, in this order",
     )
@@ -87,16 +96,18 @@ class MitigationTable(_Model):
     def _env(cls, value: str) -> str:
         return _known_env(value)
 
-    @field_validator("conditions")
+    @field_validator("conditions", mode="before")
     @classmethod
-    def _conditions(cls, value: list[str]) -> list[str]:
-        texts = []
+    def _conditions(cls, value: Any) -> Any:
+        if not isinstance(value, list):
+            return value
+        conditions: list[Condition] = []
         for text in value:
             try:
-                texts.append(parse_condition(text).text())
+                conditions.append(text if isinstance(text, Condition) else parse_condition(text))
             except PosekitError as exc:
                 raise ValueError(f"condition {text!r}: {exc}") from None
-        return texts
+        return conditions
 
 
 class TrajectoryFigure(_Model):
@@ -111,7 +122,7 @@ class TrajectoryFigure(_Model):
     keypoints: list[str] = Field(
         min_length=1, description="bodies of the env's keypoint set (`keypoint: foot` for one)"
     )
-    conditions: list[str] = Field(
+    conditions: list[PatternField] = Field(
         min_length=1, description="conditions or families (bias-arms: every bias-arms level)"
     )
     groups: list[str] = Field(
@@ -137,11 +148,6 @@ class TrajectoryFigure(_Model):
             data["keypoints"] = [one]
         return data
 
-    @field_validator("conditions")
-    @classmethod
-    def _conditions(cls, value: list[str]) -> list[str]:
-        return [_condition_or_family(text) for text in value]
-
     @model_validator(mode="after")
     def _keypoint(self) -> TrajectoryFigure:
         _known_env(self.env)
@@ -161,7 +167,9 @@ def _default_trajectories() -> list[TrajectoryFigure]:
         reference="Figure 5",
         env="Walker2d-v5",
         keypoints=["foot", "foot_left"],
-        conditions=["clean", "dropout-zero p=0.3", "dropout-masked p=0.3"],
+        conditions=[
+            parse_pattern(t) for t in ("clean", "dropout-zero p=0.3", "dropout-masked p=0.3")
+        ],
         groups=["followup", "main"],
         after="mitigation",
         title="foot trajectories (both feet)",
@@ -171,7 +179,7 @@ def _default_trajectories() -> list[TrajectoryFigure]:
         reference="Figure 6",
         env="Humanoid-v5",
         keypoints=["right_lower_arm"],
-        conditions=["clean", "bias-arms"],
+        conditions=[parse_pattern("clean"), parse_pattern("bias-arms")],
         groups=["main", "arms"],
         title="arm trajectories",
         shows="clean vs arm-bias training, with the reference",
@@ -188,18 +196,13 @@ class Difference(_Model):
     ``dropout-masked p=0.3`` with ``dropout-zero p=0.3``); ``clean`` pairs with every one.
     """
 
-    a: str
-    b: str
+    a: PatternField
+    b: PatternField
     metrics: list[str] = Field(
         default_factory=lambda: ["spearman", "keypoint_mse", "pose_return", "env_return"],
         min_length=1,
         description=f"of {', '.join(REPORT_METRICS)}",
     )
-
-    @field_validator("a", "b")
-    @classmethod
-    def _condition(cls, value: str) -> str:
-        return _condition_or_family(value)
 
     _metrics = field_validator("metrics")(_known_metrics)
 
@@ -208,19 +211,11 @@ class Arm(_Model):
     """One side of a comparison: the cells of ``condition`` in ``group``."""
 
     group: str = Field(pattern=r"^[A-Za-z0-9_.-]+$")
-    condition: str
-
-    @field_validator("condition")
-    @classmethod
-    def _condition(cls, value: str) -> str:
-        try:
-            return parse_condition(value).text()
-        except PosekitError as exc:
-            raise ValueError(str(exc)) from None
+    condition: ConditionField
 
     @property
     def label(self) -> str:
-        return f"{self.group}/{self.condition}"
+        return f"{self.group}/{self.condition.text()}"
 
 
 class ComparisonPair(_Model):
@@ -281,8 +276,8 @@ class CameraSection(_Model):
 
 def _default_differences() -> list[Difference]:
     return [
-        Difference(a="dropout-masked", b="dropout-zero"),
-        Difference(a="dropout-zero", b="clean"),
+        Difference(a=parse_pattern("dropout-masked"), b=parse_pattern("dropout-zero")),
+        Difference(a=parse_pattern("dropout-zero"), b=parse_pattern("clean")),
     ]
 
 

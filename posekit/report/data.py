@@ -23,9 +23,10 @@ from typing import Any
 
 import pandas as pd
 
+from posekit.condition import Condition
 from posekit.evaluation import METRICS, OUTCOMES, episode_outcomes
 from posekit.pipeline import stages
-from posekit.pipeline.params import DETECT_RAW_TABLES, ReportParams
+from posekit.pipeline.params import DETECT_RAW_TABLES, CellEntry, ReportParams
 from posekit.pipeline.stages.base import Output
 from posekit.pipeline.store import ArtifactStore, VerifiedStore
 from posekit.report.aggregate import KEY
@@ -156,8 +157,9 @@ class StudyData:
         return [e["env"] for e in self.experts if not e.get("other")]
 
     @property
-    def conditions(self) -> list[str]:
-        return list(dict.fromkeys(self.cells["condition"]))
+    def conditions(self) -> list[Condition]:
+        """The study's training conditions, once each, in the order of its cells."""
+        return list({c.condition.text(): c.condition for c in self.params.cells}.values())
 
     def ok(self) -> pd.DataFrame:
         return self.cells[self.cells["status"] == "ok"]
@@ -202,6 +204,14 @@ def _cell_status(
     return "missing", f"no {' or '.join(absent)} artifact and no recorded failure (not run yet?)"
 
 
+def _entry_fields(entry: CellEntry, names: tuple[str, ...]) -> dict[str, Any]:
+    """A cell entry's fields as table values: its condition as the text the tables show."""
+    fields = {k: getattr(entry, k) for k in names}
+    if "condition" in fields:
+        fields["condition"] = entry.condition.text()
+    return fields
+
+
 def _load_cells(
     params: ReportParams, inputs: dict[str, str], store: ArtifactStore
 ) -> tuple[pd.DataFrame, pd.DataFrame, dict[str, pd.DataFrame]]:
@@ -209,7 +219,7 @@ def _load_cells(
     episodes by label (a clip's caption needs them whatever its cell's status)."""
     rows, episodes, evaluated = [], [], {}
     for entry in params.cells:
-        fields = {k: getattr(entry, k) for k in ("label", *KEY, "seed", "budget", "expert_seed")}
+        fields = _entry_fields(entry, ("label", *KEY, "seed", "budget", "expert_seed"))
         tag = (
             entry.env
             if entry.expert_seed is None
@@ -342,7 +352,7 @@ def _load_curves(
     for entry in params.cells:
         curve = _curve(store, stages.train.LEARNING_CURVE, inputs.get(f"train/{entry.label}"))
         if curve is not None and len(curve):
-            fields = {k: getattr(entry, k) for k in ("label", *KEY, "seed")}
+            fields = _entry_fields(entry, ("label", *KEY, "seed"))
             cells.append(curve.assign(**fields))
     for expert in (e for e in params.experts if not e.other):
         key = inputs.get(f"expert/{expert.env}")
@@ -437,7 +447,7 @@ def _load_videos(
     videos, files = [], set()
     for env in envs:
         for c in (c for c in chosen if c.env == env):
-            name = video_file(c.env, c.group, c.condition)
+            name = video_file(c.env, c.group, c.condition.text())
             stem, n = name[: -len(".mp4")], 2
             while name in files:  # two slugs alike: number the later ones
                 name, n = f"{stem}-{n}.mp4", n + 1
@@ -447,7 +457,7 @@ def _load_videos(
                 "label": c.label,
                 "env": c.env,
                 "group": c.group,
-                "condition": c.condition,
+                "condition": c.condition.text(),
                 "seed": c.seed,
                 "key": key,
                 "file": name,

@@ -11,12 +11,10 @@ has says of how many (``(n=2 of 3)``). A mean with only its interval is ``0.615 
 from __future__ import annotations
 
 import math
-from functools import lru_cache
 
 import pandas as pd
 
-from posekit.condition import Condition, parse_condition
-from posekit.errors import PosekitError
+from posekit.condition import Condition
 
 __all__ = [
     "mean_std",
@@ -25,7 +23,6 @@ __all__ = [
     "cell_text",
     "display",
     "LABELS",
-    "family",
     "level",
     "words",
     "setting",
@@ -184,27 +181,9 @@ def steps(n: float | None) -> str:
     return "—" if n is None or pd.isna(n) else f"{int(n):,}"
 
 
-@lru_cache(maxsize=4096)
-def _condition(text: str) -> Condition | None:
-    """``text`` parsed as a condition, None for a family name without numbers
-    (``bias-arms``, which a report config may give for every level of it)."""
-    try:
-        return parse_condition(text)
-    except PosekitError:
-        return None
-
-
-def family(condition: str) -> str:
-    """A condition without its numbers: ``dropout-zero p=0.3`` -> ``dropout-zero``; a family
-    name is its own (:attr:`posekit.condition.Condition.family`)."""
-    parsed = _condition(condition)
-    return condition if parsed is None else parsed.family
-
-
-def level(condition: str) -> tuple[float, ...]:
+def level(condition: Condition) -> tuple[float, ...]:
     """A condition's numbers, in order: ``burst-masked p=0.3 length=10`` -> ``(0.3, 10.0)``."""
-    parsed = _condition(condition)
-    return () if parsed is None else tuple(value for _, value in parsed.fields)
+    return tuple(value for _, value in condition.fields)
 
 
 def words(items: list[str]) -> str:
@@ -214,12 +193,12 @@ def words(items: list[str]) -> str:
     return f"{', '.join(items[:-1])} and {items[-1]}"
 
 
-def setting(conditions: list[str]) -> str:
+def setting(conditions: list[Condition]) -> str:
     """``" at p = 0.3"`` when every corrupted condition has that one setting, else ``""``."""
     found = {
-        tuple((name, repr(value)) for name, value in parsed.fields)
+        tuple((name, repr(value)) for name, value in c.fields)
         for c in conditions
-        if c != "clean" and (parsed := _condition(c)) is not None
+        if c.text() != "clean"
     }
     if len(found) != 1:
         return ""

@@ -52,8 +52,8 @@ def comparison_tables(
     for env in comparison.envs or envs:
         for pair in comparison.pairs:
             for metric in comparison.metrics:
-                a = _per_seed(cells, env, pair.a.group, pair.a.condition, metric)
-                b = _per_seed(cells, env, pair.b.group, pair.b.condition, metric)
+                a = _per_seed(cells, env, pair.a.group, pair.a.condition.text(), metric)
+                b = _per_seed(cells, env, pair.b.group, pair.b.condition.text(), metric)
                 if not a or not b:
                     continue
                 ia, ib = interval(list(a.values()), stats), interval(list(b.values()), stats)

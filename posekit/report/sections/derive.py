@@ -25,9 +25,13 @@ Example:
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from collections.abc import Iterable
+from dataclasses import dataclass, fields
 
-from posekit.condition import split_channel
+from posekit.condition import Condition, split_channel
+from posekit.corruption import compose
+from posekit.corruption.text import family_named
+from posekit.errors import PosekitError
 from posekit.keypoints import keypoint_spec
 from posekit.pipeline.params import CellEntry, ReportParams
 from posekit.report.config import (
@@ -38,7 +42,7 @@ from posekit.report.config import (
     Statistics,
     TrajectoryFigure,
 )
-from posekit.report.formatting import family, setting, words
+from posekit.report.formatting import setting, words
 
 __all__ = [
     "Sections",
@@ -56,7 +60,7 @@ class Mitigation:
 
     group: str
     env: str
-    conditions: tuple[str, ...]
+    conditions: tuple[Condition, ...]
     reference: str | None = "Table 3"
 
 
@@ -145,23 +149,23 @@ def report_config(params: ReportParams) -> ReportConfig:
     return given if isinstance(given, ReportConfig) else ReportConfig.model_validate(given)
 
 
-def _matches(pattern: str, condition: str) -> bool:
-    """A condition matches itself and its family (``bias-arms`` matches ``bias-arms b=0.1``)."""
-    return condition == pattern or family(condition) == pattern
+def _by_text(conditions: Iterable[Condition]) -> list[Condition]:
+    """``conditions`` once each (by text form), in order."""
+    return list({c.text(): c for c in conditions}.values())
 
 
 def _trajectory(
     figure: TrajectoryFigure, planned: list[CellEntry], groups: list[str]
 ) -> Trajectory | None:
     """The figure as the study has it; None unless each of its conditions has a cell."""
-    conditions = list(dict.fromkeys(c.condition for c in planned if c.env == figure.env))
-    drawn: list[str] = []
+    conditions = _by_text(c.condition for c in planned if c.env == figure.env)
+    drawn: list[Condition] = []
     for pattern in figure.conditions:
-        matched = [c for c in conditions if _matches(pattern, c)]
+        matched = [c for c in conditions if pattern.matches(c)]
         if not matched:
             return None
         drawn += [c for c in matched if c not in drawn]
-    corrupted = list(dict.fromkeys(family(c) for c in drawn))
+    corrupted = list(dict.fromkeys(c.family for c in drawn))
     shows = figure.shows or (
         f"for policies trained with {words(corrupted)} rewards{setting(drawn)}, "
         "and the expert's reference"
@@ -172,7 +176,7 @@ def _trajectory(
         reference=figure.reference,
         env=figure.env,
         keypoints=tuple(figure.keypoints),
-        conditions=tuple(drawn),
+        conditions=tuple(c.text() for c in drawn),
         groups=tuple(dict.fromkeys([*figure.groups, *groups])),
         after=figure.after,
         root=keypoint_spec(figure.env).root,
@@ -184,49 +188,66 @@ def _trajectory(
 def _mitigation(config: ReportConfig, planned: list[CellEntry]) -> Mitigation | None:
     """Table 3 if the study has a cell of its group, env and conditions."""
     m = config.mitigation
-    if m is None or not any(
-        c.group == m.group and c.env == m.env and c.condition in m.conditions for c in planned
+    if m is None:
+        return None
+    rows = {c.text() for c in m.conditions}
+    if not any(
+        c.group == m.group and c.env == m.env and c.condition.text() in rows for c in planned
     ):
         return None
     return Mitigation(m.group, m.env, tuple(m.conditions), m.reference)
 
 
-def _counterpart(condition: str, d: Difference) -> str | None:
+def _counterpart(condition: Condition, d: Difference) -> Condition | None:
     """The condition ``condition`` (of ``d.a``) is compared with, None if it is not ``d.a``'s.
 
     A family ``a`` matches its conditions, and the counterpart is the same condition with
     family ``b`` in place of ``a`` (same settings); a ``b`` that is a condition or ``clean``
     is the counterpart of every match.
     """
-    if not _matches(d.a, condition):
+    if not d.a.matches(condition):
         return None
-    if d.b == "clean" or "=" in d.b:
-        return d.b
+    if d.b.condition is not None:
+        return d.b.condition
     # a condition compared with a family: the family at its settings, on b's channel
-    named = family(split_channel(d.a)[1])
-    b_channel, b_body = split_channel(d.b)
-    tokens = split_channel(condition)[1].split()
-    if named not in tokens:
+    a_family = d.a.condition.family if d.a.condition is not None else d.a.text
+    named = split_channel(a_family)[1]
+    b_channel, b_body = split_channel(d.b.text)
+    if named not in [part.name for part in condition.corruption.parts]:
         return None
-    body = " ".join(b_body if t == named else t for t in tokens)
-    return body if b_channel == "reward" else f"{b_channel}: {body}"
+    found = family_named(b_body)
+    if found is None:  # a composition of families: no one part to put in its place
+        return None
+    cls, variant = found
+    parts = []
+    for part in condition.corruption.parts:
+        if part.name != named:
+            parts.append(part)
+            continue
+        # every registered family is a dataclass
+        kept = [f.name for f in fields(part) if f.name not in part.variants]  # type: ignore[arg-type]
+        numbers = {name: getattr(part, name) for name in kept}
+        try:
+            parts.append(cls(**numbers, **variant))
+        except (TypeError, ValueError, PosekitError):  # b's family has other settings
+            return None
+    return Condition(compose(*parts), b_channel)  # type: ignore[arg-type]
 
 
 def _pairs(config: ReportConfig, planned: list[CellEntry], envs: list[str]) -> list[Pair]:
     """Every (env, group, a, b) of the configured differences that the study has cells of."""
-    have = {(c.env, c.group, c.condition) for c in planned}
+    have = {(c.env, c.group, c.condition.text()) for c in planned}
     pairs: list[Pair] = []
     for env in envs:
         groups = list(dict.fromkeys(c.group for c in planned if c.env == env))
         for group in groups:
-            conditions = list(
-                dict.fromkeys(c.condition for c in planned if c.env == env and c.group == group)
-            )
+            conditions = _by_text(c.condition for c in planned if c.env == env and c.group == group)
             for d in config.differences:
                 for a in conditions:
-                    b = _counterpart(a, d)
-                    if b is not None and b != a and (env, group, b) in have:
-                        pair = Pair(env, group, a, b, tuple(d.metrics))
+                    counterpart = _counterpart(a, d)
+                    b = None if counterpart is None else counterpart.text()
+                    if b is not None and b != a.text() and (env, group, b) in have:
+                        pair = Pair(env, group, a.text(), b, tuple(d.metrics))
                         if pair not in pairs:
                             pairs.append(pair)
     return pairs
@@ -305,7 +326,7 @@ def _mitigation_left_out(config: ReportConfig, planned: list[CellEntry]) -> list
         return []
     return [
         f"the mitigation table ({m.env}, group {m.group}): the study has no cell of group "
-        f"{m.group} in {m.env} under {words(list(m.conditions))}"
+        f"{m.group} in {m.env} under {words([c.text() for c in m.conditions])}"
     ]
 
 
@@ -315,17 +336,18 @@ def _trajectory_left_out(
     what = f"the figure {figure.name} ({figure.env}, {figure.title or 'trajectories'})"
     if figure.env not in envs:
         return f"{what}: the study has no {figure.env}"
-    conditions = {c.condition for c in planned if c.env == figure.env}
-    lacking = [p for p in figure.conditions if not any(_matches(p, c) for c in conditions)]
+    conditions = _by_text(c.condition for c in planned if c.env == figure.env)
+    lacking = [p.text for p in figure.conditions if not any(p.matches(c) for c in conditions)]
     return f"{what}: the study has no {figure.env} cell trained with {words(lacking)}"
 
 
 def _compared(comparison: Comparison, planned: list[CellEntry]) -> bool:
     """Whether some env has cells of both sides of one of the comparison's pairs."""
-    have = {(c.env, c.group, c.condition) for c in planned}
+    have = {(c.env, c.group, c.condition.text()) for c in planned}
     envs = comparison.envs or list(dict.fromkeys(c.env for c in planned))
     return any(
-        (env, p.a.group, p.a.condition) in have and (env, p.b.group, p.b.condition) in have
+        (env, p.a.group, p.a.condition.text()) in have
+        and (env, p.b.group, p.b.condition.text()) in have
         for env in envs
         for p in comparison.pairs
     )

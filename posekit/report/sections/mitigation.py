@@ -13,7 +13,7 @@ from posekit.report.aggregate import aggregate
 from posekit.report.blocks import BuiltReport, heading, paragraph
 from posekit.report.config import Statistics
 from posekit.report.data import StudyData
-from posekit.report.formatting import display, family, setting, words
+from posekit.report.formatting import display, setting, words
 from posekit.report.outcomes import FALLS, OUTCOMES_TEXT, falls_text, with_falls
 from posekit.report.sections.base import Colours, Section
 from posekit.report.sections.derive import Mitigation, Sections
@@ -37,12 +37,13 @@ def table_mitigation(
     """One env's clean evaluation under the mitigation conditions of one group, in the
     conditions' order."""
     cells = data.cells
+    rows = [c.text() for c in mitigation.conditions]
     chosen = cells[
         (cells["group"] == mitigation.group)
         & (cells["env"] == mitigation.env)
-        & cells["condition"].isin(mitigation.conditions)
+        & cells["condition"].isin(rows)
     ]
-    order = {c: i for i, c in enumerate(mitigation.conditions)}
+    order = {c: i for i, c in enumerate(rows)}
     table = aggregate(chosen, ["condition"], MITIGATION_METRICS, stats)
     table = with_falls(table, chosen, ["condition"])
     table = table.sort_values("condition", key=lambda c: c.map(order), kind="stable")
@@ -60,7 +61,7 @@ def mitigation_caption(m: Mitigation) -> str:
 
 
 def mitigation_text(m: Mitigation) -> str:
-    families = words(list(dict.fromkeys(family(c) for c in m.conditions)))
+    families = words(list(dict.fromkeys(c.family for c in m.conditions)))
     return (
         f"Clean evaluation of {m.env} policies trained in the '{m.group}' group with "
         f"{families} rewards. {OUTCOMES_TEXT}"
