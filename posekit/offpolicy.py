@@ -28,7 +28,6 @@ from pathlib import Path
 from typing import Any
 
 import gymnasium as gym
-import numpy as np
 import torch
 from stable_baselines3 import SAC
 from stable_baselines3.common.base_class import BaseAlgorithm
@@ -124,10 +123,13 @@ def model_state(model: Any) -> dict[str, Any]:
         ),
         "action_space": checkpoint._space_state(model.action_space),
         "observation_space": checkpoint._space_state(model.observation_space),
+        # the filled part of each array as a tensor sharing its memory: torch.save writes a
+        # tensor's bytes as they are (a numpy array would be pickled through copies several
+        # times its size); taken and saved in one step, with nothing run in between
         "buffer": {
             "pos": int(buffer.pos),
             "full": bool(buffer.full),
-            **{name: np.array(getattr(buffer, name)[:filled]) for name in BUFFER_ARRAYS},
+            **{name: torch.from_numpy(getattr(buffer, name)[:filled]) for name in BUFFER_ARRAYS},
         },
     }
 
@@ -156,7 +158,8 @@ def set_model_state(model: Any, state: dict[str, Any]) -> None:
     checkpoint._set_space_state(model.observation_space, state["observation_space"])
     buffer, saved = model.replay_buffer, state["buffer"]
     for name in BUFFER_ARRAYS:
-        values = saved[name]
+        values = saved[name]  # a tensor; a numpy array in a checkpoint written before
+        values = values.numpy() if isinstance(values, torch.Tensor) else values
         getattr(buffer, name)[: len(values)] = values
     buffer.pos, buffer.full = int(saved["pos"]), bool(saved["full"])
 

@@ -62,6 +62,41 @@ def test_a_resumed_run_equals_an_uninterrupted_one(tmp_path):
     assert list(straight.selection["timesteps"]) == [200, 400, 600]
 
 
+def test_a_checkpoint_holds_the_replay_buffer_as_tensors_on_its_own_memory(tmp_path):
+    """The buffer's filled part goes into the checkpoint as tensors that share the replay
+    buffer's memory (torch.save writes their bytes as they are: no copy, where a numpy array
+    would be pickled through several), and reads back into a fresh SAC, as a checkpoint
+    written with numpy arrays still does."""
+    from stable_baselines3 import SAC
+
+    from posekit import checkpoint, offpolicy
+
+    def model():
+        sac = SAC("MlpPolicy", gym.make("Hopper-v5"), seed=0, device="cpu", **TINY)
+        sac.learn(150)
+        return sac
+
+    trained = model()
+    buffer = trained.replay_buffer
+    state = offpolicy.model_state(trained)
+    for name in offpolicy.BUFFER_ARRAYS:
+        saved = state["buffer"][name]
+        assert isinstance(saved, torch.Tensor) and len(saved) == buffer.pos == 150
+        assert np.shares_memory(saved.numpy(), getattr(buffer, name))
+    path = checkpoint.save(tmp_path, 150, {"model": state})
+    for form in ("tensor", "numpy"):
+        read = checkpoint.load(path)["model"]
+        if form == "numpy":  # as checkpoints were written before
+            held = read["buffer"]
+            read["buffer"] = {k: v.numpy() if torch.is_tensor(v) else v for k, v in held.items()}
+        fresh = model()
+        fresh.replay_buffer.observations[...] = 0.0
+        offpolicy.set_model_state(fresh, read)
+        assert fresh.replay_buffer.pos == 150
+        for name in offpolicy.BUFFER_ARRAYS:
+            assert np.array_equal(getattr(fresh.replay_buffer, name), getattr(buffer, name))
+
+
 @pytest.mark.slow
 def test_a_checkpoint_of_another_run_is_refused(tmp_path):
     from posekit.errors import PosekitError
