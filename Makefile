@@ -35,3 +35,4 @@ bench:
 	$(PY) bench/bench_training_cost.py --steps 8192
 	$(PY) bench/bench_rerun.py --store $(QUICK_STORE)
 	$(PY) bench/bench_pool_exit.py
+	$(PY) bench/bench_checkpoint_memory.py --filled 300000
