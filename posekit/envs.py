@@ -5,13 +5,18 @@ their named groups, the left/right pairs the ``swap`` corruption and the pose es
 swap detection use, the side camera renders are made with, and the pose estimator's landmark
 recipe for each body. :mod:`posekit.keypoints`, :mod:`posekit.render`,
 :mod:`posekit.corruption.swap` and :mod:`posekit.detector.landmarks` read their tables from
-here, so adding an env is one :func:`register_env` call (docs/architecture.md).
+here, so adding an env is one :func:`register_env` call, assigned to a module-level name of
+this module (``SWIMMER = register_env(EnvProfile(...))``): a node's code version covers the
+entries of the envs it runs and no other, so a new or edited env re-keys only its own nodes
+(docs/architecture.md).
 
 Example:
     >>> env_profile("Hopper-v5").bodies
     ('torso', 'thigh', 'leg', 'foot')
     >>> env_profile("Walker2d-v5").pairs[0]
     ('thigh', 'thigh_left')
+    >>> entry_name("Hopper-v5")
+    'HOPPER'
     >>> env_profile("Ant-v5")  # doctest: +ELLIPSIS
     Traceback (most recent call last):
     ...
@@ -25,7 +30,15 @@ from dataclasses import dataclass, field
 
 from posekit.errors import PosekitError
 
-__all__ = ["ENVS", "CameraSpec", "EnvProfile", "Recipe", "env_profile", "register_env"]
+__all__ = [
+    "ENVS",
+    "CameraSpec",
+    "EnvProfile",
+    "Recipe",
+    "entry_name",
+    "env_profile",
+    "register_env",
+]
 
 
 @dataclass(frozen=True)
@@ -138,6 +151,21 @@ def register_env(profile: EnvProfile) -> EnvProfile:
     return profile
 
 
+def entry_name(env_id: str) -> str:
+    """The module-level name of this module that holds ``env_id``'s registered profile.
+
+    :raise PosekitError: ``env_id`` is not registered, or not as a name of this module
+    """
+    profile = env_profile(env_id)
+    for name, value in globals().items():
+        if value is profile:
+            return name
+    raise PosekitError(
+        f"env {env_id!r} is registered, but not as a module-level name of posekit.envs "
+        "(NAME = register_env(EnvProfile(...))), so no code version could cover it"
+    )
+
+
 def env_profile(env_id: str) -> EnvProfile:
     """The registered profile of ``env_id``."""
     try:
@@ -153,7 +181,7 @@ def env_profile(env_id: str) -> EnvProfile:
 _SIDE = CameraSpec(distance=3.0, elevation=-10.0, height=0.85)
 _HUMANOID_ARMS = ("right_upper_arm", "right_lower_arm", "left_upper_arm", "left_lower_arm")
 
-register_env(
+WALKER2D = register_env(
     EnvProfile(
         "Walker2d-v5",
         bodies=("torso", "thigh", "leg", "foot", "thigh_left", "leg_left", "foot_left"),
@@ -163,7 +191,7 @@ register_env(
         landmarks={"torso": _trunk(0.5), **_leg("", "right"), **_leg("_left", "left")},
     )
 )
-register_env(
+HOPPER = register_env(
     EnvProfile(
         "Hopper-v5",
         bodies=("torso", "thigh", "leg", "foot"),
@@ -173,7 +201,7 @@ register_env(
         landmarks={"torso": _trunk(0.5), **_leg("", "right")},
     )
 )
-register_env(
+HUMANOID = register_env(
     EnvProfile(
         "Humanoid-v5",
         bodies=(

@@ -148,6 +148,71 @@ def test_a_new_corruption_family_rekeys_only_the_report(baseline, tmp_path):
     assert changed_stages(baseline, other) == {"report"}
 
 
+#: a new registered env, which no smoke node runs
+_NEW_ENV = """
+
+SWIMMER = register_env(
+    EnvProfile(
+        "Swimmer-v5",
+        bodies=("torso", "mid_body", "back_body"),
+        groups={},
+        pairs=(),
+        camera=CameraSpec(distance=4.0),
+        landmarks={
+            "torso": _one("nose"),
+            "mid_body": _one("left_hip"),
+            "back_body": _one("left_ankle"),
+        },
+    )
+)
+"""
+
+
+def test_a_new_env_rekeys_no_node_but_the_report(baseline, tmp_path):
+    # each node's version covers the envs it runs (codeversion.REGISTRIES["envs"]); the
+    # report's header lists the stage-wide versions, which cover every env
+    other = edited(tmp_path, "envs.py", lambda s: s + _NEW_ENV)
+    assert rekeyed(baseline, other) == set(STAGES)
+    assert changed_stages(baseline, other) == {"report"}
+
+
+def test_an_edit_of_one_env_rekeys_its_nodes_and_no_other_env_s(baseline, tmp_path):
+    other = edited(
+        tmp_path,
+        "envs.py",
+        lambda s: s.replace(
+            'groups={"feet": ("foot",)},', 'groups={"feet": ("foot",), "leg": ("leg",)},', 1
+        ),
+    )
+    moved = {n for n, k in other["keys"].items() if baseline["keys"][n] != k}
+    hopper = {n for n in baseline["keys"] if "Hopper-v5" in n}
+    assert hopper and moved == hopper | {n for n in baseline["keys"] if n.startswith("report|")}
+
+
+def test_an_env_registered_without_a_name_is_refused():
+    from posekit.envs import ENVS, EnvProfile, env_profile, register_env
+    from posekit.errors import PosekitError
+    from posekit.pipeline.params import ReferenceParams
+
+    walker = env_profile("Walker2d-v5")
+    register_env(
+        EnvProfile(
+            "Walker2d-copy",
+            walker.bodies,
+            walker.groups,
+            walker.pairs,
+            walker.camera,
+            walker.landmarks,
+        )
+    )
+    try:
+        params = ReferenceParams(env="Walker2d-copy", seed=0, length=10)
+        with pytest.raises(PosekitError, match="not as a module-level name of posekit.envs"):
+            STAGES["reference"].node_code_version(params)
+    finally:
+        del ENVS["Walker2d-copy"]
+
+
 def test_an_edit_in_a_family_rekeys_the_cells_that_name_it(baseline, tmp_path):
     other = edited(
         tmp_path,
@@ -320,7 +385,9 @@ def test_every_posekit_function_a_stage_runs_is_in_its_code_version(tmp_path):
     train = next(n for n in nodes if n.stage == "train")
     reference = codeversion.reach("posekit.pipeline.stages.reference", "run_reference")
     assert any(not reference.covers(m, q) for m, q in executed[train.name])
-    bare = codeversion.reach("posekit.pipeline.stages.train", "run_train", registered=())
+    bare = codeversion.reach(
+        "posekit.pipeline.stages.train", "run_train", registered={"families": ()}
+    )
     assert ("posekit.corruption.dropout", "Dropout.start") in executed[train.name]
     assert not bare.covers("posekit.corruption.dropout", "Dropout.start")
 
@@ -356,10 +423,14 @@ def test_a_sac_expert_covers_the_off_policy_code_and_a_ppo_expert_does_not():
     from posekit.pipeline.stages import learner_classes
 
     sac = codeversion.reach(
-        "posekit.pipeline.stages.expert", "run_expert", registered=learner_classes(("sac",))
+        "posekit.pipeline.stages.expert",
+        "run_expert",
+        registered={"learners": learner_classes(("sac",))},
     )
     ppo = codeversion.reach(
-        "posekit.pipeline.stages.expert", "run_expert", registered=learner_classes(("ppo",))
+        "posekit.pipeline.stages.expert",
+        "run_expert",
+        registered={"learners": learner_classes(("ppo",))},
     )
     assert ("posekit.offpolicy", "train_sac") in sac.definitions
     assert ("posekit.offpolicy", "train_sac") not in ppo.definitions
@@ -454,7 +525,7 @@ def test_every_reader_of_a_registry_is_its_registered_lookup():
     cannot bypass the versions."""
     package = codeversion.Package(PACKAGE.parent)
     registries = {"FAMILIES": "posekit.corruption.base", "LEARNERS": "posekit.learners.base"}
-    allowed = set(codeversion.REGISTRIES) | {
+    allowed = {r.lookup for r in codeversion.REGISTRIES.values()} | {
         ("posekit.corruption.text", "known_names"),  # names and variants only
         ("posekit.corruption.base", "Corruption"),  # registers (__init_subclass__)
         ("posekit.learners.base", "Learner"),
@@ -533,7 +604,7 @@ def test_every_family_runs_only_code_the_version_of_a_cell_naming_it_covers(fami
     covered = codeversion.reach(
         "posekit.pipeline.stages.train",
         "run_train",
-        registered=[(cls.__module__, cls.__qualname__)],
+        registered={"families": [(cls.__module__, cls.__qualname__)]},
     )
     assert ran
     outside = sorted(f"{m}:{q}" for m, q in ran if not covered.covers(m, q))

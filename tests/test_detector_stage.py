@@ -39,7 +39,7 @@ from posekit.pipeline.execute import execute, manifest_fields
 from posekit.pipeline.loading import load_profile
 from posekit.pipeline.params import AlignParams, DetectParams, ReportParams, TrainParams
 from posekit.pipeline.plan import build_plan
-from posekit.pipeline.stages import DETECT_TABLES, STAGES, RunContext, condition_families
+from posekit.pipeline.stages import DETECT_TABLES, STAGES, RunContext
 from posekit.pipeline.store import ArtifactStore
 from posekit.report.data import load_study
 from tests.studies import Study, compute_study, copy_store
@@ -605,9 +605,9 @@ def test_the_detector_code_is_in_the_versions_of_the_stages_that_run_it(study, t
             ran = _executed(lambda: stage.run(params, spec.inputs, store, out, context))  # noqa: B023
             out.commit(params=params.model_dump(mode="json"), inputs=spec.inputs)
         # the node's own version: its stage's code and the families its condition names
-        texts = params.conditions()
-        families = None if texts is None else condition_families(texts)
-        covered = codeversion.reach(stage.run.__module__, stage.run.__name__, registered=families)
+        covered = codeversion.reach(
+            stage.run.__module__, stage.run.__name__, registered=stage.registered(params)
+        )
         assert covered.digest == spec.code_version
         outside = sorted(f"{m}:{q}" for m, q in ran if not covered.covers(m, q))
         assert not outside, f"{n.stage} ran code its version does not cover: {outside}"

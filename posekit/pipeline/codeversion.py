@@ -39,7 +39,7 @@ import ast
 import copy
 import hashlib
 from collections import Counter
-from collections.abc import Iterable, Iterator
+from collections.abc import Iterable, Iterator, Mapping
 from dataclasses import dataclass, field
 from functools import lru_cache
 from pathlib import Path
@@ -47,10 +47,10 @@ from typing import TypeGuard
 
 from posekit.pipeline.sourceindex import Module, Package, absolute_source, bind_imports
 
-__all__ = ["Covered", "code_version", "reach", "SCHEME"]
+__all__ = ["Covered", "Registered", "Registry", "REGISTRIES", "code_version", "reach", "SCHEME"]
 
 #: the version of this derivation; a key made by another scheme is reported as such
-SCHEME = 4
+SCHEME = 5
 
 #: bases that call no method of their subclasses by name (a class with only these, or
 #: posekit classes, as bases contributes only the methods posekit code reaches)
@@ -58,20 +58,43 @@ INERT_BASES = frozenset(
     ("ABC", "object", "NamedTuple", "Generic", "Protocol", "Exception", "ValueError")
 )
 
-#: Registries looked up by name, which static reach cannot follow, by their lookup function:
-#: ``posekit.corruption.text.family_named`` finds a family by its text name in ``FAMILIES``, filled
-#: by defining a subclass of ``Corruption`` with a ``family`` (``posekit.corruption.base``).
-#: Reaching the lookup reaches the registered classes a node names (``registered`` of
-#: :func:`reach`: a train cell's version covers the families of its condition, so a new or
-#: edited family re-keys only the cells that name it) or, when the caller does not say which,
-#: every class of the package that registers itself (an unregistered helper in those
-#: modules is not covered either way).
-#: ``posekit.learners.base.learner`` finds an expert's learner by its ``algo`` the same way
-#: (an expert's version covers the learner it names).
-REGISTRIES: dict[tuple[str, str], tuple[str, str]] = {
-    ("posekit.corruption.text", "family_named"): ("posekit.corruption", "family"),
-    ("posekit.learners.base", "learner"): ("posekit.learners", "algo"),
+
+@dataclass(frozen=True)
+class Registry:
+    """Entries code finds by name at run time, which static reach cannot follow.
+
+    :param lookup: (module, name) of the function or table through which code finds an
+        entry; reaching it reaches the entries a node names (``registered`` of :func:`reach`)
+        or, when the node does not say, every entry of the registry
+    :param package: where the entries are defined (a package or a module)
+    :param marker: what makes a definition an entry: a class whose body assigns ``marker``
+        (``family = "swap"``), or a module-level name assigned a call of ``marker``
+        (``WALKER2D = register_env(...)``)
+    """
+
+    lookup: tuple[str, str]
+    package: str
+    marker: str
+
+
+#: Every registry, by the name a node's ``registered`` uses for it. A train cell's version
+#: covers the corruption families its condition names (``posekit.corruption.text.family_named``
+#: finds a family by its text name in ``FAMILIES``, filled by defining a subclass of
+#: ``Corruption`` with a ``family``), so a new or edited family re-keys only the cells that
+#: name it; an expert's covers the learner its ``algo`` names; every node's covers the envs
+#: it runs (``ENVS``, read by everything that looks an env up), so a new or edited env
+#: re-keys only that env's nodes. An unregistered helper in those modules is covered only
+#: where something reaches it by name.
+REGISTRIES: dict[str, Registry] = {
+    "families": Registry(
+        ("posekit.corruption.text", "family_named"), "posekit.corruption", "family"
+    ),
+    "learners": Registry(("posekit.learners.base", "learner"), "posekit.learners", "algo"),
+    "envs": Registry(("posekit.envs", "ENVS"), "posekit.envs", "register_env"),
 }
+
+#: registry name -> (module, name) of the entries one node uses; a registry left out: all
+Registered = Mapping[str, Iterable[tuple[str, str]]]
 
 
 @dataclass
@@ -149,12 +172,26 @@ def _base_name(node: ast.expr) -> str | None:
     return None
 
 
+def _registers(stmt: ast.stmt, marker: str) -> bool:
+    """Whether ``stmt`` defines a registry entry marked by ``marker`` (:class:`Registry`)."""
+    if isinstance(stmt, ast.ClassDef):
+        return any(
+            isinstance(t, ast.Name) and t.id == marker
+            for s in stmt.body
+            if isinstance(s, ast.Assign | ast.AnnAssign)
+            for t in (s.targets if isinstance(s, ast.Assign) else [s.target])
+        )
+    value = stmt.value if isinstance(stmt, ast.Assign | ast.AnnAssign) else None
+    return isinstance(value, ast.Call) and _base_name(value.func) == marker
+
+
 class _Reach:
-    def __init__(
-        self, package: Package, registered: Iterable[tuple[str, str]] | None = None
-    ) -> None:
+    def __init__(self, package: Package, registered: Registered | None = None) -> None:
         self.package = package
-        self.registered = None if registered is None else sorted(set(registered))
+        self.registered = {
+            registry: sorted(set(entries)) for registry, entries in (registered or {}).items()
+        }
+        self.lookups = {r.lookup: name for name, r in REGISTRIES.items()}
         self.covered = Covered()
         self.attributes: set[str] = set()
         self.by_name: dict[tuple[str, str], ast.ClassDef] = {}
@@ -188,14 +225,14 @@ class _Reach:
                 if isinstance(stmt, ast.ClassDef):
                     self.covered.whole.add((module, name))
                 self.enqueue(module, f"{module}:{name}:{index}", stmt)
-            for registry, (package, marker) in REGISTRIES.items():
-                if registry != (module, name):
-                    continue
-                if self.registered is None:
-                    self.add_registered(package, marker)
-                else:
-                    for definition in self.registered:
-                        self.add_definition(*definition)
+        registry = self.lookups.get((module, name))
+        if registry is not None:
+            named = self.registered.get(registry)
+            if named is None:
+                self.add_registered(REGISTRIES[registry])
+            else:
+                for definition in named:
+                    self.add_definition(*definition)
 
     def touch(self, module: str) -> None:
         """A module whose code runs: what it runs on import, and its module-level dunder
@@ -225,21 +262,14 @@ class _Reach:
                 included.add(mname)
                 self.enqueue(module, f"{module}:{name}.{mname}", method)
 
-    def add_registered(self, package: str, marker: str) -> None:
+    def add_registered(self, registry: Registry) -> None:
+        package, marker = registry.package, registry.marker
         for mod_name, mod in self.package.modules.items():
             if mod_name != package and not mod_name.startswith(package + "."):
                 continue
             for name, stmts in mod.defs.items():
-                for stmt in stmts:
-                    if isinstance(stmt, ast.ClassDef) and any(
-                        isinstance(s, ast.Assign | ast.AnnAssign)
-                        and any(
-                            isinstance(t, ast.Name) and t.id == marker
-                            for t in (s.targets if isinstance(s, ast.Assign) else [s.target])
-                        )
-                        for s in stmt.body
-                    ):
-                        self.add_definition(mod_name, name)
+                if any(_registers(stmt, marker) for stmt in stmts):
+                    self.add_definition(mod_name, name)
 
     def _external(self, module: str, cls: ast.ClassDef) -> bool:
         """Whether ``cls`` has, through posekit bases, a base outside posekit that is not inert."""
@@ -387,17 +417,18 @@ def reach(
     name: str,
     root: Path | None = None,
     *,
-    registered: Iterable[tuple[str, str]] | None = None,
+    registered: Registered | None = None,
 ) -> Covered:
     """Every posekit definition that ``module.name`` can execute, and their hash.
 
     :param root: the folder holding ``posekit/`` (this installation's by default)
-    :param registered: (module, class) of the registered classes (:data:`REGISTRIES`) that
-        ``module.name`` looks up by name when it runs, if it reaches a lookup; ``None``: all of
-        them
+    :param registered: per registry (:data:`REGISTRIES`), (module, name) of the entries that
+        ``module.name`` finds by name when it runs, if it reaches the registry's lookup; a
+        registry not given (or ``None``): every entry of it
     """
     package = _package(_root(root))
-    for lookup_module, lookup in REGISTRIES:
+    for registry in REGISTRIES.values():
+        lookup_module, lookup = registry.lookup
         if lookup not in package.modules.get(lookup_module, Module("", False)).defs:
             raise LookupError(
                 f"codeversion.REGISTRIES names {lookup_module}.{lookup}, which is not defined: "
@@ -445,7 +476,7 @@ def code_version(
     name: str,
     root: Path | None = None,
     *,
-    registered: Iterable[tuple[str, str]] | None = None,
+    registered: Registered | None = None,
 ) -> str:
     """The code version of the function ``module.name``: 16 hex digits (:func:`reach`)."""
     return reach(module, name, root, registered=registered).digest

@@ -61,6 +61,12 @@ class StageParams(BaseModel):
         code version covers only those (:meth:`posekit.pipeline.stages.Stage.node_code_version`)."""
         return None
 
+    def envs(self) -> tuple[str, ...] | None:
+        """The envs the node runs: its code version covers their registered profiles and no
+        other env's (``None``: every env's). A node of one env says its ``env``."""
+        env = getattr(self, "env", None)
+        return None if env is None else (env,)
+
 
 def _is_none(value: object) -> bool:
     return value is None
@@ -296,6 +302,9 @@ class ReportParams(StageParams):
     clips: list[str] = Field(default_factory=list)
     #: envs with a detect node (input role ``detect/{env}``)
     detectors: list[str] = Field(default_factory=list, exclude_if=_is_empty)
+
+    def envs(self) -> tuple[str, ...]:
+        return tuple(dict.fromkeys([e.env for e in self.experts] + [c.env for c in self.cells]))
 
     def input_roles(self) -> set[str]:
         """The report's input roles: per env and per cell, named by what they are."""

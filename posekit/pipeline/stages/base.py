@@ -20,6 +20,7 @@ from typing import Any
 import pandas as pd
 
 from posekit.condition import parse_condition
+from posekit.envs import entry_name
 from posekit.errors import PosekitError
 from posekit.pipeline.codeversion import code_version
 from posekit.pipeline.params import (
@@ -90,9 +91,18 @@ def learner_classes(algos: tuple[str, ...]) -> frozenset[tuple[str, str]]:
     return frozenset((learner(a).__module__, learner(a).__qualname__) for a in algos)
 
 
+def env_entries(envs: tuple[str, ...]) -> frozenset[tuple[str, str]]:
+    """(module, name) of the registered profiles of ``envs`` (:mod:`posekit.envs`)."""
+    return frozenset(("posekit.envs", entry_name(env)) for env in envs)
+
+
+#: one node's registered entries, hashable: (registry, its entries, sorted) per registry
+_Entries = tuple[tuple[str, tuple[tuple[str, str], ...]], ...]
+
+
 @cache
-def _node_code_version(module: str, name: str, registered: frozenset[tuple[str, str]]) -> str:
-    return code_version(module, name, registered=registered)
+def _node_code_version(module: str, name: str, registered: _Entries) -> str:
+    return code_version(module, name, registered=dict(registered))
 
 
 @dataclass(frozen=True)
@@ -188,22 +198,30 @@ class Stage:
 
     def node_code_version(self, params: StageParams) -> str:
         """The code version of the node with ``params``: the stage's code, with only the
-        corruption families that the conditions it parses name
-        (:meth:`StageParams.conditions`), so a new or edited family re-keys the nodes that
-        name it and no other; :attr:`code_version` for a stage that does not say."""
+        registered entries the node uses (:meth:`registered`), so a new or edited corruption
+        family, learner or env re-keys the nodes that use it and no other;
+        :attr:`code_version` for a stage that says none."""
         registered = self.registered(params)
-        if registered is None:
+        if not registered:
             return self.code_version
-        return _node_code_version(self.run.__module__, self.run.__name__, registered)
+        entries = tuple(sorted((name, tuple(sorted(set(e)))) for name, e in registered.items()))
+        return _node_code_version(self.run.__module__, self.run.__name__, entries)
 
     @staticmethod
-    def registered(params: StageParams) -> frozenset[tuple[str, str]] | None:
-        """The registered classes a node's version covers: the corruption families its
-        conditions name and the learners its ``algo`` names (None: every one)."""
-        texts, algos = params.conditions(), params.learners()
-        if texts is None and algos is None:
-            return None
-        return condition_families(texts or ()) | learner_classes(algos or ())
+    def registered(params: StageParams) -> dict[str, frozenset[tuple[str, str]]]:
+        """Per registry (:data:`posekit.pipeline.codeversion.REGISTRIES`), the entries a
+        node's version covers: the corruption families its conditions name, the learners
+        its ``algo`` names and the envs it runs. A registry the node's parameters do not
+        say is left out: its version covers every entry of it."""
+        registered: dict[str, frozenset[tuple[str, str]]] = {}
+        texts, algos, envs = params.conditions(), params.learners(), params.envs()
+        if texts is not None:
+            registered["families"] = condition_families(texts)
+        if algos is not None:
+            registered["learners"] = learner_classes(algos)
+        if envs is not None:
+            registered["envs"] = env_entries(envs)
+        return registered
 
     @property
     def library_versions(self) -> dict[str, str]:
