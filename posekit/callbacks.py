@@ -183,6 +183,13 @@ class ProgressCallback(BaseCallback):
         self._t0 = time.perf_counter()
         self._start = 0
 
+    def get_state(self) -> dict[str, Any]:
+        """What a checkpoint keeps of it (nothing: it derives its schedule from the step)."""
+        return {}
+
+    def set_state(self, state: dict[str, Any]) -> None:
+        """Put back what :meth:`get_state` returned."""
+
     def _on_training_start(self) -> None:
         self._t0 = time.perf_counter()
         self._start = self.num_timesteps

@@ -61,6 +61,8 @@ __all__ = [
     "set_env_state",
     "vec_env_state",
     "set_vec_env_state",
+    "loop_state",
+    "set_loop_state",
     "model_state",
     "set_model_state",
     "global_rng_state",
@@ -386,12 +388,11 @@ def set_vec_env_state(venv: Any, state: list[dict[str, Any]]) -> None:
 
 
 # -- the SB3 model -------------------------------------------------------------------------
-def model_state(model: Any) -> dict[str, Any]:
-    """PPO's parameters, optimiser state and loop state, copied (take it between rollouts:
-    the rollout buffer is not part of it)."""
+def loop_state(model: Any) -> dict[str, Any]:
+    """SB3's loop state of any algorithm, copied: the step and episode counts, the schedules'
+    progress, the last observation and episode starts, the episode-info buffers and the
+    spaces' generators."""
     return {
-        "policy": copy.deepcopy(model.policy.state_dict()),
-        "optimizer": copy.deepcopy(model.policy.optimizer.state_dict()),
         "num_timesteps": model.num_timesteps,
         "total_timesteps": model._total_timesteps,
         "episode_num": model._episode_num,
@@ -410,11 +411,8 @@ def model_state(model: Any) -> dict[str, Any]:
     }
 
 
-def set_model_state(model: Any, state: dict[str, Any]) -> None:
-    """Put a PPO built with the same arguments back in a state :func:`model_state` returned
-    (then ``learn(budget - num_timesteps, reset_num_timesteps=False)`` goes on from it)."""
-    model.policy.load_state_dict(state["policy"])
-    model.policy.optimizer.load_state_dict(state["optimizer"])
+def set_loop_state(model: Any, state: dict[str, Any]) -> None:
+    """Put back the loop state :func:`loop_state` returned (in ``state``)."""
     model.num_timesteps = state["num_timesteps"]
     model._total_timesteps = state["total_timesteps"]
     model._episode_num = state["episode_num"]
@@ -436,3 +434,21 @@ def set_model_state(model: Any, state: dict[str, Any]) -> None:
     )
     _set_space_state(model.action_space, state["action_space"])
     _set_space_state(model.observation_space, state["observation_space"])
+
+
+def model_state(model: Any) -> dict[str, Any]:
+    """PPO's parameters, optimiser state and loop state, copied (take it between rollouts:
+    the rollout buffer is not part of it)."""
+    return {
+        "policy": copy.deepcopy(model.policy.state_dict()),
+        "optimizer": copy.deepcopy(model.policy.optimizer.state_dict()),
+        **loop_state(model),
+    }
+
+
+def set_model_state(model: Any, state: dict[str, Any]) -> None:
+    """Put a PPO built with the same arguments back in a state :func:`model_state` returned
+    (then ``learn(budget - num_timesteps, reset_num_timesteps=False)`` goes on from it)."""
+    model.policy.load_state_dict(state["policy"])
+    model.policy.optimizer.load_state_dict(state["optimizer"])
+    set_loop_state(model, state)

@@ -1,10 +1,12 @@
-"""PPO training with Stable-Baselines3: experts and pose-reward cells.
+"""Training with Stable-Baselines3: the loop every learner shares, and PPO (experts and
+pose-reward cells).
 
 One ``DummyVecEnv`` in ``VecMonitor`` (and ``VecNormalize`` for observation normalisation
-where asked, and reward normalisation with PPO's own discount, as RL Baselines3 Zoo does),
-SB3 ``PPO("MlpPolicy")`` on CPU, one torch thread. Its learning curve and progress come from
-the callbacks of :mod:`posekit.callbacks`, the choice of the model kept from
-:mod:`posekit.selection`.
+where asked, and reward normalisation with the algorithm's own discount, as RL Baselines3
+Zoo does), the algorithm's ``MlpPolicy`` on CPU, one torch thread (:func:`train`, with an
+:class:`Algorithm`: :data:`PPO_ALGORITHM` here, SAC's in :mod:`posekit.offpolicy`). Its
+learning curve and progress come from the callbacks of :mod:`posekit.callbacks`, the choice
+of the model kept from :mod:`posekit.selection`.
 
 **Checkpoints and exact resume.** With ``checkpoint_dir`` and ``checkpoint_every``, a
 checkpoint (:mod:`posekit.checkpoint`) is taken at the start of the first rollout at or after
@@ -57,8 +59,11 @@ if TYPE_CHECKING:
     from posekit.pipeline.store import ArtifactWriter
 
 __all__ = [
+    "Algorithm",
+    "PPO_ALGORITHM",
     "selection_of",
     "TrainResult",
+    "train",
     "train_ppo",
     "training_summary",
     "write_expert",
@@ -187,7 +192,58 @@ def _tensorboard_dir(root: str, name: str) -> str:
     return str(Path(root) / f"{name}_{get_latest_run_id(root, name) + 1}")
 
 
+@dataclass(frozen=True)
+class Algorithm:
+    """What :func:`train` needs of one SB3 algorithm.
+
+    :param name: its name in messages (``"PPO"``)
+    :param build: ``build(venv, seed, hyperparameters)``, the model (``"MlpPolicy"``, CPU)
+    :param gamma: the discount it trains with, from its hyperparameters (``VecNormalize``
+        scales rewards by the running std of returns discounted with it)
+    :param model_state: everything of the model a checkpoint holds
+        (:func:`posekit.checkpoint.model_state` for PPO)
+    :param set_model_state: puts a model built the same way back in such a state
+    :param snapshot: a selection candidate of it
+    :param progress: the progress callback
+    :param identity: entries of a checkpoint's identity besides the run's arguments
+    """
+
+    name: str
+    build: Callable[[VecEnv, int, dict[str, Any]], BaseAlgorithm]
+    gamma: Callable[[dict[str, Any]], float]
+    model_state: Callable[[BaseAlgorithm], dict[str, Any]]
+    set_model_state: Callable[[BaseAlgorithm, dict[str, Any]], None]
+    snapshot: type[PolicySnapshot] = PolicySnapshot
+    progress: type[ProgressCallback] = ProgressCallback
+    identity: dict[str, Any] = field(default_factory=dict)
+
+
+def _build_ppo(venv: VecEnv, seed: int, hyperparameters: dict[str, Any]) -> BaseAlgorithm:
+    return PPO("MlpPolicy", venv, seed=seed, device="cpu", verbose=0, **hyperparameters)
+
+
+#: SB3 PPO, the method's learner for experts and cells
+PPO_ALGORITHM = Algorithm(
+    "PPO", _build_ppo, ppo_gamma, checkpoint.model_state, checkpoint.set_model_state
+)
+
+
 def train_ppo(
+    make_env: Callable[[], gym.Env],
+    total_timesteps: int,
+    seed: int,
+    hyperparameters: dict[str, Any],
+    **options: Any,
+) -> TrainResult:
+    """Train SB3 PPO (``MlpPolicy``) for ``total_timesteps`` env steps, resuming exactly from
+    the newest checkpoint in ``checkpoint_dir`` if there is one: :func:`train` with
+    :data:`PPO_ALGORITHM` (its keyword arguments in ``options``)."""
+    options.setdefault("label", "ppo")
+    return train(PPO_ALGORITHM, make_env, total_timesteps, seed, hyperparameters, **options)
+
+
+def train(
+    algorithm: Algorithm,
     make_env: Callable[[], gym.Env],
     total_timesteps: int,
     seed: int,
@@ -199,7 +255,7 @@ def train_ppo(
     checkpoint_every: int = 0,
     checkpoint_keep: int = 2,
     log_every: int = 10_000,
-    label: str = "ppo",
+    label: str = "train",
     torch_threads: int = 1,
     callbacks: list[BaseCallback] | None = None,
     on_progress: ProgressHook | None = None,
@@ -207,14 +263,15 @@ def train_ppo(
     tb_log_name: str | None = None,
     selection: Selection | None = None,
 ) -> TrainResult:
-    """Train SB3 PPO (``MlpPolicy``) for ``total_timesteps`` env steps, resuming exactly from
+    """Train ``algorithm`` for ``total_timesteps`` env steps, resuming exactly from
     the newest checkpoint in ``checkpoint_dir`` if there is one (see the module docstring).
 
     :param make_env: builds one env (the pose-reward wrapper for a cell, the plain env for an
         expert); it must build the same env every time for a resume to be exact
-    :param hyperparameters: PPO keyword arguments (n_steps, batch_size, ..., policy_kwargs)
+    :param hyperparameters: the algorithm's keyword arguments (PPO's n_steps, batch_size,
+        ..., policy_kwargs)
     :param normalize: wrap in ``VecNormalize`` (observations; rewards too if ``norm_reward``,
-        scaled by the running std of returns discounted with PPO's own ``gamma``)
+        scaled by the running std of returns discounted with the algorithm's ``gamma``)
     :param checkpoint_dir: where checkpoints go; the newest one found here is resumed from
     :param checkpoint_every: checkpoint interval in env steps, rounded up to whole rollouts
         (0: no checkpoints)
@@ -234,11 +291,12 @@ def train_ppo(
         are then the kept candidate's, ``selection``, ``selection_episodes``,
         ``selected_timesteps`` and ``final`` say what was evaluated and kept. Evaluations
         are logged, one line each
-    :raises PosekitError: if PPO diverges, if a checkpoint is of another run, or if TensorBoard
+    :raises PosekitError: if training diverges, if a checkpoint is of another run, or if TensorBoard
         logs are asked for without tensorboard installed
     """
     torch.set_num_threads(torch_threads)
     identity = {
+        **algorithm.identity,
         "budget": int(total_timesteps),
         "seed": int(seed),
         "normalize": bool(normalize),
@@ -260,8 +318,8 @@ def train_ppo(
         if saved is not None and saved.get("tensorboard_dir"):
             tb_dir = saved["tensorboard_dir"]  # the same TensorBoard run goes on
 
-    venv = make_vec_env(make_env, normalize, norm_reward, ppo_gamma(hyperparameters))
-    model = PPO("MlpPolicy", venv, seed=seed, device="cpu", verbose=0, **hyperparameters)
+    venv = make_vec_env(make_env, normalize, norm_reward, algorithm.gamma(hyperparameters))
+    model = algorithm.build(venv, seed, hyperparameters)
     curve = LearningCurve()
     outputs: list[KVWriter] = [curve]
     if tb_dir is not None:
@@ -269,12 +327,12 @@ def train_ppo(
     logger = Logger(folder=tb_dir, output_formats=outputs)
     model.set_logger(logger)
     returns = _EpisodeReturns(model._stats_window_size)
-    progress = ProgressCallback(log_every, label, total_timesteps, on_progress)
+    progress = algorithm.progress(log_every, label, total_timesteps, on_progress)
 
     def capture() -> dict[str, Any]:
         return {
             "identity": identity,
-            "model": checkpoint.model_state(model),
+            "model": algorithm.model_state(model),
             "venv": checkpoint.vec_env_state(model.get_env()),
             "logger": {
                 "values": copy.deepcopy(dict(logger.name_to_value)),
@@ -283,6 +341,7 @@ def train_ppo(
             },
             "learning_curve": curve.get_state(),
             "episode_returns": returns.get_state(),
+            "progress": progress.get_state(),
             "checkpointer": {"next_due": checkpointer.next_due} if checkpointer else None,
             "selection": selector.get_state() if selector is not None else None,
             "tensorboard_dir": tb_dir,
@@ -290,7 +349,11 @@ def train_ppo(
             "rng": checkpoint.global_rng_state(),
         }
 
-    selector = None if selection is None else Selector(selection, make_env, label)
+    selector = (
+        None
+        if selection is None
+        else Selector(selection, make_env, label, snapshot=algorithm.snapshot)
+    )
     checkpointer = None
     if checkpoint_dir is not None and checkpoint_every > 0:
         checkpointer = _Checkpointer(
@@ -299,13 +362,14 @@ def train_ppo(
 
     resumed_from = 0
     if saved is not None:
-        checkpoint.set_model_state(model, saved["model"])
+        algorithm.set_model_state(model, saved["model"])
         checkpoint.set_vec_env_state(model.get_env(), saved["venv"])
         logger.name_to_value.update(saved["logger"]["values"])
         logger.name_to_count.update(saved["logger"]["counts"])
         logger.name_to_excluded.update(saved["logger"]["excluded"])
         curve.set_state(saved["learning_curve"])
         returns.set_state(saved["episode_returns"])
+        progress.set_state(saved["progress"])
         if checkpointer is not None and saved["checkpointer"] is not None:
             checkpointer.next_due = saved["checkpointer"]["next_due"]
         if selector is not None:
@@ -329,8 +393,8 @@ def train_ppo(
                 raise
             first = str(exc).splitlines()[0]
             raise PosekitError(
-                f"PPO diverged at step {model.num_timesteps}: the policy's outputs are not "
-                f"finite (ValueError: {first})"
+                f"{algorithm.name} diverged at step {model.num_timesteps}: the policy's "
+                f"outputs are not finite (ValueError: {first})"
             ) from None
     # the last update's losses, which SB3 never dumps: into the learning curve only
     # (TensorBoard keeps SB3's own convention, update i's values at rollout i + 1's step)
@@ -351,7 +415,7 @@ def train_ppo(
         if not selector.rows or selector.rows[-1]["timesteps"] != steps:
             selector.evaluate(model, steps)  # the final model
         assert selector.best is not None
-        result.final = PolicySnapshot.take(model, steps)
+        result.final = algorithm.snapshot.take(model, steps)
         selector.best.apply(model)
         result.selection, result.selection_episodes = selector.tables()
         result.selected_timesteps = selector.best.timesteps

@@ -412,7 +412,7 @@ def test_the_render_stage_writes_a_clip_of_the_evaluated_episode(videos_study):
 
 def test_an_edit_in_the_sac_learner_rekeys_no_ppo_expert(baseline, tmp_path):
     # an expert's version covers only the learner its algo names (codeversion.REGISTRIES)
-    other = edited(tmp_path, "offpolicy.py", lambda s: _append_statement(s, "train_sac", "n = 1"))
+    other = edited(tmp_path, "offpolicy.py", lambda s: _append_statement(s, "_build_sac", "n = 1"))
     # no node moves but the report, whose header lists the stage-wide versions (which cover
     # every learner)
     assert changed_stages(baseline, other) == {"report"}
@@ -432,9 +432,10 @@ def test_a_sac_expert_covers_the_off_policy_code_and_a_ppo_expert_does_not():
         "run_expert",
         registered={"learners": learner_classes(("ppo",))},
     )
-    assert ("posekit.offpolicy", "train_sac") in sac.definitions
-    assert ("posekit.offpolicy", "train_sac") not in ppo.definitions
-    assert ("posekit.training", "train_ppo") in ppo.definitions
+    assert ("posekit.offpolicy", "SAC_ALGORITHM") in sac.definitions
+    assert ("posekit.offpolicy", "SAC_ALGORITHM") not in ppo.definitions
+    assert ("posekit.training", "PPO_ALGORITHM") in ppo.definitions
+    assert ("posekit.training", "train") in sac.definitions
     assert ("posekit.learners.sac", "SACLearner") not in ppo.definitions
 
 
@@ -627,10 +628,8 @@ def test_renaming_a_module_that_shares_a_definition_name_with_another_rekeys_not
 
     sac = package / "sactraining.py"
     text = sac.read_text()
-    assert '"model": model_state(model),' in text
-    sac.write_text(
-        text.replace('"model": model_state(model),', '"model": checkpoint.model_state(model),')
-    )
+    assert "\n    model_state,\n" in text  # SAC_ALGORITHM's
+    sac.write_text(text.replace("\n    model_state,\n", "\n    checkpoint.model_state,\n"))
     after = plan_of(package.parent, "paper")
     sac_experts = {n for n in before["keys"] if n.startswith("expert|Humanoid-v5")}
     assert sac_experts

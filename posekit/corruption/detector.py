@@ -86,7 +86,7 @@ class DetectorPart(Corruption):
             f"{self.text()!r} stands for a real pose estimator's measured errors and is bound "
             "at run time to the study's detect node (its train and align nodes get it as their "
             "'detector' input); it cannot start unbound: bind it first "
-            "(posekit.corruption.detector.bind)"
+            "(posekit.corruption.measured.bind)"
         )
 
     @staticmethod

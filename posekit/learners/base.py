@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-from collections.abc import Callable
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, ClassVar
 
@@ -14,7 +13,7 @@ if TYPE_CHECKING:
     from posekit.callbacks import ProgressHook
     from posekit.pipeline.params import ExpertParams, RunOptions
     from posekit.pipeline.store import ArtifactWriter
-    from posekit.training import TrainResult
+    from posekit.training import Algorithm
 
 __all__ = ["LEARNERS", "Learner", "learner"]
 
@@ -27,7 +26,7 @@ class Learner:
     """Trains a default-reward expert and writes its artifact.
 
     A subclass sets ``algo`` (an expert's ``algo`` names it, and the expert's settings are
-    its parameters' field of that name) and implements :meth:`fit`.
+    its parameters' field of that name) and returns its SB3 algorithm from :meth:`algorithm`.
     """
 
     #: the expert config's ``algo`` that selects this learner (empty: not a learner)
@@ -50,7 +49,7 @@ class Learner:
         options: RunOptions,
         on_progress: ProgressHook | None,
     ) -> dict[str, Any]:
-        """Train the expert of ``params`` (resuming from ``checkpoints``) with :meth:`fit`,
+        """Train the expert of ``params`` (resuming from ``checkpoints``) with :meth:`algorithm`,
         write ``model.zip`` (and ``vecnormalize.pkl``, the learning curve and the selection
         tables) to ``out``, and return the node's summary."""
         from posekit import training
@@ -58,35 +57,29 @@ class Learner:
         settings = getattr(params, cls.algo)
         assert params.budget is not None and params.seed is not None and settings is not None
         env_id = params.env
-        result = cls.fit(
+        label = f"expert {env_id}"
+        result = training.train(
+            cls.algorithm(),
             lambda: gym.make(env_id),
             params.budget,
             params.seed,
             settings.sb3_kwargs(),
-            options,
             normalize=params.normalize,
             norm_reward=params.norm_reward,
             checkpoint_dir=checkpoints,
             checkpoint_every=options.checkpoint_every,
             log_every=options.log_every,
-            label=f"expert {env_id}",
+            label=label,
             on_progress=on_progress,
+            tensorboard_log=options.tensorboard,
+            tb_log_name=label,
             selection=training.selection_of(params.selection),
         )
         return training.write_expert(result, params.budget, out)
 
     @classmethod
-    def fit(
-        cls,
-        make_env: Callable[[], gym.Env],
-        budget: int,
-        seed: int,
-        hyperparameters: dict[str, Any],
-        options: RunOptions,
-        **common: Any,
-    ) -> TrainResult:
-        """Train on ``make_env``'s own reward; ``common`` holds the keyword arguments every
-        learner's training function takes (those of :func:`posekit.training.train_ppo`)."""
+    def algorithm(cls) -> Algorithm:
+        """The SB3 algorithm it trains (:class:`posekit.training.Algorithm`)."""
         raise NotImplementedError
 
 

@@ -2,16 +2,12 @@
 
 from __future__ import annotations
 
-from collections.abc import Callable
-from typing import TYPE_CHECKING, Any, ClassVar
-
-import gymnasium as gym
+from typing import TYPE_CHECKING, ClassVar
 
 from posekit.learners.base import Learner
 
 if TYPE_CHECKING:
-    from posekit.pipeline.params import RunOptions
-    from posekit.training import TrainResult
+    from posekit.training import Algorithm
 
 __all__ = ["PPOLearner"]
 
@@ -22,23 +18,7 @@ class PPOLearner(Learner):
     algo: ClassVar[str] = "ppo"
 
     @classmethod
-    def fit(
-        cls,
-        make_env: Callable[[], gym.Env],
-        budget: int,
-        seed: int,
-        hyperparameters: dict[str, Any],
-        options: RunOptions,
-        **common: Any,
-    ) -> TrainResult:
+    def algorithm(cls) -> Algorithm:
         from posekit import training
 
-        return training.train_ppo(
-            make_env,
-            budget,
-            seed,
-            hyperparameters,
-            tensorboard_log=options.tensorboard,
-            tb_log_name=common["label"],
-            **common,
-        )
+        return training.PPO_ALGORITHM

@@ -2,16 +2,12 @@
 
 from __future__ import annotations
 
-from collections.abc import Callable
-from typing import TYPE_CHECKING, Any, ClassVar
-
-import gymnasium as gym
+from typing import TYPE_CHECKING, ClassVar
 
 from posekit.learners.base import Learner
 
 if TYPE_CHECKING:
-    from posekit.pipeline.params import RunOptions
-    from posekit.training import TrainResult
+    from posekit.training import Algorithm
 
 __all__ = ["SACLearner"]
 
@@ -23,15 +19,7 @@ class SACLearner(Learner):
     algo: ClassVar[str] = "sac"
 
     @classmethod
-    def fit(
-        cls,
-        make_env: Callable[[], gym.Env],
-        budget: int,
-        seed: int,
-        hyperparameters: dict[str, Any],
-        options: RunOptions,
-        **common: Any,
-    ) -> TrainResult:
+    def algorithm(cls) -> Algorithm:
         from posekit import offpolicy
 
-        return offpolicy.train_sac(make_env, budget, seed, hyperparameters, **common)
+        return offpolicy.SAC_ALGORITHM

@@ -16,12 +16,12 @@ until its manifest is written, so concurrent runs compute each artifact once, an
 its lease meanwhile writes nothing.
 
 Beside the artifacts, the store keeps small JSON records under dot-folders, which
-:meth:`ArtifactStore.keys` never lists: ``.locks/`` (leases, :mod:`posekit.pipeline.lock`),
-``.failures/`` (why a node failed, cleared when it commits), ``.progress/`` (how far a
-training node is: :meth:`ArtifactStore.write_progress`, kept and marked done when it commits)
-and ``.runs/`` (what the latest run of a study set out to compute). ``posekit status``
-(:mod:`posekit.pipeline.status`) reads them, with no Prefect server, from any machine that reaches
-the store.
+:meth:`ArtifactStore.keys` never lists (:mod:`posekit.pipeline.records`): ``.locks/``
+(leases, :mod:`posekit.pipeline.lock`), ``.failures/`` (why a node failed, cleared when it
+commits), ``.progress/`` (how far a training node is: :meth:`ArtifactStore.write_progress`,
+kept and marked done when it commits) and ``.runs/`` (what the latest run of a study set
+out to compute). ``posekit status`` (:mod:`posekit.pipeline.status`) reads them, with no
+Prefect server, from any machine that reaches the store.
 
 Example:
     >>> import tempfile, pandas as pd
@@ -52,12 +52,9 @@ import os
 import shutil
 import socket
 import tempfile
-import time
 import uuid
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
-from dataclasses import dataclass
-from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
 
@@ -65,7 +62,10 @@ import fsspec
 import pandas as pd
 
 from posekit.errors import PosekitError
-from posekit.pipeline.lock import DEFAULT_LEASE, LeaseLock, LeaseLost
+from posekit.pipeline.lock import LeaseLost
+from posekit.pipeline.manifest import MANIFEST, Manifest
+from posekit.pipeline.records import StoreRecords
+from posekit.pipeline.writer import ArtifactWriter
 
 __all__ = [
     "ArtifactStore",
@@ -79,7 +79,6 @@ __all__ = [
     "absolute_url",
 ]
 
-MANIFEST = "manifest.json"
 log = logging.getLogger(__name__)
 
 
@@ -111,33 +110,8 @@ class DamagedArtifact(PosekitError):
     """An artifact whose files do not match the sha256 recorded in its manifest."""
 
 
-@dataclass(frozen=True)
-class Manifest:
-    """How an artifact was made. Parsed from JSON, never evaluated."""
-
-    stage: str
-    key: str
-    data: dict[str, Any]
-
-    @property
-    def files(self) -> dict[str, dict[str, Any]]:
-        return self.data.get("files", {})
-
-    @property
-    def params(self) -> dict[str, Any]:
-        return self.data.get("params", {})
-
-    @property
-    def inputs(self) -> dict[str, str]:
-        return self.data.get("inputs", {})
-
-    @property
-    def summary(self) -> dict[str, Any]:
-        return self.data.get("summary", {})
-
-
-class ArtifactStore:
-    """Reads and writes artifacts under ``url``.
+class ArtifactStore(StoreRecords):
+    """Reads and writes artifacts under ``url``; its records (:class:`StoreRecords`) beside them.
 
     :param url: a local path or any fsspec URL; ``storage_options`` go to the filesystem
     """
@@ -306,158 +280,6 @@ class ArtifactStore:
         for record in records:
             if record.is_symlink() or record.exists():
                 record.unlink()
-
-    # -- small JSON records ----------------------------------------------------
-    def _write_record(self, path: str, record: dict[str, Any]) -> None:
-        """Write a JSON record so that a reader sees the old or the new one, never a part:
-        a temporary file renamed into place locally, one PUT (atomic) on an object store."""
-        data = json.dumps(record, sort_keys=True, default=str).encode()
-        folder = path.rsplit("/", 1)[0]
-        if self._local:
-            Path(folder).mkdir(parents=True, exist_ok=True)
-            tmp = f"{path}.tmp-{uuid.uuid4().hex}"
-            with open(tmp, "wb") as f:
-                f.write(data)
-            os.replace(tmp, path)
-        else:
-            self.fs.pipe_file(path, data)
-
-    def _read_record(self, path: str) -> dict[str, Any] | None:
-        """The JSON record at ``path``; ``None`` if there is none or it does not parse."""
-        try:
-            record = json.loads(self.fs.cat_file(path))
-        except (FileNotFoundError, ValueError, UnicodeDecodeError):
-            return None
-        return record if isinstance(record, dict) else None
-
-    def _records(self, folder: str) -> dict[str, dict[str, Any]]:
-        """Every record in ``folder`` by its name without ``.json``."""
-        try:
-            paths = sorted(self.fs.ls(folder, detail=False))
-        except FileNotFoundError:
-            return {}
-        found = {}
-        for path in paths:
-            name = path.rstrip("/").rsplit("/", 1)[-1]
-            if not name.endswith(".json") or name.startswith("."):
-                continue
-            record = self._read_record(path)
-            if record is not None:
-                found[name.removesuffix(".json")] = record
-        return found
-
-    # -- progress --------------------------------------------------------------
-    def _progress_path(self, stage: str, key: str) -> str:
-        return f"{self.root}/.progress/{stage}/{key}.json"
-
-    def write_progress(self, stage: str, key: str, record: dict[str, Any]) -> None:
-        """Record how far the training node ``stage/key`` is (atomically replaced).
-
-        The record is what :class:`posekit.pipeline.progress.ProgressRecorder` writes: ``steps``,
-        ``budget``, ``steps_per_s``, ``updated`` (Unix time), ``host``, ``pid``, ``name``,
-        and the latest local ``checkpoint``'s steps. When the artifact commits, the record is
-        kept with ``done: true`` (its rate still measures the machine, for an ETA); removing
-        the artifact removes it.
-        """
-        self._write_record(self._progress_path(stage, key), record)
-
-    def progress(self, stage: str, key: str) -> dict[str, Any] | None:
-        """The progress record of ``stage/key``, if a training run wrote one."""
-        return self._read_record(self._progress_path(stage, key))
-
-    def progress_records(self, stage: str) -> dict[str, dict[str, Any]]:
-        """Every progress record of ``stage``, by key (done ones included)."""
-        return self._records(f"{self.root}/.progress/{stage}")
-
-    def _progress_done(self, stage: str, key: str) -> None:
-        """Mark the progress record of a committed artifact done (if it has one). Called
-        after the manifest is written: a failure here is logged, the artifact stays committed."""
-        try:
-            record = self.progress(stage, key)
-            if record is None or record.get("done"):
-                return
-            budget = record.get("budget")
-            record |= {"done": True, "updated": time.time()}
-            if budget is not None:
-                record["steps"] = budget
-            self.write_progress(stage, key, record)
-        except Exception as exc:  # noqa: BLE001 - a progress record never undoes a commit
-            log.warning("cannot mark the progress of %s/%s done: %s", stage, key, exc)
-
-    # -- leases and runs -------------------------------------------------------
-    def lease_holder(self, stage: str, key: str) -> dict[str, Any] | None:
-        """The lease record on ``stage/key`` (holder's host, pid, ``expires``), if there is
-        one; live or expired (a killed holder leaves an expired one until it is broken)."""
-        return self._read_record(f"{self.root}/.locks/{stage}/{key}.json")
-
-    def has_lock(self, stage: str, key: str) -> bool:
-        """Whether a lock file is on ``stage/key`` (with a lease record or not)."""
-        return bool(self.fs.exists(f"{self.root}/.locks/{stage}/{key}.json"))
-
-    def record_run(self, study_key: str, record: dict[str, Any]) -> None:
-        """Record what a run of a study sets out to do (``to_run``: the keys it computes),
-        under the key of the study's report, so ``posekit status`` can tell the nodes this
-        run computed from those it found cached. A later run of the same study replaces it."""
-        self._write_record(f"{self.root}/.runs/{study_key}.json", record)
-
-    def run_record(self, study_key: str) -> dict[str, Any] | None:
-        """The latest run's record of the study whose report has key ``study_key``."""
-        return self._read_record(f"{self.root}/.runs/{study_key}.json")
-
-    # -- failures --------------------------------------------------------------
-    def _failure_path(self, stage: str, key: str) -> str:
-        return f"{self.root}/.failures/{stage}/{key}.json"
-
-    def record_failure(self, stage: str, key: str, name: str, error: str) -> None:
-        """Note why a node failed (read by the report); cleared when the artifact commits."""
-        path = self._failure_path(stage, key)
-        self.fs.makedirs(f"{self.root}/.failures/{stage}", exist_ok=True)
-        with self.fs.open(path, "w") as f:
-            f.write(json.dumps({"stage": stage, "key": key, "name": name, "error": error}))
-
-    def failure(self, stage: str, key: str) -> dict[str, str] | None:
-        """The recorded failure of a node that has no artifact, if any."""
-        path = self._failure_path(stage, key)
-        try:
-            with self.fs.open(path, "r") as f:
-                return json.loads(f.read())
-        except (FileNotFoundError, ValueError):
-            return None
-
-    def failures(self, stage: str) -> dict[str, dict[str, str]]:
-        """Recorded failures of ``stage`` by key, for nodes that still have no artifact."""
-        folder = f"{self.root}/.failures/{stage}"
-        try:
-            paths = sorted(self.fs.ls(folder, detail=False))
-        except FileNotFoundError:
-            return {}
-        found: dict[str, dict[str, str]] = {}
-        for path in paths:
-            key = path.rstrip("/").rsplit("/", 1)[-1].removesuffix(".json")
-            record = self.failure(stage, key)
-            if record is not None and not self.exists(stage, key):
-                found[key] = record
-        return found
-
-    def lease(
-        self,
-        stage: str,
-        key: str,
-        lease: float | None = None,
-        on_wait: Callable[[dict[str, Any]], None] | None = None,
-    ) -> LeaseLock:
-        """The lock that makes one run at a time compute artifact ``stage/key``
-        (:mod:`posekit.pipeline.lock`); ``lease`` seconds default to ``$POSEKIT_LEASE_SECONDS`` or
-        60."""
-        if lease is None:
-            lease = float(os.environ.get("POSEKIT_LEASE_SECONDS", DEFAULT_LEASE))
-        path = f"{self.root}/.locks/{stage}/{key}.json"
-        return LeaseLock(self.fs, path, lease=lease, on_wait=on_wait)
-
-    def clear_failure(self, stage: str, key: str) -> None:
-        path = f"{self.root}/.failures/{stage}/{key}.json"
-        if self.fs.exists(path):
-            self.fs.rm(path)
 
     # -- computing once --------------------------------------------------------
     def compute_once(
@@ -752,73 +574,6 @@ def damage_text(key: str, names: list[str]) -> str:
         f"damaged artifact {key[:12]}: {', '.join(names)} {verb} not match the sha256 its "
         "manifest records; not used"
     )
-
-
-class ArtifactWriter:
-    """Collects one artifact's files, then commits them with a manifest written last."""
-
-    def __init__(
-        self,
-        store: ArtifactStore,
-        stage: str,
-        key: str,
-        folder: Path,
-        guard: Callable[[], None] | None = None,
-    ) -> None:
-        self.store, self.stage, self.key, self.folder = store, stage, key, folder
-        self.committed = False
-        self._guard = guard if guard is not None else _no_guard
-        self._t0 = time.perf_counter()
-
-    def file(self, name: str) -> Path:
-        """A local path to write the artifact file ``name`` to."""
-        return self.folder / name
-
-    def write_table(self, name: str, table: pd.DataFrame) -> None:
-        table.to_parquet(self.file(f"{name}.parquet"), index=False)
-
-    def commit(self, **fields: Any) -> Manifest:
-        """Upload every file (temporary name, then rename), then write the manifest.
-
-        The writer's guard runs before anything is written and again before the manifest.
-        """
-        files = {}
-        for local in sorted(self.folder.iterdir()):
-            content = local.read_bytes()
-            files[local.name] = {
-                "sha256": hashlib.sha256(content).hexdigest(),
-                "bytes": len(content),
-            }
-        self._guard()
-        # a stale manifest from a failed earlier write must not vouch for new files
-        old = self.store.path(self.stage, self.key, MANIFEST)
-        if self.store.fs.exists(old):
-            self.store.fs.rm(old)
-        for local in sorted(self.folder.iterdir()):
-            self.store._put_file(local, self.store.path(self.stage, self.key, local.name))
-        data = {
-            "stage": self.stage,
-            "key": self.key,
-            "id": uuid.uuid4().hex,
-            **fields,
-            "created": datetime.now(UTC).isoformat(timespec="seconds"),
-            "duration_s": round(time.perf_counter() - self._t0, 3),
-            "host": socket.gethostname(),
-            "files": files,
-        }
-        self._guard()  # uploads can be slow: the manifest is what makes the files the artifact
-        manifest_local = self.folder.parent / f"{self.folder.name}-{MANIFEST}"
-        manifest_local.write_text(json.dumps(data, indent=2, sort_keys=True, default=str))
-        self.store._put_file(manifest_local, self.store.path(self.stage, self.key, MANIFEST))
-        manifest_local.unlink()
-        self.store.clear_failure(self.stage, self.key)
-        self.store._progress_done(self.stage, self.key)
-        self.committed = True
-        return Manifest(self.stage, self.key, data)
-
-
-def _no_guard() -> None:
-    """A writer's guard when nothing can stop its commit."""
 
 
 def _protocols(fs: fsspec.AbstractFileSystem) -> set[str]:
