@@ -72,7 +72,7 @@ __all__ = [
 log = logging.getLogger(__name__)
 
 #: version of the checkpoint contents; a file of another version is not resumed from
-FORMAT = 1
+FORMAT = 2
 
 _NAME = re.compile(r"^checkpoint_(\d+)\.pt$")
 _TEMP = re.compile(r"^\.checkpoint_\d+\.pt\.tmp")

@@ -8,7 +8,7 @@ recipe for each body. :mod:`posekit.keypoints`, :mod:`posekit.render`,
 here, so adding an env is one :func:`register_env` call, assigned to a module-level name of
 this module (``SWIMMER = register_env(EnvProfile(...))``): a node's code version covers the
 entries of the envs it runs and no other, so a new or edited env re-keys only its own nodes
-(docs/architecture.md).
+and the reports (docs/architecture.md).
 
 Example:
     >>> env_profile("Hopper-v5").bodies

@@ -146,7 +146,8 @@ def train_sac(
     ``hyperparameters`` (:meth:`posekit.pipeline.learning.SACConfig.sb3_kwargs`; ``gamma``
     among them) and the training loop's in ``options``.
 
-    :raises PosekitError: if a checkpoint is of another run
+    :raises PosekitError: if training diverges, if a checkpoint is of another run, or if
+        TensorBoard logs are asked for without tensorboard installed
     """
     options.setdefault("label", "sac")
     return training.train(

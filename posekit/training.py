@@ -78,10 +78,11 @@ log = logging.getLogger(__name__)
 class TrainResult:
     """A trained model and what its training recorded.
 
-    :param model: the PPO model
+    :param model: the trained model
     :param vecnormalize: its VecNormalize (frozen: ``training = False``), or None
     :param resumed_from: the step the run resumed from (0 if it started fresh)
-    :param learning_curve: one row per PPO iteration (see the module docstring)
+    :param learning_curve: one row per SB3 log dump (a PPO iteration; see the module
+        docstring)
     :param resumed_checkpoint: the checkpoint file it resumed from, or None
     :param selection: with model selection, the evaluation curve: one row per evaluation
         (``timesteps``, ``mean_return``, ``std_return`` (population std over the episodes),

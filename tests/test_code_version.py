@@ -213,6 +213,13 @@ def test_an_env_registered_without_a_name_is_refused():
         del ENVS["Walker2d-copy"]
 
 
+def test_a_misspelt_registry_name_is_refused():
+    """A node's entries under a name that is no registry would silently cover every entry
+    of the registry meant; it is refused instead."""
+    with pytest.raises(ValueError, match=r"no registry named \['family'\]"):
+        codeversion.reach("posekit.pipeline.stages.train", "run_train", registered={"family": ()})
+
+
 def test_an_edit_in_a_family_rekeys_the_cells_that_name_it(baseline, tmp_path):
     other = edited(
         tmp_path,

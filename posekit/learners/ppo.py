@@ -13,7 +13,7 @@ __all__ = ["PPOLearner"]
 
 
 class PPOLearner(Learner):
-    """SB3 PPO on the env's own reward (:func:`posekit.training.train_ppo`)."""
+    """SB3 PPO on the env's own reward (:data:`posekit.training.PPO_ALGORITHM`)."""
 
     algo: ClassVar[str] = "ppo"
 

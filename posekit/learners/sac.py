@@ -13,8 +13,8 @@ __all__ = ["SACLearner"]
 
 
 class SACLearner(Learner):
-    """SB3 SAC on the env's own reward (:func:`posekit.offpolicy.train_sac`), with the PPO
-    path's selection and exact resume (the replay buffer included)."""
+    """SB3 SAC on the env's own reward (:data:`posekit.offpolicy.SAC_ALGORITHM`), with the
+    PPO path's selection and exact resume (the replay buffer included)."""
 
     algo: ClassVar[str] = "sac"
 

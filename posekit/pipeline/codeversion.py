@@ -187,6 +187,9 @@ def _registers(stmt: ast.stmt, marker: str) -> bool:
 
 class _Reach:
     def __init__(self, package: Package, registered: Registered | None = None) -> None:
+        unknown = sorted(set(registered or {}) - set(REGISTRIES))
+        if unknown:
+            raise ValueError(f"no registry named {unknown}; the registries are {list(REGISTRIES)}")
         self.package = package
         self.registered = {
             registry: sorted(set(entries)) for registry, entries in (registered or {}).items()

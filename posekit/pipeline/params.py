@@ -304,7 +304,8 @@ class ReportParams(StageParams):
     detectors: list[str] = Field(default_factory=list, exclude_if=_is_empty)
 
     def envs(self) -> tuple[str, ...]:
-        return tuple(dict.fromkeys([e.env for e in self.experts] + [c.env for c in self.cells]))
+        named = [e.env for e in self.experts] + [c.env for c in self.cells] + self.detectors
+        return tuple(dict.fromkeys(named))
 
     def input_roles(self) -> set[str]:
         """The report's input roles: per env and per cell, named by what they are."""

@@ -72,6 +72,8 @@ __all__ = [
     "ArtifactWriter",
     "VerifiedStore",
     "Manifest",
+    "MANIFEST",
+    "StoreRecords",
     "DamagedArtifact",
     "LeaseLost",
     "CURRENT",

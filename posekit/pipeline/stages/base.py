@@ -192,7 +192,7 @@ class Stage:
 
     @cached_property
     def code_version(self) -> str:
-        """The stage's code version with every registered corruption family (see
+        """The stage's code version with every entry of every registry (see
         :meth:`node_code_version` for one node's)."""
         return code_version(self.run.__module__, self.run.__name__)
 
