@@ -16,9 +16,10 @@ Example:
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 from dataclasses import fields as dataclass_fields
-from typing import Annotated, Literal
+from typing import Annotated, Literal, TypeVar
 
 from pydantic import PlainSerializer, PlainValidator, WithJsonSchema
 
@@ -36,6 +37,8 @@ __all__ = [
     "parse_pattern",
     "split_channel",
 ]
+
+T = TypeVar("T")
 
 Channel = Literal["reward", "observation", "both"]
 CHANNELS: tuple[Channel, ...] = ("reward", "observation", "both")
@@ -111,20 +114,26 @@ def parse_condition(text: str) -> Condition:
     )
 
 
-def _validate(value: object) -> Condition:
-    if isinstance(value, Condition):
-        return value
-    try:
-        return parse_condition(value)  # type: ignore[arg-type]
-    except PosekitError as exc:
-        raise ValueError(str(exc)) from None
+def _parsed(kind: type[T], parse: Callable[[str], T]) -> Callable[[object], T]:
+    """A pydantic validator: a ``kind`` as given, or ``parse`` of a text (its errors as
+    ``ValueError``, which pydantic reports with the field's place)."""
+
+    def validate(value: object) -> T:
+        if isinstance(value, kind):
+            return value
+        try:
+            return parse(value)  # type: ignore[arg-type]
+        except PosekitError as exc:
+            raise ValueError(str(exc)) from None
+
+    return validate
 
 
 #: a :class:`Condition` as a field of a pydantic model: given and stored as its text form,
 #: parsed once when the model is made, an object from then on
 ConditionField = Annotated[
     Condition,
-    PlainValidator(_validate),
+    PlainValidator(_parsed(Condition, parse_condition)),
     PlainSerializer(lambda condition: condition.text(), return_type=str),
     WithJsonSchema({"type": "string"}),
 ]
@@ -195,19 +204,10 @@ def parse_pattern(text: str) -> Pattern:
     return Pattern(condition.text(), condition)
 
 
-def _validate_pattern(value: object) -> Pattern:
-    if isinstance(value, Pattern):
-        return value
-    try:
-        return parse_pattern(value)  # type: ignore[arg-type]
-    except PosekitError as exc:
-        raise ValueError(str(exc)) from None
-
-
 #: a :class:`Pattern` as a field of a pydantic model, given and stored as its text
 PatternField = Annotated[
     Pattern,
-    PlainValidator(_validate_pattern),
+    PlainValidator(_parsed(Pattern, parse_pattern)),
     PlainSerializer(lambda pattern: pattern.text, return_type=str),
     WithJsonSchema({"type": "string"}),
 ]
