@@ -19,7 +19,7 @@ from posekit import report
 from posekit.pipeline.params import RunOptions
 from posekit.pipeline.stages import STAGES, RunContext
 from posekit.pipeline.store import ArtifactStore
-from posekit.report.data import Video, video_file
+from posekit.report.clips import Video, video_file
 from posekit.report.sections.videos import video_caption
 from tests.studies import CONDITIONS, ENVS
 

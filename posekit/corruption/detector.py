@@ -43,6 +43,7 @@ from posekit.corruption.base import (
     binds_to,
 )
 from posekit.corruption.measured import (
+    OFFSET,
     Binding,
     BoundOffset,
     BoundReplay,
@@ -118,8 +119,8 @@ class Offset(DetectorPart):
         'offset'
     """
 
-    family: ClassVar[str] = "offset"
-    examples: ClassVar[tuple[str, ...]] = ("offset",)
+    family: ClassVar[str] = OFFSET
+    examples: ClassVar[tuple[str, ...]] = (OFFSET,)
 
     def bind(self, context: BindContext) -> tuple[tuple[Corruption, ...], dict[str, Any]]:
         bound = BoundOffset(np.array(self._fit(context).offsets, dtype=float))

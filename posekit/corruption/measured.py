@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING, Any
+from typing import Any, Protocol
 
 import numpy as np
 
@@ -34,10 +34,19 @@ from posekit.envs import env_profile
 from posekit.errors import PosekitError
 from posekit.keypoints import KeypointSpec
 
-if TYPE_CHECKING:
-    from posekit.corruption.detector import DetectorReplay
+__all__ = [
+    "OFFSET",
+    "DetectorFit",
+    "ReplayTrack",
+    "ReplayPart",
+    "BoundOffset",
+    "BoundReplay",
+    "Binding",
+    "bind",
+]
 
-__all__ = ["DetectorFit", "ReplayTrack", "BoundOffset", "BoundReplay", "Binding", "bind"]
+#: the family name of the estimator's measured bias, bound or not
+OFFSET = "offset"
 
 #: rounding slack of ``c / q`` when ``q`` is a whole number of calls per frame
 _SLACK = 1e-9
@@ -192,10 +201,10 @@ class BoundOffset(Corruption):
 
     @property
     def name(self) -> str:
-        return detector.Offset.family
+        return OFFSET
 
     def text(self) -> str:
-        return detector.Offset.family
+        return OFFSET
 
     def check(self, spec: KeypointSpec) -> None:
         if np.shape(self.offsets) != (spec.num_keypoints, 2):
@@ -225,6 +234,22 @@ class _OffsetEpisode(CorruptionEpisode):
         pass
 
 
+class ReplayPart(Protocol):
+    """What a bound replay reads of the part it binds: the block of recorded frames asked,
+    the rule for undetected keypoints, and its name and text form."""
+
+    @property
+    def block(self) -> float: ...
+
+    @property
+    def rule(self) -> str: ...
+
+    @property
+    def name(self) -> str: ...
+
+    def text(self) -> str: ...
+
+
 @dataclass(frozen=True, eq=False)
 class BoundReplay(Corruption):
     """``detector-replay`` bound to a measured track.
@@ -239,7 +264,7 @@ class BoundReplay(Corruption):
     from the reset state's keypoints).
     """
 
-    condition: DetectorReplay
+    condition: ReplayPart
     track: ReplayTrack
     calls_per_frame: float
     starts: np.ndarray = field(init=False, repr=False)
@@ -388,8 +413,3 @@ def bind(
         said.get("detector_offsets"),
         tuple(said.get("replay_blocks", ())),
     )
-
-
-# last: posekit.corruption.detector imports this module's names at its top, and this module
-# needs the family classes only when a bound form is used
-from posekit.corruption import detector  # noqa: E402

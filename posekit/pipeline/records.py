@@ -153,6 +153,11 @@ class StoreRecords:
         except (FileNotFoundError, ValueError):
             return None
 
+    def failure_reason(self, stage: str, key: str) -> str | None:
+        """The recorded failure of a node as one line (``{stage} failed: {error}``), if any."""
+        record = self.failure(stage, key)
+        return None if record is None else f"{record['stage']} failed: {record['error']}"
+
     def failures(self, stage: str) -> dict[str, dict[str, str]]:
         """Recorded failures of ``stage`` by key, for nodes that still have no artifact."""
         folder = f"{self.root}/.failures/{stage}"

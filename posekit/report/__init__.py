@@ -45,6 +45,7 @@ enter a mean; every other cell is listed with why it is missing. The same store 
 give byte-identical tables and Markdown (the Prefect flow-run link aside).
 
 Modules, one concern each: :mod:`~posekit.report.data` (reading the store),
+:mod:`~posekit.report.clips` (which clips the report shows, and what each shows),
 :mod:`~posekit.report.stats`, :mod:`~posekit.report.aggregate`,
 :mod:`~posekit.report.outcomes`, :mod:`~posekit.report.formatting` and
 :mod:`~posekit.report.colours` (shared by the sections), :mod:`~posekit.report.plotting`
@@ -62,8 +63,9 @@ from typing import TYPE_CHECKING, Any
 if TYPE_CHECKING:
     from posekit.report.blocks import Block, BuiltReport
     from posekit.report.build import build_report, close_figures, save
+    from posekit.report.clips import Video, video_file
     from posekit.report.colours import FAMILY_COLOURS, RULE_COLOURS, condition_colours
-    from posekit.report.data import StudyData, Video, load_study, video_file
+    from posekit.report.data import StudyData, load_study
     from posekit.report.formatting import mean_std
     from posekit.report.html import to_html
     from posekit.report.markdown import to_markdown
@@ -82,9 +84,9 @@ _EXPORTS = {
     "RULE_COLOURS": "colours",
     "condition_colours": "colours",
     "StudyData": "data",
-    "Video": "data",
+    "Video": "clips",
     "load_study": "data",
-    "video_file": "data",
+    "video_file": "clips",
     "mean_std": "formatting",
     "to_html": "html",
     "to_markdown": "markdown",

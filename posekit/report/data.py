@@ -16,7 +16,6 @@ an expert's ``selection.parquet``) is simply absent.
 
 from __future__ import annotations
 
-import re
 from dataclasses import dataclass, field
 from datetime import UTC, datetime
 from typing import Any
@@ -30,21 +29,19 @@ from posekit.pipeline.params import DETECT_RAW_TABLES, CellEntry, ReportParams
 from posekit.pipeline.stages.base import Output
 from posekit.pipeline.store import ArtifactStore, VerifiedStore
 from posekit.report.aggregate import KEY
+from posekit.report.clips import Video, load_videos
 
 __all__ = [
     "StudyData",
     "load_study",
     "ALIGN_COLUMNS",
     "Provenance",
-    "Video",
-    "video_file",
 ]
 
 #: the alignment columns a cell row carries
 ALIGN_COLUMNS = ("spearman", "pearson", "kendall", "mean_clean", "mean_corrupted", "n_steps")
 #: a cell's evaluation metrics: its means over its episodes (``distance`` from its states)
 CELL_METRICS = (*METRICS, "distance")
-Record = dict[str, str]
 
 
 @dataclass(frozen=True)
@@ -61,51 +58,6 @@ class Provenance:
     compute_s: float
     found: int
     inputs: int
-
-
-@dataclass(frozen=True)
-class Video:
-    """One clip of the study: the render node of a cell, what it shows and whether it exists.
-
-    :param label: the cell the clip is of (its first seed of its group, env and condition)
-    :param key: the render node's key (``render/{label}``)
-    :param file: the clip's file name in the report artifact (:func:`video_file`)
-    :param status: ``ok`` (the render artifact exists), ``failed`` or ``missing``
-    :param reason: why a clip that is not ``ok`` is absent
-    :param clip: the render manifest's summary: ``frames``, ``width``, ``height``, ``fps``
-        (the camera rate), ``every`` (one frame every ``every`` env steps)
-    :param episode: the evaluation episode drawn
-    :param eval_seed: that episode's reset seed, from the evaluation's episodes table
-    :param steps: the policy's episode length in env steps (None: no evaluation states)
-    :param fell: whether the policy's episode ended by termination (None: unknown)
-    :param reference_steps: the reference's length in frames (None: no reference manifest)
-    :param reference_fell: whether the expert fell while recording the reference
-    """
-
-    label: str
-    env: str
-    group: str
-    condition: str
-    seed: int
-    key: str
-    file: str
-    status: str = "ok"
-    reason: str = ""
-    clip: dict[str, Any] = field(default_factory=dict)
-    episode: int = 0
-    eval_seed: int | None = None
-    steps: int | None = None
-    fell: bool | None = None
-    reference_steps: int | None = None
-    reference_fell: bool | None = None
-
-    @property
-    def seconds(self) -> float | None:
-        """The policy's episode length in simulated seconds (None: unknown)."""
-        fps, every = self.clip.get("fps"), self.clip.get("every")
-        if self.steps is None or not fps or not every:
-            return None
-        return self.steps / (float(fps) * int(every))  # one env step is 1 / (fps * every) s
 
 
 @dataclass
@@ -129,8 +81,8 @@ class StudyData:
     :param selection: the experts' selection evaluations (``env``, ``timesteps``,
         ``mean_return``, ``mean_length``, ``min_length``, ``selected``...), where they exist
     :param provenance: what the input manifests say (:class:`Provenance`)
-    :param videos: the study's clips (:class:`Video`), by env in the study's order, then in
-        the order of ``params.clips``; empty for a study without clips
+    :param videos: the study's clips (:class:`~posekit.report.clips.Video`), by env in the
+        study's order, then in the order of ``params.clips``; empty for a study without clips
     :param detectors: per env with a detect node whose artifact exists, its tables by name
         (those of :data:`posekit.pipeline.params.DETECT_TABLES` but the raw per-frame ones:
         ``track``, ``keypoints``, ``bursts``, ``swaps``, ``pitch``, ``confidence``,
@@ -165,15 +117,11 @@ class StudyData:
         return self.cells[self.cells["status"] == "ok"]
 
 
-def _failure_text(record: Record | None) -> str | None:
-    return None if record is None else f"{record['stage']} failed: {record['error']}"
-
-
 def _upstream_reason(inputs: dict[str, str], store: ArtifactStore, env: str) -> str | None:
     for stage, role in (("reference", f"reference/{env}"), ("expert", f"expert/{env}")):
         key = inputs.get(role)
         if key is not None and not store.exists(stage, key):
-            reason = _failure_text(store.failure(stage, key))
+            reason = store.failure_reason(stage, key)
             return f"{stage} of {env} is missing" + (f" ({reason})" if reason else "")
     return None
 
@@ -188,15 +136,15 @@ def _cell_status(
         return "ok", ""
     recorded = []
     if not have_al:
-        recorded.append(store.failure("align", al_key))
+        recorded.append(store.failure_reason("align", al_key))
     if not have_ev:
         train_key = inputs[f"train/{label}"]
-        recorded.append(store.failure("evaluate", ev_key))
+        recorded.append(store.failure_reason("evaluate", ev_key))
         if not store.exists("train", train_key):
-            recorded.append(store.failure("train", train_key))
-    for record in recorded:
-        if record is not None:
-            return "failed", _failure_text(record) or ""
+            recorded.append(store.failure_reason("train", train_key))
+    for reason in recorded:
+        if reason is not None:
+            return "failed", reason
     upstream = _upstream_reason(inputs, store, env)
     if upstream:
         return "failed" if "failed" in upstream else "missing", upstream
@@ -303,7 +251,7 @@ def _load_experts(
         manifest = store.manifest("reference", ref_key)
         if manifest is None:
             reason = (
-                _failure_text(store.failure("reference", ref_key))
+                store.failure_reason("reference", ref_key)
                 or _upstream_reason(inputs, store, tag)
                 or "no reference artifact"
             )
@@ -322,8 +270,8 @@ def _load_experts(
         else:
             expert_eval = inputs[f"evaluate/{env} | expert"]
             reason = (
-                _failure_text(store.failure("sweep", sweep_key))
-                or _failure_text(store.failure("evaluate", expert_eval))
+                store.failure_reason("sweep", sweep_key)
+                or store.failure_reason("evaluate", expert_eval)
                 or _upstream_reason(inputs, store, env)
                 or "no sweep artifact"
             )
@@ -399,105 +347,6 @@ def _instant(text: str) -> datetime:
     return when if when.tzinfo else when.replace(tzinfo=UTC)
 
 
-def _slug(text: str) -> str:
-    """``text`` as a file-name part: letters, digits and dots, the rest one ``-``."""
-    return re.sub(r"[^0-9A-Za-z.]+", "-", text).strip("-.") or "clip"
-
-
-def video_file(env: str, group: str, condition: str) -> str:
-    """The report's file name of the clip of ``env``'s ``condition`` in ``group``.
-
-    Example:
-        >>> video_file("Hopper-v5", "main", "dropout-zero p=0.3 + jitter sigma=0.05")
-        'video_Hopper-v5_main_dropout-zero-p-0.3-jitter-sigma-0.05.mp4'
-    """
-    return f"video_{_slug(env)}_{_slug(group)}_{_slug(condition)}.mp4"
-
-
-def _episode_end(
-    episodes: pd.DataFrame | None, episode: int
-) -> tuple[int | None, bool | None, int | None]:
-    """Steps and termination of ``episode`` of an evaluation's ``episodes`` (with their
-    outcomes, :func:`_with_outcomes`), and its reset seed; None where there is no such
-    episode, or no states to tell a fall by."""
-    rows = None if episodes is None else episodes[episodes["episode"] == episode]
-    if rows is None or rows.empty:
-        return None, None, None
-    row = rows.iloc[0]
-    seed = None if pd.isna(row.get("eval_seed")) else int(row["eval_seed"])
-    if pd.isna(row.get("fell")):
-        return None, None, seed
-    return int(row["length"]), bool(row["fell"]), seed
-
-
-def _load_videos(
-    params: ReportParams,
-    inputs: dict[str, str],
-    store: ArtifactStore,
-    cells: pd.DataFrame,
-    evaluated: dict[str, pd.DataFrame],
-) -> list[Video]:
-    """The clips of ``params.clips``, by env in the study's order, each with what it shows."""
-    entries = {c.label: c for c in params.cells}
-    chosen = [entries[label] for label in params.clips if label in entries]
-    envs = list(
-        dict.fromkeys([e.env for e in params.experts] + [c.env for c in chosen])
-    )  # once each
-    status = dict(zip(cells["label"], zip(cells["status"], cells["reason"])))
-    videos, files = [], set()
-    for env in envs:
-        for c in (c for c in chosen if c.env == env):
-            name = video_file(c.env, c.group, c.condition.text())
-            stem, n = name[: -len(".mp4")], 2
-            while name in files:  # two slugs alike: number the later ones
-                name, n = f"{stem}-{n}.mp4", n + 1
-            files.add(name)
-            key = inputs.get(f"render/{c.label}", "")
-            fields: dict[str, Any] = {
-                "label": c.label,
-                "env": c.env,
-                "group": c.group,
-                "condition": c.condition.text(),
-                "seed": c.seed,
-                "key": key,
-                "file": name,
-            }
-            manifest = store.manifest("render", key) if key else None
-            if manifest is None:
-                cell_status, cell_reason = status.get(c.label, ("missing", ""))
-                reason = _failure_text(store.failure("render", key)) if key else None
-                if reason is None and cell_status != "ok":
-                    reason = f"its cell is {cell_status}: {cell_reason}"
-                failed = reason is not None and "failed" in reason
-                videos.append(
-                    Video(
-                        **fields,
-                        status="failed" if failed else "missing",
-                        reason=reason
-                        or "no render artifact and no recorded failure (not run yet?)",
-                    )
-                )
-                continue
-            episode = int(manifest.params.get("episode", 0))
-            steps, fell, eval_seed = _episode_end(evaluated.get(c.label), episode)
-            ref_key = inputs.get(f"reference/{c.env}")
-            ref = None if ref_key is None else store.manifest("reference", ref_key)
-            ref_summary = {} if ref is None else ref.summary
-            videos.append(
-                Video(
-                    **fields,
-                    clip=dict(manifest.summary),
-                    episode=episode,
-                    eval_seed=eval_seed,
-                    steps=steps,
-                    fell=fell,
-                    reference_steps=ref_summary.get("length"),
-                    reference_fell=ref_summary.get("terminated"),
-                )
-            )
-    return videos
-
-
 def _load_detectors(
     params: ReportParams, inputs: dict[str, str], store: ArtifactStore
 ) -> tuple[dict[str, dict[str, pd.DataFrame]], list[dict[str, str]]]:
@@ -508,7 +357,7 @@ def _load_detectors(
         key = inputs.get(f"detect/{env}")
         manifest = None if key is None else store.manifest("detect", key)
         if key is None or manifest is None:
-            recorded = _failure_text(store.failure("detect", key)) if key else None
+            recorded = store.failure_reason("detect", key) if key else None
             reason = recorded or "no detect artifact (not run yet?)"
             problems.append({"what": f"detect {env}", "reason": reason})
             continue
@@ -531,7 +380,7 @@ def load_study(params: ReportParams, inputs: dict[str, str], store: ArtifactStor
     experts, sweep, problems = _load_experts(params, inputs, store)
     cells, episodes, evaluated = _load_cells(params, inputs, store)
     curves, expert_curves, selection = _load_curves(params, inputs, store)
-    videos = _load_videos(params, inputs, store, cells, evaluated)
+    videos = load_videos(params, inputs, store, cells, evaluated)
     detectors, missing = _load_detectors(params, inputs, store)
     return StudyData(
         params,

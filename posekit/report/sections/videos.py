@@ -4,7 +4,7 @@ right), grouped by env and numbered ``Video 1``..., each captioned with whether 
 policy fell.
 
 The report holds each clip as a flat file ``video_{env}_{group}_{condition}.mp4``
-(:func:`posekit.report.data.video_file`), which the Markdown links relatively; the HTML embeds
+(:func:`posekit.report.clips.video_file`), which the Markdown links relatively; the HTML embeds
 them. Table: ``videos`` (file, render key, frames, size, fps, steps, fell); a planned clip
 the store lacks is listed with why. A report has the section when the study has clips
 (``videos.enabled``).
@@ -16,7 +16,8 @@ import pandas as pd
 
 from posekit.pipeline import stages
 from posekit.report.blocks import BuiltReport, heading, items, paragraph
-from posekit.report.data import StudyData, Video
+from posekit.report.clips import Video
+from posekit.report.data import StudyData
 from posekit.report.sections.base import Colours, Section
 from posekit.report.sections.derive import Sections
 
