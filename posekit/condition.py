@@ -35,7 +35,6 @@ __all__ = [
     "PatternField",
     "parse_condition",
     "parse_pattern",
-    "split_channel",
 ]
 
 T = TypeVar("T")
@@ -94,7 +93,7 @@ class Condition:
         )
 
 
-def split_channel(text: str) -> tuple[str, str]:
+def _split_channel(text: str) -> tuple[str, str]:
     """``observation: dropout-zero p=0.3`` -> ``("observation", "dropout-zero p=0.3")``; a
     text with no channel is the reward's. The channel is not checked here."""
     head, sep, rest = text.partition(":")
@@ -105,7 +104,7 @@ def parse_condition(text: str) -> Condition:
     """``[CHANNEL:] CORRUPTION``; raises :class:`PosekitError` on anything else."""
     if not isinstance(text, str):
         raise PosekitError(f"a condition must be a string, got {text!r}")
-    channel, body = split_channel(text)
+    channel, body = _split_channel(text)
     for known in CHANNELS:
         if channel == known:
             return Condition(parse(body), known)
@@ -147,10 +146,14 @@ class Pattern:
     :param text: the canonical text (:meth:`Condition.text`, or :attr:`Condition.family`'s
         form for a family)
     :param condition: the condition; ``None`` for a family
+    :param channel: the channel it names
+    :param families: the family of each of its parts, in order (none for ``clean``)
     """
 
     text: str
     condition: Condition | None = None
+    channel: Channel = "reward"
+    families: tuple[str, ...] = ()
 
     def matches(self, condition: Condition) -> bool:
         """Whether ``condition`` is this one, or of this family.
@@ -173,8 +176,9 @@ def parse_pattern(text: str) -> Pattern:
     :class:`Pattern`; raises :class:`PosekitError` on anything else.
 
     Example:
-        >>> parse_pattern("observation:  dropout-masked").text
-        'observation: dropout-masked'
+        >>> family = parse_pattern("observation:  dropout-masked")
+        >>> family.text, family.channel, family.families
+        ('observation: dropout-masked', 'observation', ('dropout-masked',))
         >>> parse_pattern("reward: jitter sigma=0.05").condition
         Condition(corruption=Jitter(sigma=0.05), channel='reward')
         >>> parse_pattern("obsrvation: jitter")  # doctest: +ELLIPSIS
@@ -186,7 +190,7 @@ def parse_pattern(text: str) -> Pattern:
 
     if not isinstance(text, str):
         raise PosekitError(f"a condition or family must be a string, got {text!r}")
-    channel, body = split_channel(text)
+    channel, body = _split_channel(text)
     if channel not in CHANNELS:
         raise PosekitError(
             f"{text!r}: unknown channel {channel!r}; channels are {', '.join(CHANNELS)}"
@@ -196,12 +200,14 @@ def parse_pattern(text: str) -> Pattern:
         joined = " + ".join(parts)
         if joined == "clean":
             return Pattern("clean", parse_condition("clean"))
-        return Pattern(joined if channel == "reward" else f"{channel}: {joined}")
+        text = joined if channel == "reward" else f"{channel}: {joined}"
+        return Pattern(text, None, channel, tuple(parts))
     try:
         condition = parse_condition(text)
     except PosekitError as exc:
         raise PosekitError(f"{text!r} is neither a condition nor a family: {exc}") from None
-    return Pattern(condition.text(), condition)
+    names = tuple(part.name for part in condition.corruption.parts)
+    return Pattern(condition.text(), condition, condition.channel, names)
 
 
 #: a :class:`Pattern` as a field of a pydantic model, given and stored as its text

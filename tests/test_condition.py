@@ -7,7 +7,7 @@ import json
 import pytest
 from pydantic import ValidationError
 
-from posekit.condition import Condition, parse_condition, parse_pattern, split_channel
+from posekit.condition import Condition, parse_condition, parse_pattern
 from posekit.corruption import Dropout, Jitter, compose
 from posekit.errors import PosekitError
 from posekit.pipeline.config import PPOConfig
@@ -76,6 +76,14 @@ def test_a_pattern_is_a_condition_or_a_family_of_them():
         parse_pattern("dropout-zero q=0.3")
 
 
-def test_one_channel_grammar():
-    assert split_channel("both: swap p=0.1 length=2") == ("both", "swap p=0.1 length=2")
-    assert split_channel("jitter sigma=0.1") == ("reward", "jitter sigma=0.1")
+def test_a_pattern_holds_its_channel_and_families_as_parsed():
+    both = parse_pattern("both: swap p=0.1 length=2")
+    assert (both.channel, both.families) == ("both", ("swap",))
+    assert both.condition == parse_condition("both: swap p=0.1 length=2")
+    family = parse_pattern("jitter + dropout-masked")
+    assert (family.channel, family.families, family.condition) == (
+        "reward",
+        ("jitter", "dropout-masked"),
+        None,
+    )
+    assert parse_pattern("clean").families == ()

@@ -28,7 +28,7 @@ from __future__ import annotations
 from collections.abc import Iterable
 from dataclasses import dataclass, fields
 
-from posekit.condition import Condition, split_channel
+from posekit.condition import Condition
 from posekit.corruption import compose
 from posekit.corruption.text import family_named
 from posekit.errors import PosekitError
@@ -210,13 +210,13 @@ def _counterpart(condition: Condition, d: Difference) -> Condition | None:
     if d.b.condition is not None:
         return d.b.condition
     # a condition compared with a family: the family at its settings, on b's channel
-    a_family = d.a.condition.family if d.a.condition is not None else d.a.text
-    named = split_channel(a_family)[1]
-    b_channel, b_body = split_channel(d.b.text)
+    if len(d.a.families) != 1 or len(d.b.families) != 1:
+        return None  # a composition of families: no one part to put in its place
+    named = d.a.families[0]
     if named not in [part.name for part in condition.corruption.parts]:
         return None
-    found = family_named(b_body)
-    if found is None:  # a composition of families: no one part to put in its place
+    found = family_named(d.b.families[0])
+    if found is None:
         return None
     cls, variant = found
     parts = []
@@ -231,7 +231,7 @@ def _counterpart(condition: Condition, d: Difference) -> Condition | None:
             parts.append(cls(**numbers, **variant))
         except (TypeError, ValueError, PosekitError):  # b's family has other settings
             return None
-    return Condition(compose(*parts), b_channel)  # type: ignore[arg-type]
+    return Condition(compose(*parts), d.b.channel)
 
 
 def _pairs(config: ReportConfig, planned: list[CellEntry], envs: list[str]) -> list[Pair]:
