@@ -284,7 +284,6 @@ def test_unbound_detector_families_refuse_to_start_and_parse_round_trips():
         "detector-fitted",
         "detector-fitted-zero",
         "detector-fitted-hold",
-        "detector-fitted-masked",
         "detector-replay block=10.0",
         "detector-replay-hold block=3.0",
     ]:
@@ -293,6 +292,11 @@ def test_unbound_detector_families_refuse_to_start_and_parse_round_trips():
         assert needs_detector(corruption)
         with pytest.raises(PosekitError, match="cannot start unbound"):
             corruption.start(WALKER, np.random.default_rng(0), np.zeros((7, 2)))
+    # the masked rule is written bare; its name with the rule reads as the same corruption
+    assert parse("detector-fitted-masked") == parse("detector-fitted") == DetectorFitted("masked")
+    assert parse("detector-replay-masked block=4").text() == "detector-replay block=4.0"
+    with pytest.raises(PosekitError, match="unknown dropout rule"):
+        DetectorFitted("sideways")
     zero = parse("detector-replay-zero block=2")
     assert isinstance(zero, DetectorReplay) and (DetectorFitted().rule, zero.rule) == (
         "masked",

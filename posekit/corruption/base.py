@@ -114,6 +114,9 @@ class Corruption(ABC):
     examples: ClassVar[tuple[str, ...]] = ()
     #: at most one field encoded in the name, with its allowed values
     variants: ClassVar[dict[str, tuple[str, ...]]] = {}
+    #: the variant the bare family name stands for, if any: its name is written bare
+    #: (``detector-fitted`` for the ``masked`` rule), and ``family-value`` reads as the same
+    bare: ClassVar[dict[str, str]] = {}
     #: the reward multiplies the corrupted error by the sum of the keypoint weights (the
     #: weighted mean over visible keypoints then has the clean sum's scale)
     rescales: ClassVar[bool] = False
@@ -129,6 +132,8 @@ class Corruption(ABC):
             raise TypeError(f"corruption family {cls.family!r} is defined twice")
         if len(cls.variants) > 1:
             raise TypeError(f"{cls.__name__}: at most one field may be encoded in the name")
+        if any(cls.bare.get(f) not in values for f, values in cls.variants.items() if cls.bare):
+            raise TypeError(f"{cls.__name__}: its bare variant must be one of its variants")
         if "examples" not in cls.__dict__:
             raise TypeError(f"{cls.__name__}: a family gives its text forms as examples")
         FAMILIES[cls.family] = cls
@@ -136,6 +141,8 @@ class Corruption(ABC):
     @property
     def name(self) -> str:
         """First word of the text form, e.g. ``jitter`` or ``dropout-zero``."""
+        if self.bare and all(getattr(self, f) == v for f, v in self.bare.items()):
+            return self.family
         return "-".join([self.family, *(str(getattr(self, f)) for f in self.variants)])
 
     @abstractmethod

@@ -4,11 +4,12 @@ Three families name what a study's ``detect`` node measured (:mod:`posekit.detec
 stage is :func:`posekit.pipeline.stages.detect.run_detect`), and hold no numbers of their own:
 
 - ``offset``: each keypoint shifted by the estimator's measured bias, its own ``(x, z)``;
-- ``detector-fitted`` (``detector-fitted-{zero,hold,masked}``): the parametric composition
+- ``detector-fitted`` (``detector-fitted-{zero,hold}``): the parametric composition
   fitted to the measurement (:class:`~posekit.corruption.measured.DetectorFit`):
   ``offset + ar1 sigma= rho= + swap p= length= + burst-{rule} p= length=``; the bare name is
-  the ``masked`` rule (the estimator's visibility is a confidence, which masks);
-- ``detector-replay block=B`` (``detector-replay-{zero,hold,masked} block=B``): the measured
+  the ``masked`` rule (the estimator's visibility is a confidence, which masks), and
+  ``-masked`` reads as the bare name;
+- ``detector-replay block=B`` (``detector-replay-{zero,hold} block=B``): the measured
   per-frame error track itself, resampled in blocks of ``B`` consecutive camera frames
   (:class:`~posekit.corruption.measured.ReplayTrack`).
 
@@ -42,6 +43,7 @@ from posekit.corruption.base import (
     CorruptionEpisode,
     binds_to,
 )
+from posekit.corruption.dropout import RULES, check_rule
 from posekit.corruption.measured import (
     OFFSET,
     Binding,
@@ -76,8 +78,6 @@ class DetectorPart(Corruption):
     """A family that stands for a detect node's measurement: bound at run time to the node's
     ``detector`` input (:meth:`bind`)."""
 
-    #: how missing keypoints are treated (``zero``, ``hold`` or ``masked``)
-    rule: ClassVar[str] = "masked"
     binds_to: ClassVar[tuple[str, ...]] = ("detector",)
 
     def start(
@@ -129,15 +129,29 @@ class Offset(DetectorPart):
 
 @dataclass(frozen=True)
 class DetectorFitted(DetectorPart):
-    """The composition fitted to the measured errors; missing keypoints ``masked``.
+    """The composition fitted to the measured errors.
+
+    :param rule: how missing keypoints are treated (``zero``, ``hold`` or ``masked``); the
+        bare name is ``masked`` (the estimator's visibility is a confidence, which masks)
 
     Example:
-        >>> DetectorFitted().text(), DetectorFittedZero().text()
+        >>> DetectorFitted().text(), DetectorFitted("zero").text()
         ('detector-fitted', 'detector-fitted-zero')
     """
 
     family: ClassVar[str] = "detector-fitted"
-    examples: ClassVar[tuple[str, ...]] = ("detector-fitted",)
+    examples: ClassVar[tuple[str, ...]] = (
+        "detector-fitted",
+        "detector-fitted-zero",
+        "detector-fitted-hold",
+    )
+    variants: ClassVar[dict[str, tuple[str, ...]]] = {"rule": RULES}
+    bare: ClassVar[dict[str, str]] = {"rule": "masked"}
+
+    rule: str = "masked"
+
+    def __post_init__(self) -> None:
+        check_rule(self.rule)
 
     def bind(self, context: BindContext) -> tuple[tuple[Corruption, ...], dict[str, Any]]:
         fit = self._fit(context)
@@ -146,37 +160,16 @@ class DetectorFitted(DetectorPart):
 
 
 @dataclass(frozen=True)
-class DetectorFittedZero(DetectorFitted):
-    family: ClassVar[str] = "detector-fitted-zero"
-    examples: ClassVar[tuple[str, ...]] = ("detector-fitted-zero",)
-    rule: ClassVar[str] = "zero"
-
-
-@dataclass(frozen=True)
-class DetectorFittedHold(DetectorFitted):
-    family: ClassVar[str] = "detector-fitted-hold"
-    examples: ClassVar[tuple[str, ...]] = ("detector-fitted-hold",)
-    rule: ClassVar[str] = "hold"
-
-
-@dataclass(frozen=True)
-class DetectorFittedMasked(DetectorFitted):
-    """The same as ``detector-fitted``, under the rule's name."""
-
-    family: ClassVar[str] = "detector-fitted-masked"
-    examples: ClassVar[tuple[str, ...]] = ("detector-fitted-masked",)
-    rule: ClassVar[str] = "masked"
-
-
-@dataclass(frozen=True)
 class DetectorReplay(DetectorPart):
     """The measured error track, resampled in blocks of ``block`` camera frames.
 
     :param block: consecutive recorded frames per block, a whole number >= 1
+    :param rule: how undetected keypoints are treated (``zero``, ``hold`` or ``masked``); the
+        bare name is ``masked``
 
     Example:
-        >>> DetectorReplay(10).text()
-        'detector-replay block=10.0'
+        >>> DetectorReplay(10).text(), DetectorReplay(5, "hold").text()
+        ('detector-replay block=10.0', 'detector-replay-hold block=5.0')
         >>> DetectorReplay(2.5)
         Traceback (most recent call last):
         ...
@@ -184,9 +177,16 @@ class DetectorReplay(DetectorPart):
     """
 
     family: ClassVar[str] = "detector-replay"
-    examples: ClassVar[tuple[str, ...]] = ("detector-replay block=10.0",)
+    examples: ClassVar[tuple[str, ...]] = (
+        "detector-replay block=10.0",
+        "detector-replay-zero block=5.0",
+        "detector-replay-hold block=5.0",
+    )
+    variants: ClassVar[dict[str, tuple[str, ...]]] = {"rule": RULES}
+    bare: ClassVar[dict[str, str]] = {"rule": "masked"}
 
     block: float
+    rule: str = "masked"
 
     def __post_init__(self) -> None:
         value = self.block
@@ -195,6 +195,7 @@ class DetectorReplay(DetectorPart):
             raise PosekitError(
                 f"{self.family} block must be a whole number >= 1, got {self.block!r}"
             )
+        check_rule(self.rule)
 
     def bind(self, context: BindContext) -> tuple[tuple[Corruption, ...], dict[str, Any]]:
         if "track" not in context.known:
@@ -214,41 +215,14 @@ class DetectorReplay(DetectorPart):
         return (replay,), {"replay_blocks": [replay.block]}
 
 
-@dataclass(frozen=True)
-class DetectorReplayZero(DetectorReplay):
-    family: ClassVar[str] = "detector-replay-zero"
-    examples: ClassVar[tuple[str, ...]] = ("detector-replay-zero block=5.0",)
-    rule: ClassVar[str] = "zero"
-
-
-@dataclass(frozen=True)
-class DetectorReplayHold(DetectorReplay):
-    family: ClassVar[str] = "detector-replay-hold"
-    examples: ClassVar[tuple[str, ...]] = ("detector-replay-hold block=5.0",)
-    rule: ClassVar[str] = "hold"
-
-
-@dataclass(frozen=True)
-class DetectorReplayMasked(DetectorReplay):
-    """The same as ``detector-replay``, under the rule's name."""
-
-    family: ClassVar[str] = "detector-replay-masked"
-    examples: ClassVar[tuple[str, ...]] = ("detector-replay-masked block=5.0",)
-    rule: ClassVar[str] = "masked"
-
-
-_FITTED = {"masked": DetectorFitted, "zero": DetectorFittedZero, "hold": DetectorFittedHold}
-_REPLAY = {"masked": DetectorReplay, "zero": DetectorReplayZero, "hold": DetectorReplayHold}
-
-
 def fitted_condition(rule: str = "masked") -> DetectorFitted:
     """``detector-fitted`` with missing keypoints under ``rule`` (the bare name for masked)."""
-    return _FITTED[rule]()
+    return DetectorFitted(rule)
 
 
 def replay_condition(block: int, rule: str = "masked") -> DetectorReplay:
     """``detector-replay block=B`` with missing keypoints under ``rule``."""
-    return _REPLAY[rule](float(block))
+    return DetectorReplay(float(block), rule)
 
 
 def needs_detector(corruption: Corruption) -> bool:

@@ -28,18 +28,18 @@ def known_names() -> list[str]:
     """Every first word a condition's part may have, from the registered families."""
     names = []
     for family, cls in sorted(FAMILIES.items()):
-        if not cls.variants:
+        if not cls.variants or cls.bare:
             names.append(family)
-        for values in cls.variants.values():
-            names += [f"{family}-{value}" for value in values]
+        for field, values in cls.variants.items():
+            names += [f"{family}-{value}" for value in values if value != cls.bare.get(field)]
     return names
 
 
 def family_named(name: str) -> tuple[type[Corruption], dict[str, str]] | None:
     """The registered family that writes its first word as ``name``, with its variant."""
     for family, cls in FAMILIES.items():
-        if not cls.variants and name == family:
-            return cls, {}
+        if (not cls.variants or cls.bare) and name == family:
+            return cls, dict(cls.bare)
         for field, values in cls.variants.items():
             for value in values:
                 if name == f"{family}-{value}":
