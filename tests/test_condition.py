@@ -28,7 +28,7 @@ def test_a_node_carries_the_condition_as_an_object_and_hashes_its_canonical_text
     )
     text = "observation: jitter sigma=0.05 + dropout-masked p=0.3"
     assert params.model_dump(mode="json")["condition"] == text
-    assert params.conditions() == (text,)
+    assert params.families() == {Jitter, Dropout}
     # built from the object or from any spelling of it: the same parameters, the same JSON
     again = _train(params.condition)
     assert again == params and again.model_dump_json() == params.model_dump_json()

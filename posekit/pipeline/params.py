@@ -23,7 +23,8 @@ from typing import Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field
 
-from posekit.condition import ConditionField
+from posekit.condition import Condition, ConditionField
+from posekit.corruption import Corruption
 from posekit.pipeline.config import HybridConfig, PhaseConfig, PPOConfig, SACConfig
 from posekit.report.config import ReportConfig
 
@@ -50,10 +51,10 @@ class StageParams(BaseModel):
 
     model_config = ConfigDict(extra="forbid", frozen=True)
 
-    def conditions(self) -> tuple[str, ...] | None:
-        """The condition texts the node parses when it runs, if its stage says which: its code
-        version covers the corruption families they name (``None``: every family, for a stage
-        that does not say; :func:`posekit.pipeline.stages.Stage.node_code_version`)."""
+    def families(self) -> frozenset[type[Corruption]] | None:
+        """The corruption families the node runs, if its stage says which: its code version
+        covers those (``None``: every family, for a stage that does not say;
+        :func:`posekit.pipeline.stages.Stage.node_code_version`)."""
         return None
 
     def learners(self) -> tuple[str, ...] | None:
@@ -66,6 +67,11 @@ class StageParams(BaseModel):
         other env's (``None``: every env's). A node of one env says its ``env``."""
         env = getattr(self, "env", None)
         return None if env is None else (env,)
+
+
+def _families(condition: Condition) -> frozenset[type[Corruption]]:
+    """The family of each part of ``condition``'s corruption."""
+    return frozenset(type(part) for part in condition.corruption.parts)
 
 
 def _is_none(value: object) -> bool:
@@ -165,8 +171,8 @@ class TrainParams(_Indexed):
     hybrid: HybridConfig | None = Field(None, exclude_if=_is_none)
     observe: Observe = _observe()
 
-    def conditions(self) -> tuple[str, ...]:
-        return (self.condition.text(),)
+    def families(self) -> frozenset[type[Corruption]]:
+        return _families(self.condition)
 
 
 class EvaluateParams(_Scored):
@@ -181,8 +187,8 @@ class AlignParams(_Indexed):
     condition: ConditionField
     seed: int
 
-    def conditions(self) -> tuple[str, ...]:
-        return (self.condition.text(),)
+    def families(self) -> frozenset[type[Corruption]]:
+        return _families(self.condition)
 
 
 class SweepParams(_Scored):
@@ -193,9 +199,13 @@ class SweepParams(_Scored):
     #: camera rates swept besides the simulator's own
     camera_rates: list[float] = Field(default_factory=list, exclude_if=_is_empty)
 
-    def conditions(self) -> tuple[str, ...]:
-        """The dropout families of the swept rules (``dropout-{rule}``)."""
-        return tuple(f"dropout-{rule} p=0.5" for rule in self.rules)
+    def families(self) -> frozenset[type[Corruption]]:
+        """The families of the swept rules' names (``dropout-{rule}``)."""
+        from posekit.corruption.text import family_named
+
+        return frozenset(
+            found[0] for rule in self.rules if (found := family_named(f"dropout-{rule}"))
+        )
 
 
 class RenderParams(StageParams):

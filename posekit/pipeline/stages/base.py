@@ -19,7 +19,6 @@ from typing import Any
 
 import pandas as pd
 
-from posekit.condition import parse_condition
 from posekit.envs import entry_name
 from posekit.errors import PosekitError
 from posekit.pipeline.codeversion import code_version
@@ -75,13 +74,9 @@ def library_versions(libraries: tuple[str, ...]) -> dict[str, str]:
     return {name: _installed(name) for name in libraries}
 
 
-def condition_families(texts: tuple[str, ...]) -> frozenset[tuple[str, str]]:
-    """(module, class) of every registered corruption family that ``texts`` name."""
-    return frozenset(
-        (type(part).__module__, type(part).__qualname__)
-        for text in texts
-        for part in parse_condition(text).corruption.parts
-    )
+def condition_families(families: Iterable[type]) -> frozenset[tuple[str, str]]:
+    """(module, class) of each of ``families``, as a code version names them."""
+    return frozenset((cls.__module__, cls.__qualname__) for cls in families)
 
 
 def learner_classes(algos: tuple[str, ...]) -> frozenset[tuple[str, str]]:
@@ -214,9 +209,9 @@ class Stage:
         its ``algo`` names and the envs it runs. A registry the node's parameters do not
         say is left out: its version covers every entry of it."""
         registered: dict[str, frozenset[tuple[str, str]]] = {}
-        texts, algos, envs = params.conditions(), params.learners(), params.envs()
-        if texts is not None:
-            registered["families"] = condition_families(texts)
+        families, algos, envs = params.families(), params.learners(), params.envs()
+        if families is not None:
+            registered["families"] = condition_families(families)
         if algos is not None:
             registered["learners"] = learner_classes(algos)
         if envs is not None:
