@@ -56,7 +56,6 @@ from posekit.selection import PolicySnapshot, Selection, Selector
 
 if TYPE_CHECKING:
     from posekit.pipeline.params import SelectionParams
-    from posekit.pipeline.store import ArtifactWriter
 
 __all__ = [
     "Algorithm",
@@ -66,7 +65,6 @@ __all__ = [
     "train",
     "train_ppo",
     "training_summary",
-    "write_expert",
     "make_vec_env",
     "latest_checkpoint",
 ]
@@ -116,29 +114,6 @@ def training_summary(result: TrainResult) -> dict[str, Any]:
         "resumed_from": result.resumed_from,
         "resumed_checkpoint": None if checkpoint is None else checkpoint.name,
     }
-
-
-def write_expert(result: TrainResult, budget: int, out: ArtifactWriter) -> dict[str, Any]:
-    """Write a trained expert's artifact (the selected model, its VecNormalize statistics,
-    the learning curve and the selection tables); return the node's summary."""
-    result.model.save(out.file("model.zip"))  # the selected policy, with selection
-    if result.vecnormalize is not None:
-        result.vecnormalize.save(str(out.file("vecnormalize.pkl")))
-    out.write_table("learning_curve", result.learning_curve)
-    summary = {"source": "trained", "budget": budget, **training_summary(result)}
-    if result.selection is not None and result.selection_episodes is not None:
-        out.write_table("selection", result.selection)
-        out.write_table("selection_episodes", result.selection_episodes)
-        kept = result.selection[result.selection["selected"]].iloc[0]
-        summary |= {
-            "selected_timesteps": result.selected_timesteps,
-            "selected_mean_return": float(kept["mean_return"]),
-            "selected_mean_length": float(kept["mean_length"]),
-            "selected_min_length": int(kept["min_length"]),
-            "final_mean_return": float(result.selection["mean_return"].iloc[-1]),
-            "n_evaluations": len(result.selection),
-        }
-    return summary
 
 
 def latest_checkpoint(folder: Path) -> tuple[int, Path] | None:

@@ -9,8 +9,7 @@ import pytest
 
 from posekit.errors import PosekitError
 from posekit.pipeline.execute import execute
-from posekit.pipeline.params import DETECT_TABLES
-from posekit.pipeline.stages import STAGES, Output, Stage
+from posekit.pipeline.stages import DETECT_TABLES, STAGES, Output, Stage
 from posekit.pipeline.stages.sweep import run_sweep
 from posekit.pipeline.store import ArtifactStore
 
@@ -23,7 +22,8 @@ def test_every_stage_declares_outputs_of_its_own_and_finds_them_by_name_or_file(
             assert stage.output(out.name) is out and stage.output(out.file) is out
     assert STAGES["evaluate"].output("episodes").file == "episodes.parquet"
     assert STAGES["expert"].output("model.zip").file == "model.zip"
-    assert [o.name for o in STAGES["detect"].outputs] == list(DETECT_TABLES)
+    assert [o.name for o in STAGES["detect"].outputs if o.raw] == ["frames", "landmarks"]
+    assert list(DETECT_TABLES) == [o.name for o in STAGES["detect"].outputs]
     with pytest.raises(PosekitError, match="declares no output 'episode'; it has episodes"):
         STAGES["evaluate"].output("episode")
 

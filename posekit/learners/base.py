@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, ClassVar
+from typing import TYPE_CHECKING, ClassVar
 
 import gymnasium as gym
 
@@ -12,8 +12,7 @@ from posekit.errors import PosekitError
 if TYPE_CHECKING:
     from posekit.callbacks import ProgressHook
     from posekit.pipeline.params import ExpertParams, RunOptions
-    from posekit.pipeline.store import ArtifactWriter
-    from posekit.training import Algorithm
+    from posekit.training import Algorithm, TrainResult
 
 __all__ = ["LEARNERS", "Learner", "learner"]
 
@@ -23,7 +22,7 @@ LEARNERS: dict[str, type[Learner]] = {}
 
 
 class Learner:
-    """Trains a default-reward expert and writes its artifact.
+    """Trains a default-reward expert.
 
     A subclass sets ``algo`` (an expert's ``algo`` names it, and the expert's settings are
     its parameters' field of that name) and returns its SB3 algorithm from :meth:`algorithm`.
@@ -45,13 +44,11 @@ class Learner:
         cls,
         params: ExpertParams,
         checkpoints: Path,
-        out: ArtifactWriter,
         options: RunOptions,
         on_progress: ProgressHook | None,
-    ) -> dict[str, Any]:
-        """Train the expert of ``params`` (resuming from ``checkpoints``) with :meth:`algorithm`,
-        write ``model.zip`` (and ``vecnormalize.pkl``, the learning curve and the selection
-        tables) to ``out``, and return the node's summary."""
+    ) -> TrainResult:
+        """Train the expert of ``params`` (resuming from ``checkpoints``) with
+        :meth:`algorithm`: the selected policy, its statistics and its training record."""
         from posekit import training
 
         settings = getattr(params, cls.algo)
@@ -75,7 +72,7 @@ class Learner:
             tb_log_name=label,
             selection=training.selection_of(params.selection),
         )
-        return training.write_expert(result, params.budget, out)
+        return result
 
     @classmethod
     def algorithm(cls) -> Algorithm:

@@ -220,24 +220,6 @@ class RenderParams(StageParams):
     shadows: bool = True
 
 
-#: the detect artifact's tables (docs/detector.md, "The detect stage")
-DETECT_TABLES = (
-    "track",
-    "keypoints",
-    "bursts",
-    "swaps",
-    "pitch",
-    "confidence",
-    "summary",
-    "fitted",
-    "alignment",
-    "frames",
-    "landmarks",
-)
-#: the detect tables of raw per-frame output, which the report does not read
-DETECT_RAW_TABLES = ("frames", "landmarks")
-
-
 class DetectParams(_Scored):
     """The real pose estimator on renders of the expert's clean evaluation episodes of ``env``
     (:class:`posekit.pipeline.config.DetectorConfig`); ``alpha`` and ``weights`` score its

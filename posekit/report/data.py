@@ -25,7 +25,7 @@ import pandas as pd
 from posekit.condition import Condition
 from posekit.evaluation import METRICS, OUTCOMES, episode_outcomes
 from posekit.pipeline import stages
-from posekit.pipeline.params import DETECT_RAW_TABLES, CellEntry, ReportParams
+from posekit.pipeline.params import CellEntry, ReportParams
 from posekit.pipeline.stages.base import Output
 from posekit.pipeline.store import ArtifactStore, VerifiedStore
 from posekit.report.aggregate import KEY
@@ -84,7 +84,7 @@ class StudyData:
     :param videos: the study's clips (:class:`~posekit.report.clips.Video`), by env in the
         study's order, then in the order of ``params.clips``; empty for a study without clips
     :param detectors: per env with a detect node whose artifact exists, its tables by name
-        (those of :data:`posekit.pipeline.params.DETECT_TABLES` but the raw per-frame ones:
+        (those of :data:`posekit.pipeline.stages.detect.TABLES` but the raw per-frame ones:
         ``track``, ``keypoints``, ``bursts``, ``swaps``, ``pitch``, ``confidence``,
         ``summary``, ``fitted``, ``alignment``); empty for a study without ``detector:``
     """
@@ -364,7 +364,7 @@ def _load_detectors(
         detectors[env] = {
             name: table.read(store, key)
             for name, table in stages.detect.TABLES.items()
-            if name not in DETECT_RAW_TABLES and table.held_by(manifest.files)
+            if not table.raw and table.held_by(manifest.files)
         }
     return detectors, problems
 

@@ -16,7 +16,6 @@ Example:
 
 from __future__ import annotations
 
-from posekit.pipeline.params import DETECT_TABLES
 from posekit.pipeline.stages import (
     align,
     detect,
@@ -38,7 +37,10 @@ from posekit.pipeline.stages.base import (
     learner_classes,
     library_versions,
 )
-from posekit.pipeline.stages.loaders import load_policy, load_reference, load_rollout
+from posekit.pipeline.stages.detect import DETECT_TABLES
+from posekit.pipeline.stages.evaluate import load_rollout
+from posekit.pipeline.stages.expert import load_policy
+from posekit.pipeline.stages.reference import load_reference
 
 __all__ = [
     "Stage",

@@ -12,7 +12,8 @@ from posekit.pipeline.params import (
 )
 from posekit.pipeline.stages.base import Inputs, Output, RunContext, Stage
 from posekit.pipeline.stages.conditions import _bound_condition, _phase
-from posekit.pipeline.stages.loaders import load_reference, load_rollout
+from posekit.pipeline.stages.evaluate import load_rollout
+from posekit.pipeline.stages.reference import load_reference
 from posekit.pipeline.store import ArtifactStore, ArtifactWriter
 
 
@@ -41,7 +42,7 @@ def run_align(
         _phase(params.phase),
         params.camera_hz,
     )
-    out.write_table("alignment", pd.DataFrame([metrics]))
+    ALIGNMENT.write(out, pd.DataFrame([metrics]))
     return metrics | binding
 
 

@@ -15,6 +15,7 @@ from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
 from functools import cache, cached_property
 from importlib import metadata
+from pathlib import Path
 from typing import Any
 
 import pandas as pd
@@ -110,12 +111,14 @@ class Output:
     :param name: a table's name (stored as ``{name}.parquet``) or a file's name with its suffix
     :param doc: what it holds
     :param optional: written by some of the stage's nodes only
+    :param raw: a per-frame record the report does not read
     """
 
     stage: str
     name: str
     doc: str
     optional: bool = False
+    raw: bool = False
 
     @property
     def file(self) -> str:
@@ -131,6 +134,20 @@ class Output:
     def read_bytes(self, store: ArtifactStore, key: str) -> bytes:
         """The file's bytes, from the artifact ``key`` of :attr:`stage`."""
         return store.read_bytes(self.stage, key, self.file)
+
+    def local_path(self, store: ArtifactStore, key: str) -> Path:
+        """A local path to the file, checked against its manifest's sha256."""
+        return store.local_path(self.stage, key, self.file)
+
+    def write(self, out: ArtifactWriter, table: pd.DataFrame) -> None:
+        """Write the table into the artifact ``out`` is writing."""
+        if "." in self.name:
+            raise PosekitError(f"{self.stage} output {self.name} is a file, not a table")
+        out.write_table(self.name, table)
+
+    def path(self, out: ArtifactWriter) -> Path:
+        """Where to write the file in the artifact ``out`` is writing."""
+        return out.file(self.file)
 
     def held_by(self, files: Iterable[str]) -> bool:
         """Whether an artifact listing ``files`` (its manifest's) holds this output."""

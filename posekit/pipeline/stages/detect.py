@@ -7,12 +7,10 @@ import time
 from typing import Any
 
 from posekit.errors import PosekitError
-from posekit.pipeline.params import (
-    DETECT_TABLES,
-    DetectParams,
-)
+from posekit.pipeline.params import DetectParams
 from posekit.pipeline.stages.base import ESTIMATOR, Inputs, Output, RunContext, Stage
-from posekit.pipeline.stages.loaders import load_reference, load_rollout
+from posekit.pipeline.stages.evaluate import STATES, load_rollout
+from posekit.pipeline.stages.reference import load_reference
 from posekit.pipeline.store import ArtifactStore, ArtifactWriter
 
 
@@ -32,7 +30,7 @@ def run_detect(
     env_id = params.env
     ref = load_reference(store, inputs["reference"])
     played = load_rollout(store, inputs["evaluation"])
-    states = store.read_table("evaluate", inputs["evaluation"], "states")
+    states = STATES.read(store, inputs["evaluation"])
     every = render.frame_stride(env_id, params.fps)
     chosen = range(played.num_episodes if params.episodes is None else params.episodes)
     episodes = []
@@ -98,8 +96,8 @@ def run_detect(
         "frames": detections.frames,
         "landmarks": detections.landmarks,
     }
-    for name in DETECT_TABLES:
-        out.write_table(name, written[name])
+    for name, table in TABLES.items():
+        table.write(out, written[name])
     first = summary.iloc[0]
     masked = aligned[(aligned["source"] == "detector") & (aligned["rule"] == "masked")]
     return {
@@ -114,9 +112,10 @@ def run_detect(
     }
 
 
-#: the detect tables, by name (:data:`posekit.pipeline.params.DETECT_TABLES`)
+#: the detect artifact's tables, by name (docs/detector.md, "The detect stage"); ``frames``
+#: and ``landmarks`` are the raw per-frame output, which the report does not read
 TABLES = {
-    name: Output("detect", name, doc)
+    name: Output("detect", name, doc, raw=name in ("frames", "landmarks"))
     for name, doc in (
         ("track", "the estimator's matched keypoints per frame"),
         ("keypoints", "per keypoint: the error's measurement"),
@@ -139,5 +138,8 @@ STAGE = Stage(
     DetectParams,
     ("evaluation", "reference"),
     ("mujoco", "gymnasium", "numpy", ESTIMATOR, "pandas", "scipy"),
-    tuple(TABLES[name] for name in DETECT_TABLES),
+    tuple(TABLES.values()),
 )
+
+#: the names of the detect artifact's tables, in order
+DETECT_TABLES = tuple(TABLES)

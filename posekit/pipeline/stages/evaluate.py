@@ -5,15 +5,18 @@ from __future__ import annotations
 
 from typing import Any
 
+import gymnasium as gym
 import numpy as np
 import pandas as pd
 
 from posekit import evaluation, rollout
+from posekit.errors import PosekitError
 from posekit.pipeline.params import (
     EvaluateParams,
 )
 from posekit.pipeline.stages.base import SIMULATION, Inputs, Output, RunContext, Stage
-from posekit.pipeline.stages.loaders import _make_env, load_policy, load_reference
+from posekit.pipeline.stages.expert import load_policy
+from posekit.pipeline.stages.reference import load_reference
 from posekit.pipeline.store import ArtifactStore, ArtifactWriter
 
 
@@ -30,7 +33,7 @@ def run_evaluate(
     pol = load_policy(store, stage, inputs[stage])
     env_id = params.env
     played = rollout.rollout(
-        lambda: _make_env(env_id),
+        lambda: gym.make(env_id),
         pol,
         ref,
         params.eval_seeds,
@@ -38,10 +41,10 @@ def run_evaluate(
         params.observe,
     )
     metrics = evaluation.episode_metrics(played, ref, params.alpha, params.weights)
-    out.write_table("episodes", metrics)
-    out.write_table("keypoints", played.to_table())
-    out.write_table("steps", played.step_table())
-    out.write_table("states", played.state_table())
+    EPISODES.write(out, metrics)
+    KEYPOINTS.write(out, played.to_table())
+    STEPS.write(out, played.step_table())
+    STATES.write(out, played.state_table())
     k = played.initial.shape[1]
     initial = pd.DataFrame(
         {
@@ -50,7 +53,7 @@ def run_evaluate(
             "z": played.initial[:, :, 1].ravel(),
         }
     )
-    out.write_table("initial", initial)
+    INITIAL.write(out, initial)
     return {m: float(metrics[m].mean()) for m in evaluation.METRICS}
 
 
@@ -59,6 +62,23 @@ KEYPOINTS = Output("evaluate", "keypoints", "the policy's keypoints per episode 
 STEPS = Output("evaluate", "steps", "per episode and step: reward terms and root position")
 STATES = Output("evaluate", "states", "per episode and step: the MuJoCo state (qpos, qvel)")
 INITIAL = Output("evaluate", "initial", "each episode's initial keypoints (x, z)")
+
+
+def load_rollout(store: ArtifactStore, key: str) -> rollout.Rollout:
+    """The evaluation episodes of artifact ``key``, from its :data:`KEYPOINTS`, :data:`STEPS`
+    and :data:`INITIAL`."""
+    manifest = store.manifest("evaluate", key)
+    if manifest is None:
+        raise PosekitError(f"evaluation {key} is not in {store.url}")
+    initial = INITIAL.read(store, key)
+    return rollout.Rollout.from_tables(
+        manifest.params["env"],
+        manifest.params["eval_seeds"],
+        KEYPOINTS.read(store, key),
+        STEPS.read(store, key),
+        initial[["x", "z"]].to_numpy(),
+    )
+
 
 #: the stage, for the registry (:data:`posekit.pipeline.stages.STAGES`)
 STAGE = Stage(

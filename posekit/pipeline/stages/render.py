@@ -10,7 +10,8 @@ from posekit.pipeline.params import (
     RenderParams,
 )
 from posekit.pipeline.stages.base import Inputs, Output, RunContext, Stage
-from posekit.pipeline.stages.loaders import load_reference
+from posekit.pipeline.stages.evaluate import STATES
+from posekit.pipeline.stages.reference import load_reference
 from posekit.pipeline.store import ArtifactStore, ArtifactWriter
 
 
@@ -26,7 +27,7 @@ def run_render(
     from posekit import render
 
     ref = load_reference(store, inputs["reference"])
-    states = store.read_table("evaluate", inputs["evaluation"], "states")
+    states = STATES.read(store, inputs["evaluation"])
     episode = states[states["episode"] == params.episode]
     if episode.empty:
         raise PosekitError(f"evaluation {inputs['evaluation']} has no episode {params.episode}")
@@ -36,7 +37,7 @@ def run_render(
         terminated=bool(episode["terminated"].iloc[-1]),
     )
     clip = render.write_comparison(
-        out.file("clip.mp4"),
+        CLIP.path(out),
         params.env,
         ref,
         policy,

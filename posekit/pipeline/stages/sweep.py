@@ -8,7 +8,8 @@ from posekit.pipeline.params import (
     SweepParams,
 )
 from posekit.pipeline.stages.base import Inputs, Output, RunContext, Stage
-from posekit.pipeline.stages.loaders import load_reference, load_rollout
+from posekit.pipeline.stages.evaluate import load_rollout
+from posekit.pipeline.stages.reference import load_reference
 from posekit.pipeline.store import ArtifactStore, ArtifactWriter
 
 
@@ -34,7 +35,7 @@ def run_sweep(
         params.weights,
         params.camera_rates,
     )
-    out.write_table("sweep", table)
+    SWEEP.write(out, table)
     return {"rows": len(table)}
 
 

@@ -12,9 +12,10 @@ from posekit.errors import PosekitError
 from posekit.pipeline.params import (
     TrainParams,
 )
+from posekit.pipeline.stages import expert
 from posekit.pipeline.stages.base import SIMULATION, Inputs, Output, RunContext, Stage
 from posekit.pipeline.stages.conditions import _bound_condition, _phase
-from posekit.pipeline.stages.loaders import _make_env, load_reference
+from posekit.pipeline.stages.reference import load_reference
 from posekit.pipeline.store import ArtifactStore, ArtifactWriter
 
 
@@ -36,7 +37,7 @@ def run_train(
 
     def make_env() -> gym.Env:
         return wrappers.PoseRewardWrapper(
-            _make_env(params.env),
+            gym.make(params.env),
             ref,
             condition.corruption,
             alpha=params.alpha,
@@ -68,13 +69,14 @@ def run_train(
     finite = all(np.isfinite(p.detach().numpy()).all() for p in result.model.policy.parameters())
     if not finite:
         raise PosekitError(f"training of {run.options.label} diverged: NaN in policy parameters")
-    result.model.save(out.file("model.zip"))
-    out.write_table("learning_curve", result.learning_curve)
+    result.model.save(MODEL.path(out))
+    LEARNING_CURVE.write(out, result.learning_curve)
     summary = training.training_summary(result)
     return summary | binding
 
 
-MODEL = Output("train", "model.zip", "the cell's PPO policy (SB3 zip)")
+#: the same file as an expert's policy (:func:`posekit.pipeline.stages.expert.load_policy`)
+MODEL = Output("train", expert.MODEL.name, "the cell's PPO policy (SB3 zip)")
 LEARNING_CURVE = Output("train", "learning_curve", "mean episode returns per rollout")
 
 #: the stage, for the registry (:data:`posekit.pipeline.stages.STAGES`)
