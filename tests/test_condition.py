@@ -8,7 +8,9 @@ import pytest
 from pydantic import ValidationError
 
 from posekit.condition import Condition, parse_condition, parse_pattern
-from posekit.corruption import Dropout, Jitter, compose
+from posekit.corruption import compose
+from posekit.corruption.dropout import Dropout
+from posekit.corruption.jitter import Jitter
 from posekit.errors import PosekitError
 from posekit.pipeline.config import PPOConfig
 from posekit.pipeline.params import AlignParams, TrainParams

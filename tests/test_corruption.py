@@ -7,19 +7,13 @@ import math
 import numpy as np
 import pytest
 
-from posekit.corruption import (
-    Bias,
-    BurstDropout,
-    Clean,
-    Composite,
-    ConfidenceWeighting,
-    Dropout,
-    Jitter,
-    Observed,
-    compose,
-    parse,
-)
+from posekit.corruption import Clean, Composite, Observed, compose, parse
 from posekit.corruption.base import FAMILIES, DrawBuffer
+from posekit.corruption.bias import Bias
+from posekit.corruption.burst import BurstDropout
+from posekit.corruption.confidence import ConfidenceWeighting
+from posekit.corruption.dropout import Dropout
+from posekit.corruption.jitter import Jitter
 from posekit.errors import PosekitError
 from posekit.keypoints import KeypointSpec, keypoint_spec, known_envs
 from posekit.reward import MASK_EPS, pose_error, pose_reward

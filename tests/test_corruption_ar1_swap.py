@@ -13,8 +13,10 @@ from typing import cast
 import numpy as np
 import pytest
 
-from posekit.corruption import Composite, Dropout, Jitter, Observed, compose, parse
+from posekit.corruption import Composite, Observed, compose, parse
 from posekit.corruption.ar1 import AR1Jitter
+from posekit.corruption.dropout import Dropout
+from posekit.corruption.jitter import Jitter
 from posekit.corruption.swap import Swap, swap_pairs
 from posekit.envs import ENVS, env_profile
 from posekit.errors import PosekitError

@@ -12,17 +12,17 @@ from posekit.corruption import (
     FAMILIES,
     GROUPS,
     RULES,
-    Bias,
-    BurstDropout,
     Clean,
     Composite,
-    ConfidenceWeighting,
-    Dropout,
-    Jitter,
     compose,
     known_names,
     parse,
 )
+from posekit.corruption.bias import Bias
+from posekit.corruption.burst import BurstDropout
+from posekit.corruption.confidence import ConfidenceWeighting
+from posekit.corruption.dropout import Dropout
+from posekit.corruption.jitter import Jitter
 from posekit.errors import PosekitError
 
 #: every registered family's examples (each family gives one for every name it writes),

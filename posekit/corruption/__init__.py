@@ -9,7 +9,9 @@ Example:
 A family is registered by defining it: a module of this package that defines a subclass of
 :class:`Corruption` with a ``family`` is imported here by discovery, and the class registers
 itself in :data:`FAMILIES`, which the parser looks names up in. Every registered family class
-is exported here under its class name (``from posekit.corruption import Swap``).
+is exported here under its class name (``from posekit.corruption import Swap``), found at
+run time; code that a type checker reads imports a family from its module
+(``from posekit.corruption.swap import Swap``).
 """
 
 import importlib
@@ -25,12 +27,7 @@ from posekit.corruption.base import (
     compose,
 )
 from posekit.corruption.bias import GROUPS
-from posekit.corruption.bias import Bias as Bias
-from posekit.corruption.burst import BurstDropout as BurstDropout
-from posekit.corruption.confidence import ConfidenceWeighting as ConfidenceWeighting
 from posekit.corruption.dropout import RULES
-from posekit.corruption.dropout import Dropout as Dropout
-from posekit.corruption.jitter import Jitter as Jitter
 from posekit.corruption.text import known_names, parse
 
 for _module in pkgutil.iter_modules(__path__):
