@@ -147,13 +147,14 @@ class Pattern:
         form for a family)
     :param condition: the condition; ``None`` for a family
     :param channel: the channel it names
-    :param families: the family of each of its parts, in order (none for ``clean``)
+    :param families: the name of each of its parts as its family writes it
+        (``detector-fitted-zero``, ``jitter``), in order; none for ``clean``
     """
 
     text: str
-    condition: Condition | None = None
-    channel: Channel = "reward"
-    families: tuple[str, ...] = ()
+    condition: Condition | None
+    channel: Channel
+    families: tuple[str, ...]
 
     def matches(self, condition: Condition) -> bool:
         """Whether ``condition`` is this one, or of this family.
@@ -186,7 +187,7 @@ def parse_pattern(text: str) -> Pattern:
         ...
         posekit.errors.PosekitError: 'obsrvation: jitter': unknown channel 'obsrvation'; ...
     """
-    from posekit.corruption.text import known_names, split_parts
+    from posekit.corruption.text import family_named, split_parts
 
     if not isinstance(text, str):
         raise PosekitError(f"a condition or family must be a string, got {text!r}")
@@ -196,18 +197,24 @@ def parse_pattern(text: str) -> Pattern:
             f"{text!r}: unknown channel {channel!r}; channels are {', '.join(CHANNELS)}"
         )
     parts = [" ".join(tokens) for tokens in split_parts(body)]
-    if all(p == "clean" or p in known_names() for p in parts):
-        joined = " + ".join(parts)
-        if joined == "clean":
-            return Pattern("clean", parse_condition("clean"))
+    if parts == ["clean"]:
+        return Pattern("clean", parse_condition("clean"), "reward", ())
+    names = []
+    for part in parts:  # a family's name as it writes it: a bare variant by its bare name
+        found = family_named(part)
+        if found is not None:
+            cls, variant = found
+            names.append(cls.family if cls.bare and variant == cls.bare else part)
+    if len(names) == len(parts):
+        joined = " + ".join(names)
         text = joined if channel == "reward" else f"{channel}: {joined}"
-        return Pattern(text, None, channel, tuple(parts))
+        return Pattern(text, None, channel, tuple(names))
     try:
         condition = parse_condition(text)
     except PosekitError as exc:
         raise PosekitError(f"{text!r} is neither a condition nor a family: {exc}") from None
-    names = tuple(part.name for part in condition.corruption.parts)
-    return Pattern(condition.text(), condition, condition.channel, names)
+    written = tuple(part.name for part in condition.corruption.parts)
+    return Pattern(condition.text(), condition, condition.channel, written)
 
 
 #: a :class:`Pattern` as a field of a pydantic model, given and stored as its text

@@ -556,20 +556,20 @@ def test_every_reader_of_a_registry_is_its_registered_lookup():
     assert readers and readers <= allowed, sorted(readers - allowed)
 
 
-def _walker_measurement():
-    """Walker2d-v5's keypoint spec and a small detect measurement of it (a fit and a 20-frame
+def _measurement(env_id: str):
+    """``env_id``'s keypoint spec and a small detect measurement of it (a fit and a 20-frame
     track), for binding the detector families."""
     import numpy as np
 
     from posekit.corruption.detector import DetectorFit, ReplayTrack
     from posekit.keypoints import keypoint_spec
 
-    spec = keypoint_spec("Walker2d-v5")
+    spec = keypoint_spec(env_id)
     k = len(spec.names)
-    fit = DetectorFit("Walker2d-v5", np.zeros((k, 2)), 0.05, 0.81, 0.2, 3.0, 0.1, 2.0, 1 / 30)
+    fit = DetectorFit(env_id, np.zeros((k, 2)), 0.05, 0.81, 0.2, 3.0, 0.1, 2.0, 1 / 30)
     frames = 20
     track = ReplayTrack(
-        "Walker2d-v5",
+        env_id,
         np.full((frames, k, 2), 0.01),
         np.tile(np.arange(k), (frames, 1)),
         np.ones((frames, k), dtype=bool),
@@ -584,7 +584,7 @@ def _walker_measurement():
     [
         (name, text)
         for name, cls in __import__("posekit.corruption", fromlist=["FAMILIES"]).FAMILIES.items()
-        for text in cls.examples[:1]
+        for text in cls.examples
     ],
 )
 def test_every_family_runs_only_code_the_version_of_a_cell_naming_it_covers(family, text):
@@ -595,7 +595,8 @@ def test_every_family_runs_only_code_the_version_of_a_cell_naming_it_covers(fami
     from posekit.corruption import FAMILIES, Observed, parse
     from posekit.corruption.base import BindContext, bind
 
-    spec, measured = _walker_measurement()
+    # Humanoid-v5 has every part a family may need: the feet and arms groups, left-right pairs
+    spec, measured = _measurement("Humanoid-v5")
 
     def no_tables(role, name):
         raise AssertionError(f"the example asked for {role} {name}")

@@ -89,3 +89,12 @@ def test_a_pattern_holds_its_channel_and_families_as_parsed():
         None,
     )
     assert parse_pattern("clean").families == ()
+    # a family's bare variant is named as the family writes it: by its bare name
+    replay = parse_pattern("detector-replay-masked")
+    assert (replay.text, replay.families, replay.condition) == (
+        "detector-replay",
+        ("detector-replay",),
+        None,
+    )
+    assert replay.matches(parse_condition("detector-replay block=10"))
+    assert parse_pattern("detector-fitted-masked") == parse_pattern("detector-fitted")

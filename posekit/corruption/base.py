@@ -132,7 +132,10 @@ class Corruption(ABC):
             raise TypeError(f"corruption family {cls.family!r} is defined twice")
         if len(cls.variants) > 1:
             raise TypeError(f"{cls.__name__}: at most one field may be encoded in the name")
-        if any(cls.bare.get(f) not in values for f, values in cls.variants.items() if cls.bare):
+        if cls.bare and (
+            set(cls.bare) != set(cls.variants)
+            or any(cls.bare[f] not in values for f, values in cls.variants.items())
+        ):
             raise TypeError(f"{cls.__name__}: its bare variant must be one of its variants")
         if "examples" not in cls.__dict__:
             raise TypeError(f"{cls.__name__}: a family gives its text forms as examples")

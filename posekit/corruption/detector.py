@@ -192,9 +192,7 @@ class DetectorReplay(DetectorPart):
         value = self.block
         ok = isinstance(value, int | float) and not isinstance(value, bool)
         if not ok or not math.isfinite(value) or value < 1 or value != int(value):
-            raise PosekitError(
-                f"{self.family} block must be a whole number >= 1, got {self.block!r}"
-            )
+            raise PosekitError(f"{self.name} block must be a whole number >= 1, got {self.block!r}")
         check_rule(self.rule)
 
     def bind(self, context: BindContext) -> tuple[tuple[Corruption, ...], dict[str, Any]]:

@@ -25,6 +25,7 @@ from pydantic import BaseModel, ConfigDict, Field
 
 from posekit.condition import Condition, ConditionField
 from posekit.corruption import Corruption
+from posekit.errors import PosekitError
 from posekit.pipeline.config import HybridConfig, PhaseConfig, PPOConfig, SACConfig
 from posekit.report.config import ReportConfig
 
@@ -203,9 +204,13 @@ class SweepParams(_Scored):
         """The families of the swept rules' names (``dropout-{rule}``)."""
         from posekit.corruption.text import family_named
 
-        return frozenset(
-            found[0] for rule in self.rules if (found := family_named(f"dropout-{rule}"))
-        )
+        families = []
+        for rule in self.rules:
+            found = family_named(f"dropout-{rule}")
+            if found is None:
+                raise PosekitError(f"sweep: no corruption family is named dropout-{rule}")
+            families.append(found[0])
+        return frozenset(families)
 
 
 class RenderParams(StageParams):

@@ -153,11 +153,6 @@ class StoreRecords:
         except (FileNotFoundError, ValueError):
             return None
 
-    def failure_reason(self, stage: str, key: str) -> str | None:
-        """The recorded failure of a node as one line (``{stage} failed: {error}``), if any."""
-        record = self.failure(stage, key)
-        return None if record is None else f"{record['stage']} failed: {record['error']}"
-
     def failures(self, stage: str) -> dict[str, dict[str, str]]:
         """Recorded failures of ``stage`` by key, for nodes that still have no artifact."""
         folder = f"{self.root}/.failures/{stage}"
@@ -192,3 +187,11 @@ class StoreRecords:
         path = f"{self.root}/.failures/{stage}/{key}.json"
         if self.fs.exists(path):
             self.fs.rm(path)
+
+
+def failure_reason(store: StoreRecords, stage: str, key: str) -> str | None:
+    """The failure ``store`` recorded for a node, as one line (``{stage} failed: {error}``),
+    if any: from its :meth:`~StoreRecords.failure`, so a view that overrides that (a
+    verified store, which reports damage as a failure) is heard."""
+    record = store.failure(stage, key)
+    return None if record is None else f"{record['stage']} failed: {record['error']}"

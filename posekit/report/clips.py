@@ -10,6 +10,7 @@ from typing import Any
 import pandas as pd
 
 from posekit.pipeline.params import ReportParams
+from posekit.pipeline.records import failure_reason
 from posekit.pipeline.store import ArtifactStore
 
 __all__ = ["Video", "video_file", "load_videos"]
@@ -131,7 +132,7 @@ def load_videos(
             manifest = store.manifest("render", key) if key else None
             if manifest is None:
                 cell_status, cell_reason = status.get(c.label, ("missing", ""))
-                reason = store.failure_reason("render", key) if key else None
+                reason = failure_reason(store, "render", key) if key else None
                 if reason is None and cell_status != "ok":
                     reason = f"its cell is {cell_status}: {cell_reason}"
                 failed = reason is not None and "failed" in reason

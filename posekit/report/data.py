@@ -26,6 +26,7 @@ from posekit.condition import Condition
 from posekit.evaluation import METRICS, OUTCOMES, episode_outcomes
 from posekit.pipeline import stages
 from posekit.pipeline.params import CellEntry, ReportParams
+from posekit.pipeline.records import failure_reason
 from posekit.pipeline.stages.base import Output
 from posekit.pipeline.store import ArtifactStore, VerifiedStore
 from posekit.report.aggregate import KEY
@@ -121,7 +122,7 @@ def _upstream_reason(inputs: dict[str, str], store: ArtifactStore, env: str) -> 
     for stage, role in (("reference", f"reference/{env}"), ("expert", f"expert/{env}")):
         key = inputs.get(role)
         if key is not None and not store.exists(stage, key):
-            reason = store.failure_reason(stage, key)
+            reason = failure_reason(store, stage, key)
             return f"{stage} of {env} is missing" + (f" ({reason})" if reason else "")
     return None
 
@@ -136,12 +137,12 @@ def _cell_status(
         return "ok", ""
     recorded = []
     if not have_al:
-        recorded.append(store.failure_reason("align", al_key))
+        recorded.append(failure_reason(store, "align", al_key))
     if not have_ev:
         train_key = inputs[f"train/{label}"]
-        recorded.append(store.failure_reason("evaluate", ev_key))
+        recorded.append(failure_reason(store, "evaluate", ev_key))
         if not store.exists("train", train_key):
-            recorded.append(store.failure_reason("train", train_key))
+            recorded.append(failure_reason(store, "train", train_key))
     for reason in recorded:
         if reason is not None:
             return "failed", reason
@@ -251,7 +252,7 @@ def _load_experts(
         manifest = store.manifest("reference", ref_key)
         if manifest is None:
             reason = (
-                store.failure_reason("reference", ref_key)
+                failure_reason(store, "reference", ref_key)
                 or _upstream_reason(inputs, store, tag)
                 or "no reference artifact"
             )
@@ -270,8 +271,8 @@ def _load_experts(
         else:
             expert_eval = inputs[f"evaluate/{env} | expert"]
             reason = (
-                store.failure_reason("sweep", sweep_key)
-                or store.failure_reason("evaluate", expert_eval)
+                failure_reason(store, "sweep", sweep_key)
+                or failure_reason(store, "evaluate", expert_eval)
                 or _upstream_reason(inputs, store, env)
                 or "no sweep artifact"
             )
@@ -357,7 +358,7 @@ def _load_detectors(
         key = inputs.get(f"detect/{env}")
         manifest = None if key is None else store.manifest("detect", key)
         if key is None or manifest is None:
-            recorded = store.failure_reason("detect", key) if key else None
+            recorded = failure_reason(store, "detect", key) if key else None
             reason = recorded or "no detect artifact (not run yet?)"
             problems.append({"what": f"detect {env}", "reason": reason})
             continue

@@ -11,6 +11,7 @@ versions of the libraries that change its numbers are part of its nodes' keys to
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
 from functools import cache, cached_property
@@ -134,6 +135,10 @@ class Output:
     def read_bytes(self, store: ArtifactStore, key: str) -> bytes:
         """The file's bytes, from the artifact ``key`` of :attr:`stage`."""
         return store.read_bytes(self.stage, key, self.file)
+
+    def of(self, stage: str) -> Output:
+        """The same file in another stage's artifact (a cell's policy is an expert's file)."""
+        return dataclasses.replace(self, stage=stage)
 
     def local_path(self, store: ArtifactStore, key: str) -> Path:
         """A local path to the file, checked against its manifest's sha256."""

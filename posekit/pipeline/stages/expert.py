@@ -92,9 +92,9 @@ def load_policy(store: ArtifactStore, stage: str, key: str) -> policy.Policy:
         assert isinstance(space, gym.spaces.Box)
         observed = wrappers.observed_space(space, keypoint_spec(env_id).num_keypoints)
     return sb3zip.load_expert(
-        store.local_path(stage, key, MODEL.file),
+        MODEL.of(stage).local_path(store, key),
         env_id,
-        store.local_path(stage, key, VECNORMALIZE.file)
+        VECNORMALIZE.of(stage).local_path(store, key)
         if VECNORMALIZE.held_by(manifest.files)
         else None,
         str(manifest.params.get("algo", "ppo")),

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 from typing import Any
 
 import gymnasium as gym
@@ -76,7 +77,7 @@ def run_train(
 
 
 #: the same file as an expert's policy (:func:`posekit.pipeline.stages.expert.load_policy`)
-MODEL = Output("train", expert.MODEL.name, "the cell's PPO policy (SB3 zip)")
+MODEL = dataclasses.replace(expert.MODEL.of("train"), doc="the cell's PPO policy (SB3 zip)")
 LEARNING_CURVE = Output("train", "learning_curve", "mean episode returns per rollout")
 
 #: the stage, for the registry (:data:`posekit.pipeline.stages.STAGES`)
