@@ -244,6 +244,14 @@ def check_probability(name: str, value: float, *, below_one: bool = False) -> No
         raise PosekitError(f"{name} must be in {allowed}, got {value!r}")
 
 
+def check_length(name: str, value: float) -> None:
+    """Raise a clear error unless ``value`` is a mean run length: a finite number >= 1."""
+    if isinstance(value, bool) or not isinstance(value, int | float):
+        raise PosekitError(f"{name} must be a number, got {value!r}")
+    if not value >= 1.0 or value == float("inf"):
+        raise PosekitError(f"{name} must be a finite number >= 1, got {value!r}")
+
+
 def check_non_negative(name: str, value: float) -> None:
     _check_finite(name, value)
     if value < 0:

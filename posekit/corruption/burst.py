@@ -22,6 +22,7 @@ from posekit.corruption.base import (
     Corruption,
     CorruptionEpisode,
     Observed,
+    check_length,
     check_probability,
     rng_state,
     set_rng_state,
@@ -61,10 +62,7 @@ class BurstDropout(Corruption):
     def __post_init__(self) -> None:
         check_probability("burst p", self.p, below_one=True)
         check_rule(self.rule)
-        if isinstance(self.length, bool) or not isinstance(self.length, int | float):
-            raise PosekitError(f"burst length must be a number, got {self.length!r}")
-        if not self.length >= 1.0 or self.length == float("inf"):
-            raise PosekitError(f"burst length must be a finite number >= 1, got {self.length!r}")
+        check_length("burst length", self.length)
         if self.onset > 1.0:
             raise PosekitError(
                 f"burst p={self.p!r} with length={self.length!r} needs a visible->missing "

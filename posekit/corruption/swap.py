@@ -31,6 +31,7 @@ from posekit.corruption.base import (
     CorruptionEpisode,
     DrawBuffer,
     Observed,
+    check_length,
     check_probability,
     rng_state,
     set_rng_state,
@@ -81,10 +82,7 @@ class Swap(Corruption):
 
     def __post_init__(self) -> None:
         check_probability("swap p", self.p)
-        if isinstance(self.length, bool) or not isinstance(self.length, int | float):
-            raise PosekitError(f"swap length must be a number, got {self.length!r}")
-        if not self.length >= 1.0 or self.length == float("inf"):
-            raise PosekitError(f"swap length must be a finite number >= 1, got {self.length!r}")
+        check_length("swap length", self.length)
 
     @property
     def rate(self) -> float:
