@@ -25,7 +25,8 @@ __all__ = ["family_named", "known_names", "parse", "split_parts"]
 
 
 def known_names() -> list[str]:
-    """Every first word a condition's part may have, from the registered families."""
+    """Every first word the registered families write: a family's bare variant by its bare
+    name (``detector-fitted``; ``detector-fitted-masked`` parses as the same)."""
     names = []
     for family, cls in sorted(FAMILIES.items()):
         if not cls.variants or cls.bare:
