@@ -23,12 +23,17 @@ What it holds is assembled by :mod:`posekit.training` from the pieces here:
 - :func:`global_rng_state` / :func:`set_global_rng_state`: torch's, numpy's and Python's
   global generators.
 
-Checkpoint files are pickles (as SB3 zips are): only resume from folders you trust.
+A checkpoint is read without running anything it names: torch's ``weights_only`` loader,
+admitting numpy's arrays, dtypes and scalars and SB3's ``RunningMeanStd`` besides torch's own
+types (:func:`load`), and
+MuJoCo's state through an unpickler that admits ``MjData`` and nothing else. A file that
+names anything more is refused.
 """
 
 from __future__ import annotations
 
 import copy
+import io
 import logging
 import os
 import pickle
@@ -106,9 +111,36 @@ def save(folder: Path, steps: int, state: dict[str, Any], keep: int = 0) -> Path
     return final
 
 
+def _numeric_globals() -> list[Any]:
+    """What a checkpoint may construct besides torch's own types: numpy's arrays, dtypes and
+    scalars (the env and loop state hold them) and SB3's running statistics (VecNormalize's),
+    each rebuilt from its fields without running its code."""
+    from numpy._core import multiarray
+    from stable_baselines3.common.running_mean_std import RunningMeanStd
+
+    dtypes = [
+        c for c in vars(np.dtypes).values() if isinstance(c, type) and issubclass(c, np.dtype)
+    ]
+    return [
+        np.ndarray,
+        np.dtype,
+        *dtypes,
+        multiarray._reconstruct,
+        multiarray.scalar,
+        RunningMeanStd,
+    ]
+
+
 def load(path: Path) -> dict[str, Any]:
-    """Read a checkpoint (a pickle: only from folders you trust)."""
-    state = torch.load(path, map_location="cpu", weights_only=False)
+    """Read a checkpoint through torch's ``weights_only`` loader; a file that names anything
+    but torch's and numpy's data types is refused with a :class:`PosekitError`."""
+    try:
+        with torch.serialization.safe_globals(_numeric_globals()):
+            state = torch.load(path, map_location="cpu", weights_only=True)
+    except pickle.UnpicklingError as exc:
+        named = re.search(r"GLOBAL (\S+)|but got <class '([^']+)'>", str(exc))
+        what = next(filter(None, named.groups())) if named else "what torch's safe loader refuses"
+        raise PosekitError(f"{path}: it names {what}, which a checkpoint never holds") from exc
     if not isinstance(state, dict) or state.get("format") != FORMAT:
         raise PosekitError(f"{path} is not a posekit checkpoint of format {FORMAT}")
     return state
@@ -260,11 +292,22 @@ def _base_state(env: gym.Env) -> dict[str, Any]:
     }
 
 
+class _MjDataUnpickler(pickle.Unpickler):
+    """Reads the pickle of one ``MjData`` and refuses any other global."""
+
+    def find_class(self, module: str, name: str) -> Any:
+        if (module, name) == ("mujoco._structs", "MjData"):
+            return super().find_class(module, name)
+        raise PosekitError(
+            f"a checkpoint's MuJoCo state names {module}.{name}, where it holds MjData only"
+        )
+
+
 def _set_base_state(env: gym.Env, state: dict[str, Any]) -> None:
     import mujoco
 
     base = cast("MujocoEnv", env)  # _base_state checked that it is one
-    saved = pickle.loads(zlib.decompress(state["mjdata"]))
+    saved = _MjDataUnpickler(io.BytesIO(zlib.decompress(state["mjdata"]))).load()
     mujoco.mj_copyData(base.data, base.model, saved)
     for name, value in state["diagnostics"].items():
         getattr(base.data, name)[...] = value

@@ -488,6 +488,48 @@ def test_a_checkpoint_folder_linked_out_of_the_store_is_refused_before_training(
     assert [p.name for p in elsewhere.iterdir()] == ["ppo_1_steps.zip"]
 
 
+def test_a_planted_checkpoint_is_never_run_and_its_node_trains_from_the_start(smoke_copy, tmp_path):
+    """A file under a checkpoint's name that names code (what whoever can write to the store
+    could plant): the node's resume refuses it without running it, removes it and trains
+    from the start."""
+    import torch
+
+    from posekit import checkpoint
+    from posekit.errors import PosekitError
+    from posekit.pipeline.execute import execute
+    from posekit.pipeline.plan import build_plan
+
+    node = next(n for n in build_plan(load_profile("smoke")) if n.stage == "train")
+    folder = smoke_copy.checkpoint_dir("train", node.key)
+    folder.mkdir(parents=True, exist_ok=True)
+    planted = checkpoint.checkpoint_path(folder, 7)
+    marker = tmp_path / "ran"
+    torch.save({"format": checkpoint.FORMAT, "steps": 7, "x": _Payload(marker)}, planted)
+    with pytest.raises(PosekitError, match="which a checkpoint never holds"):
+        checkpoint.load(planted)
+    execute(node.spec(), smoke_copy, force=True)
+    assert not marker.exists() and not planted.exists()
+
+
+def test_a_checkpoints_mujoco_state_that_names_code_is_refused(tmp_path):
+    import pickle
+    import zlib
+
+    import gymnasium as gym
+
+    from posekit import checkpoint
+    from posekit.errors import PosekitError
+
+    env = gym.make("Hopper-v5")
+    env.reset(seed=0)
+    state = checkpoint.env_state(env)
+    marker = tmp_path / "ran"
+    state[-1]["mjdata"] = zlib.compress(pickle.dumps(_Payload(marker)))
+    with pytest.raises(PosekitError, match="names posix.system, where it holds MjData only"):
+        checkpoint.set_env_state(env, state)
+    assert not marker.exists()
+
+
 def test_gc_unlinks_a_symlinked_artifact_folder_and_never_follows_it(tmp_path, capsys):
     import shutil
 
