@@ -43,9 +43,11 @@ def cmd_sweep(args) -> int:
                 exc, "sweep", heading="bad arguments:", model=SweepConfig, names=names
             )
         ) from None
+    from posekit.pipeline.stages.reference import FRAMES, KEYPOINTS
+
     if args.reference:
         folder = Path(args.reference)
-        missing = [n for n in ("keypoints.parquet", "frames.parquet") if not (folder / n).is_file()]
+        missing = [o.file for o in (KEYPOINTS, FRAMES) if not (folder / o.file).is_file()]
         if missing:
             raise PosekitError(
                 f"--reference {args.reference!r} has no {' or '.join(missing)} "
@@ -62,8 +64,8 @@ def cmd_sweep(args) -> int:
         reference = Reference.from_tables(
             args.env,
             0,
-            pd.read_parquet(folder / "keypoints.parquet"),
-            pd.read_parquet(folder / "frames.parquet"),
+            pd.read_parquet(folder / KEYPOINTS.file),
+            pd.read_parquet(folder / FRAMES.file),
         )
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)

@@ -226,6 +226,35 @@ def test_sweep_warns_when_the_expert_falls_before_the_reference_length(tmp_path,
     ) in captured.err
 
 
+def test_sweep_reads_a_reference_artifacts_folder(tmp_path, capsys):
+    """``--reference FOLDER``: the tables the reference stage writes, read back as the
+    reference the sweep scores against (no expert rollout for a reference)."""
+    import gymnasium as gym
+    import numpy
+    import pandas as pd
+    from stable_baselines3 import PPO
+
+    from posekit.pipeline.stages.reference import FRAMES, KEYPOINTS
+    from posekit.policy import ActionReplay
+    from posekit.reference import collect_reference
+
+    PPO("MlpPolicy", gym.make("Hopper-v5"), n_steps=64, batch_size=64, seed=0, device="cpu").save(
+        tmp_path / "untrained.zip"
+    )
+    ref = collect_reference(gym.make("Hopper-v5"), ActionReplay(numpy.zeros((12, 3))), 0, 12)
+    folder = tmp_path / "reference"
+    folder.mkdir()
+    ref.keypoint_table().to_parquet(folder / KEYPOINTS.file, index=False)
+    ref.frame_table().to_parquet(folder / FRAMES.file, index=False)
+    args = ["sweep", "--env", "Hopper-v5", "--expert", str(tmp_path / "untrained.zip")]
+    args += ["--reference", str(folder), "--episodes", "1", "--rules", "zero"]
+    args += ["--rates", "0.5", "--seeds", "1", "--out", str(tmp_path / "out")]
+    assert main(args) == 0
+    assert f"reference: {ref.length} frames" in capsys.readouterr().out
+    written = pd.read_parquet(tmp_path / "out" / "reference_keypoints.parquet")
+    pd.testing.assert_frame_equal(written, ref.keypoint_table())
+
+
 class _FakeState:
     """What `posekit run` reads of the flow's final state."""
 

@@ -9,15 +9,17 @@ import io
 from typing import TYPE_CHECKING
 
 from posekit.errors import PosekitError
+from posekit.pipeline.stages.reference import KEYPOINTS
 from posekit.score.problems import plural
 from posekit.score.tracks import MAX_ROWS, MAX_TRACK_BYTES, Track, track_from_table
 
 if TYPE_CHECKING:
     from posekit.pipeline.store import ArtifactStore
 
-#: the store stage whose artifacts ``--reference-artifact`` reads, and their keypoint file
-REFERENCE_STAGE = "reference"
-REFERENCE_FILE = "keypoints.parquet"
+#: the store stage whose artifacts ``--reference-artifact`` reads, and their keypoint file,
+#: as the reference stage declares its output
+REFERENCE_STAGE = KEYPOINTS.stage
+REFERENCE_FILE = KEYPOINTS.file
 #: the characters of an artifact key (a hex digest)
 KEY_DIGITS = "0123456789abcdef"
 
