@@ -9,6 +9,7 @@ from pathlib import Path
 import gymnasium as gym
 import numpy as np
 import pytest
+from filelock import FileLock
 
 from posekit.envs import ENVS
 from posekit.pipeline.config import StudyConfig
@@ -54,12 +55,23 @@ def _shared(study: Study) -> Iterator[Study]:
     assert not changed, f"a test changed the shared {study.cfg.name} store: {changed[:5]}"
 
 
+def _computed_once(tmp_path_factory, worker_id: str, name: str, cfg: StudyConfig) -> Study:
+    """``cfg`` computed once per test run into a store every xdist worker reads: the first
+    worker to get here computes it under a file lock, the others find it cached."""
+    root = tmp_path_factory.getbasetemp()
+    if worker_id != "master":  # the workers' temporary folders share their parent
+        root = root.parent
+    with FileLock(root / f"{name}.lock"):
+        return compute_study(cfg, root / name / "store")
+
+
 @pytest.fixture(scope="session")
-def smoke_study(tmp_path_factory) -> Iterator[Study]:
-    """The smoke profile, every node computed once per session in this process (about 30 s on
-    2 cores). Shared: read it; to change it, take ``smoke_copy``."""
-    folder = tmp_path_factory.mktemp("smoke-study") / "store"
-    yield from _shared(compute_study(load_profile("smoke"), folder))
+def smoke_study(tmp_path_factory, worker_id) -> Iterator[Study]:
+    """The smoke profile, every node computed once per test run (about 30 s on 2 cores).
+    Shared: read it; to change it, take ``smoke_copy``."""
+    yield from _shared(
+        _computed_once(tmp_path_factory, worker_id, "smoke-study", load_profile("smoke"))
+    )
 
 
 @pytest.fixture
@@ -69,11 +81,11 @@ def smoke_copy(smoke_study, tmp_path: Path) -> ArtifactStore:
 
 
 @pytest.fixture(scope="session")
-def videos_study(tmp_path_factory) -> Iterator[Study]:
+def videos_study(tmp_path_factory, worker_id) -> Iterator[Study]:
     """The tiny study with clips (:data:`tests.studies.VIDEOS`: two envs, two conditions, a
-    render node per evaluated cell), computed once per session. Shared: read it."""
-    folder = tmp_path_factory.mktemp("videos-study") / "store"
-    yield from _shared(compute_study(StudyConfig.from_dict(VIDEOS), folder))
+    render node per evaluated cell), computed once per test run. Shared: read it."""
+    cfg = StudyConfig.from_dict(VIDEOS)
+    yield from _shared(_computed_once(tmp_path_factory, worker_id, "videos-study", cfg))
 
 
 #: fixtures that run a whole study, train, or recompute plans in subprocesses: a test that
@@ -90,3 +102,30 @@ def pytest_collection_modifyitems(config, items):
         used = set(getattr(item, "fixturenames", ()))
         if "orchestration" in item.path.parts or used & HEAVY_FIXTURES:
             item.add_marker(pytest.mark.heavy)
+
+
+#: the test modules that use ``smoke_run`` (a whole smoke study through the CLI, with the
+#: Prefect server that recorded it): one xdist work unit, so it is run once
+SMOKE_RUN_MODULES = frozenset(
+    {
+        "tests/orchestration/test_study_flow.py",
+        "tests/orchestration/test_scale_out.py",
+        "tests/orchestration/test_ui_browser.py",
+    }
+)
+
+
+def pytest_xdist_make_scheduler(config, log):
+    """``--dist loadscope`` (the default, pyproject.toml) with :data:`SMOKE_RUN_MODULES` as
+    one scope; any other ``--dist`` is xdist's own."""
+    if config.getoption("dist") != "loadscope":
+        return None
+    from xdist.scheduler import LoadScopeScheduling
+
+    class Scheduling(LoadScopeScheduling):
+        def _split_scope(self, nodeid: str) -> str:
+            if nodeid.split("::", 1)[0] in SMOKE_RUN_MODULES:
+                return "smoke_run"
+            return super()._split_scope(nodeid)
+
+    return Scheduling(config, log)

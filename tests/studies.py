@@ -79,11 +79,13 @@ class Study(NamedTuple):
 
 
 def compute_study(cfg: StudyConfig, folder: Path) -> Study:
-    """Every node of ``cfg`` computed in plan order into a new store at ``folder``."""
+    """Every node of ``cfg`` that ``folder``'s store lacks computed in plan order (all of them
+    into a new store)."""
     store = ArtifactStore(folder)
     nodes = build_plan(cfg)
     for d in decide(nodes, store):
-        execute(d.node.spec(), store)
+        if d.status != "cached":
+            execute(d.node.spec(), store)
     (report,) = [n for n in nodes if n.stage == "report"]
     return Study(cfg, store, nodes, report)
 
