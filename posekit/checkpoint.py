@@ -23,11 +23,10 @@ What it holds is assembled by :mod:`posekit.training` from the pieces here:
 - :func:`global_rng_state` / :func:`set_global_rng_state`: torch's, numpy's and Python's
   global generators.
 
-A checkpoint is read without running anything it names: torch's ``weights_only`` loader,
-admitting numpy's arrays, dtypes and scalars and SB3's ``RunningMeanStd`` besides torch's own
-types (:func:`load`), and
-MuJoCo's state through an unpickler that admits ``MjData`` and nothing else. A file that
-names anything more is refused.
+A checkpoint is read without running anything it names: through torch's ``weights_only``
+loader, which admits numpy's arrays, dtypes and scalars and SB3's ``RunningMeanStd`` besides
+torch's own types (:func:`load`), and MuJoCo's state through an unpickler that admits
+``MjData`` and nothing else. A file that names anything more is refused.
 """
 
 from __future__ import annotations
@@ -133,7 +132,7 @@ def _numeric_globals() -> list[Any]:
 
 def load(path: Path) -> dict[str, Any]:
     """Read a checkpoint through torch's ``weights_only`` loader; a file that names anything
-    but torch's and numpy's data types is refused with a :class:`PosekitError`."""
+    :func:`_numeric_globals` does not admit is refused with a :class:`PosekitError`."""
     try:
         with torch.serialization.safe_globals(_numeric_globals()):
             state = torch.load(path, map_location="cpu", weights_only=True)
