@@ -417,6 +417,37 @@ def test_the_render_stage_writes_a_clip_of_the_evaluated_episode(videos_study):
     assert frames.shape == (summary["frames"], 64, 128, 3)
 
 
+def test_a_version_is_the_same_whatever_the_process_computed_before_it():
+    """The walk reuses what it computed for one version in the next (codeversion's memo).
+    Stages' versions (names two reached definitions share are tagged differently in each)
+    and nodes' with some registered entries come out the same in one process, in either
+    order, as each computed alone."""
+    from posekit.pipeline.stages import learner_classes
+
+    stages = [STAGES[name].run for name in ("expert", "train", "align", "report")]
+    calls: list[tuple[str, str, codeversion.Registered | None]]
+    calls = [(run.__module__, run.__name__, None) for run in stages]
+    calls += [
+        ("posekit.pipeline.stages.expert", "run_expert", {"learners": learner_classes(("ppo",))}),
+        ("posekit.pipeline.stages.train", "run_train", {"families": frozenset()}),
+    ]
+
+    def versions(order: list[int], fresh: bool) -> dict[int, str]:
+        codeversion._parsed.cache_clear()
+        out = {}
+        for i in order:
+            if fresh:
+                codeversion._parsed.cache_clear()
+            module, name, registered = calls[i]
+            out[i] = codeversion.code_version(module, name, registered=registered)
+        return out
+
+    alone = versions(list(range(len(calls))), fresh=True)
+    assert versions(list(range(len(calls))), fresh=False) == alone
+    assert versions(list(reversed(range(len(calls)))), fresh=False) == alone
+    codeversion._parsed.cache_clear()
+
+
 def test_an_edit_in_the_sac_learner_rekeys_no_ppo_expert(baseline, tmp_path):
     # an expert's version covers only the learner its algo names (codeversion.REGISTRIES)
     other = edited(tmp_path, "offpolicy.py", lambda s: _append_statement(s, "_build_sac", "n = 1"))

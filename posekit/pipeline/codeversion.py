@@ -16,6 +16,10 @@ attribute chain through posekit modules (``corruption.text.parse``) is replaced 
 reaches, an import from posekit by the definitions it binds. Moving definitions between
 modules, or renaming a module, changes no version; editing what runs does.
 
+A process parses the package once (per root) and walks and hashes each definition once:
+later versions in the same process reuse what earlier ones computed (a hash by the tags its
+names looked up), so the versions of a whole plan cost little more than the largest one.
+
 Calls through objects (``store.read_table(...)``, ``self.corruption.start(...)``) are
 resolved by name, since the static type of ``store`` is unknown: a reached class contributes
 the methods whose names the reached code accesses as attributes anywhere, every dunder
@@ -159,6 +163,27 @@ class _Walker(ast.NodeVisitor):
         self.local_imports.append(node)
 
 
+class _Memo:
+    """What one parsed :class:`Package` gives every walk alike, computed once per part: the
+    names each AST node uses and each part's placeless dump (by the tags it asked for)."""
+
+    def __init__(self) -> None:
+        #: id(node) -> (node, what it uses); the node is held so that its id stays its own
+        self.walked: dict[int, tuple[ast.AST, _Walker]] = {}
+        #: id(node) -> (node, the (module, name) pairs its dump tagged or not, {tags: dump})
+        self.dumps: dict[int, tuple[ast.AST, tuple[tuple[str, str], ...], dict[tuple, str]]] = {}
+        #: (module, name, index) -> the header-only copy of a class
+        self.shells: dict[tuple[str, str, int], ast.ClassDef] = {}
+
+    def walk(self, node: ast.AST) -> _Walker:
+        found = self.walked.get(id(node))
+        if found is None:
+            walker = _Walker()
+            walker.visit(node)
+            found = self.walked[id(node)] = (node, walker)
+        return found[1]
+
+
 def _is_method(stmt: ast.stmt) -> TypeGuard[ast.FunctionDef | ast.AsyncFunctionDef]:
     return isinstance(stmt, ast.FunctionDef | ast.AsyncFunctionDef)
 
@@ -186,11 +211,11 @@ def _registers(stmt: ast.stmt, marker: str) -> bool:
 
 
 class _Reach:
-    def __init__(self, package: Package, registered: Registered | None = None) -> None:
+    def __init__(self, package: Package, memo: _Memo, registered: Registered | None = None) -> None:
         unknown = sorted(set(registered or {}) - set(REGISTRIES))
         if unknown:
             raise ValueError(f"no registry named {unknown}; the registries are {list(REGISTRIES)}")
-        self.package = package
+        self.package, self.memo = package, memo
         self.registered = {
             registry: sorted(set(entries)) for registry, entries in (registered or {}).items()
         }
@@ -215,13 +240,15 @@ class _Reach:
                 header = [s for s in stmt.body if not _is_method(s)]
                 for part in (*stmt.bases, *stmt.keywords, *stmt.decorator_list, *header):
                     self.queue.append((module, part))
-                shell = ast.ClassDef(
-                    name=stmt.name,
-                    bases=stmt.bases,
-                    keywords=stmt.keywords,
-                    body=header,
-                    decorator_list=stmt.decorator_list,
-                )
+                shell = self.memo.shells.get((module, name, index))
+                if shell is None:
+                    shell = self.memo.shells[(module, name, index)] = ast.ClassDef(
+                        name=stmt.name,
+                        bases=stmt.bases,
+                        keywords=stmt.keywords,
+                        body=header,
+                        decorator_list=stmt.decorator_list,
+                    )
                 self.parts[f"{module}:{name}:header"] = (module, shell)
                 self.add_methods(module, name)
             else:
@@ -321,8 +348,7 @@ class _Reach:
     def run(self) -> None:
         while self.queue:
             module, node = self.queue.pop()
-            walker = _Walker()
-            walker.visit(node)
+            walker = self.memo.walk(node)
             local: dict[str, tuple[str, ...]] = {}
             for stmt in walker.local_imports:
                 bind_imports(self.package.modules[module], stmt, local)
@@ -355,12 +381,17 @@ class _Placeless(ast.NodeTransformer):
     version."""
 
     def __init__(
-        self, package: Package, module: str, node: ast.AST, tags: dict[tuple[str, str], str]
+        self,
+        package: Package,
+        module: str,
+        node: ast.AST,
+        tags: dict[tuple[str, str], str],
+        walker: _Walker,
     ) -> None:
         self.package, self.module, self.tags = package, module, tags
         self.node = copy.deepcopy(node)
-        walker = _Walker()
-        walker.visit(node)
+        #: every (module, name) whose tag the dump looked up, tagged or not
+        self.asked: set[tuple[str, str]] = set()
         self.local: dict[str, tuple[str, ...]] = {}
         for stmt in walker.local_imports:
             bind_imports(package.modules[module], stmt, self.local)
@@ -374,6 +405,7 @@ class _Placeless(ast.NodeTransformer):
         return self.package.resolve(self.module, name)
 
     def _name(self, module: str, name: str) -> str:
+        self.asked.add((module, name))
         tag = self.tags.get((module, name))
         return name if tag is None else f"{name}#{tag}"
 
@@ -415,6 +447,29 @@ class _Placeless(ast.NodeTransformer):
         return ast.copy_location(ast.ImportFrom(module="posekit", names=names, level=0), node)
 
 
+def _dump(
+    package: Package,
+    memo: _Memo,
+    module: str,
+    node: ast.AST,
+    tags: dict[tuple[str, str], str],
+) -> str:
+    """``ast.dump`` of ``node`` made placeless (:class:`_Placeless`), computed once per node
+    and per value of the tags its names look up."""
+    found = memo.dumps.get(id(node))
+    if found is not None:
+        text = found[2].get(tuple(tags.get(k) for k in found[1]))
+        if text is not None:
+            return text
+    placeless = _Placeless(package, module, node, tags, memo.walk(node))
+    text = placeless.dump()
+    asked = tuple(sorted(placeless.asked))
+    if found is None:
+        found = memo.dumps[id(node)] = (node, asked, {})
+    found[2][tuple(tags.get(k) for k in asked)] = text
+    return text
+
+
 def reach(
     module: str,
     name: str,
@@ -429,7 +484,7 @@ def reach(
         ``module.name`` finds by name when it runs, if it reaches the registry's lookup; a
         registry not given (or ``None``): every entry of it
     """
-    package = _package(_root(root))
+    package, memo = _parsed(_root(root))
     for registry in REGISTRIES.values():
         lookup_module, lookup = registry.lookup
         if lookup not in package.modules.get(lookup_module, Module("", False)).defs:
@@ -438,7 +493,7 @@ def reach(
                 "a version would silently stop covering what it looks up; name the lookup "
                 "function there"
             )
-    walk = _Reach(package, registered)
+    walk = _Reach(package, memo, registered)
     walk.add_definition(module, name)
     walk.run()
     names = Counter(name for _, name in walk.covered.definitions)
@@ -449,9 +504,7 @@ def reach(
     for label, (where, node) in walk.parts.items():
         head = _head(label)
         if head in shared:
-            contents.setdefault((where, head), []).append(
-                _Placeless(package, where, node, {}).dump()
-            )
+            contents.setdefault((where, head), []).append(_dump(package, memo, where, node, {}))
     tags = {
         key: hashlib.sha256("\n".join(sorted(texts)).encode()).hexdigest()[:12]
         for key, texts in contents.items()
@@ -459,7 +512,7 @@ def reach(
     hashed: dict[str, str] = {}
     for label, (where, node) in walk.parts.items():
         rest = label.split(":", 1)[1]
-        text = _Placeless(package, where, node, tags).dump()
+        text = _dump(package, memo, where, node, tags)
         if rest.startswith("<module>:"):
             hashed[f"<module>:{text}"] = ""  # a statement run on import, wherever it is
         else:
@@ -492,8 +545,8 @@ def _root(root: Path | None) -> Path:
 
 
 @lru_cache(maxsize=4)
-def _package(root: Path) -> Package:
-    return Package(root)
+def _parsed(root: Path) -> tuple[Package, _Memo]:
+    return Package(root), _Memo()
 
 
 def iter_labels(covered: Covered) -> Iterator[str]:
