@@ -1,4 +1,8 @@
-"""Faults through the real CLI: a killed run, a failing cell, a damaged artifact."""
+"""Faults through the real CLI: a killed run, a failing cell, a damaged artifact.
+
+Each test starts from a store that holds some of the tiny study's finished nodes, computed
+once in this process (``tiny``), so that the CLI runs what the fault is about: the cells
+around a kill or a failure, and what a damaged artifact makes rerun."""
 
 from __future__ import annotations
 
@@ -14,6 +18,7 @@ from pathlib import Path
 import pandas as pd
 import pytest
 
+from posekit.pipeline.config import StudyConfig
 from tests.orchestration.conftest import (
     STUDY_STAGES,
     TINY,
@@ -24,8 +29,33 @@ from tests.orchestration.conftest import (
     to_run,
     write_config,
 )
+from tests.studies import Study, compute_study, copy_store
 
 pytestmark = pytest.mark.slow
+
+
+@pytest.fixture(scope="module")
+def tiny(tmp_path_factory) -> Study:
+    """The tiny study (``TINY``), every node computed in this process, without Prefect."""
+    return compute_study(StudyConfig.from_dict(TINY), tmp_path_factory.mktemp("tiny") / "store")
+
+
+def start_from(tiny: Study, store: Path, stages: tuple[str, ...] | None = None) -> set[str]:
+    """``store``, a copy of the tiny study's store (of its ``stages``' nodes only, if given);
+    returns the keys copied."""
+    nodes = [n for n in tiny.nodes if stages is None or n.stage in stages]
+    copy_store(
+        tiny.store, store, only=None if stages is None else [(n.stage, n.key) for n in nodes]
+    )
+    return {n.key for n in nodes}
+
+
+def assert_cached(plan: list[dict], keys: set[str]) -> None:
+    """Every node of ``plan`` whose key is among ``keys`` (copied in) is cached."""
+    copied = [d for d in plan if d["key"] in keys]
+    assert copied and all(d["status"] == "cached" for d in copied), [
+        (d["name"], d["status"], d["reasons"]) for d in copied
+    ]
 
 
 def newest_checkpoint(folder: Path) -> int:
@@ -52,7 +82,9 @@ def run_until_checkpoint(env: dict, config: Path, store: Path, checkpoints: Path
     return proc
 
 
-def test_a_run_killed_mid_cell_resumes_it_and_reuses_everything_finished(prefect_env, tmp_path):
+def test_a_run_killed_mid_cell_resumes_it_and_reuses_everything_finished(
+    prefect_env, tiny, tmp_path
+):
     cfg = copy.deepcopy(TINY)
     cfg["groups"] = [
         {"name": "main", "budget": 256, "conditions": ["clean"]},
@@ -61,7 +93,9 @@ def test_a_run_killed_mid_cell_resumes_it_and_reuses_everything_finished(prefect
     cfg["training"] = {"checkpoint_every": 1024, "log_every": 1024}
     config = write_config(tmp_path / "kill.yaml", cfg)
     store = tmp_path / "store"
+    copied = start_from(tiny, store, ("expert", "reference"))
     plan = plan_json(prefect_env, config, store)
+    assert_cached(plan, copied)
     long_train = next(d for d in plan if d["stage"] == "train" and "long" in d["cell"])
     checkpoints = store / ".checkpoints" / "train" / long_train["key"]
     proc = run_until_checkpoint(prefect_env, config, store, checkpoints, 2048)
@@ -88,7 +122,9 @@ def _children(pid: int) -> list[int]:
     return [int(p) for p in out.stdout.split()]
 
 
-def test_a_killed_flow_takes_its_workers_and_the_next_run_marks_it_crashed(prefect_env, tmp_path):
+def test_a_killed_flow_takes_its_workers_and_the_next_run_marks_it_crashed(
+    prefect_env, tiny, tmp_path
+):
     """SIGKILL of the flow process alone: its pool workers exit within seconds instead of
     finishing orphaned work, and the next `posekit run` marks the killed flow run and its
     unfinished task runs Crashed in Prefect (nothing else could tell it), then resumes."""
@@ -103,7 +139,9 @@ def test_a_killed_flow_takes_its_workers_and_the_next_run_marks_it_crashed(prefe
     cfg["training"] = {"checkpoint_every": 1024, "log_every": 1024}
     config = write_config(tmp_path / "orphan.yaml", cfg)
     store = tmp_path / "store"
+    copied = start_from(tiny, store, ("expert", "reference"))
     plan = plan_json(prefect_env, config, store)
+    assert_cached(plan, copied)
     train = next(d for d in plan if d["stage"] == "train")
     checkpoints = store / ".checkpoints" / "train" / train["key"]
     proc = run_until_checkpoint(prefect_env, config, store, checkpoints, 1024)
@@ -137,7 +175,9 @@ def test_a_killed_flow_takes_its_workers_and_the_next_run_marks_it_crashed(prefe
     assert manifest["summary"]["resumed_from"] >= 1024
 
 
-def test_a_failing_cell_does_not_stop_the_study_and_the_report_shows_it(prefect_env, tmp_path):
+def test_a_failing_cell_does_not_stop_the_study_and_the_report_shows_it(
+    prefect_env, tiny, tmp_path
+):
     cfg = copy.deepcopy(TINY)
     cfg["groups"].append(
         {
@@ -149,11 +189,13 @@ def test_a_failing_cell_does_not_stop_the_study_and_the_report_shows_it(prefect_
     )
     config = write_config(tmp_path / "fail.yaml", cfg)
     store = tmp_path / "store"
+    copied = start_from(tiny, store, ("expert", "reference"))
+    assert_cached(plan_json(prefect_env, config, store), copied)
     out = posekit(prefect_env, "run", str(config), "--store", str(store))
     assert out.returncode == 1, out.stdout[-2000:] + out.stderr[-2000:]
     assert "train Hopper-v5 | clean | seed 0 | diverge" in out.stderr
-    ran = {stage for stage, _ in manifest_ids(store)}
-    assert ran == STUDY_STAGES
+    ran = {stage for stage, key in manifest_ids(store) if key not in copied}
+    assert ran == STUDY_STAGES - {"expert", "reference"}  # every other stage ran beside it
     report = next(store.glob("report/*/report.md")).read_text()
     assert "train failed: PosekitError: PPO diverged at step" in report
     assert "ValueError" in report  # the original error is kept
@@ -162,10 +204,13 @@ def test_a_failing_cell_does_not_stop_the_study_and_the_report_shows_it(prefect_
     assert (cells.drop("Hopper-v5 | clean | seed 0 | diverge")["status"] == "ok").all()
 
 
-def test_verify_lists_a_damaged_artifact_and_the_next_run_recomputes_it(prefect_env, tmp_path):
+def test_verify_lists_a_damaged_artifact_and_the_next_run_recomputes_it(
+    prefect_env, tiny, tmp_path
+):
     config = write_config(tmp_path / "tiny.yaml", TINY)
     store = tmp_path / "store"
-    assert posekit(prefect_env, "run", str(config), "--store", str(store)).returncode == 0
+    copied = start_from(tiny, store)
+    assert_cached(plan_json(prefect_env, config, store), copied)
     assert posekit(prefect_env, "verify", "--store", str(store)).returncode == 0
     target = next(store.glob("reference/*/frames.parquet"))
     target.write_bytes(target.read_bytes()[:-10])
