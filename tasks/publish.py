@@ -278,18 +278,24 @@ def publish_results(report: ArtifactRef, store_url: str, study: str) -> str:
 
 #: attempts at giving the report the first place on the flow run's Artifacts tab
 FIRST_TRIES = 64
+#: half of the UUIDs: a report whose id is above it stays, and the others above it move
+_HALF = 1 << 127
 
 
 def _first_on_the_flow_run(create: Callable[[], Any]) -> None:
     """Create an artifact of the current flow run that both of Prefect's UIs list first.
 
     Both list a flow run's artifacts by id, highest first, and Prefect gives an artifact a
-    random (version 4) UUID, so an artifact created last is first only by chance: here it is
-    created, and while another artifact of the flow run has a higher id, deleted and created
-    again (with 3 others, 4 attempts on average; after :data:`FIRST_TRIES` the last one
-    stays wherever it landed).
+    random (version 4) UUID, so an artifact created last is first only by chance. Here it is
+    created; while another artifact of the flow run has a higher id, artifacts are made
+    again with fresh ids: the new one (deleted and created again) while its id is in the
+    lower half of the UUIDs, else each other artifact above it (a copy created, the old one
+    deleted; the flow's other artifacts are final by then). Each attempt moves an artifact
+    above the new one below it with a chance of at least a half, whatever ids were drawn
+    before; after :data:`FIRST_TRIES` attempts the artifacts stay where they landed.
     """
     from prefect.client.orchestration import get_client
+    from prefect.client.schemas.actions import ArtifactCreate
     from prefect.client.schemas.filters import (
         ArtifactFilter,
         ArtifactFilterFlowRunId,
@@ -297,20 +303,26 @@ def _first_on_the_flow_run(create: Callable[[], Any]) -> None:
     )
     from prefect.runtime import flow_run
 
+    made = create()
     if not flow_run.id:
-        create()
         return
     shown = ArtifactFilter(
         flow_run_id=ArtifactFilterFlowRunId(any_=[flow_run.id]),
         type=ArtifactFilterType(not_any_=["result"]),
     )
     with get_client(sync_client=True) as client:
-        for attempt in range(FIRST_TRIES):
-            made = create()
-            others = [a.id for a in client.read_artifacts(artifact_filter=shown) if a.id != made]
-            if attempt == FIRST_TRIES - 1 or all(made > other for other in others):
+        for _ in range(FIRST_TRIES):
+            above = [a for a in client.read_artifacts(artifact_filter=shown) if a.id > made]
+            if not above:
                 return
-            client.delete_artifact(made)
+            if made.int < _HALF:
+                client.delete_artifact(made)
+                made = create()
+                continue
+            for other in above:
+                fields = other.model_dump(include=set(ArtifactCreate.model_fields))
+                client.create_artifact(ArtifactCreate(**fields))
+                client.delete_artifact(other.id)
 
 
 def progress_text(nodes: Sequence[Node], store: ArtifactStore) -> tuple[float, str]:
