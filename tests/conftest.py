@@ -109,7 +109,6 @@ def pytest_collection_modifyitems(config, items):
 SMOKE_RUN_MODULES = frozenset(
     {
         "tests/orchestration/test_study_flow.py",
-        "tests/orchestration/test_scale_out.py",
         "tests/orchestration/test_ui_browser.py",
     }
 )

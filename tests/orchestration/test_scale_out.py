@@ -25,6 +25,7 @@ from tests.orchestration.conftest import (
     ran_between,
     write_config,
 )
+from tests.studies import copy_store
 
 pytestmark = pytest.mark.slow
 
@@ -63,9 +64,18 @@ def test_two_concurrent_runs_compute_every_node_once(prefect_env, tmp_path):
     assert not list(store.glob(".locks/*/*.json"))  # every lease released
 
 
-def test_the_dask_runner_gives_the_same_artifacts_as_the_default(prefect_env, smoke_run, tmp_path):
-    default, _, _ = smoke_run
+def test_the_dask_runner_gives_the_same_artifacts_as_an_in_process_run(
+    prefect_env, smoke_study, tmp_path
+):
+    """The smoke study on a local Dask cluster, from its experts and references (copied from
+    the session's in-process smoke study): every other node, its PPO cells among them, is
+    computed on the Dask workers and holds what the in-process run holds, tables (but for a
+    learning curve's wall-clock columns) and PPO tensors. The in-process run holds what the
+    default process pool computes (test_study_flow.py), so Dask's hold that too."""
     dask = tmp_path / "dask"
+    reused = smoke_study.of("expert") + smoke_study.of("reference")
+    copy_store(smoke_study.store, dask, only=[(n.stage, n.key) for n in reused])
+    before = manifest_ids(dask)
     out = posekit(
         prefect_env,
         "run",
@@ -80,10 +90,10 @@ def test_the_dask_runner_gives_the_same_artifacts_as_the_default(prefect_env, sm
     )
     assert out.returncode == 0, out.stdout[-3000:] + out.stderr[-3000:]
     assert "task runner: DaskTaskRunner" in out.stdout + out.stderr
-    assert set(manifest_ids(default)) == set(manifest_ids(dask))  # same keys
-    # the same content: tables (but for a learning curve's wall-clock columns), PPO tensors
-    a, b = ArtifactStore(default), ArtifactStore(dask)
-    assert common_keys(a, b) == len(manifest_ids(default)) and compare_stores(a, b) == []
+    nodes = {(n.stage, n.cell) for n in smoke_study.nodes}
+    assert ran_between(before, manifest_ids(dask)) == nodes - {(n.stage, n.cell) for n in reused}
+    a, b = smoke_study.store, ArtifactStore(dask)
+    assert common_keys(a, b) == len(smoke_study.nodes) and compare_stores(a, b) == []
 
 
 @pytest.fixture(scope="module")
