@@ -14,7 +14,7 @@ import time
 import fsspec
 import pytest
 
-from posekit.pipeline.lock import LeaseLock, LeaseLost, LockTimeout
+from posekit.pipeline.lock import LeaseLock, LeaseLost, LockTimeout, pid_space
 from posekit.pipeline.store import ArtifactStore
 
 LEASE = 1.5
@@ -81,6 +81,33 @@ def test_a_killed_holders_lock_is_recovered_within_its_lease(fs, tmp_path):
     waited = time.monotonic() - t0
     assert waited <= LEASE + 1.0, waited  # at most one lease (plus a poll) after the last renewal
     assert json.loads(fs.cat_file(path))["owner"] == lock.owner
+    lock.release()
+
+
+def test_a_killed_holders_lock_on_this_machine_is_broken_at_once(fs, tmp_path):
+    """The dead holder ran in this pid space and its process is gone: no wait for its lease
+    (30 s) to expire. The same record from another pid space waits for the expiry."""
+    path = str(tmp_path / "k.json")
+    proc = subprocess.Popen(
+        [sys.executable, "-c", HOLDER, path, "30", "60"], stdout=subprocess.PIPE, text=True
+    )
+    assert proc.stdout is not None and proc.stdout.readline().strip() == "held"
+    os.kill(proc.pid, signal.SIGKILL)
+    proc.wait()  # reaped: no process has its id now
+    record = json.loads(fs.cat_file(path))
+    assert record["pid"] == proc.pid and record["pids"] == pid_space() != ""
+    t0 = time.monotonic()
+    lock = LeaseLock(fs, path, lease=LEASE)
+    lock.acquire(timeout=5)
+    assert time.monotonic() - t0 < 2.0
+    lock.release()
+
+    elsewhere = record | {"pids": "another-boot:1", "expires": time.time() + LEASE}
+    fs.pipe_file(path, json.dumps(elsewhere).encode())
+    t0 = time.monotonic()
+    lock = LeaseLock(fs, path, lease=LEASE)
+    lock.acquire(timeout=10 * LEASE)
+    assert time.monotonic() - t0 >= LEASE - 0.5  # waited for the expiry
     lock.release()
 
 

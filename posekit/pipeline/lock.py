@@ -11,7 +11,9 @@ blocks no one for long: a waiter that sees the same content for a whole lease br
 
 The holder renews the lease from a background thread every third of its length, so a cell
 that trains for hours keeps it; a holder that was killed stops renewing, and its lease is
-broken by the next run once it has expired. Nothing waits forever on a dead holder.
+broken by the next run once it has expired, or at once when the holder ran where the waiter
+can see its process is gone (the same boot of the same machine and the same process-id
+namespace, which each record names). Nothing waits forever on a dead holder.
 
 Expiry compares the holder's wall clock with the waiter's: on several machines their clocks
 must agree to well within one lease (NTP does this); the default lease is 60 s.
@@ -37,6 +39,8 @@ import threading
 import time
 import uuid
 from collections.abc import Callable
+from functools import cache
+from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from posekit.errors import PosekitError
@@ -44,12 +48,50 @@ from posekit.errors import PosekitError
 if TYPE_CHECKING:
     from fsspec import AbstractFileSystem
 
-__all__ = ["LeaseLock", "LockTimeout", "LeaseLost", "DEFAULT_LEASE", "parse_record"]
+__all__ = [
+    "LeaseLock",
+    "LockTimeout",
+    "LeaseLost",
+    "DEFAULT_LEASE",
+    "holder_gone",
+    "parse_record",
+    "pid_space",
+]
 
 log = logging.getLogger(__name__)
 
 #: seconds a lease lasts without renewal
 DEFAULT_LEASE = 60.0
+
+
+@cache
+def pid_space() -> str:
+    """Where this process's process ids mean what they say: the machine's boot id and the
+    process-id namespace (``""`` where ``/proc`` does not tell)."""
+    try:
+        boot = Path("/proc/sys/kernel/random/boot_id").read_text().strip()
+        namespace = os.stat("/proc/self/ns/pid").st_ino
+    except OSError:
+        return ""
+    return f"{boot}:{namespace}"
+
+
+def holder_gone(record: dict[str, Any]) -> bool:
+    """Whether the process that wrote lease ``record`` is known to have exited: it ran in
+    this process's :func:`pid_space` and no process has its id now. A holder elsewhere, or
+    one whose id a process has again, is not known to be gone."""
+    pid, space = record.get("pid"), pid_space()
+    if not space or record.get("pids") != space:
+        return False
+    if isinstance(pid, bool) or not isinstance(pid, int) or pid <= 0:
+        return False
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return True
+    except PermissionError:  # another user's process
+        return False
+    return False
 
 
 #: what a lock file that holds no lease record reads as (besides its expiry)
@@ -124,6 +166,7 @@ class LeaseLock:
             "owner": self.owner,
             "host": socket.gethostname(),
             "pid": os.getpid(),
+            "pids": pid_space(),
             "renewed": now,
             "expires": now + self.lease,
         }
@@ -219,10 +262,11 @@ class LeaseLock:
                     self._break_raw(raw)
                     continue
                 held = _UNREADABLE | {"expires": time.time() + self.poll}
-            if time.time() > held["expires"]:
+            expired = time.time() > held["expires"]
+            if expired or holder_gone(held):
                 host, pid = held.get("host"), held.get("pid")
-                message = "breaking the expired lease on %s (holder %s pid %s)"
-                log.warning(message, self.path, host, pid)
+                what = "the expired lease" if expired else "the lease of a holder that is gone"
+                log.warning("breaking %s on %s (holder %s pid %s)", what, self.path, host, pid)
                 self._break(held)
                 continue
             if held.get("owner") != waited_for:
