@@ -17,6 +17,7 @@ import yaml
 from posekit.flows.cli import main
 from posekit.pipeline.config import StudyConfig
 from posekit.pipeline.loading import load_profile
+from posekit.pipeline.lock import pid_space
 from posekit.pipeline.plan import build_plan
 from posekit.pipeline.progress import ProgressRecorder, latest_checkpoint_steps
 from posekit.pipeline.status import format_duration, study_status
@@ -45,7 +46,7 @@ def commit(store, node):
         w.commit(cell=node.cell, name=node.name)
 
 
-def lease(store, node, expires_in, host=None, pid=None):
+def lease(store, node, expires_in, host=None, pid=None, pids=None):
     """A lease record as :class:`posekit.pipeline.lock.LeaseLock` writes it."""
     path = store.root + f"/.locks/{node.stage}/{node.key}.json"
     os.makedirs(os.path.dirname(path), exist_ok=True)
@@ -56,6 +57,7 @@ def lease(store, node, expires_in, host=None, pid=None):
                 "owner": "x",
                 "host": host or socket.gethostname(),
                 "pid": pid or os.getpid(),
+                "pids": pids or pid_space(),
                 "renewed": now - 1,
                 "expires": now + expires_in,
             },
@@ -404,6 +406,9 @@ def test_a_lease_held_by_a_dead_process_on_this_host_is_not_running(tmp_path, no
     node = by_name(study_status(nodes, store))[train.name]
     assert node.state == "interrupted"
     assert node.holder is not None and "no longer running" in node.holder
+    # the same pid in another pid space (another container, another boot) cannot be checked
+    lease(store, train, expires_in=30, pid=dead.pid, pids="another-boot:1")
+    assert by_name(study_status(nodes, store))[train.name].state == "running"
 
 
 def test_a_lock_without_a_lease_record_is_said_to_be_one(tmp_path, nodes):

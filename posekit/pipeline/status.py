@@ -41,7 +41,6 @@ from __future__ import annotations
 
 import json
 import math
-import os
 import socket
 import statistics
 import time
@@ -50,7 +49,7 @@ from dataclasses import asdict, dataclass, field
 from datetime import UTC, datetime
 from typing import TYPE_CHECKING, Any
 
-from posekit.pipeline.lock import parse_record
+from posekit.pipeline.lock import holder_gone, parse_record
 from posekit.pipeline.progress import latest_checkpoint_steps
 from posekit.pipeline.store import ArtifactStore
 
@@ -312,9 +311,9 @@ def _node_status(
     lease = store.lease_holder(node.stage, node.key)
     if lease is not None and parse_record(json.dumps(lease).encode()) is None:
         lease = None  # not a lease record
-    live = lease is not None and now <= float(lease["expires"]) and _alive(lease)
+    live = lease is not None and now <= float(lease["expires"]) and not holder_gone(lease)
     holder = None if lease is None else f"{lease.get('host')} pid {lease.get('pid')}"
-    if lease is not None and not _alive(lease):
+    if lease is not None and holder_gone(lease):
         holder = f"{holder}, no longer running"
     elif lease is None and store.has_lock(node.stage, node.key):
         holder = "a lock file with no lease record, taken over by the next run after a lease"
@@ -487,21 +486,6 @@ def _fraction(steps: int | None, budget: int | None) -> str:
     if steps is None or not budget:
         return f"?/{_steps(budget)}"
     return f"{steps:,}/{budget:,} ({100 * steps / budget:.0f}%)"
-
-
-def _alive(lease: dict[str, Any]) -> bool:
-    """Whether the lease's holder may be running: on another host it cannot be told (its
-    lease says), on this one its process must exist."""
-    pid = lease.get("pid")
-    if lease.get("host") != socket.gethostname() or not isinstance(pid, int) or pid <= 0:
-        return True
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    except PermissionError:  # another user's process
-        return True
-    return True
 
 
 def _shorten(text: str, limit: int = 200) -> str:
