@@ -372,13 +372,14 @@ def _head(label: str) -> str:
     return label.split(":", 1)[1].split(":", 1)[0].split(".", 1)[0]
 
 
-class _Placeless(ast.NodeTransformer):
+class _Placeless:
     """A definition's AST with where things live taken out: an attribute chain through
     posekit modules (``corruption.text.parse``) becomes the name it ends at (``parse``), an
     import from posekit names ``posekit`` and the definitions it binds, never a module path;
     a name that two reached definitions share carries a tag of the definition it reaches
     (``model_state#<hash>``), so a call that moves from one to the other still changes the
-    version."""
+    version. The definition's own tree is never changed: the rewritten one shares every
+    subtree that stays as it was, and copies only the nodes above a change."""
 
     def __init__(
         self,
@@ -389,7 +390,7 @@ class _Placeless(ast.NodeTransformer):
         walker: _Walker,
     ) -> None:
         self.package, self.module, self.tags = package, module, tags
-        self.node = copy.deepcopy(node)
+        self.node = node
         #: every (module, name) whose tag the dump looked up, tagged or not
         self.asked: set[tuple[str, str]] = set()
         self.local: dict[str, tuple[str, ...]] = {}
@@ -398,6 +399,30 @@ class _Placeless(ast.NodeTransformer):
 
     def dump(self) -> str:
         return ast.dump(self.visit(self.node))
+
+    def visit(self, node: ast.AST) -> ast.AST:
+        method = getattr(self, f"visit_{type(node).__name__}", None)
+        return self.generic_visit(node) if method is None else method(node)
+
+    def generic_visit(self, node: ast.AST) -> ast.AST:
+        """``node`` with its children rewritten: itself if none changed, else a shallow copy
+        that holds the rewritten ones."""
+        changed: dict[str, object] = {}
+        for name, old in ast.iter_fields(node):
+            if isinstance(old, list):
+                new = [self.visit(x) if isinstance(x, ast.AST) else x for x in old]
+                if any(a is not b for a, b in zip(new, old, strict=True)):
+                    changed[name] = new
+            elif isinstance(old, ast.AST):
+                rewritten = self.visit(old)
+                if rewritten is not old:
+                    changed[name] = rewritten
+        if not changed:
+            return node
+        out = copy.copy(node)
+        for name, value in changed.items():
+            setattr(out, name, value)
+        return out
 
     def _resolve(self, name: str) -> tuple[str, ...] | None:
         if name in self.local:
