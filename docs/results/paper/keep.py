@@ -1,0 +1,98 @@
+"""Copy the committed artifacts of a store's costly stages into another local store.
+
+The paper study runs for days in a store outside the repository; a machine handed over
+without it loses every node. This copies the nodes that cost hours (experts, references,
+training cells) into a store folder that is committed with the results, and back into a new
+run's store, so the run resumes with them cached. Every artifact is checked against its
+manifest's sha256 before it is copied and again once it is in place; a damaged one is
+reported and left out. Only committed artifacts are copied (an artifact exists once its
+manifest does), never checkpoints, leases or progress records.
+
+    python docs/results/paper/keep.py ~/posekit-runs/paper5/store docs/results/paper/store
+    python docs/results/paper/keep.py docs/results/paper/store ~/posekit-runs/paper5/store
+
+Exits 1 if any artifact was damaged, 2 on a source that is not a store folder.
+"""
+
+from __future__ import annotations
+
+import argparse
+import shutil
+import sys
+import uuid
+from pathlib import Path
+
+from posekit.pipeline.manifest import MANIFEST
+from posekit.pipeline.stages import STAGES
+from posekit.pipeline.store import ArtifactStore
+
+COSTLY = ("expert", "reference", "train")
+
+
+def keep(source: Path, dest: Path, stages: tuple[str, ...] = COSTLY) -> dict[str, list[str]]:
+    """Copy ``source``'s committed artifacts of ``stages`` that ``dest`` lacks; returns the
+    keys copied, already present and damaged (``stage/key``)."""
+    src, out = ArtifactStore(source), ArtifactStore(dest)
+    done: dict[str, list[str]] = {"copied": [], "present": [], "damaged": []}
+    for stage in stages:
+        present = set(out.keys(stage))
+        for key in src.keys(stage):
+            name = f"{stage}/{key}"
+            if key in present:
+                done["present"].append(name)
+                continue
+            if src.verify(stage, key):
+                done["damaged"].append(name)
+                continue
+            _copy(source / stage / key, dest / stage, key, src.manifest(stage, key).files)
+            if out.verify(stage, key):
+                out.remove(stage, key)
+                done["damaged"].append(name)
+                continue
+            done["copied"].append(name)
+    return done
+
+
+def _copy(folder: Path, parent: Path, key: str, files: dict) -> None:
+    """The artifact's files, then its manifest, into a temporary folder renamed into place."""
+    parent.mkdir(parents=True, exist_ok=True)
+    staged = parent / f".{key}.{uuid.uuid4().hex}"
+    staged.mkdir()
+    for name in [*files, MANIFEST]:
+        shutil.copyfile(folder / name, staged / name)
+    target = parent / key
+    if target.exists():  # an uncommitted folder (no manifest) left by an interrupted run
+        shutil.rmtree(target)
+    staged.rename(target)
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("source", type=Path, help="the store folder to copy from")
+    parser.add_argument("dest", type=Path, help="the store folder to copy into (made if missing)")
+    parser.add_argument(
+        "--stages", default=",".join(COSTLY), help="comma-separated stages (default: %(default)s)"
+    )
+    args = parser.parse_args(argv)
+    if not args.source.is_dir():
+        print(f"error: {args.source} is not a folder", file=sys.stderr)
+        return 2
+    stages = tuple(s for s in args.stages.split(",") if s)
+    unknown = [s for s in stages if s not in STAGES]
+    if unknown:
+        print(
+            f"error: no stage {', '.join(unknown)} (stages: {', '.join(STAGES)})", file=sys.stderr
+        )
+        return 2
+    done = keep(args.source, args.dest, stages)
+    print(
+        f"{len(done['copied'])} copied, {len(done['present'])} already there, "
+        f"{len(done['damaged'])} damaged"
+    )
+    for name in done["damaged"]:
+        print(f"  damaged, not copied: {name}", file=sys.stderr)
+    return 1 if done["damaged"] else 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
