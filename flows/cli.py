@@ -59,7 +59,7 @@ def _command(
     """The subcommand ``name`` that runs ``func``: its help is ``func``'s docstring, its
     description the docstring followed by ``more``."""
     p = sub.add_parser(name, help=func.__doc__, description=(func.__doc__ or "") + more)
-    p.set_defaults(func=func)
+    p.set_defaults(func=func, parser=p)
     return p
 
 
@@ -69,9 +69,21 @@ def _store_arg(p: argparse.ArgumentParser) -> None:
 
 
 def _study_args(p: argparse.ArgumentParser) -> None:
-    p.add_argument("config", nargs="?", help="a study YAML file (see `posekit config`)")
+    p.add_argument(
+        "config",
+        nargs="?",
+        help=f"a study YAML file (see `posekit config`); with neither it nor --profile, the "
+        f"{DEFAULT_PROFILE!r} profile",
+    )
     p.add_argument("--profile", help=f"a packaged profile: {', '.join(profile_names())}")
     _store_arg(p)
+
+
+def _sweep_rules() -> list[str]:
+    """The dropout rules a sweep can take: those of the registered dropout families."""
+    from posekit.corruption import known_names
+
+    return [n.removeprefix("dropout-") for n in known_names() if n.startswith("dropout-")]
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -139,7 +151,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
 
     p = _command(sub, "config", cmd_config)
-    p.add_argument("--profile", required=True, choices=profile_names())
+    p.add_argument("--profile", required=True, help=f"one of {', '.join(profile_names())}")
 
     _store_arg(_command(sub, "ls", cmd_ls))
 
@@ -170,7 +182,7 @@ def build_parser() -> argparse.ArgumentParser:
         " Writes sweep.parquet/.csv (one row per rule x rate x seed) and sweep.png.",
     )
     p.add_argument("--env", required=True, help="gymnasium id, e.g. Walker2d-v5")
-    p.add_argument("--expert", required=True, help="an SB3 PPO zip (posekit's or your own)")
+    p.add_argument("--expert", required=True, help="an SB3 PPO or SAC zip (posekit's or your own)")
     p.add_argument("--vecnormalize", help="the expert's VecNormalize statistics (.pkl)")
     p.add_argument(
         "--reference",
@@ -195,9 +207,10 @@ def build_parser() -> argparse.ArgumentParser:
         "--rules",
         nargs="+",
         default=list(sweep_defaults.rules),
-        choices=RULES,
+        choices=_sweep_rules(),
         metavar="RULE",
-        help=f"dropout rules, of {', '.join(RULES)} (default: {' '.join(sweep_defaults.rules)})",
+        help=f"dropout rules, of {', '.join(_sweep_rules())} "
+        f"(default: {' '.join(sweep_defaults.rules)})",
     )
     p.add_argument(
         "--rates",
@@ -352,7 +365,9 @@ def main(argv: list[str] | None = None) -> int:
     # and pydantic's objects: about 0.8 s of every `posekit run` here, docs/performance.md);
     # every exit handler still runs and the operating system frees the memory.
     atexit.register(gc.freeze)
-    args = build_parser().parse_args(argv)
+    args, unknown = build_parser().parse_known_args(argv)
+    if unknown:  # said by the command's own parser, with its usage (exits 2)
+        args.parser.error(f"unrecognized arguments: {' '.join(unknown)}")
     try:
         return args.func(args)
     except PosekitError as exc:

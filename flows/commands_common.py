@@ -5,10 +5,11 @@ from __future__ import annotations
 
 import os
 import sys
+from pathlib import Path
 
 from posekit.errors import PosekitError
 from posekit.pipeline.config import StudyConfig
-from posekit.pipeline.loading import load_config, load_profile
+from posekit.pipeline.loading import load_config, load_profile, profile_names
 from posekit.pipeline.store import ArtifactStore, absolute_url
 
 #: the store a command works on without --store
@@ -23,6 +24,14 @@ def resolve_study(args) -> StudyConfig:
     if args.config and args.profile:
         raise PosekitError("give a CONFIG file or --profile, not both")
     if args.config:
+        path = Path(args.config)
+        if path.is_dir():
+            raise PosekitError(f"config {args.config!r} is a folder, not a study YAML file")
+        if not path.exists() and args.config in profile_names():
+            raise PosekitError(
+                f"there is no config file {args.config!r}; for the packaged profile, "
+                f"write --profile {args.config}"
+            )
         return load_config(args.config)
     if not args.profile:
         print(
@@ -34,9 +43,19 @@ def resolve_study(args) -> StudyConfig:
 
 
 def open_store(url: str) -> ArtifactStore:
-    """The store at ``url``; a local path that is there must be a folder (every command)."""
-    store = ArtifactStore(absolute_url(url))
-    if store.fs.exists(store.root) and not store.fs.isdir(store.root):
+    """The store at ``url``; a local path that is there must be a folder (every command). A
+    URL fsspec cannot open, or a remote store it cannot reach (no credentials, no such
+    bucket), is a :class:`PosekitError` that says why."""
+    try:
+        store = ArtifactStore(absolute_url(url))
+        there = store.fs.exists(store.root)
+        folder = there and store.fs.isdir(store.root)
+    except ImportError as exc:  # fsspec names the package a protocol needs
+        raise PosekitError(f"--store {url!r}: {exc}") from None
+    except Exception as exc:  # noqa: BLE001 - the store's first touch; any failure is the URL's
+        problem = f"{type(exc).__name__}: {exc}"
+        raise PosekitError(f"--store {url!r}: cannot open it ({problem})") from None
+    if there and not folder:
         raise PosekitError(f"--store {url!r} is a file, not a store folder")
     return store
 
@@ -61,3 +80,16 @@ def find_artifact(store: ArtifactStore, key: str, stages: list[str] | None = Non
         more = f"\n  ... and {len(hits) - 20} more" if len(hits) > 20 else ""
         raise PosekitError(f"key prefix {key!r} is ambiguous; it starts:\n{shown}{more}")
     return hits[0]
+
+
+def writable_folder(out: Path) -> list[Path]:
+    """Make ``out`` (and its parents) or fail with a PosekitError if files cannot go there.
+    Returns the folders it made, outermost first."""
+    made = [folder for folder in [*reversed(out.parents), out] if not folder.exists()]
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as failed:
+        raise PosekitError(f"--out {out}: cannot write there ({failed.strerror})") from failed
+    if not os.access(out, os.W_OK | os.X_OK):
+        raise PosekitError(f"--out {out}: cannot write there (permission denied)")
+    return made

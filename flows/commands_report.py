@@ -3,13 +3,17 @@ this posekit's report code from the artifacts an existing report node read."""
 
 from __future__ import annotations
 
-import os
 import shlex
 import traceback
 from pathlib import Path
 
 from posekit.errors import PosekitError
-from posekit.flows.commands_common import existing_store, find_artifact, resolve_study
+from posekit.flows.commands_common import (
+    existing_store,
+    find_artifact,
+    resolve_study,
+    writable_folder,
+)
 from posekit.pipeline.config import StudyConfig
 from posekit.pipeline.store import ArtifactStore, VerifiedStore
 
@@ -51,7 +55,7 @@ def cmd_report(args) -> int:
         )
     chosen = [name for name in manifest.files if _wanted(name, args.only)]
     blobs = {name: store.read_bytes(node.stage, node.key, name) for name in sorted(chosen)}
-    out.mkdir(parents=True, exist_ok=True)
+    writable_folder(out)
     for name, blob in blobs.items():
         (out / name).write_bytes(blob)
     print(f"report of {cfg.name} ({node.key}) copied to {out}")
@@ -81,7 +85,7 @@ def _rebuild_report(cfg: StudyConfig, node, store: ArtifactStore, out: Path, arg
     study = ["--profile", args.profile] if args.profile else [args.config] if args.config else []
     command = ["posekit", "report", *study, "--store", str(args.store), "--out", str(out)]
     params = rebuilt_params(node.params, shlex.join([*command, "--rebuild", source.key]))
-    made = _writable_folder(out)  # before the build: a bad --out fails before any figure is drawn
+    made = writable_folder(out)  # before the build: a bad --out fails before any figure is drawn
     print(f"rebuilding the report of {cfg.name} from report {source.key} ({len(inputs)} inputs)")
     try:
         built = report.build_report(params, inputs, store, notice=rebuild_notice(params, source))
@@ -125,16 +129,3 @@ def _rebuild_source(store: ArtifactStore, key: str):
     manifest = store.manifest(*find_artifact(store, key, ["report"]))  # none, or ambiguous: it says
     assert manifest is not None  # keys() lists committed artifacts
     return manifest
-
-
-def _writable_folder(out: Path) -> list[Path]:
-    """Make ``out`` (and its parents) or fail with a PosekitError if files cannot go there.
-    Returns the folders it made, outermost first."""
-    made = [folder for folder in [*reversed(out.parents), out] if not folder.exists()]
-    try:
-        out.mkdir(parents=True, exist_ok=True)
-    except OSError as failed:
-        raise PosekitError(f"--out {out}: cannot write there ({failed.strerror})") from failed
-    if not os.access(out, os.W_OK | os.X_OK):
-        raise PosekitError(f"--out {out}: cannot write there (permission denied)")
-    return made

@@ -62,6 +62,7 @@ def cmd_run(args) -> int:
     if any(d.status == "run" for d in decide(nodes, store)):
         store.check_writable()  # a fully cached run only reads: a read-only store will do
     api_url = os.environ.get("PREFECT_API_URL")
+    own_server = not api_url
     if not api_url:
         from posekit.flows.server import ensure_server
 
@@ -103,12 +104,16 @@ def cmd_run(args) -> int:
     report = state.result()
     print(
         f"study {cfg.name} finished in {time.perf_counter() - t0:.1f} s "
-        f"({len(runs)} task runs recorded at {api_url.removesuffix('/api')})"
+        f"({len(runs)} task runs recorded at {api_url.removesuffix('/api')}"
+        + (
+            ", a local server that keeps running for the UI: `posekit ui --stop` stops it)"
+            if own_server
+            else ")"
+        )
     )
     if str(report).endswith("report.md"):
-        print(
-            f"the report with its clips (HTML): {str(report).removesuffix('report.md')}report.html"
-        )
+        page = "the report with its clips (HTML)" if cfg.videos.enabled else "the report (HTML)"
+        print(f"{page}: {str(report).removesuffix('report.md')}report.html")
     print(f"report: {report}")  # the last line: scripts read the Markdown's path from it
     failed = sorted(r.name for r in runs if r.state is not None and not r.state.is_completed())
     if failed:

@@ -10,6 +10,7 @@ from pathlib import Path
 from pydantic import ValidationError
 
 from posekit.errors import PosekitError
+from posekit.flows.commands_common import writable_folder
 from posekit.pipeline.config import SweepConfig
 from posekit.validation import format_validation_error
 
@@ -55,6 +56,8 @@ def cmd_sweep(args) -> int:
             )
     vecnormalize = Path(args.vecnormalize) if args.vecnormalize else None
     check_expert_files(Path(args.expert), args.env, vecnormalize)  # without torch, before work
+    out = Path(args.out)
+    writable_folder(out)  # before the expert loads
     expert = load_expert(Path(args.expert), args.env, vecnormalize)
     reference = None
     if args.reference:
@@ -67,8 +70,6 @@ def cmd_sweep(args) -> int:
             pd.read_parquet(folder / KEYPOINTS.file),
             pd.read_parquet(folder / FRAMES.file),
         )
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
     reference, table = audit_reward(
         args.env,

@@ -152,7 +152,7 @@ def test_sweep_help_shows_defaults_and_allowed_values(capsys):
     with pytest.raises(SystemExit):
         main(["sweep", "--help"])
     text = " ".join(capsys.readouterr().out.split())
-    assert "dropout rules, of zero, hold, masked (default: zero masked hold)" in text
+    assert "dropout rules, of zero, hold, masked, rescaled (default: zero masked hold)" in text
     assert "dropout rates, each in [0, 1] (default: 0.1 0.2 0.3 0.5 0.7)" in text
     assert "> 0 (default 5.0)" in text and "corruption seeds 0..N-1, N >= 1 (default 5)" in text
 
@@ -538,3 +538,54 @@ def test_report_rebuild_takes_the_newest_report_that_matches(smoke_copy, smoke_s
     assert len(reasons) == 2
     assert reasons[0].startswith("9999-01-01T00:00:00+00:00: report ffff")
     assert reasons[1].startswith(f"{original.data['created']}: report {node.key}")
+
+
+@pytest.mark.parametrize(
+    "argv, message",
+    [
+        (["config", "--profile", "smok"], "posekit config: unknown profile 'smok'; profiles are"),
+        (["plan", "HERE"], "is a folder, not a study YAML file"),
+        (["plan", "smoke"], "there is no config file 'smoke'; for the packaged profile, write"),
+        (
+            ["plan", "--profile", "smoke", "--store", "foo://bar"],
+            "--store 'foo://bar': cannot open it (ValueError: Protocol not known: foo)",
+        ),
+    ],
+)
+def test_a_newcomers_mistake_gets_one_line_and_exit_2(argv, message, tmp_path, capsys, monkeypatch):
+    monkeypatch.chdir(tmp_path)  # no file named smoke here
+    assert main([str(tmp_path) if a == "HERE" else a for a in argv]) == 2
+    err = capsys.readouterr().err
+    assert message in err and len(err.strip().splitlines()) == 1, err
+
+
+def test_a_misspelled_option_is_refused_with_the_commands_own_usage(capsys):
+    with pytest.raises(SystemExit) as exit_:
+        main(["run", "--profile", "smoke", "--wokers", "1"])
+    assert exit_.value.code == 2
+    err = capsys.readouterr().err
+    assert err.startswith("usage: posekit run ") and "unrecognized arguments: --wokers" in err
+
+
+def test_an_out_folder_that_cannot_be_made_is_refused_by_report_sweep_and_score(
+    smoke_study, tmp_path, capsys
+):
+    cfg, store, nodes, _ = smoke_study
+    blocked = tmp_path / "file"
+    blocked.write_text("")
+    out = str(blocked / "out")
+    assert main(["report", "--profile", "smoke", "--store", store.root, "--out", out]) == 2
+    assert f"--out {out}: cannot write there" in capsys.readouterr().err
+
+    expert = next(n for n in nodes if n.stage == "expert")
+    model = str(Path(store.root) / "expert" / expert.key / "model.zip")
+    assert main(["sweep", "--env", expert.params.env, "--expert", model, "--out", out]) == 2
+    assert f"--out {out}: cannot write there" in capsys.readouterr().err
+
+    rows = "frame,keypoint,x,y\n0,a,0,0\n0,b,1,0\n1,a,0,0\n1,b,1,0\n"
+    (tmp_path / "track.csv").write_text(rows)
+    (tmp_path / "reference.csv").write_text(rows)
+    track, reference = str(tmp_path / "track.csv"), str(tmp_path / "reference.csv")
+    assert main(["score", track, reference, "--out", out]) == 2
+    assert f"--out {out}: cannot write there" in capsys.readouterr().err
+    assert main(["score", track, reference, "--out", str(tmp_path / "score")]) == 0
