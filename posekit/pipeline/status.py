@@ -230,8 +230,12 @@ class StudyStatus:
         lines.append(
             f"done: {100 * self.share_steps:.0f}% of the study's "
             f"{_steps(self.training_budget)} training steps; {committed} of {len(self.nodes)} "
-            f"nodes ({100 * self.share_nodes:.0f}%), {cached} of them cached before the "
-            f"{'latest run' if self.run else 'first run'}"
+            f"nodes ({100 * self.share_nodes:.0f}%), "
+            + (
+                f"{cached} of them cached before the latest run"
+                if self.run
+                else f"no run of study {self.study} recorded in this store"
+            )
         )
         lines.append(f"ETA: {self.estimate}")
         return "\n".join(lines)
