@@ -64,3 +64,6 @@ def test_copying_back_replaces_an_uncommitted_folder_and_the_cli_exits_1_on_dama
     assert "damaged, not copied: train/a1" in capsys.readouterr().err
     assert keep.main([str(source), str(dest), "--stages", "../outside"]) == 2
     assert keep.main([str(tmp_path / "missing"), str(dest)]) == 2
+    (tmp_path / "file").write_text("")
+    assert keep.main([str(tmp_path / "file"), str(dest)]) == 2
+    assert "is not a folder" in capsys.readouterr().err
