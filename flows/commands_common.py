@@ -50,6 +50,8 @@ def open_store(url: str) -> ArtifactStore:
         store = ArtifactStore(absolute_url(url))
         there = store.fs.exists(store.root)
         folder = there and store.fs.isdir(store.root)
+    except PosekitError:
+        raise
     except ImportError as exc:  # fsspec names the package a protocol needs
         raise PosekitError(f"--store {url!r}: {exc}") from None
     except Exception as exc:  # noqa: BLE001 - the store's first touch; any failure is the URL's
