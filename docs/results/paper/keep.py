@@ -59,6 +59,9 @@ def _copy(folder: Path, parent: Path, key: str, files: dict) -> None:
     staged = parent / f".{key}.{uuid.uuid4().hex}"
     staged.mkdir()
     for name in [*files, MANIFEST]:
+        if Path(name).name != name or name in ("", ".", ".."):  # verified, but checked here too
+            shutil.rmtree(staged)
+            raise ValueError(f"{folder}: file name {name!r} is not a plain name")
         shutil.copyfile(folder / name, staged / name)
     target = parent / key
     if target.exists():  # an uncommitted folder (no manifest) left by an interrupted run
