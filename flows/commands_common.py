@@ -42,7 +42,7 @@ def resolve_study(args) -> StudyConfig:
     return load_profile(args.profile or DEFAULT_PROFILE)
 
 
-def open_store(url: str) -> ArtifactStore:
+def open_store(url: str, option: str = "--store") -> ArtifactStore:
     """The store at ``url``; a local path that is there must be a folder (every command). A
     URL fsspec cannot open, or a remote store it cannot reach (no credentials, no such
     bucket), is a :class:`PosekitError` that says why."""
@@ -53,18 +53,19 @@ def open_store(url: str) -> ArtifactStore:
     except PosekitError:
         raise
     except ImportError as exc:  # fsspec names the package a protocol needs
-        raise PosekitError(f"--store {url!r}: {exc}") from None
+        raise PosekitError(f"{option} {url!r}: {exc}") from None
     except Exception as exc:  # noqa: BLE001 - the store's first touch; any failure is the URL's
         problem = f"{type(exc).__name__}: {exc}"
-        raise PosekitError(f"--store {url!r}: cannot open it ({problem})") from None
+        raise PosekitError(f"{option} {url!r}: cannot open it ({problem})") from None
     if there and not folder:
-        raise PosekitError(f"--store {url!r} is a file, not a store folder")
+        raise PosekitError(f"{option} {url!r} is a file, not a store folder")
     return store
 
 
-def existing_store(url: str) -> ArtifactStore:
-    """The store at ``url``, which must be there (a command that reads one)."""
-    store = open_store(url)
+def existing_store(url: str, option: str = "--store") -> ArtifactStore:
+    """The store at ``url``, which must be there (a command that reads one); ``option`` is
+    the flag that named it, for the error."""
+    store = open_store(url, option)
     if not store.fs.exists(store.root):
         raise PosekitError(f"there is no store at {url!r} (nothing has run there)")
     return store
@@ -87,8 +88,8 @@ def find_artifact(store: ArtifactStore, key: str, stages: list[str] | None = Non
 def writable_folder(out: Path) -> list[Path]:
     """Make ``out`` (and its parents) or fail with a PosekitError if files cannot go there.
     Returns the folders it made, outermost first."""
-    made = [folder for folder in [*reversed(out.parents), out] if not folder.exists()]
     try:
+        made = [folder for folder in [*reversed(out.parents), out] if not folder.exists()]
         out.mkdir(parents=True, exist_ok=True)
     except OSError as failed:
         raise PosekitError(f"--out {out}: cannot write there ({failed.strerror})") from failed

@@ -60,7 +60,7 @@ def cmd_verify(args) -> int:
     store = existing_store(args.store)
     other = None
     if args.against:
-        other = existing_store(args.against)
+        other = existing_store(args.against, "--against")
         if (other.fs.protocol, other.root) == (store.fs.protocol, store.root):
             raise PosekitError(f"--against {args.against!r} is the store being verified")
     damaged = checked = 0

@@ -550,6 +550,10 @@ def test_report_rebuild_takes_the_newest_report_that_matches(smoke_copy, smoke_s
             ["plan", "--profile", "smoke", "--store", "foo://bar"],
             "--store 'foo://bar': cannot open it (ValueError: Protocol not known: foo)",
         ),
+        (
+            ["verify", "--store", "HERE", "--against", "foo://bar"],
+            "--against 'foo://bar': cannot open it (ValueError: Protocol not known: foo)",
+        ),
     ],
 )
 def test_a_newcomers_mistake_gets_one_line_and_exit_2(argv, message, tmp_path, capsys, monkeypatch):
@@ -588,4 +592,6 @@ def test_an_out_folder_that_cannot_be_made_is_refused_by_report_sweep_and_score(
     track, reference = str(tmp_path / "track.csv"), str(tmp_path / "reference.csv")
     assert main(["score", track, reference, "--out", out]) == 2
     assert f"--out {out}: cannot write there" in capsys.readouterr().err
+    assert main(["score", track, reference, "--out", str(tmp_path / ("a" * 300))]) == 2
+    assert "cannot write there (File name too long)" in capsys.readouterr().err
     assert main(["score", track, reference, "--out", str(tmp_path / "score")]) == 0

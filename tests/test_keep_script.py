@@ -67,3 +67,43 @@ def test_copying_back_replaces_an_uncommitted_folder_and_the_cli_exits_1_on_dama
     (tmp_path / "file").write_text("")
     assert keep.main([str(tmp_path / "file"), str(dest)]) == 2
     assert "is not a folder" in capsys.readouterr().err
+
+
+def test_a_damaged_copy_is_replaced_and_a_failed_one_leaves_nothing_behind(
+    keep, tmp_path, monkeypatch
+):
+    source, dest = tmp_path / "run", tmp_path / "kept"
+    store = ArtifactStore(source)
+    for value, key in enumerate(["a1", "b2", "c3"], start=1):
+        _commit(store, "train", key, value)
+    keep.keep(source, dest)
+    (dest / "train" / "a1" / "model.zip").write_bytes(b"tampered")  # damaged in the copy
+    ArtifactStore(dest).remove("train", "b2")
+    ArtifactStore(dest).remove("train", "c3")
+    real = keep.shutil.copyfile
+
+    def full_disk(src, dst):
+        if "b2" in str(src):
+            raise OSError(28, "No space left on device")
+        return real(src, dst)
+
+    monkeypatch.setattr(keep.shutil, "copyfile", full_disk)
+    done = keep.keep(source, dest)
+
+    assert done == {
+        "copied": ["train/a1", "train/c3"],
+        "present": [],
+        "damaged": [],
+        "failed": ["train/b2"],
+    }
+    kept = ArtifactStore(dest)
+    assert kept.keys("train") == ["a1", "c3"] and kept.verify("train", "a1") == []
+    assert sorted(p.name for p in (dest / "train").iterdir()) == ["a1", "c3"]  # no staging left
+    assert keep.main([str(source), str(dest)]) == 1  # b2 still fails
+
+
+def test_a_destination_that_is_a_file_or_no_stage_is_refused(keep, tmp_path):
+    (tmp_path / "run").mkdir()
+    (tmp_path / "file").write_text("")
+    assert keep.main([str(tmp_path / "run"), str(tmp_path / "file")]) == 2
+    assert keep.main([str(tmp_path / "run"), str(tmp_path / "kept"), "--stages", ","]) == 2

@@ -5,13 +5,16 @@ without it loses every node. This copies the nodes that cost hours (experts, ref
 training cells) into a store folder that is committed with the results, and back into a new
 run's store, so the run resumes with them cached. Every artifact is checked against its
 manifest's sha256 before it is copied and again once it is in place; a damaged one is
-reported and left out. Only committed artifacts are copied (an artifact exists once its
-manifest does), never checkpoints, leases or progress records.
+reported and left out, and a damaged copy already in the destination is replaced. Only
+committed artifacts are copied (an artifact exists once its manifest does), never
+checkpoints, leases or progress records. No run may be using the destination meanwhile: a
+copy replaces a folder that holds no manifest yet, which a running node's would be.
 
     python docs/results/paper/keep.py ~/posekit-runs/paper5/store docs/results/paper/store
     python docs/results/paper/keep.py docs/results/paper/store ~/posekit-runs/paper5/store
 
-Exits 1 if any artifact was damaged, 2 on a source that is not a store folder.
+Exits 1 if any artifact was damaged or could not be copied, 2 on a source or destination
+that is not a folder or on an unknown stage.
 """
 
 from __future__ import annotations
@@ -30,24 +33,31 @@ COSTLY = ("expert", "reference", "train")
 
 
 def keep(source: Path, dest: Path, stages: tuple[str, ...] = COSTLY) -> dict[str, list[str]]:
-    """Copy ``source``'s committed artifacts of ``stages`` that ``dest`` lacks; returns the
-    keys copied, already present and damaged (``stage/key``)."""
+    """Copy ``source``'s committed artifacts of ``stages`` that ``dest`` lacks or holds
+    damaged; returns the keys copied, already present, damaged in ``source`` and failed
+    (``stage/key``: a copy that raised an ``OSError`` or did not verify)."""
     src, out = ArtifactStore(source), ArtifactStore(dest)
-    done: dict[str, list[str]] = {"copied": [], "present": [], "damaged": []}
+    done: dict[str, list[str]] = {"copied": [], "present": [], "damaged": [], "failed": []}
     for stage in stages:
         present = set(out.keys(stage))
         for key in src.keys(stage):
             name = f"{stage}/{key}"
-            if key in present:
+            if key in present and not out.verify(stage, key):
                 done["present"].append(name)
                 continue
             if src.verify(stage, key):
                 done["damaged"].append(name)
                 continue
-            _copy(source / stage / key, dest / stage, key, src.manifest(stage, key).files)
+            try:
+                if key in present:  # a damaged copy: replaced
+                    out.remove(stage, key)
+                _copy(source / stage / key, dest / stage, key, src.manifest(stage, key).files)
+            except (OSError, ValueError):
+                done["failed"].append(name)
+                continue
             if out.verify(stage, key):
                 out.remove(stage, key)
-                done["damaged"].append(name)
+                done["failed"].append(name)
                 continue
             done["copied"].append(name)
     return done
@@ -58,15 +68,18 @@ def _copy(folder: Path, parent: Path, key: str, files: dict) -> None:
     parent.mkdir(parents=True, exist_ok=True)
     staged = parent / f".{key}.{uuid.uuid4().hex}"
     staged.mkdir()
-    for name in [*files, MANIFEST]:
-        if Path(name).name != name or name in ("", ".", ".."):  # verified, but checked here too
-            shutil.rmtree(staged)
-            raise ValueError(f"{folder}: file name {name!r} is not a plain name")
-        shutil.copyfile(folder / name, staged / name)
-    target = parent / key
-    if target.exists():  # an uncommitted folder (no manifest) left by an interrupted run
-        shutil.rmtree(target)
-    staged.rename(target)
+    try:
+        for name in [*files, MANIFEST]:
+            if Path(name).name != name or name in ("", ".", ".."):  # verified; checked again
+                raise ValueError(f"{folder}: file name {name!r} is not a plain name")
+            shutil.copyfile(folder / name, staged / name)
+        target = parent / key
+        if target.exists():  # an uncommitted folder (no manifest) left by an interrupted run
+            shutil.rmtree(target)
+        staged.rename(target)
+    except BaseException:
+        shutil.rmtree(staged, ignore_errors=True)
+        raise
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -77,11 +90,15 @@ def main(argv: list[str] | None = None) -> int:
         "--stages", default=",".join(COSTLY), help="comma-separated stages (default: %(default)s)"
     )
     args = parser.parse_args(argv)
-    if not args.source.is_dir():
-        print(f"error: {args.source} is not a folder", file=sys.stderr)
-        return 2
+    for folder in (args.source, args.dest):
+        if not folder.is_dir() and (folder is args.source or folder.exists()):
+            print(f"error: {folder} is not a folder", file=sys.stderr)
+            return 2
     stages = tuple(s for s in args.stages.split(",") if s)
     unknown = [s for s in stages if s not in STAGES]
+    if not stages:
+        print("error: --stages names no stage", file=sys.stderr)
+        return 2
     if unknown:
         print(
             f"error: no stage {', '.join(unknown)} (stages: {', '.join(STAGES)})", file=sys.stderr
@@ -90,11 +107,13 @@ def main(argv: list[str] | None = None) -> int:
     done = keep(args.source, args.dest, stages)
     print(
         f"{len(done['copied'])} copied, {len(done['present'])} already there, "
-        f"{len(done['damaged'])} damaged"
+        f"{len(done['damaged'])} damaged, {len(done['failed'])} failed"
     )
     for name in done["damaged"]:
         print(f"  damaged, not copied: {name}", file=sys.stderr)
-    return 1 if done["damaged"] else 0
+    for name in done["failed"]:
+        print(f"  could not be copied: {name}", file=sys.stderr)
+    return 1 if done["damaged"] or done["failed"] else 0
 
 
 if __name__ == "__main__":
