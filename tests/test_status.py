@@ -124,6 +124,8 @@ def test_committed_nodes_are_not_listed_unless_the_latest_run_computed_them(tmp_
     assert expert.name not in [n.name for n in status.listed]
     assert by_name(status)[reference.name].detail() == "ready: its inputs are done"
     assert by_name(status)[node_of(nodes, "evaluate").name].detail() == "waits for reference"
+    assert f"1 of {len(nodes)} nodes" in status.render()
+    assert f"no run of study {status.study} recorded in this store" in status.render()
     # a run that set out to compute the reference: once committed, it is listed as done
     store.record_run(
         nodes[-1].key,
@@ -134,6 +136,7 @@ def test_committed_nodes_are_not_listed_unless_the_latest_run_computed_them(tmp_
     assert by_name(status)[reference.name].state == "done"
     assert [n.name for n in status.listed if n.state == "done"] == [reference.name]
     assert "latest run: started" in status.render()
+    assert "1 of them cached before the latest run" in status.render()
 
 
 def test_share_done_and_eta_on_a_hand_case(tmp_path, nodes):
