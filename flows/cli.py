@@ -203,13 +203,14 @@ def build_parser() -> argparse.ArgumentParser:
         help="deterministic expert episodes, >= 1 (default %(default)s)",
     )
     sweep_defaults = SweepConfig()
+    sweep_rules = _sweep_rules()
     p.add_argument(
         "--rules",
         nargs="+",
         default=list(sweep_defaults.rules),
-        choices=_sweep_rules(),
+        choices=sweep_rules,
         metavar="RULE",
-        help=f"dropout rules, of {', '.join(_sweep_rules())} "
+        help=f"dropout rules, of {', '.join(sweep_rules)} "
         f"(default: {' '.join(sweep_defaults.rules)})",
     )
     p.add_argument(
