@@ -24,9 +24,15 @@ import pandas as pd
 
 from posekit.condition import Condition
 from posekit.evaluation import METRICS, OUTCOMES, episode_outcomes
-from posekit.pipeline import stages
 from posekit.pipeline.params import CellEntry, ReportParams
 from posekit.pipeline.records import failure_reason
+from posekit.pipeline.stages import align as align_stage
+from posekit.pipeline.stages import detect as detect_stage
+from posekit.pipeline.stages import evaluate as evaluate_stage
+from posekit.pipeline.stages import expert as expert_stage
+from posekit.pipeline.stages import reference as reference_stage
+from posekit.pipeline.stages import sweep as sweep_stage
+from posekit.pipeline.stages import train as train_stage
 from posekit.pipeline.stages.base import Output
 from posekit.pipeline.store import ArtifactStore, VerifiedStore
 from posekit.report.aggregate import KEY
@@ -179,7 +185,7 @@ def _load_cells(
         row |= {"falls": pd.NA} | {m: float("nan") for m in (*CELL_METRICS, *ALIGN_COLUMNS)}
         ev_key, al_key = inputs[f"evaluate/{entry.label}"], inputs[f"align/{entry.label}"]
         if store.exists("evaluate", ev_key):
-            ev = _with_outcomes(store, ev_key, stages.evaluate.EPISODES.read(store, ev_key))
+            ev = _with_outcomes(store, ev_key, evaluate_stage.EPISODES.read(store, ev_key))
             evaluated[entry.label] = ev
             row |= {m: float(ev[m].mean()) for m in CELL_METRICS} | {"n_episodes": len(ev)}
             if ev["fell"].notna().all():
@@ -187,7 +193,7 @@ def _load_cells(
             if status == "ok":
                 episodes.append(ev.assign(**{k: fields[k] for k in (*KEY, "seed")}))
         if store.exists("align", al_key):
-            al = stages.align.ALIGNMENT.read(store, al_key).iloc[0]
+            al = align_stage.ALIGNMENT.read(store, al_key).iloc[0]
             row |= {m: float(al[m]) for m in ALIGN_COLUMNS}
         rows.append(row)
     columns = [
@@ -215,19 +221,19 @@ def _with_outcomes(store: ArtifactStore, key: str, episodes: pd.DataFrame) -> pd
     """``episodes`` of evaluation ``key`` with each one's ``distance`` and ``fell``
     (:func:`posekit.evaluation.episode_outcomes`); NaN and NA where it kept no states."""
     manifest = store.manifest("evaluate", key)
-    if manifest is None or not stages.evaluate.STATES.held_by(manifest.files):
+    if manifest is None or not evaluate_stage.STATES.held_by(manifest.files):
         unknown = pd.array([pd.NA] * len(episodes), dtype="boolean")
         return episodes.assign(distance=float("nan"), fell=unknown)
-    outcomes = episode_outcomes(stages.evaluate.STATES.read(store, key))
+    outcomes = episode_outcomes(evaluate_stage.STATES.read(store, key))
     merged = episodes.merge(outcomes, on="episode", how="left")
     return merged.astype({"fell": "boolean"})
 
 
 def _reference_distance(store: ArtifactStore, key: str, files: list[str]) -> float:
     """The root's displacement along x over the reference's frames (m; NaN without them)."""
-    if not stages.reference.FRAMES.held_by(files):
+    if not reference_stage.FRAMES.held_by(files):
         return float("nan")
-    frames = stages.reference.FRAMES.read(store, key)
+    frames = reference_stage.FRAMES.read(store, key)
     if "qpos_0" not in frames.columns or not len(frames):
         return float("nan")
     return float(frames["qpos_0"].iloc[-1] - frames["qpos_0"].iloc[0])
@@ -267,7 +273,7 @@ def _load_experts(
             continue
         sweep_key = inputs[f"sweep/{env}"]
         if store.exists("sweep", sweep_key):
-            sweeps.append(stages.sweep.SWEEP.read(store, sweep_key))
+            sweeps.append(sweep_stage.SWEEP.read(store, sweep_key))
         else:
             expert_eval = inputs[f"evaluate/{env} | expert"]
             reason = (
@@ -299,19 +305,19 @@ def _load_curves(
     """Every cell's and expert's learning curve and the experts' selection evaluations."""
     cells, experts, selections = [], [], []
     for entry in params.cells:
-        curve = _curve(store, stages.train.LEARNING_CURVE, inputs.get(f"train/{entry.label}"))
+        curve = _curve(store, train_stage.LEARNING_CURVE, inputs.get(f"train/{entry.label}"))
         if curve is not None and len(curve):
             fields = _entry_fields(entry, ("label", *KEY, "seed"))
             cells.append(curve.assign(**fields))
     for expert in (e for e in params.experts if not e.other):
         key = inputs.get(f"expert/{expert.env}")
-        curve = _curve(store, stages.expert.LEARNING_CURVE, key)
+        curve = _curve(store, expert_stage.LEARNING_CURVE, key)
         if curve is not None and len(curve):
             experts.append(curve.assign(env=expert.env))
         manifest = None if key is None else store.manifest("expert", key)
-        held = manifest is not None and stages.expert.SELECTION.held_by(manifest.files)
+        held = manifest is not None and expert_stage.SELECTION.held_by(manifest.files)
         if key is not None and held:
-            selection = stages.expert.SELECTION.read(store, key)
+            selection = expert_stage.SELECTION.read(store, key)
             scalar = [c for c in selection.columns if selection[c].dtype != object]
             selections.append(selection[scalar].assign(env=expert.env))
 
@@ -364,7 +370,7 @@ def _load_detectors(
             continue
         detectors[env] = {
             name: table.read(store, key)
-            for name, table in stages.detect.TABLES.items()
+            for name, table in detect_stage.TABLES.items()
             if not table.raw and table.held_by(manifest.files)
         }
     return detectors, problems

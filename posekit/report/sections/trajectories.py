@@ -15,7 +15,8 @@ from typing import TYPE_CHECKING
 
 import pandas as pd
 
-from posekit.pipeline import stages
+from posekit.pipeline.stages import evaluate as evaluate_stage
+from posekit.pipeline.stages import reference as reference_stage
 from posekit.report.blocks import BuiltReport, heading, paragraph
 from posekit.report.data import StudyData
 from posekit.report.formatting import words
@@ -62,7 +63,7 @@ def reference_track(
     key = data.inputs[f"reference/{env}"]
     if not data.store.exists("reference", key):
         return None, "root"
-    frames = stages.reference.KEYPOINTS.read(data.store, key)
+    frames = reference_stage.KEYPOINTS.read(data.store, key)
     root = str(frames["keypoint"].iloc[0])  # keypoints are root-relative, root first
     chosen = frames[frames["keypoint"].isin(keypoints)]
     return chosen.sort_values(["keypoint", "frame"], kind="stable"), root
@@ -71,7 +72,7 @@ def reference_track(
 def episode_track(data: StudyData, label: str, keypoints: list[str]) -> pd.DataFrame:
     """``keypoint``, ``step``, ``x``, ``z`` rows of ``keypoints`` in the first evaluation
     episode of cell ``label``."""
-    kp = stages.evaluate.KEYPOINTS.read(data.store, data.inputs[f"evaluate/{label}"])
+    kp = evaluate_stage.KEYPOINTS.read(data.store, data.inputs[f"evaluate/{label}"])
     chosen = kp[(kp["episode"] == 0) & kp["keypoint"].isin(keypoints)]
     return chosen.sort_values(["keypoint", "step"], kind="stable")
 

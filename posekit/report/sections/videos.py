@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import pandas as pd
 
-from posekit.pipeline import stages
+from posekit.pipeline.stages import render as render_stage
 from posekit.report.blocks import BuiltReport, heading, items, paragraph
 from posekit.report.clips import Video
 from posekit.report.data import StudyData
@@ -117,7 +117,7 @@ def build(data: StudyData, built: BuiltReport, s: Sections, colours: Colours) ->
         built.add(heading(env, 3))
         here = [v for v in videos if v.env == env]
         for v in (v for v in here if v.status == "ok"):
-            clip = stages.render.CLIP.read_bytes(data.store, v.key)
+            clip = render_stage.CLIP.read_bytes(data.store, v.key)
             built.add_video(v.file, clip, video_title(v), video_caption(v), None)
         absent = [video_not_rendered(v) for v in here if v.status != "ok"]
         if absent:
