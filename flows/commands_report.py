@@ -71,17 +71,20 @@ def _rebuild_report(cfg: StudyConfig, node, store: ArtifactStore, out: Path, arg
 
     from posekit import report
     from posekit.report.rebuild import (
+        check_inputs,
         newest_report,
         rebuild_notice,
         rebuilt_params,
         source_inputs,
     )
 
+    planned = {role: up.params for role, up in node.inputs.items()}
     if args.rebuild == NEWEST:
-        source = newest_report(store, node.params)
+        source = newest_report(store, node.params, planned)
     else:
         source = _rebuild_source(store, args.rebuild)
     inputs = source_inputs(node.params, source)
+    check_inputs(store, source, inputs, planned)
     study = ["--profile", args.profile] if args.profile else [args.config] if args.config else []
     command = ["posekit", "report", *study, "--store", str(args.store), "--out", str(out)]
     params = rebuilt_params(node.params, shlex.join([*command, "--rebuild", source.key]))

@@ -540,6 +540,51 @@ def test_report_rebuild_takes_the_newest_report_that_matches(smoke_copy, smoke_s
     assert reasons[1].startswith(f"{original.data['created']}: report {node.key}")
 
 
+def test_report_rebuild_refuses_a_report_that_read_another_configs_artifacts(
+    smoke_copy, smoke_study, tmp_path, capsys
+):
+    """A report of the same study and grid that read a sweep made at other rates (an edited
+    config, same study name) is no source: its numbers would carry this config's labels."""
+    from posekit.report.rebuild import input_differences, newest_report
+
+    node = smoke_study.nodes[-1]
+    planned = {role: up.params for role, up in node.inputs.items()}
+    root = Path(smoke_copy.root)
+    role = sorted(r for r in node.inputs if r.startswith("sweep/"))[0]
+    sweep_key = node.inputs[role].key
+    # a sweep of other rates under another key, and a newer report that read it
+    other_sweep = "e" * len(sweep_key)
+    shutil.copytree(root / "sweep" / sweep_key, root / "sweep" / other_sweep)
+    sweep_manifest = root / "sweep" / other_sweep / "manifest.json"
+    data = json.loads(sweep_manifest.read_text())
+    rates = data["params"]["rates"]
+    data["key"], data["params"]["rates"] = other_sweep, [*rates[:-1], 0.5]
+    sweep_manifest.write_text(json.dumps(data))
+    key = "f" * len(node.key)
+    shutil.copytree(root / "report" / node.key, root / "report" / key)
+    newer = root / "report" / key / "manifest.json"
+    data = json.loads(newer.read_text())
+    data["key"], data["created"] = key, "9999-01-01T00:00:00+00:00"
+    data["inputs"][role] = other_sweep
+    newer.write_text(json.dumps(data))
+    source = smoke_copy.manifest("report", key)
+    assert source is not None
+    assert input_differences(smoke_copy, source.inputs, planned) == [
+        f"{role}: rates {[*rates[:-1], 0.5]} there, {rates} here"
+    ]
+    # without the input check the newer report would be taken; with it, this config's own
+    assert newest_report(smoke_copy, node.params).key == key
+    assert newest_report(smoke_copy, node.params, planned).key == node.key
+    out = tmp_path / "out"
+    args = ["report", "--profile", "smoke", "--store", str(root), "--out", str(out)]
+    assert main([*args, "--rebuild"]) == 0
+    assert f"rebuilt from {node.key}" in capsys.readouterr().out
+    assert main([*args, "--rebuild", key[:8]]) == 2  # named: refused, with the difference
+    err = capsys.readouterr().err
+    assert f"report {key} read artifacts made with other parameters" in err
+    assert f"{role}: rates" in err and len(err.strip().splitlines()) == 1
+
+
 @pytest.mark.parametrize(
     "argv, message",
     [

@@ -1,8 +1,8 @@
 """A study's report built by this posekit's report code from the inputs an older report read.
 
 A report node's key covers its inputs' keys, and theirs the code version of every stage
-above them, so a posekit whose code-version scheme changed (README changelog, "key scheme
-3") finds none of an older store's nodes: `posekit report` has nothing to copy, and
+above them, so a posekit whose code-version scheme changed (CHANGELOG.md, the key
+schemes) finds none of an older store's nodes: `posekit report` has nothing to copy, and
 `posekit run` would recompute the whole study. But the report reads its inputs by role
 only (:func:`posekit.report.data.load_study`), so this posekit's report code can read the
 very artifacts an older report node of the same study read, named in that node's manifest.
@@ -11,8 +11,11 @@ made, and the rebuilt report's opening notice says so and names the report it wa
 
 A source must be a report of the same grid: the same input roles and the same budgets,
 reference length and episode counts (:data:`GRID`), since the report's tables and prose state
-them from the current config. :func:`newest_report` takes the newest report of the study that
-passes, and lists the others' reasons when none does.
+them from the current config; and every artifact it read must have been made with the
+parameters this config's node of the same role has (:func:`input_differences`: a sweep at
+other rates, a reward with another alpha), since the report would otherwise label another
+config's numbers as this one's. :func:`newest_report` takes the newest report of the study
+that passes, and lists the others' reasons when none does.
 
 Example:
     >>> params = ReportParams(study="s", experts=[], cells=[], reference_length=9,
@@ -28,13 +31,24 @@ Example:
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from typing import Any
+
+from pydantic import BaseModel
 
 from posekit.errors import PosekitError
 from posekit.pipeline.params import ReportParams
 from posekit.pipeline.store import ArtifactStore, Manifest
 
-__all__ = ["GRID", "newest_report", "source_inputs", "rebuilt_params", "rebuild_notice"]
+__all__ = [
+    "GRID",
+    "newest_report",
+    "source_inputs",
+    "check_inputs",
+    "input_differences",
+    "rebuilt_params",
+    "rebuild_notice",
+]
 
 #: the report parameters that describe what its inputs are (not how it is drawn, nor its
 #: provenance): a source report's must equal the current config's. A field an older
@@ -43,9 +57,11 @@ GRID = ("experts", "cells", "reference_length", "eval_episodes", "clips", "detec
 _DEFAULTS: dict[str, Any] = {"clips": [], "detectors": []}
 
 
-def newest_report(store: ArtifactStore, params: ReportParams) -> Manifest:
+def newest_report(
+    store: ArtifactStore, params: ReportParams, planned: Mapping[str, BaseModel] | None = None
+) -> Manifest:
     """The most recently created report node in ``store`` that :func:`source_inputs` accepts
-    for ``params``.
+    for ``params`` (and, with ``planned``, whose inputs :func:`input_differences` accepts).
 
     :raises PosekitError: the store has no report of the study, or none of its reports
         matches (each one's reason is listed, newest first)
@@ -61,7 +77,9 @@ def newest_report(store: ArtifactStore, params: ReportParams) -> Manifest:
     reasons = []
     for manifest in found:
         try:
-            source_inputs(params, manifest)
+            inputs = source_inputs(params, manifest)
+            if planned is not None:
+                check_inputs(store, manifest, inputs, planned)
         except PosekitError as refused:
             reasons.append(f"  {manifest.data.get('created', '?')}: {refused}")
             continue
@@ -102,6 +120,53 @@ def source_inputs(params: ReportParams, source: Manifest) -> dict[str, str]:
             f"{'; ...' if len(differences) > 3 else ''}"
         )
     return {role: source.inputs[role] for role in sorted(wanted)}
+
+
+def check_inputs(
+    store: ArtifactStore,
+    source: Manifest,
+    inputs: Mapping[str, str],
+    planned: Mapping[str, BaseModel],
+) -> None:
+    """Refuse ``source`` if an artifact it read was made with other parameters than
+    ``planned`` (this config's input nodes' parameters, by role) name.
+
+    :raises PosekitError: the differences, the first three by role
+    """
+    differences = input_differences(store, inputs, planned)
+    if differences:
+        raise PosekitError(
+            f"report {source.key} read artifacts made with other parameters than this "
+            f"config's: {'; '.join(differences[:3])}"
+            f"{f'; and {len(differences) - 3} more' if len(differences) > 3 else ''}"
+        )
+
+
+def input_differences(
+    store: ArtifactStore, inputs: Mapping[str, str], planned: Mapping[str, BaseModel]
+) -> list[str]:
+    """What differs between the parameters each artifact of ``inputs`` (key by role) was
+    made with, as its manifest records them, and those of this config's node of that role
+    (``planned``): ``"role: field X there, Y here"``. A field that one side does not have
+    (an older posekit did not record it) is not compared; a role ``planned`` lacks is left
+    to :func:`source_inputs`.
+    """
+    out = []
+    for role, key in sorted(inputs.items()):
+        if role not in planned:
+            continue
+        manifest = store.manifest(role.split("/", 1)[0], key)
+        if manifest is None:
+            out.append(f"{role}: no artifact {key} in the store")
+            continue
+        here = planned[role].model_dump(mode="json")
+        there = manifest.params
+        out += [
+            f"{role}: {name} {there[name]} there, {here[name]} here"
+            for name in sorted(here.keys() & there.keys())
+            if there[name] != here[name]
+        ]
+    return out
 
 
 def _grid_differences(params: ReportParams, recorded: dict[str, Any]) -> list[str]:
