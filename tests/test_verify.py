@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import gymnasium as gym
 import pandas as pd
 import pytest
@@ -86,3 +88,71 @@ def test_the_volatile_columns_are_the_training_wall_clock_ones():
     from posekit.callbacks import WALL_CLOCK_COLUMNS
 
     assert set(WALL_CLOCK_COLUMNS) <= set(VOLATILE_COLUMNS)
+
+
+def _zip_with(member: str, payload: bytes) -> bytes:
+    import io
+    import zipfile
+
+    blob = io.BytesIO()
+    with zipfile.ZipFile(blob, "w") as z:
+        z.writestr(member, payload)
+    return blob.getvalue()
+
+
+def test_a_zip_that_pickles_code_is_not_comparable_and_never_runs(stores, tmp_path, monkeypatch):
+    """A store's SB3 zip whose ``policy.pth`` pickles a call is refused by torch's
+    ``weights_only`` loader, even where the environment asks torch to unpickle everything."""
+    import io
+    import pickle
+
+    import torch
+
+    ran = tmp_path / "ran"
+
+    class Payload:
+        def __reduce__(self):
+            return (open, (str(ran), "w"))
+
+    monkeypatch.setenv("TORCH_FORCE_NO_WEIGHTS_ONLY_LOAD", "1")
+    pickled = io.BytesIO()
+    torch.save({"w": Payload()}, pickled, pickle_module=pickle)
+    a, b = stores
+    for store, payload in ((a, pickled.getvalue()), (b, b"other")):
+        with store.writer("train", "key0") as out:
+            out.file("model.zip").write_bytes(_zip_with("policy.pth", payload))
+            out.commit(**PROVENANCE)
+    (finding,) = compare_stores(a, b)
+    assert finding.why.startswith("not comparable: model.zip is not an SB3 zip of tensors")
+    assert not ran.exists()
+
+
+def test_a_garbage_table_is_not_comparable(stores):
+    a, b = stores
+    for store, text in ((a, "not parquet"), (b, "nor this")):
+        commit(store, {}, {"t.parquet": text})
+    (finding,) = compare_stores(a, b)
+    assert finding.why == "not comparable: t.parquet is not a Parquet table (ArrowInvalid)"
+
+
+def test_a_file_that_leads_out_of_a_store_is_never_read(stores, tmp_path):
+    """A manifest naming a file outside its artifact is damaged: its pair is not compared,
+    so the two stores' copies cannot both point at one outside file and agree."""
+    import json
+
+    a, b = stores
+    outside = tmp_path / "outside.parquet"
+    pd.DataFrame({"x": [1]}).to_parquet(outside)
+    record = {"sha256": __import__("hashlib").sha256(outside.read_bytes()).hexdigest()}
+    for store in (a, b):
+        commit(store, {"t": pd.DataFrame({"x": [1]})})
+    path = Path(b.root) / "train" / "key0" / "manifest.json"
+    data = json.loads(path.read_text())
+    data["files"] = {"../../../outside.parquet": record}
+    path.write_text(json.dumps(data))
+    # this store's damage is listed by `posekit verify` itself; the other's is a finding
+    (finding,) = compare_stores(a, b)
+    assert finding.why == (
+        "not comparable: the other store's copy is damaged (../../../outside.parquet)"
+    )
+    assert compare_stores(b, a) == []

@@ -11,6 +11,12 @@ without the wall-clock columns of a learning curve (``time/fps``, ``time/time_el
 which measure the machine), and a report's Markdown and HTML are skipped (their header says
 when and how long). Everything else is compared by sha256.
 
+Only artifacts that are whole in both stores are compared, through
+:class:`~posekit.pipeline.store.VerifiedStore` (every file a plain name inside its folder and
+matching its recorded sha256; `posekit verify` lists the damaged ones on its own), and an SB3
+zip's tensors are read with torch's ``weights_only`` loader: a zip that names anything else,
+or a file that does not parse, makes its pair "not comparable", never runs.
+
 Example:
     >>> import tempfile
     >>> from posekit.pipeline.store import ArtifactStore
@@ -27,7 +33,7 @@ from dataclasses import dataclass
 
 import pandas as pd
 
-from posekit.pipeline.store import ArtifactStore, Manifest
+from posekit.pipeline.store import ArtifactStore, Manifest, VerifiedStore
 
 __all__ = ["Finding", "compare_stores", "VOLATILE_FILES", "VOLATILE_COLUMNS"]
 
@@ -56,15 +62,39 @@ class Finding:
         return f"{self.stage}/{self.key} ({self.cell}): {what}"
 
 
+#: an SB3 zip's members holding tensors (compared by value; the rest records when it was saved)
+_ZIP_TENSORS = ("policy.pth", "policy.optimizer.pth", "pytorch_variables.pth")
+
+
+class Unreadable(Exception):
+    """A file of an artifact that does not parse as its kind (a table, an SB3 zip)."""
+
+
 def _zip_tensors(data: bytes) -> dict[str, object]:
+    """The tensors of an SB3 zip's members, read without running anything they name."""
+    import pickle
+
     import torch
 
     out: dict[str, object] = {}
-    with zipfile.ZipFile(io.BytesIO(data)) as z:
-        for name in ("policy.pth", "policy.optimizer.pth", "pytorch_variables.pth"):
-            if name in z.namelist():
-                out[name] = torch.load(io.BytesIO(z.read(name)), map_location="cpu")
+    try:
+        with zipfile.ZipFile(io.BytesIO(data)) as z:
+            for name in _ZIP_TENSORS:
+                if name in z.namelist():
+                    blob = io.BytesIO(z.read(name))
+                    out[name] = torch.load(blob, map_location="cpu", weights_only=True)
+    except (zipfile.BadZipFile, pickle.UnpicklingError, RuntimeError, EOFError) as exc:
+        raise Unreadable(f"not an SB3 zip of tensors ({type(exc).__name__})") from exc
     return out
+
+
+def _table(data: bytes) -> pd.DataFrame:
+    import pyarrow
+
+    try:
+        return pd.read_parquet(io.BytesIO(data))
+    except (pyarrow.ArrowException, OSError, ValueError) as exc:
+        raise Unreadable(f"not a Parquet table ({type(exc).__name__})") from exc
 
 
 def _same_tensors(a: object, b: object) -> bool:
@@ -83,7 +113,7 @@ def _same_content(name: str, a: bytes, b: bytes) -> bool:
     if a == b or name in VOLATILE_FILES:
         return True
     if name.endswith(".parquet"):
-        x, y = pd.read_parquet(io.BytesIO(a)), pd.read_parquet(io.BytesIO(b))
+        x, y = _table(a), _table(b)
         drop = [c for c in VOLATILE_COLUMNS if c in x.columns]
         return x.drop(columns=drop).equals(y.drop(columns=[c for c in drop if c in y.columns]))
     if name.endswith(".zip"):
@@ -110,9 +140,13 @@ def _compare(
     for name, record in sorted(mine.files.items()):
         if record.get("sha256") == theirs.files[name].get("sha256"):
             continue
-        if not _same_content(
-            name, store.read_bytes(stage, key, name), other.read_bytes(stage, key, name)
-        ):
+        try:
+            same = _same_content(
+                name, store.read_bytes(stage, key, name), other.read_bytes(stage, key, name)
+            )
+        except Unreadable as exc:
+            return Finding(stage, key, cell, why=f"not comparable: {name} is {exc}")
+        if not same:
             differing.append(name)
     if not differing:
         return None
@@ -126,20 +160,27 @@ def _compare(
 
 
 def compare_stores(store: ArtifactStore, other: ArtifactStore) -> list[Finding]:
-    """Every artifact both stores hold whose copies differ in content, or cannot be compared."""
+    """Every artifact both stores hold, whole, whose copies differ in content, or cannot be
+    compared."""
     findings = []
+    mine_view, theirs_view = VerifiedStore(store), VerifiedStore(other)
     for stage in store.stages():
         theirs_keys = set(other.keys(stage))
         for key in store.keys(stage):
             if key not in theirs_keys:
                 continue
-            problems = [s.manifest_problem(stage, key) for s in (store, other)]
-            if any(problems):  # `posekit verify` lists a damaged manifest on its own
+            # a damaged copy (its manifest, a file outside it or not matching its sha256) is
+            # absent from its view: `posekit verify` lists this store's on its own
+            mine, theirs = mine_view.manifest(stage, key), theirs_view.manifest(stage, key)
+            if mine is None:
                 continue
-            mine, theirs = store.manifest(stage, key), other.manifest(stage, key)
-            if mine is None or theirs is None:
+            if theirs is None:
+                bad = ", ".join(theirs_view.damaged_files(stage, key))
+                cell = mine.data.get("cell", "")
+                why = f"not comparable: the other store's copy is damaged ({bad})"
+                findings.append(Finding(stage, key, cell, why=why))
                 continue
-            found = _compare(stage, key, mine, theirs, store, other)
+            found = _compare(stage, key, mine, theirs, mine_view, theirs_view)
             if found is not None:
                 findings.append(found)
     return findings
