@@ -163,6 +163,64 @@ def test_score_refuses_deep_json_with_a_message(tmp_path, capsys):
     assert code == 2 and "nested too deeply" in err and "Traceback" not in err
 
 
+def test_score_refuses_a_track_that_would_lay_out_more_slots_than_its_bound(tmp_path, capsys):
+    # a few rows of many keypoint names, far apart: a dense layout would take gigabytes
+    rows = "".join(f"{i * 100},k{i},0,0\n" for i in range(3000))
+    track = tmp_path / "sparse.csv"
+    track.write_text("frame,keypoint,x,y\n" + rows)
+    code, err = _score(tmp_path, track, capsys)
+    assert code == 2 and "keypoint slots; a track holds at most 8,000,000" in err
+
+
+@pytest.mark.parametrize("suffix", [".csv", ".parquet"])
+def test_score_refuses_a_column_named_twice_with_one_line(tmp_path, capsys, suffix):
+    import pandas as pd
+
+    table = pd.DataFrame([[0, "a", 0.0, 0.0, 1.0]], columns=["frame", "keypoint", "x", "y", "x"])
+    track = tmp_path / f"twice{suffix}"
+    if suffix == ".csv":
+        table.to_csv(track, index=False)  # pandas reads the second x as x.1: a valid track
+        track.write_text(track.read_text().replace("x.1", "x"))
+    else:
+        import pyarrow as pa
+        import pyarrow.parquet as pq
+
+        pq.write_table(
+            pa.Table.from_arrays(
+                [pa.array(table.iloc[:, i]) for i in range(5)], names=list(table.columns)
+            ),
+            track,
+        )
+    code, err = _score(tmp_path, track, capsys)
+    assert code == 2 and "Traceback" not in err and len(err.strip().splitlines()) == 1, err
+
+
+def test_a_study_config_nested_too_deeply_is_refused_with_one_line(tmp_path, capsys):
+    from posekit.flows.cli import main
+
+    for name, text in (
+        ("list", "[" * 200_000 + "]" * 200_000),
+        ("map", "{a: " * 50_000 + "1" + "}" * 50_000),
+    ):
+        deep = tmp_path / f"{name}.yaml"
+        deep.write_text(text)
+        assert main(["plan", str(deep), "--store", str(tmp_path / "store")]) == 2
+        err = capsys.readouterr().err
+        assert err == f"posekit plan: {deep}: nested too deeply to be a study config\n"
+
+
+def test_a_score_config_nested_too_deeply_is_refused_with_one_line(tmp_path, capsys):
+    from posekit.flows.cli import main
+
+    config = tmp_path / "deep.yaml"
+    config.write_text("[" * 200_000 + "]" * 200_000)
+    track = tmp_path / "track.csv"
+    track.write_text("frame,keypoint,x,y\n0,a,0,0\n1,a,0,0\n")
+    args = ["score", str(track), str(track), "--config", str(config), "--out", str(tmp_path / "o")]
+    assert main(args) == 2
+    assert "nested too deeply to be a score config" in capsys.readouterr().err
+
+
 @pytest.mark.parametrize("frame", [str(2**63 + 5), "1e13"])
 def test_score_refuses_frame_numbers_out_of_range(tmp_path, capsys, frame):
     track = tmp_path / "frames.csv"

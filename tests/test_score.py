@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import shutil
 from collections.abc import Mapping
 from pathlib import Path
 
@@ -704,6 +705,17 @@ def _damage(store: ArtifactStore, how: str) -> None:
         path.unlink()
     elif how == "manifest":
         Path(store.path("reference", key, "manifest.json")).write_text("{not json")
+    elif how == "linked":  # the file is a symlink to a copy outside the store
+        outside = Path(store.root).parent / "outside.parquet"
+        outside.write_bytes(path.read_bytes())
+        path.unlink()
+        path.symlink_to(outside)
+    elif how == "linked folder":  # the artifact's folder is a symlink to one outside
+        folder = path.parent
+        outside = Path(store.root).parent / "outside-artifact"
+        shutil.copytree(folder, outside)
+        shutil.rmtree(folder)
+        folder.symlink_to(outside)
     elif how == "second":  # makes the prefix 0123 ambiguous
         with store.writer("reference", "0123ffffffffffffffffffff") as w:
             w.write_table("keypoints", pd.DataFrame({"frame": [0], "keypoint": ["a"], "x": [0.0]}))
@@ -719,6 +731,8 @@ def _damage(store: ArtifactStore, how: str) -> None:
         ("edited", "0123456789ab", "is damaged: keypoints.parquet does not match the sha256"),
         ("truncated", "0123456789ab", "is damaged: keypoints.parquet is 100 bytes, its manifest"),
         ("removed", "0123456789ab", "is damaged: keypoints.parquet is missing"),
+        ("linked", "0123456789ab", "is damaged: its keypoints.parquet leads out of the artifact"),
+        ("linked folder", "0123", "is damaged: its keypoints.parquet leads out of the artifact"),
         ("manifest", "0123456789ab", "is damaged: manifest of reference/0123456789abcdef01234567"),
     ],
 )

@@ -56,7 +56,12 @@ def load_config(path: str | Path) -> StudyConfig:
         raise ConfigError(f"{file}: not valid YAML: {exc}") from None
     except UnicodeDecodeError as exc:
         raise ConfigError(f"{file}: not a text file (UTF-8): {exc}") from None
-    return StudyConfig.from_dict(data, str(file))
+    except RecursionError:
+        raise ConfigError(f"{file}: nested too deeply to be a study config") from None
+    try:
+        return StudyConfig.from_dict(data, str(file))
+    except RecursionError:
+        raise ConfigError(f"{file}: nested too deeply to be a study config") from None
 
 
 def profile_names() -> list[str]:

@@ -11,7 +11,7 @@ from typing import TYPE_CHECKING
 from posekit.errors import PosekitError
 from posekit.pipeline.stages.reference import KEYPOINTS
 from posekit.score.problems import plural
-from posekit.score.tracks import MAX_ROWS, MAX_TRACK_BYTES, Track, track_from_table
+from posekit.score.tracks import MAX_ROWS, MAX_TRACK_BYTES, Track, first_line, track_from_table
 
 if TYPE_CHECKING:
     from posekit.pipeline.store import ArtifactStore
@@ -59,7 +59,8 @@ def read_reference_artifact(store: ArtifactStore, key: str) -> Track:
 
     :param key: the artifact's key, or a prefix that starts exactly one reference key
     :raise PosekitError: one line: no such key, an ambiguous prefix, a damaged artifact (an
-        unreadable manifest, the file missing, of another size or sha256 than recorded), or
+        unreadable manifest, the file missing, leading out of the artifact's folder through a
+        symlink, or of another size or sha256 than recorded), or
         a file that does not parse as a keypoint table
     """
     key = _reference_key(store, key)
@@ -74,6 +75,11 @@ def read_reference_artifact(store: ArtifactStore, key: str) -> Track:
     record = manifest.files.get(REFERENCE_FILE)
     if record is None:
         raise PosekitError(f"{damaged}: its manifest records no {REFERENCE_FILE}")
+    if not store.file_inside(REFERENCE_STAGE, key, REFERENCE_FILE):
+        raise PosekitError(
+            f"{damaged}: its {REFERENCE_FILE} leads out of the artifact's folder "
+            "(`posekit verify` checks every artifact)"
+        )
     path = store.path(REFERENCE_STAGE, key, REFERENCE_FILE)
     try:
         size = store.fs.size(path)
@@ -113,5 +119,7 @@ def read_reference_artifact(store: ArtifactStore, key: str) -> Track:
     except PosekitError:
         raise
     except (OSError, ValueError) as exc:  # pyarrow's errors are both
-        raise PosekitError(f"{source}: {REFERENCE_FILE} cannot be read as parquet: {exc}") from None
+        raise PosekitError(
+            f"{source}: {REFERENCE_FILE} cannot be read as parquet: {first_line(exc)}"
+        ) from None
     return track_from_table(table, source)

@@ -37,6 +37,10 @@ def load_score_config(path: str | Path) -> ScoreConfig:
         data = yaml.safe_load(path.read_text(encoding="utf-8"))  # JSON is YAML too
     except (OSError, UnicodeDecodeError, yaml.YAMLError) as exc:
         raise PosekitError(f"--config {str(path)!r}: not readable YAML or JSON: {exc}") from None
+    except RecursionError:
+        raise PosekitError(
+            f"--config {str(path)!r}: nested too deeply to be a score config"
+        ) from None
     try:
         return ScoreConfig.model_validate({} if data is None else data)
     except ValidationError as exc:

@@ -21,7 +21,10 @@ from __future__ import annotations
 
 import json
 import math
+from collections import Counter
 from collections.abc import Sequence
+from csv import Error as CsvError
+from csv import reader as csv_reader
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -45,6 +48,9 @@ MAX_FRAME = 10**12
 #: than MAX_GAP_SPAN) is refused: its "frames" are likely timestamps
 GAP_FACTOR = 100
 MAX_GAP_SPAN = 10_000
+#: the most keypoint slots (frames spanned times keypoint names) a track is laid out in:
+#: four times the most rows, so a track with gaps fits and a few rows cannot ask for GBs
+MAX_SLOTS = 4 * MAX_ROWS
 
 
 @dataclass(frozen=True, eq=False)
@@ -100,11 +106,33 @@ def _build(
             f"{source}: frame numbers run from {first} to {last} but only {held} frames are "
             "present: give frame numbers (consecutive, gaps allowed), not timestamps"
         )
+    if span * len(names) > MAX_SLOTS:
+        raise PosekitError(
+            f"{source}: {span:,} frames of {len(names):,} keypoints would be "
+            f"{span * len(names):,} keypoint slots; a track holds at most {MAX_SLOTS:,}"
+        )
     out_xy = np.full((span, len(names), 2), np.nan)
     out_c = np.full((span, len(names)), np.nan)
     out_xy[frames - first, keypoints] = xy
     out_c[frames - first, keypoints] = confidence
     return Track(source, tuple(names), np.arange(first, last + 1, dtype=np.int64), out_xy, out_c)
+
+
+def _named_once(columns: Sequence[str], source: str) -> None:
+    """Refuse a table that names a column twice (which of the two would be read?)."""
+    repeated = sorted(c for c, n in Counter(columns).items() if n > 1)
+    if repeated:
+        raise PosekitError(
+            f"{source}: column{'s' if len(repeated) > 1 else ''} "
+            f"{', '.join(repeated)} appear{'' if len(repeated) > 1 else 's'} "
+            "more than once; each column is named once"
+        )
+
+
+def first_line(exc: BaseException) -> str:
+    """An error's message up to its first line break (pyarrow's run over several lines)."""
+    text = str(exc).strip()
+    return text.splitlines()[0] if text else type(exc).__name__
 
 
 def _shown(value: Any) -> str:
@@ -132,6 +160,7 @@ def track_from_table(table: pd.DataFrame, source: str = "track", *, csv: bool = 
         in the file, 1-based, and column) and per duplicate ``(frame, keypoint)``
     """
     columns = [str(c) for c in table.columns]
+    _named_once(columns, source)
     second = ALTERNATE_SECOND if "y" not in columns and ALTERNATE_SECOND in columns else "y"
     missing = [c for c in (*REQUIRED_COLUMNS[:3], second) if c not in columns]
     if missing:
@@ -390,6 +419,9 @@ def read_track(
         )
     try:
         if suffix == ".csv":
+            with open(path, encoding="utf-8-sig", newline="") as stream:
+                header = next(csv_reader(stream, skipinitialspace=True), [])
+            _named_once(header, source)  # pandas would read a second x as x.1
             table = pd.read_csv(
                 path,
                 dtype=str,
@@ -413,6 +445,6 @@ def read_track(
         raise PosekitError(f"{source}: JSON nested too deeply to be a keypoint track") from None
     except PosekitError:
         raise
-    except (OSError, ValueError) as exc:  # pandas' parser errors, pyarrow's, decoding
-        raise PosekitError(f"{source}: cannot be read as {suffix[1:]}: {exc}") from None
+    except (OSError, ValueError, CsvError) as exc:  # pandas' and csv's parser errors, pyarrow's
+        raise PosekitError(f"{source}: cannot be read as {suffix[1:]}: {first_line(exc)}") from None
     return track_from_coco(data, source, names, names_from)
