@@ -107,3 +107,18 @@ def test_a_destination_that_is_a_file_or_no_stage_is_refused(keep, tmp_path):
     (tmp_path / "file").write_text("")
     assert keep.main([str(tmp_path / "run"), str(tmp_path / "file")]) == 2
     assert keep.main([str(tmp_path / "run"), str(tmp_path / "kept"), "--stages", ","]) == 2
+
+
+def test_a_destination_stage_linked_out_of_the_store_gets_nothing(keep, tmp_path, capsys):
+    """A stage folder of the destination that is a symlink to another folder is not written
+    through: the artifact is listed as failed and the other folder stays empty."""
+    source, dest, victim = tmp_path / "run", tmp_path / "kept", tmp_path / "victim"
+    _commit(ArtifactStore(source), "reference", "r1", 1)
+    victim.mkdir()
+    dest.mkdir()
+    (dest / "reference").symlink_to(victim)
+
+    assert keep.keep(source, dest, ("reference",))["failed"] == ["reference/r1"]
+    assert list(victim.iterdir()) == []
+    assert keep.main([str(source), str(dest), "--stages", "reference"]) == 1
+    assert "could not be copied: reference/r1" in capsys.readouterr().err

@@ -25,6 +25,7 @@ import sys
 import uuid
 from pathlib import Path
 
+from posekit.errors import PosekitError
 from posekit.pipeline.manifest import MANIFEST
 from posekit.pipeline.stages import STAGES
 from posekit.pipeline.store import ArtifactStore
@@ -51,21 +52,30 @@ def keep(source: Path, dest: Path, stages: tuple[str, ...] = COSTLY) -> dict[str
             try:
                 if key in present:  # a damaged copy: replaced
                     out.remove(stage, key)
-                _copy(source / stage / key, dest / stage, key, src.manifest(stage, key).files)
-            except (OSError, ValueError):
+                _copy(source / stage / key, dest, stage, key, src.manifest(stage, key).files)
+            except (OSError, ValueError, PosekitError):
                 done["failed"].append(name)
                 continue
             if out.verify(stage, key):
-                out.remove(stage, key)
+                try:
+                    out.remove(stage, key)
+                except (OSError, PosekitError):
+                    pass  # listed as failed: nothing of it is trusted
                 done["failed"].append(name)
                 continue
             done["copied"].append(name)
     return done
 
 
-def _copy(folder: Path, parent: Path, key: str, files: dict) -> None:
-    """The artifact's files, then its manifest, into a temporary folder renamed into place."""
+def _copy(folder: Path, dest: Path, stage: str, key: str, files: dict) -> None:
+    """The artifact's files, then its manifest, into a temporary folder renamed into place
+    in ``dest/stage``, which must be a folder of ``dest`` (not a symlink leading out)."""
+    parent = dest / stage
     parent.mkdir(parents=True, exist_ok=True)
+    if parent.is_symlink() or parent.resolve() != dest.resolve() / stage:
+        raise ValueError(f"{parent} leads out of {dest}")
+    if (parent / key).is_symlink():
+        raise ValueError(f"{parent / key} is a symlink")
     staged = parent / f".{key}.{uuid.uuid4().hex}"
     staged.mkdir()
     try:
