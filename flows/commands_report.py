@@ -129,6 +129,10 @@ def _rebuild_source(store: ArtifactStore, key: str):
         other = [s for s in store.stages() for k in store.keys(s) if k.startswith(key)]
         if other:
             raise PosekitError(f"{key!r} is not a report node but a {other[0]} node")
-    manifest = store.manifest(*find_artifact(store, key, ["report"]))  # none, or ambiguous: it says
+    stage, found = find_artifact(store, key, ["report"])  # none, or ambiguous: it says
+    problem = store.manifest_problem(stage, found)
+    if problem is not None:
+        raise PosekitError(f"report {found}: {problem}")
+    manifest = store.manifest(stage, found)
     assert manifest is not None  # keys() lists committed artifacts
     return manifest

@@ -480,6 +480,43 @@ def test_report_copies_nothing_when_a_file_does_not_match_its_sha256(smoke_copy,
     assert not out.exists()
 
 
+@pytest.mark.parametrize(
+    "change, message",
+    [
+        (
+            lambda d: d["inputs"].update({k: "../../../outside" for k in d["inputs"]}),
+            "not an artifact key",
+        ),
+        (lambda d: d.update(inputs=list(d["inputs"])), "are not both mappings"),
+        (lambda d: d.update(params="str"), "are not both mappings"),
+        (lambda d: [1], "is list, not an object"),
+    ],
+)
+def test_rebuild_refuses_a_report_manifest_that_is_malformed_or_names_paths(
+    smoke_copy, tmp_path, capsys, change, message
+):
+    """A source report's manifest is data from the store: its inputs must be artifact keys
+    (no path can hide in one) and its params and inputs mappings, or it is no source."""
+    import json
+
+    from posekit.flows.cli import main
+    from posekit.pipeline.plan import build_plan
+
+    node = build_plan(load_profile("smoke"))[-1]
+    path = Path(smoke_copy.path("report", node.key, "manifest.json"))
+    data = json.loads(path.read_text())
+    changed = change(data)
+    path.write_text(json.dumps(data if changed is None else changed))
+    out = tmp_path / "out"
+    args = ["report", "--profile", "smoke", "--store", str(smoke_copy.root), "--out", str(out)]
+    assert main([*args, f"--rebuild={node.key[:8]}"]) == 2
+    err = capsys.readouterr().err
+    assert message in err and "Traceback" not in err and len(err.strip().splitlines()) == 1
+    assert main([*args, "--rebuild"]) == 2  # the newest: none left to take, each one's reason
+    assert "Traceback" not in capsys.readouterr().err
+    assert not out.exists()
+
+
 # -- nothing outside the store is touched ------------------------------------------------
 def _planted(store_root, key, outside):
     """An artifact ``train/KEY`` that commits like any other, with a file linked outside."""

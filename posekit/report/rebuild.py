@@ -40,6 +40,9 @@ from posekit.errors import PosekitError
 from posekit.pipeline.params import ReportParams
 from posekit.pipeline.store import ArtifactStore, Manifest
 
+#: the characters of an artifact key (a hex digest)
+KEY_DIGITS = "0123456789abcdef"
+
 __all__ = [
     "GRID",
     "newest_report",
@@ -66,9 +69,10 @@ def newest_report(
     :raises PosekitError: the store has no report of the study, or none of its reports
         matches (each one's reason is listed, newest first)
     """
+    readable = [k for k in store.keys("report") if store.manifest_problem("report", k) is None]
     found = [
         m
-        for m in (store.manifest("report", key) for key in store.keys("report"))
+        for m in (store.manifest("report", key) for key in readable)
         if m is not None and m.data.get("cell") == params.study
     ]
     if not found:
@@ -100,6 +104,7 @@ def source_inputs(params: ReportParams, source: Manifest) -> dict[str, str]:
     study = params.study
     if source.stage != "report":
         raise PosekitError(f"{source.stage}/{source.key} is not a report node")
+    _well_formed(source)
     if source.data.get("cell") != study:
         raise PosekitError(
             f"report {source.key} is of study {source.data.get('cell')!r}, not {study!r}"
@@ -120,6 +125,22 @@ def source_inputs(params: ReportParams, source: Manifest) -> dict[str, str]:
             f"{'; ...' if len(differences) > 3 else ''}"
         )
     return {role: source.inputs[role] for role in sorted(wanted)}
+
+
+def _well_formed(source: Manifest) -> None:
+    """Refuse a report manifest whose params or inputs are not mappings, or whose inputs name
+    anything but artifact keys (hexadecimal digits: no path can hide in one)."""
+    params, inputs = source.data.get("params", {}), source.data.get("inputs", {})
+    if not isinstance(params, dict) or not isinstance(inputs, dict):
+        raise PosekitError(
+            f"report {source.key}: its manifest's params and inputs are not both mappings"
+        )
+    for role, key in sorted(inputs.items()):
+        if not isinstance(key, str) or not key or set(key) - set(KEY_DIGITS):
+            raise PosekitError(
+                f"report {source.key}: its input {role!r} names {key!r}, which is not an "
+                "artifact key"
+            )
 
 
 def check_inputs(
