@@ -16,6 +16,7 @@ from posekit.flows.commands_common import (
 )
 from posekit.pipeline.config import StudyConfig
 from posekit.pipeline.store import ArtifactStore, VerifiedStore
+from posekit.score.problems import plural
 
 #: ``--rebuild`` without a key: the study's newest report that matches its config
 NEWEST = "newest"
@@ -42,7 +43,8 @@ def cmd_report(args) -> int:
     if manifest is None:
         raise PosekitError(
             f"study {cfg.name} has no report in {args.store} for its current config and code "
-            f"(key {node.key}); run `posekit run` first, or `--rebuild` from an older report"
+            f"(key {node.key}); run `{_run_command(args)}` first, or `--rebuild` from an "
+            "older report"
         )
     # every file checked (a plain name inside the artifact, its sha256) before any is written
     damaged = VerifiedStore(store).damaged_files(node.stage, node.key)
@@ -54,16 +56,32 @@ def cmd_report(args) -> int:
             "`posekit run` rebuilds the report)"
         )
     chosen = [name for name in manifest.files if _wanted(name, args.only)]
+    if not chosen:
+        raise PosekitError(
+            f"--only {' '.join(args.only)}: no file of the report ends so "
+            f"(its files end {', '.join(_endings(manifest.files))})"
+        )
     blobs = {name: store.read_bytes(node.stage, node.key, name) for name in sorted(chosen)}
     writable_folder(out)
     for name, blob in blobs.items():
         (out / name).write_bytes(blob)
-    print(f"report of {cfg.name} ({node.key}) copied to {out}")
+    print(f"report of {cfg.name} ({node.key}): {plural(len(blobs), 'file')} copied to {out}")
     return 0
 
 
 def _wanted(name: str, only: list[str] | None) -> bool:
     return not only or name.endswith(tuple(only))
+
+
+def _endings(names) -> list[str]:
+    """The suffixes of ``names`` (``.md``, ``.png``, ...), each once, sorted."""
+    return sorted({Path(name).suffix or name for name in names})
+
+
+def _run_command(args) -> str:
+    """The ``posekit run`` that computes the study ``args`` name, into the store they name."""
+    study = ["--profile", args.profile] if args.profile else [args.config] if args.config else []
+    return shlex.join(["posekit", "run", *study, "--store", str(args.store)])
 
 
 def _rebuild_report(cfg: StudyConfig, node, store: ArtifactStore, out: Path, args) -> int:
@@ -109,10 +127,19 @@ def _rebuild_report(cfg: StudyConfig, node, store: ArtifactStore, out: Path, arg
         ) from failed
     with tempfile.TemporaryDirectory() as tmp:
         report.save(built, Path(tmp))
-        for path in sorted(Path(tmp).iterdir()):
-            if _wanted(path.name, args.only):
-                (out / path.name).write_bytes(path.read_bytes())
-    print(f"report of {cfg.name} rebuilt from {source.key} into {out}")
+        made_files = sorted(Path(tmp).iterdir())
+        kept = [path for path in made_files if _wanted(path.name, args.only)]
+        if not kept:
+            for folder in reversed(made):  # as for a failed build: no empty --out left
+                if not any(folder.iterdir()):
+                    folder.rmdir()
+            raise PosekitError(
+                f"--only {' '.join(args.only or [])}: no file of the report ends so (its "
+                f"files end {', '.join(_endings(p.name for p in made_files))})"
+            )
+        for path in kept:
+            (out / path.name).write_bytes(path.read_bytes())
+    print(f"report of {cfg.name} rebuilt from {source.key}: {plural(len(kept), 'file')} into {out}")
     return 0
 
 

@@ -413,6 +413,26 @@ def test_report_rebuild_reads_the_artifacts_an_older_report_read(smoke_study, tm
     assert [p.name for p in only.iterdir()] == ["report.md"]
 
 
+def test_report_only_that_matches_nothing_is_refused_and_hints_name_the_store(
+    smoke_study, tmp_path, capsys
+):
+    _, store, _, _ = smoke_study
+    out = tmp_path / "new" / "out"
+    args = ["report", "--profile", "smoke", "--store", str(store.root), "--out", str(out)]
+    for rebuild in ([], ["--rebuild"]):
+        assert main([*args, *rebuild, "--only", ".pdf"]) == 2
+        err = capsys.readouterr().err
+        assert "--only .pdf: no file of the report ends so (its files end .csv, .html" in err
+        assert not (tmp_path / "new").exists()
+    assert main([*args, "--only", ".md"]) == 0
+    assert ": 1 file copied to" in capsys.readouterr().out
+    # a study with no report: the command that computes it, into this store
+    assert main(["report", "--profile", "quick", *args[3:]]) == 2
+    assert f"run `posekit run --profile quick --store {store.root}` first" in (
+        capsys.readouterr().err
+    )
+
+
 def test_report_rebuild_refuses_what_is_not_this_studys_report(smoke_study, tmp_path, capsys):
     from posekit.report.rebuild import source_inputs
 
