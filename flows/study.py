@@ -149,11 +149,15 @@ def study(
 
 
 def flow_run_url() -> str | None:
-    """This flow run's address in the Prefect UI (``None`` outside a flow run)."""
+    """This flow run's address in the Prefect UI (``None`` outside a flow run): the one
+    Prefect's own "View at" log line gives (``url_for``; ``runtime.flow_run.ui_url`` builds
+    Prefect Cloud's form of it)."""
     from prefect.runtime import flow_run
+    from prefect.utilities.urls import url_for
 
     try:
-        return flow_run.ui_url or None
+        run_id = flow_run.id
+        return (url_for("flow-run", obj_id=run_id) or flow_run.ui_url) if run_id else None
     except Exception:  # noqa: BLE001 - a missing link must not stop the study
         return None
 

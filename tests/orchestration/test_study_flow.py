@@ -131,11 +131,14 @@ def test_training_nodes_show_progress_log_to_tensorboard_and_the_report_links_th
 
     assert parameters["store_url"] == str(store) and Path(parameters["store_url"]).is_absolute()
     report = Path(study["out"].stdout.split("report: ")[-1].strip()).read_text()
-    assert f"flow-run/{run_id}" in report
+    # the UI's address of the flow run, as Prefect's own "View at" line gives it (the page
+    # the browser test opens), in the report and in `posekit status`
+    assert f"/runs/flow-run/{run_id}" in report
 
     out = posekit(study["env"], "status", str(study["config"]), "--store", str(store))
     assert out.returncode == 0, out.stderr
     assert f"nodes: {len(study['plan'])} done" in out.stdout
+    assert f"/runs/flow-run/{run_id}" in out.stdout
     assert "done: 100% of the study's" in out.stdout and "no training steps left" in out.stdout
 
 
