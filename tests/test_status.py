@@ -434,3 +434,40 @@ def test_a_progress_record_older_than_the_newest_checkpoint_says_the_checkpoint(
     lease(store, train, expires_in=-5)
     node = by_name(study_status(nodes, store))[train.name]
     assert node.detail().startswith("interrupted at 192/256 (75%) steps")
+
+
+@pytest.mark.parametrize(
+    "where, record",
+    [
+        ("progress", {"steps": "abc"}),
+        ("progress", {"budget": 256}),
+        ("progress", {"steps": 10, "steps_per_s": "fast", "checkpoint": "x"}),
+        ("progress", {"steps": 10, "steps_per_s": -5.0}),
+        ("progress", {"steps": 1e30}),
+        ("progress", [1, 2]),
+        ("failure", ["not", "a", "record"]),
+        ("failure", "a string"),
+        ("run", {"to_run": 5, "started": 1e300}),
+        ("run", {"to_run": [1, None], "started": "yesterday"}),
+        ("run", [1]),
+    ],
+)
+def test_a_malformed_record_never_breaks_status(tmp_path, nodes, where, record):
+    """Records are data from the store, written by other processes or by hand: status reads
+    what it can use of them and renders, with no negative or absurd ETA."""
+    store = ArtifactStore(tmp_path)
+    train = node_of(nodes, "train", "clean")
+    paths = {
+        "progress": f"/.progress/train/{train.key}.json",
+        "failure": f"/.failures/train/{train.key}.json",
+        "run": f"/.runs/{nodes[-1].key}.json",
+    }
+    path = store.root + paths[where]
+    os.makedirs(os.path.dirname(path), exist_ok=True)
+    with open(path, "w") as f:
+        json.dump(record, f)
+    status = study_status(nodes, store)
+    text = status.render()
+    assert "ETA: -" not in text
+    assert by_name(status)[train.name].state in ("waiting", "interrupted", "failed")
+    json.dumps(status.to_dict())  # the --json form too

@@ -261,12 +261,25 @@ def study_status(
     """The state of every node of ``nodes`` (a plan, its report last) in ``store``."""
     now = time.time() if now is None else now
     study = nodes[-1].cell if nodes and nodes[-1].stage == "report" else "study"
-    run = store.run_record(nodes[-1].key) if nodes else None
-    to_run = set(run.get("to_run", [])) if run else set()
+    run = _run_record(store.run_record(nodes[-1].key)) if nodes else None
+    to_run = set(run["to_run"]) if run else set()
     stages = {n.stage for n in nodes}
     present = {stage: set(store.keys(stage)) for stage in stages}
-    failures = {stage: store.failures(stage) for stage in stages}
-    progress = {stage: store.progress_records(stage) for stage in stages}
+    failures = {
+        stage: {
+            k: r if isinstance(r, dict) else {"error": "(an unreadable failure record)"}
+            for k, r in store.failures(stage).items()
+        }
+        for stage in stages
+    }
+    progress = {
+        stage: {
+            key: clean
+            for key, record in store.progress_records(stage).items()
+            if (clean := _progress_record(record)) is not None
+        }
+        for stage in stages
+    }
     out = []
     for node in nodes:
         committed = node.key in present[node.stage]
@@ -285,6 +298,52 @@ def study_status(
     counts = {s: sum(n.state == s for n in out) for s in STATES}
     estimate = _estimate(nodes, out, progress)
     return StudyStatus(study, store.url, out, estimate, now, run, counts)
+
+
+def _count(value: Any) -> int | None:
+    """A non-negative whole number as a record holds one (an int, or an integral float, up
+    to 2**53), or ``None`` for anything else."""
+    if isinstance(value, bool) or not isinstance(value, int | float):
+        return None
+    if not math.isfinite(value) or value < 0 or value > 2**53 or value != int(value):
+        return None
+    return int(value)
+
+
+def _positive(value: Any) -> float | None:
+    """A finite positive number, or ``None`` for anything else."""
+    if isinstance(value, bool) or not isinstance(value, int | float):
+        return None
+    return float(value) if math.isfinite(value) and value > 0 else None
+
+
+def _progress_record(record: Any) -> dict[str, Any] | None:
+    """A progress record with only the fields status can use (``None`` if it is not an
+    object or has no step count): a record is data from the store, written by another
+    process or by hand."""
+    if not isinstance(record, dict) or _count(record.get("steps")) is None:
+        return None
+    return record | {
+        "steps": _count(record.get("steps")),
+        "steps_per_s": _positive(record.get("steps_per_s")),
+        "checkpoint": _count(record.get("checkpoint")),
+        "updated": _positive(record.get("updated")),
+    }
+
+
+def _run_record(run: Any) -> dict[str, Any] | None:
+    """A run record with a list of keys to run and a start time status can show (``None``
+    if it is not an object)."""
+    if not isinstance(run, dict):
+        return None
+    to_run = run.get("to_run")
+    started = _positive(run.get("started"))
+    try:
+        datetime.fromtimestamp(started or 0.0, UTC)
+    except (OverflowError, OSError, ValueError):
+        started = None
+    keys = [k for k in to_run if isinstance(k, str)] if isinstance(to_run, list) else []
+    return run | {"to_run": keys, "started": started}
 
 
 def _node_status(
@@ -315,7 +374,8 @@ def _node_status(
     lease = store.lease_holder(node.stage, node.key)
     if lease is not None and parse_record(json.dumps(lease).encode()) is None:
         lease = None  # not a lease record
-    live = lease is not None and now <= float(lease["expires"]) and not holder_gone(lease)
+    expires = None if lease is None else _positive(lease.get("expires"))
+    live = lease is not None and now <= (expires or 0.0) and not holder_gone(lease)
     holder = None if lease is None else f"{lease.get('host')} pid {lease.get('pid')}"
     if lease is not None and holder_gone(lease):
         holder = f"{holder}, no longer running"
