@@ -86,6 +86,16 @@ def _sweep_rules() -> list[str]:
     return [n.removeprefix("dropout-") for n in known_names() if n.startswith("dropout-")]
 
 
+def _version() -> str:
+    """The installed posekit's version (its package metadata)."""
+    from importlib import metadata
+
+    try:
+        return metadata.version("posekit")
+    except metadata.PackageNotFoundError:
+        return "(not installed)"
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="posekit",
@@ -93,6 +103,7 @@ def build_parser() -> argparse.ArgumentParser:
         "what PPO learns from them. A study is a Prefect DAG of cached, content-addressed "
         "stages; reruns recompute only what changed.",
     )
+    parser.add_argument("--version", action="version", version=f"posekit {_version()}")
     sub = parser.add_subparsers(dest="command", required=True)
 
     p = _command(sub, "run", cmd_run)

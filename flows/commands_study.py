@@ -133,7 +133,8 @@ def cmd_plan(args) -> int:
     from posekit.pipeline.plan import build_plan
 
     cfg = resolve_study(args)
-    decisions = decide(build_plan(cfg), open_store(args.store), verify=args.verify)
+    store = open_store(args.store)
+    decisions = decide(build_plan(cfg), store, verify=args.verify)
     if args.json:
         print(json.dumps([d.to_dict() for d in decisions], indent=1))
         return 0
@@ -141,7 +142,10 @@ def cmd_plan(args) -> int:
         why = f"  ({'; '.join(d.reasons)})" if d.reasons else ""
         print(f"{d.status:6} {d.node.stage:9} {d.node.key}  {d.node.cell}{why}")
     n_run = sum(d.status == "run" for d in decisions)
-    print(f"{len(decisions)} nodes: {n_run} to run, {len(decisions) - n_run} cached")
+    where = f"in {store.url}"
+    if not store.fs.exists(store.root):
+        where += " (no store there yet: is --store the one you meant?)"
+    print(f"{len(decisions)} nodes: {n_run} to run, {len(decisions) - n_run} cached, {where}")
     return 0
 
 

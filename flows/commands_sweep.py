@@ -19,7 +19,6 @@ def cmd_sweep(args) -> int:
     """Audit a pose reward without training: the dropout sweep on an expert's own rollouts."""
     from posekit.audit import audit_reward
     from posekit.keypoints import known_envs
-    from posekit.reference import Reference
     from posekit.sb3zip import check_expert_files, load_expert
 
     for flag, value in (
@@ -54,22 +53,13 @@ def cmd_sweep(args) -> int:
                 f"--reference {args.reference!r} has no {' or '.join(missing)} "
                 "(give a posekit reference artifact's folder)"
             )
+    given = _given_reference(args, KEYPOINTS.file, FRAMES.file) if args.reference else None
     vecnormalize = Path(args.vecnormalize) if args.vecnormalize else None
     check_expert_files(Path(args.expert), args.env, vecnormalize)  # without torch, before work
     out = Path(args.out)
     writable_folder(out)  # before the expert loads
     expert = load_expert(Path(args.expert), args.env, vecnormalize)
-    reference = None
-    if args.reference:
-        import pandas as pd
-
-        folder = Path(args.reference)
-        reference = Reference.from_tables(
-            args.env,
-            0,
-            pd.read_parquet(folder / KEYPOINTS.file),
-            pd.read_parquet(folder / FRAMES.file),
-        )
+    reference = given
     t0 = time.perf_counter()
     reference, table = audit_reward(
         args.env,
@@ -105,3 +95,30 @@ def cmd_sweep(args) -> int:
         f"wrote {out / 'sweep.parquet'} and {out / 'sweep.png'} in {time.perf_counter() - t0:.1f} s"
     )
     return 0
+
+
+def _given_reference(args, keypoints: str, frames: str):
+    """The reference of ``--reference FOLDER`` (a reference artifact's two tables), read and
+    checked before any work: a file that is not such a table is one line, not a traceback."""
+    import pandas as pd
+    import pyarrow
+
+    from posekit.reference import Reference
+
+    folder = Path(args.reference)
+    tables = []
+    for name in (keypoints, frames):
+        try:
+            tables.append(pd.read_parquet(folder / name))
+        except (OSError, ValueError, pyarrow.ArrowException) as exc:
+            first = (str(exc).strip().splitlines() or [type(exc).__name__])[0]
+            raise PosekitError(
+                f"--reference {args.reference!r}: {name} is not a table ({first})"
+            ) from None
+    try:
+        return Reference.from_tables(args.env, 0, *tables)
+    except (KeyError, ValueError, TypeError, IndexError) as exc:
+        raise PosekitError(
+            f"--reference {args.reference!r}: its tables are not a reference artifact's "
+            f"({type(exc).__name__}: {exc})"
+        ) from None

@@ -660,3 +660,24 @@ def test_an_out_folder_that_cannot_be_made_is_refused_by_report_sweep_and_score(
     assert main(["score", track, reference, "--out", str(tmp_path / ("a" * 300))]) == 2
     assert "cannot write there (File name too long)" in capsys.readouterr().err
     assert main(["score", track, reference, "--out", str(tmp_path / "score")]) == 0
+
+
+def test_plan_names_the_store_it_read_and_says_when_there_is_none(tmp_path, capsys, monkeypatch):
+    monkeypatch.chdir(tmp_path)  # the default store, ./artifacts, is not here
+    assert main(["plan", "--profile", "smoke"]) == 0
+    last = capsys.readouterr().out.strip().splitlines()[-1]
+    assert last.endswith(
+        f"cached, in {tmp_path / 'artifacts'} (no store there yet: is --store the one you meant?)"
+    )
+    (tmp_path / "artifacts").mkdir()
+    assert main(["plan", "--profile", "smoke"]) == 0
+    assert capsys.readouterr().out.strip().endswith(f"cached, in {tmp_path / 'artifacts'}")
+
+
+def test_version_is_the_installed_packages(capsys):
+    from importlib import metadata
+
+    with pytest.raises(SystemExit) as done:
+        main(["--version"])
+    assert done.value.code == 0
+    assert capsys.readouterr().out == f"posekit {metadata.version('posekit')}\n"

@@ -368,6 +368,39 @@ def test_a_payload_in_an_unknown_entry_of_a_zip_is_refused_with_one_line(ppo_zip
     assert not marker.exists()
 
 
+@pytest.mark.parametrize(
+    "tables, message",
+    [
+        (
+            {"keypoints.parquet": b"garbage", "frames.parquet": b"x"},
+            "keypoints.parquet is not a table",
+        ),
+        ({"keypoints.parquet": b"", "frames.parquet": b""}, "keypoints.parquet is not a table"),
+        ("wrong columns", "its tables are not a reference artifact's (KeyError: 'frame')"),
+    ],
+)
+def test_sweep_refuses_a_reference_folder_that_is_not_a_reference_before_work(
+    ppo_zip, tmp_path, capsys, tables, message
+):
+    import pandas as pd
+
+    from posekit.flows.cli import main
+
+    folder = tmp_path / "reference"
+    folder.mkdir()
+    if tables == "wrong columns":
+        for name in ("keypoints.parquet", "frames.parquet"):
+            pd.DataFrame({"a": [1]}).to_parquet(folder / name)
+    else:
+        for name, blob in tables.items():
+            (folder / name).write_bytes(blob)
+    out = tmp_path / "out"
+    sweep = ["sweep", "--env", "Hopper-v5", "--expert", str(ppo_zip / "expert.zip")]
+    assert main([*sweep, "--reference", str(folder), "--out", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert message in err and len(err.strip().splitlines()) == 1 and not out.exists()
+
+
 def test_a_hostile_statistics_file_is_refused_by_sweep_and_by_plan(ppo_zip, tmp_path, capsys):
     import pickle
 
