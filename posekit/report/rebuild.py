@@ -168,9 +168,10 @@ def input_differences(
 ) -> list[str]:
     """What differs between the parameters each artifact of ``inputs`` (key by role) was
     made with, as its manifest records them, and those of this config's node of that role
-    (``planned``): ``"role: field X there, Y here"``. A field that one side does not have
-    (an older posekit did not record it) is not compared; a role ``planned`` lacks is left
-    to :func:`source_inputs`.
+    (``planned``): ``"role: field X there, Y here"``. The recorded parameters are read
+    through this posekit's parameter model where they validate, so an older form of the same
+    value is not a difference. A field that one side does not have (an older posekit did not
+    record it) is not compared; a role ``planned`` lacks is left to :func:`source_inputs`.
     """
     out = []
     for role, key in sorted(inputs.items()):
@@ -181,7 +182,12 @@ def input_differences(
             out.append(f"{role}: no artifact {key} in the store")
             continue
         here = planned[role].model_dump(mode="json")
-        there = manifest.params
+        recorded = manifest.params if isinstance(manifest.params, dict) else {}
+        try:  # an older posekit's form of a value (a condition as text), read as this one's
+            read = type(planned[role]).model_validate(recorded).model_dump(mode="json")
+            there = {name: read[name] for name in recorded if name in read}
+        except (ValueError, TypeError):  # pydantic's ValidationError is a ValueError
+            there = recorded
         out += [
             f"{role}: {name} {there[name]} there, {here[name]} here"
             for name in sorted(here.keys() & there.keys())
