@@ -78,10 +78,14 @@ def _endings(names) -> list[str]:
     return sorted({Path(name).suffix or name for name in names})
 
 
+def _study(args) -> list[str]:
+    """The arguments that name the study ``args`` name: a profile, a config, or none."""
+    return ["--profile", args.profile] if args.profile else [args.config] if args.config else []
+
+
 def _run_command(args) -> str:
     """The ``posekit run`` that computes the study ``args`` name, into the store they name."""
-    study = ["--profile", args.profile] if args.profile else [args.config] if args.config else []
-    return shlex.join(["posekit", "run", *study, "--store", str(args.store)])
+    return shlex.join(["posekit", "run", *_study(args), "--store", str(args.store)])
 
 
 def _rebuild_report(cfg: StudyConfig, node, store: ArtifactStore, out: Path, args) -> int:
@@ -103,8 +107,7 @@ def _rebuild_report(cfg: StudyConfig, node, store: ArtifactStore, out: Path, arg
         source = _rebuild_source(store, args.rebuild)
     inputs = source_inputs(node.params, source)
     check_inputs(store, source, inputs, planned)
-    study = ["--profile", args.profile] if args.profile else [args.config] if args.config else []
-    command = ["posekit", "report", *study, "--store", str(args.store), "--out", str(out)]
+    command = ["posekit", "report", *_study(args), "--store", str(args.store), "--out", str(out)]
     params = rebuilt_params(node.params, shlex.join([*command, "--rebuild", source.key]))
     made = writable_folder(out)  # before the build: a bad --out fails before any figure is drawn
     print(f"rebuilding the report of {cfg.name} from report {source.key} ({len(inputs)} inputs)")

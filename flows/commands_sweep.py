@@ -104,6 +104,7 @@ def _given_reference(args, keypoints: str, frames: str):
     import pyarrow
 
     from posekit.reference import Reference
+    from posekit.score.tracks import first_line
 
     folder = Path(args.reference)
     tables = []
@@ -111,9 +112,8 @@ def _given_reference(args, keypoints: str, frames: str):
         try:
             tables.append(pd.read_parquet(folder / name))
         except (OSError, ValueError, pyarrow.ArrowException) as exc:
-            first = (str(exc).strip().splitlines() or [type(exc).__name__])[0]
             raise PosekitError(
-                f"--reference {args.reference!r}: {name} is not a table ({first})"
+                f"--reference {args.reference!r}: {name} is not a table ({first_line(exc)})"
             ) from None
     try:
         return Reference.from_tables(args.env, 0, *tables)
