@@ -140,7 +140,8 @@ def test_a_yaml_syntax_error_names_the_file_line_and_column(tmp_path):
         load_config(broken)
     message = str(info.value)
     assert message.startswith(f"{broken}: not valid YAML:")
-    assert f'in "{broken}", line 2' in message and "<unicode string>" not in message
+    assert "(line 2, column" in message and "<unicode string>" not in message
+    assert len(message.splitlines()) == 1, message
 
 
 def test_a_misspelt_key_in_a_file_names_the_file_and_the_nearest_key(tmp_path):

@@ -4,6 +4,7 @@ the command line), before any work starts, and never runs or reads what it shoul
 from __future__ import annotations
 
 import copy
+import os
 import subprocess
 import sys
 import textwrap
@@ -12,7 +13,7 @@ from pathlib import Path
 import pytest
 import yaml
 
-from posekit.errors import ConfigError
+from posekit.errors import ConfigError, PosekitError
 from posekit.pipeline.config import StudyConfig
 from posekit.pipeline.loading import MAX_CONFIG_BYTES, load_config, load_profile
 
@@ -219,6 +220,69 @@ def test_a_score_config_nested_too_deeply_is_refused_with_one_line(tmp_path, cap
     args = ["score", str(track), str(track), "--config", str(config), "--out", str(tmp_path / "o")]
     assert main(args) == 2
     assert "nested too deeply to be a score config" in capsys.readouterr().err
+
+
+def test_a_score_config_with_aliases_is_refused_before_they_expand(tmp_path, capsys):
+    from posekit.flows.cli import main
+
+    config = tmp_path / "bomb.yaml"
+    levels = ["a0: &a0 [x]"] + [
+        f"a{i}: &a{i} [{', '.join(['*a' + str(i - 1)] * 9)}]" for i in range(1, 9)
+    ]
+    config.write_text("\n".join(levels) + "\nmap: {}\n")
+    track = tmp_path / "track.csv"
+    track.write_text("frame,keypoint,x,y\n0,a,0,0\n1,a,0,0\n")
+    args = ["score", str(track), str(track), "--config", str(config), "--out", str(tmp_path / "o")]
+    assert main(args) == 2
+    err = capsys.readouterr().err
+    assert "aliases (*name) are not allowed" in err and len(err.strip().splitlines()) == 1
+
+
+def test_a_score_config_above_the_size_bound_is_refused_unread(tmp_path, capsys):
+    from posekit.flows.cli import main
+    from posekit.score.config import MAX_SCORE_CONFIG_BYTES
+
+    config = tmp_path / "big.yaml"
+    config.write_text("# " + "x" * MAX_SCORE_CONFIG_BYTES + "\n")
+    track = tmp_path / "track.csv"
+    track.write_text("frame,keypoint,x,y\n0,a,0,0\n1,a,0,0\n")
+    args = ["score", str(track), str(track), "--config", str(config), "--out", str(tmp_path / "o")]
+    assert main(args) == 2
+    assert "a score config is at most 1,000,000" in capsys.readouterr().err
+
+
+def test_a_key_given_twice_is_refused_in_a_study_config(tmp_path):
+    # yaml.safe_load keeps the second value without a word: a study would run other seeds
+    # than the file shows first
+    config = tmp_path / "twice.yaml"
+    config.write_text("name: twice\nenvs: [Walker2d-v5]\nseeds: [0, 1]\nseeds: [2]\n")
+    with pytest.raises(ConfigError, match=r"key 'seeds' is given twice \(line 4, column 1\)"):
+        load_config(config)
+
+
+def test_a_key_given_twice_is_refused_in_a_nested_mapping_and_in_a_score_config(tmp_path):
+    from posekit.score.config import load_score_config
+
+    config = tmp_path / "twice.yaml"
+    config.write_text(
+        "name: t\nenvs: [Walker2d-v5]\nseeds: [0]\nppo:\n  n_steps: 8\n  n_steps: 16\n"
+    )
+    with pytest.raises(ConfigError, match="key 'n_steps' is given twice"):
+        load_config(config)
+    score = tmp_path / "score.json"  # JSON is read as YAML: the same rule
+    score.write_text('{"map": {"a": "b", "a": "c"}}')
+    with pytest.raises(PosekitError, match="key 'a' is given twice"):
+        load_score_config(score)
+
+
+@pytest.mark.skipif(not hasattr(os, "mkfifo"), reason="needs a FIFO")
+def test_a_config_that_is_a_fifo_is_refused_without_blocking(tmp_path):
+    from posekit.yamlfile import YamlRefused, read_yaml
+
+    fifo = tmp_path / "config.yaml"
+    os.mkfifo(fifo)
+    with pytest.raises(YamlRefused, match="not a regular file"):
+        read_yaml(fifo, max_bytes=100)
 
 
 @pytest.mark.parametrize("frame", [str(2**63 + 5), "1e13"])

@@ -4,11 +4,14 @@ from __future__ import annotations
 
 from pathlib import Path
 
-import yaml
 from pydantic import BaseModel, ConfigDict, ValidationError
 
 from posekit.errors import PosekitError
 from posekit.validation import format_validation_error
+from posekit.yamlfile import YamlRefused, read_yaml
+
+#: the largest score config file read, in bytes
+MAX_SCORE_CONFIG_BYTES = 1_000_000
 
 
 class ScoreConfig(BaseModel):
@@ -29,18 +32,15 @@ class ScoreConfig(BaseModel):
 
 
 def load_score_config(path: str | Path) -> ScoreConfig:
-    """Read a :class:`ScoreConfig` file; errors name the file and the key."""
+    """Read a :class:`ScoreConfig` file (data only: no aliases, no key given twice, at most
+    :data:`MAX_SCORE_CONFIG_BYTES`); errors name the file and the key."""
     path = Path(path)
     if not path.is_file():
         raise PosekitError(f"--config {str(path)!r}: no such file")
     try:
-        data = yaml.safe_load(path.read_text(encoding="utf-8"))  # JSON is YAML too
-    except (OSError, UnicodeDecodeError, yaml.YAMLError) as exc:
-        raise PosekitError(f"--config {str(path)!r}: not readable YAML or JSON: {exc}") from None
-    except RecursionError:
-        raise PosekitError(
-            f"--config {str(path)!r}: nested too deeply to be a score config"
-        ) from None
+        data = read_yaml(path, max_bytes=MAX_SCORE_CONFIG_BYTES, what="a score config")
+    except YamlRefused as exc:
+        raise PosekitError(f"--config {exc}") from None
     try:
         return ScoreConfig.model_validate({} if data is None else data)
     except ValidationError as exc:
