@@ -56,6 +56,18 @@ def _refused(change) -> str:
             "net_arch.vf: layer widths are integers",
         ),
         (lambda d: d["ppo"]["policy_kwargs"].update(net_arch=[64] * 9), "1 to 8 layer widths"),
+        (
+            lambda d: d["training"].update(retries=10**6),
+            "training.retries: Input should be less than or equal to 10",
+        ),
+        (
+            lambda d: d["videos"].update(width=2**20),
+            "videos.width: Input should be less than or equal to 4096",
+        ),
+        (
+            lambda d: d.setdefault("detector", {}).update(height=10**5),
+            "detector.height: Input should be less than or equal to 4096",
+        ),
     ],
 )
 def test_values_that_cannot_run_are_refused(change, message):

@@ -113,7 +113,7 @@ class SweepConfig(_Model):
 class TrainingConfig(_Model):
     checkpoint_every: int = Field(0, ge=0, description="checkpoint interval in steps (0: off)")
     log_every: int = Field(10_000, gt=0, description="progress log interval in steps")
-    retries: int = Field(0, ge=0, description="Prefect retries of a failed stage")
+    retries: int = Field(0, ge=0, le=10, description="Prefect retries of a failed stage")
 
 
 class VideoConfig(_Model):
@@ -121,8 +121,8 @@ class VideoConfig(_Model):
     seed, its first evaluation episode), the expert's reference beside the policy."""
 
     enabled: bool = Field(False, description="render the clips (a render stage per clip)")
-    width: int = Field(320, gt=0, multiple_of=2, description="pixels per panel")
-    height: int = Field(320, gt=0, multiple_of=2)
+    width: int = Field(320, gt=0, le=4096, multiple_of=2, description="pixels per panel")
+    height: int = Field(320, gt=0, le=4096, multiple_of=2)
     fps: float = Field(30.0, gt=0, description="camera rate (every k-th simulator step)")
     shadows: bool = True
 
@@ -133,8 +133,8 @@ class DetectorConfig(_Model):
     ``envs``, whose measurement the conditions ``detector-fitted``, ``detector-replay`` and
     ``offset`` are bound to (docs/detector.md)."""
 
-    width: int = Field(480, gt=0, description="rendered frame width in pixels")
-    height: int = Field(480, gt=0, description="rendered frame height in pixels")
+    width: int = Field(480, gt=0, le=4096, description="rendered frame width in pixels")
+    height: int = Field(480, gt=0, le=4096, description="rendered frame height in pixels")
     fps: float = Field(
         30.0, gt=0, description="camera rate: every k-th simulator step, k nearest this rate"
     )
