@@ -4,7 +4,11 @@ works on, and the store it reads."""
 from __future__ import annotations
 
 import os
+import shutil
 import sys
+import tempfile
+from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
 
 from posekit.errors import PosekitError
@@ -83,6 +87,26 @@ def find_artifact(store: ArtifactStore, key: str, stages: list[str] | None = Non
         more = f"\n  ... and {len(hits) - 20} more" if len(hits) > 20 else ""
         raise PosekitError(f"key prefix {key!r} is ambiguous; it starts:\n{shown}{more}")
     return hits[0]
+
+
+@contextmanager
+def written_into(out: Path) -> Iterator[Path]:
+    """A fresh folder inside ``out`` to write a command's files into. When the block ends
+    without an error, each file in it is renamed onto its name in ``out``: a file already
+    there, or a symlink, is replaced, never written through. After an error nothing of it
+    stays in ``out``."""
+    stage = Path(tempfile.mkdtemp(prefix=".posekit-", dir=out))
+    try:
+        yield stage
+        for path in sorted(stage.iterdir()):
+            try:
+                os.replace(path, out / path.name)
+            except OSError as failed:
+                raise PosekitError(
+                    f"--out {out}: cannot put {path.name} there ({failed.strerror})"
+                ) from failed
+    finally:
+        shutil.rmtree(stage, ignore_errors=True)
 
 
 def writable_folder(out: Path) -> list[Path]:

@@ -4,6 +4,7 @@ this posekit's report code from the artifacts an existing report node read."""
 from __future__ import annotations
 
 import shlex
+import shutil
 import traceback
 from pathlib import Path
 
@@ -13,6 +14,7 @@ from posekit.flows.commands_common import (
     find_artifact,
     resolve_study,
     writable_folder,
+    written_into,
 )
 from posekit.pipeline.config import StudyConfig
 from posekit.pipeline.store import ArtifactStore, VerifiedStore
@@ -63,8 +65,9 @@ def cmd_report(args) -> int:
         )
     blobs = {name: store.read_bytes(node.stage, node.key, name) for name in sorted(chosen)}
     writable_folder(out)
-    for name, blob in blobs.items():
-        (out / name).write_bytes(blob)
+    with written_into(out) as stage:
+        for name, blob in blobs.items():
+            (stage / name).write_bytes(blob)
     print(f"report of {cfg.name} ({node.key}): {plural(len(blobs), 'file')} copied to {out}")
     return 0
 
@@ -140,8 +143,9 @@ def _rebuild_report(cfg: StudyConfig, node, store: ArtifactStore, out: Path, arg
                 f"--only {' '.join(args.only or [])}: no file of the report ends so (its "
                 f"files end {', '.join(_endings(p.name for p in made_files))})"
             )
-        for path in kept:
-            (out / path.name).write_bytes(path.read_bytes())
+        with written_into(out) as stage:
+            for path in kept:
+                shutil.copyfile(path, stage / path.name)
     print(f"report of {cfg.name} rebuilt from {source.key}: {plural(len(kept), 'file')} into {out}")
     return 0
 

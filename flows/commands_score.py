@@ -7,7 +7,12 @@ import math
 from pathlib import Path
 
 from posekit.errors import PosekitError
-from posekit.flows.commands_common import DEFAULT_STORE, existing_store, writable_folder
+from posekit.flows.commands_common import (
+    DEFAULT_STORE,
+    existing_store,
+    writable_folder,
+    written_into,
+)
 
 
 def cmd_score(args) -> int:
@@ -85,10 +90,12 @@ def cmd_score(args) -> int:
         reference = read_track(args.reference, reference_names, reference_from)
     track, reference = align_tracks(track, reference, mapping, body_set)
     result = score_tracks(track, reference, options)  # every check passed: now write
-    writable_folder(Path(args.out))
-    written = write_score(result, args.out)
+    out = Path(args.out)
+    writable_folder(out)
+    with written_into(out) as stage:
+        written = write_score(result, stage)
     print(result.summary_text())
-    print(f"wrote {', '.join(p.name for p in written)} to {Path(args.out)}")
+    print(f"wrote {', '.join(p.name for p in written)} to {out}")
     return 0
 
 

@@ -10,7 +10,7 @@ from pathlib import Path
 from pydantic import ValidationError
 
 from posekit.errors import PosekitError
-from posekit.flows.commands_common import writable_folder
+from posekit.flows.commands_common import writable_folder, written_into
 from posekit.pipeline.config import SweepConfig
 from posekit.validation import format_validation_error
 
@@ -72,13 +72,14 @@ def cmd_sweep(args) -> int:
         seeds=sweep.seeds,
         alpha=args.alpha,
     )
-    table.to_parquet(out / "sweep.parquet", index=False)
-    table.to_csv(out / "sweep.csv", index=False)
-    reference.keypoint_table().to_parquet(out / "reference_keypoints.parquet", index=False)
     from posekit import report
 
-    figure = report.sweep_figure(table, args.env)
-    figure.savefig(out / "sweep.png", dpi=120, bbox_inches="tight")
+    with written_into(out) as stage:
+        table.to_parquet(stage / "sweep.parquet", index=False)
+        table.to_csv(stage / "sweep.csv", index=False)
+        reference.keypoint_table().to_parquet(stage / "reference_keypoints.parquet", index=False)
+        figure = report.sweep_figure(table, args.env)
+        figure.savefig(stage / "sweep.png", dpi=120, bbox_inches="tight")
     summary = table.groupby(["rule", "p"])["spearman"].mean().unstack("p")
     print(f"reference: {reference.length} frames (return {reference.env_return:.1f})")
     if not args.reference and reference.length < args.reference_length:
