@@ -63,9 +63,29 @@ def _command(
     return p
 
 
+def store_url(text: str) -> str:
+    """A ``--store`` or ``--against`` value: a folder or an fsspec URL, never empty (an empty
+    path would be the working folder)."""
+    if not text.strip():
+        raise argparse.ArgumentTypeError("is empty: give a folder or a URL")
+    return text
+
+
+class _Once(argparse.Action):
+    """An option that may be given once: a second value is an error, not a silent override
+    (``--profile smoke --profile paper`` would otherwise run the paper study)."""
+
+    def __call__(self, parser, namespace, values, option_string=None) -> None:
+        given = f"_{self.dest}_given"
+        if getattr(namespace, given, False):
+            parser.error(f"argument {option_string}: given twice; give it once")
+        setattr(namespace, given, True)
+        setattr(namespace, self.dest, values)
+
+
 def _store_arg(p: argparse.ArgumentParser) -> None:
     """The ``--store`` option of a command that reads or writes a study's store."""
-    p.add_argument("--store", default=DEFAULT_STORE, help=STORE_HELP)
+    p.add_argument("--store", action=_Once, default=DEFAULT_STORE, type=store_url, help=STORE_HELP)
 
 
 def _study_args(p: argparse.ArgumentParser) -> None:
@@ -75,7 +95,9 @@ def _study_args(p: argparse.ArgumentParser) -> None:
         help=f"a study YAML file (see `posekit config`); with neither it nor --profile, the "
         f"{DEFAULT_PROFILE!r} profile",
     )
-    p.add_argument("--profile", help=f"a packaged profile: {', '.join(profile_names())}")
+    p.add_argument(
+        "--profile", action=_Once, help=f"a packaged profile: {', '.join(profile_names())}"
+    )
     _store_arg(p)
 
 
@@ -162,7 +184,12 @@ def build_parser() -> argparse.ArgumentParser:
     )
 
     p = _command(sub, "config", cmd_config)
-    p.add_argument("--profile", required=True, help=f"one of {', '.join(profile_names())}")
+    p.add_argument(
+        "--profile",
+        action=_Once,
+        default=DEFAULT_PROFILE,
+        help=f"one of {', '.join(profile_names())} (default: %(default)s)",
+    )
 
     _store_arg(_command(sub, "ls", cmd_ls))
 
@@ -171,6 +198,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--against",
         metavar="URL",
+        type=store_url,
         help="another store (folder or fsspec URL) whose copies of the same keys "
         "must hold the same content",
     )
@@ -276,6 +304,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument(
         "--store",
+        type=store_url,
         help="with --reference-artifact: the "
         + STORE_HELP.replace("%(default)s", DEFAULT_STORE.replace("%", "%%")),
     )
@@ -306,8 +335,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--body-set",
         metavar="ENV",
-        help="check the reference's names against an env's keypoint bodies, e.g. Humanoid-v5 "
-        "(and order the tables as its body set)",
+        help="require every reference keypoint name to be one of an env's keypoint bodies, "
+        "e.g. Humanoid-v5 (a subset is fine), and order the tables as that env's bodies",
     )
     p.add_argument(
         "--rule",

@@ -28,13 +28,21 @@ def cmd_show(args) -> int:
     files = sorted(manifest.files.items())
     width = max((len(name) for name, _ in files), default=0)
     for name, record in files:
-        print(
-            f"  {name:<{width}}  {record.get('bytes', 0):>12,} bytes  "
-            f"sha256 {str(record.get('sha256', ''))[:16]}"
-        )
+        print(f"  {name:<{width}}  {_size(record.get('bytes'))}  sha256 {_sha(record)}")
     print(f"  {'manifest.json':<{width}}  (below; `--json` prints it alone)")
     print(json.dumps(data, indent=2, sort_keys=True))
     return 0
+
+
+def _size(recorded) -> str:
+    """A file record's size, right-aligned; what the manifest says when it is not a count."""
+    if isinstance(recorded, int) and not isinstance(recorded, bool) and recorded >= 0:
+        return f"{recorded:>12,} bytes"
+    return f"size {str(recorded)[:20]!r} (not a count: `posekit verify` checks the file)"
+
+
+def _sha(record: dict) -> str:
+    return str(record.get("sha256", ""))[:16]
 
 
 def cmd_ls(args) -> int:

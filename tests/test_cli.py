@@ -636,6 +636,44 @@ def test_a_misspelled_option_is_refused_with_the_commands_own_usage(capsys):
     assert err.startswith("usage: posekit run ") and "unrecognized arguments: --wokers" in err
 
 
+@pytest.mark.parametrize(
+    "argv",
+    [
+        ["plan", "--profile", "smoke", "--store", ""],
+        ["ls", "--store", "  "],
+        ["verify", "--against", ""],
+        ["score", "t.csv", "--reference-artifact", "ab", "--store", ""],
+    ],
+)
+def test_an_empty_store_is_refused_not_read_as_the_working_folder(argv, capsys):
+    with pytest.raises(SystemExit) as exit_:
+        main(argv)
+    assert exit_.value.code == 2
+    err = capsys.readouterr().err
+    assert "is empty: give a folder or a URL" in err, err
+
+
+@pytest.mark.parametrize(
+    "argv",
+    [
+        ["run", "--profile", "smoke", "--profile", "paper"],
+        ["plan", "--store", "a", "--store", "b"],
+        ["plan", "--store", "./artifacts", "--store", "b"],  # even the default, given
+        ["config", "--profile", "smoke", "--profile", "quick"],
+    ],
+)
+def test_an_option_given_twice_is_refused_not_overridden(argv, capsys):
+    with pytest.raises(SystemExit) as exit_:
+        main(argv)
+    assert exit_.value.code == 2
+    assert "given twice; give it once" in capsys.readouterr().err
+
+
+def test_config_prints_the_default_profile_without_one(capsys):
+    assert main(["config"]) == 0
+    assert capsys.readouterr().out.startswith("name: smoke\n")
+
+
 def test_an_out_folder_that_cannot_be_made_is_refused_by_report_sweep_and_score(
     smoke_study, tmp_path, capsys
 ):

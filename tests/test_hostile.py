@@ -4,6 +4,7 @@ the command line), before any work starts, and never runs or reads what it shoul
 from __future__ import annotations
 
 import copy
+import json
 import os
 import subprocess
 import sys
@@ -285,6 +286,40 @@ def test_a_key_given_twice_is_refused_in_a_nested_mapping_and_in_a_score_config(
     score.write_text('{"map": {"a": "b", "a": "c"}}')
     with pytest.raises(PosekitError, match="key 'a' is given twice"):
         load_score_config(score)
+
+
+def test_score_replaces_a_symlink_in_out_and_never_writes_through_it(tmp_path, capsys):
+    from posekit.flows.cli import main
+
+    track = tmp_path / "track.csv"
+    track.write_text("frame,keypoint,x,y\n0,a,0,0\n1,a,0,1\n")
+    out = tmp_path / "out"
+    out.mkdir()
+    victim = tmp_path / "victim.txt"
+    victim.write_text("not yours")
+    (out / "per_frame.csv").symlink_to(victim)
+    assert main(["score", str(track), str(track), "--out", str(out)]) == 0
+    assert victim.read_text() == "not yours"
+    written = out / "per_frame.csv"
+    assert not written.is_symlink() and written.read_text().startswith("frame")
+    assert sorted(p.name for p in out.iterdir()) == [
+        "per_frame.csv",
+        "per_frame.parquet",
+        "per_keypoint.csv",
+        "per_keypoint.parquet",
+        "score.png",
+    ]
+
+
+def test_a_command_that_fails_while_writing_leaves_nothing_of_it_in_out(tmp_path):
+    from posekit.flows.commands_common import written_into
+
+    (tmp_path / "kept.csv").write_text("old")
+    with pytest.raises(RuntimeError), written_into(tmp_path) as stage:
+        (stage / "kept.csv").write_text("half")
+        raise RuntimeError("the figure failed")
+    assert [p.name for p in tmp_path.iterdir()] == ["kept.csv"]
+    assert (tmp_path / "kept.csv").read_text() == "old"
 
 
 @pytest.mark.skipif(not hasattr(os, "mkfifo"), reason="needs a FIFO")
@@ -961,3 +996,20 @@ def test_an_ambiguous_key_prefix_lists_stage_and_key_lines(smoke_study, capsys):
 
     listed = [line for line in err.splitlines() if re.fullmatch(r"  [a-z]+/[0-9a-f]{24}", line)]
     assert len(listed) == 20 and "more" in err.splitlines()[-1]
+
+
+@pytest.mark.parametrize("size", ["12", -5, None, True, [1]])
+def test_show_prints_a_file_record_whose_size_is_not_a_count(smoke_copy, capsys, size):
+    from posekit.flows.cli import main
+    from posekit.pipeline.plan import build_plan
+
+    nodes = build_plan(load_profile("smoke"))
+    sweep = next(n for n in nodes if n.stage == "sweep")
+    path = Path(smoke_copy.path("sweep", sweep.key, "manifest.json"))
+    manifest = json.loads(path.read_text())
+    name = sorted(manifest["files"])[0]
+    manifest["files"][name]["bytes"] = size
+    path.write_text(json.dumps(manifest))
+    assert main(["show", sweep.key, "--store", str(smoke_copy.root)]) == 0
+    out = capsys.readouterr().out
+    assert "(not a count: `posekit verify` checks the file)" in out
