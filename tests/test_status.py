@@ -125,7 +125,7 @@ def test_committed_nodes_are_not_listed_unless_the_latest_run_computed_them(tmp_
     assert by_name(status)[reference.name].detail() == "ready: its inputs are done"
     assert by_name(status)[node_of(nodes, "evaluate").name].detail() == "waits for reference"
     assert f"1 of {len(nodes)} nodes" in status.render()
-    assert f"no run of study {status.study} recorded in this store" in status.render()
+    assert f"no run of this config of study {status.study} recorded" in status.render()
     # a run that set out to compute the reference: once committed, it is listed as done
     store.record_run(
         nodes[-1].key,
@@ -137,6 +137,33 @@ def test_committed_nodes_are_not_listed_unless_the_latest_run_computed_them(tmp_
     assert [n.name for n in status.listed if n.state == "done"] == [reference.name]
     assert "latest run: started" in status.render()
     assert "1 of them cached before the latest run" in status.render()
+
+
+def test_a_study_run_in_parts_reads_its_nodes_from_the_latest_run_of_each_part(tmp_path, nodes):
+    store = ArtifactStore(tmp_path)
+    expert, reference, evaluate = nodes[0], nodes[1], node_of(nodes, "evaluate")
+    commit(store, expert)
+    now = time.time()
+
+    def part(name, keys, started):
+        record = {"study": name, "started": started, "host": "h", "pid": 1, "to_run": keys}
+        return store.record_run(f"{name}-report-key", record)
+
+    part("part-a", ["0" * 24, reference.key], now - 20)  # an older run of part-a
+    part("part-a2", [reference.key], now - 10)
+    part("part-b", [evaluate.key, "f" * 24], now)
+    part("elsewhere", ["e" * 24], now)  # computes none of this study's nodes
+    store.record_run("part-a-old", {"study": "part-a", "started": now - 99, "to_run": []})
+    commit(store, reference)
+    status = study_status(nodes, store)
+    assert status.run is None
+    assert [p["study"] for p in status.parts] == ["part-a", "part-a2", "part-b"]
+    assert by_name(status)[reference.name].state == "done"
+    assert by_name(status)[expert.name].state == "cached"
+    text = status.render()
+    assert "run of part-b (1 of its nodes are this study's): started" in text
+    assert "elsewhere" not in text
+    assert "1 of them cached before the latest run of each part" in text
 
 
 def test_share_done_and_eta_on_a_hand_case(tmp_path, nodes):

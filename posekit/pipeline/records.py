@@ -133,6 +133,10 @@ class StoreRecords:
         """The latest run's record of the study whose report has key ``study_key``."""
         return self._read_record(f"{self.root}/.runs/{study_key}.json")
 
+    def run_records(self) -> dict[str, dict[str, Any]]:
+        """Every run record in the store, by the key of its study's report."""
+        return self._records(f"{self.root}/.runs")
+
     # -- failures --------------------------------------------------------------
     def _failure_path(self, stage: str, key: str) -> str:
         return f"{self.root}/.failures/{stage}/{key}.json"

@@ -188,6 +188,9 @@ class StudyStatus:
     now: float
     run: dict[str, Any] | None = None
     counts: dict[str, int] = field(default_factory=dict)
+    #: with no run of this study recorded: the latest run of each other study that set out
+    #: to compute some of its nodes (a study run in parts, one config per part)
+    parts: list[dict[str, Any]] = field(default_factory=list)
 
     @property
     def listed(self) -> list[NodeStatus]:
@@ -219,6 +222,11 @@ class StudyStatus:
         lines = [f"study {self.study}: {len(self.nodes)} nodes in {self.store}"]
         if self.run is not None:
             lines.append(_describe_run(self.run))
+        keys = {n.key for n in self.nodes}
+        for part in self.parts:
+            mine = len(keys.intersection(part["to_run"]))
+            label = f"run of {part.get('study', '?')} ({mine} of its nodes are this study's):"
+            lines.append(_describe_run(part, label))
         listed = self.listed
         width = min(64, max((len(n.name) for n in listed), default=0))
         for n in listed:
@@ -234,7 +242,9 @@ class StudyStatus:
             + (
                 f"{cached} of them cached before the latest run"
                 if self.run
-                else f"no run of study {self.study} recorded in this store"
+                else f"{cached} of them cached before the latest run of each part"
+                if self.parts
+                else f"no run of this config of study {self.study} recorded in this store"
             )
         )
         lines.append(f"ETA: {self.estimate}")
@@ -245,6 +255,7 @@ class StudyStatus:
             "study": self.study,
             "store": self.store,
             "run": self.run,
+            "parts": self.parts,
             "nodes": [n.to_dict() for n in self.nodes],
             "counts": self.counts,
             "training_steps": self.training_budget,
@@ -262,7 +273,8 @@ def study_status(
     now = time.time() if now is None else now
     study = nodes[-1].cell if nodes and nodes[-1].stage == "report" else "study"
     run = _run_record(store.run_record(nodes[-1].key)) if nodes else None
-    to_run = set(run["to_run"]) if run else set()
+    parts = [] if run or not nodes else _part_runs(store, {n.key for n in nodes})
+    to_run = set(run["to_run"]) if run else {k for part in parts for k in part["to_run"]}
     stages = {n.stage for n in nodes}
     present = {stage: set(store.keys(stage)) for stage in stages}
     failures = {
@@ -297,7 +309,20 @@ def study_status(
         )
     counts = {s: sum(n.state == s for n in out) for s in STATES}
     estimate = _estimate(nodes, out, progress)
-    return StudyStatus(study, store.url, out, estimate, now, run, counts)
+    return StudyStatus(study, store.url, out, estimate, now, run, counts, parts)
+
+
+def _part_runs(store: ArtifactStore, keys: set[str]) -> list[dict[str, Any]]:
+    """The latest run of each study that set out to compute some of ``keys``, by study name."""
+    latest: dict[str, dict[str, Any]] = {}
+    for record in store.run_records().values():
+        run = _run_record(record)
+        if run is None or not keys.intersection(run["to_run"]):
+            continue
+        name = str(run.get("study", "?"))
+        if name not in latest or (run["started"] or 0.0) > (latest[name]["started"] or 0.0):
+            latest[name] = run
+    return [latest[name] for name in sorted(latest)]
 
 
 def _count(value: Any) -> int | None:
@@ -512,7 +537,7 @@ def _estimate(
     return Estimate(remaining, remaining / total, total, basis)
 
 
-def _describe_run(run: dict[str, Any]) -> str:
+def _describe_run(run: dict[str, Any], label: str = "latest run:") -> str:
     started = run.get("started")
     when = (
         datetime.fromtimestamp(float(started), UTC).strftime("%Y-%m-%d %H:%M:%S UTC")
@@ -520,7 +545,7 @@ def _describe_run(run: dict[str, Any]) -> str:
         else "?"
     )
     line = (
-        f"latest run: started {when} on {run.get('host', '?')} (pid {run.get('pid', '?')}), "
+        f"{label} started {when} on {run.get('host', '?')} (pid {run.get('pid', '?')}), "
         f"{len(run.get('to_run', []))} nodes to compute"
     )
     if run.get("flow_run_url"):
