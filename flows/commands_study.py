@@ -8,6 +8,7 @@ import json
 import os
 import sys
 import time
+from collections import Counter
 from pathlib import Path
 
 from posekit.errors import PosekitError
@@ -127,6 +128,22 @@ def cmd_run(args) -> int:
     return 0
 
 
+#: a changed-input reason naming more inputs than this is counted by stage instead
+LISTED_INPUTS = 4
+
+
+def _brief(reason: str) -> str:
+    """``reason`` as one plan line shows it: a report's "input changed" over many inputs
+    (``align/Hopper-v5 | clean | seed 0 | main, ...``) is counted by stage."""
+    head, sep, listed = reason.partition(": ")
+    roles = listed.split(", ")
+    if head != "input changed" or not sep or len(roles) <= LISTED_INPUTS:
+        return reason
+    by_stage = Counter(role.split("/", 1)[0] for role in roles)
+    counted = ", ".join(f"{n} {stage}" for stage, n in sorted(by_stage.items()))
+    return f"{len(roles)} inputs changed: {counted} (`--json` names them)"
+
+
 def cmd_plan(args) -> int:
     """List every node with its key, and whether it is cached or will run, and why."""
     from posekit.pipeline.decide import decide
@@ -139,7 +156,7 @@ def cmd_plan(args) -> int:
         print(json.dumps([d.to_dict() for d in decisions], indent=1))
         return 0
     for d in decisions:
-        why = f"  ({'; '.join(d.reasons)})" if d.reasons else ""
+        why = f"  ({'; '.join(_brief(r) for r in d.reasons)})" if d.reasons else ""
         print(f"{d.status:6} {d.node.stage:9} {d.node.key}  {d.node.cell}{why}")
     n_run = sum(d.status == "run" for d in decisions)
     where = f"in {store.url}"

@@ -719,3 +719,16 @@ def test_version_is_the_installed_packages(capsys):
         main(["--version"])
     assert done.value.code == 0
     assert capsys.readouterr().out == f"posekit {metadata.version('posekit')}\n"
+
+
+def test_a_plan_line_counts_many_changed_inputs_by_stage():
+    from posekit.flows.commands_study import _brief
+
+    few = "input changed: evaluation, reference"
+    assert _brief(few) == few
+    many = "input changed: " + ", ".join(
+        [f"align/Hopper-v5 | clean | seed {i} | main" for i in range(3)]
+        + ["sweep/Hopper-v5", "train/Walker2d-v5 | clean | seed 0 | main"]
+    )
+    assert _brief(many) == "5 inputs changed: 3 align, 1 sweep, 1 train (`--json` names them)"
+    assert _brief("parameters changed: a, b, c, d, e, f") == "parameters changed: a, b, c, d, e, f"
