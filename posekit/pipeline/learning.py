@@ -104,7 +104,12 @@ class ExpertSelection(_Model):
     highest mean env return is kept (ties keep the earlier).
     """
 
-    evaluations: int = Field(20, ge=0, description="evaluations over the budget (0: final model)")
+    evaluations: int = Field(
+        20,
+        ge=0,
+        description="evaluations over the budget (0: final model); at most one per PPO "
+        "rollout, so a budget of fewer rollouts gets fewer",
+    )
     seeds: list[int] = Field(
         default_factory=lambda: [20_000 + i for i in range(5)],
         min_length=1,
