@@ -46,7 +46,17 @@ from posekit.pipeline.params import (
 )
 from posekit.pipeline.stages import STAGES
 
-__all__ = ["Node", "build_plan", "canonical_json", "content_key"]
+__all__ = ["Node", "build_plan", "canonical_json", "content_key", "KEY_DIGITS", "is_key_text"]
+
+
+#: the characters of an artifact key (:func:`content_key`'s hex digest)
+KEY_DIGITS = "0123456789abcdef"
+
+
+def is_key_text(text: object) -> bool:
+    """Whether ``text`` could be a key or a key's prefix: a non-empty string of
+    :data:`KEY_DIGITS` (so no path can hide in it)."""
+    return isinstance(text, str) and bool(text) and set(text) <= set(KEY_DIGITS)
 
 
 def canonical_json(value: Any) -> str:

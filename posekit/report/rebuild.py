@@ -38,10 +38,8 @@ from pydantic import BaseModel
 
 from posekit.errors import PosekitError
 from posekit.pipeline.params import ReportParams
+from posekit.pipeline.plan import is_key_text
 from posekit.pipeline.store import ArtifactStore, Manifest
-
-#: the characters of an artifact key (a hex digest)
-KEY_DIGITS = "0123456789abcdef"
 
 __all__ = [
     "GRID",
@@ -136,7 +134,7 @@ def _well_formed(source: Manifest) -> None:
             f"report {source.key}: its manifest's params and inputs are not both mappings"
         )
     for role, key in sorted(inputs.items()):
-        if not isinstance(key, str) or not key or set(key) - set(KEY_DIGITS):
+        if not is_key_text(key):
             raise PosekitError(
                 f"report {source.key}: its input {role!r} names {key!r}, which is not an "
                 "artifact key"

@@ -32,7 +32,6 @@ Example:
 """
 
 from posekit.score.align import align_tracks, parse_map
-from posekit.score.artifact import KEY_DIGITS as KEY_DIGITS
 from posekit.score.artifact import REFERENCE_FILE as REFERENCE_FILE
 from posekit.score.artifact import REFERENCE_STAGE as REFERENCE_STAGE
 from posekit.score.artifact import read_reference_artifact

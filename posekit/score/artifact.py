@@ -9,6 +9,7 @@ import io
 from typing import TYPE_CHECKING
 
 from posekit.errors import PosekitError
+from posekit.pipeline.plan import is_key_text
 from posekit.pipeline.stages.reference import KEYPOINTS
 from posekit.score.problems import plural
 from posekit.score.tracks import MAX_ROWS, MAX_TRACK_BYTES, Track, first_line, track_from_table
@@ -20,14 +21,12 @@ if TYPE_CHECKING:
 #: as the reference stage declares its output
 REFERENCE_STAGE = KEYPOINTS.stage
 REFERENCE_FILE = KEYPOINTS.file
-#: the characters of an artifact key (a hex digest)
-KEY_DIGITS = "0123456789abcdef"
 
 
 def _reference_key(store: ArtifactStore, key: str) -> str:
     """The committed reference key that is ``key`` or that ``key`` uniquely starts."""
     where = store.url
-    if not key or not set(key) <= set(KEY_DIGITS):
+    if not is_key_text(key):
         raise PosekitError(
             f"reference key {key!r} is not a key: a key (or its prefix) is hexadecimal digits, "
             "0-9 and a-f (`posekit ls` lists a store's keys)"
