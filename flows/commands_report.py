@@ -57,12 +57,7 @@ def cmd_report(args) -> int:
             "or lead out of the store; nothing copied (`posekit verify` lists the damage; "
             "`posekit run` rebuilds the report)"
         )
-    chosen = [name for name in manifest.files if _wanted(name, args.only)]
-    if not chosen:
-        raise PosekitError(
-            f"--only {' '.join(args.only)}: no file of the report ends so "
-            f"(its files end {', '.join(_endings(manifest.files))})"
-        )
+    chosen = _chosen(list(manifest.files), args.only)
     blobs = {name: store.read_bytes(node.stage, node.key, name) for name in sorted(chosen)}
     writable_folder(out)
     with written_into(out) as stage:
@@ -72,8 +67,15 @@ def cmd_report(args) -> int:
     return 0
 
 
-def _wanted(name: str, only: list[str] | None) -> bool:
-    return not only or name.endswith(tuple(only))
+def _chosen(names: list[str], only: list[str] | None) -> list[str]:
+    """The report's files ``--only`` keeps (every one without it); refused if none is."""
+    chosen = [name for name in names if not only or name.endswith(tuple(only))]
+    if not chosen:
+        raise PosekitError(
+            f"--only {' '.join(only or [])}: no file of the report ends so "
+            f"(its files end {', '.join(_endings(names))})"
+        )
+    return chosen
 
 
 def _endings(names) -> list[str]:
@@ -133,19 +135,16 @@ def _rebuild_report(cfg: StudyConfig, node, store: ArtifactStore, out: Path, arg
         ) from failed
     with tempfile.TemporaryDirectory() as tmp:
         report.save(built, Path(tmp))
-        made_files = sorted(Path(tmp).iterdir())
-        kept = [path for path in made_files if _wanted(path.name, args.only)]
-        if not kept:
+        try:
+            kept = _chosen(sorted(p.name for p in Path(tmp).iterdir()), args.only)
+        except PosekitError:
             for folder in reversed(made):  # as for a failed build: no empty --out left
                 if not any(folder.iterdir()):
                     folder.rmdir()
-            raise PosekitError(
-                f"--only {' '.join(args.only or [])}: no file of the report ends so (its "
-                f"files end {', '.join(_endings(p.name for p in made_files))})"
-            )
+            raise
         with written_into(out) as stage:
-            for path in kept:
-                shutil.copyfile(path, stage / path.name)
+            for name in kept:
+                shutil.copyfile(Path(tmp) / name, stage / name)
     print(f"report of {cfg.name} rebuilt from {source.key}: {plural(len(kept), 'file')} into {out}")
     return 0
 
