@@ -30,6 +30,10 @@ class YamlRefused(ValueError):
     """A file that is not YAML data as posekit reads it; the message names the file."""
 
 
+#: the tag of a merge key (``<<: {...}``)
+MERGE_TAG = "tag:yaml.org,2002:merge"
+
+
 class _DataLoader(yaml.SafeLoader):
     """``yaml.SafeLoader`` that refuses aliases and mapping keys given twice."""
 
@@ -45,6 +49,8 @@ class _DataLoader(yaml.SafeLoader):
         if isinstance(node, yaml.MappingNode):
             seen: set[Any] = set()
             for key_node, _ in node.value:
+                if key_node.tag == MERGE_TAG:  # ``<<``: the base class merges its mapping
+                    continue
                 key = self.construct_object(key_node, deep=True)
                 try:
                     twice = key in seen
@@ -52,8 +58,9 @@ class _DataLoader(yaml.SafeLoader):
                     continue
                 if twice:
                     mark = key_node.start_mark
+                    shown = repr(key) if len(repr(key)) <= 60 else f"{repr(key)[:57]}..."
                     raise YamlRefused(
-                        f"key {key!r} is given twice (line {mark.line + 1}, "
+                        f"key {shown} is given twice (line {mark.line + 1}, "
                         f"column {mark.column + 1})"
                     )
                 seen.add(key)
@@ -62,19 +69,27 @@ class _DataLoader(yaml.SafeLoader):
 
 def parse_yaml(text: str, name: str, what: str = "a YAML file") -> Any:
     """The data in ``text`` (``name`` labels errors); see :func:`read_yaml`."""
-    loader = _DataLoader(text)
+    loader = None
     try:
+        loader = _DataLoader(text)  # checks the characters as it is made
         return loader.get_single_data()
     except YamlRefused as exc:
         raise YamlRefused(f"{name}: {exc}") from None
     except yaml.MarkedYAMLError as exc:
         raise YamlRefused(f"{name}: not valid YAML: {_one_line(exc)}") from None
+    except yaml.reader.ReaderError as exc:
+        char = chr(exc.character) if isinstance(exc.character, int) else exc.character
+        raise YamlRefused(
+            f"{name}: not valid YAML: the character {char!r} (at position {exc.position}) "
+            "is not allowed"
+        ) from None
     except yaml.YAMLError as exc:
         raise YamlRefused(f"{name}: not valid YAML: {exc}") from None
     except RecursionError:
         raise YamlRefused(f"{name}: nested too deeply to be {what}") from None
     finally:
-        loader.dispose()
+        if loader is not None:
+            loader.dispose()
 
 
 def _one_line(exc: yaml.MarkedYAMLError) -> str:

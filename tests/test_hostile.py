@@ -311,6 +311,21 @@ def test_score_replaces_a_symlink_in_out_and_never_writes_through_it(tmp_path, c
     ]
 
 
+def test_an_output_name_that_is_a_folder_in_out_is_refused_before_any_file_is_replaced(
+    tmp_path,
+):
+    from posekit.flows.commands_common import written_into
+
+    (tmp_path / "a.csv").write_text("old")
+    (tmp_path / "b.csv").mkdir()
+    with pytest.raises(PosekitError, match=r"b.csv is a folder there; nothing was written"):
+        with written_into(tmp_path) as stage:
+            for name in ("a.csv", "b.csv"):
+                (stage / name).write_text("new")
+    assert (tmp_path / "a.csv").read_text() == "old"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["a.csv", "b.csv"]
+
+
 def test_a_command_that_fails_while_writing_leaves_nothing_of_it_in_out(tmp_path):
     from posekit.flows.commands_common import written_into
 
@@ -324,12 +339,34 @@ def test_a_command_that_fails_while_writing_leaves_nothing_of_it_in_out(tmp_path
 
 @pytest.mark.skipif(not hasattr(os, "mkfifo"), reason="needs a FIFO")
 def test_a_config_that_is_a_fifo_is_refused_without_blocking(tmp_path):
-    from posekit.yamlfile import YamlRefused, read_yaml
+    from posekit.score.config import load_score_config
 
     fifo = tmp_path / "config.yaml"
     os.mkfifo(fifo)
-    with pytest.raises(YamlRefused, match="not a regular file"):
-        read_yaml(fifo, max_bytes=100)
+    with pytest.raises(ConfigError, match="config.yaml: not a regular file"):
+        load_config(fifo)
+    with pytest.raises(PosekitError, match="config.yaml: not a regular file"):
+        load_score_config(fifo)
+
+
+def test_a_control_character_in_a_config_is_one_line_not_a_traceback(tmp_path, capsys):
+    from posekit.flows.cli import main
+
+    config = tmp_path / "nul.yaml"
+    config.write_bytes(b"name: x\x00\n")
+    assert main(["plan", str(config), "--store", str(tmp_path / "s")]) == 2
+    err = capsys.readouterr().err
+    assert "the character '\\x00' (at position 7) is not allowed" in err, err
+    assert len(err.strip().splitlines()) == 1
+
+
+def test_a_merge_key_without_an_alias_is_read_and_a_long_repeated_key_is_cut():
+    from posekit.yamlfile import YamlRefused, parse_yaml
+
+    assert parse_yaml("a:\n  <<: {x: 1}\n  y: 2\n", "m.yaml") == {"a": {"x": 1, "y": 2}}
+    with pytest.raises(YamlRefused) as info:
+        parse_yaml(f"{'k' * 300}: 1\n{'k' * 300}: 2\n", "long.yaml")
+    assert len(str(info.value)) < 120 and "..." in str(info.value)
 
 
 @pytest.mark.parametrize("frame", [str(2**63 + 5), "1e13"])
@@ -1013,3 +1050,15 @@ def test_show_prints_a_file_record_whose_size_is_not_a_count(smoke_copy, capsys,
     assert main(["show", sweep.key, "--store", str(smoke_copy.root)]) == 0
     out = capsys.readouterr().out
     assert "(not a count: `posekit verify` checks the file)" in out
+
+
+def test_a_coco_track_with_a_key_given_twice_is_refused(tmp_path, capsys):
+    from posekit.flows.cli import main
+
+    track = tmp_path / "track.json"
+    track.write_text('{"annotations": [], "annotations": []}')
+    reference = tmp_path / "ref.csv"
+    reference.write_text("frame,keypoint,x,y\n0,a,0,0\n")
+    assert main(["score", str(track), str(reference), "--out", str(tmp_path / "o")]) == 2
+    err = capsys.readouterr().err
+    assert "key 'annotations' is given twice in one object" in err, err

@@ -29,7 +29,7 @@ def load_config(path: str | Path) -> StudyConfig:
     A YAML syntax error names the file, its line and column.
     """
     file = Path(path)
-    if not file.is_file():
+    if not file.exists():
         raise ConfigError(f"config file {str(file)!r} does not exist")
     try:
         data = read_yaml(file, max_bytes=MAX_CONFIG_BYTES, what="a study config")

@@ -31,6 +31,7 @@ Example:
     posekit.errors.PosekitError: track.csv: missing column x (columns found: frame, keypoint, ...
 """
 
+from posekit.pipeline.plan import KEY_DIGITS as KEY_DIGITS
 from posekit.score.align import align_tracks, parse_map
 from posekit.score.artifact import REFERENCE_FILE as REFERENCE_FILE
 from posekit.score.artifact import REFERENCE_STAGE as REFERENCE_STAGE

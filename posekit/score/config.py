@@ -35,7 +35,7 @@ def load_score_config(path: str | Path) -> ScoreConfig:
     """Read a :class:`ScoreConfig` file (data only: no aliases, no key given twice, at most
     :data:`MAX_SCORE_CONFIG_BYTES`); errors name the file and the key."""
     path = Path(path)
-    if not path.is_file():
+    if not path.exists():
         raise PosekitError(f"--config {str(path)!r}: no such file")
     try:
         data = read_yaml(path, max_bytes=MAX_SCORE_CONFIG_BYTES, what="a score config")

@@ -395,6 +395,21 @@ def track_from_coco(
     )
 
 
+class _RepeatedKey(ValueError):
+    """A JSON object with a key given twice (``json`` keeps the last without a word)."""
+
+
+def _one_each(pairs: list[tuple[str, Any]]) -> dict[str, Any]:
+    """A JSON object's pairs as a dict, refusing a key given twice."""
+    out: dict[str, Any] = {}
+    for key, value in pairs:
+        if key in out:
+            shown = repr(key) if len(repr(key)) <= 60 else f"{repr(key)[:57]}..."
+            raise _RepeatedKey(f"key {shown} is given twice in one object")
+        out[key] = value
+    return out
+
+
 def read_track(
     path: str | Path, names: Sequence[str] | None = None, names_from: str = "--names"
 ) -> Track:
@@ -438,7 +453,9 @@ def read_track(
             if rows > MAX_ROWS:
                 raise PosekitError(f"{source}: {rows:,} rows; a track holds at most {MAX_ROWS:,}")
             return track_from_table(pd.read_parquet(path), source)
-        data = json.loads(path.read_text(encoding="utf-8"))
+        data = json.loads(path.read_text(encoding="utf-8"), object_pairs_hook=_one_each)
+    except _RepeatedKey as exc:
+        raise PosekitError(f"{source}: not a keypoint track: {exc}") from None
     except json.JSONDecodeError as exc:
         raise PosekitError(f"{source}: not valid JSON: {exc}") from None
     except RecursionError:
