@@ -5,7 +5,7 @@
     posekit report [CONFIG | --profile NAME] [--store URL] --out DIR [--only ...] [--rebuild [KEY]]
     posekit plan [CONFIG | --profile NAME] [--store URL] [--json] [--verify]
     posekit status [CONFIG | --profile NAME] [--store URL] [--json]
-    posekit config --profile NAME
+    posekit config [--profile NAME]
     posekit show KEY | ls | verify [--against URL] | gc [CONFIG...] [--dry-run]
     posekit ui [--stop]
     posekit sweep --env ENV --expert ZIP [...]      (a dropout sweep without training)
@@ -33,6 +33,7 @@ import atexit
 import gc
 import os
 import sys
+from typing import Any
 
 from pydantic import ValidationError
 
@@ -54,7 +55,7 @@ STORE_HELP = "artifact store: a folder or an fsspec URL (default %(default)s, or
 
 
 def _command(
-    sub: argparse._SubParsersAction[argparse.ArgumentParser], name: str, func, more: str = ""
+    sub: argparse._SubParsersAction[_Parser], name: str, func, more: str = ""
 ) -> argparse.ArgumentParser:
     """The subcommand ``name`` that runs ``func``: its help is ``func``'s docstring, its
     description the docstring followed by ``more``."""
@@ -71,6 +72,13 @@ def store_url(text: str) -> str:
     return text
 
 
+def folder(text: str) -> str:
+    """An output folder (``--out``, ``--tensorboard``), never empty (the working folder)."""
+    if not text.strip():
+        raise argparse.ArgumentTypeError("is empty: give a folder")
+    return text
+
+
 class _Once(argparse.Action):
     """An option that may be given once: a second value is an error, not a silent override
     (``--profile smoke --profile paper`` would otherwise run the paper study)."""
@@ -83,9 +91,20 @@ class _Once(argparse.Action):
         setattr(namespace, self.dest, values)
 
 
+class _Parser(argparse.ArgumentParser):
+    """An ``ArgumentParser`` whose options that take a value take it once (:class:`_Once`),
+    unless they say another action (``append``, ``store_true``); its subcommands' parsers
+    are of this class too."""
+
+    def add_argument(self, *args: Any, **kwargs: Any) -> argparse.Action:
+        if args and args[0].startswith("-") and kwargs.get("action") is None:
+            kwargs["action"] = _Once
+        return super().add_argument(*args, **kwargs)
+
+
 def _store_arg(p: argparse.ArgumentParser) -> None:
     """The ``--store`` option of a command that reads or writes a study's store."""
-    p.add_argument("--store", action=_Once, default=DEFAULT_STORE, type=store_url, help=STORE_HELP)
+    p.add_argument("--store", default=DEFAULT_STORE, type=store_url, help=STORE_HELP)
 
 
 def _study_args(p: argparse.ArgumentParser) -> None:
@@ -95,9 +114,7 @@ def _study_args(p: argparse.ArgumentParser) -> None:
         help=f"a study YAML file (see `posekit config`); with neither it nor --profile, the "
         f"{DEFAULT_PROFILE!r} profile",
     )
-    p.add_argument(
-        "--profile", action=_Once, help=f"a packaged profile: {', '.join(profile_names())}"
-    )
+    p.add_argument("--profile", help=f"a packaged profile: {', '.join(profile_names())}")
     _store_arg(p)
 
 
@@ -119,7 +136,7 @@ def _version() -> str:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
+    parser = _Parser(
         prog="posekit",
         description="Measure how pose-estimation errors corrupt dense imitation rewards, and "
         "what PPO learns from them. A study is a Prefect DAG of cached, content-addressed "
@@ -148,6 +165,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--tensorboard",
         metavar="DIR",
+        type=folder,
         help="also write SB3's TensorBoard logs to DIR, one run per training node "
         "named after its cell (needs tensorboard; not part of any key)",
     )
@@ -167,7 +185,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = _command(sub, "report", cmd_report)
     _study_args(p)
-    p.add_argument("--out", required=True, help="folder to copy the report files to")
+    p.add_argument("--out", required=True, type=folder, help="folder to copy the report files to")
     p.add_argument(
         "--only", nargs="+", metavar="EXT", help="only files ending so, e.g. --only .md .png .csv"
     )
@@ -186,7 +204,6 @@ def build_parser() -> argparse.ArgumentParser:
     p = _command(sub, "config", cmd_config)
     p.add_argument(
         "--profile",
-        action=_Once,
         default=DEFAULT_PROFILE,
         help=f"one of {', '.join(profile_names())} (default: %(default)s)",
     )
@@ -270,7 +287,9 @@ def build_parser() -> argparse.ArgumentParser:
         default=5.0,
         help="reward sharpness in exp(-alpha * error), > 0 (default %(default)s)",
     )
-    p.add_argument("--out", default="sweep-out", help="output folder (default %(default)s)")
+    p.add_argument(
+        "--out", default="sweep-out", type=folder, help="output folder (default %(default)s)"
+    )
 
     p = _command(
         sub,
@@ -392,7 +411,9 @@ def build_parser() -> argparse.ArgumentParser:
         help="optional: divide each track by its own median length of segment A-B "
         "(reference names), for bodies or cameras of different sizes",
     )
-    p.add_argument("--out", default="score-out", help="output folder (default %(default)s)")
+    p.add_argument(
+        "--out", default="score-out", type=folder, help="output folder (default %(default)s)"
+    )
 
     p = _command(sub, "ui", cmd_ui)
     p.add_argument(

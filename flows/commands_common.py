@@ -17,7 +17,7 @@ from posekit.pipeline.loading import load_config, load_profile, profile_names
 from posekit.pipeline.store import ArtifactStore, absolute_url
 
 #: the store a command works on without --store
-DEFAULT_STORE = os.environ.get("POSEKIT_STORE", "./artifacts")
+DEFAULT_STORE = os.environ.get("POSEKIT_STORE") or "./artifacts"  # set but empty: unset
 #: the profile a study command works on when given neither CONFIG nor --profile
 DEFAULT_PROFILE = "smoke"
 
@@ -93,12 +93,23 @@ def find_artifact(store: ArtifactStore, key: str, stages: list[str] | None = Non
 def written_into(out: Path) -> Iterator[Path]:
     """A fresh folder inside ``out`` to write a command's files into. When the block ends
     without an error, each file in it is renamed onto its name in ``out``: a file already
-    there, or a symlink, is replaced, never written through. After an error nothing of it
-    stays in ``out``."""
+    there, or a symlink, is replaced, never written through. A name that is a folder in
+    ``out`` is refused before any file is renamed; after an error in the block nothing of
+    it stays in ``out``."""
     stage = Path(tempfile.mkdtemp(prefix=".posekit-", dir=out))
     try:
         yield stage
-        for path in sorted(stage.iterdir()):
+        made = sorted(stage.iterdir())
+        folders = [
+            p.name for p in made if (out / p.name).is_dir() and not (out / p.name).is_symlink()
+        ]
+        if folders:
+            what = "is a folder" if len(folders) == 1 else "are folders"
+            raise PosekitError(
+                f"--out {out}: {', '.join(folders)} {what} there; nothing was written "
+                "(move it, or give another --out)"
+            )
+        for path in made:
             try:
                 os.replace(path, out / path.name)
             except OSError as failed:

@@ -643,14 +643,33 @@ def test_a_misspelled_option_is_refused_with_the_commands_own_usage(capsys):
         ["ls", "--store", "  "],
         ["verify", "--against", ""],
         ["score", "t.csv", "--reference-artifact", "ab", "--store", ""],
+        ["score", "t.csv", "r.csv", "--out", ""],
+        ["report", "--out", " "],
+        ["sweep", "--env", "Hopper-v5", "--expert", "x.zip", "--out", ""],
+        ["run", "--tensorboard", ""],
     ],
 )
-def test_an_empty_store_is_refused_not_read_as_the_working_folder(argv, capsys):
+def test_an_empty_store_or_out_is_refused_not_read_as_the_working_folder(argv, capsys):
     with pytest.raises(SystemExit) as exit_:
         main(argv)
     assert exit_.value.code == 2
     err = capsys.readouterr().err
-    assert "is empty: give a folder or a URL" in err, err
+    assert "is empty: give a folder" in err, err
+
+
+def test_an_empty_posekit_store_variable_means_the_default_store():
+    out = subprocess.run(
+        [
+            sys.executable,
+            "-c",
+            "from posekit.flows.commands_common import DEFAULT_STORE as d; print(d)",
+        ],
+        env={**os.environ, "POSEKIT_STORE": ""},
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert out.stdout.strip() == "./artifacts", out.stderr
 
 
 @pytest.mark.parametrize(
@@ -660,6 +679,10 @@ def test_an_empty_store_is_refused_not_read_as_the_working_folder(argv, capsys):
         ["plan", "--store", "a", "--store", "b"],
         ["plan", "--store", "./artifacts", "--store", "b"],  # even the default, given
         ["config", "--profile", "smoke", "--profile", "quick"],
+        ["score", "t.csv", "r.csv", "--store", "a", "--store", "b"],
+        ["score", "t.csv", "r.csv", "--out", "a", "--out", "b"],
+        ["verify", "--against", "a", "--against", "b"],
+        ["report", "--out", "a", "--out", "b"],
     ],
 )
 def test_an_option_given_twice_is_refused_not_overridden(argv, capsys):
