@@ -143,27 +143,44 @@ def test_a_study_run_in_parts_reads_its_nodes_from_the_latest_run_of_each_part(t
     store = ArtifactStore(tmp_path)
     expert, reference, evaluate = nodes[0], nodes[1], node_of(nodes, "evaluate")
     commit(store, expert)
+    commit(store, reference)
     now = time.time()
 
-    def part(name, keys, started):
-        record = {"study": name, "started": started, "host": "h", "pid": 1, "to_run": keys}
-        return store.record_run(f"{name}-report-key", record)
+    def run(report_key, study, keys, started):
+        record = {"study": study, "started": started, "host": "h", "pid": 1, "to_run": keys}
+        store.record_run(report_key, record)
 
-    part("part-a", ["0" * 24, reference.key], now - 20)  # an older run of part-a
-    part("part-a2", [reference.key], now - 10)
-    part("part-b", [evaluate.key, "f" * 24], now)
-    part("elsewhere", ["e" * 24], now)  # computes none of this study's nodes
-    store.record_run("part-a-old", {"study": "part-a", "started": now - 99, "to_run": []})
-    commit(store, reference)
+    # a part's record is its config's latest run: the newer run of part-a set out to compute
+    # nothing of this study (it found the reference cached), so the reference reads cached
+    run("a" * 24, "part-a", [], now - 5)
+    # two configs that share a name are two parts
+    run("b" * 24, "part-b", [evaluate.key], now)
+    run("c" * 24, "part-b", [reference.key, "f" * 24], now - 10)
+    run("d" * 24, "elsewhere", ["e" * 24], now)  # computes none of this study's nodes
     status = study_status(nodes, store)
     assert status.run is None
-    assert [p["study"] for p in status.parts] == ["part-a", "part-a2", "part-b"]
-    assert by_name(status)[reference.name].state == "done"
+    assert [(p["study"], p["started"]) for p in status.parts] == [
+        ("part-b", now - 10),
+        ("part-b", now),
+    ]
+    assert by_name(status)[reference.name].state == "done"  # the older part-b config's
     assert by_name(status)[expert.name].state == "cached"
     text = status.render()
     assert "run of part-b (1 of its nodes are this study's): started" in text
-    assert "elsewhere" not in text
+    assert "elsewhere" not in text and "part-a" not in text
     assert "1 of them cached before the latest run of each part" in text
+
+
+def test_a_run_of_an_earlier_config_of_the_study_is_not_a_part_of_this_one(tmp_path, nodes):
+    store = ArtifactStore(tmp_path)
+    commit(store, nodes[0])
+    study = nodes[-1].cell
+    store.record_run(
+        "0" * 24, {"study": study, "started": time.time(), "to_run": [n.key for n in nodes]}
+    )
+    status = study_status(nodes, store)
+    assert status.run is None and status.parts == []
+    assert f"no run of this config of study {study} recorded" in status.render()
 
 
 def test_share_done_and_eta_on_a_hand_case(tmp_path, nodes):

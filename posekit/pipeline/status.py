@@ -188,8 +188,8 @@ class StudyStatus:
     now: float
     run: dict[str, Any] | None = None
     counts: dict[str, int] = field(default_factory=dict)
-    #: with no run of this study recorded: the latest run of each other study that set out
-    #: to compute some of its nodes (a study run in parts, one config per part)
+    #: with no run of this config recorded: the latest run of each other study's config
+    #: that set out to compute some of its nodes (a study run in parts, one config per part)
     parts: list[dict[str, Any]] = field(default_factory=list)
 
     @property
@@ -273,7 +273,7 @@ def study_status(
     now = time.time() if now is None else now
     study = nodes[-1].cell if nodes and nodes[-1].stage == "report" else "study"
     run = _run_record(store.run_record(nodes[-1].key)) if nodes else None
-    parts = [] if run or not nodes else _part_runs(store, {n.key for n in nodes})
+    parts = [] if run or not nodes else _part_runs(store, study, {n.key for n in nodes})
     to_run = set(run["to_run"]) if run else {k for part in parts for k in part["to_run"]}
     stages = {n.stage for n in nodes}
     present = {stage: set(store.keys(stage)) for stage in stages}
@@ -312,17 +312,17 @@ def study_status(
     return StudyStatus(study, store.url, out, estimate, now, run, counts, parts)
 
 
-def _part_runs(store: ArtifactStore, keys: set[str]) -> list[dict[str, Any]]:
-    """The latest run of each study that set out to compute some of ``keys``, by study name."""
-    latest: dict[str, dict[str, Any]] = {}
+def _part_runs(store: ArtifactStore, study: str, keys: set[str]) -> list[dict[str, Any]]:
+    """The runs of other studies that set out to compute some of ``keys``: a study run in
+    parts, one config (and so one run record, its latest run) per part. A run of another
+    config named ``study`` is an earlier version of this one, not a part of it."""
+    parts = []
     for record in store.run_records().values():
         run = _run_record(record)
-        if run is None or not keys.intersection(run["to_run"]):
+        if run is None or run.get("study") == study or not keys.intersection(run["to_run"]):
             continue
-        name = str(run.get("study", "?"))
-        if name not in latest or (run["started"] or 0.0) > (latest[name]["started"] or 0.0):
-            latest[name] = run
-    return [latest[name] for name in sorted(latest)]
+        parts.append(run)
+    return sorted(parts, key=lambda r: (str(r.get("study", "?")), r["started"] or 0.0))
 
 
 def _count(value: Any) -> int | None:
