@@ -200,7 +200,9 @@ def test_share_done_and_eta_on_a_hand_case(tmp_path, nodes):
     assert "assumes 1 worker stays busy" in eta.basis
     text = status.render()
     assert f"done: 62% of the study's 1,024 training steps; 1 of {len(nodes)} nodes" in text
-    assert "ETA: 6 s: 384 training steps left at 64 steps/s" in text
+    assert "ETA: 6 s: 384 training steps left at 64 steps/s\n  assumes 1 worker stays busy" in text
+    assert "\n  evaluation, alignment and the report not counted" in text  # a clause a line
+    assert str(eta).startswith("6 s: 384 training steps left at 64 steps/s, assumes 1 worker")
 
     # the other cell running too, at 32 steps/s: its 256 steps take 8 s, more than the 10 s
     # of work (2 s + 8 s) shared over the 2 workers training now

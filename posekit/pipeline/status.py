@@ -166,15 +166,20 @@ class Estimate:
     seconds: float | None
     basis: str
 
-    def __str__(self) -> str:
+    @property
+    def headline(self) -> str:
+        """The time left and the steps it is for, without the basis."""
         if self.remaining == 0:
             return "no training steps left"
         if self.seconds is None:
-            return f"unknown: {_steps(self.remaining)} training steps left, {self.basis}"
+            return f"unknown: {_steps(self.remaining)} training steps left"
         return (
             f"{format_duration(self.seconds)}: {_steps(self.remaining)} training steps left "
-            f"at {self.rate:,.0f} steps/s, {self.basis}"
+            f"at {self.rate:,.0f} steps/s"
         )
+
+    def __str__(self) -> str:
+        return self.headline if self.remaining == 0 else f"{self.headline}, {self.basis}"
 
 
 @dataclass(frozen=True)
@@ -247,7 +252,9 @@ class StudyStatus:
                 else f"no run of this config of study {self.study} recorded in this store"
             )
         )
-        lines.append(f"ETA: {self.estimate}")
+        lines.append(f"ETA: {self.estimate.headline}")
+        if self.estimate.remaining:  # the basis, a clause a line
+            lines += [f"  {clause}" for clause in self.estimate.basis.split("; ")]
         return "\n".join(lines)
 
     def to_dict(self) -> dict[str, Any]:
