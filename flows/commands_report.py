@@ -4,7 +4,6 @@ this posekit's report code from the artifacts an existing report node read."""
 from __future__ import annotations
 
 import shlex
-import shutil
 import traceback
 from pathlib import Path
 
@@ -94,8 +93,6 @@ def _run_command(args) -> str:
 
 
 def _rebuild_report(cfg: StudyConfig, node, store: ArtifactStore, out: Path, args) -> int:
-    import tempfile
-
     from posekit import report
     from posekit.report.rebuild import (
         check_inputs,
@@ -119,9 +116,7 @@ def _rebuild_report(cfg: StudyConfig, node, store: ArtifactStore, out: Path, arg
     try:
         built = report.build_report(params, inputs, store, notice=rebuild_notice(params, source))
     except BaseException as failed:
-        for folder in reversed(made):  # a failed build leaves no empty --out behind
-            if not any(folder.iterdir()):
-                folder.rmdir()
+        _remove_empty(made)
         if isinstance(failed, PosekitError) or not isinstance(
             failed, (KeyError, ValueError, TypeError, AttributeError)
         ):
@@ -133,20 +128,26 @@ def _rebuild_report(cfg: StudyConfig, node, store: ArtifactStore, out: Path, arg
             f"{where.lineno}, {where.name}); artifacts older than this report code may lack "
             "what it reads"
         ) from failed
-    with tempfile.TemporaryDirectory() as tmp:
-        report.save(built, Path(tmp))
-        try:
-            kept = _chosen(sorted(p.name for p in Path(tmp).iterdir()), args.only)
-        except PosekitError:
-            for folder in reversed(made):  # as for a failed build: no empty --out left
-                if not any(folder.iterdir()):
-                    folder.rmdir()
-            raise
+    try:
         with written_into(out) as stage:
-            for name in kept:
-                shutil.copyfile(Path(tmp) / name, stage / name)
+            report.save(built, stage)
+            names = sorted(p.name for p in stage.iterdir())
+            kept = _chosen(names, args.only)
+            for name in set(names) - set(kept):
+                (stage / name).unlink()
+    except PosekitError:
+        _remove_empty(made)  # as for a failed build
+        raise
     print(f"report of {cfg.name} rebuilt from {source.key}: {plural(len(kept), 'file')} into {out}")
     return 0
+
+
+def _remove_empty(made: list[Path]) -> None:
+    """Remove the folders ``writable_folder`` made that are still empty, innermost first: a
+    rebuild that fails leaves no empty ``--out`` behind."""
+    for folder in reversed(made):
+        if not any(folder.iterdir()):
+            folder.rmdir()
 
 
 def _rebuild_source(store: ArtifactStore, key: str):

@@ -53,13 +53,12 @@ def cmd_sweep(args) -> int:
                 f"--reference {args.reference!r} has no {' or '.join(missing)} "
                 "(give a posekit reference artifact's folder)"
             )
-    given = _given_reference(args, KEYPOINTS.file, FRAMES.file) if args.reference else None
+    reference = _given_reference(args, KEYPOINTS.file, FRAMES.file) if args.reference else None
     vecnormalize = Path(args.vecnormalize) if args.vecnormalize else None
     check_expert_files(Path(args.expert), args.env, vecnormalize)  # without torch, before work
     out = Path(args.out)
     writable_folder(out)  # before the expert loads
     expert = load_expert(Path(args.expert), args.env, vecnormalize)
-    reference = given
     t0 = time.perf_counter()
     reference, table = audit_reward(
         args.env,
