@@ -23,7 +23,13 @@ from typing import Any
 
 import yaml
 
-__all__ = ["YamlRefused", "read_yaml", "parse_yaml"]
+__all__ = ["YamlRefused", "read_yaml", "parse_yaml", "shown_key"]
+
+
+def shown_key(key: object) -> str:
+    """A mapping key as a message names it: its ``repr``, cut to 60 characters."""
+    text = repr(key)
+    return text if len(text) <= 60 else f"{text[:57]}..."
 
 
 class YamlRefused(ValueError):
@@ -58,9 +64,8 @@ class _DataLoader(yaml.SafeLoader):
                     continue
                 if twice:
                     mark = key_node.start_mark
-                    shown = repr(key) if len(repr(key)) <= 60 else f"{repr(key)[:57]}..."
                     raise YamlRefused(
-                        f"key {shown} is given twice (line {mark.line + 1}, "
+                        f"key {shown_key(key)} is given twice (line {mark.line + 1}, "
                         f"column {mark.column + 1})"
                     )
                 seen.add(key)

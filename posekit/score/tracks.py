@@ -34,6 +34,7 @@ import pandas as pd
 
 from posekit.errors import PosekitError
 from posekit.score.problems import Problems, plural
+from posekit.yamlfile import shown_key
 
 REQUIRED_COLUMNS = ("frame", "keypoint", "x", "y")
 #: the second coordinate's column when a table has no ``y``: posekit's keypoints are x-z
@@ -404,8 +405,7 @@ def _one_each(pairs: list[tuple[str, Any]]) -> dict[str, Any]:
     out: dict[str, Any] = {}
     for key, value in pairs:
         if key in out:
-            shown = repr(key) if len(repr(key)) <= 60 else f"{repr(key)[:57]}..."
-            raise _RepeatedKey(f"key {shown} is given twice in one object")
+            raise _RepeatedKey(f"key {shown_key(key)} is given twice in one object")
         out[key] = value
     return out
 
