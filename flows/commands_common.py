@@ -14,12 +14,15 @@ from pathlib import Path
 from posekit.errors import PosekitError
 from posekit.pipeline.config import StudyConfig
 from posekit.pipeline.loading import load_config, load_profile, profile_names
+from posekit.pipeline.orphans import owner_tag, remove_orphans
 from posekit.pipeline.store import ArtifactStore, absolute_url
 
 #: the store a command works on without --store
 DEFAULT_STORE = os.environ.get("POSEKIT_STORE") or "./artifacts"  # set but empty: unset
 #: the profile a study command works on when given neither CONFIG nor --profile
 DEFAULT_PROFILE = "smoke"
+#: how the folders :func:`written_into` writes into are named in ``--out``
+STAGING_PREFIX = ".posekit-"
 
 
 def resolve_study(args) -> StudyConfig:
@@ -95,8 +98,10 @@ def written_into(out: Path) -> Iterator[Path]:
     without an error, each file in it is renamed onto its name in ``out``: a file already
     there, or a symlink, is replaced, never written through. A name that is a folder in
     ``out`` is refused before any file is renamed; after an error in the block nothing of
-    it stays in ``out``."""
-    stage = Path(tempfile.mkdtemp(prefix=".posekit-", dir=out))
+    it stays in ``out``, and what a killed command left there is removed by the next one
+    (:func:`~posekit.pipeline.orphans.remove_orphans`)."""
+    remove_orphans(out, STAGING_PREFIX)
+    stage = Path(tempfile.mkdtemp(prefix=f"{STAGING_PREFIX}{owner_tag()}-", dir=out))
     try:
         yield stage
         made = sorted(stage.iterdir())

@@ -337,6 +337,35 @@ def test_a_command_that_fails_while_writing_leaves_nothing_of_it_in_out(tmp_path
     assert (tmp_path / "kept.csv").read_text() == "old"
 
 
+def test_what_a_killed_command_left_in_out_is_removed_by_the_next_and_nothing_else(tmp_path):
+    """A SIGKILL mid-write leaves the command's folder in ``--out``; the next command there
+    removes it, and keeps a live process's folder, a symlink and a user's own folder."""
+    import socket
+
+    from posekit.flows.commands_common import written_into
+
+    killed = subprocess.run(
+        [sys.executable, "-c", "import os; print(os.getpid())"], capture_output=True, text=True
+    )
+    gone = int(killed.stdout)  # a pid whose process has ended
+    host = socket.gethostname()
+    left = tmp_path / f".posekit-{host}-{gone}-abc"
+    alive = tmp_path / f".posekit-{host}-{os.getpid()}-def"
+    elsewhere = tmp_path / f".posekit-otherhost-{gone}-ghi"
+    for folder in (left, alive, elsewhere, tmp_path / ".posekit-mine"):
+        folder.mkdir()
+        (folder / "half.csv").write_text("half")
+    (tmp_path / "outside").mkdir()
+    (tmp_path / f".posekit-{host}-{gone}-link").symlink_to(tmp_path / "outside")
+    with written_into(tmp_path) as stage:
+        assert stage.name.startswith(f".posekit-{host}-{os.getpid()}-")
+        (stage / "new.csv").write_text("new")
+    assert not left.exists() and alive.exists() and elsewhere.exists()
+    assert (tmp_path / ".posekit-mine" / "half.csv").exists()
+    assert (tmp_path / f".posekit-{host}-{gone}-link").is_symlink()
+    assert (tmp_path / "new.csv").read_text() == "new"
+
+
 @pytest.mark.skipif(not hasattr(os, "mkfifo"), reason="needs a FIFO")
 def test_a_config_that_is_a_fifo_is_refused_without_blocking(tmp_path):
     from posekit.score.config import load_score_config
