@@ -153,13 +153,13 @@ class ArtifactStore(StoreRecords):
     # -- reading ---------------------------------------------------------------
     def exists(self, stage: str, key: str) -> bool:
         """Whether the artifact is committed (its manifest exists)."""
-        return self.fs.exists(self.path(stage, key, MANIFEST))
+        path = self.path(stage, key, MANIFEST)
+        return os.path.exists(path) if self._local else self.fs.exists(path)
 
     def manifest(self, stage: str, key: str) -> Manifest | None:
         path = self.path(stage, key, MANIFEST)
         try:
-            with self.fs.open(path, "rb") as f:
-                data = json.loads(f.read())
+            data = json.loads(self._read(path))
         except FileNotFoundError:
             return None
         except (json.JSONDecodeError, UnicodeDecodeError) as exc:
@@ -168,7 +168,13 @@ class ArtifactStore(StoreRecords):
         return Manifest(stage, key, data)
 
     def read_bytes(self, stage: str, key: str, name: str) -> bytes:
-        with self.fs.open(self.path(stage, key, name), "rb") as f:
+        return self._read(self.path(stage, key, name))
+
+    def _read(self, path: str) -> bytes:
+        if self._local:  # fsspec's local paths cost more to resolve than to read a manifest
+            with open(path, "rb") as f:
+                return f.read()
+        with self.fs.open(path, "rb") as f:
             return f.read()
 
     def read_table(self, stage: str, key: str, name: str) -> pd.DataFrame:
@@ -239,9 +245,12 @@ class ArtifactStore(StoreRecords):
     def keys(self, stage: str) -> list[str]:
         """Committed keys of ``stage``."""
         base = f"{self.root}/{stage}"
-        if not self.fs.exists(base):
+        if self._local:
+            names = os.listdir(base) if os.path.isdir(base) else []
+        elif not self.fs.exists(base):
             return []
-        names = [p.rstrip("/").rsplit("/", 1)[-1] for p in self.fs.ls(base, detail=False)]
+        else:
+            names = [p.rstrip("/").rsplit("/", 1)[-1] for p in self.fs.ls(base, detail=False)]
         return sorted(k for k in names if not k.startswith(".") and self.exists(stage, k))
 
     def remove(self, stage: str, key: str) -> None:
