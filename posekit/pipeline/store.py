@@ -51,6 +51,7 @@ import logging
 import os
 import shutil
 import socket
+import stat
 import tempfile
 import uuid
 from collections.abc import Callable, Iterator
@@ -82,6 +83,11 @@ __all__ = [
 ]
 
 log = logging.getLogger(__name__)
+
+#: the largest manifest a store reads (a report's, which lists every input, takes tens of kB)
+MAX_MANIFEST_BYTES = 16 * 2**20
+#: the largest artifact file the verified view reads (the paper study's largest is under 20 MB)
+MAX_FILE_BYTES = 4 * 2**30
 
 
 def absolute_url(url: str | os.PathLike[str]) -> str:
@@ -159,23 +165,61 @@ class ArtifactStore(StoreRecords):
     def manifest(self, stage: str, key: str) -> Manifest | None:
         path = self.path(stage, key, MANIFEST)
         try:
-            data = json.loads(self._read(path))
+            data = json.loads(self._read(path, MAX_MANIFEST_BYTES))
         except FileNotFoundError:
             return None
         except (json.JSONDecodeError, UnicodeDecodeError) as exc:
             message = f"manifest of {stage}/{key} at {path} is not JSON: {exc}"
             raise DamagedArtifact(message) from exc
+        except RecursionError:
+            message = f"manifest of {stage}/{key} at {path} nests deeper than JSON can be read"
+            raise DamagedArtifact(message) from None
         return Manifest(stage, key, data)
 
     def read_bytes(self, stage: str, key: str, name: str) -> bytes:
         return self._read(self.path(stage, key, name))
 
-    def _read(self, path: str) -> bytes:
-        if self._local:  # fsspec's local paths cost more to resolve than to read a manifest
-            with open(path, "rb") as f:
-                return f.read()
-        with self.fs.open(path, "rb") as f:
-            return f.read()
+    def _read(self, path: str, limit: int | None = None) -> bytes:
+        """The bytes of the regular file at ``path``.
+
+        :raise DamagedArtifact: it is not a regular file (a FIFO, a device, a folder), or
+            holds more than ``limit`` bytes
+        """
+        with self._open_regular(path) as f:
+            blob = f.read() if limit is None else f.read(limit + 1)
+        if limit is not None and len(blob) > limit:
+            raise DamagedArtifact(f"{path} holds more than {limit:,} bytes")
+        return blob
+
+    @contextmanager
+    def _open_regular(self, path: str) -> Iterator[Any]:
+        """``path`` opened for reading; for a local store only if it is a regular file
+        (opened without blocking, so a FIFO is refused rather than waited on)."""
+        if not self._local:
+            with self.fs.open(path, "rb") as f:
+                yield f
+            return
+        # fsspec's local paths cost more to resolve than to read a manifest
+        fd = os.open(path, os.O_RDONLY | os.O_NONBLOCK)
+        with os.fdopen(fd, "rb") as f:
+            if not stat.S_ISREG(os.fstat(fd).st_mode):
+                raise DamagedArtifact(f"{path} is not a regular file")
+            yield f
+
+    def file_matches(self, stage: str, key: str, name: str, record: dict[str, Any]) -> bool:
+        """Whether file ``name`` of ``stage/key`` is a regular file of the size and sha256
+        that its manifest ``record`` gives, read in chunks and only up to
+        :data:`MAX_FILE_BYTES`."""
+        path = self.path(stage, key, name)
+        try:
+            with self._open_regular(path) as f:
+                size = os.fstat(f.fileno()).st_size if self._local else self.fs.size(path)
+                recorded = record.get("bytes", size)
+                if size != recorded or size > MAX_FILE_BYTES:
+                    return False
+                return hashlib.file_digest(f, "sha256").hexdigest() == record.get("sha256")
+        except (OSError, ValueError, DamagedArtifact):
+            return False
 
     def read_table(self, stage: str, key: str, name: str) -> pd.DataFrame:
         return pd.read_parquet(io.BytesIO(self.read_bytes(stage, key, f"{name}.parquet")))
@@ -189,7 +233,7 @@ class ArtifactStore(StoreRecords):
     def file_inside(self, stage: str, key: str, name: str) -> bool:
         """Whether file ``name`` of ``stage/key`` is a plain name whose file (for a local
         store, with every symlink resolved) is inside the artifact's folder."""
-        if not name or "/" in name or "\\" in name or name in (".", ".."):
+        if not name or any(c in name for c in "/\\\0") or name in (".", ".."):
             return False
         if not self._local:
             return True
@@ -197,7 +241,7 @@ class ArtifactStore(StoreRecords):
         try:
             folder = Path(self.path(stage, key)).resolve()
             target = Path(self.path(stage, key, name)).resolve()
-        except OSError:
+        except (OSError, ValueError):
             return False
         return folder == root / stage / key and target.parent == folder
 
@@ -477,15 +521,8 @@ class VerifiedStore(ArtifactStore):
             manifest = self._store.manifest(stage, key)
             bad = []
             for name, record in ({} if manifest is None else manifest.files).items():
-                if not self._store.file_inside(stage, key, name):
-                    bad.append(name)
-                    continue
-                try:
-                    blob = self._store.read_bytes(stage, key, name)
-                except (FileNotFoundError, IsADirectoryError):
-                    bad.append(name)
-                    continue
-                if _sha256(blob) != record.get("sha256"):
+                inside = self._store.file_inside(stage, key, name)
+                if not (inside and self._store.file_matches(stage, key, name, record)):
                     bad.append(name)
             self._checked[stage, key] = bad
         return self._checked[stage, key]
@@ -513,7 +550,7 @@ class VerifiedStore(ArtifactStore):
 
     def read_bytes(self, stage: str, key: str, name: str) -> bytes:
         record = self._record(stage, key, name)
-        blob = self._store.read_bytes(stage, key, name)
+        blob = self._store._read(self._store.path(stage, key, name), MAX_FILE_BYTES)
         if _sha256(blob) != record.get("sha256"):
             self._checked[stage, key] = [name]
             raise DamagedArtifact(f"{stage} {key}: {damage_text(key, [name])}")
@@ -527,14 +564,16 @@ class VerifiedStore(ArtifactStore):
         record = self._record(stage, key, name)
         if self._store._local:
             path = Path(self._store.path(stage, key, name))
+            matches = self._store.file_matches(stage, key, name, record)
         else:
             path = user_cache(self._store.url) / "files" / stage / key / name
-            if not (path.is_file() and _sha256(path.read_bytes()) == record.get("sha256")):
+            if not _copy_matches(path, record):
                 path.parent.mkdir(parents=True, exist_ok=True, mode=0o700)
                 tmp = path.with_name(f".{name}.{uuid.uuid4().hex}")
                 self._store.fs.get(self._store.path(stage, key, name), str(tmp))
                 os.replace(tmp, path)
-        if _sha256(path.read_bytes()) != record.get("sha256"):
+            matches = _copy_matches(path, record)
+        if not matches:
             self._checked[stage, key] = [name]
             raise DamagedArtifact(f"{stage} {key}: {damage_text(key, [name])}")
         return path
@@ -573,6 +612,14 @@ def user_cache(url: str) -> Path:
 
 def _sha256(blob: bytes) -> str:
     return hashlib.sha256(blob).hexdigest()
+
+
+def _copy_matches(path: Path, record: dict[str, Any]) -> bool:
+    """Whether the local copy at ``path`` is a regular file with ``record``'s sha256."""
+    if not path.is_file() or path.stat().st_size > MAX_FILE_BYTES:
+        return False
+    with open(path, "rb") as f:
+        return hashlib.file_digest(f, "sha256").hexdigest() == record.get("sha256")
 
 
 def damage_text(key: str, names: list[str]) -> str:
