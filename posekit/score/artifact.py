@@ -1,10 +1,8 @@
 """A study's reference artifact as the reference of a score (``--reference-artifact KEY``):
-its ``keypoints.parquet``, read through the :class:`~posekit.pipeline.store.ArtifactStore` and
-checked against the sha256 its manifest records."""
+its ``keypoints.parquet``, read through the store's verified view."""
 
 from __future__ import annotations
 
-import hashlib
 import io
 from typing import TYPE_CHECKING
 
@@ -53,8 +51,11 @@ def read_reference_artifact(store: ArtifactStore, key: str) -> Track:
     """The keypoints of a study's reference artifact (``reference/KEY/keypoints.parquet``:
     columns ``frame, keypoint, x, z``), as a :class:`Track` named ``reference/KEY``.
 
-    The file is read through ``store`` and its bytes are checked against the sha256 the
-    artifact's manifest records before they are parsed (as Parquet: nothing is unpickled).
+    The file's size is checked against its manifest and :data:`MAX_TRACK_BYTES` before
+    anything is read; then it is read through the store's verified view, which uses an
+    artifact only if every file its manifest lists matches the sha256 recorded
+    (:class:`~posekit.pipeline.store.VerifiedStore`), and parsed as Parquet (nothing is
+    unpickled).
 
     :param key: the artifact's key, or a prefix that starts exactly one reference key
     :raise PosekitError: one line: no such key, an ambiguous prefix, a damaged artifact (an
@@ -95,15 +96,18 @@ def read_reference_artifact(store: ArtifactStore, key: str) -> Track:
         raise PosekitError(
             f"{source}: {size:,} bytes; a track file is at most {MAX_TRACK_BYTES:,} bytes"
         )
+    from posekit.pipeline.store import DamagedArtifact, VerifiedStore
+
+    view = VerifiedStore(store)
     try:
-        blob = store.read_bytes(REFERENCE_STAGE, key, REFERENCE_FILE)
-    except FileNotFoundError:
-        raise PosekitError(f"{damaged}: {REFERENCE_FILE} is missing") from None
-    except OSError as exc:
-        raise PosekitError(f"{source}: {REFERENCE_FILE} cannot be read: {exc}") from None
-    if hashlib.sha256(blob).hexdigest() != record.get("sha256"):
+        bad = view.damaged_files(REFERENCE_STAGE, key)
+        blob = b"" if bad else view.read_bytes(REFERENCE_STAGE, key, REFERENCE_FILE)
+    except DamagedArtifact:  # changed since it was checked
+        bad = [REFERENCE_FILE]
+    if bad:
+        verb = "does" if len(bad) == 1 else "do"
         raise PosekitError(
-            f"{damaged}: {REFERENCE_FILE} does not match the sha256 its manifest records "
+            f"{damaged}: {', '.join(bad)} {verb} not match the sha256 its manifest records "
             "(`posekit verify` checks every artifact)"
         )
     try:
