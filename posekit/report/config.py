@@ -293,17 +293,22 @@ class Statistics(_Model):
 
     method: Literal["percentile", "BCa"] = Field("percentile", description="bootstrap interval")
     level: float = Field(0.95, gt=0, lt=1, description="confidence level")
-    resamples: int = Field(9999, ge=100, description="bootstrap resamples")
-    seed: int = Field(0, ge=0, description="seed of each interval's resampling generator")
+    resamples: int = Field(9999, ge=100, le=1_000_000, description="bootstrap resamples")
+    seed: int = Field(
+        0, ge=0, le=2**32 - 1, description="seed of each interval's resampling generator"
+    )
     permutations: int = Field(
         9999,
         ge=99,
+        le=1_000_000,
         description="permutation test: exact when this covers every distinct permutation, "
         "else this many random ones (each test's generator seeded with `seed`)",
     )
     alpha: float = Field(0.05, gt=0, lt=1, description="power analysis: two-sided t-test level")
     power: float = Field(0.8, gt=0, lt=1, description="power analysis: the power to reach")
-    max_seeds: int = Field(10_000, ge=2, description="power analysis: most seeds searched")
+    max_seeds: int = Field(
+        10_000, ge=2, le=10**9, description="power analysis: most seeds searched"
+    )
 
 
 class ReportConfig(_Model):
