@@ -17,6 +17,7 @@ from typing import cast
 import numpy as np
 import pandas as pd
 import pytest
+import yaml
 from scipy import stats as scipy_stats
 
 from posekit import report
@@ -457,6 +458,24 @@ def test_the_provenance_header_names_each_field(smoke):
     )
     page = report.to_html(built)
     assert "<li>Prefect flow run: not run under Prefect</li>" in page
+
+
+def test_a_report_saves_its_study_config_and_the_command_that_runs_it(smoke, tmp_path):
+    """The report holds its study config as ``study.yaml``, which reads back as the same
+    config; an edited config of a profile's name is regenerated from that file, not from a
+    profile or from a file the report does not have."""
+    cfg, store, _, node = smoke
+    built = _build(node, store)
+    folder = tmp_path / "report"
+    folder.mkdir()
+    report.save(built, folder)
+    assert StudyConfig.from_dict(yaml.safe_load((folder / "study.yaml").read_text())) == cfg
+    data = cfg.model_dump(mode="json")
+    data["report"]["notice"] = "an edited notice"
+    edited = StudyConfig.from_dict(data)
+    command = _report_node(edited).params.command
+    assert command.startswith("posekit run study.yaml  # the study config, edited from the smoke")
+    assert _report_node(cfg).params.command == "posekit run --profile smoke"
 
 
 def test_the_smoke_report_opens_with_its_notice(smoke):

@@ -30,6 +30,7 @@ from posekit.pipeline.config import HybridConfig, PhaseConfig, PPOConfig, SACCon
 from posekit.report.config import ReportConfig
 
 __all__ = [
+    "CONFIG_FILE",
     "StageParams",
     "ExpertParams",
     "SelectionParams",
@@ -278,6 +279,10 @@ class CellEntry(StageParams):
     expert_seed: int | None = Field(None, exclude_if=_is_none)
 
 
+#: the file name of the study config a report saves beside ``report.md``
+CONFIG_FILE = "study.yaml"
+
+
 class ReportParams(StageParams):
     """The whole study as its report sees it; input roles follow from the entries."""
 
@@ -295,6 +300,9 @@ class ReportParams(StageParams):
     code_versions: dict[str, str] = Field(default_factory=dict)
     libraries: dict[str, str] = Field(default_factory=dict)
     command: str = ""
+    #: the study config as `posekit config` prints it, saved as ``study.yaml`` beside the
+    #: report (empty in reports made before posekit saved it)
+    config_yaml: str = Field("", exclude_if=_is_empty)
     #: cell labels that have a clip (input role ``render/{label}``)
     clips: list[str] = Field(default_factory=list)
     #: envs with a detect node (input role ``detect/{env}``)

@@ -65,6 +65,8 @@ class BuiltReport:
     tables: dict[str, pd.DataFrame] = field(default_factory=dict)
     figures: dict[str, Any] = field(default_factory=dict)  # matplotlib Figures
     videos: dict[str, bytes] = field(default_factory=dict)
+    #: text files saved as they are, by file name (the study config, ``study.yaml``)
+    texts: dict[str, str] = field(default_factory=dict)
     markdown: str = ""
     blocks: list[Block] = field(default_factory=list)
     counts: dict[str, int] = field(default_factory=dict)

@@ -11,7 +11,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from posekit.pipeline.params import ReportParams
+from posekit.pipeline.params import CONFIG_FILE, ReportParams
 from posekit.pipeline.store import ArtifactStore
 from posekit.report.blocks import BuiltReport
 from posekit.report.colours import condition_colours
@@ -51,6 +51,8 @@ def build_report(
     sections = derive_sections(params, config)
     colours = condition_colours(data.conditions)
     built = BuiltReport()
+    if params.config_yaml:
+        built.texts[CONFIG_FILE] = params.config_yaml
     add_header(data, built, sections, flow_run_url, notice)
     for section in SECTIONS:
         if section.present(data, sections):
@@ -63,7 +65,8 @@ def build_report(
 
 def save(built: BuiltReport, folder: Path) -> dict[str, list[str]]:
     """Write ``built`` to ``folder``: every table as Parquet and CSV, every figure as PNG, the
-    clips, ``report.md`` and the self-contained ``report.html``; then release its figures.
+    clips, the study config (``study.yaml``), ``report.md`` and the self-contained
+    ``report.html``; then release its figures.
 
     :return: the names of the tables, figures and videos written
     """
@@ -76,6 +79,8 @@ def save(built: BuiltReport, folder: Path) -> dict[str, list[str]]:
         )
     for name, clip in built.videos.items():  # flat files beside report.md, which links them
         (folder / name).write_bytes(clip)
+    for name, text in built.texts.items():
+        (folder / name).write_text(text)
     (folder / "report.md").write_text(built.markdown)
     (folder / "report.html").write_text(to_html(built, folder))
     close_figures(built)
