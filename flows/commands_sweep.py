@@ -19,7 +19,7 @@ def cmd_sweep(args) -> int:
     """Audit a pose reward without training: the dropout sweep on an expert's own rollouts."""
     from posekit.audit import audit_reward
     from posekit.keypoints import known_envs
-    from posekit.sb3zip import check_expert_files, load_expert
+    from posekit.sb3zip import load_expert, zip_algo
 
     for flag, value in (
         ("--episodes", args.episodes),
@@ -55,10 +55,9 @@ def cmd_sweep(args) -> int:
             )
     reference = _given_reference(args, KEYPOINTS.file, FRAMES.file) if args.reference else None
     vecnormalize = Path(args.vecnormalize) if args.vecnormalize else None
-    check_expert_files(Path(args.expert), args.env, vecnormalize)  # without torch, before work
+    expert = load_expert(Path(args.expert), args.env, vecnormalize, zip_algo(Path(args.expert)))
     out = Path(args.out)
-    writable_folder(out)  # before the expert loads
-    expert = load_expert(Path(args.expert), args.env, vecnormalize)
+    writable_folder(out)
     t0 = time.perf_counter()
     reference, table = audit_reward(
         args.env,

@@ -15,16 +15,20 @@ Every model posekit loads, a user's file or one from the store, is read this way
 from __future__ import annotations
 
 import json
+import math
 import pickle
 import zipfile
+import zlib
 from pathlib import Path
 from typing import Any
 
 import gymnasium as gym
+import numpy as np
 
 from posekit.errors import PosekitError
 from posekit.keypoints import keypoint_spec
 from posekit.policy import NormalizedPolicy, Policy
+from posekit.validation import check_net_arch
 
 __all__ = [
     "ALGORITHMS",
@@ -35,32 +39,84 @@ __all__ = [
     "load_model",
     "read_statistics",
     "sb3_custom_objects",
+    "zip_algo",
 ]
 
 #: the SB3 algorithms posekit loads, by the name an expert's ``algo`` gives them
 ALGORITHMS = ("ppo", "sac")
 
+#: bounds on what an SB3 zip may hold, checked before any entry is read: the file, the
+#: entries (SB3 writes five or six), an entry's uncompressed size and the JSON ``data``'s (a
+#: Humanoid-v5 SAC zip is under 10 MB, its ``data`` under 100 kB)
+MAX_ZIP_BYTES = 2 * 2**30
+MAX_ZIP_ENTRIES = 64
+MAX_ENTRY_BYTES = 2 * 2**30
+MAX_DATA_BYTES = 16 * 2**20
+#: the largest VecNormalize file read (SB3's for Humanoid-v5 takes a few kB)
+MAX_STATISTICS_BYTES = 16 * 2**20
+
 
 def check_sb3_zip(path: Path) -> None:
+    """Raise unless ``path`` is a zip within the bounds above that holds SB3's ``data`` and
+    ``policy.pth``, each entry stored or deflated, none encrypted."""
+    where = f"expert {str(path)!r}"
     if not Path(path).is_file():
-        raise PosekitError(f"expert {str(path)!r} does not exist")
-    if not zipfile.is_zipfile(path):
-        raise PosekitError(f"expert {str(path)!r} is not an SB3 zip (not a zip file)")
-    with zipfile.ZipFile(path) as z:
-        missing = {"data", "policy.pth"} - set(z.namelist())
+        raise PosekitError(f"{where} does not exist")
+    if Path(path).stat().st_size > MAX_ZIP_BYTES:
+        raise PosekitError(f"{where} is larger than {MAX_ZIP_BYTES:,} bytes")
+    try:
+        with zipfile.ZipFile(path) as z:
+            entries = z.infolist()
+    except (zipfile.BadZipFile, OSError, ValueError, EOFError) as exc:
+        raise PosekitError(f"{where} is not an SB3 zip (not a zip file: {exc})") from None
+    missing = {"data", "policy.pth"} - {e.filename for e in entries}
     if missing:
-        raise PosekitError(f"expert {str(path)!r} is not an SB3 zip (no {', '.join(missing)})")
+        raise PosekitError(f"{where} is not an SB3 zip (no {', '.join(sorted(missing))})")
+    if len(entries) > MAX_ZIP_ENTRIES:
+        raise PosekitError(f"{where} holds {len(entries):,} entries; an SB3 zip holds a few")
+    for entry in entries:
+        name = repr(entry.filename[:80])
+        if entry.file_size > MAX_ENTRY_BYTES:
+            raise PosekitError(
+                f"{where}: its {name} unpacks to {entry.file_size:,} bytes, more than "
+                f"{MAX_ENTRY_BYTES:,}"
+            )
+        if entry.flag_bits & 0x1 or entry.compress_type not in (
+            zipfile.ZIP_STORED,
+            zipfile.ZIP_DEFLATED,
+        ):
+            raise PosekitError(f"{where}: its {name} is encrypted or packed in a way SB3 never writes")
+
+
+def _read_entry(path: Path, name: str, limit: int) -> bytes:
+    """Entry ``name`` of the zip at ``path``, read to at most ``limit`` bytes."""
+    where = f"expert {str(path)!r}"
+    try:
+        with zipfile.ZipFile(path) as z:
+            if z.getinfo(name).file_size > limit:
+                raise PosekitError(f"{where}: its {name!r} is larger than {limit:,} bytes")
+            with z.open(name) as f:
+                return f.read(limit)
+    except (zipfile.BadZipFile, zlib.error, OSError, EOFError, KeyError) as exc:
+        raise PosekitError(f"{where}: its {name!r} cannot be read ({exc})"[:400]) from None
+
+
+def _json_data(path: Path) -> Any:
+    """The zip's ``data`` entry as JSON, or ``None`` if it is not JSON."""
+    try:
+        return json.loads(_read_entry(path, "data", MAX_DATA_BYTES))
+    except RecursionError:
+        raise PosekitError(f"expert {str(path)!r}: its 'data' nests too deeply") from None
+    except ValueError:
+        return None
 
 
 def zip_observation_shape(path: Path) -> tuple[int, ...] | None:
     """The observation shape an SB3 zip records in its JSON ``data`` (no unpickling)."""
-    with zipfile.ZipFile(path) as z:
-        try:
-            data = json.loads(z.read("data"))
-        except ValueError:
-            return None
-    shape = data.get("observation_space", {}).get("_shape")
-    return None if shape is None else tuple(shape)
+    data = _json_data(path)
+    space = data.get("observation_space") if isinstance(data, dict) else None
+    shape = space.get("_shape") if isinstance(space, dict) else None
+    return tuple(shape) if isinstance(shape, list) else None
 
 
 class _Statistics:
@@ -119,7 +175,10 @@ class _StatisticsUnpickler(pickle.Unpickler):
 
 def read_statistics(path: Path) -> Any:
     """VecNormalize statistics as plain records (``obs_rms.mean`` ...), read through the
-    restricted :class:`_StatisticsUnpickler`."""
+    restricted :class:`_StatisticsUnpickler`, from a file of at most
+    :data:`MAX_STATISTICS_BYTES`."""
+    if Path(path).stat().st_size > MAX_STATISTICS_BYTES:
+        raise ValueError(f"it is larger than {MAX_STATISTICS_BYTES:,} bytes")
     with open(path, "rb") as f:
         return _StatisticsUnpickler(f).load()  # noqa: S301 - restricted to numeric classes
 
@@ -143,11 +202,13 @@ _POLICY_KWARGS = frozenset(
 
 
 def _zip_data(path: Path) -> dict[str, Any]:
-    with zipfile.ZipFile(path) as z:
-        try:
-            data = json.loads(z.read("data"))
-        except ValueError as exc:
-            raise PosekitError(f"expert {str(path)!r}: its 'data' is not JSON ({exc})") from None
+    blob = _read_entry(path, "data", MAX_DATA_BYTES)
+    try:
+        data = json.loads(blob)
+    except RecursionError:
+        raise PosekitError(f"expert {str(path)!r}: its 'data' nests too deeply") from None
+    except ValueError as exc:
+        raise PosekitError(f"expert {str(path)!r}: its 'data' is not JSON ({exc})") from None
     if not isinstance(data, dict):
         raise PosekitError(f"expert {str(path)!r}: its 'data' is not a JSON object")
     return data
@@ -178,6 +239,12 @@ def _policy_kwargs(path: Path, readable: dict[str, Any]) -> dict[str, Any]:
                     f"{str(value)[:80]!r}; posekit loads Adam"
                 )
             kwargs[key] = torch.optim.Adam
+        elif key == "net_arch":
+            try:
+                check_net_arch("policy_kwargs.net_arch", value, ("pi", "vf", "qf"))
+            except ValueError as exc:
+                raise PosekitError(f"expert {str(path)!r}: {exc}") from None
+            kwargs[key] = value
         elif key in _POLICY_KWARGS and not isinstance(value, str):
             kwargs[key] = value
         else:
@@ -202,6 +269,24 @@ _POLICIES = {
     "ppo": ("stable_baselines3.common.policies", "ActorCriticPolicy"),
     "sac": ("stable_baselines3.sac.policies", "SACPolicy"),
 }
+
+
+def zip_algo(path: Path) -> str:
+    """The algorithm, of :data:`ALGORITHMS`, whose policy class an SB3 zip's ``data`` names.
+
+    :raise PosekitError: the file is not an SB3 zip, or names another policy class
+    """
+    check_sb3_zip(path)
+    policy = _zip_data(path).get("policy_class")
+    module = policy.get("__module__") if isinstance(policy, dict) else None
+    for algo, (expected, _) in _POLICIES.items():
+        if module == expected:
+            return algo
+    known = "; ".join(f"{a.upper()} from {m}" for a, (m, _) in _POLICIES.items())
+    raise PosekitError(
+        f"expert {str(path)!r}: its policy_class is from {str(module)[:80]!r}; posekit loads "
+        f"policies of {known}"
+    )
 
 
 def _policy_class(algo: str) -> Any:
@@ -318,8 +403,20 @@ def load_model(
         return algorithm.load(str(path), device="cpu", custom_objects=custom)
     except PosekitError:
         raise
-    except (ValueError, RuntimeError, KeyError, TypeError, zipfile.BadZipFile) as exc:
-        message = f"expert {str(path)!r} cannot be loaded as SB3 {algo.upper()}: {exc}"
+    except (
+        ValueError,
+        RuntimeError,
+        KeyError,
+        TypeError,
+        AttributeError,
+        EOFError,
+        OSError,
+        zipfile.BadZipFile,
+        zlib.error,
+        pickle.UnpicklingError,  # torch's weights-only reader refusing what it will not load
+    ) as exc:
+        first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+        message = f"expert {str(path)!r} cannot be loaded as SB3 {algo.upper()}: {first}"
         raise PosekitError(message[:400]) from None
 
 
@@ -327,8 +424,9 @@ def check_expert_files(
     path: Path, env_id: str, vecnormalize: Path | None = None, algo: str = "ppo"
 ) -> None:
     """Raise unless ``path`` is an SB3 ``algo`` zip for ``env_id``'s observations whose
-    pickled entries posekit can supply, and ``vecnormalize`` (if given) holds statistics of
-    that shape; loads no model."""
+    pickled entries posekit can supply and whose weights load into the network it
+    describes, and ``vecnormalize`` (if given) holds statistics of that shape (the model is
+    loaded, as :func:`load_model` does, and dropped)."""
     check_sb3_zip(path)
     _supplied(path, algo)
     keypoint_spec(env_id)
@@ -338,6 +436,7 @@ def check_expert_files(
         raise PosekitError(
             f"expert {str(path)!r} observes shape {list(shape)}, but {env_id} observes {expected}"
         )
+    load_model(path, gym.make(env_id), algo)
     if vecnormalize is not None:
         _statistics(vecnormalize, env_id)
 
@@ -351,16 +450,31 @@ def _observation_shape(env_id: str) -> tuple[int, ...]:
 
 
 def check_vecnormalize(stats: Any, env_id: str) -> None:
-    """Raise unless ``stats`` is VecNormalize statistics for ``env_id``'s observations."""
+    """Raise unless ``stats`` is VecNormalize statistics for ``env_id``'s observations: an
+    ``obs_rms`` whose ``mean`` and ``var`` are finite real arrays of the observation's shape
+    (``var`` at least 0), and a positive finite ``clip_obs`` and ``epsilon``."""
     shape = _observation_shape(env_id)
     rms = getattr(stats, "obs_rms", None)
     if rms is None or not hasattr(rms, "mean"):
         raise PosekitError("the VecNormalize file holds no observation statistics (obs_rms)")
-    if tuple(rms.mean.shape) != shape:
-        raise PosekitError(
-            f"VecNormalize statistics are for observations of shape {tuple(rms.mean.shape)}, "
-            f"but {env_id} observes {shape}"
-        )
+    for name in ("mean", "var"):
+        value = getattr(rms, name, None)
+        if not isinstance(value, np.ndarray) or value.dtype.kind not in "iuf":
+            raise PosekitError(f"the VecNormalize file's obs_rms.{name} is not an array of numbers")
+        if tuple(value.shape) != shape:
+            raise PosekitError(
+                f"VecNormalize statistics are for observations of shape {tuple(value.shape)}, "
+                f"but {env_id} observes {shape}"
+            )
+        if not np.isfinite(value).all() or (name == "var" and (value < 0).any()):
+            raise PosekitError(f"the VecNormalize file's obs_rms.{name} is not finite and valid")
+    for name in ("clip_obs", "epsilon"):
+        value = getattr(stats, name, None)
+        real = isinstance(value, int | float | np.floating) and not isinstance(value, bool)
+        if not real or not math.isfinite(value) or value <= 0:
+            raise PosekitError(
+                f"the VecNormalize file's {name} is {str(value)[:40]!r}, not a positive number"
+            )
 
 
 def _statistics(path: Path, env_id: str) -> Any:
@@ -368,7 +482,19 @@ def _statistics(path: Path, env_id: str) -> Any:
         raise PosekitError(f"VecNormalize statistics {str(path)!r} do not exist")
     try:
         stats = read_statistics(path)
-    except (pickle.UnpicklingError, EOFError, AttributeError, ImportError, ValueError) as exc:
+    except (
+        pickle.UnpicklingError,
+        EOFError,
+        AttributeError,
+        ImportError,
+        ValueError,
+        TypeError,
+        IndexError,
+        KeyError,
+        MemoryError,
+        RecursionError,
+        OSError,
+    ) as exc:
         raise PosekitError(f"{str(path)!r} is not VecNormalize statistics: {exc}") from None
     check_vecnormalize(stats, env_id)
     return stats

@@ -9,7 +9,10 @@ from typing import Any, Union, get_args, get_origin
 
 from pydantic import BaseModel, ValidationError
 
-__all__ = ["format_validation_error"]
+__all__ = ["MAX_LAYERS", "MAX_WIDTH", "check_net_arch", "format_validation_error"]
+
+#: the layers and widths a network may have, in a study config or in a user's SB3 zip
+MAX_LAYERS, MAX_WIDTH = 8, 4096
 
 
 def format_validation_error(
@@ -118,3 +121,24 @@ def _refuse_in(annotation: Any, value: Any, loc: list[str]) -> None:
         if origin is dict and len(args) == 2 and isinstance(value, dict):
             for key, item in value.items():
                 _refuse_in(args[1], item, [*loc, str(key)])
+
+
+def check_net_arch(where: str, arch: Any, heads: tuple[str, ...] = ("pi", "vf")) -> None:
+    """Raise ``ValueError`` unless ``arch`` is a ``net_arch``: a list of widths, or a mapping
+    of ``heads`` to such lists, of 1 to :data:`MAX_LAYERS` layers of 1 to :data:`MAX_WIDTH`
+    units."""
+    if arch is None:
+        return
+    parts = arch.items() if isinstance(arch, dict) else [("", arch)]
+    for key, widths in parts:
+        name = f"{where}.{key}" if key else where
+        if isinstance(arch, dict) and key not in heads:
+            keys = f"{', '.join(heads[:-1])} and {heads[-1]}"
+            raise ValueError(f"{name}: net_arch keys are {keys}")
+        if not isinstance(widths, list) or not 0 < len(widths) <= MAX_LAYERS:
+            raise ValueError(f"{name}: a list of 1 to {MAX_LAYERS} layer widths")
+        for w in widths:
+            if isinstance(w, bool) or not isinstance(w, int) or not 0 < w <= MAX_WIDTH:
+                raise ValueError(
+                    f"{name}: layer widths are integers in 1..{MAX_WIDTH}, got {str(w)[:40]!r}"
+                )

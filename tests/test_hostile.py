@@ -674,6 +674,180 @@ def test_real_statistics_still_load_through_the_restricted_reader(ppo_zip):
     assert isinstance(policy, NormalizedPolicy) and policy.obs_rms.mean.shape == (11,)
 
 
+def _with_entries(source, target, change, compression=None) -> None:
+    """A copy of the SB3 zip ``source`` whose entries (name -> bytes) went through
+    ``change``, deflated if ``compression`` says so."""
+    import zipfile
+
+    with zipfile.ZipFile(source) as z:
+        entries = {name: z.read(name) for name in z.namelist()}
+    change(entries)
+    with zipfile.ZipFile(target, "w", compression or zipfile.ZIP_STORED) as z:
+        for name, blob in entries.items():
+            z.writestr(name, blob)
+
+
+def _pickled_payload(marker) -> bytes:
+    import io
+
+    import torch
+
+    buffer = io.BytesIO()
+    torch.save({"weights": _Payload(marker)}, buffer)
+    return buffer.getvalue()
+
+
+#: zips no SB3 save writes: (what is changed: the ``data`` JSON or the entries, the change,
+#: what the one line says)
+_MALFORMED_ZIPS = {
+    "observation_space not a mapping": (
+        "data",
+        lambda d: d.update(observation_space=5),
+        "observation_space",
+    ),
+    "net_arch too wide": (
+        "data",
+        lambda d: d["policy_kwargs"].update(net_arch=[100_000, 100_000]),
+        "layer widths are integers in 1..4096, got '100000'",
+    ),
+    "net_arch not widths": (
+        "data",
+        lambda d: d["policy_kwargs"].update(net_arch=[["a"]]),
+        "layer widths are integers in 1..4096",
+    ),
+    "data nested too deeply": (
+        "entries",
+        lambda e: e.update(data=b"[" * 100_000 + b"]" * 100_000),
+        "its 'data' nests too deeply",
+    ),
+    "data that unpacks past its bound": (
+        "entries",
+        lambda e: e.update(data=b" " * (16 * 2**20 + 1)),
+        "its 'data' is larger than 16,777,216 bytes",
+    ),
+    "weights that are not a torch file": (
+        "entries",
+        lambda e: e.update({"policy.pth": b"garbage"}),
+        "cannot be loaded as SB3 PPO",
+    ),
+    "too many entries": (
+        "entries",
+        lambda e: e.update({f"extra{i}": b"" for i in range(70)}),
+        "holds 73 entries; an SB3 zip holds a few",
+    ),
+}
+
+
+@pytest.mark.parametrize("case", sorted(_MALFORMED_ZIPS) + ["a pickled payload for weights"])
+def test_a_malformed_zip_is_refused_by_sweep_and_plan_with_one_line(
+    ppo_zip, tmp_path, capsys, case
+):
+    """Zips that no SB3 save writes: each gets one line and exit 2 from ``sweep`` and from
+    ``plan`` (a file expert), before any work; a payload in the weights never runs."""
+    import zipfile
+
+    from posekit.flows.cli import main
+
+    marker = tmp_path / "ran"
+    zipped = tmp_path / "expert.zip"
+    if case == "a pickled payload for weights":
+        payload = _pickled_payload(marker)
+        _with_entries(ppo_zip / "expert.zip", zipped, lambda e: e.update({"policy.pth": payload}))
+        message = "cannot be loaded as SB3 PPO: Weights only load failed"
+    else:
+        what, change, message = _MALFORMED_ZIPS[case]
+        if what == "data":
+            _with_data(ppo_zip / "expert.zip", zipped, change)
+        else:  # deflated, so the 16 MB entry takes a few kB
+            _with_entries(ppo_zip / "expert.zip", zipped, change, zipfile.ZIP_DEFLATED)
+    out = tmp_path / "out"
+    assert main(["sweep", "--env", "Hopper-v5", "--expert", str(zipped), "--out", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert message in err and err.count("\n") == 1 and "Traceback" not in err, err
+    assert not out.exists() and not marker.exists()
+    data = copy.deepcopy(BASE)
+    data["experts"] = {"Hopper-v5": {"path": str(zipped)}}
+    config = tmp_path / "study.yaml"
+    config.write_text(yaml.safe_dump(data))
+    assert main(["plan", str(config), "--store", str(tmp_path / "store")]) == 2
+    err = capsys.readouterr().err
+    assert message in err and "Traceback" not in err, err
+    assert not marker.exists()
+
+
+_MALFORMED_STATISTICS = {
+    "mean a list": (lambda s: setattr(s.obs_rms, "mean", [0.0] * 11), "obs_rms.mean is not"),
+    "mean of strings": (
+        lambda s: setattr(s.obs_rms, "mean", __import__("numpy").array(["a"] * 11)),
+        "obs_rms.mean is not an array of numbers",
+    ),
+    "var of objects": (
+        lambda s: setattr(s.obs_rms, "var", __import__("numpy").array([None] * 11, dtype=object)),
+        "obs_rms.var is not an array of numbers",
+    ),
+    "var of another shape": (
+        lambda s: setattr(s.obs_rms, "var", __import__("numpy").ones(3)),
+        "for observations of shape (3,)",
+    ),
+    "mean not finite": (
+        lambda s: setattr(s.obs_rms, "mean", __import__("numpy").full(11, float("nan"))),
+        "obs_rms.mean is not finite",
+    ),
+    "clip_obs a string": (lambda s: setattr(s, "clip_obs", "x"), "clip_obs is 'x'"),
+}
+
+
+@pytest.mark.parametrize("case", sorted(_MALFORMED_STATISTICS))
+def test_malformed_statistics_are_refused_by_sweep_with_one_line(ppo_zip, tmp_path, capsys, case):
+    import gymnasium as gym
+    from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
+
+    from posekit.flows.cli import main
+
+    change, message = _MALFORMED_STATISTICS[case]
+    statistics = VecNormalize(DummyVecEnv([lambda: gym.make("Hopper-v5")]))
+    change(statistics)
+    statistics.save(str(tmp_path / "stats.pkl"))
+    sweep = ["sweep", "--env", "Hopper-v5", "--expert", str(ppo_zip / "expert.zip")]
+    out = tmp_path / "out"
+    assert main([*sweep, "--vecnormalize", str(tmp_path / "stats.pkl"), "--out", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert message in err and err.count("\n") == 1 and "Traceback" not in err, err
+    assert not out.exists()
+
+
+def test_a_statistics_file_past_its_bound_is_refused_unread(ppo_zip, tmp_path, capsys):
+    from posekit.flows.cli import main
+    from posekit.sb3zip import MAX_STATISTICS_BYTES
+
+    stats = tmp_path / "stats.pkl"
+    with open(stats, "wb") as f:
+        f.truncate(MAX_STATISTICS_BYTES + 1)
+    sweep = ["sweep", "--env", "Hopper-v5", "--expert", str(ppo_zip / "expert.zip")]
+    assert main([*sweep, "--vecnormalize", str(stats), "--out", str(tmp_path / "o")]) == 2
+    assert "is not VecNormalize statistics: it is larger than" in capsys.readouterr().err
+
+
+def test_a_sac_zip_is_read_as_sac_by_sweep_and_as_a_file_expert(tmp_path, capsys):
+    """The algorithm of a user's zip is the one its policy class names: a SAC zip loads as
+    SAC in ``sweep`` and as a study's file expert, whose key then says so."""
+    import gymnasium as gym
+    from stable_baselines3 import SAC
+
+    from posekit.pipeline.plan import build_plan
+    from posekit.sb3zip import zip_algo
+
+    zipped = tmp_path / "sac.zip"
+    SAC("MlpPolicy", gym.make("Hopper-v5"), policy_kwargs={"net_arch": [8]}, buffer_size=10).save(
+        zipped
+    )
+    assert zip_algo(zipped) == "sac"
+    data = copy.deepcopy(BASE)
+    data["experts"] = {"Hopper-v5": {"path": str(zipped)}}
+    expert = build_plan(StudyConfig.from_dict(data))[0]
+    assert expert.stage == "expert" and expert.params.algo == "sac"
+
+
 # -- nothing damaged is served --------------------------------------------------------------
 def test_report_copies_nothing_when_a_file_does_not_match_its_sha256(smoke_copy, tmp_path, capsys):
     from posekit.flows.cli import main
@@ -769,6 +943,67 @@ def test_verify_never_reads_out_of_the_store_and_calls_such_a_file_damaged(tmp_p
     assert store.verify("train", "c" * 24) == [name]
     assert main(["verify", "--store", str(store.root)]) == 1
     assert name in capsys.readouterr().out
+
+
+def _stranger(folder, kind):
+    """Make ``folder``'s artifact one whose manifest or file is not what a store writes."""
+    manifest = json.loads((folder / "manifest.json").read_text())
+    if kind == "nested manifest":
+        (folder / "manifest.json").write_text("[" * 100_000 + "]" * 100_000)
+        return "manifest.json"
+    if kind in ("NUL in a name", "a name too long"):
+        name = "model\0.zip" if kind == "NUL in a name" else "n" * 300
+        manifest["files"][name] = {"sha256": "0" * 64, "bytes": 1}
+        (folder / "manifest.json").write_text(json.dumps(manifest))
+        return name
+    (folder / "model.zip").unlink()
+    if kind == "a FIFO":
+        os.mkfifo(folder / "model.zip")
+    else:  # a sparse file of 40 GiB, which neither matches nor is read
+        with open(folder / "model.zip", "wb") as f:
+            f.truncate(40 * 2**30)
+    return "model.zip"
+
+
+@pytest.mark.parametrize(
+    "kind", ["nested manifest", "NUL in a name", "a name too long", "a FIFO", "a huge file"]
+)
+def test_verify_calls_a_strange_artifact_damaged_without_blocking_or_a_traceback(
+    tmp_path, capsys, kind
+):
+    """A manifest nested past what JSON reads, a file name with a NUL or longer than the
+    filesystem allows, a FIFO where a file should be (reading it would wait forever), a
+    sparse file of 40 GiB: each is a damaged artifact, named, never a traceback or a hang."""
+    from posekit.flows.cli import main
+    from posekit.pipeline.store import DamagedArtifact, VerifiedStore
+
+    store = _planted(tmp_path / "store", "c" * 24, tmp_path)
+    name = _stranger(tmp_path / "store" / "train" / ("c" * 24), kind)
+    assert main(["verify", "--store", str(store.root)]) == 1
+    out = capsys.readouterr()
+    assert "Traceback" not in out.err and "c" * 12 in out.out
+    assert store.verify("train", "c" * 24) == [name]
+    view = VerifiedStore(store)
+    assert not view.exists("train", "c" * 24)
+    if kind in ("a FIFO", "a huge file"):
+        with pytest.raises(DamagedArtifact):
+            view.read_bytes("train", "c" * 24, "model.zip")
+
+
+def test_a_store_read_refuses_a_fifo_and_a_manifest_past_its_bound(tmp_path):
+    """The store's own reads never wait on a FIFO, and never read a manifest larger than
+    its bound: both are damaged, in one line."""
+    from posekit.pipeline.store import MAX_MANIFEST_BYTES
+
+    store = _planted(tmp_path / "store", "c" * 24, tmp_path)
+    folder = tmp_path / "store" / "train" / ("c" * 24)
+    (folder / "manifest.json").unlink()
+    os.mkfifo(folder / "manifest.json")
+    assert "not a regular file" in store.manifest_problem("train", "c" * 24)
+    (folder / "manifest.json").unlink()
+    with open(folder / "manifest.json", "wb") as f:
+        f.truncate(MAX_MANIFEST_BYTES + 1)
+    assert "more than" in store.manifest_problem("train", "c" * 24)
 
 
 def test_a_checkpoint_folder_linked_out_of_the_store_is_refused_before_training(

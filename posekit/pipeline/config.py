@@ -30,7 +30,7 @@ from posekit.pipeline.fields import _is_none, _Model
 from posekit.pipeline.groups import Cell, CellGroup, CellReward, HybridConfig, PhaseConfig
 from posekit.pipeline.learning import ExpertConfig, ExpertSelection, PPOConfig, SACConfig
 from posekit.report.config import ReportConfig
-from posekit.validation import _refuse_booleans, format_validation_error
+from posekit.validation import _refuse_booleans, check_net_arch, format_validation_error
 
 __all__ = [
     "StudyConfig",
@@ -236,10 +236,11 @@ class StudyConfig(_Model):
             if env not in self.envs:
                 raise ValueError(f"experts.{env}: not one of the study's envs {self.envs}")
             if expert.path is not None:
-                from posekit.sb3zip import check_expert_files
+                from posekit.sb3zip import check_expert_files, zip_algo
 
                 try:
-                    check_expert_files(expert.path, env, expert.vecnormalize)
+                    algo = zip_algo(expert.path)
+                    check_expert_files(expert.path, env, expert.vecnormalize, algo)
                 except PosekitError as exc:
                     raise ValueError(f"experts.{env}: {exc}") from None
         if self.reward.weights:
@@ -337,7 +338,7 @@ class StudyConfig(_Model):
                     raise ValueError(f"{where}.{name}: {getattr(ppo, name):,} is above {bound:,}")
             if ppo.n_epochs > MAX_EPOCHS:
                 raise ValueError(f"{where}.n_epochs: {ppo.n_epochs} is above {MAX_EPOCHS}")
-            _check_net_arch(f"{where}.policy_kwargs.net_arch", ppo.policy_kwargs.get("net_arch"))
+            check_net_arch(f"{where}.policy_kwargs.net_arch", ppo.policy_kwargs.get("net_arch"))
 
     def _check_detector(self) -> None:
         """Detector conditions need a ``detector:`` section that covers their env."""
@@ -446,20 +447,4 @@ MAX_SEED = 2**32 - 1  # numpy's and SB3's seeding
 MAX_BUDGET = 1_000_000_000
 MAX_N_STEPS = 1_000_000
 MAX_EPOCHS = 1000
-MAX_LAYERS, MAX_WIDTH = 8, 4096
 
-
-def _check_net_arch(where: str, arch: Any) -> None:
-    """A PPO ``net_arch``: a list of widths, or ``{pi: [...], vf: [...]}``, within bounds."""
-    if arch is None:
-        return
-    parts = arch.items() if isinstance(arch, dict) else [("", arch)]
-    for key, widths in parts:
-        name = f"{where}.{key}" if key else where
-        if isinstance(arch, dict) and key not in ("pi", "vf"):
-            raise ValueError(f"{name}: net_arch keys are pi and vf")
-        if not isinstance(widths, list) or not 0 < len(widths) <= MAX_LAYERS:
-            raise ValueError(f"{name}: a list of 1 to {MAX_LAYERS} layer widths")
-        for w in widths:
-            if isinstance(w, bool) or not isinstance(w, int) or not 0 < w <= MAX_WIDTH:
-                raise ValueError(f"{name}: layer widths are integers in 1..{MAX_WIDTH}, got {w!r}")

@@ -16,6 +16,7 @@ from pydantic import Field, field_validator, model_validator
 
 from posekit.errors import PosekitError
 from posekit.pipeline.fields import _Model
+from posekit.validation import MAX_LAYERS, MAX_WIDTH
 
 __all__ = ["PPOConfig", "SACConfig", "ExpertSelection", "ExpertConfig"]
 
@@ -83,8 +84,10 @@ class SACConfig(_Model):
     @field_validator("net_arch")
     @classmethod
     def _net_arch(cls, value: list[int]) -> list[int]:
-        if not value or any(not 0 < n <= 4096 for n in value) or len(value) > 8:
-            raise ValueError("net_arch must be 1 to 8 layers of 1 to 4096 units")
+        if not value or any(not 0 < n <= MAX_WIDTH for n in value) or len(value) > MAX_LAYERS:
+            raise ValueError(
+                f"net_arch must be 1 to {MAX_LAYERS} layers of 1 to {MAX_WIDTH} units"
+            )
         return value
 
     def sb3_kwargs(self) -> dict[str, Any]:

@@ -28,6 +28,7 @@ from posekit.pipeline.config import ExpertConfig, StudyConfig
 from posekit.pipeline.execute import NodeSpec
 from posekit.pipeline.loading import load_profile, profile_names
 from posekit.pipeline.params import (
+    CONFIG_FILE,
     AlignParams,
     CellEntry,
     DetectParams,
@@ -145,7 +146,8 @@ class Node:
 
 
 def _file_sha256(path: Path) -> str:
-    return hashlib.sha256(Path(path).read_bytes()).hexdigest()
+    with open(path, "rb") as f:  # in chunks: a user's file is bounded, not small
+        return hashlib.file_digest(f, "sha256").hexdigest()
 
 
 def _selection(expert: ExpertConfig, reference_length: int) -> SelectionParams | None:
@@ -161,10 +163,12 @@ def _selection(expert: ExpertConfig, reference_length: int) -> SelectionParams |
 
 
 def _command(cfg: StudyConfig) -> str:
-    """The command that regenerates a study: its profile's, or a config file's."""
+    """The command that regenerates a study: its profile's, or the one that runs the config
+    its report saves (:data:`CONFIG_FILE`)."""
     if cfg.name in profile_names() and load_profile(cfg.name) == cfg:
         return f"posekit run --profile {cfg.name}"
-    return f"posekit run {cfg.name}.yaml  # the study config, as `posekit config` prints it"
+    edited = f", edited from the {cfg.name} profile" if cfg.name in profile_names() else ""
+    return f"posekit run {CONFIG_FILE}  # the study config{edited}, saved beside this report"
 
 
 def build_plan(cfg: StudyConfig) -> list[Node]:
@@ -218,9 +222,12 @@ def build_plan(cfg: StudyConfig) -> list[Node]:
     for env in cfg.envs:
         ex = cfg.expert(env)
         if ex.path is not None:
+            from posekit.sb3zip import zip_algo
+
             params = ExpertParams(
                 env=env,
                 source="file",
+                algo=zip_algo(ex.path),
                 sha256=_file_sha256(ex.path),
                 vecnormalize_sha256=_file_sha256(ex.vecnormalize) if ex.vecnormalize else None,
             )
@@ -412,6 +419,7 @@ def build_plan(cfg: StudyConfig) -> list[Node]:
             sorted({k: v for s in used.values() for k, v in s.library_versions.items()}.items())
         ),
         command=_command(cfg),
+        config_yaml=cfg.to_yaml(),
         clips=clips,
         detectors=list(detects),
     )

@@ -37,7 +37,8 @@ def run_expert(
         from posekit.sb3zip import check_expert_files
 
         stats = run.options.vecnormalize
-        check_expert_files(Path(run.options.path), params.env, Path(stats) if stats else None)
+        vecnormalize = Path(stats) if stats else None
+        check_expert_files(Path(run.options.path), params.env, vecnormalize, params.algo)
         shutil.copyfile(run.options.path, MODEL.path(out))
         if run.options.vecnormalize:
             shutil.copyfile(run.options.vecnormalize, VECNORMALIZE.path(out))
