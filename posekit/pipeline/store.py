@@ -50,7 +50,6 @@ import json
 import logging
 import os
 import shutil
-import socket
 import stat
 import tempfile
 import uuid
@@ -65,6 +64,7 @@ import pandas as pd
 from posekit.errors import PosekitError
 from posekit.pipeline.lock import LeaseLost
 from posekit.pipeline.manifest import MANIFEST, Manifest
+from posekit.pipeline.orphans import owner_tag, remove_orphans
 from posekit.pipeline.records import StoreRecords
 from posekit.pipeline.writer import ArtifactWriter
 
@@ -433,8 +433,7 @@ class ArtifactStore(StoreRecords):
         """
         base = self.staging_dir()
         base.mkdir(parents=True, exist_ok=True, mode=0o700)
-        owner = f"{socket.gethostname()}-{os.getpid()}"
-        tmp = Path(tempfile.mkdtemp(prefix=f"{stage}-{key}-{owner}-", dir=base))
+        tmp = Path(tempfile.mkdtemp(prefix=f"{stage}-{key}-{owner_tag()}-", dir=base))
         try:
             writer = ArtifactWriter(self, stage, key, tmp, guard)
             yield writer
@@ -454,17 +453,7 @@ class ArtifactStore(StoreRecords):
     def _drop_staged(self, stage: str, key: str) -> None:
         """Remove what writers of ``stage/key`` on this host whose process is gone left
         (called under the key's lease; a live writer that lost the lease keeps its files)."""
-        host = socket.gethostname()
-        for folder in self.staging_dir().glob(f"{stage}-{key}-{host}-*"):
-            pid = folder.name[len(f"{stage}-{key}-{host}-") :].split("-", 1)[0]
-            if not folder.is_dir() or folder.is_symlink() or not pid.isdigit():
-                continue
-            try:
-                os.kill(int(pid), 0)
-            except ProcessLookupError:
-                shutil.rmtree(folder, ignore_errors=True)
-            except OSError:
-                pass  # another user's process: alive
+        remove_orphans(self.staging_dir(), f"{stage}-{key}-")
 
     def _put_file(self, local: Path, remote: str) -> None:
         tmp = f"{remote}.tmp-{uuid.uuid4().hex}"
