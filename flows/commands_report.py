@@ -24,10 +24,11 @@ NEWEST = "newest"
 
 
 def cmd_report(args) -> int:
-    """Copy a study's report (Markdown, HTML, figures, tables as CSV and Parquet) to a folder.
-    With --rebuild, build it instead with this posekit's report code from the artifacts an
-    existing report node of the study read (a store written by an older posekit, whose keys
-    this one does not reuse); nothing is recomputed or written to the store."""
+    """Copy a study's report (Markdown, HTML, figures, tables as CSV and Parquet, its
+    study.yaml) to a folder. With --rebuild, build it instead with this posekit's report
+    code from the artifacts an existing report node of the study read (a store written by
+    an older posekit, whose keys this one does not reuse); nothing is recomputed or written
+    to the store."""
     from posekit.pipeline.plan import build_plan
 
     cfg = resolve_study(args)

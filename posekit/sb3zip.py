@@ -20,7 +20,7 @@ import pickle
 import zipfile
 import zlib
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal
 
 import gymnasium as gym
 import numpy as np
@@ -85,7 +85,9 @@ def check_sb3_zip(path: Path) -> None:
             zipfile.ZIP_STORED,
             zipfile.ZIP_DEFLATED,
         ):
-            raise PosekitError(f"{where}: its {name} is encrypted or packed in a way SB3 never writes")
+            raise PosekitError(
+                f"{where}: its {name} is encrypted or packed in a way SB3 never writes"
+            )
 
 
 def _read_entry(path: Path, name: str, limit: int) -> bytes:
@@ -271,7 +273,7 @@ _POLICIES = {
 }
 
 
-def zip_algo(path: Path) -> str:
+def zip_algo(path: Path) -> Literal["ppo", "sac"]:
     """The algorithm, of :data:`ALGORITHMS`, whose policy class an SB3 zip's ``data`` names.
 
     :raise PosekitError: the file is not an SB3 zip, or names another policy class
@@ -279,9 +281,10 @@ def zip_algo(path: Path) -> str:
     check_sb3_zip(path)
     policy = _zip_data(path).get("policy_class")
     module = policy.get("__module__") if isinstance(policy, dict) else None
-    for algo, (expected, _) in _POLICIES.items():
-        if module == expected:
-            return algo
+    if module == _POLICIES["ppo"][0]:
+        return "ppo"
+    if module == _POLICIES["sac"][0]:
+        return "sac"
     known = "; ".join(f"{a.upper()} from {m}" for a, (m, _) in _POLICIES.items())
     raise PosekitError(
         f"expert {str(path)!r}: its policy_class is from {str(module)[:80]!r}; posekit loads "
@@ -308,7 +311,12 @@ def _supplied(path: Path, algo: str) -> dict[str, Any]:
     if algo not in _POLICIES:
         raise PosekitError(f"posekit loads {', '.join(ALGORITHMS)} zips, not {algo!r}")
     supplied: dict[str, Any] = {}
-    for key, value in _zip_data(path).items():
+    data = _zip_data(path)
+    for key in ("observation_space", "action_space"):
+        value = data.get(key)
+        if not (isinstance(value, dict) and isinstance(value.get("_shape"), list)):
+            raise PosekitError(f"expert {str(path)!r}: its {key} is not a space as SB3 saves one")
+    for key, value in data.items():
         if not (isinstance(value, dict) and ":serialized:" in value):
             continue
         kind = str(value.get(":type:"))[:80]
@@ -470,8 +478,12 @@ def check_vecnormalize(stats: Any, env_id: str) -> None:
             raise PosekitError(f"the VecNormalize file's obs_rms.{name} is not finite and valid")
     for name in ("clip_obs", "epsilon"):
         value = getattr(stats, name, None)
-        real = isinstance(value, int | float | np.floating) and not isinstance(value, bool)
-        if not real or not math.isfinite(value) or value <= 0:
+        if (
+            not isinstance(value, int | float | np.floating)
+            or isinstance(value, bool)
+            or not math.isfinite(value)
+            or value <= 0
+        ):
             raise PosekitError(
                 f"the VecNormalize file's {name} is {str(value)[:40]!r}, not a positive number"
             )

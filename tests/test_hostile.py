@@ -703,7 +703,7 @@ _MALFORMED_ZIPS = {
     "observation_space not a mapping": (
         "data",
         lambda d: d.update(observation_space=5),
-        "observation_space",
+        "its observation_space is not a space as SB3 saves one",
     ),
     "net_arch too wide": (
         "data",
@@ -733,7 +733,7 @@ _MALFORMED_ZIPS = {
     "too many entries": (
         "entries",
         lambda e: e.update({f"extra{i}": b"" for i in range(70)}),
-        "holds 73 entries; an SB3 zip holds a few",
+        "holds 76 entries; an SB3 zip holds a few",
     ),
 }
 
@@ -834,6 +834,7 @@ def test_a_sac_zip_is_read_as_sac_by_sweep_and_as_a_file_expert(tmp_path, capsys
     import gymnasium as gym
     from stable_baselines3 import SAC
 
+    from posekit.pipeline.params import ExpertParams
     from posekit.pipeline.plan import build_plan
     from posekit.sb3zip import zip_algo
 
@@ -845,7 +846,7 @@ def test_a_sac_zip_is_read_as_sac_by_sweep_and_as_a_file_expert(tmp_path, capsys
     data = copy.deepcopy(BASE)
     data["experts"] = {"Hopper-v5": {"path": str(zipped)}}
     expert = build_plan(StudyConfig.from_dict(data))[0]
-    assert expert.stage == "expert" and expert.params.algo == "sac"
+    assert isinstance(expert.params, ExpertParams) and expert.params.algo == "sac"
 
 
 # -- nothing damaged is served --------------------------------------------------------------

@@ -447,4 +447,3 @@ MAX_SEED = 2**32 - 1  # numpy's and SB3's seeding
 MAX_BUDGET = 1_000_000_000
 MAX_N_STEPS = 1_000_000
 MAX_EPOCHS = 1000
-

@@ -85,9 +85,7 @@ class SACConfig(_Model):
     @classmethod
     def _net_arch(cls, value: list[int]) -> list[int]:
         if not value or any(not 0 < n <= MAX_WIDTH for n in value) or len(value) > MAX_LAYERS:
-            raise ValueError(
-                f"net_arch must be 1 to {MAX_LAYERS} layers of 1 to {MAX_WIDTH} units"
-            )
+            raise ValueError(f"net_arch must be 1 to {MAX_LAYERS} layers of 1 to {MAX_WIDTH} units")
         return value
 
     def sb3_kwargs(self) -> dict[str, Any]:
