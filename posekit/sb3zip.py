@@ -423,7 +423,10 @@ def load_model(
         zlib.error,
         pickle.UnpicklingError,  # torch's weights-only reader refusing what it will not load
     ) as exc:
-        first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+        if isinstance(exc, pickle.UnpicklingError):  # torch names ways to load it anyway
+            first = "its weights are not what torch's weights-only reader loads (nothing ran)"
+        else:
+            first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
         message = f"expert {str(path)!r} cannot be loaded as SB3 {algo.upper()}: {first}"
         raise PosekitError(message[:400]) from None
 

@@ -753,7 +753,7 @@ def test_a_malformed_zip_is_refused_by_sweep_and_plan_with_one_line(
     if case == "a pickled payload for weights":
         payload = _pickled_payload(marker)
         _with_entries(ppo_zip / "expert.zip", zipped, lambda e: e.update({"policy.pth": payload}))
-        message = "cannot be loaded as SB3 PPO: Weights only load failed"
+        message = "cannot be loaded as SB3 PPO: its weights are not what torch's weights-only"
     else:
         what, change, message = _MALFORMED_ZIPS[case]
         if what == "data":

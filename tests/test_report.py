@@ -72,6 +72,7 @@ class PublicStore:
         "manifest",
         "manifest_problem",
         "file_inside",
+        "file_matches",
         "forget_listings",
         "read_table",
         "read_bytes",
@@ -118,9 +119,9 @@ def test_every_table_and_figure_file_is_written(smoke):
     for name in FIGURES:
         assert f"{name}.png" in files, name
         assert store.read_bytes("report", node.key, f"{name}.png")[:8] == b"\x89PNG\r\n\x1a\n"
-    assert {"report.md", "report.html"} <= set(files)
+    assert {"report.md", "report.html", "study.yaml"} <= set(files)
     # and nothing else: no table or figure of a section the study lacks
-    names = {f.rsplit(".", 1)[0] for f in files} - {"report", "manifest"}
+    names = {f.rsplit(".", 1)[0] for f in files} - {"report", "manifest", "study"}
     assert names == set(TABLES) | set(FIGURES)
 
 
@@ -799,11 +800,16 @@ class SelectionStore(PublicStore):
         data["files"], data["summary"] = files, summary
         return Manifest(stage, key, data)
 
-    def read_bytes(self, stage, key, name):
+    def read_bytes(self, stage, key, name, limit=None):
         if stage == "expert" and name == "selection.parquet" and key in self._selections:
             assert self._selections[key] is not None, "read a selection the manifest lacks"
             return self._bytes[key]
-        return self._store.read_bytes(stage, key, name)
+        return self._store.read_bytes(stage, key, name, limit)
+
+    def file_matches(self, stage, key, name, record):
+        if stage == "expert" and name == "selection.parquet" and key in self._selections:
+            return hashlib.sha256(self.read_bytes(stage, key, name)).hexdigest() == record["sha256"]
+        return self._store.file_matches(stage, key, name, record)
 
     def read_table(self, stage, key, name):
         return pd.read_parquet(io.BytesIO(self.read_bytes(stage, key, f"{name}.parquet")))
@@ -900,12 +906,17 @@ class StatesStore(PublicStore):
         data["files"] = files
         return Manifest(stage, key, data)
 
-    def read_bytes(self, stage, key, name):
+    def read_bytes(self, stage, key, name, limit=None):
         if stage == "evaluate" and name == "states.parquet":
             assert key != self._removed, "read states the manifest lacks"
             if key == self._replaced:
                 return self._states
-        return self._store.read_bytes(stage, key, name)
+        return self._store.read_bytes(stage, key, name, limit)
+
+    def file_matches(self, stage, key, name, record):
+        if stage == "evaluate" and name == "states.parquet" and key == self._replaced:
+            return hashlib.sha256(self._states).hexdigest() == record["sha256"]
+        return self._store.file_matches(stage, key, name, record)
 
     def read_table(self, stage, key, name):
         return pd.read_parquet(io.BytesIO(self.read_bytes(stage, key, f"{name}.parquet")))

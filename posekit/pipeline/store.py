@@ -176,8 +176,10 @@ class ArtifactStore(StoreRecords):
             raise DamagedArtifact(message) from None
         return Manifest(stage, key, data)
 
-    def read_bytes(self, stage: str, key: str, name: str) -> bytes:
-        return self._read(self.path(stage, key, name))
+    def read_bytes(self, stage: str, key: str, name: str, limit: int | None = None) -> bytes:
+        """File ``name`` of ``stage/key``; with ``limit``, refused (:class:`DamagedArtifact`)
+        if it holds more bytes."""
+        return self._read(self.path(stage, key, name), limit)
 
     def _read(self, path: str, limit: int | None = None) -> bytes:
         """The bytes of the regular file at ``path``.
@@ -537,9 +539,10 @@ class VerifiedStore(ArtifactStore):
     def read_table(self, stage: str, key: str, name: str) -> pd.DataFrame:
         return pd.read_parquet(io.BytesIO(self.read_bytes(stage, key, f"{name}.parquet")))
 
-    def read_bytes(self, stage: str, key: str, name: str) -> bytes:
+    def read_bytes(self, stage: str, key: str, name: str, limit: int | None = None) -> bytes:
         record = self._record(stage, key, name)
-        blob = self._store._read(self._store.path(stage, key, name), MAX_FILE_BYTES)
+        bound = MAX_FILE_BYTES if limit is None else min(limit, MAX_FILE_BYTES)
+        blob = self._store.read_bytes(stage, key, name, bound)
         if _sha256(blob) != record.get("sha256"):
             self._checked[stage, key] = [name]
             raise DamagedArtifact(f"{stage} {key}: {damage_text(key, [name])}")
