@@ -7,6 +7,7 @@ import json
 from posekit.errors import PosekitError
 from posekit.flows.commands_common import existing_store, find_artifact
 from posekit.pipeline.loading import load_config, load_profile
+from posekit.pipeline.store import shown_name
 
 
 def cmd_show(args) -> int:
@@ -78,7 +79,8 @@ def cmd_verify(args) -> int:
             bad = store.verify(stage, key)
             if bad:
                 damaged += 1
-                print(f"DAMAGED {stage}/{key}: {', '.join(bad)} at {store.url_of(stage, key)}")
+                shown = ", ".join(shown_name(name) for name in bad)
+                print(f"DAMAGED {stage}/{key}: {shown} at {store.url_of(stage, key)}")
     print(f"checked {checked} artifact(s) in {store.url}: {damaged} damaged")
     if other is None:
         return 1 if damaged else 0

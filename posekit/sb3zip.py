@@ -50,15 +50,27 @@ ALGORITHMS = ("ppo", "sac")
 #: Humanoid-v5 SAC zip is under 10 MB, its ``data`` under 100 kB)
 MAX_ZIP_BYTES = 2 * 2**30
 MAX_ZIP_ENTRIES = 64
-MAX_ENTRY_BYTES = 2 * 2**30
+MAX_UNPACKED_BYTES = 2 * 2**30
 MAX_DATA_BYTES = 16 * 2**20
+#: the torch files SB3 writes into a PPO or SAC zip (SB3's loader reads every ``.pth`` entry)
+_TORCH_ENTRIES = frozenset(
+    {
+        "policy.pth",
+        "pytorch_variables.pth",
+        "policy.optimizer.pth",
+        "actor.optimizer.pth",
+        "critic.optimizer.pth",
+        "ent_coef_optimizer.pth",
+    }
+)
 #: the largest VecNormalize file read (SB3's for Humanoid-v5 takes a few kB)
 MAX_STATISTICS_BYTES = 16 * 2**20
 
 
 def check_sb3_zip(path: Path) -> None:
     """Raise unless ``path`` is a zip within the bounds above that holds SB3's ``data`` and
-    ``policy.pth``, each entry stored or deflated, none encrypted."""
+    ``policy.pth``, no torch file SB3 does not write, each entry stored or deflated, none
+    encrypted."""
     where = f"expert {str(path)!r}"
     if not Path(path).is_file():
         raise PosekitError(f"{where} does not exist")
@@ -74,13 +86,15 @@ def check_sb3_zip(path: Path) -> None:
         raise PosekitError(f"{where} is not an SB3 zip (no {', '.join(sorted(missing))})")
     if len(entries) > MAX_ZIP_ENTRIES:
         raise PosekitError(f"{where} holds {len(entries):,} entries; an SB3 zip holds a few")
+    unpacked = sum(entry.file_size for entry in entries)
+    if unpacked > MAX_UNPACKED_BYTES:
+        raise PosekitError(
+            f"{where} unpacks to {unpacked:,} bytes, more than {MAX_UNPACKED_BYTES:,}"
+        )
     for entry in entries:
         name = repr(entry.filename[:80])
-        if entry.file_size > MAX_ENTRY_BYTES:
-            raise PosekitError(
-                f"{where}: its {name} unpacks to {entry.file_size:,} bytes, more than "
-                f"{MAX_ENTRY_BYTES:,}"
-            )
+        if entry.filename.endswith(".pth") and entry.filename not in _TORCH_ENTRIES:
+            raise PosekitError(f"{where}: its {name} is a torch file SB3 never writes")
         if entry.flag_bits & 0x1 or entry.compress_type not in (
             zipfile.ZIP_STORED,
             zipfile.ZIP_DEFLATED,
@@ -172,7 +186,9 @@ class _StatisticsUnpickler(pickle.Unpickler):
             return _Statistics
         if (module, name) in _NUMERIC:
             return super().find_class(module, name)
-        raise pickle.UnpicklingError(f"it names {module}.{name}, which statistics never need")
+        named = f"{module}.{name}"
+        shown = named if named.isprintable() and len(named) <= 80 else repr(named[:80])
+        raise pickle.UnpicklingError(f"it names {shown}, which statistics never need")
 
 
 def read_statistics(path: Path) -> Any:
@@ -242,10 +258,7 @@ def _policy_kwargs(path: Path, readable: dict[str, Any]) -> dict[str, Any]:
                 )
             kwargs[key] = torch.optim.Adam
         elif key == "net_arch":
-            try:
-                check_net_arch("policy_kwargs.net_arch", value, ("pi", "vf", "qf"))
-            except ValueError as exc:
-                raise PosekitError(f"expert {str(path)!r}: {exc}") from None
+            _check_zip_net_arch(path, value)
             kwargs[key] = value
         elif key in _POLICY_KWARGS and not isinstance(value, str):
             kwargs[key] = value
@@ -255,6 +268,15 @@ def _policy_kwargs(path: Path, readable: dict[str, Any]) -> dict[str, Any]:
                 "does not load"
             )
     return kwargs
+
+
+def _check_zip_net_arch(path: Path, arch: Any) -> None:
+    """Raise unless a zip's ``net_arch`` is within a config's bounds (a head of no layer
+    allowed, as SB3 allows it)."""
+    try:
+        check_net_arch("policy_kwargs.net_arch", arch, ("pi", "vf", "qf"), least=0)
+    except ValueError as exc:
+        raise PosekitError(f"expert {str(path)!r}: {exc}") from None
 
 
 def _constant(readable: dict[str, Any]) -> float:
@@ -316,6 +338,9 @@ def _supplied(path: Path, algo: str) -> dict[str, Any]:
         value = data.get(key)
         if not (isinstance(value, dict) and isinstance(value.get("_shape"), list)):
             raise PosekitError(f"expert {str(path)!r}: its {key} is not a space as SB3 saves one")
+    plain = data.get("policy_kwargs")  # SB3 writes them as JSON when they are JSON
+    if isinstance(plain, dict) and ":serialized:" not in plain:
+        _check_zip_net_arch(path, plain.get("net_arch"))
     for key, value in data.items():
         if not (isinstance(value, dict) and ":serialized:" in value):
             continue
@@ -411,18 +436,8 @@ def load_model(
         return algorithm.load(str(path), device="cpu", custom_objects=custom)
     except PosekitError:
         raise
-    except (
-        ValueError,
-        RuntimeError,
-        KeyError,
-        TypeError,
-        AttributeError,
-        EOFError,
-        OSError,
-        zipfile.BadZipFile,
-        zlib.error,
-        pickle.UnpicklingError,  # torch's weights-only reader refusing what it will not load
-    ) as exc:
+    except Exception as exc:  # noqa: BLE001 - SB3 and torch parsing a file posekit checked
+        # as far as it can without them: whatever they raise is about the file
         if isinstance(exc, pickle.UnpicklingError):  # torch names ways to load it anyway
             first = "its weights are not what torch's weights-only reader loads (nothing ran)"
         else:
@@ -479,13 +494,14 @@ def check_vecnormalize(stats: Any, env_id: str) -> None:
             )
         if not np.isfinite(value).all() or (name == "var" and (value < 0).any()):
             raise PosekitError(f"the VecNormalize file's obs_rms.{name} is not finite and valid")
-    for name in ("clip_obs", "epsilon"):
+    for name in ("clip_obs", "epsilon"):  # clip_obs may be inf (no clipping)
         value = getattr(stats, name, None)
         if (
             not isinstance(value, int | float | np.floating)
             or isinstance(value, bool)
-            or not math.isfinite(value)
+            or math.isnan(value)
             or value <= 0
+            or (name == "epsilon" and math.isinf(value))
         ):
             raise PosekitError(
                 f"the VecNormalize file's {name} is {str(value)[:40]!r}, not a positive number"
@@ -510,7 +526,8 @@ def _statistics(path: Path, env_id: str) -> Any:
         RecursionError,
         OSError,
     ) as exc:
-        raise PosekitError(f"{str(path)!r} is not VecNormalize statistics: {exc}") from None
+        why = (str(exc).strip().splitlines() or [type(exc).__name__])[0][:300]
+        raise PosekitError(f"{str(path)!r} is not VecNormalize statistics: {why}") from None
     check_vecnormalize(stats, env_id)
     return stats
 

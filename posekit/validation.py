@@ -123,10 +123,12 @@ def _refuse_in(annotation: Any, value: Any, loc: list[str]) -> None:
                 _refuse_in(args[1], item, [*loc, str(key)])
 
 
-def check_net_arch(where: str, arch: Any, heads: tuple[str, ...] = ("pi", "vf")) -> None:
+def check_net_arch(
+    where: str, arch: Any, heads: tuple[str, ...] = ("pi", "vf"), least: int = 1
+) -> None:
     """Raise ``ValueError`` unless ``arch`` is a ``net_arch``: a list of widths, or a mapping
-    of ``heads`` to such lists, of 1 to :data:`MAX_LAYERS` layers of 1 to :data:`MAX_WIDTH`
-    units."""
+    of ``heads`` to such lists, of ``least`` to :data:`MAX_LAYERS` layers of 1 to
+    :data:`MAX_WIDTH` units (SB3 takes no layer, a linear head, which a zip may hold)."""
     if arch is None:
         return
     parts = arch.items() if isinstance(arch, dict) else [("", arch)]
@@ -135,8 +137,8 @@ def check_net_arch(where: str, arch: Any, heads: tuple[str, ...] = ("pi", "vf"))
         if isinstance(arch, dict) and key not in heads:
             keys = f"{', '.join(heads[:-1])} and {heads[-1]}"
             raise ValueError(f"{name}: net_arch keys are {keys}")
-        if not isinstance(widths, list) or not 0 < len(widths) <= MAX_LAYERS:
-            raise ValueError(f"{name}: a list of 1 to {MAX_LAYERS} layer widths")
+        if not isinstance(widths, list) or not least <= len(widths) <= MAX_LAYERS:
+            raise ValueError(f"{name}: a list of {least} to {MAX_LAYERS} layer widths")
         for w in widths:
             if isinstance(w, bool) or not isinstance(w, int) or not 0 < w <= MAX_WIDTH:
                 raise ValueError(

@@ -363,6 +363,12 @@ def test_what_a_killed_command_left_in_out_is_removed_by_the_next_and_nothing_el
     assert not left.exists() and alive.exists() and elsewhere.exists()
     assert (tmp_path / ".posekit-mine" / "half.csv").exists()
     assert (tmp_path / f".posekit-{host}-{gone}-link").is_symlink()
+    # a host whose name starts with this one's: its folders are never read as this host's
+    longer = tmp_path / f".posekit-{host}-12-{gone}-jkl"
+    longer.mkdir()
+    with written_into(tmp_path):
+        pass
+    assert longer.exists()
     assert (tmp_path / "new.csv").read_text() == "new"
 
 
@@ -687,6 +693,16 @@ def _with_entries(source, target, change, compression=None) -> None:
             z.writestr(name, blob)
 
 
+def _torch_bytes(obj) -> bytes:
+    import io
+
+    import torch
+
+    buffer = io.BytesIO()
+    torch.save(obj, buffer)
+    return buffer.getvalue()
+
+
 def _pickled_payload(marker) -> bytes:
     import io
 
@@ -710,6 +726,11 @@ _MALFORMED_ZIPS = {
         lambda d: d["policy_kwargs"].update(net_arch=[100_000, 100_000]),
         "layer widths are integers in 1..4096, got '100000'",
     ),
+    "net_arch too wide in plain policy_kwargs": (
+        "data",
+        lambda d: d.update(policy_kwargs={"net_arch": [100_000, 100_000]}),
+        "layer widths are integers in 1..4096, got '100000'",
+    ),
     "net_arch not widths": (
         "data",
         lambda d: d["policy_kwargs"].update(net_arch=[["a"]]),
@@ -729,6 +750,16 @@ _MALFORMED_ZIPS = {
         "entries",
         lambda e: e.update({"policy.pth": b"garbage"}),
         "cannot be loaded as SB3 PPO",
+    ),
+    "variables that are not SB3's": (
+        "entries",
+        lambda e: e.update({"pytorch_variables.pth": _torch_bytes([1])}),
+        "cannot be loaded as SB3 PPO",
+    ),
+    "a torch file SB3 never writes": (
+        "entries",
+        lambda e: e.update({"extra.pth": _torch_bytes({})}),
+        "its 'extra.pth' is a torch file SB3 never writes",
     ),
     "too many entries": (
         "entries",
@@ -794,6 +825,10 @@ _MALFORMED_STATISTICS = {
         "obs_rms.mean is not finite",
     ),
     "clip_obs a string": (lambda s: setattr(s, "clip_obs", "x"), "clip_obs is 'x'"),
+    "epsilon not a number": (
+        lambda s: setattr(s, "epsilon", float("nan")),
+        "epsilon is 'nan', not a positive number",
+    ),
 }
 
 
@@ -816,6 +851,56 @@ def test_malformed_statistics_are_refused_by_sweep_with_one_line(ppo_zip, tmp_pa
     assert not out.exists()
 
 
+def test_real_zips_and_statistics_sb3_allows_still_load(ppo_zip, tmp_path):
+    """What SB3 itself writes stays readable: a head of no layer (a linear value head) and
+    statistics that clip nothing (``clip_obs=inf``)."""
+    import gymnasium as gym
+    import numpy as np
+    import torch.nn as nn
+    from stable_baselines3 import PPO
+    from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
+
+    from posekit.policy import NormalizedPolicy
+    from posekit.sb3zip import check_expert_files, load_expert
+
+    kwargs = {"activation_fn": nn.ReLU, "net_arch": {"pi": [8], "vf": []}}
+    PPO("MlpPolicy", gym.make("Hopper-v5"), n_steps=64, policy_kwargs=kwargs).save(
+        tmp_path / "linear_vf.zip"
+    )
+    stats = VecNormalize(DummyVecEnv([lambda: gym.make("Hopper-v5")]), clip_obs=np.inf)
+    stats.save(str(tmp_path / "unclipped.pkl"))
+    check_expert_files(tmp_path / "linear_vf.zip", "Hopper-v5", tmp_path / "unclipped.pkl")
+    policy = load_expert(tmp_path / "linear_vf.zip", "Hopper-v5", tmp_path / "unclipped.pkl")
+    assert isinstance(policy, NormalizedPolicy) and policy.clip_obs == np.inf
+
+
+def test_a_statistics_pickle_naming_a_module_with_line_breaks_gets_one_line(
+    ppo_zip, tmp_path, capsys
+):
+    import pickle
+
+    from posekit.flows.cli import main
+
+    name = "x\nTraceback (most recent call last):\n" + "y" * 5000
+    stats = tmp_path / "stats.pkl"
+    # PROTO 4, the module and the name as short strings, STACK_GLOBAL, STOP
+    stats.write_bytes(
+        b"\x80\x04"
+        + pickle.SHORT_BINUNICODE
+        + bytes([1])
+        + b"m"
+        + pickle.BINUNICODE
+        + len(name).to_bytes(4, "little")
+        + name.encode()
+        + pickle.STACK_GLOBAL
+        + pickle.STOP
+    )
+    sweep = ["sweep", "--env", "Hopper-v5", "--expert", str(ppo_zip / "expert.zip")]
+    assert main([*sweep, "--vecnormalize", str(stats), "--out", str(tmp_path / "o")]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and len(err) < 500 and "is not VecNormalize statistics" in err
+
+
 def test_a_statistics_file_past_its_bound_is_refused_unread(ppo_zip, tmp_path, capsys):
     from posekit.flows.cli import main
     from posekit.sb3zip import MAX_STATISTICS_BYTES
@@ -834,6 +919,7 @@ def test_a_sac_zip_is_read_as_sac_by_sweep_and_as_a_file_expert(tmp_path, capsys
     import gymnasium as gym
     from stable_baselines3 import SAC
 
+    from posekit.flows.cli import main
     from posekit.pipeline.params import ExpertParams
     from posekit.pipeline.plan import build_plan
     from posekit.sb3zip import zip_algo
@@ -843,6 +929,10 @@ def test_a_sac_zip_is_read_as_sac_by_sweep_and_as_a_file_expert(tmp_path, capsys
         zipped
     )
     assert zip_algo(zipped) == "sac"
+    sweep = ["sweep", "--env", "Hopper-v5", "--expert", str(zipped), "--out", str(tmp_path / "o")]
+    brief = ["--reference-length", "5", "--episodes", "1", "--rates", "0.1", "--seeds", "1"]
+    assert main([*sweep, *brief]) == 0
+    assert (tmp_path / "o" / "sweep.parquet").is_file()
     data = copy.deepcopy(BASE)
     data["experts"] = {"Hopper-v5": {"path": str(zipped)}}
     expert = build_plan(StudyConfig.from_dict(data))[0]
@@ -952,22 +1042,34 @@ def _stranger(folder, kind):
     if kind == "nested manifest":
         (folder / "manifest.json").write_text("[" * 100_000 + "]" * 100_000)
         return "manifest.json"
-    if kind in ("NUL in a name", "a name too long"):
-        name = "model\0.zip" if kind == "NUL in a name" else "n" * 300
+    if kind in ("NUL in a name", "a name too long", "a line break in a name"):
+        name = {"NUL in a name": "model\0.zip", "a name too long": "n" * 300}.get(
+            kind, "x\nTraceback (most recent call last):\n" + "y" * 3000
+        )
         manifest["files"][name] = {"sha256": "0" * 64, "bytes": 1}
         (folder / "manifest.json").write_text(json.dumps(manifest))
         return name
     (folder / "model.zip").unlink()
     if kind == "a FIFO":
         os.mkfifo(folder / "model.zip")
-    else:  # a sparse file of 40 GiB, which neither matches nor is read
+    else:  # a sparse file of 40 GiB that its manifest records: past the bound, so not read
         with open(folder / "model.zip", "wb") as f:
             f.truncate(40 * 2**30)
+        manifest["files"]["model.zip"]["bytes"] = 40 * 2**30
+        (folder / "manifest.json").write_text(json.dumps(manifest))
     return "model.zip"
 
 
 @pytest.mark.parametrize(
-    "kind", ["nested manifest", "NUL in a name", "a name too long", "a FIFO", "a huge file"]
+    "kind",
+    [
+        "nested manifest",
+        "NUL in a name",
+        "a name too long",
+        "a line break in a name",
+        "a FIFO",
+        "a huge file",
+    ],
 )
 def test_verify_calls_a_strange_artifact_damaged_without_blocking_or_a_traceback(
     tmp_path, capsys, kind
@@ -982,7 +1084,9 @@ def test_verify_calls_a_strange_artifact_damaged_without_blocking_or_a_traceback
     name = _stranger(tmp_path / "store" / "train" / ("c" * 24), kind)
     assert main(["verify", "--store", str(store.root)]) == 1
     out = capsys.readouterr()
-    assert "Traceback" not in out.err and "c" * 12 in out.out
+    lines = (out.err + out.out).splitlines()
+    assert not any(line.startswith("Traceback") for line in lines) and "c" * 12 in out.out
+    assert all(len(line) < 400 for line in lines)
     assert store.verify("train", "c" * 24) == [name]
     view = VerifiedStore(store)
     assert not view.exists("train", "c" * 24)

@@ -8,6 +8,7 @@ another host or of another user's process is kept.
 from __future__ import annotations
 
 import os
+import re
 import shutil
 import socket
 from pathlib import Path
@@ -28,13 +29,15 @@ def remove_orphans(base: Path, prefix: str) -> list[Path]:
     :return: the folders removed
     """
     host = socket.gethostname()
+    # tempfile's random suffixes hold no "-", so host "vm" never reads host "vm-12"'s folders
+    name = re.compile(re.escape(f"{prefix}{host}-") + r"(\d+)-[a-z0-9_]+")
     removed = []
     for folder in Path(base).glob(f"{prefix}{host}-*"):
-        pid = folder.name[len(f"{prefix}{host}-") :].split("-", 1)[0]
-        if folder.is_symlink() or not folder.is_dir() or not pid.isdigit():
+        found = name.fullmatch(folder.name)
+        if found is None or folder.is_symlink() or not folder.is_dir():
             continue
         try:
-            os.kill(int(pid), 0)
+            os.kill(int(found.group(1)), 0)
         except ProcessLookupError:
             shutil.rmtree(folder, ignore_errors=True)
             removed.append(folder)

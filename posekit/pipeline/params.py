@@ -302,7 +302,7 @@ class ReportParams(StageParams):
     command: str = ""
     #: the study config as `posekit config` prints it, saved as ``study.yaml`` beside the
     #: report (empty in reports made before posekit saved it)
-    config_yaml: str = Field("", exclude_if=_is_empty)
+    config_yaml: str = Field("", exclude_if=_is_empty_text)
     #: cell labels that have a clip (input role ``render/{label}``)
     clips: list[str] = Field(default_factory=list)
     #: envs with a detect node (input role ``detect/{env}``)

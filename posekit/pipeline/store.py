@@ -80,6 +80,7 @@ __all__ = [
     "CURRENT",
     "PlannedId",
     "absolute_url",
+    "shown_name",
 ]
 
 log = logging.getLogger(__name__)
@@ -188,10 +189,18 @@ class ArtifactStore(StoreRecords):
             holds more than ``limit`` bytes
         """
         with self._open_regular(path) as f:
-            blob = f.read() if limit is None else f.read(limit + 1)
-        if limit is not None and len(blob) > limit:
+            if limit is None:
+                return f.read()
+            chunks, size = [], 0
+            while size <= limit:  # in chunks: nothing is allocated far past the limit
+                chunk = f.read(min(2**20, limit + 1 - size))
+                if not chunk:
+                    break
+                chunks.append(chunk)
+                size += len(chunk)
+        if size > limit:
             raise DamagedArtifact(f"{path} holds more than {limit:,} bytes")
-        return blob
+        return b"".join(chunks)
 
     @contextmanager
     def _open_regular(self, path: str) -> Iterator[Any]:
@@ -233,9 +242,10 @@ class ArtifactStore(StoreRecords):
             self.fs.invalidate_cache(self.path(stage, key))
 
     def file_inside(self, stage: str, key: str, name: str) -> bool:
-        """Whether file ``name`` of ``stage/key`` is a plain name whose file (for a local
-        store, with every symlink resolved) is inside the artifact's folder."""
-        if not name or any(c in name for c in "/\\\0") or name in (".", ".."):
+        """Whether file ``name`` of ``stage/key`` is a plain, printable name whose file (for a
+        local store, with every symlink resolved) is inside the artifact's folder."""
+        plain = name.isprintable() and not any(c in name for c in "/\\")
+        if not name or not plain or name in (".", ".."):
             return False
         if not self._local:
             return True
@@ -614,15 +624,22 @@ def _copy_matches(path: Path, record: dict[str, Any]) -> bool:
         return hashlib.file_digest(f, "sha256").hexdigest() == record.get("sha256")
 
 
+def shown_name(name: str) -> str:
+    """A manifest's file name as a message shows it: as it is if printable and short, else
+    quoted and cut (a name may hold line breaks that would fake lines of their own)."""
+    return name if name.isprintable() and len(name) <= 80 else repr(name[:80])
+
+
 def damage_text(key: str, names: list[str]) -> str:
     """Why artifact ``key`` is not used: its manifest's problem, or the files that do not
     match."""
     if len(names) == 1 and names[0].startswith(f"{MANIFEST} ("):
         return f"damaged artifact {key[:12]}: {names[0][len(MANIFEST) + 2 : -1]}; not used"
     verb = "does" if len(names) == 1 else "do"
+    shown = ", ".join(shown_name(n) for n in names)
     return (
-        f"damaged artifact {key[:12]}: {', '.join(names)} {verb} not match the sha256 its "
-        "manifest records; not used"
+        f"damaged artifact {key[:12]}: {shown} {verb} not match the sha256 its manifest "
+        "records; not used"
     )
 
 
