@@ -215,8 +215,12 @@ _POLICY_KWARGS = frozenset(
         "share_features_extractor",
         "normalize_images",
         "optimizer_kwargs",
+        "use_sde",
+        "n_critics",
     }
 )
+#: the most critics a user's SAC zip may ask for (SB3's default is 2)
+MAX_CRITICS = 16
 
 
 def _zip_data(path: Path) -> dict[str, Any]:
@@ -257,10 +261,8 @@ def _policy_kwargs(path: Path, readable: dict[str, Any]) -> dict[str, Any]:
                     f"{str(value)[:80]!r}; posekit loads Adam"
                 )
             kwargs[key] = torch.optim.Adam
-        elif key == "net_arch":
-            _check_zip_net_arch(path, value)
-            kwargs[key] = value
         elif key in _POLICY_KWARGS and not isinstance(value, str):
+            _check_zip_kwarg(path, key, value)
             kwargs[key] = value
         else:
             raise PosekitError(
@@ -270,13 +272,24 @@ def _policy_kwargs(path: Path, readable: dict[str, Any]) -> dict[str, Any]:
     return kwargs
 
 
-def _check_zip_net_arch(path: Path, arch: Any) -> None:
-    """Raise unless a zip's ``net_arch`` is within a config's bounds (a head of no layer
-    allowed, as SB3 allows it)."""
-    try:
-        check_net_arch("policy_kwargs.net_arch", arch, ("pi", "vf", "qf"), least=0)
-    except ValueError as exc:
-        raise PosekitError(f"expert {str(path)!r}: {exc}") from None
+def _check_zip_kwarg(path: Path, key: str, value: Any) -> None:
+    """Raise unless ``policy_kwargs.{key}`` of a zip is one posekit loads within its bounds:
+    ``net_arch`` within a config's (a head of no layer allowed, and SB3's older
+    ``[{pi: ..., vf: ...}]`` form), ``n_critics`` at most :data:`MAX_CRITICS`."""
+    where = f"expert {str(path)!r}: policy_kwargs.{key}"
+    if key not in _POLICY_KWARGS:
+        raise PosekitError(f"{where} is {str(value)[:80]!r}, which posekit does not load")
+    if key == "net_arch":
+        if isinstance(value, list) and len(value) == 1 and isinstance(value[0], dict):
+            value = value[0]  # SB3 1.x's form, which SB3 2.x still unwraps
+        try:
+            check_net_arch("policy_kwargs.net_arch", value, ("pi", "vf", "qf"), least=0)
+        except ValueError as exc:
+            raise PosekitError(f"expert {str(path)!r}: {exc}") from None
+    if key == "n_critics" and not (
+        isinstance(value, int) and not isinstance(value, bool) and 0 < value <= MAX_CRITICS
+    ):
+        raise PosekitError(f"{where} is {str(value)[:40]!r}; posekit loads 1 to {MAX_CRITICS}")
 
 
 def _constant(readable: dict[str, Any]) -> float:
@@ -285,7 +298,10 @@ def _constant(readable: dict[str, Any]) -> float:
     import re
 
     found = re.search(r"ConstantSchedule\(val=([-+0-9.eE]+)\)", str(readable.get("value_schedule")))
-    return float(found.group(1)) if found else 0.0
+    try:
+        return float(found.group(1)) if found else 0.0
+    except ValueError:  # not a number after all: as unused as any other schedule
+        return 0.0
 
 
 #: the policy class each algorithm's zip may name: (its module, the class posekit supplies)
@@ -340,7 +356,8 @@ def _supplied(path: Path, algo: str) -> dict[str, Any]:
             raise PosekitError(f"expert {str(path)!r}: its {key} is not a space as SB3 saves one")
     plain = data.get("policy_kwargs")  # SB3 writes them as JSON when they are JSON
     if isinstance(plain, dict) and ":serialized:" not in plain:
-        _check_zip_net_arch(path, plain.get("net_arch"))
+        for key, value in plain.items():
+            _check_zip_kwarg(path, key, value)
     for key, value in data.items():
         if not (isinstance(value, dict) and ":serialized:" in value):
             continue
@@ -496,13 +513,13 @@ def check_vecnormalize(stats: Any, env_id: str) -> None:
             raise PosekitError(f"the VecNormalize file's obs_rms.{name} is not finite and valid")
     for name in ("clip_obs", "epsilon"):  # clip_obs may be inf (no clipping)
         value = getattr(stats, name, None)
-        if (
-            not isinstance(value, int | float | np.floating)
-            or isinstance(value, bool)
-            or math.isnan(value)
-            or value <= 0
-            or (name == "epsilon" and math.isinf(value))
-        ):
+        real = math.nan
+        if isinstance(value, int | float | np.floating) and not isinstance(value, bool):
+            try:
+                real = float(value)
+            except OverflowError:  # an integer past any float
+                pass
+        if math.isnan(real) or real <= 0 or (name == "epsilon" and math.isinf(real)):
             raise PosekitError(
                 f"the VecNormalize file's {name} is {str(value)[:40]!r}, not a positive number"
             )
@@ -525,6 +542,7 @@ def _statistics(path: Path, env_id: str) -> Any:
         MemoryError,
         RecursionError,
         OSError,
+        ArithmeticError,
     ) as exc:
         why = (str(exc).strip().splitlines() or [type(exc).__name__])[0][:300]
         raise PosekitError(f"{str(path)!r} is not VecNormalize statistics: {why}") from None

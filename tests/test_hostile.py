@@ -731,6 +731,16 @@ _MALFORMED_ZIPS = {
         lambda d: d.update(policy_kwargs={"net_arch": [100_000, 100_000]}),
         "layer widths are integers in 1..4096, got '100000'",
     ),
+    "too many critics in plain policy_kwargs": (
+        "data",
+        lambda d: d.update(policy_kwargs={"n_critics": 100_000}),
+        "policy_kwargs.n_critics is '100000'; posekit loads 1 to 16",
+    ),
+    "an unknown key in plain policy_kwargs": (
+        "data",
+        lambda d: d.update(policy_kwargs={"features_extractor_kwargs": {}}),
+        "policy_kwargs.features_extractor_kwargs is '{}', which posekit does not load",
+    ),
     "net_arch not widths": (
         "data",
         lambda d: d["policy_kwargs"].update(net_arch=[["a"]]),
@@ -829,6 +839,10 @@ _MALFORMED_STATISTICS = {
         lambda s: setattr(s, "epsilon", float("nan")),
         "epsilon is 'nan', not a positive number",
     ),
+    "clip_obs past any float": (
+        lambda s: setattr(s, "clip_obs", 10**400),
+        "not a positive number",
+    ),
 }
 
 
@@ -852,12 +866,13 @@ def test_malformed_statistics_are_refused_by_sweep_with_one_line(ppo_zip, tmp_pa
 
 
 def test_real_zips_and_statistics_sb3_allows_still_load(ppo_zip, tmp_path):
-    """What SB3 itself writes stays readable: a head of no layer (a linear value head) and
-    statistics that clip nothing (``clip_obs=inf``)."""
+    """What SB3 itself writes stays readable: a head of no layer (a linear value head), SB3
+    1.x's ``net_arch`` form, a SAC zip with its activation and critics given, and statistics
+    that clip nothing (``clip_obs=inf``)."""
     import gymnasium as gym
     import numpy as np
     import torch.nn as nn
-    from stable_baselines3 import PPO
+    from stable_baselines3 import PPO, SAC
     from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
 
     from posekit.policy import NormalizedPolicy
@@ -867,6 +882,16 @@ def test_real_zips_and_statistics_sb3_allows_still_load(ppo_zip, tmp_path):
     PPO("MlpPolicy", gym.make("Hopper-v5"), n_steps=64, policy_kwargs=kwargs).save(
         tmp_path / "linear_vf.zip"
     )
+    older = {"net_arch": [{"pi": [8], "vf": [8]}]}  # SB3 1.x's form, which SB3 2.x unwraps
+    PPO("MlpPolicy", gym.make("Hopper-v5"), n_steps=64, policy_kwargs=older).save(
+        tmp_path / "older.zip"
+    )
+    check_expert_files(tmp_path / "older.zip", "Hopper-v5")
+    sac = {"activation_fn": nn.ReLU, "net_arch": [8], "n_critics": 3}
+    SAC("MlpPolicy", gym.make("Hopper-v5"), buffer_size=10, policy_kwargs=sac).save(
+        tmp_path / "sac.zip"
+    )
+    check_expert_files(tmp_path / "sac.zip", "Hopper-v5", algo="sac")
     stats = VecNormalize(DummyVecEnv([lambda: gym.make("Hopper-v5")]), clip_obs=np.inf)
     stats.save(str(tmp_path / "unclipped.pkl"))
     check_expert_files(tmp_path / "linear_vf.zip", "Hopper-v5", tmp_path / "unclipped.pkl")
