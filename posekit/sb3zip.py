@@ -520,9 +520,11 @@ def check_vecnormalize(stats: Any, env_id: str) -> None:
             except OverflowError:  # an integer past any float
                 pass
         if math.isnan(real) or real <= 0 or (name == "epsilon" and math.isinf(real)):
-            raise PosekitError(
-                f"the VecNormalize file's {name} is {str(value)[:40]!r}, not a positive number"
-            )
+            try:
+                shown = repr(str(value)[:40])
+            except ValueError:  # an integer of more digits than Python prints
+                shown = "an integer past any float"
+            raise PosekitError(f"the VecNormalize file's {name} is {shown}, not a positive number")
 
 
 def _statistics(path: Path, env_id: str) -> Any:

@@ -843,6 +843,10 @@ _MALFORMED_STATISTICS = {
         lambda s: setattr(s, "clip_obs", 10**400),
         "not a positive number",
     ),
+    "clip_obs of more digits than Python prints": (
+        lambda s: setattr(s, "clip_obs", 10**5000),
+        "clip_obs is an integer past any float, not a positive number",
+    ),
 }
 
 
