@@ -117,20 +117,12 @@ def _read_entry(path: Path, name: str, limit: int) -> bytes:
         raise PosekitError(f"{where}: its {name!r} cannot be read ({exc})"[:400]) from None
 
 
-def _json_data(path: Path) -> Any:
-    """The zip's ``data`` entry as JSON, or ``None`` if it is not JSON."""
-    try:
-        return json.loads(_read_entry(path, "data", MAX_DATA_BYTES))
-    except RecursionError:
-        raise PosekitError(f"expert {str(path)!r}: its 'data' nests too deeply") from None
-    except ValueError:
-        return None
-
-
 def zip_observation_shape(path: Path) -> tuple[int, ...] | None:
-    """The observation shape an SB3 zip records in its JSON ``data`` (no unpickling)."""
-    data = _json_data(path)
-    space = data.get("observation_space") if isinstance(data, dict) else None
+    """The observation shape an SB3 zip records in its JSON ``data`` (no unpickling).
+
+    :raise PosekitError: the zip's ``data`` cannot be read as a JSON object
+    """
+    space = _zip_data(path).get("observation_space")
     shape = space.get("_shape") if isinstance(space, dict) else None
     return tuple(shape) if isinstance(shape, list) else None
 

@@ -521,6 +521,20 @@ def _serialized(obj) -> dict:
     }
 
 
+def _plan_with_file_expert(tmp_path, zipped, stats=None) -> int:
+    """``posekit plan``'s exit code for the smoke config with ``zipped`` (and ``stats``) as
+    its Hopper-v5 file expert."""
+    from posekit.flows.cli import main
+
+    data = copy.deepcopy(BASE)
+    data["experts"] = {"Hopper-v5": {"path": str(zipped)}}
+    if stats is not None:
+        data["experts"]["Hopper-v5"]["vecnormalize"] = str(stats)
+    config = tmp_path / "study.yaml"
+    config.write_text(yaml.safe_dump(data))
+    return main(["plan", str(config), "--store", str(tmp_path / "store")])
+
+
 def test_a_payload_in_a_known_entry_of_a_zip_is_never_unpickled(ppo_zip, tmp_path):
     from posekit.sb3zip import load_expert
 
@@ -597,13 +611,7 @@ def test_a_hostile_statistics_file_is_refused_by_sweep_and_by_plan(ppo_zip, tmp_
     err = capsys.readouterr().err
     assert "is not VecNormalize statistics: it names posix.system" in err
     assert not marker.exists()
-    data = copy.deepcopy(BASE)
-    data["experts"] = {
-        "Hopper-v5": {"path": str(ppo_zip / "expert.zip"), "vecnormalize": str(stats)}
-    }
-    config = tmp_path / "study.yaml"
-    config.write_text(yaml.safe_dump(data))
-    assert main(["plan", str(config), "--store", str(tmp_path / "store")]) == 2
+    assert _plan_with_file_expert(tmp_path, ppo_zip / "expert.zip", stats) == 2
     assert "is not VecNormalize statistics" in capsys.readouterr().err
     assert not marker.exists()
 
@@ -655,18 +663,13 @@ def test_a_stored_model_is_loaded_without_unpickling_its_data_or_its_statistics(
 
 
 def test_plan_refuses_a_file_expert_whose_data_holds_an_unknown_pickle(ppo_zip, tmp_path, capsys):
-    from posekit.flows.cli import main
 
     marker = tmp_path / "ran"
     hostile = tmp_path / "hostile.zip"
     _with_data(
         ppo_zip / "expert.zip", hostile, lambda d: d.update(extra=_serialized(_Payload(marker)))
     )
-    data = copy.deepcopy(BASE)
-    data["experts"] = {"Hopper-v5": {"path": str(hostile)}}
-    config = tmp_path / "study.yaml"
-    config.write_text(yaml.safe_dump(data))
-    assert main(["plan", str(config), "--store", str(tmp_path / "store")]) == 2
+    assert _plan_with_file_expert(tmp_path, hostile) == 2
     err = capsys.readouterr().err
     assert "holds a pickled 'extra'" in err and "Traceback" not in err
     assert not marker.exists()
@@ -806,11 +809,7 @@ def test_a_malformed_zip_is_refused_by_sweep_and_plan_with_one_line(
     err = capsys.readouterr().err
     assert message in err and err.count("\n") == 1 and "Traceback" not in err, err
     assert not out.exists() and not marker.exists()
-    data = copy.deepcopy(BASE)
-    data["experts"] = {"Hopper-v5": {"path": str(zipped)}}
-    config = tmp_path / "study.yaml"
-    config.write_text(yaml.safe_dump(data))
-    assert main(["plan", str(config), "--store", str(tmp_path / "store")]) == 2
+    assert _plan_with_file_expert(tmp_path, zipped) == 2
     err = capsys.readouterr().err
     assert message in err and "Traceback" not in err, err
     assert not marker.exists()
